@@ -15,11 +15,11 @@ ARGS   ?=
 DEMO_ARGS ?=
 PYTEST_ARGS ?=
 
-.PHONY: help setup build demo test colcon-test launch bench lock clean
+.PHONY: help setup build demo test lint pytest colcon-test launch bench lock clean
 
 help:
 	@echo "make demo    set up (.venv, pinned packages, colcon build) and run the main job"
-	@echo "make test    set up and run every test (pytest over src/*/test and test/)"
+	@echo "make test    set up, lint (ruff, import layers) and run every test (src/*/test, test/)"
 	@echo "make launch ARGS='--duration 10'   run balancin_launch with options"
 	@echo "make colcon-test   the same package tests through colcon test + test-result"
 	@echo "make bench   print benchmark figures"
@@ -32,17 +32,32 @@ $(STAMP): requirements.txt
 
 setup: $(STAMP)
 
-# colcon --symlink-install: edits to src/ are live without rebuilding.
-build: $(STAMP)
+# colcon --symlink-install: edits to Python files are live without rebuilding, so
+# colcon runs only when a package's build inputs change (manifests, setup files,
+# resource markers, config files) or the pinned set does.
+BUILD_INPUTS := $(wildcard src/*/package.xml src/*/setup.py src/*/setup.cfg \
+                           src/*/resource/* src/*/config/*)
+$(BUILT): $(STAMP) $(BUILD_INPUTS)
 	$(VENV)/bin/colcon --log-base log build --symlink-install --base-paths src \
 	    --event-handlers console_start_end- console_stderr+
-	touch $(BUILT)
+	touch $@
+
+build: $(BUILT)
 
 demo: build
 	$(RUN) balancin_demo $(DEMO_ARGS)
 
-test: build
-	$(RUN) python -m pytest src/balancin_sim/test src/balancin_imu/test src/balancin_kf/test test $(PYTEST_ARGS)
+# ruff (lint + format check, one configuration in ruff.toml) and import-linter
+# (.importlinter: package layers, no rclpy in the cores)
+lint: build
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(RUN) lint-imports --config .importlinter
+
+pytest: build
+	$(RUN) python -m pytest $(PYTEST_ARGS)
+
+test: lint pytest
 
 colcon-test: build
 	$(RUN) colcon --log-base log test --base-paths src --event-handlers console_direct+

@@ -2,7 +2,9 @@
 # Run a command inside the balancin environment: the .venv, the colcon
 # workspace (install/setup.bash), the package executables on PATH (colcon puts
 # ament_python console scripts in install/<pkg>/lib/<pkg>, which setup.bash does
-# not add), and DDS kept on this machine (see README "DDS on one machine").
+# not add), the venv's ament index (the ROS wheels keep theirs under .venv/share,
+# so `ros2 interface show sensor_msgs/msg/Imu` finds it), and DDS kept on this
+# machine (docs/dds-and-executors.md).
 #   ./env.sh balancin_launch --duration 10      or      source env.sh
 _balancin_top="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 # shellcheck disable=SC1091
@@ -18,16 +20,14 @@ if [ -f "$_balancin_top/install/setup.bash" ]; then
   done
   export PATH
 fi
-# DDS defaults unless the user chose: our loopback-only Fast DDS profile.
-if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] && [ -z "${ROS_AUTOMATIC_DISCOVERY_RANGE:-}" ]; then
-  if [ "${BALANCIN_DDS_PROFILE:-on}" = "off" ]; then
-    export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-  else
-    export FASTRTPS_DEFAULT_PROFILES_FILE="$_balancin_top/src/balancin_sim/config/fastdds_localhost.xml"
-    export ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT
-  fi
-fi
-export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+case ":${AMENT_PREFIX_PATH:-}:" in
+  *":$VIRTUAL_ENV:"*) ;;
+  *) export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:+$AMENT_PREFIX_PATH:}$VIRTUAL_ENV" ;;
+esac
+# DDS defaults unless the user chose: one implementation, balancin_common.dds
+# (run from the source tree, so it works before the first colcon build too).
+eval "$(PYTHONPATH="$_balancin_top/src/balancin_common${PYTHONPATH:+:$PYTHONPATH}" \
+        python -m balancin_common.dds)"
 unset _d _balancin_u
 if [ "${BASH_SOURCE[0]}" = "$0" ]; then
   exec "$@"

@@ -18,15 +18,14 @@ import subprocess
 import sys
 import time
 
-from balancin_sim import testing  # noqa: F401  (loopback DDS + private domain id)
-
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 
+from balancin_common import testing  # noqa: F401  (loopback DDS + private domain id)
+from balancin_common.runtime import SENSOR_QOS, make_executor  # noqa: E402
 from balancin_imu.node import DIAG_NAME  # noqa: E402
-from balancin_sim.runtime import SENSOR_QOS, make_executor  # noqa: E402
 
 SECONDS = float(os.environ.get('BENCH_SECONDS', '3'))
 RATES = [int(r) for r in os.environ.get('BENCH_RATES', '500,1000,2000,3000,4000,6000').split(',')]

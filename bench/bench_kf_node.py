@@ -18,7 +18,7 @@ import subprocess
 import sys
 import time
 
-from balancin_sim import dds
+from balancin_common import dds
 
 G = 9.80665
 
@@ -36,7 +36,7 @@ def main():
     from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import Imu
 
-    from balancin_sim.runtime import SENSOR_QOS
+    from balancin_common.runtime import SENSOR_QOS
 
     node_proc = subprocess.Popen([sys.executable, '-m', 'balancin_kf.node', '--ros-args',
                                   '--log-level', 'error', '-p', 'max_gap:=10.0'],

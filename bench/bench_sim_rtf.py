@@ -11,13 +11,12 @@ import sys
 import tempfile
 import time
 
-from balancin_sim import testing  # noqa: F401  (loopback DDS + private domain id)
-
 import rclpy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from balancin_sim.runtime import make_executor  # noqa: E402
-from balancin_sim.testing import Collector, spin_until  # noqa: E402
+from balancin_common import testing  # noqa: F401  (loopback DDS + private domain id)
+from balancin_common.runtime import make_executor  # noqa: E402
+from balancin_common.testing import Collector, spin_until  # noqa: E402
 
 DURATION = float(os.environ.get('BENCH_DURATION', '20'))
 FACTORS = [1, 10, 50, 100, 200, 400, 800, 1600]
@@ -26,7 +25,7 @@ FACTORS = [1, 10, 50, 100, 200, 400, 800, 1600]
 def one(executor, node, factor, params):
     got = Collector(node, JointState, '/balancin/ground_truth')
     t0 = time.monotonic()
-    proc = subprocess.Popen([sys.executable, '-m', 'balancin_sim.launcher', '--nodes', 'sim',
+    proc = subprocess.Popen([sys.executable, '-m', 'balancin_bringup.launcher', '--nodes', 'sim',
                              '--duration', str(DURATION), '--real-time-factor', str(factor),
                              '--params', params], stdout=subprocess.DEVNULL)
     spin_until(executor, lambda: proc.poll() is not None, DURATION / factor + 60)

@@ -42,7 +42,7 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from balancin_sim.testing import Collector, spin_until
+from balancin_common.testing import Collector, spin_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -64,10 +64,10 @@ def _ns(m):
 @pytest.fixture(scope='module')
 def run(ros):
     pytest.importorskip('balancin_imu.node')
+    from balancin_common.runtime import make_executor
     from balancin_imu.node import ImuNode
     from balancin_kf.node import KalmanFilterNode
     from balancin_sim.node import SimulatorNode
-    from balancin_sim.runtime import make_executor
 
     ex = make_executor()
     imu = ImuNode(parameter_overrides=[Parameter('profile', value='3dm_gx1'),

@@ -8,7 +8,7 @@ import time
 import pytest
 from sensor_msgs.msg import JointState
 
-from balancin_sim.testing import Collector, spin_until
+from balancin_common.testing import Collector, spin_until
 
 
 def _children(pid):
@@ -34,7 +34,7 @@ def _alive(pid):
 
 
 def _launch(*args):
-    return subprocess.Popen([sys.executable, '-m', 'balancin_sim.launcher', *args],
+    return subprocess.Popen([sys.executable, '-m', 'balancin_bringup.launcher', *args],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=dict(os.environ))
 
@@ -180,8 +180,19 @@ def test_two_chains_with_recording(tmp_path):
     # same truth, different error models: the gyro readings differ
     assert gyro['gx1'] != gyro['adis']
     # the report attributes each chain to its own profile (from the launcher's run.json)
-    from balancin_sim.report import write_report
+    from balancin_bringup.report import write_report
     metrics = write_report(bag, tmp_path / 'report', settle=1.0)
     assert {p: c['profile'] for p, c in metrics['chains'].items()} == {
         '/gx1/': '3dm_gx1', '/adis/': 'adis16488'}
     assert (tmp_path / 'report' / 'chains.png').is_file()
+
+
+@pytest.mark.parametrize('single', [False, True])
+def test_real_time_factor_zero_is_accepted_by_launcher_and_node(single):
+    """--help offers 0 = as fast as possible: the launcher passes it, the node accepts it."""
+    extra = ['--single-process'] if single else []
+    proc = _launch('--nodes', 'sim', '--duration', '20', '--real-time-factor', '0', *extra)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, out
+    assert 'duration reached: 2000 samples published' in out
+    assert 'real_time_factor 0' in out

@@ -23,8 +23,8 @@ import rclpy
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 
-from balancin_sim import bagio
-from balancin_sim.testing import Collector, spin_until
+from balancin_bringup import bagio
+from balancin_common.testing import Collector, spin_until
 
 pytestmark = [pytest.mark.ros]
 
@@ -48,12 +48,12 @@ def _key(m):
 def live_bag(ros, tmp_path_factory):
     pytest.importorskip('balancin_kf.node')
     pytest.importorskip('balancin_imu.node')
+    from balancin_common.runtime import make_executor
     from balancin_imu.node import ImuNode
     from balancin_kf.node import KalmanFilterNode
     from balancin_sim.node import SimulatorNode
-    from balancin_sim.runtime import make_executor
     bag = tmp_path_factory.mktemp('play') / 'bag'
-    rec, rec_out, rec_t = _start([sys.executable, '-u', '-m', 'balancin_sim.recorder',
+    rec, rec_out, rec_t = _start([sys.executable, '-u', '-m', 'balancin_bringup.recorder',
                                   '--output', str(bag), '--reliability', 'reliable',
                                   '--topics', '/imu/data_raw', '/imu/data',
                                   '/balancin/ground_truth/imu', '/balancin/ground_truth'])
@@ -95,7 +95,7 @@ def test_replay_into_a_fresh_kf_reproduces_the_recorded_estimate(ros, executor, 
     out = Collector(test, Imu, 'imu/data')
     executor.add_node(kf)
     executor.add_node(test)
-    play, play_out, play_t = _start([sys.executable, '-u', '-m', 'balancin_sim.player',
+    play, play_out, play_t = _start([sys.executable, '-u', '-m', 'balancin_bringup.player',
                                      str(live_bag), '--topics', '/imu/data_raw', '--fast',
                                      '--wait-for-subscribers', '15'])
     try:
@@ -123,11 +123,11 @@ def test_replay_into_a_fresh_kf_reproduces_the_recorded_estimate(ros, executor, 
 
 
 def test_player_rejects_unknown_topics_and_missing_bags(live_bag, tmp_path):
-    r = subprocess.run([sys.executable, '-m', 'balancin_sim.player', str(live_bag),
+    r = subprocess.run([sys.executable, '-m', 'balancin_bringup.player', str(live_bag),
                         '--topics', '/nope'], env=os.environ, capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2 and "not in the bag" in r.stderr
-    r = subprocess.run([sys.executable, '-m', 'balancin_sim.player', str(tmp_path / 'none')],
+    r = subprocess.run([sys.executable, '-m', 'balancin_bringup.player', str(tmp_path / 'none')],
                        env=os.environ, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and 'no such bag' in r.stderr
 
@@ -140,7 +140,7 @@ def test_player_paces_by_bag_time(ros, executor, live_bag):
     got = Collector(test, Imu, '/imu/data_raw')
     executor.add_node(test)
     t0 = time.monotonic()
-    play, play_out, play_t = _start([sys.executable, '-u', '-m', 'balancin_sim.player',
+    play, play_out, play_t = _start([sys.executable, '-u', '-m', 'balancin_bringup.player',
                                      str(live_bag), '--topics', '/imu/data_raw', '--rate', '4',
                                      '--clock', '--wait-for-subscribers', '15'])
     try:

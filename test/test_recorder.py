@@ -18,8 +18,8 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
-from balancin_sim import bagio
-from balancin_sim.runtime import SENSOR_QOS
+from balancin_bringup import bagio
+from balancin_common.runtime import SENSOR_QOS
 
 pytestmark = pytest.mark.ros
 
@@ -55,7 +55,7 @@ class Recorder:
     """The recorder subprocess with its output collected by a thread."""
 
     def __init__(self, out, *extra):
-        cmd = [sys.executable, '-u', '-m', 'balancin_sim.recorder', '--output', str(out),
+        cmd = [sys.executable, '-u', '-m', 'balancin_bringup.recorder', '--output', str(out),
                '--flush-period', '0.2', '--reliability', 'reliable', *extra]
         self.proc = subprocess.Popen(cmd, env=os.environ, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True)

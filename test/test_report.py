@@ -13,7 +13,7 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu, JointState
 
-from balancin_sim import bagio
+from balancin_bringup import bagio
 
 RATE, N, G = 100.0, 3000, 9.80665
 LOST = (1200, 1201, 1202, 2500)          # truth samples left out of the bag
@@ -75,7 +75,7 @@ def write_bag(path, with_imu=True):
 
 
 def run_report(*args):
-    return subprocess.run([sys.executable, '-m', 'balancin_sim.report', *map(str, args)],
+    return subprocess.run([sys.executable, '-m', 'balancin_bringup.report', *map(str, args)],
                           env=os.environ, capture_output=True, text=True, timeout=120)
 
 

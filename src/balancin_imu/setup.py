@@ -7,7 +7,7 @@ PACKAGE = 'balancin_imu'
 
 setup(
     name=PACKAGE,
-    version='0.1.0',
+    version='0.2.0',
     packages=find_packages(exclude=['test']),
     package_data={PACKAGE: ['*.yaml']},
     data_files=[
@@ -19,15 +19,12 @@ setup(
     zip_safe=False,
     maintainer='balancin maintainers',
     maintainer_email='maintainers@balancin.invalid',
-    description='MEMS IMU error model (white noise, biases, Gauss-Markov instability, rate random walk, scale, misalignment, saturation, quantisation) publishing sensor_msgs/Imu, and an Allan deviation tool.',
+    description='MEMS IMU error model (white noise, biases, Gauss-Markov instability, rate random walk, scale, misalignment, saturation, quantisation), Allan deviation, and the node publishing sensor_msgs/Imu.',
     license='Apache-2.0',
     # extras_require: setuptools >= 72 ignores the old test-requirements keyword, and
     # colcon test would then run nothing.
     extras_require={'test': ['pytest']},
     entry_points={
-        'console_scripts': [
-            'balancin_imu_node = balancin_imu.node:main',
-            'balancin_allan = balancin_imu.allan_tool:main',
-        ],
+        'console_scripts': ['balancin_imu_node = balancin_imu.node:main'],
     },
 )

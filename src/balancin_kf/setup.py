@@ -7,7 +7,7 @@ PACKAGE = 'balancin_kf'
 
 setup(
     name=PACKAGE,
-    version='0.1.0',
+    version='0.2.0',
     packages=find_packages(exclude=['test']),
     package_data={PACKAGE: ['*.yaml']},
     data_files=[
@@ -25,8 +25,6 @@ setup(
     # colcon test would then run nothing.
     extras_require={'test': ['pytest']},
     entry_points={
-        'console_scripts': [
-            'balancin_kf_node = balancin_kf.node:main',
-        ],
+        'console_scripts': ['balancin_kf_node = balancin_kf.node:main'],
     },
 )

@@ -7,7 +7,7 @@ PACKAGE = 'balancin_sim'
 
 setup(
     name=PACKAGE,
-    version='0.1.0',
+    version='0.2.0',
     packages=find_packages(exclude=['test']),
     package_data={PACKAGE: ['*.yaml']},
     data_files=[
@@ -19,19 +19,12 @@ setup(
     zip_safe=False,
     maintainer='balancin maintainers',
     maintainer_email='maintainers@balancin.invalid',
-    description='Seesaw (balancin) one-degree-of-freedom multirotor simulator publishing ground truth, the graph launcher, recorder, player and report tools.',
+    description='Seesaw (balancin) one-degree-of-freedom multirotor simulator: physics, PID controller, reference profiles and the ground-truth node.',
     license='Apache-2.0',
     # extras_require: setuptools >= 72 ignores the old test-requirements keyword, and
     # colcon test would then run nothing.
     extras_require={'test': ['pytest']},
     entry_points={
-        'console_scripts': [
-            'balancin_sim_node = balancin_sim.node:main',
-            'balancin_launch = balancin_sim.launcher:main',
-            'balancin_record = balancin_sim.recorder:main',
-            'balancin_play = balancin_sim.player:main',
-            'balancin_report = balancin_sim.report:main',
-            'balancin_demo = balancin_sim.demo:main',
-        ],
+        'console_scripts': ['balancin_sim_node = balancin_sim.node:main'],
     },
 )

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .error_model import ErrorOptions
+
 # --------------------------------------------------------------------------
 # estimator
 # --------------------------------------------------------------------------
@@ -226,8 +228,6 @@ def model_adev(profile, sensor: str, tau, dt: float, options=None) -> np.ndarray
     """Theoretical ADEV (M, 3) of ``profile``'s ``sensor`` ('gyro' | 'accel')
     at rest, for the terms enabled in ``options`` (ErrorOptions/dict/None),
     using the exact sampled forms for sample period ``dt``."""
-    from .error_model import ErrorOptions  # local: avoid an import cycle
-
     opt = ErrorOptions.coerce(options)
     e = getattr(profile, sensor)
     tau = np.asarray(tau, dtype=float)

@@ -44,13 +44,15 @@ from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from sensor_msgs.msg import Imu
 
+from balancin_common import graph
+from balancin_common.params import ParameterError, ParameterTable, Spec
+from balancin_common.runtime import SENSOR_QOS, GraphNode, run_node
+from balancin_common.stamps import NS_PER_S, split_ns
 from balancin_imu import catalog
 from balancin_imu.error_model import STATIC_BIAS_MODES, ErrorOptions, ImuErrorModel
-from balancin_sim.params import ParameterError, ParameterTable, Spec
-from balancin_sim.runtime import SENSOR_QOS, GraphNode, run_node
 
-NODE_NAME = 'balancin_imu'
-TRUTH_TOPIC = 'balancin/ground_truth/imu'
+NODE_NAME = graph.IMU_NODE
+TRUTH_TOPIC = graph.GROUND_TRUTH_IMU.name
 DIAG_NAME = 'balancin_imu: error model'
 TERMS = ('white', 'static_bias', 'bias_instability', 'rate_random_walk', 'scale_factor',
          'nonlinearity', 'misalignment', 'saturation', 'quantisation')
@@ -64,7 +66,7 @@ SPECS = [
     Spec('rate', 100.0, 'sensor sample rate; the model uses dt = 1/rate', 'Hz', 0.0, 1e6,
          low_open=True, read_only=True),
     Spec('latency', 0.0, 'added to the truth stamp of every output', 's', 0.0, 10.0, read_only=True),
-    Spec('frame_id', 'imu_link', 'header.frame_id of the outputs', read_only=True),
+    Spec('frame_id', graph.IMU_FRAME, 'header.frame_id of the outputs', read_only=True),
     Spec('static_bias_mode', 'random_sign', 'how the turn-on bias is drawn',
          choices=STATIC_BIAS_MODES, read_only=True),
     Spec('wait_for_subscribers', 0, 'subscribe to the ground truth only once imu/data_raw has this '
@@ -182,10 +184,12 @@ class ImuNode(GraphNode):
         self._abias = Vector3Stamped()
         self._gbias.header.frame_id = self._abias.header.frame_id = v['frame_id']
 
-        self.pub_imu = self.create_publisher(Imu, 'imu/data_raw', SENSOR_QOS)
-        self.pub_gbias = self.create_publisher(Vector3Stamped, 'imu/gyro_bias_true', SENSOR_QOS)
-        self.pub_abias = self.create_publisher(Vector3Stamped, 'imu/accel_bias_true', SENSOR_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.pub_imu = self.create_publisher(Imu, graph.IMU_RAW.name, SENSOR_QOS)
+        self.pub_gbias = self.create_publisher(Vector3Stamped, graph.GYRO_BIAS_TRUE.name,
+                                               SENSOR_QOS)
+        self.pub_abias = self.create_publisher(Vector3Stamped, graph.ACCEL_BIAS_TRUE.name,
+                                               SENSOR_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, 10)
         self.sub = None
         if v['wait_for_subscribers'] > 0:
             self._wait_timer = self.create_timer(0.05, self.guarded(self._subscribe_when_heard))
@@ -217,7 +221,7 @@ class ImuNode(GraphNode):
 
     def _on_truth(self, msg: Imu) -> None:
         st = msg.header.stamp
-        t_ns = st.sec * 1_000_000_000 + st.nanosec
+        t_ns = st.sec * NS_PER_S + st.nanosec
         w, a = msg.angular_velocity, msg.linear_acceleration
         wx, wy, wz, fx, fy, fz = w.x, w.y, w.z, a.x, a.y, a.z
         if not math.isfinite(wx + wy + wz + fx + fy + fz) and not all(
@@ -249,7 +253,7 @@ class ImuNode(GraphNode):
             self._reject('nonfinite_output', f'model output not finite at {t_ns * 1e-9:.9f} s')
             return
         out = t_ns + self._latency_ns
-        sec, nsec = divmod(out, 1_000_000_000)
+        sec, nsec = split_ns(out)
         imu = self._imu
         imu.header.stamp.sec = sec
         imu.header.stamp.nanosec = nsec

@@ -32,12 +32,14 @@ SI unit labels used by :func:`si_unit` (and checked by the catalog):
 from __future__ import annotations
 
 import math
+
+from balancin_common.constants import STANDARD_GRAVITY
 from typing import Callable
 
 import numpy as np
 
 #: Standard gravity [m/s^2] (CGPM 1901), used for every "g", "mg", "ug".
-G0 = 9.80665
+G0 = STANDARD_GRAVITY
 #: Degrees -> radians factor.
 DEG = math.pi / 180.0
 #: Seconds per hour.

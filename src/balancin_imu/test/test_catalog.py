@@ -4,7 +4,14 @@ import math
 import pytest
 
 from balancin_imu import catalog as cat
-from balancin_imu.catalog import AxisErrors, SensorProfile, load_catalog, load_profile, profile_names, validate
+from balancin_imu.catalog import (
+    AxisErrors,
+    SensorProfile,
+    load_catalog,
+    load_profile,
+    profile_names,
+    validate,
+)
 
 R = math.pi / 180
 G0 = 9.80665

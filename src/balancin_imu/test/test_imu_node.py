@@ -18,11 +18,11 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 
+from balancin_common.params import ParameterError
+from balancin_common.runtime import SENSOR_QOS
+from balancin_common.testing import Collector, spin_until, stamp_s
 from balancin_imu.error_model import ErrorOptions, ImuErrorModel
 from balancin_imu.node import DIAG_NAME, SPECS, TRUTH_TOPIC, ImuNode
-from balancin_sim.params import ParameterError
-from balancin_sim.runtime import SENSOR_QOS
-from balancin_sim.testing import Collector, spin_until, stamp_s
 
 G = 9.80665
 RCLPY_OWN = {'use_sim_time', 'start_type_description_service'}  # rclpy declares these

@@ -39,6 +39,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from balancin_common.validate import Range
+
+_POSITIVE = Range(0.0, None, low_open=True)
+_NON_NEGATIVE = Range(0.0, None)
+
 
 @dataclass(frozen=True)
 class SteadyState:
@@ -63,13 +68,7 @@ class SteadyState:
 
 
 def _check_positive(name: str, value: float, allow_zero: bool = False) -> float:
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if value < 0.0 or (value == 0.0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be {bound}, got {value!r}")
-    return value
+    return (_NON_NEGATIVE if allow_zero else _POSITIVE).check(name, value)
 
 
 def steady_state(sigma_v: float, sigma_u: float, sigma_n: float, dt: float) -> SteadyState:

@@ -1,8 +1,9 @@
 """ROS 2 node of the tilt filter: parameters, one subscription, four publishers.
 
 Thin wiring around :class:`balancin_kf.estimator.TiltEstimator` (all filtering,
-sample validation and reset logic live there; see README.md and
-README.md).  Names are relative, so ``-r __ns:=/x`` namespaces the node
+sample validation and reset logic live there; the filter equations are in
+docs/kalman-filter.md and the topic contract in docs/interfaces.md).  Names
+are relative, so ``-r __ns:=/x`` namespaces the node
 and ``-r imu/data:=complementary/imu/data`` moves an output; only
 ``/diagnostics`` is absolute (the ROS convention for the aggregator).
 
@@ -38,15 +39,19 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile
+from scipy.stats import chi2
 from sensor_msgs.msg import Imu, JointState
 
+from balancin_common import graph
+from balancin_common.constants import STANDARD_GRAVITY
+from balancin_common.params import ParameterTable, Spec
+from balancin_common.runtime import SENSOR_QOS, GraphNode, run_node
+from balancin_common.stamps import to_seconds
 from balancin_imu.catalog import as_axes, load_profile, profile_names
 from balancin_kf.estimator import REASONS, Rejection, TiltEstimator
-from balancin_kf.noise import STANDARD_GRAVITY, FilterNoise, filter_noise
-from balancin_sim.params import ParameterTable, Spec
-from balancin_sim.runtime import SENSOR_QOS, GraphNode, run_node
+from balancin_kf.noise import FilterNoise, filter_noise
 
-JOINT = 'seesaw_joint'
+JOINT = graph.JOINT
 #: "use the profile / the estimator's default" for the optional overrides
 UNSET = -1.0
 #: orientation variance of the axes the filter does not estimate (pitch, yaw) [rad^2]
@@ -69,14 +74,13 @@ SPECS = [
          choices=_PROFILES, read_only=True),
     Spec('rate', 100.0, 'nominal IMU rate the per-sample defaults are computed for', 'Hz',
          0.0, 1e6, low_open=True),
-    # optional overrides: -1 = not set; no descriptor range, so that any other
-    # value reaches cross_check and gets the message explaining the sentinel
+    # optional overrides: the sentinel -1 = not set (take the profile's value)
     Spec('sigma_v', UNSET, 'gyro white-noise density override (-1 = from profile)',
-         'rad/s/sqrt(Hz)', None),
+         'rad/s/sqrt(Hz)', 0.0, None, sentinel=UNSET),
     Spec('sigma_u', UNSET, 'gyro bias random-walk density override (-1 = from profile)',
-         'rad/s^2/sqrt(Hz)', None),
+         'rad/s^2/sqrt(Hz)', 0.0, None, sentinel=UNSET),
     Spec('sigma_a', UNSET, 'per-sample accelerometer noise std override on y, z (-1 = from profile)',
-         'm/s^2', None),
+         'm/s^2', 0.0, None, low_open=True, sentinel=UNSET),
     Spec('measurement', 'atan2', 'accelerometer tilt measurement', choices=('atan2', 'asin')),
     Spec('q_form', 'exact', 'Kalman process-noise discretisation', choices=('exact', 'first_order')),
     Spec('max_gap', 0.25, 'largest stamp step accepted before the gap policy', 's',
@@ -86,32 +90,14 @@ SPECS = [
     Spec('bias0', 0.0, 'initial gyro bias (complementary: the fixed bias removed)', 'rad/s',
          -10.0, 10.0),
     Spec('P0_theta', UNSET, 'initial tilt STD (-1 = std of the first accelerometer tilt)', 'rad',
-         None),
-    Spec('P0_bias', UNSET, 'initial gyro-bias STD (-1 = 1 deg/s)', 'rad/s', None),
+         0.0, None, low_open=True, sentinel=UNSET),
+    Spec('P0_bias', UNSET, 'initial gyro-bias STD (-1 = 1 deg/s)', 'rad/s',
+         0.0, None, low_open=True, sentinel=UNSET),
     Spec('cf_tau', UNSET, 'complementary time constant (-1 = gyro/accel noise crossover)', 's',
-         None),
+         0.0, None, low_open=True, sentinel=UNSET),
     Spec('gravity', STANDARD_GRAVITY, 'gravity magnitude (asin, complementary level std)', 'm/s^2',
          0.0, 100.0, low_open=True),
 ]
-_SPEC = {s.name: s for s in SPECS}
-
-# parameters whose -1 means "default", and the strictness of the other values
-_OPTIONAL = {'sigma_v': False, 'sigma_u': False, 'sigma_a': True,
-             'P0_theta': True, 'P0_bias': True, 'cf_tau': True}   # True: must be > 0
-
-
-def _optional_check(v: dict) -> str | None:
-    for name, strict in _OPTIONAL.items():
-        x = v[name]
-        if x == UNSET:
-            continue
-        if x < 0.0 or (strict and x == 0.0) or not math.isfinite(x):
-            rel = '>' if strict else '>='
-            return (f"parameter '{name}' must be -1 (default) or finite and {rel} 0 "
-                    f"{_SPEC[name].unit}, got {x!r}")
-    return None
-
-
 def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
     """(estimator, noise, profile) from validated parameter values (raises ValueError)."""
     profile = load_profile(v['profile'])
@@ -137,10 +123,7 @@ def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
 
 
 def cross_check(v: dict) -> str | None:
-    """Combinations and sentinels the single ranges cannot express."""
-    reason = _optional_check(v)
-    if reason:
-        return reason
+    """Combinations the single ranges cannot express."""
     try:
         build_estimator(v)
     except ValueError as exc:
@@ -150,7 +133,6 @@ def cross_check(v: dict) -> str | None:
 
 def nis_band(n: int, alpha: float = NIS_ALPHA) -> tuple[float, float]:
     """Two-sided (1 - alpha) band of the mean of n chi2(1) NIS values (expected 1)."""
-    from scipy.stats import chi2
     return (float(chi2.ppf(alpha / 2.0, n)) / n, float(chi2.ppf(1.0 - alpha / 2.0, n)) / n)
 
 
@@ -163,7 +145,7 @@ def quaternion_x(theta: float) -> tuple[float, float, float, float]:
 class KalmanFilterNode(GraphNode):
     """Tilt filter node (see the module docstring)."""
 
-    def __init__(self, name: str = 'balancin_kf', **kwargs):
+    def __init__(self, name: str = graph.KF_NODE, **kwargs):
         super().__init__(name, **kwargs)
         self.params = ParameterTable(self, SPECS, cross_check, self._on_change)
         self._build()
@@ -172,11 +154,12 @@ class KalmanFilterNode(GraphNode):
         self.published = 0
         self._win = self._window_start()
         self.last_result = None
-        self.pub_imu = self.create_publisher(Imu, 'imu/data', SENSOR_QOS)
-        self.pub_est = self.create_publisher(JointState, 'balancin/estimate', SENSOR_QOS)
-        self.pub_bias = self.create_publisher(Vector3Stamped, 'imu/gyro_bias', SENSOR_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', QoSProfile(depth=10))
-        self.sub = self.create_subscription(Imu, 'imu/data_raw', self.guarded(self._on_imu),
+        self.pub_imu = self.create_publisher(Imu, graph.IMU_FILTERED.name, SENSOR_QOS)
+        self.pub_est = self.create_publisher(JointState, graph.ESTIMATE.name, SENSOR_QOS)
+        self.pub_bias = self.create_publisher(Vector3Stamped, graph.GYRO_BIAS.name, SENSOR_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name,
+                                              QoSProfile(depth=10))
+        self.sub = self.create_subscription(Imu, graph.IMU_RAW.name, self.guarded(self._on_imu),
                                             SENSOR_QOS)
         self.diag_timer = self.create_timer(DIAG_PERIOD, self.guarded(self._on_diag),
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -210,8 +193,7 @@ class KalmanFilterNode(GraphNode):
         self.received += 1
         self._win['received'] += 1
         w, a = msg.angular_velocity, msg.linear_acceleration
-        st = msg.header.stamp
-        t = st.sec + 1e-9 * st.nanosec
+        t = to_seconds(msg.header.stamp)
         isf = math.isfinite
         # Fields the filter does not use still reach the output: refuse them too.
         if not (isf(w.y) and isf(w.z) and isf(a.x)
@@ -318,7 +300,7 @@ class KalmanFilterNode(GraphNode):
         st.hardware_id = v['profile']
         st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         if r is None and not problems:
-            st.message = 'waiting for imu/data_raw'
+            st.message = f'waiting for {graph.IMU_RAW.name}'
         else:
             st.message = '; '.join(problems) if problems else 'ok'
         kv = [('filter_type', v['filter_type']), ('profile', v['profile']),

@@ -36,7 +36,7 @@ from typing import Optional
 
 import numpy as np
 
-STANDARD_GRAVITY = 9.80665  # m/s^2
+from balancin_common.constants import STANDARD_GRAVITY
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,7 @@ import enum
 import math
 from typing import NamedTuple
 
-STANDARD_GRAVITY = 9.80665  # m/s^2
+from balancin_common.constants import STANDARD_GRAVITY
 
 
 class TiltFlag(enum.IntFlag):

@@ -6,7 +6,8 @@ import pytest
 
 from balancin_kf.estimator import Rejection, Result, TiltEstimator
 from balancin_kf.noise import FilterNoise
-from balancin_kf.tilt import STANDARD_GRAVITY as G, TiltFlag
+from balancin_kf.tilt import STANDARD_GRAVITY as G
+from balancin_kf.tilt import TiltFlag
 
 NOISE = FilterNoise(sigma_v=1.02e-3, sigma_u=4.9e-5, sigma_a=0.0667, dt=0.01)
 

@@ -5,8 +5,13 @@ import numpy as np
 import pytest
 import scipy.linalg as sl
 
-from balancin_kf.kalman import (TiltKalmanFilter, input_matrix, noise_matrix,
-                                process_noise, transition)
+from balancin_kf.kalman import (
+    TiltKalmanFilter,
+    input_matrix,
+    noise_matrix,
+    process_noise,
+    transition,
+)
 
 SV, SU, DT = 1.02e-3, 4e-5, 0.01
 

@@ -19,12 +19,11 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 
+from balancin_common.params import ParameterError
+from balancin_common.runtime import SENSOR_QOS
 from balancin_imu.catalog import load_profile
 from balancin_kf.estimator import Rejection
-from balancin_kf.node import (SPECS, UNOBSERVED_VARIANCE, KalmanFilterNode,
-                              build_estimator)
-from balancin_sim.params import ParameterError
-from balancin_sim.runtime import SENSOR_QOS
+from balancin_kf.node import SPECS, UNOBSERVED_VARIANCE, KalmanFilterNode, build_estimator
 
 pytestmark = pytest.mark.ros
 
@@ -37,7 +36,7 @@ ACC_RANGE = float(np.asarray(PROFILE.accel.range).reshape(-1)[0])   # scalar in 
 GYRO_RANGE = float(np.asarray(PROFILE.gyro.range).reshape(-1)[0])
 _uid = [0]
 
-from balancin_sim.testing import Collector, spin_until, stamp_s  # noqa: E402
+from balancin_common.testing import Collector, spin_until, stamp_s  # noqa: E402
 
 
 def make_imu(t, gx, fy, fz, frame='imu_link', var_w=1e-4, var_a=4e-3):

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from balancin_kf.tilt import (STANDARD_GRAVITY as G, TiltFlag, measure_tilt,
-                              tilt_asin, tilt_atan2)
+from balancin_kf.tilt import STANDARD_GRAVITY as G
+from balancin_kf.tilt import TiltFlag, measure_tilt, tilt_asin, tilt_atan2
 
 ANGLES = [-1.2, -0.5, -0.1, 0.0, 0.05, 0.4, 1.0, 1.5]
 

@@ -1,1 +1,1 @@
-"""Seesaw (balancin) one-degree-of-freedom multirotor simulator publishing ground truth, the graph launcher, recorder, player and report tools."""
+"""balancin_sim: seesaw physics, PID controller, reference profiles (pure cores) and the ground-truth node."""

@@ -32,7 +32,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .seesaw import SeesawParams, _check_range
+from balancin_common.validate import check_range
+
+from .seesaw import SeesawParams
 
 ANTI_WINDUP_MODES = ('back_calculation', 'conditional', 'none')
 
@@ -67,15 +69,15 @@ class PidGains:
     def validate(self) -> None:
         """Raise ValueError naming the first invalid field."""
         for name in ('kp', 'ki', 'kd', 'derivative_filter'):
-            _check_range(name, getattr(self, name), 0.0)
+            check_range(name, getattr(self, name), 0.0)
         if self.anti_windup not in ANTI_WINDUP_MODES:
             raise ValueError(f'anti_windup must be in {ANTI_WINDUP_MODES}, '
                              f'got {self.anti_windup!r}')
         if self.tracking_time is not None:
-            _check_range('tracking_time', self.tracking_time, 0.0, math.inf,
+            check_range('tracking_time', self.tracking_time, 0.0, math.inf,
                          low_open=True)
         if self.base_thrust is not None:
-            _check_range('base_thrust', self.base_thrust, 0.0)
+            check_range('base_thrust', self.base_thrust, 0.0)
 
     def effective_tracking_time(self) -> float:
         """Tracking time Tt [s] used by back-calculation."""
@@ -105,7 +107,7 @@ class PidController:
         t0 = gains.base_thrust
         if t0 is None:
             t0 = 0.5 * (p.thrust_min + p.thrust_max)
-        _check_range('base_thrust', t0, p.thrust_min, p.thrust_max)
+        check_range('base_thrust', t0, p.thrust_min, p.thrust_max)
         self.gains = gains
         self.base_thrust = float(t0)
         self.u_max = 2 * p.arm_length * min(p.thrust_max - t0,

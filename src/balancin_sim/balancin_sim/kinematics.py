@@ -31,6 +31,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from balancin_common.constants import STANDARD_GRAVITY
+
 
 class ImuReading(NamedTuple):
     """Perfect IMU output; trailing axis holds the components.
@@ -46,7 +48,7 @@ class ImuReading(NamedTuple):
 
 
 def imu_reading(theta, omega, alpha, r: float = 0.0,
-                g: float = 9.80665) -> ImuReading:
+                g: float = STANDARD_GRAVITY) -> ImuReading:
     """Perfect IMU reading for an IMU at ``r`` [m] along body +y.
 
     Args:

@@ -29,15 +29,18 @@ from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
+from balancin_common import graph
+from balancin_common.params import ParameterTable, Spec
+from balancin_common.runtime import CLOCK_QOS, EXIT_OK, SENSOR_QOS, GraphNode, run_node
+from balancin_common.stamps import split_seconds
 from balancin_sim import reference as refmod
 from balancin_sim.controller import ANTI_WINDUP_MODES, PidGains
-from balancin_sim.params import ParameterTable, Spec
-from balancin_sim.runtime import (CLOCK_QOS, SENSOR_QOS, EXIT_OK, GraphNode,
-                                  run_node)
 from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import Simulation
 
-JOINT = 'seesaw_joint'
+JOINT = graph.JOINT
+MIN_TICK = 0.002        # s: shortest wall timer period
+MAX_BURST = 500         # samples per tick at most, so parameter and stop requests stay served
 _PID = PidGains()  # the core's tuned defaults (README.md)
 _PLANT = SeesawParams()
 
@@ -58,10 +61,10 @@ SPECS = [
     # outputs
     Spec('output_rate', 100.0, 'publication rate (must divide physics_rate)', 'Hz', 0.0, 1e6, low_open=True, read_only=True),
     Spec('imu_offset', 0.0, 'IMU mount distance from the pivot along +y (the bar)', 'm', -10.0, 10.0, read_only=True),
-    Spec('frame_id', 'imu_link', 'frame of the perfect IMU', read_only=True),
+    Spec('frame_id', graph.IMU_FRAME, 'frame of the perfect IMU', read_only=True),
     Spec('publish_clock', True, 'publish /clock with the simulation time', read_only=True),
-    Spec('real_time_factor', 1.0, 'simulated seconds per wall second (large = as fast as the CPU allows)',
-         '', 0.0, 1e6, low_open=True),
+    Spec('real_time_factor', 1.0, 'simulated seconds per wall second (0 = as fast as the CPU '
+         'allows: no wall-clock pacing)', '', 0.0, 1e6),
     Spec('duration', 0.0, 'simulated seconds to run, then exit 0 (0 = until stopped)', 's', 0.0, None, read_only=True),
     Spec('wait_for_subscribers', 0, 'start the clock only once the perfect-IMU (or JointState) '
          'ground-truth topic has this many subscribers (the launcher sets it so no chain misses '
@@ -153,10 +156,7 @@ def cross_check(v: dict) -> str | None:
 
 def stamp(t: float) -> Time:
     """builtin_interfaces/Time of a simulation time t >= 0 [s]."""
-    sec = int(math.floor(t))
-    nsec = int(round((t - sec) * 1e9))
-    if nsec >= 1_000_000_000:
-        sec, nsec = sec + 1, nsec - 1_000_000_000
+    sec, nsec = split_seconds(t)
     return Time(sec=sec, nanosec=nsec)
 
 
@@ -164,16 +164,16 @@ class SimulatorNode(GraphNode):
     """Seesaw ground-truth publisher (see the module docstring)."""
 
     def __init__(self, **kwargs):
-        super().__init__('balancin_sim', **kwargs)
+        super().__init__(graph.SIM_NODE, **kwargs)
         self.params = ParameterTable(self, SPECS, cross_check, self._on_change)
         v = self.params.values
         self.sim = Simulation(seesaw_params(v), pid_gains(v), reference_profile(v),
                               imu_offset=v['imu_offset'], output_rate=v['output_rate'],
                               theta0=v['theta0'])
-        self.pub_truth = self.create_publisher(JointState, 'balancin/ground_truth', SENSOR_QOS)
-        self.pub_imu = self.create_publisher(Imu, 'balancin/ground_truth/imu', SENSOR_QOS)
-        self.pub_ref = self.create_publisher(JointState, 'balancin/reference', SENSOR_QOS)
-        self.pub_clock = (self.create_publisher(Clock, '/clock', CLOCK_QOS)
+        self.pub_truth = self.create_publisher(JointState, graph.GROUND_TRUTH.name, SENSOR_QOS)
+        self.pub_imu = self.create_publisher(Imu, graph.GROUND_TRUTH_IMU.name, SENSOR_QOS)
+        self.pub_ref = self.create_publisher(JointState, graph.REFERENCE.name, SENSOR_QOS)
+        self.pub_clock = (self.create_publisher(Clock, graph.CLOCK.name, CLOCK_QOS)
                           if v['publish_clock'] else None)
         self.published = 0
         self._n_end = (math.inf if v['duration'] <= 0
@@ -182,7 +182,7 @@ class SimulatorNode(GraphNode):
         self._sim0 = 0.0
         self._created = time.monotonic()
         self._start_at = None if v['wait_for_subscribers'] > 0 else self._created
-        self._tick = max(1.0 / (v['output_rate'] * v['real_time_factor']), 0.002)
+        self._tick = self._tick_period(v)
         self.timer = self.create_timer(self._tick, self.guarded(self._on_tick))
         self.get_logger().info(
             f"seesaw: J={v['inertia']:g} kg m^2, output {v['output_rate']:g} Hz, "
@@ -202,9 +202,19 @@ class SimulatorNode(GraphNode):
             self._wall0, self._sim0 = None, self.published / v['output_rate']
 
     # -- timing -------------------------------------------------------------
+    @staticmethod
+    def _tick_period(v: dict) -> float:
+        """Wall period of the timer [s]: one output sample, at least 2 ms."""
+        rtf = v['real_time_factor']
+        if rtf == 0.0:   # as fast as possible
+            return MIN_TICK
+        return max(1.0 / (v['output_rate'] * rtf), MIN_TICK)
+
     def _due(self) -> float:
         """Number of output samples that should have been published by now."""
         rtf = self.params['real_time_factor']
+        if rtf == 0.0:
+            return math.inf
         now = time.monotonic()
         if self._wall0 is None:
             self._wall0 = now - self._tick
@@ -230,8 +240,7 @@ class SimulatorNode(GraphNode):
     def _on_tick(self) -> None:
         if self._wall0 is None and not self._ready():
             return
-        # at most 500 samples per tick, so parameter and stop requests stay served
-        due = min(self._due(), self._n_end, self.published + 500)
+        due = min(self._due(), self._n_end, self.published + MAX_BURST)
         while self.published < due:
             self._publish(self.sim.advance_to_next_output())
             self.published += 1

@@ -17,41 +17,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from balancin_common.validate import Range
+
+_FINITE = Range()
+_POSITIVE = Range(0.0, None, low_open=True)
+_NON_NEGATIVE = Range(0.0, None)
+
 
 def _finite(name, value):
     """Return ``value`` as float or raise ValueError naming it."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be in (-inf, inf), got {value!r}') \
-            from None
-    if not math.isfinite(v):
-        raise ValueError(f'{name} must be in (-inf, inf), got {value!r}')
-    return v
+    return _FINITE.check(name, value)
 
 
 def _positive(name, value):
     """Return ``value`` as float or raise unless finite and > 0."""
-    v = _finite(name, value) if _is_number(value) else None
-    if v is None or v <= 0:
-        raise ValueError(f'{name} must be in (0, inf), got {value!r}')
-    return v
+    return _POSITIVE.check(name, value)
 
 
 def _non_negative(name, value):
     """Return ``value`` as float or raise unless finite and >= 0."""
-    v = _finite(name, value) if _is_number(value) else None
-    if v is None or v < 0:
-        raise ValueError(f'{name} must be in [0, inf), got {value!r}')
-    return v
-
-
-def _is_number(value):
-    """True when ``value`` converts to a finite float."""
-    try:
-        return math.isfinite(float(value))
-    except (TypeError, ValueError):
-        return False
+    return _NON_NEGATIVE.check(name, value)
 
 
 class _Profile:

@@ -53,22 +53,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-
-def _check_range(name, value, low=-math.inf, high=math.inf,
-                 low_open=False, high_open=False):
-    """Raise ValueError unless ``value`` is a finite real in the range."""
-    left = '(' if low_open else '['
-    right = ')' if high_open else ']'
-    text = f'{left}{low}, {high}{right}'
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be in {text}, got {value!r}') from None
-    ok = math.isfinite(v)
-    ok = ok and (v > low if low_open else v >= low)
-    ok = ok and (v < high if high_open else v <= high)
-    if not ok:
-        raise ValueError(f'{name} must be in {text}, got {value!r}')
+from balancin_common.constants import STANDARD_GRAVITY
+from balancin_common.validate import check_range
 
 
 @dataclass(frozen=True)
@@ -105,7 +91,7 @@ class SeesawParams:
     disturbance_std: float = 0.0
     disturbance_seed: int | None = 0
     physics_rate: float = 1000.0
-    g: float = 9.80665
+    g: float = STANDARD_GRAVITY
 
     def __post_init__(self):
         self.validate()
@@ -118,18 +104,18 @@ class SeesawParams:
     def validate(self) -> None:
         """Raise ValueError naming the first parameter out of its range."""
         inf = math.inf
-        _check_range('inertia', self.inertia, 0.0, inf, low_open=True)
-        _check_range('arm_length', self.arm_length, 0.0, inf, low_open=True)
-        _check_range('motor_time_constant', self.motor_time_constant, 0.0)
-        _check_range('thrust_min', self.thrust_min, 0.0)
-        _check_range('thrust_max', self.thrust_max, self.thrust_min, inf,
+        check_range('inertia', self.inertia, 0.0, inf, low_open=True)
+        check_range('arm_length', self.arm_length, 0.0, inf, low_open=True)
+        check_range('motor_time_constant', self.motor_time_constant, 0.0)
+        check_range('thrust_min', self.thrust_min, 0.0)
+        check_range('thrust_max', self.thrust_max, self.thrust_min, inf,
                      low_open=True)
-        _check_range('damping', self.damping, 0.0)
-        _check_range('pendulum_mgd', self.pendulum_mgd)
-        _check_range('disturbance_std', self.disturbance_std, 0.0)
-        _check_range('physics_rate', self.physics_rate, 0.0, inf,
+        check_range('damping', self.damping, 0.0)
+        check_range('pendulum_mgd', self.pendulum_mgd)
+        check_range('disturbance_std', self.disturbance_std, 0.0)
+        check_range('physics_rate', self.physics_rate, 0.0, inf,
                      low_open=True)
-        _check_range('g', self.g, 0.0)
+        check_range('g', self.g, 0.0)
         seed = self.disturbance_seed
         if seed is not None and (isinstance(seed, bool)
                                  or not isinstance(seed, (int, np.integer))
@@ -192,8 +178,8 @@ class Seesaw:
         Thrusts start at ``thrust_min`` and the disturbance generator is
         re-seeded, so a reset simulation repeats exactly.
         """
-        _check_range('theta0', theta0)
-        _check_range('omega0', omega0)
+        check_range('theta0', theta0)
+        check_range('omega0', omega0)
         self.theta = float(theta0)
         self.omega = float(omega0)
         self.alpha = 0.0

@@ -14,10 +14,12 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from balancin_common.validate import check_range
+
 from .controller import PidController, PidGains
 from .kinematics import imu_reading
 from .reference import default_reference
-from .seesaw import Seesaw, SeesawParams, _check_range
+from .seesaw import Seesaw, SeesawParams
 
 
 @dataclass(frozen=True)
@@ -87,7 +89,7 @@ class Simulation:
         self.decimation = decimation_for(self.params.physics_rate,
                                          output_rate)
         self.output_rate = self.params.physics_rate / self.decimation
-        _check_range('imu_offset', imu_offset)
+        check_range('imu_offset', imu_offset)
         self.imu_offset = float(imu_offset)
         self.plant = Seesaw(self.params, theta0, omega0)
         self.controller = PidController(controller_gains, self.params)
@@ -159,7 +161,7 @@ class Simulation:
         state first when ``include_initial``).  Keys are the Sample field
         names; scalars give shape (N,), the IMU vectors (N, 4) / (N, 3).
         """
-        _check_range('duration', duration, 0.0)
+        check_range('duration', duration, 0.0)
         n = int(round(duration * self.output_rate))
         samples = [self.sample()] if include_initial else []
         samples += [self.advance_to_next_output() for _ in range(n)]

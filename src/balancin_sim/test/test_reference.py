@@ -5,9 +5,16 @@ import math
 import numpy as np
 import pytest
 
-from balancin_sim.reference import (chirp, default_reference, hold,
-                                    make_reference, sequence, sine, square,
-                                    step)
+from balancin_sim.reference import (
+    chirp,
+    default_reference,
+    hold,
+    make_reference,
+    sequence,
+    sine,
+    square,
+    step,
+)
 
 D10 = math.radians(10.0)
 

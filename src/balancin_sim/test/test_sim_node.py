@@ -7,10 +7,10 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
+from balancin_common.params import ParameterError
+from balancin_common.runtime import CLOCK_QOS
+from balancin_common.testing import Collector, spin_until, stamp_s
 from balancin_sim.node import SimulatorNode
-from balancin_sim.params import ParameterError
-from balancin_sim.runtime import CLOCK_QOS
-from balancin_sim.testing import Collector, spin_until, stamp_s
 
 G = 9.80665
 
@@ -104,8 +104,7 @@ def test_same_seed_same_ground_truth(ros, executor):
     ('inertia', -0.1, "'inertia' must be (0, inf)"),
     ('output_rate', 0.0, "'output_rate' must be (0, 1e+06]"),
     ('reference.profile', 'nope', "'reference.profile' must be one of hold, step"),
-    ('real_time_factor', 0.0, "'real_time_factor' must be (0, 1e+06]"),
-    ('real_time_factor', -2.0, "'real_time_factor' must be (0, 1e+06]"),
+    ('real_time_factor', -2.0, "'real_time_factor' must be [0, 1e+06]"),
     ('output_rate', 300.0, "'output_rate' must divide physics_rate"),
     ('thrust_max', 0.0, 'thrust_max'),
 ])
@@ -113,6 +112,15 @@ def test_bad_parameters_refused_at_startup(ros, name, value, needle):
     with pytest.raises(ParameterError) as exc:
         _sim(**{name: value})
     assert needle in str(exc.value)
+
+
+def test_real_time_factor_zero_runs_unpaced(ros, executor):
+    """0 = as fast as the CPU allows: 30 simulated s arrive in far less than 30 wall s."""
+    sim, got = _run(executor, ros, 30.0, real_time_factor=0.0)
+    recv = got['truth'].recv
+    assert len(recv) == 3000
+    # paced at 1x this would span 30 s; unpaced it is CPU-bound (a few s even under load)
+    assert recv[-1] - recv[0] < 15.0
 
 
 def test_integer_accepted_for_double_parameter(ros):
@@ -137,10 +145,10 @@ def test_runtime_set_parameters_over_the_service(ros, executor):
 
     # refused by the descriptor range (rclpy's words) or by our check (ours):
     # either way the reason names the parameter and its range
-    for value in (-1.0, -1, 0.0):
+    for value in (-1.0, -1, 2e6):
         bad = call([Parameter('real_time_factor', value=value)])
         assert not bad[0].successful, value
-        assert 'real_time_factor' in bad[0].reason and ('(0, 1e+06]' in bad[0].reason or (
+        assert 'real_time_factor' in bad[0].reason and ('[0, 1e+06]' in bad[0].reason or (
             'Min: 0.0' in bad[0].reason and 'Max: 1000000.0' in bad[0].reason)), bad[0].reason
     assert sim.params['real_time_factor'] == 1.0
     ro = call([Parameter('inertia', value=0.2)])

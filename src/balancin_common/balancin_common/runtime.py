@@ -14,13 +14,16 @@ import sys
 import time
 import traceback
 
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
-                       ReliabilityPolicy)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from balancin_sim import dds
-from balancin_sim.params import ParameterError
+from balancin_common import dds
+from balancin_common.params import ParameterError
 
 # Reliable (a best-effort publisher does not connect to reliable subscribers
 # such as imu_tools'), keep-last with one second of 1 kHz data so a subscriber
@@ -72,14 +75,11 @@ class GraphNode(Node):
 
 def make_executor():
     """The executor all balancin processes spin: rclpy's EventsExecutor."""
-    from rclpy.experimental import EventsExecutor
     return EventsExecutor()
 
 
 def spin_until_done(executor, nodes) -> int:
     """Spin ``nodes`` until one finishes or shutdown is requested; return the exit code."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
     # One future for all: chaining futures through done-callbacks does not
     # wake EventsExecutor.spin_until_future_complete (seen: it spun forever).
     done = nodes[0].done
@@ -112,8 +112,6 @@ def spin_until_done(executor, nodes) -> int:
 
 def init(args=None) -> None:
     """rclpy.init without rclpy's signal handlers (see :func:`spin_until_done`)."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
 
 
@@ -124,7 +122,6 @@ def start_node(factory, args=None, refused=(ParameterError,),
     The message (for parameters: naming the parameter and its valid range) is
     printed after ``label`` on stderr.
     """
-    import rclpy
     dds.apply_defaults()
     init(args)
     try:

@@ -15,6 +15,7 @@ import argparse
 import ctypes
 import importlib
 import importlib.util
+import json
 import os
 import signal
 import subprocess
@@ -23,7 +24,11 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from balancin_sim import dds
+import rclpy
+
+from balancin_common import dds, graph
+from balancin_common.params import ParameterError
+from balancin_common.runtime import EXIT_BAD_PARAMETER, init, make_executor, spin_until_done
 
 
 @dataclass
@@ -81,7 +86,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--rate', type=float, default=None, metavar='HZ',
                    help='output / IMU rate (simulator output_rate; default 100)')
     p.add_argument('--real-time-factor', type=float, default=None, metavar='X',
-                   help='simulated seconds per wall second (1 = wall clock, 0 = as fast as possible)')
+                   help='simulated seconds per wall second (1 = wall clock, 0 = as fast as the '
+                        'CPU allows, no wall-clock pacing)')
     p.add_argument('--single-process', action='store_true',
                    help='run every node in this process on one executor')
     p.add_argument('--namespace', default='', metavar='NS', help='namespace of every node')
@@ -134,10 +140,11 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 # the nodes the launcher knows, in start order (subscribers before the simulator)
+# (module, class) strings, not imports: a package that is not installed is skipped
 KNOWN = {
-    'kf': ('balancin_kf', 'balancin_kf.node', 'KalmanFilterNode'),
-    'imu': ('balancin_imu', 'balancin_imu.node', 'ImuNode'),
-    'sim': ('balancin_sim', 'balancin_sim.node', 'SimulatorNode'),
+    'kf': (graph.KF_NODE, 'balancin_kf.node', 'KalmanFilterNode'),
+    'imu': (graph.IMU_NODE, 'balancin_imu.node', 'ImuNode'),
+    'sim': (graph.SIM_NODE, 'balancin_sim.node', 'SimulatorNode'),
 }
 
 
@@ -149,9 +156,10 @@ def _installed(module: str) -> bool:
 
 
 # filter type -> (node name, remapped output prefix)
-FILTERS = {'kalman': ('balancin_kf', ''), 'complementary': ('balancin_cf', 'complementary/')}
-FILTER_OUTPUTS = ('imu/data', 'balancin/estimate', 'imu/gyro_bias')
-RECORDER = ('balancin_recorder', 'balancin_sim.recorder', 'RecorderNode')
+FILTERS = {'kalman': (graph.KF_NODE, ''),
+           'complementary': (graph.CF_NODE, graph.COMPLEMENTARY_PREFIX)}
+FILTER_OUTPUTS = tuple(t.name for t in graph.FILTER_OUTPUTS)
+RECORDER = (graph.RECORDER_NODE, 'balancin_bringup.recorder', 'RecorderNode')
 
 
 def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
@@ -169,7 +177,7 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
     if 'sim' not in wanted:
         raise SystemExit('balancin_launch: the graph needs the simulator (sim)')
     root = _ns(a.namespace)
-    truth_imu = (root or '') + '/balancin/ground_truth/imu'
+    truth_imu = (root or '') + '/' + graph.GROUND_TRUTH_IMU.name
     specs = []
     for chain_ns, profile in a.chains:
         ns = root + _ns(chain_ns)
@@ -184,7 +192,7 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
                 specs.append(NodeSpec(name, mod, cls, params, remaps, ns))
         if 'imu' in wanted:
             name, mod, cls = KNOWN['imu']
-            remaps = {'balancin/ground_truth/imu': truth_imu} if chain_ns else {}
+            remaps = {graph.GROUND_TRUTH_IMU.name: truth_imu} if chain_ns else {}
             params = {'profile': profile, 'seed': a.seed,
                       'wait_for_subscribers': len(a.filters) if 'kf' in wanted else 0}
             if a.rate is not None:
@@ -316,10 +324,6 @@ class Launcher:
 
 def run_single_process(specs, params_file) -> int:
     """All nodes in this process, one EventsExecutor."""
-    import rclpy
-
-    from balancin_sim.params import ParameterError
-    from balancin_sim.runtime import EXIT_BAD_PARAMETER, init, make_executor, spin_until_done
     dds.apply_defaults()
     init(['--ros-args', '--params-file', params_file] if params_file else None)
     nodes = []
@@ -357,7 +361,6 @@ def main(argv=None) -> int:
 
 def write_run_description(a: argparse.Namespace) -> None:
     """``run.json`` beside the bag's files: which profile each chain ran (the report reads it)."""
-    import json
     path = os.path.join(a.record, 'run.json')
     if not os.path.isdir(a.record) or os.path.exists(path):
         return

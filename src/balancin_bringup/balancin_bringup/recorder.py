@@ -1,10 +1,10 @@
 """balancin_record: record balancin topics into a rosbag2 (MCAP) bag.
 
-``python -m balancin_sim.recorder --output DIR [--topics T ...] [--all-balancin]
+``python -m balancin_bringup.recorder --output DIR [--topics T ...] [--all-balancin]
 [--all] [--storage mcap|sqlite3] [--ros-args ...]``
 
 Subscribes with ``raw=True`` (CDR bytes, never deserialised) and writes them
-through :mod:`balancin_sim.bagio`.  Without ``--topics`` (or with
+through :mod:`balancin_bringup.bagio`.  Without ``--topics`` (or with
 ``--all-balancin``) every topic whose name contains ``balancin`` or ``/imu/``,
 plus ``/clock`` and ``/diagnostics``, is recorded; the graph is re-scanned
 every ``--scan-period`` s so topics that appear later (other namespaces) are
@@ -35,34 +35,22 @@ import sys
 import time
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
 
-from balancin_sim import bagio
-from balancin_sim.runtime import EXIT_OK, GraphNode
+from balancin_bringup import bagio
+from balancin_common import graph
+from balancin_common.runtime import EXIT_OK, GraphNode, make_executor, spin_until_done, start_node
 
 #: the graph contract: relative topic -> type (subscribed before publishers appear)
-KNOWN_TOPICS = {
-    'balancin/ground_truth': 'sensor_msgs/msg/JointState',
-    'balancin/ground_truth/imu': 'sensor_msgs/msg/Imu',
-    'balancin/reference': 'sensor_msgs/msg/JointState',
-    'balancin/estimate': 'sensor_msgs/msg/JointState',
-    'imu/data_raw': 'sensor_msgs/msg/Imu',
-    'imu/data': 'sensor_msgs/msg/Imu',
-    'imu/gyro_bias': 'geometry_msgs/msg/Vector3Stamped',
-    'imu/gyro_bias_true': 'geometry_msgs/msg/Vector3Stamped',
-    'imu/accel_bias_true': 'geometry_msgs/msg/Vector3Stamped',
-    'complementary/imu/data': 'sensor_msgs/msg/Imu',
-    'complementary/balancin/estimate': 'sensor_msgs/msg/JointState',
-    'complementary/imu/gyro_bias': 'geometry_msgs/msg/Vector3Stamped',
-    '/clock': 'rosgraph_msgs/msg/Clock',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-}
+KNOWN_TOPICS = graph.recorded_topics()
 IGNORED = ('/rosout', '/parameter_events')
 DEPTH = 1000
 
 
 def balancin_topic(name: str) -> bool:
     """The default selection: balancin topics, IMU topics, /clock, /diagnostics."""
-    return 'balancin' in name or '/imu/' in name or name in ('/clock', '/diagnostics')
+    return ('balancin' in name or '/imu/' in name
+            or name in (graph.CLOCK.name, graph.DIAGNOSTICS.name))
 
 
 class RecorderNode(GraphNode):
@@ -71,11 +59,11 @@ class RecorderNode(GraphNode):
     def __init__(self, output, topics=None, all_balancin=False, record_all=False,
                  storage='mcap', flush_period=0.5, scan_period=0.2, log=print,
                  reliability='best_effort', chains=(), **kwargs):
-        super().__init__('balancin_recorder', **kwargs)
+        super().__init__(graph.RECORDER_NODE, **kwargs)
         self.reliable = reliability == 'reliable'
         self.log = log
         self.writer = bagio.BagWriter(output, storage, custom_data={
-            'recorded_by': 'balancin_recorder',
+            'recorded_by': graph.RECORDER_NODE,
             'bag_time': 'header.stamp (simulation time); recv_times.csv: wall receive time'})
         self.subs: dict[str, object] = {}
         self.explicit = [self.resolve_topic_name(t) for t in (topics or [])]
@@ -196,9 +184,6 @@ def parse_args(argv=None):
 
 def main(argv=None) -> int:
     """Console script ``balancin_record``."""
-    from rclpy.utilities import remove_ros_args
-
-    from balancin_sim.runtime import make_executor, spin_until_done, start_node
     full = list(sys.argv if argv is None else ['balancin_record'] + list(argv))
     a = parse_args(remove_ros_args(full)[1:])
     node = start_node(

@@ -20,20 +20,20 @@ import platform
 import subprocess
 import sys
 import time
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
+
+from balancin_bringup import report
+from balancin_imu.catalog import profile_names
 
 
 def _versions() -> dict:
     out = {'python': platform.python_version()}
-    try:
-        from importlib.metadata import version
-        for pkg in ('rosbags', 'numpy', 'matplotlib'):
-            try:
-                out[pkg] = version(pkg)
-            except Exception:  # noqa: BLE001 - optional
-                pass
-    except ImportError:
-        pass
+    for pkg in ('rosbags', 'numpy', 'matplotlib'):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            pass
     try:
         out['git'] = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], capture_output=True,
                                     text=True, timeout=5,
@@ -63,7 +63,6 @@ def parse_args(argv=None):
 def main(argv=None) -> int:
     """Console script ``balancin_demo``."""
     a = parse_args(argv)
-    from balancin_imu.catalog import profile_names
     if a.profile not in profile_names():
         print(f'balancin_demo: unknown profile {a.profile!r}; valid: {profile_names()}',
               file=sys.stderr)
@@ -81,7 +80,7 @@ def main(argv=None) -> int:
             'real_time_factor': a.real_time_factor, 'seed': a.seed, 'profile': a.profile,
             'chains': {'/': a.profile}, 'bag': 'bag', 'versions': _versions()}
     (run / 'run.json').write_text(json.dumps(info, indent=2) + '\n')
-    cmd = [sys.executable, '-u', '-m', 'balancin_sim.launcher', '--duration', str(a.duration),
+    cmd = [sys.executable, '-u', '-m', 'balancin_bringup.launcher', '--duration', str(a.duration),
            '--real-time-factor', str(a.real_time_factor), '--seed', str(a.seed),
            '--profile', a.profile, '--record', str(bag)]
     print('[balancin_demo] ' + ' '.join(cmd[2:]), flush=True)
@@ -94,7 +93,6 @@ def main(argv=None) -> int:
     if not bag.exists():
         print(f'[balancin_demo] no bag was recorded (launcher exit {rc})', file=sys.stderr)
         return rc or 1
-    from balancin_sim import report
     t1 = time.monotonic()
     try:
         m = report.write_report(bag, run, run=info)

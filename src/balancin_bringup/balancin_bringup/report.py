@@ -1,6 +1,6 @@
 """balancin_report: a recorded run -> plots, metrics.json and report.md.
 
-``python -m balancin_sim.report BAG_DIR --out RUN_DIR [--settle S] [--force]``
+``python -m balancin_bringup.report BAG_DIR --out RUN_DIR [--settle S] [--force]``
 
 Pure (rosbags + numpy + matplotlib Agg, no rclpy).  A *chain* is every topic
 prefix P with ``P imu/data_raw`` in the bag (``/`` for the default graph,
@@ -40,7 +40,16 @@ from pathlib import Path
 
 import numpy as np
 
-from balancin_sim import bagio
+from balancin_bringup import bagio
+from balancin_common import graph
+from balancin_common.stamps import header_seconds
+from balancin_imu.catalog import load_profile, profile_names
+from balancin_kf.farrenkopf import steady_state
+from balancin_kf.noise import filter_noise
+
+RAW = graph.IMU_RAW.name
+TRUTH = graph.GROUND_TRUTH.name
+CF = graph.COMPLEMENTARY_PREFIX
 
 DEFAULT_PROFILE = '3dm_gx1'
 OUTPUTS = ('metrics.json', 'report.md', 'theta.png', 'error.png', 'bias.png',
@@ -51,8 +60,7 @@ class ReportError(Exception):
     """Input the report cannot use (message for the user)."""
 
 
-def _t(msg) -> float:
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+_t = header_seconds
 
 
 def _series(msgs, fn):
@@ -83,12 +91,11 @@ def lost_messages(stamps) -> tuple[int, float]:
 
 
 def chain_prefixes(topics) -> list[str]:
-    return sorted(t[:-len('imu/data_raw')] for t in topics
-                  if t.endswith('/imu/data_raw') and 'complementary/' not in t)
+    return sorted(t[:-len(RAW)] for t in topics
+                  if t.endswith('/' + RAW) and CF not in t)
 
 
 def chain_profile(prefix: str, run: dict) -> str:
-    from balancin_imu.catalog import profile_names
     chains = run.get('chains') or {}
     for key in (prefix, prefix.strip('/'), '/' + prefix.strip('/') + '/'):
         if key in chains:
@@ -101,9 +108,6 @@ def chain_profile(prefix: str, run: dict) -> str:
 
 def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> tuple[dict, dict]:
     """(metrics, series for the plots) of a bag; raises ReportError."""
-    from balancin_kf.farrenkopf import steady_state
-    from balancin_kf.noise import filter_noise
-    from balancin_imu.catalog import load_profile
     run = run or {}
     try:
         rd, data = bagio.read_typed(bag)
@@ -113,7 +117,7 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
         raise ReportError(f'cannot read {bag}: {exc}') from None
     prefixes = chain_prefixes(rd.topics)
     if not prefixes:
-        raise ReportError(f'{bag} has no */imu/data_raw topic (sensor_msgs/Imu); topics: '
+        raise ReportError(f'{bag} has no */{RAW} topic ({graph.IMU_RAW.type_name}); topics: '
                           + (', '.join(sorted(rd.topics)) or 'none'))
     if chains:
         want = ['/' + c.strip('/') + '/' if c.strip('/') else '/' for c in chains]
@@ -127,23 +131,23 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
     for topic, info in sorted(rd.topics.items()):
         msgs = data.get(topic, [])
         entry = {'type': info.msgtype, 'messages': len(msgs)}
-        if msgs and bagio.stamp_kind(info.msgtype) == 'header' and topic != '/diagnostics':
+        if msgs and bagio.stamp_kind(info.msgtype) == 'header' and topic != graph.DIAGNOSTICS.name:
             lost, period = lost_messages([_t(m) for _, m in msgs])
             entry.update(lost=lost, nominal_period_s=period)
         metrics['topics'][topic] = entry
-    truth_topics = [t for t in rd.topics if t.endswith('balancin/ground_truth')]
+    truth_topics = [t for t in rd.topics if t.endswith(TRUTH)]
     series = {}
     for p in prefixes:
-        truth_topic = p + 'balancin/ground_truth'
+        truth_topic = p + TRUTH
         if truth_topic not in data:
-            truth_topic = '/balancin/ground_truth' if '/balancin/ground_truth' in data else (
+            truth_topic = '/' + TRUTH if '/' + TRUTH in data else (
                 truth_topics[0] if truth_topics else None)
         if truth_topic is None or not data.get(truth_topic):
-            raise ReportError(f'{bag} has no balancin/ground_truth messages to compare with')
+            raise ReportError(f'{bag} has no {TRUTH} messages to compare with')
         tt, th = _series(data[truth_topic], lambda m: m.position[0])
-        raw = data.get(p + 'imu/data_raw', [])
+        raw = data.get(p + RAW, [])
         if len(raw) < 3:
-            raise ReportError(f'{p}imu/data_raw has {len(raw)} messages; need at least 3')
+            raise ReportError(f'{p}{RAW} has {len(raw)} messages; need at least 3')
         tr, fy = _series(raw, lambda m: m.linear_acceleration.y)
         _, fz = _series(raw, lambda m: m.linear_acceleration.z)
         _, wx = _series(raw, lambda m: m.angular_velocity.x)
@@ -170,10 +174,9 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
         late = tr >= t_cut
         ch['accel_only'] = {'rms_error_rad': _rms((theta_m - theta_true_r)[late])}
         ch['gyro_integration'] = {'final_error_rad': float(gyro_int[-1] - theta_true_r[-1])}
-        for label, est_topic, imu_topic, bias_topic in (
-                ('kalman', p + 'balancin/estimate', p + 'imu/data', p + 'imu/gyro_bias'),
-                ('complementary', p + 'complementary/balancin/estimate',
-                 p + 'complementary/imu/data', p + 'complementary/imu/gyro_bias')):
+        for label, prefix in (('kalman', p), ('complementary', p + CF)):
+            est_topic, imu_topic, bias_topic = (
+                prefix + t.name for t in (graph.ESTIMATE, graph.IMU_FILTERED, graph.GYRO_BIAS))
             est = data.get(est_topic, [])
             if not est:
                 continue
@@ -192,7 +195,7 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
                 inside = np.abs(err[m]) <= 3 * s[label]['sigma'][m]
                 e['fraction_within_3sigma'] = float(np.mean(inside)) if m.any() else float('nan')
             bias = data.get(bias_topic, [])
-            btrue = data.get(p + 'imu/gyro_bias_true', [])
+            btrue = data.get(p + graph.GYRO_BIAS_TRUE.name, [])
             if bias:
                 tb, bb = _series(bias, lambda m: m.vector.x)
                 s[label]['tb'], s[label]['b'] = tb, bb
@@ -227,7 +230,7 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
                                    'p95': float(np.percentile(lat, 95)), 'max': float(lat.max())}
             ch[label] = e
         nis_diag = []
-        for _, d in data.get('/diagnostics', []):
+        for _, d in data.get(graph.DIAGNOSTICS.name, []):
             for st in d.status:
                 kv = {k.key: k.value for k in st.values}
                 if kv.get('filter_type') == 'kalman' and kv.get('mean_nis', 'nan') != 'nan':

@@ -24,11 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import allan
-from .catalog import load_profile
-from .error_model import ImuErrorModel
+from balancin_common.constants import STANDARD_GRAVITY
+from balancin_imu import allan
+from balancin_imu.catalog import load_profile
+from balancin_imu.error_model import ImuErrorModel
 
-G0 = 9.80665
+G0 = STANDARD_GRAVITY
 R2D = 180.0 / math.pi
 
 # (label, SI unit, datasheet unit, factor SI -> datasheet) per sensor and quantity

@@ -1,5 +1,9 @@
 """DDS environment defaults that keep all ROS traffic on this machine.
 
+This is the one implementation: processes call :func:`apply_defaults` before
+``rclpy.init``, and ``env.sh`` evaluates ``python -m balancin_common.dds``
+(the same defaults as ``export`` lines) for shells and the ros2 CLI.
+
 Fast DDS reads ``FASTRTPS_DEFAULT_PROFILES_FILE`` when the first participant is
 created, so :func:`apply_defaults` must run before ``rclpy.init``.  Policy:
 
@@ -12,7 +16,10 @@ created, so :func:`apply_defaults` must run before ``rclpy.init``.  Policy:
   transports of its own (only 127.0.0.1 and shared memory are used).
 """
 import os
+import shlex
 from pathlib import Path
+
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
 PROFILE_NAME = 'fastdds_localhost.xml'
 
@@ -20,11 +27,10 @@ PROFILE_NAME = 'fastdds_localhost.xml'
 def profile_path() -> Path:
     """Path of the shipped loopback-only Fast DDS profile."""
     try:
-        from ament_index_python.packages import get_package_share_directory
-        share = Path(get_package_share_directory('balancin_sim'))
+        share = Path(get_package_share_directory('balancin_common'))
         if (share / 'config' / PROFILE_NAME).is_file():
             return share / 'config' / PROFILE_NAME
-    except Exception:  # noqa: BLE001 - not installed through colcon: use the source tree
+    except PackageNotFoundError:  # not installed through colcon: use the source tree
         pass
     return Path(__file__).resolve().parent.parent / 'config' / PROFILE_NAME
 
@@ -41,3 +47,16 @@ def apply_defaults(environ=None) -> str:
     env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile_path())
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
     return 'profile'
+
+
+def shell_exports(environ=None) -> str:
+    """``export`` lines that :func:`apply_defaults` would add to ``environ`` (for env.sh)."""
+    env = dict(os.environ if environ is None else environ)
+    before = dict(env)
+    apply_defaults(env)
+    return '\n'.join(f'export {k}={shlex.quote(v)}' for k, v in sorted(env.items())
+                     if before.get(k) != v)
+
+
+if __name__ == '__main__':
+    print(shell_exports())

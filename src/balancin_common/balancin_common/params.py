@@ -17,10 +17,16 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange,
-                                ParameterDescriptor, ParameterType,
-                                SetParametersResult)
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.exceptions import ParameterException
+
+from balancin_common.validate import Range
 
 
 class ParameterError(ValueError):
@@ -43,8 +49,11 @@ class Spec:
     """One parameter: name, default, meaning, unit and valid range.
 
     ``low``/``high`` bound numbers (and every element of a list); ``low_open`` /
-    ``high_open`` make a bound strict (``> 0``).  ``choices`` restricts strings.
-    ``read_only`` parameters can only be set at start-up (params file or -p).
+    ``high_open`` make a bound strict (``> 0``).  ``sentinel`` is one more value
+    accepted outside that range, meaning "not set, use the default" (e.g. -1).
+    ``choices`` restricts strings.  ``read_only`` parameters can only be set at
+    start-up (params file or -p).  The descriptor states exactly what
+    :meth:`check` accepts, so ``ros2 param describe`` tells the truth.
     """
 
     name: str
@@ -58,6 +67,12 @@ class Spec:
     choices: Sequence[str] | None = None
     read_only: bool = False
     kind: Any = None
+    sentinel: Any = None
+
+    @property
+    def range(self) -> Range:
+        """The numeric interval of valid values (without the sentinel)."""
+        return Range(self.low, self.high, self.low_open, self.high_open)
 
     @property
     def value_kind(self):
@@ -69,15 +84,15 @@ class Spec:
         return type(self.default)
 
     def range_text(self) -> str:
-        """The valid range in words, e.g. ``(0, inf)`` or ``one of hold, step``."""
+        """The valid values in words, e.g. ``(0, inf)`` or ``-1 (default) or [0, inf)``."""
         if self.choices is not None:
             return 'one of ' + ', '.join(self.choices)
-        if self.low is None and self.high is None:
-            return {bool: 'true or false', str: 'any string'}.get(self.value_kind, 'any finite number')
-        lo = '-inf' if self.low is None else f'{self.low:g}'
-        hi = 'inf' if self.high is None else f'{self.high:g}'
-        return ('(' if self.low_open or self.low is None else '[') + f'{lo}, {hi}' + \
-            (')' if self.high_open or self.high is None else ']')
+        if self.low is None and self.high is None and self.value_kind in (bool, str):
+            return {bool: 'true or false', str: 'any string'}[self.value_kind]
+        text = 'any finite number' if self.low is None and self.high is None else self.range.text()
+        if self.sentinel is not None:
+            text = f'{self.sentinel:g} (default) or {text}'
+        return text
 
     def descriptor(self) -> ParameterDescriptor:
         """The ROS descriptor: description, unit, range, read-only."""
@@ -88,12 +103,13 @@ class Spec:
         kind = self.value_kind
         if kind is float:
             desc.dynamic_typing = True  # accept 100 as well as 100.0
-            if self.low is not None and self.high is not None:
+            if self.low is not None and self.high is not None and self.sentinel is None:
                 desc.floating_point_range = [FloatingPointRange(
                     from_value=float(self.low), to_value=float(self.high), step=0.0)]
         else:
             desc.type = _KINDS[kind]
-            if kind is int and self.low is not None and self.high is not None:
+            if (kind is int and self.low is not None and self.high is not None
+                    and self.sentinel is None):
                 desc.integer_range = [IntegerRange(
                     from_value=int(self.low), to_value=int(self.high), step=1)]
         if self.choices is not None:
@@ -141,11 +157,9 @@ class Spec:
         return value
 
     def _bounds(self, value):
-        if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
-            raise ValueError
-        if self.high is not None and (value > self.high or (self.high_open and value == self.high)):
-            raise ValueError
-        if self.low is None and self.high is None and isinstance(value, float) and math.isinf(value):
+        if self.sentinel is not None and value == self.sentinel:
+            return
+        if not self.range.contains(float(value)):
             raise ValueError
 
 

@@ -33,8 +33,14 @@ import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
-                                QosReliability, QosTime)
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 
 #: RMW_DURATION_INFINITE as rosbag2 writes it in the QoS YAML
 INFINITE = QosTime(9223372036, 854775807)
@@ -495,9 +501,9 @@ def repair(src, dst) -> BagReader:
 
 
 def main(argv=None) -> int:
-    """``python -m balancin_sim.bagio info|repair BAG [DST]``."""
+    """``python -m balancin_bringup.bagio info|repair BAG [DST]``."""
     import argparse
-    p = argparse.ArgumentParser(prog='python -m balancin_sim.bagio',
+    p = argparse.ArgumentParser(prog='python -m balancin_bringup.bagio',
                                 description='inspect or repair a balancin bag')
     p.add_argument('command', choices=('info', 'repair'))
     p.add_argument('bag')

@@ -1,6 +1,6 @@
 """balancin_play: replay a rosbag2 bag (MCAP or sqlite3) onto the ROS graph.
 
-``python -m balancin_sim.player BAG [--rate X] [--start-offset S] [--topics T ...]
+``python -m balancin_bringup.player BAG [--rate X] [--start-offset S] [--topics T ...]
 [--remap FROM:=TO ...] [--loop] [--clock] [--fast] [--wait-for-subscribers S]``
 
 Messages are published as the recorded CDR bytes (raw publishers of the
@@ -27,11 +27,20 @@ import time
 from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
 from rosbags.interfaces import QosDurability, QosReliability
 from rosgraph_msgs.msg import Clock
 
-from balancin_sim import bagio
-from balancin_sim.runtime import CLOCK_QOS, EXIT_OK, GraphNode
+from balancin_bringup import bagio
+from balancin_common import graph
+from balancin_common.runtime import (
+    CLOCK_QOS,
+    EXIT_OK,
+    GraphNode,
+    make_executor,
+    spin_until_done,
+    start_node,
+)
 
 BATCH = 100
 
@@ -72,11 +81,11 @@ class PlayerNode(GraphNode):
 
     def __init__(self, bag, rate=1.0, start_offset=0.0, topics=None, remap=None, loop=False,
                  clock=False, fast=False, wait_for_subscribers=0.0, log=print, **kwargs):
-        super().__init__('balancin_player', **kwargs)
+        super().__init__(graph.PLAYER_NODE, **kwargs)
         self.log = log
         self.rate, self.loop, self.fast = rate, loop, fast
         self.reader, self.msgs = load(bag, topics, start_offset,
-                                      skip=('/clock',) if clock else ())
+                                      skip=(graph.CLOCK.name,) if clock else ())
         if self.reader.warning:
             self.get_logger().warning(self.reader.warning)
         remap = remap or {}
@@ -94,7 +103,7 @@ class PlayerNode(GraphNode):
                             else DurabilityPolicy.VOLATILE))
             self.pubs[topic] = self.create_publisher(
                 bagio.message_class(info.msgtype), remap.get(topic, topic), qos)
-        self.pub_clock = self.create_publisher(Clock, '/clock', CLOCK_QOS) if clock else None
+        self.pub_clock = self.create_publisher(Clock, graph.CLOCK.name, CLOCK_QOS) if clock else None
         self.i = 0
         self.published = 0
         self.loops = 0
@@ -184,9 +193,6 @@ def parse_args(argv=None):
 
 def main(argv=None) -> int:
     """Console script ``balancin_play``."""
-    from rclpy.utilities import remove_ros_args
-
-    from balancin_sim.runtime import make_executor, spin_until_done, start_node
     full = list(sys.argv if argv is None else ['balancin_play'] + list(argv))
     a = parse_args(remove_ros_args(full)[1:])
     node = start_node(

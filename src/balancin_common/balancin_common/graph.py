@@ -1,0 +1,97 @@
+"""The graph contract: every topic, message type, node name and frame, defined once.
+
+Topic names are *relative* (``imu/data``) so that a node's namespace
+(``-r __ns:=/gx1``) moves them; ``/clock`` and ``/diagnostics`` are absolute,
+as ROS tools expect.  The complementary filter runs the filter node under the
+name ``balancin_cf`` with its outputs remapped under ``complementary/``.
+
+=============================  ===========================  ====================
+topic                          type                         publisher
+=============================  ===========================  ====================
+balancin/ground_truth          sensor_msgs/JointState       balancin_sim
+balancin/ground_truth/imu      sensor_msgs/Imu              balancin_sim
+balancin/reference             sensor_msgs/JointState       balancin_sim
+/clock                         rosgraph_msgs/Clock          balancin_sim
+imu/data_raw                   sensor_msgs/Imu              balancin_imu
+imu/gyro_bias_true             geometry_msgs/Vector3Stamped balancin_imu
+imu/accel_bias_true            geometry_msgs/Vector3Stamped balancin_imu
+imu/data                       sensor_msgs/Imu              balancin_kf
+balancin/estimate              sensor_msgs/JointState       balancin_kf
+imu/gyro_bias                  geometry_msgs/Vector3Stamped balancin_kf
+complementary/<filter output>  (as above)                   balancin_cf
+/diagnostics                   diagnostic_msgs/DiagnosticArray  every node
+=============================  ===========================  ====================
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Vector3Stamped
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+
+
+@dataclass(frozen=True)
+class Topic:
+    """A topic of the graph: its (relative or absolute) name and message class."""
+
+    name: str
+    type: type
+
+    @property
+    def type_name(self) -> str:
+        """The ROS type name, e.g. ``sensor_msgs/msg/Imu``."""
+        module = self.type.__module__.split('.')[0]
+        return f'{module}/msg/{self.type.__name__}'
+
+    def under(self, prefix: str) -> str:
+        """The name below ``prefix`` (a namespace ``/gx1/`` or a remap ``complementary/``)."""
+        if self.name.startswith('/') or not prefix:
+            return self.name
+        return prefix.rstrip('/') + '/' + self.name
+
+
+# --- simulator (ground truth) ------------------------------------------------
+GROUND_TRUTH = Topic('balancin/ground_truth', JointState)
+GROUND_TRUTH_IMU = Topic('balancin/ground_truth/imu', Imu)
+REFERENCE = Topic('balancin/reference', JointState)
+CLOCK = Topic('/clock', Clock)
+# --- IMU error model -----------------------------------------------------------
+IMU_RAW = Topic('imu/data_raw', Imu)
+GYRO_BIAS_TRUE = Topic('imu/gyro_bias_true', Vector3Stamped)
+ACCEL_BIAS_TRUE = Topic('imu/accel_bias_true', Vector3Stamped)
+# --- tilt filters ----------------------------------------------------------------
+IMU_FILTERED = Topic('imu/data', Imu)
+ESTIMATE = Topic('balancin/estimate', JointState)
+GYRO_BIAS = Topic('imu/gyro_bias', Vector3Stamped)
+FILTER_OUTPUTS = (IMU_FILTERED, ESTIMATE, GYRO_BIAS)
+# --- every node -------------------------------------------------------------------
+DIAGNOSTICS = Topic('/diagnostics', DiagnosticArray)
+
+TOPICS = (GROUND_TRUTH, GROUND_TRUTH_IMU, REFERENCE, CLOCK, IMU_RAW, GYRO_BIAS_TRUE,
+          ACCEL_BIAS_TRUE, IMU_FILTERED, ESTIMATE, GYRO_BIAS, DIAGNOSTICS)
+
+#: where the complementary filter's outputs go (a remap prefix of the filter node)
+COMPLEMENTARY_PREFIX = 'complementary/'
+
+# --- node names ---------------------------------------------------------------------
+SIM_NODE = 'balancin_sim'
+IMU_NODE = 'balancin_imu'
+KF_NODE = 'balancin_kf'
+CF_NODE = 'balancin_cf'
+RECORDER_NODE = 'balancin_recorder'
+PLAYER_NODE = 'balancin_player'
+
+# --- frames and joints ----------------------------------------------------------------
+#: the seesaw's one joint (rotation about the pivot axis x)
+JOINT = 'seesaw_joint'
+#: the IMU's frame: x along the pivot axis, y along the bar, z up at theta = 0 (REP-103)
+IMU_FRAME = 'imu_link'
+
+
+def recorded_topics() -> dict[str, str]:
+    """Relative or absolute name -> type name of every topic a recorder takes."""
+    names = {t.name: t.type_name for t in TOPICS}
+    names.update({t.under(COMPLEMENTARY_PREFIX): t.type_name for t in FILTER_OUTPUTS})
+    return names

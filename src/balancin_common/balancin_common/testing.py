@@ -1,0 +1,136 @@
+"""pytest plugin for in-process tests of balancin nodes (entry point ``pytest11``).
+
+Installing ``balancin_common`` registers this plugin; a test gets:
+
+* ``ros_domain`` (session): this test process's own ROS domain, an id in
+  1..100 held by an exclusive lock file in the temp directory (parallel runs on
+  one machine never share a domain; ``BALANCIN_TEST_DOMAIN_ID`` forces one),
+  with DDS kept on loopback (:func:`balancin_common.dds.apply_defaults`).  It
+  sets ``ROS_DOMAIN_ID`` and the DDS variables in ``os.environ`` for the
+  session, so child processes inherit them, and restores them afterwards;
+* ``ros`` (session): rclpy initialised once on that domain;
+* ``executor``: a fresh EventsExecutor (the one the nodes spin), shut down after;
+* ``collector``: a factory ``collector(node, MsgType, topic, qos=None)`` of
+  :class:`Collector` subscriptions keeping every message with its receive time.
+
+Importing the plugin changes nothing: no environment variable, no lock, no
+rclpy context.  All of that happens when a test first asks for a fixture.
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import tempfile
+import time
+
+import pytest
+import rclpy
+
+from balancin_common import dds
+from balancin_common.runtime import SENSOR_QOS, make_executor
+from balancin_common.stamps import header_seconds
+
+DOMAIN_IDS = range(1, 101)
+FORCE_VARIABLE = 'BALANCIN_TEST_DOMAIN_ID'
+_ENV_KEYS = ('ROS_DOMAIN_ID', 'RMW_IMPLEMENTATION', 'FASTRTPS_DEFAULT_PROFILES_FILE',
+             'ROS_AUTOMATIC_DISCOVERY_RANGE')
+
+
+class DomainLock:
+    """An exclusive lock on one ROS domain id, held until :meth:`release`."""
+
+    def __init__(self, environ=None):
+        env = os.environ if environ is None else environ
+        self._file = None
+        forced = env.get(FORCE_VARIABLE)
+        self.domain_id = int(forced) if forced else self._acquire()
+
+    def _acquire(self) -> int:
+        start = os.getpid() % len(DOMAIN_IDS)
+        for i in range(len(DOMAIN_IDS)):
+            dom = DOMAIN_IDS[(start + i) % len(DOMAIN_IDS)]
+            path = os.path.join(tempfile.gettempdir(), f'balancin-ros-domain-{dom}.lock')
+            f = open(path, 'a+')
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                f.close()
+                continue
+            self._file = f
+            return dom
+        raise RuntimeError(f'no free ROS domain id in {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1}')
+
+    def release(self) -> None:
+        """Unlock the domain id (closing the file drops the flock)."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+@pytest.fixture(scope='session')
+def ros_domain():
+    """This test session's own ROS domain id, with loopback-only DDS in os.environ."""
+    saved = {k: os.environ.get(k) for k in _ENV_KEYS}
+    lock = DomainLock()
+    os.environ['ROS_DOMAIN_ID'] = str(lock.domain_id)
+    dds.apply_defaults()
+    yield lock.domain_id
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+    lock.release()
+
+
+@pytest.fixture(scope='session')
+def ros(ros_domain):
+    """rclpy initialised once for the session on the session's domain."""
+    if not rclpy.ok():
+        rclpy.init(domain_id=ros_domain)
+    yield rclpy
+    rclpy.try_shutdown()
+
+
+@pytest.fixture
+def executor(ros):
+    """A fresh EventsExecutor (the one the nodes use), shut down after the test."""
+    ex = make_executor()
+    yield ex
+    ex.shutdown()
+
+
+@pytest.fixture
+def collector(ros):
+    """Factory of :class:`Collector` subscriptions: ``collector(node, Imu, 'imu/data')``."""
+    return Collector
+
+
+def spin_until(executor, predicate, timeout: float, step: float = 0.05) -> bool:
+    """Spin ``executor`` until ``predicate()`` is true or ``timeout`` wall seconds pass."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=step)
+    return bool(predicate())
+
+
+class Collector:
+    """Subscribes to a topic and keeps every message with its receive time."""
+
+    def __init__(self, node, msg_type, topic, qos=None):
+        self.msgs = []
+        self.recv = []
+        self.sub = node.create_subscription(msg_type, topic, self._cb, qos or SENSOR_QOS)
+
+    def _cb(self, msg):
+        self.msgs.append(msg)
+        self.recv.append(time.monotonic())
+
+    def __len__(self):
+        return len(self.msgs)
+
+
+#: header.stamp of a message in seconds (kept under this name for existing tests)
+stamp_s = header_seconds
