@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from balancin_common import graph
 from balancin_common.constants import STANDARD_GRAVITY
 from balancin_imu import allan
 from balancin_imu.catalog import load_profile
@@ -60,7 +61,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1, help="error-model seed (default 1)")
     p.add_argument("--tilt", type=float, default=0.0, help="static tilt th [deg]: f = (0, g sin th, g cos th)")
     p.add_argument("--bag", default=None, help="rosbag2 directory (or .db3/.mcap) to analyse instead")
-    p.add_argument("--topic", default="/imu/data_raw", help="sensor_msgs/msg/Imu topic in the bag")
+    p.add_argument("--topic", default="/" + graph.IMU_RAW.name,
+                   help="sensor_msgs/msg/Imu topic in the bag")
     p.add_argument("--out", default=".", help="output directory for the PNG and NPZ")
     p.add_argument("--points-per-decade", type=int, default=10)
     p.add_argument("--no-plot", action="store_true", help="skip the PNG")

@@ -2,8 +2,9 @@
 
 Bag layout written by :class:`BagWriter` (what ``ros2 bag`` Jazzy writes):
 a directory with ``metadata.yaml`` (version 9) and one ``<name>.mcap`` (ros2
-profile; schemas carry the Jazzy ``.msg`` definitions, channels the RIHS01 type
-hash and the offered QoS profiles as the YAML string ``ros2 bag`` expects) or
+profile; schemas carry the Jazzy ``.msg`` definitions, channels the offered QoS
+profiles as the YAML string ``ros2 bag`` expects; the RIHS01 type hash is in
+``metadata.yaml`` only, not yet in the channel metadata) or
 ``<name>.db3`` (sqlite3).  Next to it ``recv_times.csv`` holds, per message,
 the topic, the bag time and the wall receive time (ns since the epoch) so the
 report can measure latency; ``ros2 bag`` ignores the extra file.

@@ -170,7 +170,7 @@ def parse_args(argv=None):
                    help='chain namespaces whose graph topics are subscribed from the start')
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
     p.add_argument('--reliability', choices=('best_effort', 'reliable'), default='best_effort',
-                   help='subscription reliability (default best_effort: see README.md, '
+                   help='subscription reliability (default best_effort: see docs/tools.md, '
                         'reliable readers were seen to stall for good in the multi-process graph)')
     p.add_argument('--flush-period', type=float, default=0.5, metavar='S',
                    help='wall seconds between chunk flushes (data lost on SIGKILL, default 0.5)')

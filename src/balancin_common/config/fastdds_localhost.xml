@@ -12,7 +12,7 @@
   ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT (so rmw_fastrtps adds no
   transports of its own).  For a multi-host setup, run with
   BALANCIN_DDS_PROFILE=off (or set FASTRTPS_DEFAULT_PROFILES_FILE /
-  ROS_AUTOMATIC_DISCOVERY_RANGE yourself): see README "DDS on one machine".
+  ROS_AUTOMATIC_DISCOVERY_RANGE yourself): see docs/dds-and-executors.md.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>

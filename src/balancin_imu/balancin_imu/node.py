@@ -69,8 +69,8 @@ SPECS = [
     Spec('frame_id', graph.IMU_FRAME, 'header.frame_id of the outputs', read_only=True),
     Spec('static_bias_mode', 'random_sign', 'how the turn-on bias is drawn',
          choices=STATIC_BIAS_MODES, read_only=True),
-    Spec('wait_for_subscribers', 0, 'subscribe to the ground truth only once imu/data_raw has this '
-         'many matched readers (the launcher sets it to the filters of the chain, so the '
+    Spec('wait_for_subscribers', 0, f'subscribe to the ground truth only once {graph.IMU_RAW.name} '
+         'has this many matched readers (the launcher sets it to the filters of the chain, so the '
          'simulator, which waits for this subscription, starts when the whole chain listens)',
          '', 0, 1000, read_only=True),
 ] + [Spec(f'enable.{t}', True, f'apply the {t.replace("_", " ")} error term', read_only=True)

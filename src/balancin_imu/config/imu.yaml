@@ -1,7 +1,7 @@
 # Default parameters of the balancin_imu node (balancin_imu.node.ImuNode).
 # Every parameter is read-only: set it here or with -p at start-up.
 # Use: balancin_imu_node --ros-args --params-file imu.yaml
-# Units are SI; README.md has the full table.
+# Units are SI; src/balancin_imu/README.md has the full table.
 balancin_imu:
   ros__parameters:
     profile: 3dm_gx1              # catalog profile: 3dm_gx1, adis16405, adis16488, ideal

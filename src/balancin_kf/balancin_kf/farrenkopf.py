@@ -1,6 +1,6 @@
 """Analytic steady state of the 2-state tilt/gyro-bias Kalman filter.
 
-Model (see ``kalman.py`` and ``README.md``)::
+Model (see ``kalman.py`` and docs/kalman-filter.md)::
 
     theta_M = theta_T + eta_theta            eta_theta ~ N(0, sigma_n^2)   [rad]
     omega_M = omega_T + b + eta_omega        E[eta_omega eta_omega'] = sigma_v^2 delta(t-t')

@@ -26,7 +26,7 @@ the data path):
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), 1 Hz steady (wall) timer,
   status ``<node name>: tilt filter``.
 
-Bad input (see README.md): non-finite fields, duplicate or backwards
+Bad input (docs/kalman-filter.md): non-finite fields, duplicate or backwards
 stamps, gaps beyond ``max_gap``, saturated readings are counted by reason,
 warned (throttled) and never produce a non-finite output.
 """

@@ -1,4 +1,4 @@
-# Defaults of the balancin_kf tilt-filter node (README.md).  Pass with
+# Defaults of the balancin_kf tilt-filter node (src/balancin_kf/README.md).  Pass with
 #   python -m balancin_kf.node --ros-args --params-file src/balancin_kf/config/kf.yaml
 # -1 means "not set": take the value from the IMU profile (sigma_*) or the
 # estimator's default (P0_*, cf_tau).  P0_* are standard deviations.

@@ -41,7 +41,7 @@ from balancin_sim.simulation import Simulation
 JOINT = graph.JOINT
 MIN_TICK = 0.002        # s: shortest wall timer period
 MAX_BURST = 500         # samples per tick at most, so parameter and stop requests stay served
-_PID = PidGains()  # the core's tuned defaults (README.md)
+_PID = PidGains()  # the core's tuned defaults (docs/model.md)
 _PLANT = SeesawParams()
 
 SPECS = [

@@ -37,7 +37,7 @@ def settling_and_overshoot(t, theta, ref, band=0.02):
 def test_default_gains_meet_documented_step_figures():
     """10-deg step, default params/gains: settling < 1.5 s, overshoot < 5 %.
 
-    Measured 0.37 s and 1.7 % (README.md); the bounds are the
+    Measured 0.37 s and 1.7 % (docs/model.md); the bounds are the
     documented guarantees, deterministic so no statistical margin needed.
     """
     t, theta, _, _ = step_response(PidGains())
