@@ -196,3 +196,28 @@ def test_real_time_factor_zero_is_accepted_by_launcher_and_node(single):
     assert proc.returncode == 0, out
     assert 'duration reached: 2000 samples published' in out
     assert 'real_time_factor 0' in out
+    assert '\x1b' not in out and '\r' not in out, 'progress drawn on a pipe'
+
+
+def test_progress_line_on_a_terminal():
+    """On a terminal the launcher keeps one status line updated in place."""
+    import pty
+    leader, follower = pty.openpty()
+    proc = subprocess.Popen([sys.executable, '-m', 'balancin_bringup.launcher', '--nodes', 'sim',
+                             '--duration', '6', '--real-time-factor', '2'],
+                            stdout=follower, stderr=follower, env=dict(os.environ))
+    os.close(follower)
+    chunks = []
+    while True:
+        try:
+            data = os.read(leader, 4096)
+        except OSError:   # EIO: the child side closed
+            break
+        if not data:
+            break
+        chunks.append(data)
+    os.close(leader)
+    assert proc.wait(timeout=60) == 0
+    out = b''.join(chunks).decode(errors='replace')
+    assert '\r\x1b[K' in out and 'x real time' in out and 'samples' in out, out[-2000:]
+    assert 'duration reached: 600 samples published' in out

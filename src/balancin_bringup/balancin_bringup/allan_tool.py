@@ -26,6 +26,7 @@ import numpy as np
 
 from balancin_common import graph
 from balancin_common.constants import STANDARD_GRAVITY
+from balancin_common.stamps import header_seconds
 from balancin_imu import allan
 from balancin_imu.catalog import load_profile
 from balancin_imu.error_model import ImuErrorModel
@@ -111,8 +112,7 @@ def read_bag(path: str, topic: str):
                 raise UsageError(f"topic {topic!r} not in bag {path}; topics: {', '.join(topics) or '(none)'}")
             for conn, stamp, raw in reader.messages(connections=conns):
                 msg = reader.deserialize(raw, conn.msgtype)
-                hs = msg.header.stamp
-                ts = hs.sec + hs.nanosec * 1e-9
+                ts = header_seconds(msg)
                 t.append(ts if ts > 0 else stamp * 1e-9)
                 av, la = msg.angular_velocity, msg.linear_acceleration
                 w.append((av.x, av.y, av.z))

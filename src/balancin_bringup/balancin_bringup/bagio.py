@@ -43,6 +43,8 @@ from rosbags.interfaces import (
     QosTime,
 )
 
+from balancin_common.stamps import NS_PER_S
+
 #: RMW_DURATION_INFINITE as rosbag2 writes it in the QoS YAML
 INFINITE = QosTime(9223372036, 854775807)
 RECV_FILE = 'recv_times.csv'
@@ -51,7 +53,7 @@ MCAP_MAGIC = b'\x89MCAP0\r\n'
 _MSG_HEAD = struct.Struct('<BQHIQQ')
 CHUNK_BYTES = 1 << 20
 #: stamps further than this from the bag clock are on another time base [ns]
-STAMP_WINDOW = 60 * 1_000_000_000
+STAMP_WINDOW = 60 * NS_PER_S
 
 _TYPESTORE = None
 
@@ -105,7 +107,7 @@ def cdr_stamp_ns(data: bytes) -> int | None:
         return None
     fmt = '<iI' if data[1] == 1 else '>iI'
     sec, nsec = struct.unpack_from(fmt, data, 4)
-    return sec * 1_000_000_000 + nsec
+    return sec * NS_PER_S + nsec
 
 
 def message_class(msgtype: str):

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import rclpy
 
+from balancin_bringup.progress import ClockWatcher, ProgressLine
 from balancin_common import dds, graph
 from balancin_common.params import ParameterError
 from balancin_common.runtime import EXIT_BAD_PARAMETER, init, make_executor, spin_until_done
@@ -75,6 +76,9 @@ def _ns(ns: str) -> str:
     if not ns or ns == '/':
         return ''
     return '/' + ns.strip('/')
+
+
+DEFAULT_RATE = 100.0   # Hz: the simulator's output_rate default
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -229,8 +233,9 @@ def _set_pdeathsig():
 class Child:
     """One node process with its output pumped through a name prefix."""
 
-    def __init__(self, spec: NodeSpec, params_file, env):
+    def __init__(self, spec: NodeSpec, params_file, env, out: ProgressLine):
         self.spec = spec
+        self.out = out
         cmd = ([sys.executable, '-u', '-m', spec.module] + spec.extra_args
                + spec.ros_args(params_file))
         self.proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
@@ -242,8 +247,7 @@ class Child:
     def _pump(self):
         prefix = f'[{self.spec.label}] '
         for raw in iter(self.proc.stdout.readline, b''):
-            sys.stdout.write(prefix + raw.decode(errors='replace'))
-            sys.stdout.flush()
+            self.out.write_line(prefix + raw.decode(errors='replace'))
 
     def signal(self, sig):
         if self.proc.poll() is None:
@@ -256,10 +260,14 @@ class Child:
 class Launcher:
     """Runs the children and decides the exit code."""
 
-    def __init__(self, specs, params_file, stop_timeout, log=print, drain=0.0):
+    def __init__(self, specs, params_file, stop_timeout, log=None, drain=0.0,
+                 progress: ProgressLine | None = None, duration: float = 0.0,
+                 rate: float = DEFAULT_RATE):
         self.specs, self.params_file, self.stop_timeout = specs, params_file, stop_timeout
         self.drain = drain
-        self.log = log
+        self.out = progress or ProgressLine(sys.stdout, enabled=False)
+        self.log = log or (lambda text: self.out.write_line(text + '\n'))
+        self.duration, self.rate = duration, rate
         self.stop_requested = threading.Event()
 
     def request_stop(self, signum=None, frame=None):
@@ -268,11 +276,14 @@ class Launcher:
     def run(self, wall_limit=None) -> int:
         env = dict(os.environ)
         dds.apply_defaults(env)
-        children = [Child(s, self.params_file, env) for s in self.specs]
+        children = [Child(s, self.params_file, env, self.out) for s in self.specs]
         sim = next(c for c in children if c.spec.module == KNOWN['sim'][1])
+        watcher = ClockWatcher(self.rate, sim.spec.namespace) if self.out.enabled else None
         code, t0 = 0, time.monotonic()
         try:
             while not self.stop_requested.wait(0.05):
+                if watcher is not None:
+                    self.out.status(watcher.text(self.duration))
                 if sim.proc.poll() is not None:
                     code = sim.proc.returncode
                     if code == 0:
@@ -294,6 +305,9 @@ class Launcher:
                     code = 1
                     break
         finally:
+            if watcher is not None:
+                watcher.close()
+                self.out.finish()
             code = self._stop(children, code)
         return 1 if code < 0 else code
 
@@ -350,7 +364,9 @@ def main(argv=None) -> int:
           + (' (single process)' if a.single_process else ''), flush=True)
     if a.single_process:
         raise SystemExit(run_single_process(specs, a.params))
-    launcher = Launcher(specs, a.params, a.stop_timeout, drain=a.drain)
+    launcher = Launcher(specs, a.params, a.stop_timeout, drain=a.drain,
+                        progress=ProgressLine(sys.stdout), duration=a.duration,
+                        rate=a.rate or DEFAULT_RATE)
     signal.signal(signal.SIGINT, launcher.request_stop)
     signal.signal(signal.SIGTERM, launcher.request_stop)
     code = launcher.run()

@@ -33,6 +33,7 @@ from rosgraph_msgs.msg import Clock
 
 from balancin_bringup import bagio
 from balancin_common import graph
+from balancin_common.stamps import split_ns
 from balancin_common.runtime import (
     CLOCK_QOS,
     EXIT_OK,
@@ -121,7 +122,7 @@ class PlayerNode(GraphNode):
         t, topic, _, data = m
         if self.pub_clock is not None and t != self._last_clock:
             self._last_clock = t
-            sec, nsec = divmod(t, 1_000_000_000)
+            sec, nsec = split_ns(t)
             self.pub_clock.publish(Clock(clock=Time(sec=sec, nanosec=nsec)))
         self.pubs[topic].publish(data)
         self.published += 1

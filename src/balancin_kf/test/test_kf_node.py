@@ -309,6 +309,25 @@ def test_bad_start_up_parameter_refused_with_its_name(ros, name, value):
         KalmanFilterNode(parameter_overrides=[Parameter(name, value=value)])
 
 
+@pytest.mark.parametrize('name,valid', [
+    ('sigma_v', 'valid: -1 (default) or [0, inf)'),
+    ('sigma_a', 'valid: -1 (default) or (0, inf)'),
+    ('cf_tau', 'valid: -1 (default) or (0, inf)'),
+    ('max_gap', 'valid: (0, 1e+06]'),
+])
+def test_descriptor_states_what_validation_accepts(ros, name, valid):
+    """ros2 param describe shows the range the node enforces, sentinel included."""
+    node = KalmanFilterNode()
+    try:
+        assert valid in node.describe_parameter(name).description
+        if 'default' in valid:   # the sentinel is accepted, a value outside the range is not
+            assert node.set_parameters([Parameter(name, value=-1.0)])[0].successful
+            res = node.set_parameters([Parameter(name, value=-0.5)])[0]
+            assert not res.successful and valid.split(': ')[1] in res.reason
+    finally:
+        node.destroy_node()
+
+
 def test_start_up_exit_code_2_names_the_parameter():
     r = subprocess.run([sys.executable, '-m', 'balancin_kf.node', '--ros-args', '-p', 'cf_tau:=-7.0'],
                        capture_output=True, text=True, timeout=30)
