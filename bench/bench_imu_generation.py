@@ -7,6 +7,7 @@ same record) takes about 180 s; the ratio is printed.
 
 Run: PYTHONPATH=src/balancin_imu python bench/bench_imu_generation.py
 """
+
 import math
 import time
 
@@ -19,9 +20,17 @@ NAVEGO_SECONDS = 180.0
 
 
 def main():
-    p = load_profile("3dm_gx1", {"gyro.random_walk": 1e-5, "accel.random_walk": 1e-4,
-                                 "gyro.misalignment": 1e-3, "accel.misalignment": 1e-3,
-                                 "gyro.scale_factor": 1e-3, "accel.scale_factor": 1e-3})
+    p = load_profile(
+        '3dm_gx1',
+        {
+            'gyro.random_walk': 1e-5,
+            'accel.random_walk': 1e-4,
+            'gyro.misalignment': 1e-3,
+            'accel.misalignment': 1e-3,
+            'gyro.scale_factor': 1e-3,
+            'accel.scale_factor': 1e-3,
+        },
+    )
     rate, hours = 1000.0, 1.0
     n = int(rate * hours * 3600)
     w = np.zeros((n, 3))
@@ -32,9 +41,13 @@ def main():
         t0 = time.perf_counter()
         m.generate(w, f)
         best = min(best, time.perf_counter() - t0)
-    print(f"batch  : {n} samples x 6 axes (1 h at 1 kHz) in {best:.2f} s "
-          f"= {n / best / 1e6:.2f} M six-axis samples/s ({6 * n / best / 1e6:.1f} M axis-samples/s)")
-    print(f"         NaveGo Octave reference ~{NAVEGO_SECONDS:.0f} s -> {NAVEGO_SECONDS / best:.0f}x faster")
+    print(
+        f'batch  : {n} samples x 6 axes (1 h at 1 kHz) in {best:.2f} s '
+        f'= {n / best / 1e6:.2f} M six-axis samples/s ({6 * n / best / 1e6:.1f} M axis-samples/s)'
+    )
+    print(
+        f'         NaveGo Octave reference ~{NAVEGO_SECONDS:.0f} s -> {NAVEGO_SECONDS / best:.0f}x faster'
+    )
 
     m = ImuErrorModel(p, 1.0 / rate, seed=1)
     k = 50_000
@@ -44,9 +57,11 @@ def main():
     for _ in range(k):
         m.step(wi, fi)
     dt = time.perf_counter() - t0
-    print(f"stream : step() {k / dt:,.0f} samples/s ({1e6 * dt / k:.1f} us/sample, "
-          f"{k / dt / rate:.0f}x real time at 1 kHz)")
+    print(
+        f'stream : step() {k / dt:,.0f} samples/s ({1e6 * dt / k:.1f} us/sample, '
+        f'{k / dt / rate:.0f}x real time at 1 kHz)'
+    )
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

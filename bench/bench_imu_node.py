@@ -11,6 +11,7 @@ assertions: this is a measurement.
 
 Run with ``./env.sh python bench/bench_imu_node.py`` (BENCH_RATES=500,1000 to choose).
 """
+
 import ctypes
 import os
 import signal
@@ -29,8 +30,9 @@ from balancin_imu.node import DIAG_NAME  # noqa: E402
 
 SECONDS = float(os.environ.get('BENCH_SECONDS', '3'))
 RATES = [int(r) for r in os.environ.get('BENCH_RATES', '500,1000,2000,3000,4000,6000').split(',')]
-RECV_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                      depth=100000)
+RECV_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100000
+)
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 
 
@@ -60,15 +62,29 @@ def stop(proc) -> None:
 
 
 def one(node, ex, rate: int):
-    proc = subprocess.Popen([sys.executable, '-m', 'balancin_imu.node', '--ros-args',
-                             '-p', f'rate:={float(rate)}', '--log-level', 'warn'],
-                            env=dict(os.environ), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=_die_with_parent)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            '-m',
+            'balancin_imu.node',
+            '--ros-args',
+            '-p',
+            f'rate:={float(rate)}',
+            '--log-level',
+            'warn',
+        ],
+        env=dict(os.environ),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_die_with_parent,
+    )
     pub = node.create_publisher(Imu, 'balancin/ground_truth/imu', SENSOR_QOS)
     count = [0]
 
     def on_raw(_):
         count[0] += 1
+
     # deep receive queue here, so a slow bench process is not counted as node loss
     sub = node.create_subscription(Imu, 'imu/data_raw', on_raw, RECV_QOS, raw=True)
     diag = {}
@@ -77,10 +93,11 @@ def one(node, ex, rate: int):
         for st in arr.status:
             if st.name == DIAG_NAME:
                 diag.update({kv.key: kv.value for kv in st.values}, t=time.monotonic())
+
     dsub = node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     try:
         deadline = time.monotonic() + 30
-        while (pub.get_subscription_count() < 1 or node.count_publishers('imu/data_raw') < 1):
+        while pub.get_subscription_count() < 1 or node.count_publishers('imu/data_raw') < 1:
             if time.monotonic() > deadline or proc.poll() is not None:
                 raise RuntimeError(f'node did not come up (rc {proc.poll()}): {proc.stderr.read()}')
             ex.spin_once(timeout_sec=0.05)
@@ -138,20 +155,29 @@ def main():
     node = rclpy.create_node('bench_imu_node')
     ex = make_executor()
     ex.add_node(node)
-    print(f'{SECONDS:g} s per rate; node = python -m balancin_imu.node (own process, profile 3dm_gx1)')
-    print(f'{"rate Hz":>8} {"sent":>7} {"node in":>8} {"received":>9} {"loss %":>7} '
-          f'{"achieved Hz":>11} {"node CPU %":>10}')
+    print(
+        f'{SECONDS:g} s per rate; node = python -m balancin_imu.node (own process, profile 3dm_gx1)'
+    )
+    print(
+        f'{"rate Hz":>8} {"sent":>7} {"node in":>8} {"received":>9} {"loss %":>7} '
+        f'{"achieved Hz":>11} {"node CPU %":>10}'
+    )
     best = None
     for rate in RATES:
         sent, processed, got, achieved, cpu, alive = one(node, ex, rate)
         loss = 100.0 * (sent - got) / sent
-        print(f'{rate:>8} {sent:>7} {processed:>8} {got:>9} {loss:>7.2f} {achieved:>11.0f} '
-              f'{100 * cpu:>10.0f}'
-              f'{"" if alive else "  (node died)"}', flush=True)
+        print(
+            f'{rate:>8} {sent:>7} {processed:>8} {got:>9} {loss:>7.2f} {achieved:>11.0f} '
+            f'{100 * cpu:>10.0f}'
+            f'{"" if alive else "  (node died)"}',
+            flush=True,
+        )
         if got == sent and achieved >= 0.99 * rate:
             best = rate
-    print(f'highest zero-loss rate: {best if best is not None else "none"} Hz '
-          f'(publisher pacing within 1 % of the target)')
+    print(
+        f'highest zero-loss rate: {best if best is not None else "none"} Hz '
+        f'(publisher pacing within 1 % of the target)'
+    )
     ex.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()

@@ -11,6 +11,7 @@ Caveats: on a 2-core machine this process (publisher + counter, Python) and
 the node share the CPU, so at the top rates the bench itself may be the
 bottleneck: the achieved send rate is printed next to the requested one.
 """
+
 import argparse
 import math
 import os
@@ -38,17 +39,31 @@ def main():
 
     from balancin_common.runtime import SENSOR_QOS
 
-    node_proc = subprocess.Popen([sys.executable, '-m', 'balancin_kf.node', '--ros-args',
-                                  '--log-level', 'error', '-p', 'max_gap:=10.0'],
-                                 env=dict(os.environ))
+    node_proc = subprocess.Popen(
+        [
+            sys.executable,
+            '-m',
+            'balancin_kf.node',
+            '--ros-args',
+            '--log-level',
+            'error',
+            '-p',
+            'max_gap:=10.0',
+        ],
+        env=dict(os.environ),
+    )
     rclpy.init()
-    print(f'node: python -m balancin_kf.node (pid {node_proc.pid}); {a.seconds:g} s per rate', flush=True)
+    print(
+        f'node: python -m balancin_kf.node (pid {node_proc.pid}); {a.seconds:g} s per rate',
+        flush=True,
+    )
     bench = rclpy.create_node('bench_kf_node')
     pub = bench.create_publisher(Imu, 'imu/data_raw', SENSOR_QOS)
     got = set()
 
     def on_out(msg):
         got.add(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+
     bench.create_subscription(Imu, 'imu/data', on_out, SENSOR_QOS)
     # one thread: publishing paced by spinning the receive side while waiting
     # (spinning the executor in a second thread received nothing here)
@@ -62,6 +77,7 @@ def main():
             if left <= 0:
                 return
             ex.spin_once(timeout_sec=left)
+
     try:
         t0 = time.monotonic()
         while pub.get_subscription_count() < 1 or bench.count_publishers('imu/data') < 1:
@@ -74,7 +90,9 @@ def main():
         msg.header.frame_id = 'imu_link'
         stamp_ns = 1_000_000_000_000
         results = []
-        print(f'{"rate Hz":>9} {"sent":>7} {"sent Hz":>9} {"received":>9} {"lost":>6} {"loss %":>7}')
+        print(
+            f'{"rate Hz":>9} {"sent":>7} {"sent Hz":>9} {"received":>9} {"lost":>6} {"loss %":>7}'
+        )
         for rate in rates:
             n = int(rate * a.seconds)
             period_ns = int(round(1e9 / rate))
@@ -82,7 +100,7 @@ def main():
             start = time.perf_counter()
             for k in range(n):
                 target = start + k / rate
-                ex.spin_once(timeout_sec=0.0)     # take what came back
+                ex.spin_once(timeout_sec=0.0)  # take what came back
                 left = target - time.perf_counter()
                 if left > 0:
                     spin_for(left)
@@ -95,7 +113,7 @@ def main():
                 pub.publish(msg)
                 sent.append(stamp_ns)
             elapsed = time.perf_counter() - start
-            deadline = time.monotonic() + 3.0       # drain
+            deadline = time.monotonic() + 3.0  # drain
             while time.monotonic() < deadline and len(got) < len(sent):
                 spin_for(0.05)
             spin_for(0.3)
@@ -103,7 +121,10 @@ def main():
             got.clear()
             lost = n - received
             results.append((rate, lost))
-            print(f'{rate:9.0f} {n:7d} {n / elapsed:9.0f} {received:9d} {lost:6d} {100.0 * lost / n:7.2f}', flush=True)
+            print(
+                f'{rate:9.0f} {n:7d} {n / elapsed:9.0f} {received:9d} {lost:6d} {100.0 * lost / n:7.2f}',
+                flush=True,
+            )
         ok = [r for r, lost in results if lost == 0]
         print(f'highest zero-loss rate: {max(ok):.0f} Hz' if ok else 'no zero-loss rate')
     finally:

@@ -1,7 +1,8 @@
 """Per-sample cost of the tilt filter (prints figures, asserts nothing).
 
-    PYTHONPATH=src/balancin_kf:src/balancin_imu python bench/bench_kf_update.py
+PYTHONPATH=src/balancin_kf:src/balancin_imu python bench/bench_kf_update.py
 """
+
 import math
 import time
 
@@ -44,6 +45,7 @@ def bench_kf(gyro, z):
         for k in range(N):
             kf.predict(gyro[k], DT)
             kf.update(z[k], R)
+
     return best_of(run)
 
 
@@ -52,16 +54,21 @@ def bench_estimator(kind, gyro, fy, fz):
         est = TiltEstimator(kind=kind, noise=NOISE)
         for k in range(N):
             est.process(k * DT, gyro[k], fy[k], fz[k])
+
     return best_of(run)
 
 
 def main():
     gyro, fy, fz, th = inputs(N)
-    print(f"samples per run: {N}, best of 5 runs")
-    print(f"TiltKalmanFilter predict+update : {bench_kf(gyro, th):6.2f} us/sample")
-    print(f"TiltEstimator.process (kalman)  : {bench_estimator('kalman', gyro, fy, fz):6.2f} us/sample")
-    print(f"TiltEstimator.process (CF)      : {bench_estimator('complementary', gyro, fy, fz):6.2f} us/sample")
+    print(f'samples per run: {N}, best of 5 runs')
+    print(f'TiltKalmanFilter predict+update : {bench_kf(gyro, th):6.2f} us/sample')
+    print(
+        f'TiltEstimator.process (kalman)  : {bench_estimator("kalman", gyro, fy, fz):6.2f} us/sample'
+    )
+    print(
+        f'TiltEstimator.process (CF)      : {bench_estimator("complementary", gyro, fy, fz):6.2f} us/sample'
+    )
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

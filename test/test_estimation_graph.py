@@ -33,6 +33,7 @@ Bounds (all computed from the run's own model values, none tuned to the result):
   accelerometer-implied tilt th + delta_a) is not, and there the KF must win.
   Both raw RMS values are printed.
 """
+
 import math
 
 import numpy as np
@@ -46,15 +47,21 @@ from balancin_common.testing import Collector, spin_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-DURATION = 90.0       # simulated s
+DURATION = 90.0  # simulated s
 RTF = 100.0
-SETTLE = 30.0         # s: bias convergence (slow pole k2/k1 ~ 0.07/s, P0 1 deg/s)
+SETTLE = 30.0  # s: bias convergence (slow pole k2/k1 ~ 0.07/s, P0 1 deg/s)
 SEED = 3
 G = 9.80665
 DT = 0.01
-CF_REMAP = ['--ros-args', '-r', 'imu/data:=complementary/imu/data',
-            '-r', 'balancin/estimate:=complementary/balancin/estimate',
-            '-r', 'imu/gyro_bias:=complementary/imu/gyro_bias']
+CF_REMAP = [
+    '--ros-args',
+    '-r',
+    'imu/data:=complementary/imu/data',
+    '-r',
+    'balancin/estimate:=complementary/balancin/estimate',
+    '-r',
+    'imu/gyro_bias:=complementary/imu/gyro_bias',
+]
 
 
 def _ns(m):
@@ -70,30 +77,53 @@ def run(ros):
     from balancin_sim.node import SimulatorNode
 
     ex = make_executor()
-    imu = ImuNode(parameter_overrides=[Parameter('profile', value='3dm_gx1'),
-                                       Parameter('seed', value=SEED)])
+    imu = ImuNode(
+        parameter_overrides=[Parameter('profile', value='3dm_gx1'), Parameter('seed', value=SEED)]
+    )
     kf = KalmanFilterNode(parameter_overrides=[Parameter('profile', value='3dm_gx1')])
-    cf = KalmanFilterNode('balancin_cf', cli_args=CF_REMAP, parameter_overrides=[
-        Parameter('profile', value='3dm_gx1'), Parameter('filter_type', value='complementary')])
+    cf = KalmanFilterNode(
+        'balancin_cf',
+        cli_args=CF_REMAP,
+        parameter_overrides=[
+            Parameter('profile', value='3dm_gx1'),
+            Parameter('filter_type', value='complementary'),
+        ],
+    )
     test = rclpy.create_node('graph_test')
-    c = dict(truth=Collector(test, JointState, 'balancin/ground_truth'),
-             kf=Collector(test, JointState, 'balancin/estimate'),
-             cf=Collector(test, JointState, 'complementary/balancin/estimate'),
-             b_true=Collector(test, Vector3Stamped, 'imu/gyro_bias_true'),
-             a_true=Collector(test, Vector3Stamped, 'imu/accel_bias_true'),
-             b_hat=Collector(test, Vector3Stamped, 'imu/gyro_bias'))
+    c = dict(
+        truth=Collector(test, JointState, 'balancin/ground_truth'),
+        kf=Collector(test, JointState, 'balancin/estimate'),
+        cf=Collector(test, JointState, 'complementary/balancin/estimate'),
+        b_true=Collector(test, Vector3Stamped, 'imu/gyro_bias_true'),
+        a_true=Collector(test, Vector3Stamped, 'imu/accel_bias_true'),
+        b_hat=Collector(test, Vector3Stamped, 'imu/gyro_bias'),
+    )
     nodes = [imu, kf, cf, test]
     for n in nodes:
         ex.add_node(n)
-    assert spin_until(ex, lambda: (kf.sub.get_publisher_count() >= 1 and cf.sub.get_publisher_count() >= 1
-                                   and kf.pub_est.get_subscription_count() >= 1
-                                   and cf.pub_est.get_subscription_count() >= 1), 10.0)
-    sim = SimulatorNode(parameter_overrides=[
-        Parameter('real_time_factor', value=RTF), Parameter('duration', value=DURATION),
-        Parameter('seed', value=SEED), Parameter('reference.profile', value='square')])
+    assert spin_until(
+        ex,
+        lambda: (
+            kf.sub.get_publisher_count() >= 1
+            and cf.sub.get_publisher_count() >= 1
+            and kf.pub_est.get_subscription_count() >= 1
+            and cf.pub_est.get_subscription_count() >= 1
+        ),
+        10.0,
+    )
+    sim = SimulatorNode(
+        parameter_overrides=[
+            Parameter('real_time_factor', value=RTF),
+            Parameter('duration', value=DURATION),
+            Parameter('seed', value=SEED),
+            Parameter('reference.profile', value='square'),
+        ]
+    )
     ex.add_node(sim)
     nodes.append(sim)
-    assert spin_until(ex, lambda: sim.done.done(), 3 * DURATION / RTF + 60.0), 'simulator did not finish'
+    assert spin_until(ex, lambda: sim.done.done(), 3 * DURATION / RTF + 60.0), (
+        'simulator did not finish'
+    )
     n = sim.published
     spin_until(ex, lambda: all(len(x) >= n for x in c.values()), 10.0)
     data = {k: v.msgs for k, v in c.items()}
@@ -120,9 +150,18 @@ def series(run):
     by = np.array([at[k][0] for k in keys])
     bz = np.array([at[k][1] for k in keys])
     delta_a = np.arctan2(G * np.sin(th) + by, G * np.cos(th) + bz) - th
-    return dict(t=t, th=th, om=om, kf=np.array([kf[k] for k in keys]),
-                cf=np.array([cf[k] for k in keys]), b_true=np.array([bt[k] for k in keys]),
-                b_hat=np.array([bh[k] for k in keys]), delta_a=delta_a, bz=bz, n=len(keys))
+    return dict(
+        t=t,
+        th=th,
+        om=om,
+        kf=np.array([kf[k] for k in keys]),
+        cf=np.array([cf[k] for k in keys]),
+        b_true=np.array([bt[k] for k in keys]),
+        b_hat=np.array([bh[k] for k in keys]),
+        delta_a=delta_a,
+        bz=bz,
+        n=len(keys),
+    )
 
 
 def _rms(x):
@@ -131,6 +170,7 @@ def _rms(x):
 
 def _steady(run):
     from balancin_kf.farrenkopf import steady_state
+
     nz = run['kf_node'].noise
     return steady_state(nz.sigma_v, nz.sigma_u, nz.sigma_a / G, DT)
 
@@ -154,10 +194,12 @@ def test_kf_tilt_rms_under_the_accel_bias_floor_plus_filter_error(run, series):
     dyn = 0.5 * DT * _rms(s['om'][m])
     bound = floor + 3.0 * math.sqrt(ss.P_plus[0, 0]) + dyn + lever
     rms = _rms(err)
-    print(f'\nKF tilt RMS {math.degrees(rms):.3f} deg (mean {math.degrees(err.mean()):+.3f}); '
-          f'floor RMS(delta_a) {math.degrees(floor):.3f} deg, sqrt(P+) '
-          f'{math.degrees(math.sqrt(ss.P_plus[0, 0])):.3f} deg, dynamics {math.degrees(dyn):.4f} deg, '
-          f'lever {math.degrees(lever):.4f} deg -> bound {math.degrees(bound):.3f} deg')
+    print(
+        f'\nKF tilt RMS {math.degrees(rms):.3f} deg (mean {math.degrees(err.mean()):+.3f}); '
+        f'floor RMS(delta_a) {math.degrees(floor):.3f} deg, sqrt(P+) '
+        f'{math.degrees(math.sqrt(ss.P_plus[0, 0])):.3f} deg, dynamics {math.degrees(dyn):.4f} deg, '
+        f'lever {math.degrees(lever):.4f} deg -> bound {math.degrees(bound):.3f} deg'
+    )
     assert rms <= bound
     # and the floor is really what is left: the error is the accel offset, not lag
     assert rms >= 0.5 * floor
@@ -169,14 +211,18 @@ def test_bias_converges_to_the_true_gyro_bias(run, series):
     eb = s['b_hat'][m] - s['b_true'][m]
     k1, k2 = ss.gain[0] / DT, -ss.gain[1] / DT
     # largest measurement step from the z-axis accelerometer bias at a tilt switch
-    d = float(np.max(np.abs(s['bz'][m])) * (np.max(np.sin(s['th'][m])) - np.min(np.sin(s['th'][m]))) / G)
+    d = float(
+        np.max(np.abs(s['bz'][m])) * (np.max(np.sin(s['th'][m])) - np.min(np.sin(s['th'][m]))) / G
+    )
     tol = 3.0 * math.sqrt(ss.P_plus[1, 1]) + (k2 / k1) * d
     rms = _rms(eb)
-    print(f'\nbias: true {math.degrees(s["b_true"][-1]):.4f} deg/s, estimate '
-          f'{math.degrees(s["b_hat"][-1]):.4f} deg/s; RMS error after {SETTLE:g} s '
-          f'{math.degrees(rms):.4f} deg/s (mean {math.degrees(eb.mean()):+.4f}), tolerance '
-          f'{math.degrees(tol):.4f} deg/s (3 sqrt(P+_bb) {math.degrees(3 * math.sqrt(ss.P_plus[1, 1])):.4f} '
-          f'+ accel-switch {math.degrees((k2 / k1) * d):.4f})')
+    print(
+        f'\nbias: true {math.degrees(s["b_true"][-1]):.4f} deg/s, estimate '
+        f'{math.degrees(s["b_hat"][-1]):.4f} deg/s; RMS error after {SETTLE:g} s '
+        f'{math.degrees(rms):.4f} deg/s (mean {math.degrees(eb.mean()):+.4f}), tolerance '
+        f'{math.degrees(tol):.4f} deg/s (3 sqrt(P+_bb) {math.degrees(3 * math.sqrt(ss.P_plus[1, 1])):.4f} '
+        f'+ accel-switch {math.degrees((k2 / k1) * d):.4f})'
+    )
     assert rms <= tol
     # the bias is really estimated: the true one is ~ 0.7 deg/s, far above the tolerance
     assert abs(s['b_true'][-1]) > 5 * tol
@@ -185,11 +231,13 @@ def test_bias_converges_to_the_true_gyro_bias(run, series):
 def test_kalman_beats_complementary(run, series):
     s = series
     m = s['t'] > SETTLE
-    ref = s['th'][m] + s['delta_a'][m]        # what a bias-free-gyro filter would converge to
+    ref = s['th'][m] + s['delta_a'][m]  # what a bias-free-gyro filter would converge to
     kf_f, cf_f = _rms(s['kf'][m] - ref), _rms(s['cf'][m] - ref)
     kf_raw, cf_raw = _rms(s['kf'][m] - s['th'][m]), _rms(s['cf'][m] - s['th'][m])
-    print(f'\nfilter-attributable RMS: KF {math.degrees(kf_f):.3f} deg, CF {math.degrees(cf_f):.3f} deg; '
-          f'vs truth: KF {math.degrees(kf_raw):.3f} deg, CF {math.degrees(cf_raw):.3f} deg '
-          f'(CF tau {run["cf_node"].est.filter.tau:.3f} s, gyro bias '
-          f'{math.degrees(s["b_true"][-1]):+.3f} deg/s, b_ay/g {math.degrees(np.mean(s["delta_a"][m])):+.3f} deg)')
+    print(
+        f'\nfilter-attributable RMS: KF {math.degrees(kf_f):.3f} deg, CF {math.degrees(cf_f):.3f} deg; '
+        f'vs truth: KF {math.degrees(kf_raw):.3f} deg, CF {math.degrees(cf_raw):.3f} deg '
+        f'(CF tau {run["cf_node"].est.filter.tau:.3f} s, gyro bias '
+        f'{math.degrees(s["b_true"][-1]):+.3f} deg/s, b_ay/g {math.degrees(np.mean(s["delta_a"][m])):+.3f} deg)'
+    )
     assert kf_f < 0.5 * cf_f

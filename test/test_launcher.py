@@ -1,4 +1,5 @@
 """balancin_launch as a user runs it: real processes, real DDS, signals, exit codes."""
+
 import os
 import signal
 import subprocess
@@ -34,9 +35,13 @@ def _alive(pid):
 
 
 def _launch(*args):
-    return subprocess.Popen([sys.executable, '-m', 'balancin_bringup.launcher', *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=dict(os.environ))
+    return subprocess.Popen(
+        [sys.executable, '-m', 'balancin_bringup.launcher', *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ),
+    )
 
 
 def _wait_children(proc, n, timeout=15.0):
@@ -74,13 +79,26 @@ def test_other_process_receives_ground_truth_and_sigint_stops_everything(ros, ex
 def test_duration_params_file_and_namespace(ros, executor, tmp_path):
     # the params file makes the simulator wait for our subscriber: then every message arrives
     params = tmp_path / 'p.yaml'
-    params.write_text('/**/balancin_sim:\n  ros__parameters:\n    wait_for_subscribers: 1\n'
-                      '    start_delay: 1.0\n')
+    params.write_text(
+        '/**/balancin_sim:\n  ros__parameters:\n    wait_for_subscribers: 1\n    start_delay: 1.0\n'
+    )
     probe = ros.create_node('launch_probe2')
     got = Collector(probe, JointState, '/demo/balancin/ground_truth')
     executor.add_node(probe)
-    proc = _launch('--nodes', 'sim', '--duration', '2', '--real-time-factor', '20', '--rate', '50',
-                   '--namespace', 'demo', '--params', str(params))
+    proc = _launch(
+        '--nodes',
+        'sim',
+        '--duration',
+        '2',
+        '--real-time-factor',
+        '20',
+        '--rate',
+        '50',
+        '--namespace',
+        'demo',
+        '--params',
+        str(params),
+    )
     try:
         assert spin_until(executor, lambda: proc.poll() is not None, 30.0)
         spin_until(executor, lambda: len(got) >= 100, 2.0)
@@ -131,12 +149,15 @@ def test_bad_parameter_fails_with_its_name(tmp_path):
     assert "'inertia' must be (0, inf)" in out
 
 
-@pytest.mark.parametrize('args,needle', [
-    (['--duration', '-1'], '--duration must be >= 0'),
-    (['--rate', '0'], '--rate must be > 0'),
-    (['--nodes', 'sim,warp'], "unknown node(s) ['warp']"),
-    (['--chain', 'nocolon'], '--chain must be NS:PROFILE'),
-])
+@pytest.mark.parametrize(
+    'args,needle',
+    [
+        (['--duration', '-1'], '--duration must be >= 0'),
+        (['--rate', '0'], '--rate must be > 0'),
+        (['--nodes', 'sim,warp'], "unknown node(s) ['warp']"),
+        (['--chain', 'nocolon'], '--chain must be NS:PROFILE'),
+    ],
+)
 def test_bad_options(args, needle):
     proc = _launch(*args)
     out, _ = proc.communicate(timeout=30)
@@ -144,8 +165,9 @@ def test_bad_options(args, needle):
 
 
 def test_single_process_runs_and_stops_on_duration():
-    proc = _launch('--nodes', 'sim', '--single-process', '--duration', '1',
-                   '--real-time-factor', '50')
+    proc = _launch(
+        '--nodes', 'sim', '--single-process', '--duration', '1', '--real-time-factor', '50'
+    )
     out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 0, out
     assert 'duration reached: 100 samples published' in out
@@ -161,9 +183,22 @@ def test_two_chains_with_recording(tmp_path):
     """
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
+
     bag = tmp_path / 'bag'
-    proc = _launch('--chain', 'gx1:3dm_gx1', '--chain', 'adis:adis16488', '--filters', 'kalman',
-                   '--duration', '3', '--real-time-factor', '2', '--record', str(bag))
+    proc = _launch(
+        '--chain',
+        'gx1:3dm_gx1',
+        '--chain',
+        'adis:adis16488',
+        '--filters',
+        'kalman',
+        '--duration',
+        '3',
+        '--real-time-factor',
+        '2',
+        '--record',
+        str(bag),
+    )
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0, out
     typestore = get_typestore(Stores.ROS2_JAZZY)
@@ -174,16 +209,21 @@ def test_two_chains_with_recording(tmp_path):
             for topic in ('imu/data_raw', 'imu/data', 'balancin/estimate'):
                 assert 270 <= counts.get(f'/{ns}/{topic}', 0) <= 300, (ns, topic, counts)
             conns = [c for c in reader.connections if c.topic == f'/{ns}/imu/data_raw']
-            gyro[ns] = [typestore.deserialize_cdr(raw, c.msgtype).angular_velocity.x
-                        for c, _, raw in reader.messages(connections=conns)]
+            gyro[ns] = [
+                typestore.deserialize_cdr(raw, c.msgtype).angular_velocity.x
+                for c, _, raw in reader.messages(connections=conns)
+            ]
         assert 270 <= counts.get('/balancin/ground_truth', 0) <= 300
     # same truth, different error models: the gyro readings differ
     assert gyro['gx1'] != gyro['adis']
     # the report attributes each chain to its own profile (from the launcher's run.json)
     from balancin_bringup.report import write_report
+
     metrics = write_report(bag, tmp_path / 'report', settle=1.0)
     assert {p: c['profile'] for p, c in metrics['chains'].items()} == {
-        '/gx1/': '3dm_gx1', '/adis/': 'adis16488'}
+        '/gx1/': '3dm_gx1',
+        '/adis/': 'adis16488',
+    }
     assert (tmp_path / 'report' / 'chains.png').is_file()
 
 
@@ -202,16 +242,30 @@ def test_real_time_factor_zero_is_accepted_by_launcher_and_node(single):
 def test_progress_line_on_a_terminal():
     """On a terminal the launcher keeps one status line updated in place."""
     import pty
+
     leader, follower = pty.openpty()
-    proc = subprocess.Popen([sys.executable, '-m', 'balancin_bringup.launcher', '--nodes', 'sim',
-                             '--duration', '6', '--real-time-factor', '2'],
-                            stdout=follower, stderr=follower, env=dict(os.environ))
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            '-m',
+            'balancin_bringup.launcher',
+            '--nodes',
+            'sim',
+            '--duration',
+            '6',
+            '--real-time-factor',
+            '2',
+        ],
+        stdout=follower,
+        stderr=follower,
+        env=dict(os.environ),
+    )
     os.close(follower)
     chunks = []
     while True:
         try:
             data = os.read(leader, 4096)
-        except OSError:   # EIO: the child side closed
+        except OSError:  # EIO: the child side closed
             break
         if not data:
             break

@@ -6,6 +6,7 @@ a function, the graph's topic names are literals only in balancin_common.graph,
 no package holds much more than a third of the code, and every relative link
 in the Markdown documentation resolves.
 """
+
 import ast
 import graphlib
 import re
@@ -45,13 +46,19 @@ def _imports(path):
             elif isinstance(child, ast.ImportFrom) and child.level == 0 and child.module:
                 out.append((child.module.split('.')[0], in_function))
             visit(child, inner)
+
     visit(tree, False)
     return out
 
 
 def test_the_five_packages_exist():
-    assert PACKAGES == ['balancin_bringup', 'balancin_common', 'balancin_imu', 'balancin_kf',
-                        'balancin_sim']
+    assert PACKAGES == [
+        'balancin_bringup',
+        'balancin_common',
+        'balancin_imu',
+        'balancin_kf',
+        'balancin_sim',
+    ]
 
 
 @pytest.mark.parametrize('pkg', PACKAGES)
@@ -60,8 +67,9 @@ def test_every_imported_balancin_package_is_declared(pkg):
     for path in _sources(pkg):
         for top, _ in _imports(path):
             if top.startswith('balancin_') and top != pkg:
-                assert top in declared, f'{path.relative_to(ROOT)} imports {top}, ' \
-                                        f'not declared in {pkg}/package.xml'
+                assert top in declared, (
+                    f'{path.relative_to(ROOT)} imports {top}, not declared in {pkg}/package.xml'
+                )
 
 
 @pytest.mark.parametrize('pkg', PACKAGES)
@@ -73,7 +81,7 @@ def test_no_balancin_import_hidden_in_a_function(pkg):
 
 def test_package_dependencies_form_a_dag_with_common_at_the_bottom():
     deps = {p: _manifest_deps(p) & set(PACKAGES) for p in PACKAGES}
-    order = list(graphlib.TopologicalSorter(deps).static_order())   # raises CycleError
+    order = list(graphlib.TopologicalSorter(deps).static_order())  # raises CycleError
     assert order[0] == 'balancin_common' and order[-1] == 'balancin_bringup'
     assert not any('balancin_bringup' in d for d in deps.values())
     assert deps['balancin_common'] == set()
@@ -83,8 +91,12 @@ def test_colcon_sees_the_same_dag():
     colcon = shutil.which('colcon')
     if colcon is None:
         pytest.skip('colcon not on PATH (run through ./env.sh)')
-    r = subprocess.run([colcon, 'list', '--topological-order', '--names-only', '--base-paths',
-                        str(ROOT / 'src')], capture_output=True, text=True, check=True)
+    r = subprocess.run(
+        [colcon, 'list', '--topological-order', '--names-only', '--base-paths', str(ROOT / 'src')],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     names = r.stdout.split()
     assert sorted(names) == PACKAGES
     for pkg in PACKAGES:
@@ -107,8 +119,11 @@ def _string_constants(tree):
             body = node.body
             if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
                 docstrings.add(id(body[0].value))
-    return [n for n in ast.walk(tree)
-            if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docstrings]
+    return [
+        n
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docstrings
+    ]
 
 
 def test_topic_names_are_literals_only_in_the_graph_contract():
@@ -134,17 +149,20 @@ def _anchors(md: Path) -> set[str]:
     return {_slug(m) for m in re.findall(r'^#+\s+(.*)$', md.read_text(), flags=re.M)}
 
 
-DOCS = [ROOT / 'README.md', *sorted((ROOT / 'docs').glob('*.md')),
-        *sorted(ROOT.glob('src/*/README.md'))]
+DOCS = [
+    ROOT / 'README.md',
+    *sorted((ROOT / 'docs').glob('*.md')),
+    *sorted(ROOT.glob('src/*/README.md')),
+]
 
 
 @pytest.mark.parametrize('md', DOCS, ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_relative_link_resolves(md):
-    text = re.sub(r'```.*?```', '', md.read_text(), flags=re.S)   # code blocks are not links
+    text = re.sub(r'```.*?```', '', md.read_text(), flags=re.S)  # code blocks are not links
     broken = []
     for target in re.findall(r'\]\(([^)\s]+)(?:\s+"[^"]*")?\)', text):
         if re.match(r'[a-z]+:', target):
-            continue   # http:, https:, mailto:
+            continue  # http:, https:, mailto:
         path, _, anchor = target.partition('#')
         dest = (md.parent / path).resolve() if path else md
         if not dest.exists():

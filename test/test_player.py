@@ -9,6 +9,7 @@ equal the recorded imu/data message for message (same stamps, bit-identical
 orientation and covariance), since the filter is a deterministic function of
 its input sequence.
 """
+
 from __future__ import annotations
 
 import os
@@ -32,8 +33,9 @@ DURATION, RTF = 6.0, 20.0
 
 
 def _start(cmd):
-    p = subprocess.Popen(cmd, env=os.environ, stdout=subprocess.PIPE,
-                         stderr=subprocess.STDOUT, text=True)
+    p = subprocess.Popen(
+        cmd, env=os.environ, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     lines = []
     t = threading.Thread(target=lambda: lines.extend(p.stdout), daemon=True)
     t.start()
@@ -52,18 +54,38 @@ def live_bag(ros, tmp_path_factory):
     from balancin_imu.node import ImuNode
     from balancin_kf.node import KalmanFilterNode
     from balancin_sim.node import SimulatorNode
+
     bag = tmp_path_factory.mktemp('play') / 'bag'
-    rec, rec_out, rec_t = _start([sys.executable, '-u', '-m', 'balancin_bringup.recorder',
-                                  '--output', str(bag), '--reliability', 'reliable',
-                                  '--topics', '/imu/data_raw', '/imu/data',
-                                  '/balancin/ground_truth/imu', '/balancin/ground_truth'])
+    rec, rec_out, rec_t = _start(
+        [
+            sys.executable,
+            '-u',
+            '-m',
+            'balancin_bringup.recorder',
+            '--output',
+            str(bag),
+            '--reliability',
+            'reliable',
+            '--topics',
+            '/imu/data_raw',
+            '/imu/data',
+            '/balancin/ground_truth/imu',
+            '/balancin/ground_truth',
+        ]
+    )
     ex = make_executor()
     kf = KalmanFilterNode(parameter_overrides=[Parameter('profile', value='3dm_gx1')])
-    imu = ImuNode(parameter_overrides=[Parameter('profile', value='3dm_gx1'),
-                                       Parameter('seed', value=5)])
-    sim = SimulatorNode(parameter_overrides=[
-        Parameter('duration', value=DURATION), Parameter('real_time_factor', value=RTF),
-        Parameter('wait_for_subscribers', value=2), Parameter('start_delay', value=1.0)])
+    imu = ImuNode(
+        parameter_overrides=[Parameter('profile', value='3dm_gx1'), Parameter('seed', value=5)]
+    )
+    sim = SimulatorNode(
+        parameter_overrides=[
+            Parameter('duration', value=DURATION),
+            Parameter('real_time_factor', value=RTF),
+            Parameter('wait_for_subscribers', value=2),
+            Parameter('start_delay', value=1.0),
+        ]
+    )
     for n in (kf, imu, sim):
         ex.add_node(n)
     try:
@@ -84,6 +106,7 @@ def live_bag(ros, tmp_path_factory):
 
 def test_replay_into_a_fresh_kf_reproduces_the_recorded_estimate(ros, executor, live_bag):
     from balancin_kf.node import KalmanFilterNode
+
     _, data = bagio.read_typed(live_bag, ['/imu/data_raw', '/imu/data'])
     raw, live = data['/imu/data_raw'], data['/imu/data']
     n_sim = int(round(DURATION * 100))
@@ -95,9 +118,20 @@ def test_replay_into_a_fresh_kf_reproduces_the_recorded_estimate(ros, executor, 
     out = Collector(test, Imu, 'imu/data')
     executor.add_node(kf)
     executor.add_node(test)
-    play, play_out, play_t = _start([sys.executable, '-u', '-m', 'balancin_bringup.player',
-                                     str(live_bag), '--topics', '/imu/data_raw', '--fast',
-                                     '--wait-for-subscribers', '15'])
+    play, play_out, play_t = _start(
+        [
+            sys.executable,
+            '-u',
+            '-m',
+            'balancin_bringup.player',
+            str(live_bag),
+            '--topics',
+            '/imu/data_raw',
+            '--fast',
+            '--wait-for-subscribers',
+            '15',
+        ]
+    )
     try:
         spin_until(executor, lambda: len(out) >= n_sim or play.poll() is not None, 60.0)
         spin_until(executor, lambda: len(out) >= n_sim, 5.0)
@@ -114,35 +148,60 @@ def test_replay_into_a_fresh_kf_reproduces_the_recorded_estimate(ros, executor, 
     diffs = 0
     for _, m in live:
         r = replay[_key(m)]
-        same = ((r.orientation.x, r.orientation.w, r.orientation_covariance[0],
-                 r.angular_velocity.x) ==
-                (m.orientation.x, m.orientation.w, m.orientation_covariance[0],
-                 m.angular_velocity.x))
+        same = (
+            r.orientation.x,
+            r.orientation.w,
+            r.orientation_covariance[0],
+            r.angular_velocity.x,
+        ) == (m.orientation.x, m.orientation.w, m.orientation_covariance[0], m.angular_velocity.x)
         diffs += not same
     assert diffs == 0, f'{diffs} of {n_sim} replayed outputs differ from the live ones'
 
 
 def test_player_rejects_unknown_topics_and_missing_bags(live_bag, tmp_path):
-    r = subprocess.run([sys.executable, '-m', 'balancin_bringup.player', str(live_bag),
-                        '--topics', '/nope'], env=os.environ, capture_output=True, text=True,
-                       timeout=60)
-    assert r.returncode == 2 and "not in the bag" in r.stderr
-    r = subprocess.run([sys.executable, '-m', 'balancin_bringup.player', str(tmp_path / 'none')],
-                       env=os.environ, capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, '-m', 'balancin_bringup.player', str(live_bag), '--topics', '/nope'],
+        env=os.environ,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2 and 'not in the bag' in r.stderr
+    r = subprocess.run(
+        [sys.executable, '-m', 'balancin_bringup.player', str(tmp_path / 'none')],
+        env=os.environ,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and 'no such bag' in r.stderr
 
 
 def test_player_paces_by_bag_time(ros, executor, live_bag):
     """--rate 4 on 6 s of bag time takes about 1.5 s; /clock follows the bag time."""
     from rosgraph_msgs.msg import Clock
+
     test = rclpy.create_node('play_rate_test')
     clk = Collector(test, Clock, '/clock')
     got = Collector(test, Imu, '/imu/data_raw')
     executor.add_node(test)
     t0 = time.monotonic()
-    play, play_out, play_t = _start([sys.executable, '-u', '-m', 'balancin_bringup.player',
-                                     str(live_bag), '--topics', '/imu/data_raw', '--rate', '4',
-                                     '--clock', '--wait-for-subscribers', '15'])
+    play, play_out, play_t = _start(
+        [
+            sys.executable,
+            '-u',
+            '-m',
+            'balancin_bringup.player',
+            str(live_bag),
+            '--topics',
+            '/imu/data_raw',
+            '--rate',
+            '4',
+            '--clock',
+            '--wait-for-subscribers',
+            '15',
+        ]
+    )
     try:
         spin_until(executor, lambda: play.poll() is not None, 60.0)
         assert play.wait(timeout=10) == 0, ''.join(play_out)

@@ -2,6 +2,7 @@
 
 The recorder runs with reliable readers here: "no message lost" is then a protocol
 guarantee, not a matter of CPU load on a shared 2-core machine."""
+
 from __future__ import annotations
 
 import os
@@ -26,16 +27,16 @@ pytestmark = pytest.mark.ros
 RATE = 1000.0
 # recorded by default (names match the balancin / imu selection)
 TOPICS = {
-    '/balancin/ground_truth': JointState,          # known: subscribed before it exists
-    '/rectest/imu/data_raw': Imu,                  # discovered by the graph scan
+    '/balancin/ground_truth': JointState,  # known: subscribed before it exists
+    '/rectest/imu/data_raw': Imu,  # discovered by the graph scan
     '/rectest/balancin/bias': Vector3Stamped,
-    '/rectest/balancin/status': String,            # no header: bag time = last stamp
+    '/rectest/balancin/status': String,  # no header: bag time = last stamp
 }
 NOT_RECORDED = '/rectest/other'
 
 
 def make(cls, i):
-    sec, nsec = divmod(i * 1_000_000, 1_000_000_000)   # 1 ms steps of simulated time
+    sec, nsec = divmod(i * 1_000_000, 1_000_000_000)  # 1 ms steps of simulated time
     if cls is String:
         return String(data=f'status {i}')
     m = cls()
@@ -55,10 +56,22 @@ class Recorder:
     """The recorder subprocess with its output collected by a thread."""
 
     def __init__(self, out, *extra):
-        cmd = [sys.executable, '-u', '-m', 'balancin_bringup.recorder', '--output', str(out),
-               '--flush-period', '0.2', '--reliability', 'reliable', *extra]
-        self.proc = subprocess.Popen(cmd, env=os.environ, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True)
+        cmd = [
+            sys.executable,
+            '-u',
+            '-m',
+            'balancin_bringup.recorder',
+            '--output',
+            str(out),
+            '--flush-period',
+            '0.2',
+            '--reliability',
+            'reliable',
+            *extra,
+        ]
+        self.proc = subprocess.Popen(
+            cmd, env=os.environ, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
         self.lines: list[str] = []
         self.ready = threading.Event()
         self.t = threading.Thread(target=self._pump, daemon=True)
@@ -90,7 +103,7 @@ def publish_run(node, executor, rec, seconds):
     while any(p.get_subscription_count() < 1 for p in pubs.values()):
         assert time.monotonic() < deadline, 'recorder never subscribed:\n' + rec.output
         executor.spin_once(timeout_sec=0.05)
-    time.sleep(0.3)    # matched on our side; give the reader side the same moment
+    time.sleep(0.3)  # matched on our side; give the reader side the same moment
     sent = {t: [] for t in TOPICS}
     n = int(seconds * RATE)
     t0 = time.monotonic()
@@ -127,7 +140,7 @@ def check_bag(path, sent, complete=True):
         assert len(got) == len(want), (topic, len(got), len(want))
         # byte-identical payloads (DDS pads a payload to a multiple of 4 bytes with zeros)
         assert [unpad(d, len(w)) for (_, d), w in zip(got, want)] == want, topic
-        if TOPICS[topic] is not String:                    # bag time = header stamp
+        if TOPICS[topic] is not String:  # bag time = header stamp
             assert [t for t, _ in got] == [i * 1_000_000 for i in range(len(want))]
         # deserialisable with the recorded Jazzy definitions
         msg = bagio.deserialize(got[-1][1], rd.topics[topic].msgtype)
@@ -156,17 +169,26 @@ def test_records_every_message_at_1khz_and_closes_on_signal(ros, executor, tmp_p
     assert (bag / 'metadata.yaml').is_file()
     check_bag(bag, sent)
     # the per-topic counts are printed at the end
-    assert f"/rectest/imu/data_raw {len(sent['/rectest/imu/data_raw']):>8d}".split() == \
-        [ln for ln in rec.output.splitlines() if '/rectest/imu/data_raw' in ln][-1].split()
+    assert (
+        f'/rectest/imu/data_raw {len(sent["/rectest/imu/data_raw"]):>8d}'.split()
+        == [ln for ln in rec.output.splitlines() if '/rectest/imu/data_raw' in ln][-1].split()
+    )
     # metadata.yaml as ros2 bag Jazzy reads it: version 9, mcap, v9 QoS list, type hash
     import yaml
+
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
-    tm = {t['topic_metadata']['name']: t['topic_metadata'] for t in meta['topics_with_message_count']}
+    tm = {
+        t['topic_metadata']['name']: t['topic_metadata'] for t in meta['topics_with_message_count']
+    }
     imu = tm['/rectest/imu/data_raw']
     assert imu['type_description_hash'] == bagio.typestore().hash_rihs01('sensor_msgs/msg/Imu')
     q = imu['offered_qos_profiles'][0]
-    assert (q['reliability'], q['history'], q['durability']) == ('reliable', 'keep_last', 'volatile')
+    assert (q['reliability'], q['history'], q['durability']) == (
+        'reliable',
+        'keep_last',
+        'volatile',
+    )
 
 
 def test_sigkill_keeps_everything_flushed(ros, executor, tmp_path):
@@ -176,7 +198,7 @@ def test_sigkill_keeps_everything_flushed(ros, executor, tmp_path):
     rec = Recorder(bag)
     try:
         sent = publish_run(node, executor, rec, 1.5)
-        time.sleep(1.0)       # > flush period (0.2 s): everything is on disk
+        time.sleep(1.0)  # > flush period (0.2 s): everything is on disk
         rec.stop(signal.SIGKILL)
     finally:
         if rec.proc.poll() is None:
@@ -200,17 +222,17 @@ def test_cut_off_mcap_reads_up_to_the_last_complete_chunk(tmp_path):
         w.write('/imu/data_raw', d)
         sent.append(d)
         if i % 500 == 499:
-            w.flush()                 # chunk boundary every 500 messages
+            w.flush()  # chunk boundary every 500 messages
     w.close()
     cut = tmp_path / 'cut'
     cut.mkdir()
     src = (tmp_path / 'full' / 'full.mcap').read_bytes()
-    (cut / 'cut.mcap').write_bytes(src[:int(len(src) * 0.55)])
+    (cut / 'cut.mcap').write_bytes(src[: int(len(src) * 0.55)])
     rd = bagio.open_bag(cut)
     got = [d for _, _, _, d in rd.messages()]
     assert not rd.complete
     assert len(got) % 500 == 0 and 0 < len(got) < 3000
-    assert got == sent[:len(got)]
+    assert got == sent[: len(got)]
     assert 'lost' in rd.warning and 'truncated' in rd.warning
     # garbage is a clear error, not a crash
     bad = tmp_path / 'bad'

@@ -1,4 +1,5 @@
 """balancin_report on a synthetic bag whose metrics are known, and on bad input."""
+
 from __future__ import annotations
 
 import json
@@ -16,7 +17,7 @@ from sensor_msgs.msg import Imu, JointState
 from balancin_bringup import bagio
 
 RATE, N, G = 100.0, 3000, 9.80665
-LOST = (1200, 1201, 1202, 2500)          # truth samples left out of the bag
+LOST = (1200, 1201, 1202, 2500)  # truth samples left out of the bag
 
 
 def stamp(m, i):
@@ -30,18 +31,20 @@ def truth(i):
 
 
 def est_error(i):
-    return 0.002 * math.sin(1.3 * i / RATE) + 0.001      # deterministic, known
+    return 0.002 * math.sin(1.3 * i / RATE) + 0.001  # deterministic, known
 
 
 def write_bag(path, with_imu=True):
     rng = np.random.default_rng(1)
     w = bagio.BagWriter(path)
-    for topic, ty in (('/balancin/ground_truth', 'sensor_msgs/msg/JointState'),
-                      ('/imu/data_raw', 'sensor_msgs/msg/Imu'),
-                      ('/imu/data', 'sensor_msgs/msg/Imu'),
-                      ('/balancin/estimate', 'sensor_msgs/msg/JointState'),
-                      ('/imu/gyro_bias', 'geometry_msgs/msg/Vector3Stamped'),
-                      ('/imu/gyro_bias_true', 'geometry_msgs/msg/Vector3Stamped')):
+    for topic, ty in (
+        ('/balancin/ground_truth', 'sensor_msgs/msg/JointState'),
+        ('/imu/data_raw', 'sensor_msgs/msg/Imu'),
+        ('/imu/data', 'sensor_msgs/msg/Imu'),
+        ('/balancin/estimate', 'sensor_msgs/msg/JointState'),
+        ('/imu/gyro_bias', 'geometry_msgs/msg/Vector3Stamped'),
+        ('/imu/gyro_bias_true', 'geometry_msgs/msg/Vector3Stamped'),
+    ):
         if with_imu or 'imu' not in topic:
             w.add_topic(topic, ty)
     for i in range(N):
@@ -75,8 +78,13 @@ def write_bag(path, with_imu=True):
 
 
 def run_report(*args):
-    return subprocess.run([sys.executable, '-m', 'balancin_bringup.report', *map(str, args)],
-                          env=os.environ, capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, '-m', 'balancin_bringup.report', *map(str, args)],
+        env=os.environ,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 @pytest.fixture(scope='module')
@@ -91,19 +99,28 @@ def report_run(tmp_path_factory):
 
 def test_every_file_and_metrics_match_a_direct_computation(report_run):
     d = report_run
-    for f in ('metrics.json', 'report.md', 'theta.png', 'error.png', 'bias.png',
-              'innovation.png', 'chains.png'):
+    for f in (
+        'metrics.json',
+        'report.md',
+        'theta.png',
+        'error.png',
+        'bias.png',
+        'innovation.png',
+        'chains.png',
+    ):
         assert (d / 'out' / f).stat().st_size > 500, f
     m = json.loads((d / 'out' / 'metrics.json').read_text())
     k = m['chains']['/']['kalman']
     # direct computation from the deserialised bag messages
     _, data = bagio.read_typed(d / 'bag')
-    tr = {msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec: msg.position[0]
-          for _, msg in data['/balancin/ground_truth']}
+    tr = {
+        msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec: msg.position[0]
+        for _, msg in data['/balancin/ground_truth']
+    }
     errs = []
     for _, msg in data['/balancin/estimate']:
         t = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        if t >= 10 * 10**9 and t in tr:          # the first stamp is 0, cut 10 s
+        if t >= 10 * 10**9 and t in tr:  # the first stamp is 0, cut 10 s
             errs.append(msg.position[0] - tr[t])
     rms = math.sqrt(sum(e * e for e in errs) / len(errs))
     assert k['rms_error_rad'] == pytest.approx(rms, rel=2e-3)
@@ -111,7 +128,7 @@ def test_every_file_and_metrics_match_a_direct_computation(report_run):
     assert k['rms_error_rad'] == pytest.approx(math.sqrt(np.mean(np.square(want))), rel=2e-3)
     assert k['max_abs_error_rad'] == pytest.approx(max(abs(e) for e in want), rel=1e-3)
     assert k['bias_rms_error_rad_s'] == pytest.approx(0.001, rel=1e-6)
-    assert k['fraction_within_3sigma'] == 1.0                  # |e| <= 3 mrad < 6 mrad
+    assert k['fraction_within_3sigma'] == 1.0  # |e| <= 3 mrad < 6 mrad
     assert k['latency_ms']['p50'] == pytest.approx(3.0)
     assert m['topics']['/balancin/ground_truth']['lost'] == len(LOST)
     assert m['topics']['/imu/data_raw']['lost'] == 0
@@ -121,6 +138,7 @@ def test_every_file_and_metrics_match_a_direct_computation(report_run):
     from balancin_imu.catalog import load_profile
     from balancin_kf.farrenkopf import steady_state
     from balancin_kf.noise import filter_noise
+
     nz = filter_noise(load_profile('3dm_gx1'), 0.01)
     sig = math.sqrt(steady_state(nz.sigma_v, nz.sigma_u, nz.sigma_theta_level(), 0.01).P_plus[0, 0])
     assert ch['farrenkopf_sigma_rad'] == pytest.approx(sig, rel=1e-6)
@@ -155,7 +173,7 @@ def test_bad_input_is_a_clear_error_and_writes_nothing(tmp_path, report_run):
         assert sorted(p.name for p in out.iterdir()) == ['keep.txt']
         assert not [p for p in tmp_path.iterdir() if p.name.startswith('.report-')]
     r = run_report(report_run / 'bag', '--out', out, '--chains', '/gx9')
-    assert r.returncode == 1 and "not in the bag" in r.stderr
+    assert r.returncode == 1 and 'not in the bag' in r.stderr
     # an existing report is not overwritten without --force
     r = run_report(report_run / 'bag', '--out', report_run / 'out')
     assert r.returncode == 1 and '--force' in r.stderr

@@ -1,4 +1,5 @@
 """Build script of the balancin_bringup ament_python package."""
+
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -19,7 +20,10 @@ setup(
     zip_safe=False,
     maintainer='balancin maintainers',
     maintainer_email='maintainers@balancin.invalid',
-    description='Tools of the balancin graph: launcher, rosbag2 MCAP recorder and player, report, demo and the Allan deviation CLI.',
+    description=(
+        'Tools of the balancin graph: launcher, rosbag2 MCAP recorder and player, report,'
+        ' demo and the Allan deviation CLI.'
+    ),
     license='Apache-2.0',
     # extras_require: setuptools >= 72 ignores the old test-requirements keyword, and
     # colcon test would then run nothing.

@@ -1,4 +1,5 @@
 """Build script of the balancin_common ament_python package."""
+
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -19,7 +20,11 @@ setup(
     zip_safe=False,
     maintainer='balancin maintainers',
     maintainer_email='maintainers@balancin.invalid',
-    description='Shared ROS layer of the balancin graph: declarative parameters, guarded callbacks, QoS, loopback-only DDS defaults, the graph contract (topic and node names) and a pytest plugin for in-process node tests.',
+    description=(
+        'Shared ROS layer of the balancin graph: declarative parameters, guarded '
+        'callbacks, QoS, loopback-only DDS defaults, the graph contract (topic and node '
+        'names) and a pytest plugin for in-process node tests.'
+    ),
     license='Apache-2.0',
     # extras_require: setuptools >= 72 ignores the old test-requirements keyword, and
     # colcon test would then run nothing.

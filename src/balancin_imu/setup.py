@@ -1,4 +1,5 @@
 """Build script of the balancin_imu ament_python package."""
+
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -19,7 +20,11 @@ setup(
     zip_safe=False,
     maintainer='balancin maintainers',
     maintainer_email='maintainers@balancin.invalid',
-    description='MEMS IMU error model (white noise, biases, Gauss-Markov instability, rate random walk, scale, misalignment, saturation, quantisation), Allan deviation, and the node publishing sensor_msgs/Imu.',
+    description=(
+        'MEMS IMU error model (white noise, biases, Gauss-Markov instability, rate random'
+        ' walk, scale, misalignment, saturation, quantisation), Allan deviation, and the '
+        'node publishing sensor_msgs/Imu.'
+    ),
     license='Apache-2.0',
     # extras_require: setuptools >= 72 ignores the old test-requirements keyword, and
     # colcon test would then run nothing.

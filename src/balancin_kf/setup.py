@@ -1,4 +1,5 @@
 """Build script of the balancin_kf ament_python package."""
+
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -19,7 +20,10 @@ setup(
     zip_safe=False,
     maintainer='balancin maintainers',
     maintainer_email='maintainers@balancin.invalid',
-    description='Tilt and gyro-bias Kalman filter (and complementary filter) for the seesaw, publishing REP-145 orientation, estimate, bias and diagnostics.',
+    description=(
+        'Tilt and gyro-bias Kalman filter (and complementary filter) for the seesaw, '
+        'publishing REP-145 orientation, estimate, bias and diagnostics.'
+    ),
     license='Apache-2.0',
     # extras_require: setuptools >= 72 ignores the old test-requirements keyword, and
     # colcon test would then run nothing.

@@ -1,4 +1,5 @@
 """Build script of the balancin_sim ament_python package."""
+
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -19,7 +20,10 @@ setup(
     zip_safe=False,
     maintainer='balancin maintainers',
     maintainer_email='maintainers@balancin.invalid',
-    description='Seesaw (balancin) one-degree-of-freedom multirotor simulator: physics, PID controller, reference profiles and the ground-truth node.',
+    description=(
+        'Seesaw (balancin) one-degree-of-freedom multirotor simulator: physics, PID '
+        'controller, reference profiles and the ground-truth node.'
+    ),
     license='Apache-2.0',
     # extras_require: setuptools >= 72 ignores the old test-requirements keyword, and
     # colcon test would then run nothing.

@@ -2,19 +2,22 @@
 
 Bag layout written by :class:`BagWriter` (what ``ros2 bag`` Jazzy writes):
 a directory with ``metadata.yaml`` (version 9) and one ``<name>.mcap`` (ros2
-profile; schemas carry the Jazzy ``.msg`` definitions, channels the offered QoS
-profiles as the YAML string ``ros2 bag`` expects; the RIHS01 type hash is in
-``metadata.yaml`` only, not yet in the channel metadata) or
+profile; schemas carry the Jazzy ``.msg`` definitions, channels the metadata
+rosbag2's MCAP storage writes: ``offered_qos_profiles`` (the YAML string
+``ros2 bag`` expects) and ``topic_type_hash`` (RIHS01, also in
+``metadata.yaml``)) or
 ``<name>.db3`` (sqlite3).  Next to it ``recv_times.csv`` holds, per message,
 the topic, the bag time and the wall receive time (ns since the epoch) so the
 report can measure latency; ``ros2 bag`` ignores the extra file.
 
 Bag time (the MCAP log time) is the message's own ``header.stamp`` (the
 simulation time) for every type that starts with a ``std_msgs/Header`` or a
-``builtin_interfaces/Time`` (``/clock``); for other types, and for stamps more
-than 60 s away from the latest accepted stamp (another time base, e.g. wall
-stamped /diagnostics), it is the latest accepted stamp (the recorder's view
-of simulated time).  Replaying
+``builtin_interfaces/Time`` (``/clock``).  Messages not on the data's time
+base get the latest accepted data stamp (the recorder's view of simulated
+time, 0 before the clock starts): types without a stamp, types stamped by the
+publishing node's own clock (``diagnostic_msgs/DiagnosticArray``: wall time
+in a graph without ``use_sim_time``, published even before the simulation
+starts), and stamps more than 60 s away from the latest accepted one.  Replaying
 at ``--rate 1`` therefore runs at simulated real time and ``/clock`` from the
 bag agrees with every header stamp.
 
@@ -26,12 +29,14 @@ chunks, with ``BagReader.complete = False`` and a ``warning`` saying what was
 lost (the bytes of the unfinished chunk).  :func:`repair` writes a closed
 copy that ``ros2 bag`` can open.
 """
+
 from __future__ import annotations
 
 import csv
 import importlib
 import struct
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 
 from rosbags.interfaces import (
@@ -42,6 +47,13 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.storage_mcap import (
+    Channel,
+    McapWriter,
+    write_channel,
+    write_string,
+)
 
 from balancin_common.stamps import NS_PER_S
 
@@ -49,6 +61,9 @@ from balancin_common.stamps import NS_PER_S
 INFINITE = QosTime(9223372036, 854775807)
 RECV_FILE = 'recv_times.csv'
 MCAP_MAGIC = b'\x89MCAP0\r\n'
+#: types whose header stamp is the publishing node's clock, not the data's time base
+NODE_CLOCK_TYPES = frozenset({'diagnostic_msgs/msg/DiagnosticArray'})
+
 #: MCAP message record: opcode, length, channel id, sequence, log time, publish time
 _MSG_HEAD = struct.Struct('<BQHIQQ')
 CHUNK_BYTES = 1 << 20
@@ -67,17 +82,24 @@ def typestore():
     global _TYPESTORE
     if _TYPESTORE is None:
         from rosbags.typesys import Stores, get_typestore
+
         _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
     return _TYPESTORE
 
 
-def offered_qos(reliable: bool = True, transient_local: bool = False,
-                depth: int = 1000) -> Qos:
+def offered_qos(reliable: bool = True, transient_local: bool = False, depth: int = 1000) -> Qos:
     """One offered QoS profile in rosbags' form (keep_last ``depth``)."""
-    return Qos(QosHistory.KEEP_LAST, depth,
-               QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
-               QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
-               INFINITE, INFINITE, QosLiveliness.AUTOMATIC, INFINITE, False)
+    return Qos(
+        QosHistory.KEEP_LAST,
+        depth,
+        QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
+        QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+        INFINITE,
+        INFINITE,
+        QosLiveliness.AUTOMATIC,
+        INFINITE,
+        False,
+    )
 
 
 def stamp_kind(msgtype: str) -> str | None:
@@ -137,6 +159,35 @@ def serialize(msg, msgtype: str) -> bytes:
 
 
 # --------------------------------------------------------------------------- writing
+class _McapChannelHash(McapWriter):
+    """rosbags' MCAP writer, with rosbag2's channel metadata: QoS and type hash."""
+
+    def add_connection(self, connection, offered_qos_profiles: str) -> None:
+        metadata = BytesIO()
+        for key, value in (
+            ('offered_qos_profiles', offered_qos_profiles),
+            ('topic_type_hash', connection.digest or ''),
+        ):
+            write_string(metadata, key)
+            write_string(metadata, value)
+        ext = connection.ext
+        self.channels.append(
+            Channel(
+                connection.id,
+                connection.msgtype,
+                connection.topic,
+                ext.serialization_format,
+                metadata.getvalue(),
+            )
+        )
+        self.channel_stats[connection.id] = 0
+        write_channel(self.chunk.bio, self.channels[-1], self.schemas)
+
+
+class _Rosbag2Writer(Writer):
+    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _McapChannelHash}
+
+
 class BagWriter:
     """A rosbag2 bag being written; messages are raw CDR bytes.
 
@@ -145,9 +196,9 @@ class BagWriter:
     process leaves everything up to the last flush readable.
     """
 
-    def __init__(self, path, storage: str = 'mcap', version: int = 9,
-                 custom_data: dict | None = None):
-        from rosbags.rosbag2 import StoragePlugin, Writer
+    def __init__(
+        self, path, storage: str = 'mcap', version: int = 9, custom_data: dict | None = None
+    ):
         plugin = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}.get(storage)
         if plugin is None:
             raise BagError(f"unknown storage '{storage}' (valid: mcap, sqlite3)")
@@ -155,15 +206,17 @@ class BagWriter:
         if self.path.exists():
             raise BagError(f'{self.path} exists already; not overwriting a bag')
         self.storage = storage
-        self._w = Writer(self.path, version=version, storage_plugin=plugin)
+        self._w = _Rosbag2Writer(self.path, version=version, storage_plugin=plugin)
         for k, v in (custom_data or {}).items():
             self._w.set_custom_data(str(k), str(v))
         self._w.open()
-        from rosbags.rosbag2.storage_mcap import McapWriter
         # MCAP without compression: append message records directly (what
         # McapWriter.write does, without its per-call BytesIO: 3x cheaper)
-        self._fast = self._w.storage if type(self._w.storage) is McapWriter and \
-            not self._w.storage.compression else None
+        self._fast = (
+            self._w.storage
+            if isinstance(self._w.storage, McapWriter) and not self._w.storage.compression
+            else None
+        )
         self.conns: dict[str, object] = {}
         self.types: dict[str, str] = {}
         self.counts: dict[str, int] = {}
@@ -187,12 +240,17 @@ class BagWriter:
             # type unknown to the Jazzy store: no definition, keep the graph's hash
             msgdef = ''
             rihs01 = rihs01 or 'RIHS01_' + '0' * 64
-        conn = self._w.add_connection(topic, msgtype, msgdef=msgdef, rihs01=rihs01,
-                                      offered_qos_profiles=list(qos or [offered_qos()]))
+        conn = self._w.add_connection(
+            topic,
+            msgtype,
+            msgdef=msgdef,
+            rihs01=rihs01,
+            offered_qos_profiles=list(qos or [offered_qos()]),
+        )
         self.conns[topic] = conn
         self.types[topic] = msgtype
         self.counts[topic] = 0
-        self._kind[topic] = stamp_kind(msgtype)
+        self._kind[topic] = None if msgtype in NODE_CLOCK_TYPES else stamp_kind(msgtype)
         return conn
 
     def _fast_write(self, cid: int, t: int, data: bytes) -> None:
@@ -228,16 +286,20 @@ class BagWriter:
         """
         if self._kind.get(topic):
             t = cdr_stamp_ns(data)
-            if t is not None and t >= 0 and (
-                    self._seen is False or abs(t - self.last_stamp) <= STAMP_WINDOW):
+            if (
+                t is not None
+                and t >= 0
+                and (self._seen is False or abs(t - self.last_stamp) <= STAMP_WINDOW)
+            ):
                 self._seen = True
                 if t > self.last_stamp:
                     self.last_stamp = t
                 return t
         return self.last_stamp
 
-    def write(self, topic: str, data: bytes, t_ns: int | None = None,
-              recv_ns: int | None = None) -> int:
+    def write(
+        self, topic: str, data: bytes, t_ns: int | None = None, recv_ns: int | None = None
+    ) -> int:
         """Append one serialized message; returns its bag time [ns]."""
         if t_ns is None:
             t_ns = self.bag_time(topic, data)
@@ -256,11 +318,11 @@ class BagWriter:
         st = self._w.storage
         if st is None:
             return
-        if hasattr(st, 'close_chunk'):          # MCAP
+        if hasattr(st, 'close_chunk'):  # MCAP
             if st.chunk.bio.tell():
                 st.close_chunk()
             st.bio.flush()
-        elif hasattr(st, 'conn'):               # sqlite3
+        elif hasattr(st, 'conn'):  # sqlite3
             st.conn.commit()
         self._recv.flush()
 
@@ -302,7 +364,7 @@ class BagReader:
         self.complete = True
         self.warning = ''
         self.topics: dict[str, Topic] = {}
-        self._messages = None      # recovered: list of (t, topic, data)
+        self._messages = None  # recovered: list of (t, topic, data)
         self._reader = None
         self.storage = ''
         self._open()
@@ -310,6 +372,7 @@ class BagReader:
     # -- opening ---------------------------------------------------------
     def _open(self):
         from rosbags.rosbag2 import Reader
+
         p = self.path
         if not p.exists():
             raise BagError(f'no such bag: {p}')
@@ -333,22 +396,30 @@ class BagReader:
                 self._recover_mcap(p)
                 return
             raise BagError(f'cannot read bag {self.path}: {exc}') from None
-        self.storage = 'sqlite3' if p.suffix == '.db3' or any(
-            f.suffix == '.db3' for f in getattr(self._reader, 'paths', [])) else 'mcap'
+        self.storage = (
+            'sqlite3'
+            if p.suffix == '.db3'
+            or any(f.suffix == '.db3' for f in getattr(self._reader, 'paths', []))
+            else 'mcap'
+        )
         if not self.complete:
-            self.warning = (f'bag {self.path} was not closed (no metadata.yaml); '
-                            'read the committed messages of the database')
+            self.warning = (
+                f'bag {self.path} was not closed (no metadata.yaml); '
+                'read the committed messages of the database'
+            )
         for c in self._reader.connections:
             t = self.topics.get(c.topic)
             if t is None:
-                self.topics[c.topic] = Topic(c.topic, c.msgtype, c.msgcount,
-                                             list(getattr(c.ext, 'offered_qos_profiles', [])))
+                self.topics[c.topic] = Topic(
+                    c.topic, c.msgtype, c.msgcount, list(getattr(c.ext, 'offered_qos_profiles', []))
+                )
             else:
                 t.count += c.msgcount
 
     def _recover_mcap(self, file: Path):
         """Scan an MCAP without a usable summary; keep every complete record."""
         from rosbags.rosbag2.storage_mcap import decompress
+
         self.storage = 'mcap'
         data = file.read_bytes()
         if not data.startswith(MCAP_MAGIC):
@@ -371,7 +442,7 @@ class BagReader:
                     stop_reason = f'truncated record (opcode 0x{op:02x})'
                     return
                 if op == 0x03:
-                    sid, = struct.unpack_from('<H', buf, body0)
+                    (sid,) = struct.unpack_from('<H', buf, body0)
                     j = body0 + 2
                     name, j = _mstr(buf, j)
                     enc, j = _mstr(buf, j)
@@ -382,12 +453,12 @@ class BagReader:
                     channels[cid] = (topic, schemas.get(sid, ''))
                 elif op == 0x05:
                     cid, _seq, log_time, _pub = struct.unpack_from('<HIQQ', buf, body0)
-                    msgs.append((log_time, len(msgs), cid, bytes(buf[body0 + 22:body1])))
+                    msgs.append((log_time, len(msgs), cid, bytes(buf[body0 + 22 : body1])))
                 elif op == 0x06 and top:
                     _s, _e, usize, crc = struct.unpack_from('<QQQI', buf, body0)
                     comp, j = _mstr(buf, body0 + 28)
                     (csize,) = struct.unpack_from('<Q', buf, j)
-                    raw = decompress(buf[j + 8:j + 8 + csize], comp, usize, crc)
+                    raw = decompress(buf[j + 8 : j + 8 + csize], comp, usize, crc)
                     parse(raw, 0, len(raw), False)
                 elif op in (0x0F, 0x02) and top:
                     good = body1
@@ -415,10 +486,12 @@ class BagReader:
             self.topics[topic].count += 1
             self._messages.append((t, topic, payload))
         last = self._messages[-1][0] * 1e-9 if self._messages else float('nan')
-        self.warning = (f'bag {self.path} was not closed properly (killed recorder?): recovered '
-                        f'{len(self._messages)} messages up to bag time {last:.3f} s; '
-                        f'{lost} trailing bytes (the unfinished chunk) are lost'
-                        + (f' [{stop_reason}]' if stop_reason else ''))
+        self.warning = (
+            f'bag {self.path} was not closed properly (killed recorder?): recovered '
+            f'{len(self._messages)} messages up to bag time {last:.3f} s; '
+            f'{lost} trailing bytes (the unfinished chunk) are lost'
+            + (f' [{stop_reason}]' if stop_reason else '')
+        )
 
     # -- access ----------------------------------------------------------
     def messages(self, topics=None):
@@ -446,7 +519,7 @@ class BagReader:
             next(rd, None)
             for row in rd:
                 if len(row) != 3:
-                    continue          # a line cut off by a kill
+                    continue  # a line cut off by a kill
                 try:
                     out.setdefault(row[0], {})[int(row[1])] = int(row[2])
                 except ValueError:
@@ -467,7 +540,7 @@ class BagReader:
 
 def _mstr(buf, j):
     (n,) = struct.unpack_from('<I', buf, j)
-    return bytes(buf[j + 4:j + 4 + n]).decode(), j + 4 + n
+    return bytes(buf[j + 4 : j + 4 + n]).decode(), j + 4 + n
 
 
 def open_bag(path) -> BagReader:
@@ -499,6 +572,7 @@ def repair(src, dst) -> BagReader:
     src_dir = Path(src) if Path(src).is_dir() else Path(src).parent
     if (src_dir / RECV_FILE).is_file():
         import shutil
+
         shutil.copyfile(src_dir / RECV_FILE, Path(dst) / RECV_FILE)
     return rd
 
@@ -506,8 +580,10 @@ def repair(src, dst) -> BagReader:
 def main(argv=None) -> int:
     """``python -m balancin_bringup.bagio info|repair BAG [DST]``."""
     import argparse
-    p = argparse.ArgumentParser(prog='python -m balancin_bringup.bagio',
-                                description='inspect or repair a balancin bag')
+
+    p = argparse.ArgumentParser(
+        prog='python -m balancin_bringup.bagio', description='inspect or repair a balancin bag'
+    )
     p.add_argument('command', choices=('info', 'repair'))
     p.add_argument('bag')
     p.add_argument('dst', nargs='?', help='repair: output bag directory (new)')

@@ -10,6 +10,7 @@ Defaults: 120 simulated s at real_time_factor 3 (about 40 s of graph on a
 2-core machine; the filters in Python keep up to ~3x, above that they fall
 behind and the stop loses their backlog) — under 2 minutes in total.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,9 +36,13 @@ def _versions() -> dict:
         except PackageNotFoundError:
             pass
     try:
-        out['git'] = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], capture_output=True,
-                                    text=True, timeout=5,
-                                    cwd=Path(__file__).resolve().parent).stdout.strip()
+        out['git'] = subprocess.run(
+            ['git', 'rev-parse', '--short', 'HEAD'],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=Path(__file__).resolve().parent,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         pass
     out['ros_distro'] = os.environ.get('ROS_DISTRO', 'jazzy')
@@ -47,11 +52,17 @@ def _versions() -> dict:
 def parse_args(argv=None):
     p = argparse.ArgumentParser(prog='balancin_demo', description=__doc__.split('\n\n')[0])
     p.add_argument('--duration', type=float, default=120.0, help='simulated seconds (default 120)')
-    p.add_argument('--real-time-factor', type=float, default=3.0,
-                   help='simulated seconds per wall second (default 3)')
+    p.add_argument(
+        '--real-time-factor',
+        type=float,
+        default=3.0,
+        help='simulated seconds per wall second (default 3)',
+    )
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--profile', default='3dm_gx1', help='IMU catalog profile (default 3dm_gx1)')
-    p.add_argument('--out-root', default='runs', help='parent of the run directories (default runs/)')
+    p.add_argument(
+        '--out-root', default='runs', help='parent of the run directories (default runs/)'
+    )
     a = p.parse_args(argv)
     if not a.duration > 0:
         p.error('--duration must be > 0')
@@ -64,8 +75,10 @@ def main(argv=None) -> int:
     """Console script ``balancin_demo``."""
     a = parse_args(argv)
     if a.profile not in profile_names():
-        print(f'balancin_demo: unknown profile {a.profile!r}; valid: {profile_names()}',
-              file=sys.stderr)
+        print(
+            f'balancin_demo: unknown profile {a.profile!r}; valid: {profile_names()}',
+            file=sys.stderr,
+        )
         return 2
     root = Path(a.out_root)
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d-%H%M%S')
@@ -76,13 +89,33 @@ def main(argv=None) -> int:
         k += 1
     run.mkdir(parents=True)
     bag = run / 'bag'
-    info = {'created_utc': stamp, 'duration_s': a.duration,
-            'real_time_factor': a.real_time_factor, 'seed': a.seed, 'profile': a.profile,
-            'chains': {'/': a.profile}, 'bag': 'bag', 'versions': _versions()}
+    info = {
+        'created_utc': stamp,
+        'duration_s': a.duration,
+        'real_time_factor': a.real_time_factor,
+        'seed': a.seed,
+        'profile': a.profile,
+        'chains': {'/': a.profile},
+        'bag': 'bag',
+        'versions': _versions(),
+    }
     (run / 'run.json').write_text(json.dumps(info, indent=2) + '\n')
-    cmd = [sys.executable, '-u', '-m', 'balancin_bringup.launcher', '--duration', str(a.duration),
-           '--real-time-factor', str(a.real_time_factor), '--seed', str(a.seed),
-           '--profile', a.profile, '--record', str(bag)]
+    cmd = [
+        sys.executable,
+        '-u',
+        '-m',
+        'balancin_bringup.launcher',
+        '--duration',
+        str(a.duration),
+        '--real-time-factor',
+        str(a.real_time_factor),
+        '--seed',
+        str(a.seed),
+        '--profile',
+        a.profile,
+        '--record',
+        str(bag),
+    ]
     print('[balancin_demo] ' + ' '.join(cmd[2:]), flush=True)
     t0 = time.monotonic()
     rc = subprocess.call(cmd)
@@ -115,12 +148,17 @@ def main(argv=None) -> int:
         for label in ('kalman', 'complementary'):
             e = ch.get(label)
             if e and e.get('rms_error_rad') is not None:
-                print(f"[balancin_demo] chain {p} {label}: RMS {e['rms_error_rad'] * deg:.3f} deg "
-                      f"(Farrenkopf sigma {ch['farrenkopf_sigma_rad'] * deg:.3f} deg)")
+                print(
+                    f'[balancin_demo] chain {p} {label}: RMS {e["rms_error_rad"] * deg:.3f} deg '
+                    f'(Farrenkopf sigma {ch["farrenkopf_sigma_rad"] * deg:.3f} deg)'
+                )
     if m['warning']:
-        print(f"[balancin_demo] warning: {m['warning']}")
-    print(f'[balancin_demo] run directory: {run}\n  bag: {bag}\n  report: {run / "report.md"}\n'
-          f'  metrics: {run / "metrics.json"}\n  latest: {latest} -> {run.name}', flush=True)
+        print(f'[balancin_demo] warning: {m["warning"]}')
+    print(
+        f'[balancin_demo] run directory: {run}\n  bag: {bag}\n  report: {run / "report.md"}\n'
+        f'  metrics: {run / "metrics.json"}\n  latest: {latest} -> {run.name}',
+        flush=True,
+    )
     return 0 if rc == 0 else rc
 
 

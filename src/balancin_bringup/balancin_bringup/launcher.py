@@ -9,6 +9,7 @@ output is prefixed with its node name.  Exit code: 0 when the run ended (the
 simulator reached ``--duration`` or the user stopped it) and every node exited
 cleanly; otherwise the failing node's code (1 if it was killed by a signal).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,8 +38,8 @@ class NodeSpec:
     """One node of the graph: its name, where it lives and its ROS arguments."""
 
     name: str
-    module: str          # python -m target (multi-process)
-    cls: str             # class in that module (single process)
+    module: str  # python -m target (multi-process)
+    cls: str  # class in that module (single process)
     params: dict = field(default_factory=dict)
     remaps: dict = field(default_factory=dict)
     namespace: str = ''
@@ -78,41 +79,88 @@ def _ns(ns: str) -> str:
     return '/' + ns.strip('/')
 
 
-DEFAULT_RATE = 100.0   # Hz: the simulator's output_rate default
+DEFAULT_RATE = 100.0  # Hz: the simulator's output_rate default
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog='balancin_launch', description=__doc__.split('\n\n')[0])
-    p.add_argument('--duration', type=float, default=0.0,
-                   help='simulated seconds to run, then stop cleanly (0 = until Ctrl-C)')
+    p.add_argument(
+        '--duration',
+        type=float,
+        default=0.0,
+        help='simulated seconds to run, then stop cleanly (0 = until Ctrl-C)',
+    )
     p.add_argument('--seed', type=int, default=0, help='seed of every random draw (default 0)')
     p.add_argument('--params', metavar='FILE', help='ROS params YAML file passed to every node')
-    p.add_argument('--rate', type=float, default=None, metavar='HZ',
-                   help='output / IMU rate (simulator output_rate; default 100)')
-    p.add_argument('--real-time-factor', type=float, default=None, metavar='X',
-                   help='simulated seconds per wall second (1 = wall clock, 0 = as fast as the '
-                        'CPU allows, no wall-clock pacing)')
-    p.add_argument('--single-process', action='store_true',
-                   help='run every node in this process on one executor')
+    p.add_argument(
+        '--rate',
+        type=float,
+        default=None,
+        metavar='HZ',
+        help='output / IMU rate (simulator output_rate; default 100)',
+    )
+    p.add_argument(
+        '--real-time-factor',
+        type=float,
+        default=None,
+        metavar='X',
+        help='simulated seconds per wall second (1 = wall clock, 0 = as fast as the '
+        'CPU allows, no wall-clock pacing)',
+    )
+    p.add_argument(
+        '--single-process',
+        action='store_true',
+        help='run every node in this process on one executor',
+    )
     p.add_argument('--namespace', default='', metavar='NS', help='namespace of every node')
-    p.add_argument('--profile', default='3dm_gx1', metavar='NAME',
-                   help='IMU sensor profile (catalog key) for the IMU node')
-    p.add_argument('--nodes', default='auto', metavar='LIST',
-                   help="comma list among sim,imu,kf (default auto: every installed one)")
-    p.add_argument('--filters', default='kalman,complementary', metavar='LIST',
-                   help='filters per chain, comma list of kalman, complementary '
-                        '(complementary outputs go to complementary/...)')
-    p.add_argument('--chain', action='append', default=[], metavar='NS:PROFILE',
-                   help='an IMU + filter chain in namespace NS with IMU profile PROFILE, fed by '
-                        'the one simulator; repeat for several (default: one chain, no extra '
-                        'namespace, --profile)')
-    p.add_argument('--record', metavar='DIR',
-                   help='record every balancin topic into the rosbag2 (MCAP) bag DIR')
-    p.add_argument('--drain', type=float, default=2.0, metavar='S',
-                   help='wall seconds the graph gets after the simulation ends to process what '
-                        'is still queued (filters, recorder) before it is stopped (default 2)')
-    p.add_argument('--stop-timeout', type=float, default=5.0, metavar='S',
-                   help='seconds to wait after SIGINT before escalating (default 5)')
+    p.add_argument(
+        '--profile',
+        default='3dm_gx1',
+        metavar='NAME',
+        help='IMU sensor profile (catalog key) for the IMU node',
+    )
+    p.add_argument(
+        '--nodes',
+        default='auto',
+        metavar='LIST',
+        help='comma list among sim,imu,kf (default auto: every installed one)',
+    )
+    p.add_argument(
+        '--filters',
+        default='kalman,complementary',
+        metavar='LIST',
+        help='filters per chain, comma list of kalman, complementary '
+        '(complementary outputs go to complementary/...)',
+    )
+    p.add_argument(
+        '--chain',
+        action='append',
+        default=[],
+        metavar='NS:PROFILE',
+        help='an IMU + filter chain in namespace NS with IMU profile PROFILE, fed by '
+        'the one simulator; repeat for several (default: one chain, no extra '
+        'namespace, --profile)',
+    )
+    p.add_argument(
+        '--record',
+        metavar='DIR',
+        help='record every balancin topic into the rosbag2 (MCAP) bag DIR',
+    )
+    p.add_argument(
+        '--drain',
+        type=float,
+        default=2.0,
+        metavar='S',
+        help='wall seconds the graph gets after the simulation ends to process what '
+        'is still queued (filters, recorder) before it is stopped (default 2)',
+    )
+    p.add_argument(
+        '--stop-timeout',
+        type=float,
+        default=5.0,
+        metavar='S',
+        help='seconds to wait after SIGINT before escalating (default 5)',
+    )
     a = p.parse_args(argv)
     if a.duration < 0:
         p.error('--duration must be >= 0 simulated seconds')
@@ -160,8 +208,10 @@ def _installed(module: str) -> bool:
 
 
 # filter type -> (node name, remapped output prefix)
-FILTERS = {'kalman': (graph.KF_NODE, ''),
-           'complementary': (graph.CF_NODE, graph.COMPLEMENTARY_PREFIX)}
+FILTERS = {
+    'kalman': (graph.KF_NODE, ''),
+    'complementary': (graph.CF_NODE, graph.COMPLEMENTARY_PREFIX),
+}
 FILTER_OUTPUTS = tuple(t.name for t in graph.FILTER_OUTPUTS)
 RECORDER = (graph.RECORDER_NODE, 'balancin_bringup.recorder', 'RecorderNode')
 
@@ -177,7 +227,9 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
             raise SystemExit(f'balancin_launch: unknown node(s) {unknown}; valid: sim, imu, kf')
         missing = [n for n in wanted if not _installed(KNOWN[n][1])]
         if missing:
-            raise SystemExit(f'balancin_launch: node(s) {missing} are not installed (colcon build?)')
+            raise SystemExit(
+                f'balancin_launch: node(s) {missing} are not installed (colcon build?)'
+            )
     if 'sim' not in wanted:
         raise SystemExit('balancin_launch: the graph needs the simulator (sim)')
     root = _ns(a.namespace)
@@ -197,8 +249,11 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         if 'imu' in wanted:
             name, mod, cls = KNOWN['imu']
             remaps = {graph.GROUND_TRUTH_IMU.name: truth_imu} if chain_ns else {}
-            params = {'profile': profile, 'seed': a.seed,
-                      'wait_for_subscribers': len(a.filters) if 'kf' in wanted else 0}
+            params = {
+                'profile': profile,
+                'seed': a.seed,
+                'wait_for_subscribers': len(a.filters) if 'kf' in wanted else 0,
+            }
             if a.rate is not None:
                 params['rate'] = float(a.rate)
             specs.append(NodeSpec(name, mod, cls, params, remaps, ns))
@@ -236,11 +291,18 @@ class Child:
     def __init__(self, spec: NodeSpec, params_file, env, out: ProgressLine):
         self.spec = spec
         self.out = out
-        cmd = ([sys.executable, '-u', '-m', spec.module] + spec.extra_args
-               + spec.ros_args(params_file))
-        self.proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     start_new_session=True, preexec_fn=_set_pdeathsig)
+        cmd = (
+            [sys.executable, '-u', '-m', spec.module] + spec.extra_args + spec.ros_args(params_file)
+        )
+        self.proc = subprocess.Popen(
+            cmd,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            preexec_fn=_set_pdeathsig,
+        )
         self.pump = threading.Thread(target=self._pump, daemon=True)
         self.pump.start()
 
@@ -260,9 +322,17 @@ class Child:
 class Launcher:
     """Runs the children and decides the exit code."""
 
-    def __init__(self, specs, params_file, stop_timeout, log=None, drain=0.0,
-                 progress: ProgressLine | None = None, duration: float = 0.0,
-                 rate: float = DEFAULT_RATE):
+    def __init__(
+        self,
+        specs,
+        params_file,
+        stop_timeout,
+        log=None,
+        drain=0.0,
+        progress: ProgressLine | None = None,
+        duration: float = 0.0,
+        rate: float = DEFAULT_RATE,
+    ):
         self.specs, self.params_file, self.stop_timeout = specs, params_file, stop_timeout
         self.drain = drain
         self.out = progress or ProgressLine(sys.stdout, enabled=False)
@@ -297,8 +367,10 @@ class Launcher:
                 if dead:
                     c = dead[0]
                     code = c.proc.returncode or 1
-                    self.log(f'[balancin_launch] {c.spec.label} died unexpectedly '
-                             f'(exit code {c.proc.returncode}); stopping the graph')
+                    self.log(
+                        f'[balancin_launch] {c.spec.label} died unexpectedly '
+                        f'(exit code {c.proc.returncode}); stopping the graph'
+                    )
                     break
                 if wall_limit is not None and time.monotonic() - t0 > wall_limit:
                     self.log(f'[balancin_launch] wall-time limit {wall_limit:.0f} s exceeded')
@@ -313,14 +385,19 @@ class Launcher:
 
     def _stop(self, children, code) -> int:
         """SIGINT, wait, SIGTERM, wait, SIGKILL; fold children's codes into ``code``."""
-        for sig, wait in ((signal.SIGINT, self.stop_timeout), (signal.SIGTERM, 2.0),
-                          (signal.SIGKILL, 2.0)):
+        for sig, wait in (
+            (signal.SIGINT, self.stop_timeout),
+            (signal.SIGTERM, 2.0),
+            (signal.SIGKILL, 2.0),
+        ):
             alive = [c for c in children if c.proc.poll() is None]
             if not alive:
                 break
             if sig != signal.SIGINT:
-                self.log(f'[balancin_launch] escalating to {sig.name}: '
-                         + ', '.join(c.spec.label for c in alive))
+                self.log(
+                    f'[balancin_launch] escalating to {sig.name}: '
+                    + ', '.join(c.spec.label for c in alive)
+                )
             for c in alive:
                 c.signal(sig)
             deadline = time.monotonic() + wait
@@ -360,13 +437,23 @@ def main(argv=None) -> int:
     """Console script ``balancin_launch``."""
     a = parse_args(argv)
     specs = build_graph(a)
-    print('[balancin_launch] nodes: ' + ', '.join(s.label for s in specs)
-          + (' (single process)' if a.single_process else ''), flush=True)
+    print(
+        '[balancin_launch] nodes: '
+        + ', '.join(s.label for s in specs)
+        + (' (single process)' if a.single_process else ''),
+        flush=True,
+    )
     if a.single_process:
         raise SystemExit(run_single_process(specs, a.params))
-    launcher = Launcher(specs, a.params, a.stop_timeout, drain=a.drain,
-                        progress=ProgressLine(sys.stdout), duration=a.duration,
-                        rate=a.rate or DEFAULT_RATE)
+    launcher = Launcher(
+        specs,
+        a.params,
+        a.stop_timeout,
+        drain=a.drain,
+        progress=ProgressLine(sys.stdout),
+        duration=a.duration,
+        rate=a.rate or DEFAULT_RATE,
+    )
     signal.signal(signal.SIGINT, launcher.request_stop)
     signal.signal(signal.SIGTERM, launcher.request_stop)
     code = launcher.run()
@@ -383,8 +470,17 @@ def write_run_description(a: argparse.Namespace) -> None:
     root = _ns(a.namespace)
     chains = {(root + _ns(ns)) + '/': profile for ns, profile in a.chains}
     with open(path, 'w') as f:
-        json.dump({'chains': chains, 'profile': a.profile, 'seed': a.seed,
-                   'duration': a.duration, 'filters': a.filters}, f, indent=2)
+        json.dump(
+            {
+                'chains': chains,
+                'profile': a.profile,
+                'seed': a.seed,
+                'duration': a.duration,
+                'filters': a.filters,
+            },
+            f,
+            indent=2,
+        )
 
 
 if __name__ == '__main__':

@@ -18,6 +18,7 @@ feed the filter: ``--topics /imu/data_raw`` (``--remap`` to rename).
 Exit code 0 at the end of the bag (after every subscriber acknowledged, at
 most 5 s), 1 on a runtime failure, 2 on bad arguments or an unreadable bag.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,7 +34,6 @@ from rosgraph_msgs.msg import Clock
 
 from balancin_bringup import bagio
 from balancin_common import graph
-from balancin_common.stamps import split_ns
 from balancin_common.runtime import (
     CLOCK_QOS,
     EXIT_OK,
@@ -42,6 +42,7 @@ from balancin_common.runtime import (
     spin_until_done,
     start_node,
 )
+from balancin_common.stamps import split_ns
 
 BATCH = 100
 
@@ -64,8 +65,9 @@ def load(bag, topics=None, start_offset=0.0, skip=()):
         unknown = [t for t in want if t not in rd.topics]
         if unknown:
             rd.close()
-            raise bagio.BagError(f'topic(s) {unknown} not in the bag; it has: '
-                                 + ', '.join(sorted(rd.topics)))
+            raise bagio.BagError(
+                f'topic(s) {unknown} not in the bag; it has: ' + ', '.join(sorted(rd.topics))
+            )
     else:
         want = list(rd.topics)
     want = [t for t in want if t not in skip]
@@ -80,13 +82,26 @@ def load(bag, topics=None, start_offset=0.0, skip=()):
 class PlayerNode(GraphNode):
     """Publishes the messages of a bag (see the module docstring)."""
 
-    def __init__(self, bag, rate=1.0, start_offset=0.0, topics=None, remap=None, loop=False,
-                 clock=False, fast=False, wait_for_subscribers=0.0, log=print, **kwargs):
+    def __init__(
+        self,
+        bag,
+        rate=1.0,
+        start_offset=0.0,
+        topics=None,
+        remap=None,
+        loop=False,
+        clock=False,
+        fast=False,
+        wait_for_subscribers=0.0,
+        log=print,
+        **kwargs,
+    ):
         super().__init__(graph.PLAYER_NODE, **kwargs)
         self.log = log
         self.rate, self.loop, self.fast = rate, loop, fast
-        self.reader, self.msgs = load(bag, topics, start_offset,
-                                      skip=(graph.CLOCK.name,) if clock else ())
+        self.reader, self.msgs = load(
+            bag, topics, start_offset, skip=(graph.CLOCK.name,) if clock else ()
+        )
         if self.reader.warning:
             self.get_logger().warning(self.reader.warning)
         remap = remap or {}
@@ -95,16 +110,25 @@ class PlayerNode(GraphNode):
             info = self.reader.topics[topic]
             q = info.qos[0] if info.qos else None
             qos = QoSProfile(
-                history=HistoryPolicy.KEEP_LAST, depth=1000,
-                reliability=(ReliabilityPolicy.BEST_EFFORT
-                             if q is not None and q.reliability == QosReliability.BEST_EFFORT
-                             else ReliabilityPolicy.RELIABLE),
-                durability=(DurabilityPolicy.TRANSIENT_LOCAL
-                            if q is not None and q.durability == QosDurability.TRANSIENT_LOCAL
-                            else DurabilityPolicy.VOLATILE))
+                history=HistoryPolicy.KEEP_LAST,
+                depth=1000,
+                reliability=(
+                    ReliabilityPolicy.BEST_EFFORT
+                    if q is not None and q.reliability == QosReliability.BEST_EFFORT
+                    else ReliabilityPolicy.RELIABLE
+                ),
+                durability=(
+                    DurabilityPolicy.TRANSIENT_LOCAL
+                    if q is not None and q.durability == QosDurability.TRANSIENT_LOCAL
+                    else DurabilityPolicy.VOLATILE
+                ),
+            )
             self.pubs[topic] = self.create_publisher(
-                bagio.message_class(info.msgtype), remap.get(topic, topic), qos)
-        self.pub_clock = self.create_publisher(Clock, graph.CLOCK.name, CLOCK_QOS) if clock else None
+                bagio.message_class(info.msgtype), remap.get(topic, topic), qos
+            )
+        self.pub_clock = (
+            self.create_publisher(Clock, graph.CLOCK.name, CLOCK_QOS) if clock else None
+        )
         self.i = 0
         self.published = 0
         self.loops = 0
@@ -159,8 +183,9 @@ class PlayerNode(GraphNode):
             if self.loop and n:
                 self.i, self._wall0, self._last_clock = 0, time.monotonic(), None
                 return
-            self.log(f'[balancin_player] done: {self.published} messages on '
-                     f'{len(self.pubs)} topics')
+            self.log(
+                f'[balancin_player] done: {self.published} messages on {len(self.pubs)} topics'
+            )
             self.timer.cancel()
             self.finish(EXIT_OK)
 
@@ -169,17 +194,33 @@ def parse_args(argv=None):
     p = argparse.ArgumentParser(prog='balancin_play', description=__doc__.split('\n\n')[0])
     p.add_argument('bag', help='bag directory (or .mcap / .db3 file)')
     p.add_argument('--rate', type=float, default=1.0, help='playback speed factor (default 1)')
-    p.add_argument('--start-offset', type=float, default=0.0, metavar='S',
-                   help='skip the first S seconds of bag time')
+    p.add_argument(
+        '--start-offset',
+        type=float,
+        default=0.0,
+        metavar='S',
+        help='skip the first S seconds of bag time',
+    )
     p.add_argument('--topics', nargs='+', metavar='T', help='replay only these topics')
-    p.add_argument('--remap', nargs='+', metavar='FROM:=TO', default=[],
-                   help='publish a bag topic under another name')
+    p.add_argument(
+        '--remap',
+        nargs='+',
+        metavar='FROM:=TO',
+        default=[],
+        help='publish a bag topic under another name',
+    )
     p.add_argument('--loop', action='store_true', help='start again at the end')
     p.add_argument('--clock', action='store_true', help='publish /clock from the bag time')
-    p.add_argument('--fast', action='store_true',
-                   help='ignore timing: as fast as the subscribers acknowledge')
-    p.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='S',
-                   help='wait up to S wall seconds for a subscriber on every topic before starting')
+    p.add_argument(
+        '--fast', action='store_true', help='ignore timing: as fast as the subscribers acknowledge'
+    )
+    p.add_argument(
+        '--wait-for-subscribers',
+        type=float,
+        default=0.0,
+        metavar='S',
+        help='wait up to S wall seconds for a subscriber on every topic before starting',
+    )
     a = p.parse_args(argv)
     if not a.rate > 0:
         p.error('--rate must be > 0')
@@ -197,11 +238,26 @@ def main(argv=None) -> int:
     full = list(sys.argv if argv is None else ['balancin_play'] + list(argv))
     a = parse_args(remove_ros_args(full)[1:])
     node = start_node(
-        lambda: PlayerNode(a.bag, a.rate, a.start_offset, a.topics, a.remap, a.loop, a.clock,
-                           a.fast, a.wait_for_subscribers, log=lambda s: print(s, flush=True)),
-        full, refused=(bagio.BagError,), label='[balancin_player] error')
-    print(f'[balancin_player] playing {a.bag}: {len(node.msgs)} messages on '
-          f'{len(node.pubs)} topics', flush=True)
+        lambda: PlayerNode(
+            a.bag,
+            a.rate,
+            a.start_offset,
+            a.topics,
+            a.remap,
+            a.loop,
+            a.clock,
+            a.fast,
+            a.wait_for_subscribers,
+            log=lambda s: print(s, flush=True),
+        ),
+        full,
+        refused=(bagio.BagError,),
+        label='[balancin_player] error',
+    )
+    print(
+        f'[balancin_player] playing {a.bag}: {len(node.msgs)} messages on {len(node.pubs)} topics',
+        flush=True,
+    )
     raise SystemExit(spin_until_done(make_executor(), [node]))
 
 

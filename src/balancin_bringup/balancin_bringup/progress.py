@@ -11,6 +11,7 @@ signal handlers) with a best-effort ``/clock`` reader (it never slows the
 simulator down) that keeps the latest simulation time; samples so far are
 that time x the output rate.
 """
+
 from __future__ import annotations
 
 import threading
@@ -31,8 +32,10 @@ CLEAR = '\r\x1b[K'
 def format_progress(sim_t: float, total: float, wall: float, samples: int) -> str:
     """The progress text: simulated time [s] of ``total`` (0 = unbounded), factor, ETA."""
     rtf = sim_t / wall if wall > 0 else 0.0
-    parts = [f'sim {sim_t:.1f}/{total:.1f} s' if total > 0 else f'sim {sim_t:.1f} s',
-             f'{rtf:.1f}x real time']
+    parts = [
+        f'sim {sim_t:.1f}/{total:.1f} s' if total > 0 else f'sim {sim_t:.1f} s',
+        f'{rtf:.1f}x real time',
+    ]
     if total > 0 and rtf > 0:
         parts.append(f'ETA {max(total - sim_t, 0.0) / rtf:.0f} s')
     parts.append(f'{samples} samples')
@@ -85,8 +88,9 @@ class ClockWatcher:
         self.started_at: float | None = None
         self._ctx = rclpy.Context()
         rclpy.init(context=self._ctx, signal_handler_options=SignalHandlerOptions.NO)
-        self._node = rclpy.create_node('balancin_progress', namespace=namespace or None,
-                                       context=self._ctx)
+        self._node = rclpy.create_node(
+            'balancin_progress', namespace=namespace or None, context=self._ctx
+        )
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         self._node.create_subscription(Clock, graph.CLOCK.name, self._on_clock, qos)
         self._executor = SingleThreadedExecutor(context=self._ctx)
@@ -107,8 +111,9 @@ class ClockWatcher:
         """The progress text now (``waiting for the clock`` before the first sample)."""
         if self.started_at is None:
             return 'waiting for the simulation clock (the graph is matching)'
-        return format_progress(self.sim_t, total, time.monotonic() - self.started_at,
-                               round(self.sim_t * self.rate))
+        return format_progress(
+            self.sim_t, total, time.monotonic() - self.started_at, round(self.sim_t * self.rate)
+        )
 
     def close(self) -> None:
         """Stop the thread and release the context."""

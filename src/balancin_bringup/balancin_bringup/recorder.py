@@ -27,6 +27,7 @@ prints the per-topic counts.  Every ``--flush-period`` s the pending chunk is
 written out, so after a SIGKILL the bag keeps everything received up to the
 last flush (the readers recover it, see bagio).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,22 +50,39 @@ DEPTH = 1000
 
 def balancin_topic(name: str) -> bool:
     """The default selection: balancin topics, IMU topics, /clock, /diagnostics."""
-    return ('balancin' in name or '/imu/' in name
-            or name in (graph.CLOCK.name, graph.DIAGNOSTICS.name))
+    return (
+        'balancin' in name or '/imu/' in name or name in (graph.CLOCK.name, graph.DIAGNOSTICS.name)
+    )
 
 
 class RecorderNode(GraphNode):
     """Raw subscriptions -> BagWriter (see the module docstring)."""
 
-    def __init__(self, output, topics=None, all_balancin=False, record_all=False,
-                 storage='mcap', flush_period=0.5, scan_period=0.2, log=print,
-                 reliability='best_effort', chains=(), **kwargs):
+    def __init__(
+        self,
+        output,
+        topics=None,
+        all_balancin=False,
+        record_all=False,
+        storage='mcap',
+        flush_period=0.5,
+        scan_period=0.2,
+        log=print,
+        reliability='best_effort',
+        chains=(),
+        **kwargs,
+    ):
         super().__init__(graph.RECORDER_NODE, **kwargs)
         self.reliable = reliability == 'reliable'
         self.log = log
-        self.writer = bagio.BagWriter(output, storage, custom_data={
-            'recorded_by': graph.RECORDER_NODE,
-            'bag_time': 'header.stamp (simulation time); recv_times.csv: wall receive time'})
+        self.writer = bagio.BagWriter(
+            output,
+            storage,
+            custom_data={
+                'recorded_by': graph.RECORDER_NODE,
+                'bag_time': 'header.stamp (simulation time); recv_times.csv: wall receive time',
+            },
+        )
         self.subs: dict[str, object] = {}
         self.explicit = [self.resolve_topic_name(t) for t in (topics or [])]
         self.discover = not self.explicit or all_balancin or record_all
@@ -78,7 +96,7 @@ class RecorderNode(GraphNode):
         for ns in chains:
             for t, ty in KNOWN_TOPICS.items():
                 if not t.startswith('/'):
-                    known[self.resolve_topic_name(f"/{ns.strip('/')}/{t}")] = ty
+                    known[self.resolve_topic_name(f'/{ns.strip("/")}/{t}')] = ty
         if self.discover:
             wanted |= set(known)
         for name in sorted(wanted):
@@ -101,42 +119,57 @@ class RecorderNode(GraphNode):
             if name in self.subs or not self._wants(name):
                 continue
             if len(types) > 1:
-                self.warn_throttled('types:' + name,
-                                    f'{name} has several types {types}; recording {types[0]}')
+                self.warn_throttled(
+                    'types:' + name, f'{name} has several types {types}; recording {types[0]}'
+                )
             self._subscribe(name, types[0])
 
     def _subscribe(self, name: str, msgtype: str) -> None:
         try:
             cls = bagio.message_class(msgtype)
         except (ImportError, AttributeError, ValueError):
-            self.warn_throttled('cls:' + name, f'cannot record {name}: type {msgtype} not installed')
+            self.warn_throttled(
+                'cls:' + name, f'cannot record {name}: type {msgtype} not installed'
+            )
             return
         pubs = self.get_publishers_info_by_topic(name)
         reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
         latched = bool(pubs) and all(
-            p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
+            p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs
+        )
         qos = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
-            reliability=ReliabilityPolicy.RELIABLE if reliable and self.reliable else ReliabilityPolicy.BEST_EFFORT,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            history=HistoryPolicy.KEEP_LAST,
+            depth=DEPTH,
+            reliability=ReliabilityPolicy.RELIABLE
+            if reliable and self.reliable
+            else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        )
         writer = self.writer
 
         def on_msg(data, _name=name, _type=msgtype):
-            if _name not in writer.conns:      # first message: the topic enters the bag
+            if _name not in writer.conns:  # first message: the topic enters the bag
                 self._add_topic(_name, _type)
             writer.write(_name, data, recv_ns=time.time_ns())
+
         on_msg.__name__ = f'record {name}'
         self.subs[name] = self.create_subscription(cls, name, self.guarded(on_msg), qos, raw=True)
 
     def _add_topic(self, name: str, msgtype: str) -> None:
         """Register ``name`` in the bag with the offered QoS of its publishers."""
         pubs = self.get_publishers_info_by_topic(name)
-        offered = [bagio.offered_qos(
-            p.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
-            p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL, DEPTH)
-            for p in pubs] or [bagio.offered_qos(True, False, DEPTH)]
-        rihs = next((str(p.topic_type_hash) for p in pubs
-                     if str(p.topic_type_hash).startswith('RIHS01_')), None)
+        offered = [
+            bagio.offered_qos(
+                p.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
+                p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+                DEPTH,
+            )
+            for p in pubs
+        ] or [bagio.offered_qos(True, False, DEPTH)]
+        rihs = next(
+            (str(p.topic_type_hash) for p in pubs if str(p.topic_type_hash).startswith('RIHS01_')),
+            None,
+        )
         self.writer.add_topic(name, msgtype, offered, rihs)
 
     def close(self) -> None:
@@ -147,8 +180,10 @@ class RecorderNode(GraphNode):
         self.writer.close()
         counts = self.writer.counts
         total = sum(counts.values())
-        lines = [f'[balancin_recorder] bag closed: {self.writer.path} '
-                 f'({total} messages, {len(counts)} topics)']
+        lines = [
+            f'[balancin_recorder] bag closed: {self.writer.path} '
+            f'({total} messages, {len(counts)} topics)'
+        ]
         lines += [f'  {n:45s} {counts[n]:8d}' for n in sorted(counts)]
         self.log('\n'.join(lines))
 
@@ -160,22 +195,53 @@ class RecorderNode(GraphNode):
 def parse_args(argv=None):
     p = argparse.ArgumentParser(prog='balancin_record', description=__doc__.split('\n\n')[0])
     p.add_argument('--output', '-o', required=True, metavar='DIR', help='bag directory to create')
-    p.add_argument('--topics', nargs='+', metavar='T', default=[],
-                   help='record exactly these topics (relative names use --ros-args __ns)')
-    p.add_argument('--all-balancin', action='store_true',
-                   help='also discover every balancin / IMU topic (the default without --topics)')
-    p.add_argument('--all', dest='record_all', action='store_true',
-                   help='record every topic except /rosout and /parameter_events')
-    p.add_argument('--chains', nargs='+', metavar='NS', default=[],
-                   help='chain namespaces whose graph topics are subscribed from the start')
+    p.add_argument(
+        '--topics',
+        nargs='+',
+        metavar='T',
+        default=[],
+        help='record exactly these topics (relative names use --ros-args __ns)',
+    )
+    p.add_argument(
+        '--all-balancin',
+        action='store_true',
+        help='also discover every balancin / IMU topic (the default without --topics)',
+    )
+    p.add_argument(
+        '--all',
+        dest='record_all',
+        action='store_true',
+        help='record every topic except /rosout and /parameter_events',
+    )
+    p.add_argument(
+        '--chains',
+        nargs='+',
+        metavar='NS',
+        default=[],
+        help='chain namespaces whose graph topics are subscribed from the start',
+    )
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
-    p.add_argument('--reliability', choices=('best_effort', 'reliable'), default='best_effort',
-                   help='subscription reliability (default best_effort: see docs/tools.md, '
-                        'reliable readers were seen to stall for good in the multi-process graph)')
-    p.add_argument('--flush-period', type=float, default=0.5, metavar='S',
-                   help='wall seconds between chunk flushes (data lost on SIGKILL, default 0.5)')
-    p.add_argument('--scan-period', type=float, default=0.2, metavar='S',
-                   help='wall seconds between graph scans for new topics (default 0.2)')
+    p.add_argument(
+        '--reliability',
+        choices=('best_effort', 'reliable'),
+        default='best_effort',
+        help='subscription reliability (default best_effort: see docs/tools.md, '
+        'reliable readers were seen to stall for good in the multi-process graph)',
+    )
+    p.add_argument(
+        '--flush-period',
+        type=float,
+        default=0.5,
+        metavar='S',
+        help='wall seconds between chunk flushes (data lost on SIGKILL, default 0.5)',
+    )
+    p.add_argument(
+        '--scan-period',
+        type=float,
+        default=0.2,
+        metavar='S',
+        help='wall seconds between graph scans for new topics (default 0.2)',
+    )
     a = p.parse_args(argv)
     if a.flush_period <= 0 or a.scan_period <= 0:
         p.error('--flush-period and --scan-period must be > 0')
@@ -187,14 +253,28 @@ def main(argv=None) -> int:
     full = list(sys.argv if argv is None else ['balancin_record'] + list(argv))
     a = parse_args(remove_ros_args(full)[1:])
     node = start_node(
-        lambda: RecorderNode(a.output, a.topics, a.all_balancin, a.record_all, a.storage,
-                             a.flush_period, a.scan_period,
-                             log=lambda s: print(s, flush=True), reliability=a.reliability,
-                             chains=a.chains),
-        full, refused=(bagio.BagError,), label='[balancin_recorder] error')
-    print(f'[balancin_recorder] recording to {a.output} '
-          f'({len(node.subs)} topics subscribed, discovery '
-          f'{"on" if node.discover else "off"})', flush=True)
+        lambda: RecorderNode(
+            a.output,
+            a.topics,
+            a.all_balancin,
+            a.record_all,
+            a.storage,
+            a.flush_period,
+            a.scan_period,
+            log=lambda s: print(s, flush=True),
+            reliability=a.reliability,
+            chains=a.chains,
+        ),
+        full,
+        refused=(bagio.BagError,),
+        label='[balancin_recorder] error',
+    )
+    print(
+        f'[balancin_recorder] recording to {a.output} '
+        f'({len(node.subs)} topics subscribed, discovery '
+        f'{"on" if node.discover else "off"})',
+        flush=True,
+    )
     # after the first SIGINT/SIGTERM a second one must not interrupt closing the bag
     orig_destroy = node.destroy_node
 
@@ -202,6 +282,7 @@ def main(argv=None) -> int:
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, signal.SIG_IGN)
         return orig_destroy()
+
     node.destroy_node = destroy
     try:
         code = spin_until_done(make_executor(), [node])

@@ -28,6 +28,7 @@ Bad input (missing/corrupt bag, no IMU topic, unknown --chains) exits 1 with
 the reason and writes nothing; outputs are built in a temporary directory and
 moved into RUN_DIR only when complete.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,8 +53,15 @@ TRUTH = graph.GROUND_TRUTH.name
 CF = graph.COMPLEMENTARY_PREFIX
 
 DEFAULT_PROFILE = '3dm_gx1'
-OUTPUTS = ('metrics.json', 'report.md', 'theta.png', 'error.png', 'bias.png',
-           'innovation.png', 'chains.png')
+OUTPUTS = (
+    'metrics.json',
+    'report.md',
+    'theta.png',
+    'error.png',
+    'bias.png',
+    'innovation.png',
+    'chains.png',
+)
 
 
 class ReportError(Exception):
@@ -91,8 +99,7 @@ def lost_messages(stamps) -> tuple[int, float]:
 
 
 def chain_prefixes(topics) -> list[str]:
-    return sorted(t[:-len(RAW)] for t in topics
-                  if t.endswith('/' + RAW) and CF not in t)
+    return sorted(t[: -len(RAW)] for t in topics if t.endswith('/' + RAW) and CF not in t)
 
 
 def chain_profile(prefix: str, run: dict) -> str:
@@ -117,8 +124,10 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
         raise ReportError(f'cannot read {bag}: {exc}') from None
     prefixes = chain_prefixes(rd.topics)
     if not prefixes:
-        raise ReportError(f'{bag} has no */{RAW} topic ({graph.IMU_RAW.type_name}); topics: '
-                          + (', '.join(sorted(rd.topics)) or 'none'))
+        raise ReportError(
+            f'{bag} has no */{RAW} topic ({graph.IMU_RAW.type_name}); topics: '
+            + (', '.join(sorted(rd.topics)) or 'none')
+        )
     if chains:
         want = ['/' + c.strip('/') + '/' if c.strip('/') else '/' for c in chains]
         unknown = [c for c in want if c not in prefixes]
@@ -126,8 +135,14 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
             raise ReportError(f'chain(s) {unknown} not in the bag; it has: {prefixes}')
         prefixes = want
     recv = rd.recv_times()
-    metrics = {'bag': str(bag), 'complete': rd.complete, 'warning': rd.warning,
-               'settle_s': settle, 'topics': {}, 'chains': {}}
+    metrics = {
+        'bag': str(bag),
+        'complete': rd.complete,
+        'warning': rd.warning,
+        'settle_s': settle,
+        'topics': {},
+        'chains': {},
+    }
     for topic, info in sorted(rd.topics.items()):
         msgs = data.get(topic, [])
         entry = {'type': info.msgtype, 'messages': len(msgs)}
@@ -140,8 +155,9 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
     for p in prefixes:
         truth_topic = p + TRUTH
         if truth_topic not in data:
-            truth_topic = '/' + TRUTH if '/' + TRUTH in data else (
-                truth_topics[0] if truth_topics else None)
+            truth_topic = (
+                '/' + TRUTH if '/' + TRUTH in data else (truth_topics[0] if truth_topics else None)
+            )
         if truth_topic is None or not data.get(truth_topic):
             raise ReportError(f'{bag} has no {TRUTH} messages to compare with')
         tt, th = _series(data[truth_topic], lambda m: m.position[0])
@@ -159,8 +175,14 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
         cut = settle if (t1 - t0) >= 2 * settle else 0.5 * (t1 - t0)
         t_cut = t0 + cut
         profile = chain_profile(p, run)
-        ch = {'profile': profile, 'truth_topic': truth_topic, 'dt_s': dt,
-              'convergence_cut_s': cut, 't_start_s': t0, 't_end_s': t1}
+        ch = {
+            'profile': profile,
+            'truth_topic': truth_topic,
+            'dt_s': dt,
+            'convergence_cut_s': cut,
+            't_start_s': t0,
+            't_end_s': t1,
+        }
         try:
             noise = filter_noise(load_profile(profile), dt)
             ss = steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_theta_level(), dt)
@@ -169,23 +191,34 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
             bound, noise = float('nan'), None
             ch['farrenkopf_error'] = str(exc)
         ch['farrenkopf_sigma_rad'] = bound
-        s = {'t_raw': tr, 'theta_true_raw': theta_true_r, 'theta_m': theta_m, 'gyro_int': gyro_int,
-             'tt': tt, 'th': th, 't_cut': t_cut}
+        s = {
+            't_raw': tr,
+            'theta_true_raw': theta_true_r,
+            'theta_m': theta_m,
+            'gyro_int': gyro_int,
+            'tt': tt,
+            'th': th,
+            't_cut': t_cut,
+        }
         late = tr >= t_cut
         ch['accel_only'] = {'rms_error_rad': _rms((theta_m - theta_true_r)[late])}
         ch['gyro_integration'] = {'final_error_rad': float(gyro_int[-1] - theta_true_r[-1])}
         for label, prefix in (('kalman', p), ('complementary', p + CF)):
             est_topic, imu_topic, bias_topic = (
-                prefix + t.name for t in (graph.ESTIMATE, graph.IMU_FILTERED, graph.GYRO_BIAS))
+                prefix + t.name for t in (graph.ESTIMATE, graph.IMU_FILTERED, graph.GYRO_BIAS)
+            )
             est = data.get(est_topic, [])
             if not est:
                 continue
             te, the = _series(est, lambda m: m.position[0])
             err = the - np.interp(te, tt, th)
             m = te >= t_cut
-            e = {'topic': est_topic, 'messages': len(est),
-                 'rms_error_rad': _rms(err[m]), 'max_abs_error_rad':
-                 float(np.max(np.abs(err[m]))) if m.any() else float('nan')}
+            e = {
+                'topic': est_topic,
+                'messages': len(est),
+                'rms_error_rad': _rms(err[m]),
+                'max_abs_error_rad': float(np.max(np.abs(err[m]))) if m.any() else float('nan'),
+            }
             e['rms_over_farrenkopf'] = e['rms_error_rad'] / bound if bound > 0 else float('nan')
             s[label] = {'t': te, 'theta': the, 'err': err}
             imu = data.get(imu_topic, [])
@@ -213,7 +246,7 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
                 pred = th_i[:-1] + (wx[1:] - b_i[:-1]) * np.diff(tr)
                 nu = theta_m[1:] - pred
                 sig = np.interp(tr[:-1], te, s[label].get('sigma', np.zeros_like(te)))
-                S = sig**2 + noise.sigma_v**2 * dt + noise.sigma_theta_level()**2
+                S = sig**2 + noise.sigma_v**2 * dt + noise.sigma_theta_level() ** 2
                 nis = nu**2 / S
                 mi = tr[1:] >= t_cut
                 s['innov'] = {'t': tr[1:], 'nu': nu, 'nis': nis}
@@ -225,9 +258,13 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
             common = sorted(set(r_est) & set(r_truth))
             if common:
                 lat = np.array([r_est[k] - r_truth[k] for k in common]) * 1e-6
-                e['latency_ms'] = {'samples': len(lat), 'mean': float(lat.mean()),
-                                   'p50': float(np.percentile(lat, 50)),
-                                   'p95': float(np.percentile(lat, 95)), 'max': float(lat.max())}
+                e['latency_ms'] = {
+                    'samples': len(lat),
+                    'mean': float(lat.mean()),
+                    'p50': float(np.percentile(lat, 50)),
+                    'p95': float(np.percentile(lat, 95)),
+                    'max': float(lat.max()),
+                }
             ch[label] = e
         nis_diag = []
         for _, d in data.get(graph.DIAGNOSTICS.name, []):
@@ -244,8 +281,10 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
 
 def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+
     deg = 180.0 / math.pi
     files = []
 
@@ -259,7 +298,14 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
     s = series[p0]
     fig, ax = plt.subplots(figsize=(10, 4.5))
     ax.plot(s['tt'], s['th'] * deg, 'k', lw=2, label='true')
-    ax.plot(s['t_raw'], s['theta_m'] * deg, '.', ms=1.5, color='0.6', label='accelerometer atan2(f_y, f_z)')
+    ax.plot(
+        s['t_raw'],
+        s['theta_m'] * deg,
+        '.',
+        ms=1.5,
+        color='0.6',
+        label='accelerometer atan2(f_y, f_z)',
+    )
     ax.plot(s['t_raw'], s['gyro_int'] * deg, color='tab:orange', lw=1, label='gyro integration')
     for label, c in (('kalman', 'tab:blue'), ('complementary', 'tab:green')):
         if label in s:
@@ -275,20 +321,39 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
             ax.plot(s[label]['t'], s[label]['err'] * deg, color=c, lw=0.8, label=f'{label} error')
     if 'kalman' in s and 'sigma' in s['kalman']:
         k = s['kalman']
-        ax.fill_between(k['t'], -3 * k['sigma'] * deg, 3 * k['sigma'] * deg, color='tab:blue',
-                        alpha=0.15, label='Kalman +/-3 sigma (published P)')
+        ax.fill_between(
+            k['t'],
+            -3 * k['sigma'] * deg,
+            3 * k['sigma'] * deg,
+            color='tab:blue',
+            alpha=0.15,
+            label='Kalman +/-3 sigma (published P)',
+        )
     ax.axvline(s['t_cut'], color='k', ls='--', lw=0.8, label='convergence cut')
     sig = metrics['chains'][p0].get('farrenkopf_sigma_rad', float('nan'))
     if math.isfinite(sig):
         ax.axhline(3 * sig * deg, color='tab:red', ls=':', lw=0.8, label='+/-3 sigma Farrenkopf')
         ax.axhline(-3 * sig * deg, color='tab:red', ls=':', lw=0.8)
-    ax.set(xlabel='simulation time [s]', ylabel='estimate - true [deg]',
-           title=f'estimation error, chain {p0}')
-    errs = [np.abs(s[lb]['err'][s[lb]['t'] >= s['t_cut']]) for lb in ('kalman', 'complementary')
-            if lb in s and np.any(s[lb]['t'] >= s['t_cut'])]
+    ax.set(
+        xlabel='simulation time [s]',
+        ylabel='estimate - true [deg]',
+        title=f'estimation error, chain {p0}',
+    )
+    errs = [
+        np.abs(s[lb]['err'][s[lb]['t'] >= s['t_cut']])
+        for lb in ('kalman', 'complementary')
+        if lb in s and np.any(s[lb]['t'] >= s['t_cut'])
+    ]
     if errs:
-        lim = 1.3 * max(max(float(np.nanpercentile(e, 99)) for e in errs),
-                        3 * sig if math.isfinite(sig) else 0.0, 1e-6) * deg
+        lim = (
+            1.3
+            * max(
+                max(float(np.nanpercentile(e, 99)) for e in errs),
+                3 * sig if math.isfinite(sig) else 0.0,
+                1e-6,
+            )
+            * deg
+        )
         ax.set_ylim(-lim, lim)
     ax.legend(loc='upper right', fontsize=8)
     ax.grid(alpha=0.3)
@@ -314,7 +379,11 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
         roll = np.convolve(inn['nis'], np.ones(w) / w, mode='same')
         a2.plot(inn['t'], roll, lw=1, label=f'NIS, {w}-sample mean (reconstructed)')
         a2.axhline(1.0, color='k', ls='--', lw=0.8, label='expected 1')
-        a2.set(xlabel='simulation time [s]', ylabel='NIS [-]', ylim=(0, max(3, float(np.nanpercentile(roll, 99)))))
+        a2.set(
+            xlabel='simulation time [s]',
+            ylabel='NIS [-]',
+            ylim=(0, max(3, float(np.nanpercentile(roll, 99)))),
+        )
         a2.legend(fontsize=8)
         for a in (a1, a2):
             a.grid(alpha=0.3)
@@ -356,13 +425,16 @@ def _fmt(x, scale=1.0, nd=4):
 
 def _markdown(metrics: dict, files: list[str]) -> str:
     deg = 180.0 / math.pi
-    lines = ['# balancin run report', '', f"Bag: `{metrics['bag']}`", '']
+    lines = ['# balancin run report', '', f'Bag: `{metrics["bag"]}`', '']
     if metrics['warning']:
-        lines += [f"**Warning:** {metrics['warning']}", '']
-    lines += ['## Estimation (after the convergence cut)', '',
-              '| chain | profile | filter | RMS [deg] | max [deg] | Farrenkopf sigma [deg] | '
-              'RMS/sigma | within 3 sigma | bias RMS [deg/s] | latency p50/p95 [ms] |',
-              '|---|---|---|---|---|---|---|---|---|---|']
+        lines += [f'**Warning:** {metrics["warning"]}', '']
+    lines += [
+        '## Estimation (after the convergence cut)',
+        '',
+        '| chain | profile | filter | RMS [deg] | max [deg] | Farrenkopf sigma [deg] | '
+        'RMS/sigma | within 3 sigma | bias RMS [deg/s] | latency p50/p95 [ms] |',
+        '|---|---|---|---|---|---|---|---|---|---|',
+    ]
     for p, ch in metrics['chains'].items():
         for label in ('kalman', 'complementary'):
             e = ch.get(label)
@@ -370,22 +442,34 @@ def _markdown(metrics: dict, files: list[str]) -> str:
                 continue
             lat = e.get('latency_ms', {})
             lines.append(
-                f"| `{p}` | {ch['profile']} | {label} | {_fmt(e['rms_error_rad'], deg)} | "
-                f"{_fmt(e['max_abs_error_rad'], deg)} | {_fmt(ch['farrenkopf_sigma_rad'], deg)} | "
-                f"{_fmt(e['rms_over_farrenkopf'])} | {_fmt(e.get('fraction_within_3sigma'))} | "
-                f"{_fmt(e.get('bias_rms_error_rad_s'), deg)} | "
-                f"{_fmt(lat.get('p50'), 1, 3)}/{_fmt(lat.get('p95'), 1, 3)} |")
-        lines.append(f"| `{p}` | {ch['profile']} | accelerometer only | "
-                     f"{_fmt(ch['accel_only']['rms_error_rad'], deg)} | | | | | | |")
+                f'| `{p}` | {ch["profile"]} | {label} | {_fmt(e["rms_error_rad"], deg)} | '
+                f'{_fmt(e["max_abs_error_rad"], deg)} | {_fmt(ch["farrenkopf_sigma_rad"], deg)} | '
+                f'{_fmt(e["rms_over_farrenkopf"])} | {_fmt(e.get("fraction_within_3sigma"))} | '
+                f'{_fmt(e.get("bias_rms_error_rad_s"), deg)} | '
+                f'{_fmt(lat.get("p50"), 1, 3)}/{_fmt(lat.get("p95"), 1, 3)} |'
+            )
+        lines.append(
+            f'| `{p}` | {ch["profile"]} | accelerometer only | '
+            f'{_fmt(ch["accel_only"]["rms_error_rad"], deg)} | | | | | | |'
+        )
     cut = [ch['convergence_cut_s'] for ch in metrics['chains'].values()]
-    lines += ['', f'Convergence cut: the first {_fmt(cut[0] if cut else float("nan"))} s of each '
-              'chain are excluded (10 s, about 5 time constants of the bias estimate '
-              'for the 3DM-GX1 defaults; half the run if shorter).', '']
+    lines += [
+        '',
+        f'Convergence cut: the first {_fmt(cut[0] if cut else float("nan"))} s of each '
+        'chain are excluded (10 s, about 5 time constants of the bias estimate '
+        'for the 3DM-GX1 defaults; half the run if shorter).',
+        '',
+    ]
     for f in files:
         lines += [f'![{f}]({f})', '']
-    lines += ['## Messages', '', '| topic | type | messages | lost (stamp gaps) |', '|---|---|---|---|']
+    lines += [
+        '## Messages',
+        '',
+        '| topic | type | messages | lost (stamp gaps) |',
+        '|---|---|---|---|',
+    ]
     for t, e in metrics['topics'].items():
-        lines.append(f"| `{t}` | {e['type']} | {e['messages']} | {e.get('lost', '-')} |")
+        lines.append(f'| `{t}` | {e["type"]} | {e["messages"]} | {e.get("lost", "-")} |')
     return '\n'.join(lines) + '\n'
 
 
@@ -418,7 +502,9 @@ def write_report(bag, out, settle=10.0, chains=None, force=False, run=None) -> d
     if not force and out.is_dir():
         clash = [f for f in OUTPUTS if (out / f).exists()]
         if clash:
-            raise ReportError(f'{out} already has report files {clash}; use --force to replace them')
+            raise ReportError(
+                f'{out} already has report files {clash}; use --force to replace them'
+            )
     metrics, series = analyze(bag, run, settle, chains)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix='.report-', dir=out.parent))
@@ -440,8 +526,13 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog='balancin_report', description=__doc__.split('\n\n')[0])
     p.add_argument('bag', help='bag directory (or .mcap file)')
     p.add_argument('--out', required=True, metavar='RUN_DIR', help='directory for the report files')
-    p.add_argument('--settle', type=float, default=10.0, metavar='S',
-                   help='convergence cut: seconds excluded from the metrics (default 10)')
+    p.add_argument(
+        '--settle',
+        type=float,
+        default=10.0,
+        metavar='S',
+        help='convergence cut: seconds excluded from the metrics (default 10)',
+    )
     p.add_argument('--chains', nargs='+', metavar='NS', help='only these chain namespaces')
     p.add_argument('--force', action='store_true', help='replace existing report files')
     a = p.parse_args(argv)
@@ -454,8 +545,10 @@ def main(argv=None) -> int:
         print(f'balancin_report: warning: {m["warning"]}', file=sys.stderr)
     for pfx, ch in m['chains'].items():
         k = ch.get('kalman', {})
-        print(f"chain {pfx} ({ch['profile']}): kalman RMS {_fmt(k.get('rms_error_rad'), 180 / math.pi)} deg, "
-              f"Farrenkopf sigma {_fmt(ch['farrenkopf_sigma_rad'], 180 / math.pi)} deg")
+        print(
+            f'chain {pfx} ({ch["profile"]}): kalman RMS {_fmt(k.get("rms_error_rad"), 180 / math.pi)} deg, '
+            f'Farrenkopf sigma {_fmt(ch["farrenkopf_sigma_rad"], 180 / math.pi)} deg'
+        )
     print(f'report: {Path(a.out) / "report.md"}')
     return 0
 

@@ -1,4 +1,5 @@
 """The one-line progress display: text, in-place updates on a terminal, silence on a pipe."""
+
 import io
 
 from balancin_bringup.progress import CLEAR, ProgressLine, format_progress
@@ -27,8 +28,9 @@ def test_terminal_status_is_redrawn_below_log_lines():
     line.write_line('[node] hello\n')
     line.status('sim 2.0 s')
     line.finish()
-    assert out.getvalue() == (CLEAR + 'sim 1.0 s' + CLEAR + '[node] hello\nsim 1.0 s'
-                              + CLEAR + 'sim 2.0 s' + '\n')
+    assert out.getvalue() == (
+        CLEAR + 'sim 1.0 s' + CLEAR + '[node] hello\nsim 1.0 s' + CLEAR + 'sim 2.0 s' + '\n'
+    )
 
 
 def test_pipe_gets_plain_lines_only():

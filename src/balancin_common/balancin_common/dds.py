@@ -15,6 +15,7 @@ created, so :func:`apply_defaults` must run before ``rclpy.init``.  Policy:
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`` so that rmw_fastrtps adds no
   transports of its own (only 127.0.0.1 and shared memory are used).
 """
+
 import os
 import shlex
 from pathlib import Path
@@ -54,8 +55,9 @@ def shell_exports(environ=None) -> str:
     env = dict(os.environ if environ is None else environ)
     before = dict(env)
     apply_defaults(env)
-    return '\n'.join(f'export {k}={shlex.quote(v)}' for k, v in sorted(env.items())
-                     if before.get(k) != v)
+    return '\n'.join(
+        f'export {k}={shlex.quote(v)}' for k, v in sorted(env.items()) if before.get(k) != v
+    )
 
 
 if __name__ == '__main__':

@@ -22,6 +22,7 @@ complementary/<filter output>  (as above)                   balancin_cf
 /diagnostics                   diagnostic_msgs/DiagnosticArray  every node
 =============================  ===========================  ====================
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -69,8 +70,19 @@ FILTER_OUTPUTS = (IMU_FILTERED, ESTIMATE, GYRO_BIAS)
 # --- every node -------------------------------------------------------------------
 DIAGNOSTICS = Topic('/diagnostics', DiagnosticArray)
 
-TOPICS = (GROUND_TRUTH, GROUND_TRUTH_IMU, REFERENCE, CLOCK, IMU_RAW, GYRO_BIAS_TRUE,
-          ACCEL_BIAS_TRUE, IMU_FILTERED, ESTIMATE, GYRO_BIAS, DIAGNOSTICS)
+TOPICS = (
+    GROUND_TRUTH,
+    GROUND_TRUTH_IMU,
+    REFERENCE,
+    CLOCK,
+    IMU_RAW,
+    GYRO_BIAS_TRUE,
+    ACCEL_BIAS_TRUE,
+    IMU_FILTERED,
+    ESTIMATE,
+    GYRO_BIAS,
+    DIAGNOSTICS,
+)
 
 #: where the complementary filter's outputs go (a remap prefix of the filter node)
 COMPLEMENTARY_PREFIX = 'complementary/'

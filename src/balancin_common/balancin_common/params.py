@@ -11,6 +11,7 @@ Double parameters accept integers (``-p rate:=100``): they are declared with
 dynamic typing and coerced to float here, so a user typing a whole number does
 not kill the node.
 """
+
 from __future__ import annotations
 
 import math
@@ -99,19 +100,28 @@ class Spec:
         unit = f' [{self.unit}]' if self.unit else ''
         desc = ParameterDescriptor(
             description=f'{self.description}{unit}; valid: {self.range_text()}',
-            read_only=self.read_only)
+            read_only=self.read_only,
+        )
         kind = self.value_kind
         if kind is float:
             desc.dynamic_typing = True  # accept 100 as well as 100.0
             if self.low is not None and self.high is not None and self.sentinel is None:
-                desc.floating_point_range = [FloatingPointRange(
-                    from_value=float(self.low), to_value=float(self.high), step=0.0)]
+                desc.floating_point_range = [
+                    FloatingPointRange(
+                        from_value=float(self.low), to_value=float(self.high), step=0.0
+                    )
+                ]
         else:
             desc.type = _KINDS[kind]
-            if (kind is int and self.low is not None and self.high is not None
-                    and self.sentinel is None):
-                desc.integer_range = [IntegerRange(
-                    from_value=int(self.low), to_value=int(self.high), step=1)]
+            if (
+                kind is int
+                and self.low is not None
+                and self.high is not None
+                and self.sentinel is None
+            ):
+                desc.integer_range = [
+                    IntegerRange(from_value=int(self.low), to_value=int(self.high), step=1)
+                ]
         if self.choices is not None:
             desc.additional_constraints = 'one of: ' + ', '.join(self.choices)
         return desc
@@ -143,8 +153,9 @@ class Spec:
         except (TypeError, ValueError):
             raise ParameterError(
                 f"parameter '{self.name}' must be {self.range_text()}"
-                f"{' ' + self.unit if self.unit and self.choices is None else ''}"
-                f", got {value!r}") from None
+                f'{" " + self.unit if self.unit and self.choices is None else ""}'
+                f', got {value!r}'
+            ) from None
         return value
 
     def _number(self, value) -> float:
@@ -171,9 +182,13 @@ class ParameterTable:
     accepted runtime change.
     """
 
-    def __init__(self, node, specs: Sequence[Spec],
-                 cross_check: Callable[[dict], str | None] | None = None,
-                 on_change: Callable[[set], None] | None = None):
+    def __init__(
+        self,
+        node,
+        specs: Sequence[Spec],
+        cross_check: Callable[[dict], str | None] | None = None,
+        on_change: Callable[[set], None] | None = None,
+    ):
         self._specs = {s.name: s for s in specs}
         self._cross_check = cross_check
         self._on_change = on_change
@@ -183,7 +198,8 @@ class ParameterTable:
                 param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
             except ParameterException as exc:  # wrong type or outside the descriptor range
                 raise ParameterError(
-                    f"parameter '{spec.name}' must be {spec.range_text()}: {exc}") from None
+                    f"parameter '{spec.name}' must be {spec.range_text()}: {exc}"
+                ) from None
             self.values[spec.name] = spec.check(param.value)
         self._veto(self.values)
         node.add_on_set_parameters_callback(self._on_set)

@@ -6,6 +6,7 @@ keeps spinning at 100 % CPU and ignores SIGTERM.  Every callback of a
 the traceback and completes the node's ``done`` future with exit code 1; the
 executor then returns and the process exits non-zero.
 """
+
 from __future__ import annotations
 
 import functools
@@ -28,12 +29,16 @@ from balancin_common.params import ParameterError
 # Reliable (a best-effort publisher does not connect to reliable subscribers
 # such as imu_tools'), keep-last with one second of 1 kHz data so a subscriber
 # that stalls briefly loses nothing.
-SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                        history=HistoryPolicy.KEEP_LAST, depth=1000,
-                        durability=DurabilityPolicy.VOLATILE)
+SENSOR_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    durability=DurabilityPolicy.VOLATILE,
+)
 # /clock: latest value only matters.
-CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                       history=HistoryPolicy.KEEP_LAST, depth=10)
+CLOCK_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10
+)
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_PARAMETER = 0, 1, 2
 
 
@@ -52,6 +57,7 @@ class GraphNode(Node):
 
     def guarded(self, fn):
         """Wrap a callback: an exception is logged and ends the process (code 1)."""
+
         @functools.wraps(fn)
         def wrapper(*args, **kwargs):
             if self.done.done():
@@ -59,10 +65,13 @@ class GraphNode(Node):
             try:
                 return fn(*args, **kwargs)
             except Exception:  # noqa: BLE001 - a callback must never kill the executor
-                self.get_logger().error('callback %s failed:\n%s' % (
-                    getattr(fn, '__name__', fn), traceback.format_exc()))
+                self.get_logger().error(
+                    'callback %s failed:\n%s'
+                    % (getattr(fn, '__name__', fn), traceback.format_exc())
+                )
                 self.finish(EXIT_FAILURE)
                 return None
+
         return wrapper
 
     def warn_throttled(self, key: str, message: str, period: float = 2.0) -> None:
@@ -88,7 +97,7 @@ def spin_until_done(executor, nodes) -> int:
         executor.add_node(n)
     # SIGINT/SIGTERM only complete the future: rclpy's own handler would raise
     # KeyboardInterrupt inside whatever callback is running (logged as FATAL).
-    stop = (lambda signum, frame: done.done() or done.set_result(EXIT_OK))
+    stop = lambda signum, frame: done.done() or done.set_result(EXIT_OK)
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     code = EXIT_OK
     try:
@@ -115,8 +124,7 @@ def init(args=None) -> None:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
 
 
-def start_node(factory, args=None, refused=(ParameterError,),
-               label='[ERROR] invalid parameter'):
+def start_node(factory, args=None, refused=(ParameterError,), label='[ERROR] invalid parameter'):
     """DDS defaults, init, build the node; a ``refused`` error exits with code 2.
 
     The message (for parameters: naming the parameter and its valid range) is

@@ -5,6 +5,7 @@ A stamp is anything with integer ``sec`` and ``nanosec`` fields
 epoch of the time base are the exact representation; seconds as a float are
 exact to about 0.2 us at 1e9 s, ample for simulation time.
 """
+
 from __future__ import annotations
 
 import math

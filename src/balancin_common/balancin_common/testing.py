@@ -16,6 +16,7 @@ Installing ``balancin_common`` registers this plugin; a test gets:
 Importing the plugin changes nothing: no environment variable, no lock, no
 rclpy context.  All of that happens when a test first asks for a fixture.
 """
+
 from __future__ import annotations
 
 import fcntl
@@ -32,8 +33,12 @@ from balancin_common.stamps import header_seconds
 
 DOMAIN_IDS = range(1, 101)
 FORCE_VARIABLE = 'BALANCIN_TEST_DOMAIN_ID'
-_ENV_KEYS = ('ROS_DOMAIN_ID', 'RMW_IMPLEMENTATION', 'FASTRTPS_DEFAULT_PROFILES_FILE',
-             'ROS_AUTOMATIC_DISCOVERY_RANGE')
+_ENV_KEYS = (
+    'ROS_DOMAIN_ID',
+    'RMW_IMPLEMENTATION',
+    'FASTRTPS_DEFAULT_PROFILES_FILE',
+    'ROS_AUTOMATIC_DISCOVERY_RANGE',
+)
 
 
 class DomainLock:

@@ -6,6 +6,7 @@ returns the value as a float or raises ``ValueError`` naming the quantity and
 the interval.  Non-finite values are refused unless an infinite end admits
 them explicitly (``allow_inf``).
 """
+
 from __future__ import annotations
 
 import math
@@ -54,8 +55,14 @@ class Range:
         return v
 
 
-def check_range(name: str, value, low: float | None = None, high: float | None = None,
-                low_open: bool = False, high_open: bool = False) -> float:
+def check_range(
+    name: str,
+    value,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
     """Shorthand for ``Range(low, high, low_open, high_open).check(name, value)``.
 
     Infinite bounds mean unbounded (``high=math.inf`` is ``high=None``).

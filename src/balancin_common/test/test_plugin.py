@@ -1,4 +1,5 @@
 """The pytest plugin: registered by entry point, inert at import, fixtures that work."""
+
 import importlib.metadata
 import os
 import subprocess
@@ -15,30 +16,38 @@ def test_registered_as_a_pytest11_entry_point():
 
 
 def test_import_changes_no_environment_and_takes_no_lock(tmp_path):
-    code = ('import os, glob, tempfile; before = dict(os.environ); '
-            'import balancin_common.testing; '
-            'assert dict(os.environ) == before, set(os.environ.items()) ^ set(before.items()); '
-            'print("ok")')
-    env = {k: v for k, v in os.environ.items()
-           if k not in ('ROS_DOMAIN_ID', 'FASTRTPS_DEFAULT_PROFILES_FILE',
-                        'ROS_AUTOMATIC_DISCOVERY_RANGE')}
+    code = (
+        'import os, glob, tempfile; before = dict(os.environ); '
+        'import balancin_common.testing; '
+        'assert dict(os.environ) == before, set(os.environ.items()) ^ set(before.items()); '
+        'print("ok")'
+    )
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k
+        not in ('ROS_DOMAIN_ID', 'FASTRTPS_DEFAULT_PROFILES_FILE', 'ROS_AUTOMATIC_DISCOVERY_RANGE')
+    }
     env['TMPDIR'] = str(tmp_path)
-    r = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
-                       timeout=60)
+    r = subprocess.run(
+        [sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=60
+    )
     assert r.returncode == 0 and 'ok' in r.stdout, r.stderr
     assert not list(tmp_path.glob('balancin-ros-domain-*.lock'))
 
 
 def test_ros_domain_fixture_sets_a_private_domain_and_loopback_dds(ros_domain):
     assert os.environ['ROS_DOMAIN_ID'] == str(ros_domain) and 1 <= ros_domain <= 100
-    assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'].endswith('fastdds_localhost.xml') or \
-        os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') in ('LOCALHOST', 'SYSTEM_DEFAULT')
+    assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'].endswith(
+        'fastdds_localhost.xml'
+    ) or os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') in ('LOCALHOST', 'SYSTEM_DEFAULT')
 
 
 def test_domain_locks_are_exclusive(tmp_path, monkeypatch):
     monkeypatch.setenv('TMPDIR', str(tmp_path))
     monkeypatch.delenv('BALANCIN_TEST_DOMAIN_ID', raising=False)
     import tempfile
+
     monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))
     locks = [DomainLock() for _ in range(3)]
     try:

@@ -1,4 +1,5 @@
 """The pure shared helpers: range checks, stamp conversions, the graph contract."""
+
 import math
 from types import SimpleNamespace
 
@@ -13,10 +14,15 @@ def test_standard_gravity_is_the_cgpm_value():
     assert STANDARD_GRAVITY == 9.80665
 
 
-@pytest.mark.parametrize('rng,text', [
-    (Range(), '(-inf, inf)'), (Range(0.0, None, low_open=True), '(0, inf)'),
-    (Range(0.0, 10.0), '[0, 10]'), (Range(None, 1.0, high_open=True), '(-inf, 1)'),
-])
+@pytest.mark.parametrize(
+    'rng,text',
+    [
+        (Range(), '(-inf, inf)'),
+        (Range(0.0, None, low_open=True), '(0, inf)'),
+        (Range(0.0, 10.0), '[0, 10]'),
+        (Range(None, 1.0, high_open=True), '(-inf, 1)'),
+    ],
+)
 def test_range_text(rng, text):
     assert rng.text() == text
 
@@ -25,9 +31,9 @@ def test_range_check_accepts_inside_refuses_outside_and_nonfinite():
     r = Range(0.0, 1.0, low_open=True)
     assert r.check('x', 1) == 1.0 and isinstance(r.check('x', 1), float)
     for bad in (0.0, 1.5, math.nan, math.inf, 'a', True, None):
-        with pytest.raises(ValueError, match=r"^x must be in \(0, 1\], got"):
+        with pytest.raises(ValueError, match=r'^x must be in \(0, 1\], got'):
             r.check('x', bad)
-    assert check_range('y', 5.0, 0.0, math.inf) == 5.0      # inf bound = unbounded
+    assert check_range('y', 5.0, 0.0, math.inf) == 5.0  # inf bound = unbounded
     with pytest.raises(ValueError, match=r'^y must be in \[0, inf\)'):
         check_range('y', -1.0, 0.0, math.inf)
 

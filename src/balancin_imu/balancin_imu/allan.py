@@ -25,6 +25,7 @@ Theory of the model's terms (AVAR, i.e. squared ADEV; independent terms add):
   * quantisation of rate samples with step LSB: white with variance LSB^2/12,
                   i.e. LSB^2 dt / (12 tau); angle quantisation Q: 3 Q^2 / tau^2.
 """
+
 from __future__ import annotations
 
 import math
@@ -59,8 +60,9 @@ class AllanCurve:
     terms: np.ndarray
 
 
-def overlapping_adev(y, dt: float, taus=None, *, n_per_decade: int = 10,
-                     max_fraction: float = 0.25) -> AllanCurve:
+def overlapping_adev(
+    y, dt: float, taus=None, *, n_per_decade: int = 10, max_fraction: float = 0.25
+) -> AllanCurve:
     """Overlapping Allan deviation of rate data ``y`` (N,) or (N, k) sampled at ``dt``.
 
     ``taus`` (seconds) are rounded to multiples of dt; by default log-spaced
@@ -74,7 +76,7 @@ def overlapping_adev(y, dt: float, taus=None, *, n_per_decade: int = 10,
         y = y[:, None]
     n = y.shape[0]
     if n < 3:
-        raise ValueError("need at least 3 samples")
+        raise ValueError('need at least 3 samples')
     if taus is None:
         m = log_spaced_m(n, n_per_decade, max_fraction)
     else:
@@ -89,9 +91,9 @@ def overlapping_adev(y, dt: float, taus=None, *, n_per_decade: int = 10,
         buf = np.empty(n + 1)
         for i, mi in enumerate(m):
             size = n + 1 - 2 * mi
-            d = buf[:size]                       # in place: no per-tau allocation
-            np.subtract(x[2 * mi:], x[mi:n + 1 - mi], out=d)
-            d -= x[mi:n + 1 - mi]
+            d = buf[:size]  # in place: no per-tau allocation
+            np.subtract(x[2 * mi :], x[mi : n + 1 - mi], out=d)
+            d -= x[mi : n + 1 - mi]
             d += x[:size]
             out[i, c] = math.sqrt(np.dot(d, d) / (2.0 * (mi * dt) ** 2 * size))
     adev = out[:, 0] if single else out
@@ -147,7 +149,7 @@ def fit_allan(tau, adev, slope_tol: float = 0.1) -> AllanFit:
     ok = np.isfinite(adev) & (adev > 0)
     tau, adev = tau[ok], adev[ok]
     if tau.size < 2:
-        raise ValueError("need at least 2 positive ADEV points to fit")
+        raise ValueError('need at least 2 positive ADEV points to fit')
     slope = _local_slopes(tau, adev)
     # The bias-instability floor is the FIRST minimum (where the falling
     # white/quantisation part turns up), not the global one: a Gauss-Markov
@@ -161,14 +163,21 @@ def fit_allan(tau, adev, slope_tol: float = 0.1) -> AllanFit:
         imin = int(np.argmin(adev))
     idx = np.arange(tau.size)
     white = (idx <= imin) & (np.abs(slope + 0.5) < slope_tol)
-    if not white.any() and imin > 0:            # fallback: the point closest to -1/2
-        cand = np.abs(slope[:imin + 1] + 0.5)
+    if not white.any() and imin > 0:  # fallback: the point closest to -1/2
+        cand = np.abs(slope[: imin + 1] + 0.5)
         white = idx == int(np.argmin(cand))
     rrw = (idx >= imin) & (np.abs(slope - 0.5) < slope_tol)
     n, arw_t = _line(tau, adev, white, -0.5, 1.0)
     k, rrw_t = _line(tau, adev, rrw, 0.5, 3.0)
-    return AllanFit(arw=n, bias_instability=float(adev[imin] / 0.664), tau_min=float(tau[imin]),
-                    rrw=k, arw_taus=arw_t, rrw_taus=rrw_t, min_at_end=imin == tau.size - 1)
+    return AllanFit(
+        arw=n,
+        bias_instability=float(adev[imin] / 0.664),
+        tau_min=float(tau[imin]),
+        rrw=k,
+        arw_taus=arw_t,
+        rrw_taus=rrw_t,
+        min_at_end=imin == tau.size - 1,
+    )
 
 
 # --------------------------------------------------------------------------
@@ -206,10 +215,10 @@ def avar_gauss_markov(tau, sigma, tc, dt=None):
         return s2 * (2.0 * u - 3.0 + 4.0 * np.exp(-u) - np.exp(-2.0 * u)) / (u * u)
     m = tau / dt
     a = math.exp(-dt / tc)
-    oma = -math.expm1(-dt / tc)                 # 1 - a, accurate for dt << tc
-    omam = -np.expm1(-m * dt / tc)              # 1 - a^m
-    var_sum = m * (1.0 + a) / oma - 2.0 * a * omam / oma ** 2
-    cov = a * omam ** 2 / oma ** 2
+    oma = -math.expm1(-dt / tc)  # 1 - a, accurate for dt << tc
+    omam = -np.expm1(-m * dt / tc)  # 1 - a^m
+    var_sum = m * (1.0 + a) / oma - 2.0 * a * omam / oma**2
+    cov = a * omam**2 / oma**2
     return s2 * (var_sum - cov) / (m * m)
 
 
@@ -232,8 +241,8 @@ def model_adev(profile, sensor: str, tau, dt: float, options=None) -> np.ndarray
     e = getattr(profile, sensor)
     tau = np.asarray(tau, dtype=float)
     out = np.zeros((tau.size, 3))
-    nd, bi, tc = e.axis("noise_density"), e.axis("bias_instability"), e.axis("corr_time")
-    k, rng = e.axis("random_walk"), e.axis("range")
+    nd, bi, tc = e.axis('noise_density'), e.axis('bias_instability'), e.axis('corr_time')
+    k, rng = e.axis('random_walk'), e.axis('range')
     bits = np.broadcast_to(np.asarray(e.bits), 3)
     for i in range(3):
         v = np.zeros(tau.size)

@@ -10,6 +10,7 @@ The dataclasses below are read by the Kalman-filter package too; their shape
 is a contract.  Each field may be a scalar (same value on the three axes) or
 a per-axis 3-tuple of floats (x, y, z of ``imu_link``).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -26,7 +27,7 @@ from . import units
 
 Vec = Union[float, tuple]
 
-SENSORS = ("gyro", "accel")
+SENSORS = ('gyro', 'accel')
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,7 @@ class SensorProfile:
     name: str
     gyro: AxisErrors
     accel: AxisErrors
-    description: str = ""
+    description: str = ''
     sources: Mapping[str, str] = field(default_factory=dict, compare=False)
 
 
@@ -83,24 +84,25 @@ FIELDS = tuple(f.name for f in dataclasses.fields(AxisErrors))
 
 # SI dimension every field must convert to.
 _SI_DIM = {
-    "gyro": {
-        "noise_density": "rad/s/sqrt(Hz)",
-        "static_bias": "rad/s",
-        "bias_instability": "rad/s",
-        "random_walk": "rad/s^2/sqrt(Hz)",
-        "range": "rad/s",
+    'gyro': {
+        'noise_density': 'rad/s/sqrt(Hz)',
+        'static_bias': 'rad/s',
+        'bias_instability': 'rad/s',
+        'random_walk': 'rad/s^2/sqrt(Hz)',
+        'range': 'rad/s',
     },
-    "accel": {
-        "noise_density": "m/s^2/sqrt(Hz)",
-        "static_bias": "m/s^2",
-        "bias_instability": "m/s^2",
-        "random_walk": "m/s^3/sqrt(Hz)",
-        "range": "m/s^2",
+    'accel': {
+        'noise_density': 'm/s^2/sqrt(Hz)',
+        'static_bias': 'm/s^2',
+        'bias_instability': 'm/s^2',
+        'random_walk': 'm/s^3/sqrt(Hz)',
+        'range': 'm/s^2',
     },
 }
 for _s in SENSORS:
-    _SI_DIM[_s].update(corr_time="s", scale_factor="1", nonlinearity="1",
-                       misalignment="rad", bits="bit")
+    _SI_DIM[_s].update(
+        corr_time='s', scale_factor='1', nonlinearity='1', misalignment='rad', bits='bit'
+    )
 
 
 def as_axes(value) -> np.ndarray:
@@ -109,7 +111,7 @@ def as_axes(value) -> np.ndarray:
     if arr.ndim == 0:
         return np.full(3, float(arr))
     if arr.shape != (3,):
-        raise ValueError(f"expected a scalar or 3 values, got shape {arr.shape}")
+        raise ValueError(f'expected a scalar or 3 values, got shape {arr.shape}')
     return arr.copy()
 
 
@@ -121,11 +123,11 @@ def _normalise(key: str, value):
     elif arr.shape == (3,):
         vals = [float(v) for v in arr]
     else:
-        raise ValueError(f"{key} must be a scalar or a list of 3 values (got {value!r})")
-    if key.endswith(".bits"):
+        raise ValueError(f'{key} must be a scalar or a list of 3 values (got {value!r})')
+    if key.endswith('.bits'):
         for v in vals:
             if not math.isfinite(v) or v != int(v):
-                raise ValueError(f"{key} must be an integer: 0 (off) or >= 2 (got {value!r})")
+                raise ValueError(f'{key} must be an integer: 0 (off) or >= 2 (got {value!r})')
         vals = [int(v) for v in vals]
     return vals[0] if len(vals) == 1 else tuple(vals)
 
@@ -135,7 +137,7 @@ def _normalise(key: str, value):
 # --------------------------------------------------------------------------
 def _check(cond, key, rule, value):
     if not cond:
-        raise ValueError(f"{key} {rule} (got {value!r})")
+        raise ValueError(f'{key} {rule} (got {value!r})')
 
 
 def validate(profile: SensorProfile) -> SensorProfile:
@@ -150,37 +152,55 @@ def validate(profile: SensorProfile) -> SensorProfile:
       bits > 0 or nonlinearity > 0 need a finite range.
     """
     if not isinstance(profile, SensorProfile):
-        raise TypeError(f"expected SensorProfile, got {type(profile).__name__}")
+        raise TypeError(f'expected SensorProfile, got {type(profile).__name__}')
     for sensor in SENSORS:
         errs = getattr(profile, sensor)
         if not isinstance(errs, AxisErrors):
-            raise TypeError(f"{sensor} must be AxisErrors, got {type(errs).__name__}")
+            raise TypeError(f'{sensor} must be AxisErrors, got {type(errs).__name__}')
         for name in FIELDS:
-            key = f"{sensor}.{name}"
+            key = f'{sensor}.{name}'
             raw = getattr(errs, name)
             try:
                 v = as_axes(raw)
             except (ValueError, TypeError):
-                raise ValueError(f"{key} must be a scalar or a list of 3 values (got {raw!r})") from None
-            _check(not np.isnan(v).any(), key, "must not be NaN", raw)
-            if name in ("noise_density", "static_bias", "bias_instability", "random_walk"):
-                _check(np.all((v >= 0) & np.isfinite(v)), key, "must be >= 0 (finite)", raw)
-            elif name == "corr_time":
-                _check(np.all(v > 0), key, "must be > 0 (inf for random walk)", raw)
-            elif name == "scale_factor":
-                _check(np.all((v > -1) & np.isfinite(v)), key, "must be > -1 (finite fraction)", raw)
-            elif name in ("nonlinearity", "misalignment"):
-                _check(np.all((v >= 0) & np.isfinite(v)), key, "must be >= 0 (finite)", raw)
-            elif name == "range":
-                _check(np.all(v > 0), key, "must be > 0 (inf for none)", raw)
-            elif name == "bits":
-                _check(np.all((v == 0) | ((v >= 2) & (v <= 64))) and np.all(v == np.round(v)),
-                       key, "must be 0 (off) or >= 2 (integer, <= 64)", raw)
-        rng = errs.axis("range")
-        bad = ~np.isfinite(rng) & (errs.axis("bits") > 0)
-        _check(not bad.any(), f"{sensor}.bits", "must be 0 (off) when range is inf (quantisation needs a finite range)", errs.bits)
-        bad = ~np.isfinite(rng) & (errs.axis("nonlinearity") > 0)
-        _check(not bad.any(), f"{sensor}.nonlinearity", "must be 0 when range is inf (it is a fraction of full scale)", errs.nonlinearity)
+                raise ValueError(
+                    f'{key} must be a scalar or a list of 3 values (got {raw!r})'
+                ) from None
+            _check(not np.isnan(v).any(), key, 'must not be NaN', raw)
+            if name in ('noise_density', 'static_bias', 'bias_instability', 'random_walk'):
+                _check(np.all((v >= 0) & np.isfinite(v)), key, 'must be >= 0 (finite)', raw)
+            elif name == 'corr_time':
+                _check(np.all(v > 0), key, 'must be > 0 (inf for random walk)', raw)
+            elif name == 'scale_factor':
+                _check(
+                    np.all((v > -1) & np.isfinite(v)), key, 'must be > -1 (finite fraction)', raw
+                )
+            elif name in ('nonlinearity', 'misalignment'):
+                _check(np.all((v >= 0) & np.isfinite(v)), key, 'must be >= 0 (finite)', raw)
+            elif name == 'range':
+                _check(np.all(v > 0), key, 'must be > 0 (inf for none)', raw)
+            elif name == 'bits':
+                _check(
+                    np.all((v == 0) | ((v >= 2) & (v <= 64))) and np.all(v == np.round(v)),
+                    key,
+                    'must be 0 (off) or >= 2 (integer, <= 64)',
+                    raw,
+                )
+        rng = errs.axis('range')
+        bad = ~np.isfinite(rng) & (errs.axis('bits') > 0)
+        _check(
+            not bad.any(),
+            f'{sensor}.bits',
+            'must be 0 (off) when range is inf (quantisation needs a finite range)',
+            errs.bits,
+        )
+        bad = ~np.isfinite(rng) & (errs.axis('nonlinearity') > 0)
+        _check(
+            not bad.any(),
+            f'{sensor}.nonlinearity',
+            'must be 0 when range is inf (it is a fraction of full scale)',
+            errs.nonlinearity,
+        )
     return profile
 
 
@@ -194,16 +214,16 @@ def apply_overrides(profile: SensorProfile, overrides: Mapping | None) -> Sensor
     if not overrides:
         return validate(profile)
     changes: dict[str, dict] = {s: {} for s in SENSORS}
-    valid = [f"{s}.{f}" for s in SENSORS for f in FIELDS]
+    valid = [f'{s}.{f}' for s in SENSORS for f in FIELDS]
     for key, value in overrides.items():
-        sensor, _, name = str(key).partition(".")
+        sensor, _, name = str(key).partition('.')
         if sensor not in SENSORS or name not in FIELDS:
-            raise ValueError(f"unknown override {key!r}; valid keys: {', '.join(valid)}")
+            raise ValueError(f'unknown override {key!r}; valid keys: {", ".join(valid)}')
         changes[sensor][name] = _normalise(key, value)
     new = dataclasses.replace(
         profile,
-        gyro=dataclasses.replace(profile.gyro, **changes["gyro"]),
-        accel=dataclasses.replace(profile.accel, **changes["accel"]),
+        gyro=dataclasses.replace(profile.gyro, **changes['gyro']),
+        accel=dataclasses.replace(profile.accel, **changes['accel']),
     )
     return validate(new)
 
@@ -214,60 +234,66 @@ def apply_overrides(profile: SensorProfile, overrides: Mapping | None) -> Sensor
 def default_catalog_path() -> Path:
     """Path of the packaged ``sensors.yaml``."""
     try:
-        p = Path(str(resources.files("balancin_imu").joinpath("sensors.yaml")))
+        p = Path(str(resources.files('balancin_imu').joinpath('sensors.yaml')))
         if p.is_file():
             return p
     except (ModuleNotFoundError, TypeError):
         pass
-    return Path(__file__).with_name("sensors.yaml")
+    return Path(__file__).with_name('sensors.yaml')
 
 
 def _parse_axis(name: str, sensor: str, block, sources: dict) -> AxisErrors:
     if block is None:
         block = {}
     if not isinstance(block, Mapping):
-        raise ValueError(f"profile {name!r}: {sensor} must be a mapping of fields")
+        raise ValueError(f'profile {name!r}: {sensor} must be a mapping of fields')
     kwargs = {}
     for fname, entry in block.items():
-        key = f"{sensor}.{fname}"
+        key = f'{sensor}.{fname}'
         if fname not in FIELDS:
-            raise ValueError(f"profile {name!r}: unknown field {key!r}; valid fields: {', '.join(FIELDS)}")
-        if not isinstance(entry, Mapping) or "value" not in entry or "unit" not in entry:
-            raise ValueError(f"profile {name!r}: {key} needs 'value' and 'unit' (and 'source', 'estimate')")
-        unit = str(entry["unit"])
+            raise ValueError(
+                f'profile {name!r}: unknown field {key!r}; valid fields: {", ".join(FIELDS)}'
+            )
+        if not isinstance(entry, Mapping) or 'value' not in entry or 'unit' not in entry:
+            raise ValueError(
+                f"profile {name!r}: {key} needs 'value' and 'unit' (and 'source', 'estimate')"
+            )
+        unit = str(entry['unit'])
         try:
             dim = units.si_unit(unit)
         except ValueError as exc:
-            raise ValueError(f"profile {name!r}: {key}: {exc}") from None
+            raise ValueError(f'profile {name!r}: {key}: {exc}') from None
         want = _SI_DIM[sensor][fname]
         if dim != want:
-            raise ValueError(f"profile {name!r}: {key} unit {unit!r} converts to {dim}, "
-                             f"but the field needs {want}")
-        kwargs[fname] = _normalise(key, units.to_si(entry["value"], unit))
-        src = str(entry.get("source", "unspecified"))
-        if bool(entry.get("estimate", False)):
-            src += " (estimate)"
+            raise ValueError(
+                f'profile {name!r}: {key} unit {unit!r} converts to {dim}, '
+                f'but the field needs {want}'
+            )
+        kwargs[fname] = _normalise(key, units.to_si(entry['value'], unit))
+        src = str(entry.get('source', 'unspecified'))
+        if bool(entry.get('estimate', False)):
+            src += ' (estimate)'
         sources[key] = src
     return AxisErrors(**kwargs)
 
 
 def _parse_file(path: Path) -> dict[str, SensorProfile]:
-    with open(path, encoding="utf-8") as fh:
+    with open(path, encoding='utf-8') as fh:
         doc = yaml.safe_load(fh) or {}
-    profiles = doc.get("profiles") if isinstance(doc, Mapping) else None
+    profiles = doc.get('profiles') if isinstance(doc, Mapping) else None
     if not isinstance(profiles, Mapping):
         raise ValueError(f"{path}: expected a top-level 'profiles' mapping")
     out = {}
     for name, body in profiles.items():
         name = str(name)
         if not isinstance(body, Mapping):
-            raise ValueError(f"{path}: profile {name!r} must be a mapping")
-        sources = {str(k): str(v) for k, v in (body.get("sources") or {}).items()}
+            raise ValueError(f'{path}: profile {name!r} must be a mapping')
+        sources = {str(k): str(v) for k, v in (body.get('sources') or {}).items()}
         prof = SensorProfile(
             name=name,
-            gyro=_parse_axis(name, "gyro", body.get("gyro"), sources),
-            accel=_parse_axis(name, "accel", body.get("accel"), sources),
-            description=" ".join(str(body.get("description", "")).split()),
+            gyro=_parse_axis(name, 'gyro', body.get('gyro'), sources),
+            accel=_parse_axis(name, 'accel', body.get('accel'), sources),
+            description=' '.join(str(body.get('description', '')).split()),
             sources=sources,
         )
         out[name] = validate(prof)
@@ -285,7 +311,7 @@ def load_catalog(path=None, extra_paths: Iterable = ()) -> dict[str, SensorProfi
     for p in paths:
         for name, prof in _parse_file(p).items():
             if name in catalog:
-                raise ValueError(f"{p}: profile {name!r} is already defined; pick another name")
+                raise ValueError(f'{p}: profile {name!r} is already defined; pick another name')
             catalog[name] = prof
     return catalog
 
@@ -295,13 +321,16 @@ def profile_names(path=None, extra_paths: Iterable = ()) -> list[str]:
     return sorted(load_catalog(path, extra_paths))
 
 
-def load_profile(name: str, overrides: Mapping | None = None, *, path=None,
-                 extra_paths: Iterable = ()) -> SensorProfile:
+def load_profile(
+    name: str, overrides: Mapping | None = None, *, path=None, extra_paths: Iterable = ()
+) -> SensorProfile:
     """Profile ``name`` with optional flat SI ``overrides``, validated.
 
     Unknown name -> ValueError("unknown IMU profile 'x'; valid profiles: ...").
     """
     catalog = load_catalog(path, extra_paths)
     if name not in catalog:
-        raise ValueError(f"unknown IMU profile {name!r}; valid profiles: {', '.join(sorted(catalog))}")
+        raise ValueError(
+            f'unknown IMU profile {name!r}; valid profiles: {", ".join(sorted(catalog))}'
+        )
     return apply_overrides(catalog[name], overrides)

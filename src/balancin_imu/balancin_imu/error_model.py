@@ -36,6 +36,7 @@ block is computed identically whatever the caller's chunking), and the
 input-dependent part uses only element-wise IEEE operations (no BLAS,
 no transcendental functions), which give the same bits on one row as on many.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -48,10 +49,10 @@ from scipy.signal import lfilter
 
 from .catalog import SensorProfile, load_profile, validate
 
-STATIC_BIAS_MODES = ("random_sign", "gaussian", "navego")
+STATIC_BIAS_MODES = ('random_sign', 'gaussian', 'navego')
 
 # Order of the spawned streams (do not reorder: it would change every seed).
-_STREAMS = ("static_bias", "misalignment", "gm_initial", "gm_drive", "rrw_drive", "white")
+_STREAMS = ('static_bias', 'misalignment', 'gm_initial', 'gm_drive', 'rrw_drive', 'white')
 
 
 @dataclass(frozen=True)
@@ -67,15 +68,17 @@ class ErrorOptions:
     misalignment: bool = True
     saturation: bool = True
     quantisation: bool = True
-    static_bias_mode: str = "random_sign"
+    static_bias_mode: str = 'random_sign'
 
     def __post_init__(self):
         if self.static_bias_mode not in STATIC_BIAS_MODES:
-            raise ValueError(f"static_bias_mode {self.static_bias_mode!r} unknown; "
-                             f"valid: {', '.join(STATIC_BIAS_MODES)}")
+            raise ValueError(
+                f'static_bias_mode {self.static_bias_mode!r} unknown; '
+                f'valid: {", ".join(STATIC_BIAS_MODES)}'
+            )
 
     @classmethod
-    def coerce(cls, options) -> "ErrorOptions":
+    def coerce(cls, options) -> 'ErrorOptions':
         """Accept None, an ErrorOptions, or a dict of its fields."""
         if options is None:
             return cls()
@@ -85,9 +88,9 @@ class ErrorOptions:
             valid = [f.name for f in dataclasses.fields(cls)]
             bad = [k for k in options if k not in valid]
             if bad:
-                raise ValueError(f"unknown option(s) {bad}; valid options: {', '.join(valid)}")
+                raise ValueError(f'unknown option(s) {bad}; valid options: {", ".join(valid)}')
             return cls(**options)
-        raise TypeError(f"options must be None, dict or ErrorOptions, not {type(options).__name__}")
+        raise TypeError(f'options must be None, dict or ErrorOptions, not {type(options).__name__}')
 
 
 def _six(profile: SensorProfile, name: str) -> np.ndarray:
@@ -114,9 +117,9 @@ class ImuErrorModel:
         self.profile = validate(profile)
         dt = float(dt)
         if not (dt > 0 and math.isfinite(dt)):
-            raise ValueError(f"dt must be > 0 and finite (got {dt!r})")
+            raise ValueError(f'dt must be > 0 and finite (got {dt!r})')
         if int(block_size) < 1:
-            raise ValueError("block_size must be >= 1")
+            raise ValueError('block_size must be >= 1')
         self.dt = dt
         self.seed = seed
         self.options = opt = ErrorOptions.coerce(options)
@@ -127,19 +130,19 @@ class ImuErrorModel:
         p = self.profile
 
         # ---- static (turn-on) bias, drawn once --------------------------
-        mag = _six(p, "static_bias")
-        r = rng["static_bias"]
-        if opt.static_bias_mode == "random_sign":
+        mag = _six(p, 'static_bias')
+        r = rng['static_bias']
+        if opt.static_bias_mode == 'random_sign':
             bs = mag * (2.0 * r.integers(0, 2, size=6) - 1.0)
-        elif opt.static_bias_mode == "gaussian":
+        elif opt.static_bias_mode == 'gaussian':
             bs = mag * r.standard_normal(6)
         else:  # navego
             bs = mag * (1.0 + 0.1 * (2.0 * r.random(6) - 1.0))
         self._static = bs if opt.static_bias else np.zeros(6)
 
         # ---- misalignment, drawn once (zero diagonal) -------------------
-        m = _six(p, "misalignment")
-        e = rng["misalignment"].standard_normal((2, 3, 3)) * np.stack([m[:3], m[3:]])[:, :, None]
+        m = _six(p, 'misalignment')
+        e = rng['misalignment'].standard_normal((2, 3, 3)) * np.stack([m[:3], m[3:]])[:, :, None]
         e[:, [0, 1, 2], [0, 1, 2]] = 0.0
         self._use_mis = bool(opt.misalignment and np.any(e != 0.0))
         self._E = e if self._use_mis else np.zeros((2, 3, 3))
@@ -149,20 +152,24 @@ class ImuErrorModel:
         self._Eidx = [np.array([j, j, j, 3 + j, 3 + j, 3 + j]) for j in range(3)]
 
         # ---- scale factor / nonlinearity --------------------------------
-        sf = _six(p, "scale_factor")
+        sf = _six(p, 'scale_factor')
         self._use_sf = bool(opt.scale_factor and np.any(sf != 0.0))
         self._gain = 1.0 + sf
-        rng6 = _six(p, "range")
-        nl = _six(p, "nonlinearity")
+        rng6 = _six(p, 'range')
+        nl = _six(p, 'nonlinearity')
         self._use_nl = bool(opt.nonlinearity and np.any(nl != 0.0))
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide='ignore', invalid='ignore'):
             self._nl = np.where(nl != 0.0, nl / rng6, 0.0)
 
         # ---- saturation / quantisation ----------------------------------
         self._range = rng6
         self._use_sat = bool(opt.saturation and np.any(np.isfinite(rng6)))
-        bits = np.concatenate([np.broadcast_to(np.asarray(p.gyro.bits), 3),
-                               np.broadcast_to(np.asarray(p.accel.bits), 3)]).astype(int)
+        bits = np.concatenate(
+            [
+                np.broadcast_to(np.asarray(p.gyro.bits), 3),
+                np.broadcast_to(np.asarray(p.accel.bits), 3),
+            ]
+        ).astype(int)
         self._bits = bits
         qcols = np.flatnonzero(bits > 0) if opt.quantisation else np.array([], dtype=int)
         self._qcols = qcols
@@ -176,38 +183,40 @@ class ImuErrorModel:
         self._q_all = qcols.size == 6
 
         # ---- Gauss-Markov instability -----------------------------------
-        sig = _six(p, "bias_instability")
-        tau = _six(p, "corr_time")
+        sig = _six(p, 'bias_instability')
+        tau = _six(p, 'corr_time')
         self._gm_axes = np.flatnonzero(sig > 0) if opt.bias_instability else np.array([], dtype=int)
         finite = np.isfinite(tau)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide='ignore', invalid='ignore'):
             self._gm_a = np.where(finite, np.exp(-dt / tau), 1.0)
-            self._gm_c = np.where(finite, sig * np.sqrt(-np.expm1(-2.0 * dt / tau)), sig * math.sqrt(dt))
-        z0 = rng["gm_initial"].standard_normal(6)
+            self._gm_c = np.where(
+                finite, sig * np.sqrt(-np.expm1(-2.0 * dt / tau)), sig * math.sqrt(dt)
+            )
+        z0 = rng['gm_initial'].standard_normal(6)
         self._gm_b0 = np.where(finite, sig * z0, 0.0)
         self._gm_last = np.zeros(6)
 
         # ---- rate random walk -------------------------------------------
-        k = _six(p, "random_walk")
+        k = _six(p, 'random_walk')
         self._rw_axes = np.flatnonzero(k > 0) if opt.rate_random_walk else np.array([], dtype=int)
         self._rw_c = k * math.sqrt(dt)
         self._rw_last = np.zeros(6)
 
         # ---- white -------------------------------------------------------
-        nd = _six(p, "noise_density")
+        nd = _six(p, 'noise_density')
         self._sigma_d = nd / math.sqrt(dt) if opt.white else np.zeros(6)
         self._use_white = bool(np.any(self._sigma_d > 0))
 
-        self._rng_gm = rng["gm_drive"]
-        self._rng_rw = rng["rrw_drive"]
-        self._rng_white = rng["white"]
-        self._nblocks = 0          # blocks generated so far
-        self._blk_bias = None      # (B, 6) total bias of the current block
-        self._blk_white = None     # (B, 6) scaled white noise of the current block
-        self._off = B              # read offset in the current block (B = exhausted)
-        self._n = 0                # samples produced
+        self._rng_gm = rng['gm_drive']
+        self._rng_rw = rng['rrw_drive']
+        self._rng_white = rng['white']
+        self._nblocks = 0  # blocks generated so far
+        self._blk_bias = None  # (B, 6) total bias of the current block
+        self._blk_white = None  # (B, 6) scaled white noise of the current block
+        self._off = B  # read offset in the current block (B = exhausted)
+        self._n = 0  # samples produced
         self._last_bias = None
-        self._drive = np.empty((6, B))   # scratch for the GM / RRW driving noise
+        self._drive = np.empty((6, B))  # scratch for the GM / RRW driving noise
 
     # ------------------------------------------------------------------
     # random error stream (input independent), in fixed absolute blocks
@@ -316,7 +325,7 @@ class ImuErrorModel:
         w = np.asarray(w_true, dtype=float)
         f = np.asarray(f_true, dtype=float)
         if w.ndim != 2 or w.shape[1] != 3 or f.shape != w.shape:
-            raise ValueError(f"w_true and f_true must both be (N, 3); got {w.shape} and {f.shape}")
+            raise ValueError(f'w_true and f_true must both be (N, 3); got {w.shape} and {f.shape}')
         return w, f
 
     # ------------------------------------------------------------------
@@ -344,8 +353,8 @@ class ImuErrorModel:
         if self._off >= self.block_size:
             self._next_block()
         o = self._off
-        b = self._blk_bias[o:o + 1]
-        wh = None if self._blk_white is None else self._blk_white[o:o + 1]
+        b = self._blk_bias[o : o + 1]
+        wh = None if self._blk_white is None else self._blk_white[o : o + 1]
         y = self._apply(x, b, wh)
         self._last_bias = self._blk_bias[o]
         self._off = o + 1
@@ -353,7 +362,7 @@ class ImuErrorModel:
         return y[0, :3].copy(), y[0, 3:].copy()
 
     def _current_bias(self) -> np.ndarray:
-        if self._last_bias is None:          # nothing produced yet: bias of sample 0
+        if self._last_bias is None:  # nothing produced yet: bias of sample 0
             if self._off >= self.block_size:
                 self._next_block()
             return self._blk_bias[0].copy()

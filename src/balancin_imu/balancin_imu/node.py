@@ -33,6 +33,7 @@ Profile fields are overridden with ``<sensor>.<field>`` parameters in SI
 (``gyro.noise_density``, ``accel.bits``, ...): NaN (the default) = keep the
 profile's value; a number = all three axes; a list of 3 = x, y, z.
 """
+
 from __future__ import annotations
 
 import math
@@ -54,27 +55,67 @@ from balancin_imu.error_model import STATIC_BIAS_MODES, ErrorOptions, ImuErrorMo
 NODE_NAME = graph.IMU_NODE
 TRUTH_TOPIC = graph.GROUND_TRUTH_IMU.name
 DIAG_NAME = 'balancin_imu: error model'
-TERMS = ('white', 'static_bias', 'bias_instability', 'rate_random_walk', 'scale_factor',
-         'nonlinearity', 'misalignment', 'saturation', 'quantisation')
+TERMS = (
+    'white',
+    'static_bias',
+    'bias_instability',
+    'rate_random_walk',
+    'scale_factor',
+    'nonlinearity',
+    'misalignment',
+    'saturation',
+    'quantisation',
+)
 REJECT_REASONS = ('nonfinite', 'time_backwards', 'duplicate_stamp', 'nonfinite_output')
 AXES = ('x', 'y', 'z')
 
 SPECS = [
-    Spec('profile', '3dm_gx1', 'sensor catalog profile (balancin_imu/sensors.yaml)',
-         choices=tuple(catalog.profile_names()), read_only=True),
-    Spec('seed', 0, 'seed of every random draw of the error model', '', 0, 2**31 - 1, read_only=True),
-    Spec('rate', 100.0, 'sensor sample rate; the model uses dt = 1/rate', 'Hz', 0.0, 1e6,
-         low_open=True, read_only=True),
-    Spec('latency', 0.0, 'added to the truth stamp of every output', 's', 0.0, 10.0, read_only=True),
+    Spec(
+        'profile',
+        '3dm_gx1',
+        'sensor catalog profile (balancin_imu/sensors.yaml)',
+        choices=tuple(catalog.profile_names()),
+        read_only=True,
+    ),
+    Spec(
+        'seed', 0, 'seed of every random draw of the error model', '', 0, 2**31 - 1, read_only=True
+    ),
+    Spec(
+        'rate',
+        100.0,
+        'sensor sample rate; the model uses dt = 1/rate',
+        'Hz',
+        0.0,
+        1e6,
+        low_open=True,
+        read_only=True,
+    ),
+    Spec(
+        'latency', 0.0, 'added to the truth stamp of every output', 's', 0.0, 10.0, read_only=True
+    ),
     Spec('frame_id', graph.IMU_FRAME, 'header.frame_id of the outputs', read_only=True),
-    Spec('static_bias_mode', 'random_sign', 'how the turn-on bias is drawn',
-         choices=STATIC_BIAS_MODES, read_only=True),
-    Spec('wait_for_subscribers', 0, f'subscribe to the ground truth only once {graph.IMU_RAW.name} '
-         'has this many matched readers (the launcher sets it to the filters of the chain, so the '
-         'simulator, which waits for this subscription, starts when the whole chain listens)',
-         '', 0, 1000, read_only=True),
-] + [Spec(f'enable.{t}', True, f'apply the {t.replace("_", " ")} error term', read_only=True)
-     for t in TERMS]
+    Spec(
+        'static_bias_mode',
+        'random_sign',
+        'how the turn-on bias is drawn',
+        choices=STATIC_BIAS_MODES,
+        read_only=True,
+    ),
+    Spec(
+        'wait_for_subscribers',
+        0,
+        f'subscribe to the ground truth only once {graph.IMU_RAW.name} '
+        'has this many matched readers (the launcher sets it to the filters of the chain, so the '
+        'simulator, which waits for this subscription, starts when the whole chain listens)',
+        '',
+        0,
+        1000,
+        read_only=True,
+    ),
+] + [
+    Spec(f'enable.{t}', True, f'apply the {t.replace("_", " ")} error term', read_only=True)
+    for t in TERMS
+]
 
 # Override parameters: one per catalog field, declared outside the Spec table
 # because they take NaN (not set), a number or a list of 3.
@@ -98,9 +139,13 @@ def _override_descriptor(key: str) -> ParameterDescriptor:
     text, gyro_unit, accel_unit, rule = _FIELD_TEXT[field]
     unit = gyro_unit if sensor == 'gyro' else accel_unit
     return ParameterDescriptor(
-        description=(f'{sensor} {text} [{unit}] overriding the profile; NaN = profile value, '
-                     f'a number = all axes, 3 numbers = x, y, z; valid: {rule}'),
-        read_only=True, dynamic_typing=True)
+        description=(
+            f'{sensor} {text} [{unit}] overriding the profile; NaN = profile value, '
+            f'a number = all axes, 3 numbers = x, y, z; valid: {rule}'
+        ),
+        read_only=True,
+        dynamic_typing=True,
+    )
 
 
 def _override_value(key: str, value):
@@ -108,14 +153,18 @@ def _override_value(key: str, value):
     if isinstance(value, float) and math.isnan(value):
         return None
     if isinstance(value, bool) or isinstance(value, str):
-        raise ParameterError(f"parameter '{key}' must be a number or a list of 3 numbers "
-                             f"(NaN = profile value), got {value!r}")
+        raise ParameterError(
+            f"parameter '{key}' must be a number or a list of 3 numbers "
+            f'(NaN = profile value), got {value!r}'
+        )
     if isinstance(value, (int, float)):
         return float(value)
     vals = list(value)
     if len(vals) != 3 or any(isinstance(v, (bool, str, bytes)) for v in vals):
-        raise ParameterError(f"parameter '{key}' must be a number or a list of 3 numbers "
-                             f"(NaN = profile value), got {vals!r}")
+        raise ParameterError(
+            f"parameter '{key}' must be a number or a list of 3 numbers "
+            f'(NaN = profile value), got {vals!r}'
+        )
     return tuple(float(v) for v in vals)
 
 
@@ -124,7 +173,7 @@ def _catalog_error(exc: ValueError) -> ParameterError:
     msg = str(exc)
     for key in OVERRIDES:
         if msg.startswith(key + ' '):
-            return ParameterError(f"parameter '{key}' {msg[len(key) + 1:]}")
+            return ParameterError(f"parameter '{key}' {msg[len(key) + 1 :]}")
     return ParameterError(f'invalid IMU error parameters: {msg}')
 
 
@@ -134,8 +183,9 @@ def build_model(values: dict, overrides: dict) -> ImuErrorModel:
         profile = catalog.load_profile(values['profile'], overrides)
     except ValueError as exc:
         raise _catalog_error(exc) from None
-    options = ErrorOptions(static_bias_mode=values['static_bias_mode'],
-                           **{t: values[f'enable.{t}'] for t in TERMS})
+    options = ErrorOptions(
+        static_bias_mode=values['static_bias_mode'], **{t: values[f'enable.{t}'] for t in TERMS}
+    )
     return ImuErrorModel(profile, 1.0 / values['rate'], seed=values['seed'], options=options)
 
 
@@ -157,8 +207,9 @@ class ImuNode(GraphNode):
             try:
                 p = self.declare_parameter(key, math.nan, _override_descriptor(key))
             except ParameterException as exc:
-                raise ParameterError(f"parameter '{key}' must be a number or a list of 3 "
-                                     f"numbers: {exc}") from None
+                raise ParameterError(
+                    f"parameter '{key}' must be a number or a list of 3 numbers: {exc}"
+                ) from None
             val = _override_value(key, p.value)
             if val is not None:
                 self.overrides[key] = val
@@ -185,10 +236,12 @@ class ImuNode(GraphNode):
         self._gbias.header.frame_id = self._abias.header.frame_id = v['frame_id']
 
         self.pub_imu = self.create_publisher(Imu, graph.IMU_RAW.name, SENSOR_QOS)
-        self.pub_gbias = self.create_publisher(Vector3Stamped, graph.GYRO_BIAS_TRUE.name,
-                                               SENSOR_QOS)
-        self.pub_abias = self.create_publisher(Vector3Stamped, graph.ACCEL_BIAS_TRUE.name,
-                                               SENSOR_QOS)
+        self.pub_gbias = self.create_publisher(
+            Vector3Stamped, graph.GYRO_BIAS_TRUE.name, SENSOR_QOS
+        )
+        self.pub_abias = self.create_publisher(
+            Vector3Stamped, graph.ACCEL_BIAS_TRUE.name, SENSOR_QOS
+        )
         self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, 10)
         self.sub = None
         if v['wait_for_subscribers'] > 0:
@@ -196,18 +249,23 @@ class ImuNode(GraphNode):
         else:
             self._subscribe()
         # wall (steady) clock: diagnostics keep coming under use_sim_time too
-        self.diag_timer = self.create_timer(1.0, self.guarded(self.publish_diagnostics),
-                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.diag_timer = self.create_timer(
+            1.0,
+            self.guarded(self.publish_diagnostics),
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
+        )
         over = ', '.join(f'{k}={val}' for k, val in self.overrides.items()) or 'none'
         self.get_logger().info(
-            f"IMU error model: profile {v['profile']}, seed {v['seed']}, rate {v['rate']:g} Hz, "
-            f"latency {v['latency']:g} s, overrides: {over}; terms off: "
-            f"{', '.join(t for t in TERMS if not v[f'enable.{t}']) or 'none'}")
+            f'IMU error model: profile {v["profile"]}, seed {v["seed"]}, rate {v["rate"]:g} Hz, '
+            f'latency {v["latency"]:g} s, overrides: {over}; terms off: '
+            f'{", ".join(t for t in TERMS if not v[f"enable.{t}"]) or "none"}'
+        )
 
     # -- input ----------------------------------------------------------------
     def _subscribe(self) -> None:
-        self.sub = self.create_subscription(Imu, TRUTH_TOPIC, self.guarded(self._on_truth),
-                                            SENSOR_QOS)
+        self.sub = self.create_subscription(
+            Imu, TRUTH_TOPIC, self.guarded(self._on_truth), SENSOR_QOS
+        )
 
     def _subscribe_when_heard(self) -> None:
         if self.pub_imu.get_subscription_count() >= self.params['wait_for_subscribers']:
@@ -216,8 +274,10 @@ class ImuNode(GraphNode):
 
     def _reject(self, reason: str, detail: str) -> None:
         self.rejected[reason] += 1
-        self.warn_throttled(reason, f'dropped ground-truth IMU sample ({reason}): {detail}; '
-                                    f'{self.rejected[reason]} so far')
+        self.warn_throttled(
+            reason,
+            f'dropped ground-truth IMU sample ({reason}): {detail}; {self.rejected[reason]} so far',
+        )
 
     def _on_truth(self, msg: Imu) -> None:
         st = msg.header.stamp
@@ -225,13 +285,18 @@ class ImuNode(GraphNode):
         w, a = msg.angular_velocity, msg.linear_acceleration
         wx, wy, wz, fx, fy, fz = w.x, w.y, w.z, a.x, a.y, a.z
         if not math.isfinite(wx + wy + wz + fx + fy + fz) and not all(
-                math.isfinite(x) for x in (wx, wy, wz, fx, fy, fz)):
-            self._reject('nonfinite', f'stamp {t_ns * 1e-9:.9f} s has NaN/Inf rate or specific force')
+            math.isfinite(x) for x in (wx, wy, wz, fx, fy, fz)
+        ):
+            self._reject(
+                'nonfinite', f'stamp {t_ns * 1e-9:.9f} s has NaN/Inf rate or specific force'
+            )
             return
         last = self._last_ns
         if last is not None:
             if t_ns < last:
-                self._reject('time_backwards', f'stamp {t_ns * 1e-9:.9f} s < last {last * 1e-9:.9f} s')
+                self._reject(
+                    'time_backwards', f'stamp {t_ns * 1e-9:.9f} s < last {last * 1e-9:.9f} s'
+                )
                 return
             if t_ns == last:
                 self._reject('duplicate_stamp', f'stamp {t_ns * 1e-9:.9f} s repeated')
@@ -242,13 +307,15 @@ class ImuNode(GraphNode):
                     'stamp_interval',
                     f'stamp interval {(t_ns - last) * 1e-9:.6f} s differs from 1/rate = '
                     f'{self._period_ns * 1e-9:.6f} s by more than 1 %; the model keeps dt = 1/rate '
-                    f'({self.stamp_mismatches} such intervals)')
+                    f'({self.stamp_mismatches} such intervals)',
+                )
         self._last_ns = t_ns
         gm, fm = self.model.step((wx, wy, wz), (fx, fy, fz))
         g0, g1, g2 = gm.tolist()
         a0, a1, a2 = fm.tolist()
         if not math.isfinite(g0 + g1 + g2 + a0 + a1 + a2) and not all(
-                math.isfinite(x) for x in (g0, g1, g2, a0, a1, a2)):
+            math.isfinite(x) for x in (g0, g1, g2, a0, a1, a2)
+        ):
             # only with saturation off and absurd inputs (x^2 overflow); never publish it
             self._reject('nonfinite_output', f'model output not finite at {t_ns * 1e-9:.9f} s')
             return
@@ -263,8 +330,10 @@ class ImuNode(GraphNode):
         self.pub_imu.publish(imu)
         # the truth-bias topics are serialised only when someone listens (they cost
         # as much as data_raw); a subscriber matched later gets them from then on
-        for pub, m, b in ((self.pub_gbias, self._gbias, self.model.gyro_bias),
-                          (self.pub_abias, self._abias, self.model.accel_bias)):
+        for pub, m, b in (
+            (self.pub_gbias, self._gbias, self.model.gyro_bias),
+            (self.pub_abias, self._abias, self.model.accel_bias),
+        ):
             if pub.get_subscription_count():
                 m.header.stamp.sec = sec
                 m.header.stamp.nanosec = nsec

@@ -29,14 +29,15 @@ SI unit labels used by :func:`si_unit` (and checked by the catalog):
 ``bit``               A/D word length
 ====================  =====================================================
 """
+
 from __future__ import annotations
 
 import math
-
-from balancin_common.constants import STANDARD_GRAVITY
 from typing import Callable
 
 import numpy as np
+
+from balancin_common.constants import STANDARD_GRAVITY
 
 #: Standard gravity [m/s^2] (CGPM 1901), used for every "g", "mg", "ug".
 G0 = STANDARD_GRAVITY
@@ -194,53 +195,53 @@ def _identity(x):
 # --------------------------------------------------------------------------
 UNITS: dict[str, tuple[Callable, str]] = {
     # angular rate (gyro bias, bias instability, range)
-    "rad/s": (_identity, "rad/s"),
-    "deg/s": (deg_s_to_rad_s, "rad/s"),
-    "deg/h": (deg_h_to_rad_s, "rad/s"),
+    'rad/s': (_identity, 'rad/s'),
+    'deg/s': (deg_s_to_rad_s, 'rad/s'),
+    'deg/h': (deg_h_to_rad_s, 'rad/s'),
     # gyro white-noise density / angle random walk
-    "rad/s/sqrt(Hz)": (_identity, "rad/s/sqrt(Hz)"),
-    "deg/sqrt(h)": (deg_per_sqrt_h_to_rad_per_s_sqrt_hz, "rad/s/sqrt(Hz)"),
-    "deg/h/sqrt(Hz)": (deg_per_h_per_sqrt_hz_to_si, "rad/s/sqrt(Hz)"),
-    "deg/s/sqrt(Hz)": (deg_per_s_per_sqrt_hz_to_si, "rad/s/sqrt(Hz)"),
+    'rad/s/sqrt(Hz)': (_identity, 'rad/s/sqrt(Hz)'),
+    'deg/sqrt(h)': (deg_per_sqrt_h_to_rad_per_s_sqrt_hz, 'rad/s/sqrt(Hz)'),
+    'deg/h/sqrt(Hz)': (deg_per_h_per_sqrt_hz_to_si, 'rad/s/sqrt(Hz)'),
+    'deg/s/sqrt(Hz)': (deg_per_s_per_sqrt_hz_to_si, 'rad/s/sqrt(Hz)'),
     # gyro rate random walk
-    "rad/s^2/sqrt(Hz)": (_identity, "rad/s^2/sqrt(Hz)"),
-    "rad/s/sqrt(s)": (_identity, "rad/s^2/sqrt(Hz)"),
-    "deg/h/sqrt(h)": (deg_per_h_per_sqrt_h_to_si, "rad/s^2/sqrt(Hz)"),
-    "deg/s/sqrt(s)": (deg_per_s_per_sqrt_s_to_si, "rad/s^2/sqrt(Hz)"),
-    "deg/s/sqrt(h)": (deg_per_s_per_sqrt_h_to_si, "rad/s^2/sqrt(Hz)"),
+    'rad/s^2/sqrt(Hz)': (_identity, 'rad/s^2/sqrt(Hz)'),
+    'rad/s/sqrt(s)': (_identity, 'rad/s^2/sqrt(Hz)'),
+    'deg/h/sqrt(h)': (deg_per_h_per_sqrt_h_to_si, 'rad/s^2/sqrt(Hz)'),
+    'deg/s/sqrt(s)': (deg_per_s_per_sqrt_s_to_si, 'rad/s^2/sqrt(Hz)'),
+    'deg/s/sqrt(h)': (deg_per_s_per_sqrt_h_to_si, 'rad/s^2/sqrt(Hz)'),
     # specific force (accel bias, bias instability, range)
-    "m/s^2": (_identity, "m/s^2"),
-    "g": (g_to_mps2, "m/s^2"),
-    "mg": (mg_to_mps2, "m/s^2"),
-    "ug": (ug_to_mps2, "m/s^2"),
+    'm/s^2': (_identity, 'm/s^2'),
+    'g': (g_to_mps2, 'm/s^2'),
+    'mg': (mg_to_mps2, 'm/s^2'),
+    'ug': (ug_to_mps2, 'm/s^2'),
     # accel white-noise density / velocity random walk
-    "m/s^2/sqrt(Hz)": (_identity, "m/s^2/sqrt(Hz)"),
-    "m/s/sqrt(h)": (m_per_s_per_sqrt_h_to_si, "m/s^2/sqrt(Hz)"),
-    "mg/sqrt(Hz)": (mg_per_sqrt_hz_to_si, "m/s^2/sqrt(Hz)"),
-    "ug/sqrt(Hz)": (ug_per_sqrt_hz_to_si, "m/s^2/sqrt(Hz)"),
+    'm/s^2/sqrt(Hz)': (_identity, 'm/s^2/sqrt(Hz)'),
+    'm/s/sqrt(h)': (m_per_s_per_sqrt_h_to_si, 'm/s^2/sqrt(Hz)'),
+    'mg/sqrt(Hz)': (mg_per_sqrt_hz_to_si, 'm/s^2/sqrt(Hz)'),
+    'ug/sqrt(Hz)': (ug_per_sqrt_hz_to_si, 'm/s^2/sqrt(Hz)'),
     # accel rate random walk
-    "m/s^3/sqrt(Hz)": (_identity, "m/s^3/sqrt(Hz)"),
-    "m/s^2/sqrt(s)": (_identity, "m/s^3/sqrt(Hz)"),
-    "m/s/h/sqrt(h)": (m_per_s_per_h_per_sqrt_h_to_si, "m/s^3/sqrt(Hz)"),
-    "m/s^2/sqrt(h)": (m_per_s2_per_sqrt_h_to_si, "m/s^3/sqrt(Hz)"),
-    "mg/sqrt(h)": (mg_per_sqrt_h_to_si, "m/s^3/sqrt(Hz)"),
-    "ug/sqrt(h)": (ug_per_sqrt_h_to_si, "m/s^3/sqrt(Hz)"),
+    'm/s^3/sqrt(Hz)': (_identity, 'm/s^3/sqrt(Hz)'),
+    'm/s^2/sqrt(s)': (_identity, 'm/s^3/sqrt(Hz)'),
+    'm/s/h/sqrt(h)': (m_per_s_per_h_per_sqrt_h_to_si, 'm/s^3/sqrt(Hz)'),
+    'm/s^2/sqrt(h)': (m_per_s2_per_sqrt_h_to_si, 'm/s^3/sqrt(Hz)'),
+    'mg/sqrt(h)': (mg_per_sqrt_h_to_si, 'm/s^3/sqrt(Hz)'),
+    'ug/sqrt(h)': (ug_per_sqrt_h_to_si, 'm/s^3/sqrt(Hz)'),
     # dimensionless
-    "1": (_identity, "1"),
-    "fraction": (_identity, "1"),
-    "%": (percent_to_fraction, "1"),
-    "percent": (percent_to_fraction, "1"),
-    "ppm": (ppm_to_fraction, "1"),
+    '1': (_identity, '1'),
+    'fraction': (_identity, '1'),
+    '%': (percent_to_fraction, '1'),
+    'percent': (percent_to_fraction, '1'),
+    'ppm': (ppm_to_fraction, '1'),
     # angle
-    "rad": (_identity, "rad"),
-    "mrad": (mrad_to_rad, "rad"),
-    "deg": (deg_to_rad, "rad"),
+    'rad': (_identity, 'rad'),
+    'mrad': (mrad_to_rad, 'rad'),
+    'deg': (deg_to_rad, 'rad'),
     # time
-    "s": (_identity, "s"),
-    "h": (hour_to_s, "s"),
+    's': (_identity, 's'),
+    'h': (hour_to_s, 's'),
     # A/D word length
-    "bit": (_identity, "bit"),
-    "bits": (_identity, "bit"),
+    'bit': (_identity, 'bit'),
+    'bits': (_identity, 'bit'),
 }
 
 
@@ -254,7 +255,7 @@ def _lookup(unit: str):
         return UNITS[unit.strip()]
     except (KeyError, AttributeError):
         raise ValueError(
-            f"unknown unit {unit!r}; valid units: {', '.join(valid_units())}"
+            f'unknown unit {unit!r}; valid units: {", ".join(valid_units())}'
         ) from None
 
 

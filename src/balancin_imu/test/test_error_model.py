@@ -5,6 +5,7 @@ Statistical tolerances are derived from the sample size in the comment of
 each test (fixed seeds, so the tests are deterministic; the margins say how
 unlikely a false failure would be with another seed).
 """
+
 import math
 
 import numpy as np
@@ -23,12 +24,18 @@ def _inputs(n, seed=0):
 
 def _full_profile():
     """3DM-GX1 with every term switched on (RRW, misalignment, scale, tau=inf axis)."""
-    return load_profile("3dm_gx1", {
-        "gyro.random_walk": 1e-5, "accel.random_walk": 1e-4,
-        "gyro.misalignment": 1e-2, "accel.misalignment": [1e-2, 2e-2, 5e-3],
-        "gyro.scale_factor": [0.01, -0.02, 0.005], "accel.scale_factor": 0.01,
-        "gyro.corr_time": [100, 100, math.inf],
-    })
+    return load_profile(
+        '3dm_gx1',
+        {
+            'gyro.random_walk': 1e-5,
+            'accel.random_walk': 1e-4,
+            'gyro.misalignment': 1e-2,
+            'accel.misalignment': [1e-2, 2e-2, 5e-3],
+            'gyro.scale_factor': [0.01, -0.02, 0.005],
+            'accel.scale_factor': 0.01,
+            'gyro.corr_time': [100, 100, math.inf],
+        },
+    )
 
 
 def _zero(n):
@@ -39,7 +46,7 @@ def _zero(n):
 def test_ideal_profile_output_equals_input_exactly():
     w, f = _inputs(5000)
     w[0] = [1e9, -1e9, 0.0]
-    m = ImuErrorModel("ideal", 0.001, seed=7)
+    m = ImuErrorModel('ideal', 0.001, seed=7)
     wm, fm = m.generate(w, f)
     assert np.array_equal(wm, w) and np.array_equal(fm, f)
     ws, fs = m.step(w[1], f[1])
@@ -49,8 +56,8 @@ def test_ideal_profile_output_equals_input_exactly():
 
 def test_batch_equals_streaming_bit_for_bit_all_terms_on():
     p = _full_profile()
-    n = 9000                      # crosses two block boundaries at block_size 4096
-    w, f = _inputs(n, seed=3)     # +-2 rad/s, +-20 m/s^2 sigma: saturates sometimes
+    n = 9000  # crosses two block boundaries at block_size 4096
+    w, f = _inputs(n, seed=3)  # +-2 rad/s, +-20 m/s^2 sigma: saturates sometimes
     batch = ImuErrorModel(p, 0.01, seed=42, block_size=4096)
     stream = ImuErrorModel(p, 0.01, seed=42, block_size=4096)
     chunked = ImuErrorModel(p, 0.01, seed=42, block_size=4096)
@@ -59,7 +66,9 @@ def test_batch_equals_streaming_bit_for_bit_all_terms_on():
     ws = np.array([o[0] for o in out])
     fs = np.array([o[1] for o in out])
     assert np.array_equal(wb, ws) and np.array_equal(fb, fs)
-    parts = [chunked.generate(w[a:b], f[a:b]) for a, b in [(0, 1), (1, 4095), (4095, 4097), (4097, n)]]
+    parts = [
+        chunked.generate(w[a:b], f[a:b]) for a, b in [(0, 1), (1, 4095), (4095, 4097), (4097, n)]
+    ]
     assert np.array_equal(np.vstack([q[0] for q in parts]), wb)
     assert np.array_equal(np.vstack([q[1] for q in parts]), fb)
     for a, b in zip(batch.saturation_counts(), stream.saturation_counts()):
@@ -97,7 +106,9 @@ def test_generate_with_bias_matches_generate_and_terms_use_separate_streams():
     w2, f2 = ImuErrorModel(p, 0.01, seed=2).generate(w, f)
     assert np.array_equal(wm, w2) and np.array_equal(fm, f2)
     # switching the white noise off must not change the bias realisation
-    _, _, bg0, ba0 = ImuErrorModel(p, 0.01, seed=2, options={"white": False}).generate_with_bias(w, f)
+    _, _, bg0, ba0 = ImuErrorModel(p, 0.01, seed=2, options={'white': False}).generate_with_bias(
+        w, f
+    )
     assert np.array_equal(bg, bg0) and np.array_equal(ba, ba0)
     m = ImuErrorModel(p, 0.01, seed=2)
     m.generate(w, f)
@@ -106,7 +117,7 @@ def test_generate_with_bias_matches_generate_and_terms_use_separate_streams():
 
 # ----------------------------------------------------------------- white
 def test_white_sigma_and_sample_std():
-    p = load_profile("ideal", {"gyro.noise_density": 1e-3, "accel.noise_density": 2e-3})
+    p = load_profile('ideal', {'gyro.noise_density': 1e-3, 'accel.noise_density': 2e-3})
     dt = 0.001
     m = ImuErrorModel(p, dt, seed=1)
     sg, sa = m.white_sigma()
@@ -116,37 +127,52 @@ def test_white_sigma_and_sample_std():
     g, a = m.generate(_zero(200_000), _zero(200_000))
     assert np.allclose(g.std(axis=0), sg, rtol=0.01)
     assert np.allclose(a.std(axis=0), sa, rtol=0.01)
-    assert np.all(ImuErrorModel(p, dt, seed=1, options={"white": False}).white_sigma()[0] == 0)
+    assert np.all(ImuErrorModel(p, dt, seed=1, options={'white': False}).white_sigma()[0] == 0)
 
 
 # ----------------------------------------------------------------- static bias
 def test_static_bias_modes():
-    p = load_profile("3dm_gx1")
+    p = load_profile('3dm_gx1')
     B = np.array([p.gyro.static_bias] * 3 + [p.accel.static_bias] * 3)
     signs = []
     for seed in range(20):
         g, a = ImuErrorModel(p, 0.01, seed=seed).static_bias()
         s = np.concatenate([g, a])
-        assert np.allclose(np.abs(s), B, rtol=0, atol=0)        # magnitude exactly B
+        assert np.allclose(np.abs(s), B, rtol=0, atol=0)  # magnitude exactly B
         signs.append(np.sign(s))
-        g, a = ImuErrorModel(p, 0.01, seed=seed, options={"static_bias_mode": "navego"}).static_bias()
+        g, a = ImuErrorModel(
+            p, 0.01, seed=seed, options={'static_bias_mode': 'navego'}
+        ).static_bias()
         s = np.concatenate([g, a])
-        assert np.all(s >= 0.9 * B) and np.all(s <= 1.1 * B)    # same sign, +-10 %
+        assert np.all(s >= 0.9 * B) and np.all(s <= 1.1 * B)  # same sign, +-10 %
     signs = np.array(signs)
     assert (signs > 0).any() and (signs < 0).any()
-    g = np.array([ImuErrorModel(p, 0.01, seed=s, options={"static_bias_mode": "gaussian"}).static_bias()[0]
-                  for s in range(20)])
+    g = np.array(
+        [
+            ImuErrorModel(p, 0.01, seed=s, options={'static_bias_mode': 'gaussian'}).static_bias()[
+                0
+            ]
+            for s in range(20)
+        ]
+    )
     assert len(np.unique(np.round(np.abs(g) / B[0], 6))) > 10
-    with pytest.raises(ValueError, match="static_bias_mode"):
-        ErrorOptions(static_bias_mode="whatever")
-    with pytest.raises(ValueError, match="unknown option"):
-        ImuErrorModel(p, 0.01, options={"whit": False})
+    with pytest.raises(ValueError, match='static_bias_mode'):
+        ErrorOptions(static_bias_mode='whatever')
+    with pytest.raises(ValueError, match='unknown option'):
+        ImuErrorModel(p, 0.01, options={'whit': False})
 
 
 # ----------------------------------------------------------------- Gauss-Markov
 def _gm_only(sigma, tau):
-    return load_profile("ideal", {"gyro.bias_instability": sigma, "accel.bias_instability": sigma,
-                                  "gyro.corr_time": tau, "accel.corr_time": tau})
+    return load_profile(
+        'ideal',
+        {
+            'gyro.bias_instability': sigma,
+            'accel.bias_instability': sigma,
+            'gyro.corr_time': tau,
+            'accel.corr_time': tau,
+        },
+    )
 
 
 def test_gauss_markov_stationary_std_and_lag1_autocorrelation():
@@ -156,7 +182,7 @@ def test_gauss_markov_stationary_std_and_lag1_autocorrelation():
     sigma, tau, dt, n = 1e-3, 0.05, 0.01, 100_000
     a = math.exp(-dt / tau)
     b = ImuErrorModel(_gm_only(sigma, tau), dt, seed=11).generate(_zero(n), _zero(n))
-    b = np.hstack(b)                                   # (n, 6) independent axes
+    b = np.hstack(b)  # (n, 6) independent axes
     # Stationary variance with known zero mean: the AR(1) effective sample size
     # is n (1-a^2)/(1+a^2) = 0.197 n per axis; pooled over 6 axes
     # N_eff = 1.18e5 -> rel. std of var = sqrt(2/N_eff) = 0.41 %, of std 0.21 %.
@@ -177,16 +203,27 @@ def test_gauss_markov_initial_state_is_stationary_not_plus_sigma():
     # (tolerance 15 %).
     sigma = 1.0
     p = _gm_only(sigma, 100.0)
-    b0 = np.array([np.concatenate([m.gyro_bias(), m.accel_bias()])
-                   for m in (ImuErrorModel(p, 0.01, seed=s, block_size=1) for s in range(400))])
+    b0 = np.array(
+        [
+            np.concatenate([m.gyro_bias(), m.accel_bias()])
+            for m in (ImuErrorModel(p, 0.01, seed=s, block_size=1) for s in range(400))
+        ]
+    )
     assert abs(b0.mean()) < 0.1 * sigma
-    assert np.mean(b0 ** 2) == pytest.approx(sigma ** 2, rel=0.15)
+    assert np.mean(b0**2) == pytest.approx(sigma**2, rel=0.15)
 
 
 def test_infinite_corr_time_axis_is_random_walk_others_stay_gauss_markov():
     sigma, dt, n = 1e-3, 0.01, 200_000
-    p = load_profile("ideal", {"gyro.bias_instability": sigma, "gyro.corr_time": [1.0, 1.0, math.inf],
-                               "accel.bias_instability": sigma, "accel.corr_time": 1.0})
+    p = load_profile(
+        'ideal',
+        {
+            'gyro.bias_instability': sigma,
+            'gyro.corr_time': [1.0, 1.0, math.inf],
+            'accel.bias_instability': sigma,
+            'accel.corr_time': 1.0,
+        },
+    )
     g, acc = ImuErrorModel(p, dt, seed=4).generate(_zero(n), _zero(n))
     z = g[:, 2]
     assert z[0] == 0.0 and np.all(g[0, :2] != 0.0)
@@ -202,14 +239,21 @@ def test_infinite_corr_time_axis_is_random_walk_others_stay_gauss_markov():
         r1 = np.sum(col[1:] * col[:-1]) / np.sum(col[:-1] ** 2)
         assert r1 == pytest.approx(a, abs=2e-3)
         # stationary std: N_eff = n (1-a^2)/(1+a^2) = 2010 -> rel std 1.6 %, tol 7 %.
-        assert math.sqrt(np.mean(col ** 2)) == pytest.approx(sigma, rel=0.07)
+        assert math.sqrt(np.mean(col**2)) == pytest.approx(sigma, rel=0.07)
     assert np.sum(z[1:] * z[:-1]) / np.sum(z[:-1] ** 2) > 0.9999
 
 
 # ----------------------------------------------------------------- deterministic terms
 def test_misalignment_scale_and_nonlinearity_forms():
-    p = load_profile("ideal", {"gyro.misalignment": 0.01, "gyro.range": 10.0,
-                               "gyro.scale_factor": 0.02, "gyro.nonlinearity": 0.005})
+    p = load_profile(
+        'ideal',
+        {
+            'gyro.misalignment': 0.01,
+            'gyro.range': 10.0,
+            'gyro.scale_factor': 0.02,
+            'gyro.nonlinearity': 0.005,
+        },
+    )
     m = ImuErrorModel(p, 0.01, seed=3)
     M, Ma = m.misalignment_matrices()
     assert np.all(np.diag(M) == 1.0) and np.all(M[~np.eye(3, dtype=bool)] != 0.0)
@@ -221,13 +265,13 @@ def test_misalignment_scale_and_nonlinearity_forms():
     wm, fm = m.generate(w, f)
     assert np.allclose(wm, u, rtol=1e-12, atol=1e-12)
     assert np.array_equal(fm, f)
-    off = {"misalignment": False, "scale_factor": False, "nonlinearity": False}
+    off = {'misalignment': False, 'scale_factor': False, 'nonlinearity': False}
     assert np.array_equal(ImuErrorModel(p, 0.01, seed=3, options=off).generate(w, f)[0], w)
 
 
 # ----------------------------------------------------------------- saturation / quantisation
 def test_saturation_clips_and_counts():
-    p = load_profile("ideal", {"gyro.range": 1.0, "accel.range": [10.0, 20.0, 30.0]})
+    p = load_profile('ideal', {'gyro.range': 1.0, 'accel.range': [10.0, 20.0, 30.0]})
     x = np.linspace(-2.0, 2.0, 4001)
     w = np.column_stack([x, x, x])
     f = np.column_stack([15 * x, 15 * x, 15 * x])
@@ -247,16 +291,20 @@ def test_saturation_clips_and_counts():
 def test_quantisation_on_lsb_grid_mid_tread_twos_complement():
     # gyro: range 1 rad/s, 8 bits -> LSB = 2/256 = 0.0078125 (exact in binary)
     # accel: range 10 m/s^2, 4 bits -> LSB = 20/16 = 1.25
-    p = load_profile("ideal", {"gyro.range": 1.0, "gyro.bits": 8, "accel.range": 10.0, "accel.bits": 4})
+    p = load_profile(
+        'ideal', {'gyro.range': 1.0, 'gyro.bits': 8, 'accel.range': 10.0, 'accel.bits': 4}
+    )
     m = ImuErrorModel(p, 0.01, seed=0)
     lg, la = m.lsb()
     assert np.all(lg == 0.0078125) and np.all(la == 1.25)
     x = np.linspace(-1.5, 1.5, 30001)
     wm, fm = m.generate(np.column_stack([x, x, x]), np.column_stack([10 * x, 10 * x, 10 * x]))
     codes = wm / lg
-    assert np.array_equal(codes, np.rint(codes))          # exactly on the grid
-    assert codes.max() == 127 and codes.min() == -128     # two's complement codes
-    assert np.array_equal(fm / la, np.rint(fm / la)) and (fm / la).max() == 7 and (fm / la).min() == -8
+    assert np.array_equal(codes, np.rint(codes))  # exactly on the grid
+    assert codes.max() == 127 and codes.min() == -128  # two's complement codes
+    assert (
+        np.array_equal(fm / la, np.rint(fm / la)) and (fm / la).max() == 7 and (fm / la).min() == -8
+    )
     # mid-tread: |x| < LSB/2 -> 0, rounding to the nearest step elsewhere
     s = m.step([0.4 * lg[0], 0.6 * lg[0], -0.6 * lg[0]], [0.3, 0.7, -1.9])
     assert np.array_equal(s[0], [0.0, lg[0], -lg[0]])
@@ -265,9 +313,9 @@ def test_quantisation_on_lsb_grid_mid_tread_twos_complement():
 
 
 def test_input_validation():
-    with pytest.raises(ValueError, match="dt"):
-        ImuErrorModel("ideal", 0.0)
-    with pytest.raises(ValueError, match=r"\(N, 3\)"):
-        ImuErrorModel("ideal", 0.01).generate(np.zeros((5, 2)), np.zeros((5, 2)))
-    with pytest.raises(ValueError, match="unknown IMU profile"):
-        ImuErrorModel("nope", 0.01)
+    with pytest.raises(ValueError, match='dt'):
+        ImuErrorModel('ideal', 0.0)
+    with pytest.raises(ValueError, match=r'\(N, 3\)'):
+        ImuErrorModel('ideal', 0.01).generate(np.zeros((5, 2)), np.zeros((5, 2)))
+    with pytest.raises(ValueError, match='unknown IMU profile'):
+        ImuErrorModel('nope', 0.01)

@@ -4,6 +4,7 @@ hand-made ground-truth publisher.
 Statistical tolerances are derived in the test that uses them; seeds are fixed,
 so every run sees the same numbers.
 """
+
 import math
 import os
 import pathlib
@@ -20,14 +21,13 @@ from sensor_msgs.msg import Imu
 
 from balancin_common.params import ParameterError
 from balancin_common.runtime import SENSOR_QOS
-from balancin_common.testing import Collector, spin_until, stamp_s
+from balancin_common.testing import Collector, spin_until
 from balancin_imu.error_model import ErrorOptions, ImuErrorModel
 from balancin_imu.node import DIAG_NAME, SPECS, TRUTH_TOPIC, ImuNode
 
 G = 9.80665
 RCLPY_OWN = {'use_sim_time', 'start_type_description_service'}  # rclpy declares these
 CONFIG = pathlib.Path(__file__).resolve().parents[1] / 'config' / 'imu.yaml'
-
 
 
 def _imu_node(**overrides):
@@ -57,11 +57,16 @@ class Rig:
         executor.add_node(self.node)
         executor.add_node(self.probe)
         # discovery (same process: fast) before anything is published
-        assert spin_until(executor, lambda: (
-            self.truth_pub.get_subscription_count() >= 1
-            and self.node.pub_imu.get_subscription_count() >= 1
-            and self.node.pub_gbias.get_subscription_count() >= 1
-            and self.node.pub_abias.get_subscription_count() >= 1), 10.0)
+        assert spin_until(
+            executor,
+            lambda: (
+                self.truth_pub.get_subscription_count() >= 1
+                and self.node.pub_imu.get_subscription_count() >= 1
+                and self.node.pub_gbias.get_subscription_count() >= 1
+                and self.node.pub_abias.get_subscription_count() >= 1
+            ),
+            10.0,
+        )
 
     def feed(self, samples, expect):
         """Publish ``samples`` = [(stamp_ns, w3, f3)]; spin until ``expect`` outputs."""
@@ -70,11 +75,17 @@ class Rig:
             m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
             m.header.frame_id = 'imu_link'
             m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = map(float, w)
-            m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = \
-                map(float, f)
+            m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = map(
+                float, f
+            )
             self.truth_pub.publish(m)
-        assert spin_until(self.executor, lambda: len(self.out) >= expect
-                          and len(self.gbias) >= expect and len(self.abias) >= expect, 20.0)
+        assert spin_until(
+            self.executor,
+            lambda: (
+                len(self.out) >= expect and len(self.gbias) >= expect and len(self.abias) >= expect
+            ),
+            20.0,
+        )
         spin_until(self.executor, lambda: False, 0.2)  # drain: nothing extra may arrive
 
     def close(self):
@@ -97,18 +108,38 @@ def _inputs(n, seed=0, rate=100.0):
 # --------------------------------------------------------------- fed by the simulator
 def test_fed_by_simulator_one_output_per_truth_sample_and_static_statistics(ros, executor):
     from balancin_sim.node import SimulatorNode
+
     theta, duration, rate = 0.2, 10.0, 100.0
-    sim = SimulatorNode(parameter_overrides=[Parameter(k, value=v) for k, v in {
-        'duration': duration, 'real_time_factor': 50.0, 'imu_offset': 0.0, 'theta0': theta,
-        'reference.profile': 'hold', 'reference.value': theta, 'seed': 1}.items()])
+    sim = SimulatorNode(
+        parameter_overrides=[
+            Parameter(k, value=v)
+            for k, v in {
+                'duration': duration,
+                'real_time_factor': 50.0,
+                'imu_offset': 0.0,
+                'theta0': theta,
+                'reference.profile': 'hold',
+                'reference.value': theta,
+                'seed': 1,
+            }.items()
+        ]
+    )
     rig = Rig(ros, executor, seed=11)
     truth = Collector(rig.probe, Imu, TRUTH_TOPIC)
     assert spin_until(executor, lambda: sim.pub_imu.get_subscription_count() >= 2, 10.0)
     executor.add_node(sim)
     n = round(duration * rate)
     try:
-        assert spin_until(executor, lambda: sim.done.done() and len(rig.out) >= n
-                          and len(rig.abias) >= n and len(rig.gbias) >= n, 60.0)
+        assert spin_until(
+            executor,
+            lambda: (
+                sim.done.done()
+                and len(rig.out) >= n
+                and len(rig.abias) >= n
+                and len(rig.gbias) >= n
+            ),
+            60.0,
+        )
         spin_until(executor, lambda: False, 0.2)
     finally:
         executor.remove_node(sim)
@@ -146,21 +177,23 @@ def test_fed_by_simulator_one_output_per_truth_sample_and_static_statistics(ros,
     # the accel nonlinearity k u^2/R is a deterministic offset at a constant input
     # (3DM-GX1: 0.2 % FS, ~4 mm/s^2 on z): part of the expected mean
     kr = model.profile.accel.axis('nonlinearity') / model.profile.accel.axis('range')
-    expect_f = f0 + kr * f0 ** 2
+    expect_f = f0 + kr * f0**2
     # mean(y) - expect - mean(b) = mean(white + quantisation error): zero-mean with
     # std sqrt(sigma^2 + LSB^2/12)/sqrt(n) per axis (quantisation dithered by the
     # white noise, sigma/LSB ~ 44 accel, ~63 gyro).  4.5 std: a false failure with
     # another seed has probability ~7e-6 per axis.
     lsb_w, lsb_f = model.lsb()
     for y, e, b, s, q in ((y_f, expect_f, b_f, sa, lsb_f), (y_w, np.zeros(3), b_w, sg, lsb_w)):
-        se = np.sqrt(s ** 2 + q ** 2 / 12.0) / math.sqrt(n)
+        se = np.sqrt(s**2 + q**2 / 12.0) / math.sqrt(n)
         resid = y.mean(axis=0) - e - b.mean(axis=0)
         assert np.all(np.abs(resid) < 4.5 * se), (resid, se)
     # and the bias is large against that tolerance (the check has teeth): the static
     # accel bias of 10 mg ~ 0.098 m/s^2 is ~45 standard errors
-    assert np.all(np.abs(b_f.mean(axis=0)) > 20 * np.sqrt(sa ** 2 + lsb_f ** 2 / 12) / math.sqrt(n))
+    assert np.all(np.abs(b_f.mean(axis=0)) > 20 * np.sqrt(sa**2 + lsb_f**2 / 12) / math.sqrt(n))
     # the published bias is the model's (static + GM + RRW): last one equals it now
-    assert np.array_equal(b_f[-1], model.accel_bias()) and np.array_equal(b_w[-1], model.gyro_bias())
+    assert np.array_equal(b_f[-1], model.accel_bias()) and np.array_equal(
+        b_w[-1], model.gyro_bias()
+    )
     rig.close()
 
 
@@ -172,15 +205,18 @@ def test_bit_exact_streaming_model_latency_and_determinism(ros, executor):
     def run(seed):
         rig = Rig(ros, executor, seed=seed, latency=lat)
         rig.feed(samples, len(samples))
-        res = ([(_vec(m.angular_velocity), _vec(m.linear_acceleration)) for m in rig.out.msgs],
-               [_ns(m) for m in rig.out.msgs], [_vec(m.vector) for m in rig.gbias.msgs])
+        res = (
+            [(_vec(m.angular_velocity), _vec(m.linear_acceleration)) for m in rig.out.msgs],
+            [_ns(m) for m in rig.out.msgs],
+            [_vec(m.vector) for m in rig.gbias.msgs],
+        )
         assert len(rig.out) == len(samples)
         rig.close()
         return res
 
     a, b, c = run(3), run(3), run(4)
-    assert a[0] == b[0] and a[2] == b[2]          # same seed: identical values
-    assert a[0] != c[0] and a[2] != c[2]          # another seed: different
+    assert a[0] == b[0] and a[2] == b[2]  # same seed: identical values
+    assert a[0] != c[0] and a[2] != c[2]  # another seed: different
     # stamps: truth + latency, exactly (integer nanoseconds)
     assert a[1] == [t + 12_500_000 for t, _, _ in samples]
     # bit-for-bit the streaming model on the same samples
@@ -198,22 +234,26 @@ def test_bad_input_counted_warned_dropped_and_never_nan(ros, executor):
         (10 * ms, w, f, 'ok'),
         (20 * ms, w, f, 'ok'),
         (30 * ms, (0.1, nan, 0.3), f, 'nonfinite'),
-        (30 * ms, w, f, 'ok'),                      # the NaN sample did not take the stamp
+        (30 * ms, w, f, 'ok'),  # the NaN sample did not take the stamp
         (25 * ms, w, f, 'time_backwards'),
         (30 * ms, w, f, 'duplicate_stamp'),
         (40 * ms, w, (0.0, 1.0, inf), 'nonfinite'),
         (40 * ms, w, f, 'ok'),
         (50 * ms, (nan,) * 3, (-inf,) * 3, 'nonfinite'),
         (50 * ms, w, f, 'ok'),
-        (70 * ms, w, f, 'ok'),                      # 20 ms gap: kept, counted as a mismatch
+        (70 * ms, w, f, 'ok'),  # 20 ms gap: kept, counted as a mismatch
     ]
     good = [s for s in seq if s[3] == 'ok']
     rig = Rig(ros, executor, seed=2)
     rig.feed([s[:3] for s in seq], len(good))
     node = rig.node
     assert node.published == len(rig.out) == len(good) == 6
-    assert node.rejected == {'nonfinite': 3, 'time_backwards': 1, 'duplicate_stamp': 1,
-                             'nonfinite_output': 0}
+    assert node.rejected == {
+        'nonfinite': 3,
+        'time_backwards': 1,
+        'duplicate_stamp': 1,
+        'nonfinite_output': 0,
+    }
     assert node.stamp_mismatches == 1
     assert [_ns(m) for m in rig.out.msgs] == [s[0] for s in good]
     # the model did not advance on the dropped samples: same output as the model
@@ -223,10 +263,17 @@ def test_bad_input_counted_warned_dropped_and_never_nan(ros, executor):
         ws, fs = ref.step(s[1], s[2])
         assert tuple(ws) == _vec(m.angular_velocity) and tuple(fs) == _vec(m.linear_acceleration)
     for m in rig.out.msgs:
-        vals = (list(_vec(m.angular_velocity)) + list(_vec(m.linear_acceleration))
-                + list(m.angular_velocity_covariance) + list(m.linear_acceleration_covariance))
+        vals = (
+            list(_vec(m.angular_velocity))
+            + list(_vec(m.linear_acceleration))
+            + list(m.angular_velocity_covariance)
+            + list(m.linear_acceleration_covariance)
+        )
         assert all(math.isfinite(v) for v in vals)
-    assert all(math.isfinite(v) for c in (rig.gbias, rig.abias) for m in c.msgs for v in _vec(m.vector))
+    assert all(
+        math.isfinite(v) for c in (rig.gbias, rig.abias) for m in c.msgs for v in _vec(m.vector)
+    )
+
     # /diagnostics (1 Hz wall timer) reports the same counts
     def latest():
         for arr in reversed(rig.diag.msgs):
@@ -234,8 +281,10 @@ def test_bad_input_counted_warned_dropped_and_never_nan(ros, executor):
                 if st.name == DIAG_NAME:
                     return {kv.key: kv.value for kv in st.values}, st
         return None, None
-    assert spin_until(executor, lambda: latest()[0] is not None
-                      and latest()[0].get('published') == '6', 5.0)
+
+    assert spin_until(
+        executor, lambda: latest()[0] is not None and latest()[0].get('published') == '6', 5.0
+    )
     kv, st = latest()
     assert kv['rejected.nonfinite'] == '3' and kv['rejected.time_backwards'] == '1'
     assert kv['rejected.duplicate_stamp'] == '1' and kv['stamp_interval_mismatch'] == '1'
@@ -258,9 +307,25 @@ def test_saturation_counted_per_axis_in_diagnostics(ros, executor):
 
 def test_all_terms_off_passes_truth_through_exactly(ros, executor):
     samples = _inputs(50, seed=9)
-    rig = Rig(ros, executor, **{f'enable.{t}': False for t in (
-        'white', 'static_bias', 'bias_instability', 'rate_random_walk', 'scale_factor',
-        'nonlinearity', 'misalignment', 'saturation', 'quantisation')}, frame_id='imu_x')
+    rig = Rig(
+        ros,
+        executor,
+        **{
+            f'enable.{t}': False
+            for t in (
+                'white',
+                'static_bias',
+                'bias_instability',
+                'rate_random_walk',
+                'scale_factor',
+                'nonlinearity',
+                'misalignment',
+                'saturation',
+                'quantisation',
+            )
+        },
+        frame_id='imu_x',
+    )
     rig.feed(samples, 50)
     for (t, w, f), m, b in zip(samples, rig.out.msgs, rig.gbias.msgs):
         assert _vec(m.angular_velocity) == tuple(w) and _vec(m.linear_acceleration) == tuple(f)
@@ -272,23 +337,26 @@ def test_all_terms_off_passes_truth_through_exactly(ros, executor):
 
 
 # --------------------------------------------------------------- parameters
-@pytest.mark.parametrize('name,value,needle', [
-    ('gyro.noise_density', -1e-3, "'gyro.noise_density' must be >= 0"),
-    ('accel.noise_density', [1e-3, -1e-3, 1e-3], "'accel.noise_density' must be >= 0"),
-    ('gyro.corr_time', 0.0, "'gyro.corr_time' must be > 0"),
-    ('accel.corr_time', -5.0, "'accel.corr_time' must be > 0"),
-    ('profile', 'nope', "'profile' must be one of 3dm_gx1"),
-    ('gyro.bits', 1, "'gyro.bits' must be 0 (off) or >= 2"),
-    ('accel.bits', 1.0, "'accel.bits' must be 0 (off) or >= 2"),
-    ('gyro.bits', 2.5, "gyro.bits"),
-    ('gyro.range', math.inf, "'gyro.bits' must be 0 (off) when range is inf"),
-    ('gyro.scale_factor', 'big', "'gyro.scale_factor' must be a number or a list of 3"),
-    ('gyro.misalignment', [1e-3, 1e-3], "'gyro.misalignment' must be a number or a list of 3"),
-    ('rate', 0.0, "'rate' must be (0, 1e+06]"),
-    ('latency', -0.01, "'latency' must be [0, 10]"),
-    ('static_bias_mode', 'uniform', "'static_bias_mode' must be one of random_sign"),
-    ('seed', -1, "'seed' must be [0, 2.14748e+09]"),
-])
+@pytest.mark.parametrize(
+    'name,value,needle',
+    [
+        ('gyro.noise_density', -1e-3, "'gyro.noise_density' must be >= 0"),
+        ('accel.noise_density', [1e-3, -1e-3, 1e-3], "'accel.noise_density' must be >= 0"),
+        ('gyro.corr_time', 0.0, "'gyro.corr_time' must be > 0"),
+        ('accel.corr_time', -5.0, "'accel.corr_time' must be > 0"),
+        ('profile', 'nope', "'profile' must be one of 3dm_gx1"),
+        ('gyro.bits', 1, "'gyro.bits' must be 0 (off) or >= 2"),
+        ('accel.bits', 1.0, "'accel.bits' must be 0 (off) or >= 2"),
+        ('gyro.bits', 2.5, 'gyro.bits'),
+        ('gyro.range', math.inf, "'gyro.bits' must be 0 (off) when range is inf"),
+        ('gyro.scale_factor', 'big', "'gyro.scale_factor' must be a number or a list of 3"),
+        ('gyro.misalignment', [1e-3, 1e-3], "'gyro.misalignment' must be a number or a list of 3"),
+        ('rate', 0.0, "'rate' must be (0, 1e+06]"),
+        ('latency', -0.01, "'latency' must be [0, 10]"),
+        ('static_bias_mode', 'uniform', "'static_bias_mode' must be one of random_sign"),
+        ('seed', -1, "'seed' must be [0, 2.14748e+09]"),
+    ],
+)
 def test_bad_parameters_refused_at_startup(ros, name, value, needle):
     with pytest.raises(ParameterError) as exc:
         _imu_node(**{name: value})
@@ -296,11 +364,18 @@ def test_bad_parameters_refused_at_startup(ros, name, value, needle):
 
 
 def test_overrides_reach_the_model_and_ints_are_accepted(ros):
-    node = _imu_node(**{'gyro.corr_time': [100.0, 100.0, math.inf], 'accel.bits': 12,
-                        'gyro.noise_density': 0, 'rate': 200, 'gyro.static_bias': 0.01})
+    node = _imu_node(
+        **{
+            'gyro.corr_time': [100.0, 100.0, math.inf],
+            'accel.bits': 12,
+            'gyro.noise_density': 0,
+            'rate': 200,
+            'gyro.static_bias': 0.01,
+        }
+    )
     p = node.model.profile
     assert p.gyro.corr_time == (100.0, 100.0, math.inf)
-    assert p.accel.bits == 12 and p.gyro.bits == 16            # profile value kept
+    assert p.accel.bits == 12 and p.gyro.bits == 16  # profile value kept
     assert p.gyro.static_bias == 0.01 and node.model.dt == 1 / 200.0
     assert np.all(node.model.white_sigma()[0] == 0.0)
     node.destroy_node()
@@ -335,14 +410,30 @@ def test_config_file_lists_every_parameter_with_its_default(ros):
         assert same, (k, cfg[k], v)
 
 
-@pytest.mark.parametrize('arg,needle', [
-    ('profile:=nope', "'profile' must be one of"),
-    ('gyro.noise_density:=-0.001', "'gyro.noise_density' must be >= 0"),
-])
+@pytest.mark.parametrize(
+    'arg,needle',
+    [
+        ('profile:=nope', "'profile' must be one of"),
+        ('gyro.noise_density:=-0.001', "'gyro.noise_density' must be >= 0"),
+    ],
+)
 def test_process_exits_2_naming_the_bad_parameter(arg, needle):
     # the shipped params file is parsed by rcl first: it must be valid YAML for it
     proc = subprocess.run(
-        [sys.executable, '-m', 'balancin_imu.node', '--ros-args', '--params-file', str(CONFIG),
-         '-p', arg], env=dict(os.environ), capture_output=True, text=True, timeout=60)
+        [
+            sys.executable,
+            '-m',
+            'balancin_imu.node',
+            '--ros-args',
+            '--params-file',
+            str(CONFIG),
+            '-p',
+            arg,
+        ],
+        env=dict(os.environ),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2, proc.stderr
     assert needle in proc.stderr

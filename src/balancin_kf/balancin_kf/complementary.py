@@ -38,6 +38,7 @@ e+ = a (e+ + n_g) + (1 - a) v with Var(n_g) = sigma_v^2 dt, Var(v) = sigma_n^2:
 P = diag(var+, var_b0) where var_b0 = P0[1, 1] is the (never reduced) prior
 bias variance; S = var- + R, so NIS is consistent for white noise only.
 """
+
 from __future__ import annotations
 
 import math
@@ -52,9 +53,9 @@ def crossover_tau(sigma_v: float, sigma_u: float, sigma_n: float, dt: float) -> 
     dt [s].  Raises ValueError if sigma_n or dt <= 0 or the gyro is noiseless.
     """
     if not (sigma_n > 0.0 and dt > 0.0):
-        raise ValueError("sigma_n and dt must be > 0")
+        raise ValueError('sigma_n and dt must be > 0')
     if not (sigma_v > 0.0 or sigma_u > 0.0):
-        raise ValueError("noiseless gyro: no crossover, choose tau explicitly")
+        raise ValueError('noiseless gyro: no crossover, choose tau explicitly')
     an = sigma_n**2 * dt
     w2 = (sigma_v**2 + math.sqrt(sigma_v**4 + 4.0 * an * sigma_u**2)) / (2.0 * an)
     return 1.0 / math.sqrt(w2)
@@ -75,17 +76,18 @@ class ComplementaryFilter:
         """Args: tau [s] (> 0); var_plus, var_minus: reported constant tilt
         variances after/before the update [rad^2] (see ``steady_variance``)."""
         if not (math.isfinite(tau) and tau > 0.0):
-            raise ValueError(f"tau must be finite and > 0, got {tau!r}")
+            raise ValueError(f'tau must be finite and > 0, got {tau!r}')
         if not (math.isfinite(var_plus) and var_plus >= 0.0):
-            raise ValueError(f"var_plus must be finite and >= 0, got {var_plus!r}")
+            raise ValueError(f'var_plus must be finite and >= 0, got {var_plus!r}')
         self.tau = float(tau)
         self.var_plus = float(var_plus)
         self.var_minus = float(var_plus if var_minus is None else var_minus)
         self.reset()
 
     @classmethod
-    def from_noise(cls, sigma_v: float, sigma_u: float, sigma_n: float, dt: float,
-                   tau: float | None = None) -> "ComplementaryFilter":
+    def from_noise(
+        cls, sigma_v: float, sigma_u: float, sigma_n: float, dt: float, tau: float | None = None
+    ) -> 'ComplementaryFilter':
         """CF with tau = crossover_tau(...) unless given, and its steady variances."""
         if tau is None:
             tau = crossover_tau(sigma_v, sigma_u, sigma_n, dt)
@@ -103,7 +105,7 @@ class ComplementaryFilter:
         """theta0 [rad], fixed bias bias0 [rad/s]; only P0[1, 1] is kept."""
         P0 = np.asarray(P0, dtype=float).reshape(2, 2)
         if not (math.isfinite(theta0) and math.isfinite(bias0) and np.all(np.isfinite(P0))):
-            raise ValueError("initial state and P0 must be finite")
+            raise ValueError('initial state and P0 must be finite')
         self._theta = float(theta0)
         self._b = float(bias0)
         self._var_b = float(P0[1, 1])
@@ -137,24 +139,24 @@ class ComplementaryFilter:
     def predict(self, u: float, dt: float) -> None:
         """theta- = theta + (u - b0) dt; dt [s] > 0 (ValueError otherwise)."""
         if not self.initialized:
-            raise RuntimeError("ComplementaryFilter.initialize() must be called first")
+            raise RuntimeError('ComplementaryFilter.initialize() must be called first')
         if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be finite and > 0, got {dt!r}")
+            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
         if not math.isfinite(u):
-            raise ValueError(f"u must be finite, got {u!r}")
+            raise ValueError(f'u must be finite, got {u!r}')
         self._theta += (u - self._b) * dt
         self._dt_acc += dt
 
     def update(self, z: float, R: float) -> tuple[float, float]:
         """Blend with tilt z [rad]; returns (nu = z - theta- [rad], S = var- + R [rad^2])."""
         if not self.initialized:
-            raise RuntimeError("ComplementaryFilter.initialize() must be called first")
+            raise RuntimeError('ComplementaryFilter.initialize() must be called first')
         if not math.isfinite(z):
-            raise ValueError(f"z must be finite, got {z!r}")
+            raise ValueError(f'z must be finite, got {z!r}')
         if not (math.isfinite(R) and R > 0.0):
-            raise ValueError(f"R must be finite and > 0, got {R!r}")
+            raise ValueError(f'R must be finite and > 0, got {R!r}')
         nu = float(z) - self._theta
-        one_minus_a = self._dt_acc / (self.tau + self._dt_acc)   # 1 - a
+        one_minus_a = self._dt_acc / (self.tau + self._dt_acc)  # 1 - a
         self._theta += one_minus_a * nu
         self._dt_acc = 0.0
         return nu, self.var_minus + R

@@ -32,6 +32,7 @@ Numerics: for MEMS sensors at high rate S_u, S_v << 1 and xi -> 1, so
 ``gamma^2 - 1`` and ``1 - xi^-2`` are evaluated without cancellation, using the
 quadratic that gamma solves: 4 gamma^2 - 2 S_u gamma - (4 + S_v^2 - S_u^2/6) = 0.
 """
+
 from __future__ import annotations
 
 import math
@@ -87,28 +88,29 @@ def steady_state(sigma_v: float, sigma_u: float, sigma_n: float, dt: float) -> S
             1/k forever and the closed form collapses to P+_bb = 0, gain_b = 0),
             or dt <= 0, or any non-finite input.
     """
-    sigma_v = _check_positive("sigma_v", sigma_v, allow_zero=True)
-    sigma_n = _check_positive("sigma_n", sigma_n)
-    dt = _check_positive("dt", dt)
+    sigma_v = _check_positive('sigma_v', sigma_v, allow_zero=True)
+    sigma_n = _check_positive('sigma_n', sigma_n)
+    dt = _check_positive('dt', dt)
     if float(sigma_u) == 0.0:
         raise ValueError(
-            "sigma_u == 0: a constant gyro bias has no Kalman steady state "
-            "(its variance decays like 1/k and never settles); use a small "
-            "positive bias random-walk density")
-    sigma_u = _check_positive("sigma_u", sigma_u)
+            'sigma_u == 0: a constant gyro bias has no Kalman steady state '
+            '(its variance decays like 1/k and never settles); use a small '
+            'positive bias random-walk density'
+        )
+    sigma_u = _check_positive('sigma_u', sigma_u)
 
-    S_u = sigma_u * dt ** 1.5 / sigma_n
+    S_u = sigma_u * dt**1.5 / sigma_n
     S_v = sigma_v * math.sqrt(dt) / sigma_n
     gamma = 0.25 * (S_u + math.sqrt(16.0 + 4.0 * S_v**2 + S_u**2 / 3.0))
     # gamma^2 - 1 from the quadratic, no cancellation when gamma ~ 1.
     # (2 S_u gamma - S_u^2/6 >= 0 always since gamma >= 1 > S_u/12.)
     g2m1 = (2.0 * S_u * gamma + S_v**2 - S_u**2 / 6.0) / 4.0
-    root = math.sqrt(g2m1)                   # sqrt(gamma^2 - 1) = (xi - 1/xi)/2
+    root = math.sqrt(g2m1)  # sqrt(gamma^2 - 1) = (xi - 1/xi)/2
     xi = gamma + root
-    xi_m1 = g2m1 / (gamma + 1.0) + root      # xi - 1 = (gamma - 1) + root
-    xi2_m1 = xi_m1 * (xi + 1.0)              # xi^2 - 1
-    one_m_xim2 = xi2_m1 / xi**2              # 1 - xi^-2
-    xi_minus_inv = 2.0 * root                # xi - 1/xi
+    xi_m1 = g2m1 / (gamma + 1.0) + root  # xi - 1 = (gamma - 1) + root
+    xi2_m1 = xi_m1 * (xi + 1.0)  # xi^2 - 1
+    one_m_xim2 = xi2_m1 / xi**2  # 1 - xi^-2
+    xi_minus_inv = 2.0 * root  # xi - 1/xi
 
     n2 = sigma_n**2
     p_thth = n2 * one_m_xim2
@@ -118,5 +120,6 @@ def steady_state(sigma_v: float, sigma_u: float, sigma_n: float, dt: float) -> S
     gain = np.array([one_m_xim2, -S_u / (xi * dt)])
     P_plus.setflags(write=False)
     gain.setflags(write=False)
-    return SteadyState(P_plus=P_plus, P_minus_thth=n2 * xi2_m1, gain=gain,
-                       xi=xi, gamma=gamma, S_u=S_u, S_v=S_v)
+    return SteadyState(
+        P_plus=P_plus, P_minus_thth=n2 * xi2_m1, gain=gain, xi=xi, gamma=gamma, S_u=S_u, S_v=S_v
+    )

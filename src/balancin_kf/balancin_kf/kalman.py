@@ -39,13 +39,14 @@ Process noise Q (``q_form``):
 Measurement noise R = sigma_theta^2 [rad^2] is given per update because the
 accelerometer tilt variance depends on the measured specific force.
 """
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
 
-Q_FORMS = ("exact", "first_order")
+Q_FORMS = ('exact', 'first_order')
 
 
 def transition(dt: float) -> np.ndarray:
@@ -63,8 +64,7 @@ def noise_matrix(dt: float) -> np.ndarray:
     return np.array([[-dt, 0.0], [0.0, dt]])
 
 
-def process_noise(sigma_v: float, sigma_u: float, dt: float,
-                  q_form: str = "exact") -> np.ndarray:
+def process_noise(sigma_v: float, sigma_u: float, dt: float, q_form: str = 'exact') -> np.ndarray:
     """Discrete process-noise covariance Q(dt) [[rad^2, rad^2/s], [., rad^2/s^2]].
 
     Args:
@@ -74,14 +74,15 @@ def process_noise(sigma_v: float, sigma_u: float, dt: float,
         q_form: "exact" (Van Loan integral) or "first_order" (L W L^T).
     """
     qv, qu = sigma_v**2, sigma_u**2
-    if q_form == "exact":
-        return np.array([[qv * dt + qu * dt**3 / 3.0, -qu * dt**2 / 2.0],
-                         [-qu * dt**2 / 2.0, qu * dt]])
-    if q_form == "first_order":
+    if q_form == 'exact':
+        return np.array(
+            [[qv * dt + qu * dt**3 / 3.0, -qu * dt**2 / 2.0], [-qu * dt**2 / 2.0, qu * dt]]
+        )
+    if q_form == 'first_order':
         L = noise_matrix(dt)
-        W = np.diag([qv / dt, qu / dt])      # per-sample variances of w_k
+        W = np.diag([qv / dt, qu / dt])  # per-sample variances of w_k
         return L @ W @ L.T
-    raise ValueError(f"q_form must be one of {Q_FORMS}, got {q_form!r}")
+    raise ValueError(f'q_form must be one of {Q_FORMS}, got {q_form!r}')
 
 
 class TiltKalmanFilter:
@@ -90,13 +91,13 @@ class TiltKalmanFilter:
     The caller supplies dt from message stamps; the filter never reads a clock.
     """
 
-    def __init__(self, sigma_v: float, sigma_u: float, q_form: str = "exact"):
+    def __init__(self, sigma_v: float, sigma_u: float, q_form: str = 'exact'):
         """Args: sigma_v [rad/s/sqrt(Hz)], sigma_u [rad/s^2/sqrt(Hz)], q_form."""
-        for name, val in (("sigma_v", sigma_v), ("sigma_u", sigma_u)):
+        for name, val in (('sigma_v', sigma_v), ('sigma_u', sigma_u)):
             if not (math.isfinite(val) and val >= 0.0):
-                raise ValueError(f"{name} must be finite and >= 0, got {val!r}")
+                raise ValueError(f'{name} must be finite and >= 0, got {val!r}')
         if q_form not in Q_FORMS:
-            raise ValueError(f"q_form must be one of {Q_FORMS}, got {q_form!r}")
+            raise ValueError(f'q_form must be one of {Q_FORMS}, got {q_form!r}')
         self.sigma_v = float(sigma_v)
         self.sigma_u = float(sigma_u)
         self.q_form = q_form
@@ -118,8 +119,8 @@ class TiltKalmanFilter:
         """Set x = [theta0 rad, bias0 rad/s] and P = P0 (2x2 SPD)."""
         P0 = np.array(P0, dtype=float).reshape(2, 2)
         if not (math.isfinite(theta0) and math.isfinite(bias0)):
-            raise ValueError("theta0 and bias0 must be finite")
-        _require_spd(P0, "P0")
+            raise ValueError('theta0 and bias0 must be finite')
+        _require_spd(P0, 'P0')
         self._theta = float(theta0)
         self._b = float(bias0)
         self._p00 = float(P0[0, 0])
@@ -163,14 +164,14 @@ class TiltKalmanFilter:
         """
         self._check_ready()
         if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be finite and > 0, got {dt!r}")
+            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
         if not math.isfinite(u):
-            raise ValueError(f"u must be finite, got {u!r}")
+            raise ValueError(f'u must be finite, got {u!r}')
         self._theta += dt * (u - self._b)
-        qv, qu = self.sigma_v ** 2, self.sigma_u ** 2
-        if self.q_form == "exact":
-            q00 = qv * dt + qu * dt ** 3 / 3.0
-            q01 = -0.5 * qu * dt ** 2
+        qv, qu = self.sigma_v**2, self.sigma_u**2
+        if self.q_form == 'exact':
+            q00 = qv * dt + qu * dt**3 / 3.0
+            q01 = -0.5 * qu * dt**2
         else:  # first_order: L diag(sigma_v^2/dt, sigma_u^2/dt) L^T
             q00 = qv * dt
             q01 = 0.0
@@ -195,9 +196,9 @@ class TiltKalmanFilter:
         """
         self._check_ready()
         if not math.isfinite(z):
-            raise ValueError(f"z must be finite, got {z!r}")
+            raise ValueError(f'z must be finite, got {z!r}')
         if not (math.isfinite(R) and R > 0.0):
-            raise ValueError(f"R must be finite and > 0, got {R!r}")
+            raise ValueError(f'R must be finite and > 0, got {R!r}')
         p00, p01, p11 = self._p00, self._p01, self._p11
         nu = float(z) - self._theta
         S = p00 + R
@@ -212,22 +213,22 @@ class TiltKalmanFilter:
         if not self.is_spd():
             # Joseph form is a sum of PSD terms, so this only fires on
             # overflow/NaN or a covariance already at machine precision.
-            raise np.linalg.LinAlgError(f"P lost positive definiteness: {self.P!r}")
+            raise np.linalg.LinAlgError(f'P lost positive definiteness: {self.P!r}')
         return nu, S
 
     def is_spd(self) -> bool:
         """True if P is symmetric positive definite (Sylvester criterion)."""
-        return bool(self._p00 > 0.0 and self._p00 * self._p11 - self._p01 ** 2 > 0.0)
+        return bool(self._p00 > 0.0 and self._p00 * self._p11 - self._p01**2 > 0.0)
 
     def _check_ready(self) -> None:
         if not self.initialized:
-            raise RuntimeError("TiltKalmanFilter.initialize() must be called first")
+            raise RuntimeError('TiltKalmanFilter.initialize() must be called first')
 
 
 def _require_spd(P: np.ndarray, name: str) -> None:
     if not np.all(np.isfinite(P)):
-        raise ValueError(f"{name} must be finite")
+        raise ValueError(f'{name} must be finite')
     if abs(P[0, 1] - P[1, 0]) > 1e-12 * max(1.0, abs(P[0, 1])):
-        raise ValueError(f"{name} must be symmetric")
+        raise ValueError(f'{name} must be symmetric')
     if not (P[0, 0] > 0.0 and P[0, 0] * P[1, 1] - P[0, 1] ** 2 > 0.0):
-        raise ValueError(f"{name} must be positive definite")
+        raise ValueError(f'{name} must be positive definite')

@@ -30,6 +30,7 @@ Bad input (docs/kalman-filter.md): non-finite fields, duplicate or backwards
 stamps, gaps beyond ``max_gap``, saturated readings are counted by reason,
 warned (throttled) and never produce a non-finite output.
 """
+
 from __future__ import annotations
 
 import math
@@ -60,7 +61,7 @@ UNOBSERVED_VARIANCE = 1.0e6
 SATURATION_FRACTION = 1.0 - 1e-9
 #: probability mass outside the NIS acceptance band (two-sided)
 NIS_ALPHA = 1e-3
-DIAG_PERIOD = 1.0   # s, steady clock
+DIAG_PERIOD = 1.0  # s, steady clock
 
 # reasons that drop the sample (nothing is published for it)
 DROPPED = ('nonfinite', 'duplicate_stamp', 'numerical')
@@ -68,36 +69,127 @@ DROPPED = ('nonfinite', 'duplicate_stamp', 'numerical')
 _PROFILES = tuple(profile_names())
 
 SPECS = [
-    Spec('filter_type', 'kalman', 'estimator: Kalman (tilt + gyro bias) or complementary (tilt only)',
-         choices=('kalman', 'complementary'), read_only=True),
-    Spec('profile', '3dm_gx1', 'IMU catalog profile giving the default noise (balancin_imu.catalog)',
-         choices=_PROFILES, read_only=True),
-    Spec('rate', 100.0, 'nominal IMU rate the per-sample defaults are computed for', 'Hz',
-         0.0, 1e6, low_open=True),
+    Spec(
+        'filter_type',
+        'kalman',
+        'estimator: Kalman (tilt + gyro bias) or complementary (tilt only)',
+        choices=('kalman', 'complementary'),
+        read_only=True,
+    ),
+    Spec(
+        'profile',
+        '3dm_gx1',
+        'IMU catalog profile giving the default noise (balancin_imu.catalog)',
+        choices=_PROFILES,
+        read_only=True,
+    ),
+    Spec(
+        'rate',
+        100.0,
+        'nominal IMU rate the per-sample defaults are computed for',
+        'Hz',
+        0.0,
+        1e6,
+        low_open=True,
+    ),
     # optional overrides: the sentinel -1 = not set (take the profile's value)
-    Spec('sigma_v', UNSET, 'gyro white-noise density override (-1 = from profile)',
-         'rad/s/sqrt(Hz)', 0.0, None, sentinel=UNSET),
-    Spec('sigma_u', UNSET, 'gyro bias random-walk density override (-1 = from profile)',
-         'rad/s^2/sqrt(Hz)', 0.0, None, sentinel=UNSET),
-    Spec('sigma_a', UNSET, 'per-sample accelerometer noise std override on y, z (-1 = from profile)',
-         'm/s^2', 0.0, None, low_open=True, sentinel=UNSET),
+    Spec(
+        'sigma_v',
+        UNSET,
+        'gyro white-noise density override (-1 = from profile)',
+        'rad/s/sqrt(Hz)',
+        0.0,
+        None,
+        sentinel=UNSET,
+    ),
+    Spec(
+        'sigma_u',
+        UNSET,
+        'gyro bias random-walk density override (-1 = from profile)',
+        'rad/s^2/sqrt(Hz)',
+        0.0,
+        None,
+        sentinel=UNSET,
+    ),
+    Spec(
+        'sigma_a',
+        UNSET,
+        'per-sample accelerometer noise std override on y, z (-1 = from profile)',
+        'm/s^2',
+        0.0,
+        None,
+        low_open=True,
+        sentinel=UNSET,
+    ),
     Spec('measurement', 'atan2', 'accelerometer tilt measurement', choices=('atan2', 'asin')),
-    Spec('q_form', 'exact', 'Kalman process-noise discretisation', choices=('exact', 'first_order')),
-    Spec('max_gap', 0.25, 'largest stamp step accepted before the gap policy', 's',
-         0.0, 1e6, low_open=True),
-    Spec('gap_policy', 'predict', 'after a gap > max_gap: predict across it or re-initialise',
-         choices=('predict', 'reset')),
-    Spec('bias0', 0.0, 'initial gyro bias (complementary: the fixed bias removed)', 'rad/s',
-         -10.0, 10.0),
-    Spec('P0_theta', UNSET, 'initial tilt STD (-1 = std of the first accelerometer tilt)', 'rad',
-         0.0, None, low_open=True, sentinel=UNSET),
-    Spec('P0_bias', UNSET, 'initial gyro-bias STD (-1 = 1 deg/s)', 'rad/s',
-         0.0, None, low_open=True, sentinel=UNSET),
-    Spec('cf_tau', UNSET, 'complementary time constant (-1 = gyro/accel noise crossover)', 's',
-         0.0, None, low_open=True, sentinel=UNSET),
-    Spec('gravity', STANDARD_GRAVITY, 'gravity magnitude (asin, complementary level std)', 'm/s^2',
-         0.0, 100.0, low_open=True),
+    Spec(
+        'q_form', 'exact', 'Kalman process-noise discretisation', choices=('exact', 'first_order')
+    ),
+    Spec(
+        'max_gap',
+        0.25,
+        'largest stamp step accepted before the gap policy',
+        's',
+        0.0,
+        1e6,
+        low_open=True,
+    ),
+    Spec(
+        'gap_policy',
+        'predict',
+        'after a gap > max_gap: predict across it or re-initialise',
+        choices=('predict', 'reset'),
+    ),
+    Spec(
+        'bias0',
+        0.0,
+        'initial gyro bias (complementary: the fixed bias removed)',
+        'rad/s',
+        -10.0,
+        10.0,
+    ),
+    Spec(
+        'P0_theta',
+        UNSET,
+        'initial tilt STD (-1 = std of the first accelerometer tilt)',
+        'rad',
+        0.0,
+        None,
+        low_open=True,
+        sentinel=UNSET,
+    ),
+    Spec(
+        'P0_bias',
+        UNSET,
+        'initial gyro-bias STD (-1 = 1 deg/s)',
+        'rad/s',
+        0.0,
+        None,
+        low_open=True,
+        sentinel=UNSET,
+    ),
+    Spec(
+        'cf_tau',
+        UNSET,
+        'complementary time constant (-1 = gyro/accel noise crossover)',
+        's',
+        0.0,
+        None,
+        low_open=True,
+        sentinel=UNSET,
+    ),
+    Spec(
+        'gravity',
+        STANDARD_GRAVITY,
+        'gravity magnitude (asin, complementary level std)',
+        'm/s^2',
+        0.0,
+        100.0,
+        low_open=True,
+    ),
 ]
+
+
 def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
     """(estimator, noise, profile) from validated parameter values (raises ValueError)."""
     profile = load_profile(v['profile'])
@@ -106,19 +198,30 @@ def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
         sigma_v=base.sigma_v if v['sigma_v'] == UNSET else v['sigma_v'],
         sigma_u=base.sigma_u if v['sigma_u'] == UNSET else v['sigma_u'],
         sigma_a=base.sigma_a if v['sigma_a'] == UNSET else v['sigma_a'],
-        dt=base.dt)
+        dt=base.dt,
+    )
     if not noise.sigma_a > 0.0:
-        raise ValueError(f"sigma_a must be > 0 (profile {v['profile']!r} gives {noise.sigma_a!r}): "
-                         "a noiseless accelerometer makes R = 0")
+        raise ValueError(
+            f'sigma_a must be > 0 (profile {v["profile"]!r} gives {noise.sigma_a!r}): '
+            'a noiseless accelerometer makes R = 0'
+        )
     P0 = None
     if v['P0_theta'] != UNSET or v['P0_bias'] != UNSET:
         s_th = noise.sigma_theta_level(v['gravity']) if v['P0_theta'] == UNSET else v['P0_theta']
         s_b = math.radians(1.0) if v['P0_bias'] == UNSET else v['P0_bias']
         P0 = [[s_th * s_th, 0.0], [0.0, s_b * s_b]]
-    est = TiltEstimator(kind=v['filter_type'], noise=noise, measurement=v['measurement'],
-                        max_gap=v['max_gap'], gap_policy=v['gap_policy'], P0=P0,
-                        bias0=v['bias0'], g=v['gravity'], q_form=v['q_form'],
-                        tau=None if v['cf_tau'] == UNSET else v['cf_tau'])
+    est = TiltEstimator(
+        kind=v['filter_type'],
+        noise=noise,
+        measurement=v['measurement'],
+        max_gap=v['max_gap'],
+        gap_policy=v['gap_policy'],
+        P0=P0,
+        bias0=v['bias0'],
+        g=v['gravity'],
+        q_form=v['q_form'],
+        tau=None if v['cf_tau'] == UNSET else v['cf_tau'],
+    )
     return est, noise, profile
 
 
@@ -157,36 +260,40 @@ class KalmanFilterNode(GraphNode):
         self.pub_imu = self.create_publisher(Imu, graph.IMU_FILTERED.name, SENSOR_QOS)
         self.pub_est = self.create_publisher(JointState, graph.ESTIMATE.name, SENSOR_QOS)
         self.pub_bias = self.create_publisher(Vector3Stamped, graph.GYRO_BIAS.name, SENSOR_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name,
-                                              QoSProfile(depth=10))
-        self.sub = self.create_subscription(Imu, graph.IMU_RAW.name, self.guarded(self._on_imu),
-                                            SENSOR_QOS)
-        self.diag_timer = self.create_timer(DIAG_PERIOD, self.guarded(self._on_diag),
-                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.pub_diag = self.create_publisher(
+            DiagnosticArray, graph.DIAGNOSTICS.name, QoSProfile(depth=10)
+        )
+        self.sub = self.create_subscription(
+            Imu, graph.IMU_RAW.name, self.guarded(self._on_imu), SENSOR_QOS
+        )
+        self.diag_timer = self.create_timer(
+            DIAG_PERIOD, self.guarded(self._on_diag), clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         v = self.params.values
         self.get_logger().info(
-            f"{v['filter_type']} filter, profile {v['profile']}: sigma_v={self.noise.sigma_v:.3g} "
-            f"rad/s/sqrt(Hz), sigma_u={self.noise.sigma_u:.3g} rad/s^2/sqrt(Hz), "
-            f"sigma_a={self.noise.sigma_a:.3g} m/s^2 at {v['rate']:g} Hz")
+            f'{v["filter_type"]} filter, profile {v["profile"]}: sigma_v={self.noise.sigma_v:.3g} '
+            f'rad/s/sqrt(Hz), sigma_u={self.noise.sigma_u:.3g} rad/s^2/sqrt(Hz), '
+            f'sigma_a={self.noise.sigma_a:.3g} m/s^2 at {v["rate"]:g} Hz'
+        )
 
     # -- configuration ------------------------------------------------------
     def _build(self) -> None:
         old = getattr(self, 'est', None)
         self.est, self.noise, profile = build_estimator(self.params.values)
-        if old is not None:   # counters survive a reconfiguration
+        if old is not None:  # counters survive a reconfiguration
             self.est.counters.update(old.counters)
         self.gyro_range = float(as_axes(profile.gyro.range)[0]) * SATURATION_FRACTION
         arange = as_axes(profile.accel.range)
         self.accel_range_y = float(arange[1]) * SATURATION_FRACTION
         self.accel_range_z = float(arange[2]) * SATURATION_FRACTION
         # angular-rate variance of one sample when the input gives none [rad^2/s^2]
-        self.model_rate_var = self.noise.sigma_v ** 2 * self.params['rate']
+        self.model_rate_var = self.noise.sigma_v**2 * self.params['rate']
 
     def _on_change(self, names: set) -> None:
         # Every accepted change rebuilds the estimator: the filter restarts on
         # the next sample (initialised from its accelerometer tilt).
         self._build()
-        self.get_logger().info(f"parameters {sorted(names)} changed: filter restarted")
+        self.get_logger().info(f'parameters {sorted(names)} changed: filter restarted')
 
     # -- data path ----------------------------------------------------------
     def _on_imu(self, msg: Imu) -> None:
@@ -196,28 +303,43 @@ class KalmanFilterNode(GraphNode):
         t = to_seconds(msg.header.stamp)
         isf = math.isfinite
         # Fields the filter does not use still reach the output: refuse them too.
-        if not (isf(w.y) and isf(w.z) and isf(a.x)
-                and all(map(isf, msg.angular_velocity_covariance))
-                and all(map(isf, msg.linear_acceleration_covariance))):
+        if not (
+            isf(w.y)
+            and isf(w.z)
+            and isf(a.x)
+            and all(map(isf, msg.angular_velocity_covariance))
+            and all(map(isf, msg.linear_acceleration_covariance))
+        ):
             self.node_counts['nonfinite'] += 1
-            self.warn_throttled('nonfinite', f'non-finite value in an IMU message at t={t:.6f} s: dropped')
+            self.warn_throttled(
+                'nonfinite', f'non-finite value in an IMU message at t={t:.6f} s: dropped'
+            )
             return
         gx, fy, fz = w.x, a.y, a.z
         if abs(gx) >= self.gyro_range:
             # clipped rate: the prediction uses it (lower bound of the truth); the
             # accelerometer updates pull the tilt back once it is in range again
             self.node_counts['saturated_gyro'] += 1
-            self.warn_throttled('saturated_gyro', f'gyro x saturated ({gx:.4g} rad/s) at t={t:.6f} s')
+            self.warn_throttled(
+                'saturated_gyro', f'gyro x saturated ({gx:.4g} rad/s) at t={t:.6f} s'
+            )
         sat = abs(fy) >= self.accel_range_y or abs(fz) >= self.accel_range_z
         r = self.est.process(t, gx, fy, fz, sat)
         if isinstance(r, Rejection):
-            self.warn_throttled(r.reason, f'IMU sample rejected ({r.reason}) at t={t:.6f} s'
-                                + (f': {r.detail}' if r.detail else ''))
+            self.warn_throttled(
+                r.reason,
+                f'IMU sample rejected ({r.reason}) at t={t:.6f} s'
+                + (f': {r.detail}' if r.detail else ''),
+            )
             return
         if r.event == 'reset':
-            self.warn_throttled('reset', f'filter reset at t={t:.6f} s (time jump backwards or gap)')
+            self.warn_throttled(
+                'reset', f'filter reset at t={t:.6f} s (time jump backwards or gap)'
+            )
         elif sat:
-            self.warn_throttled('saturated', f'accelerometer saturated at t={t:.6f} s: update skipped')
+            self.warn_throttled(
+                'saturated', f'accelerometer saturated at t={t:.6f} s: update skipped'
+            )
         if r.updated:
             self._win['nis_sum'] += r.nis
             self._win['nis_n'] += 1
@@ -269,8 +391,13 @@ class KalmanFilterNode(GraphNode):
         return c
 
     def _window_start(self) -> dict:
-        return {'t0': time.monotonic(), 'received': 0, 'nis_sum': 0.0, 'nis_n': 0,
-                'counts': self.counts()}
+        return {
+            't0': time.monotonic(),
+            'received': 0,
+            'nis_sum': 0.0,
+            'nis_n': 0,
+            'counts': self.counts(),
+        }
 
     def diagnostic_status(self) -> DiagnosticStatus:
         """Status of the window since the previous report; starts a new window."""
@@ -288,8 +415,9 @@ class KalmanFilterNode(GraphNode):
             problems.append(f'mean NIS {mean_nis:.3g} outside [{lo:.3g}, {hi:.3g}]')
         bad = {k: d for k, d in delta.items() if d and k not in ('accepted', 'updates')}
         if bad:
-            problems.append('inputs rejected/flagged: '
-                            + ', '.join(f'{k} {d}' for k, d in sorted(bad.items())))
+            problems.append(
+                'inputs rejected/flagged: ' + ', '.join(f'{k} {d}' for k, d in sorted(bad.items()))
+            )
         r = self.last_result
         if r is not None:
             s_th, s_b = math.sqrt(max(r.P[0, 0], 0.0)), math.sqrt(max(r.P[1, 1], 0.0))
@@ -303,14 +431,21 @@ class KalmanFilterNode(GraphNode):
             st.message = f'waiting for {graph.IMU_RAW.name}'
         else:
             st.message = '; '.join(problems) if problems else 'ok'
-        kv = [('filter_type', v['filter_type']), ('profile', v['profile']),
-              ('input_rate_hz', f"{win['received'] / elapsed:.6g}"),
-              ('received', str(self.received)), ('published', str(self.published)),
-              ('mean_nis', 'nan' if not n else f'{mean_nis:.6g}'),
-              ('nis_expected', '1'), ('nis_band', f'{lo:.6g} {hi:.6g}'), ('nis_samples', str(n)),
-              ('sigma_theta_rad', f'{s_th:.6g}'), ('sigma_b_rad_s', f'{s_b:.6g}'),
-              ('theta_rad', 'nan' if r is None else f'{r.theta:.6g}'),
-              ('bias_rad_s', 'nan' if r is None else f'{r.bias:.6g}')]
+        kv = [
+            ('filter_type', v['filter_type']),
+            ('profile', v['profile']),
+            ('input_rate_hz', f'{win["received"] / elapsed:.6g}'),
+            ('received', str(self.received)),
+            ('published', str(self.published)),
+            ('mean_nis', 'nan' if not n else f'{mean_nis:.6g}'),
+            ('nis_expected', '1'),
+            ('nis_band', f'{lo:.6g} {hi:.6g}'),
+            ('nis_samples', str(n)),
+            ('sigma_theta_rad', f'{s_th:.6g}'),
+            ('sigma_b_rad_s', f'{s_b:.6g}'),
+            ('theta_rad', 'nan' if r is None else f'{r.theta:.6g}'),
+            ('bias_rad_s', 'nan' if r is None else f'{r.bias:.6g}'),
+        ]
         for k in REASONS + ('saturated_gyro', 'resets', 'accepted', 'updates'):
             kv.append((f'count.{k}', str(counts[k])))
         st.values = [KeyValue(key=k, value=val) for k, val in kv]

@@ -28,6 +28,7 @@ sigma_a converts the accelerometer noise density to a per-sample std,
 assuming the sensor's noise bandwidth equals the sample rate's Nyquist band
 (white noise sampled at 1/dt).  The tilt std is then sigma_a/|f| (tilt.py).
 """
+
 from __future__ import annotations
 
 import math
@@ -67,11 +68,10 @@ def _axis_value(errors, name: str, axis: int) -> float:
     return float(value.reshape(-1)[axis])
 
 
-def bias_walk_density(random_walk: float, bias_instability: float,
-                      corr_time: float) -> float:
+def bias_walk_density(random_walk: float, bias_instability: float, corr_time: float) -> float:
     """sigma_u [rad/s^2/sqrt(Hz)] from K, sigma_b, tau (see module docstring)."""
     if corr_time <= 0.0 or math.isnan(corr_time):
-        raise ValueError(f"corr_time must be > 0 (inf for random walk), got {corr_time!r}")
+        raise ValueError(f'corr_time must be > 0 (inf for random walk), got {corr_time!r}')
     if math.isinf(corr_time):
         gm_psd = bias_instability**2
     else:
@@ -88,16 +88,17 @@ def filter_noise(profile, dt: float, axis: int = 0) -> FilterNoise:
         axis: gyro axis index measuring the seesaw rate (0 = x, pivot axis).
     """
     if not (math.isfinite(dt) and dt > 0.0):
-        raise ValueError(f"dt must be finite and > 0, got {dt!r}")
+        raise ValueError(f'dt must be finite and > 0, got {dt!r}')
     gyro, accel = profile.gyro, profile.accel
-    sigma_v = _axis_value(gyro, "noise_density", axis)
-    sigma_u = bias_walk_density(_axis_value(gyro, "random_walk", axis),
-                                _axis_value(gyro, "bias_instability", axis),
-                                _axis_value(gyro, "corr_time", axis))
-    n_a = 0.5 * (_axis_value(accel, "noise_density", 1)
-                 + _axis_value(accel, "noise_density", 2))
+    sigma_v = _axis_value(gyro, 'noise_density', axis)
+    sigma_u = bias_walk_density(
+        _axis_value(gyro, 'random_walk', axis),
+        _axis_value(gyro, 'bias_instability', axis),
+        _axis_value(gyro, 'corr_time', axis),
+    )
+    n_a = 0.5 * (_axis_value(accel, 'noise_density', 1) + _axis_value(accel, 'noise_density', 2))
     sigma_a = n_a / math.sqrt(dt)
-    for name, val in (("sigma_v", sigma_v), ("sigma_u", sigma_u), ("sigma_a", sigma_a)):
+    for name, val in (('sigma_v', sigma_v), ('sigma_u', sigma_u), ('sigma_a', sigma_a)):
         if not (math.isfinite(val) and val >= 0.0):
-            raise ValueError(f"{name} from the profile is not a finite >= 0 value: {val!r}")
+            raise ValueError(f'{name} from the profile is not a finite >= 0 value: {val!r}')
     return FilterNoise(sigma_v=sigma_v, sigma_u=sigma_u, sigma_a=sigma_a, dt=float(dt))

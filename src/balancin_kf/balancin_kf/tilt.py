@@ -31,6 +31,7 @@ NaN).  A specific-force norm below ``min_norm`` (free fall, atan2 undefined)
 gives LOW_NORM with a finite theta and the R of the floor norm; the estimator
 skips such updates.
 """
+
 from __future__ import annotations
 
 import enum
@@ -44,9 +45,9 @@ class TiltFlag(enum.IntFlag):
     """Quality flags of a tilt measurement (bit set)."""
 
     OK = 0
-    NONFINITE = 1   # an input was NaN/Inf; theta, R are NaN: do not use
-    CLIPPED = 2     # asin: |f_y| > g, clipped to +-g, R at its maximum
-    LOW_NORM = 4    # atan2: |f| < min_norm, direction meaningless
+    NONFINITE = 1  # an input was NaN/Inf; theta, R are NaN: do not use
+    CLIPPED = 2  # asin: |f_y| > g, clipped to +-g, R at its maximum
+    LOW_NORM = 4  # atan2: |f| < min_norm, direction meaningless
 
 
 class TiltMeasurement(NamedTuple):
@@ -60,8 +61,9 @@ class TiltMeasurement(NamedTuple):
 _NAN = TiltMeasurement(math.nan, math.nan, TiltFlag.NONFINITE)
 
 
-def tilt_atan2(f_y: float, f_z: float, sigma_a: float,
-               min_norm: float = 0.1 * STANDARD_GRAVITY) -> TiltMeasurement:
+def tilt_atan2(
+    f_y: float, f_z: float, sigma_a: float, min_norm: float = 0.1 * STANDARD_GRAVITY
+) -> TiltMeasurement:
     """Tilt from atan2(f_y, f_z).
 
     Args:
@@ -80,8 +82,9 @@ def tilt_atan2(f_y: float, f_z: float, sigma_a: float,
     return TiltMeasurement(math.atan2(f_y, f_z), sigma * sigma, flags)
 
 
-def tilt_asin(f_y: float, sigma_a: float, g: float = STANDARD_GRAVITY,
-              cos_floor: float = 0.05) -> TiltMeasurement:
+def tilt_asin(
+    f_y: float, sigma_a: float, g: float = STANDARD_GRAVITY, cos_floor: float = 0.05
+) -> TiltMeasurement:
     """Tilt from asin(f_y / g), clipped and with a finite R.
 
     Args:
@@ -103,11 +106,12 @@ def tilt_asin(f_y: float, sigma_a: float, g: float = STANDARD_GRAVITY,
     return TiltMeasurement(theta, sigma * sigma, flags)
 
 
-def measure_tilt(mode: str, f_y: float, f_z: float, sigma_a: float,
-                 g: float = STANDARD_GRAVITY) -> TiltMeasurement:
+def measure_tilt(
+    mode: str, f_y: float, f_z: float, sigma_a: float, g: float = STANDARD_GRAVITY
+) -> TiltMeasurement:
     """Dispatch on ``mode`` ("atan2" or "asin"); see the module docstring."""
-    if mode == "atan2":
+    if mode == 'atan2':
         return tilt_atan2(f_y, f_z, sigma_a)
-    if mode == "asin":
+    if mode == 'asin':
         return tilt_asin(f_y, sigma_a, g)
     raise ValueError(f"measurement mode must be 'atan2' or 'asin', got {mode!r}")

@@ -1,4 +1,5 @@
 """Complementary filter: bias -> b*tau offset, tracking, crossover tau, API."""
+
 import math
 
 import numpy as np
@@ -26,7 +27,7 @@ def truth(n, seed=0):
     return omega, theta
 
 
-@pytest.mark.parametrize("tau", [0.2, 0.7, 3.0])
+@pytest.mark.parametrize('tau', [0.2, 0.7, 3.0])
 def test_constant_bias_gives_offset_b_tau(tau):
     # e_k = a (e_{k-1} + b dt)  ->  e_inf = a b dt / (1 - a) = b tau exactly.
     b = 0.01
@@ -42,7 +43,7 @@ def test_tracks_and_forgets_initial_error():
     tau = 0.5
     omega, theta = truth(3000)
     cf = ComplementaryFilter(tau)
-    cf.initialize(0.3, 0.0, np.zeros((2, 2)))     # 0.3 rad wrong start
+    cf.initialize(0.3, 0.0, np.zeros((2, 2)))  # 0.3 rad wrong start
     est = run(cf, omega, theta)
     err = est - theta[1:]
     a = tau / (tau + DT)

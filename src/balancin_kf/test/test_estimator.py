@@ -1,4 +1,5 @@
 """TiltEstimator: validation, rejection counters, resets, never-NaN output."""
+
 import math
 
 import numpy as np
@@ -16,7 +17,7 @@ def f_of(theta):
     return G * math.sin(theta), G * math.cos(theta)
 
 
-@pytest.fixture(params=["kalman", "complementary"])
+@pytest.fixture(params=['kalman', 'complementary'])
 def est(request):
     return TiltEstimator(kind=request.param, noise=NOISE, max_gap=0.1)
 
@@ -30,10 +31,10 @@ def feed(est, n, t0=0.0, theta=0.1, gyro=0.0, dt=0.01):
 
 def test_init_then_updates(est):
     out = feed(est, 50)
-    assert out[0].event == "init" and not out[0].updated
-    assert all(isinstance(r, Result) and r.updated and r.event == "update" for r in out[1:])
+    assert out[0].event == 'init' and not out[0].updated
+    assert all(isinstance(r, Result) and r.updated and r.event == 'update' for r in out[1:])
     assert out[-1].theta == pytest.approx(0.1, abs=1e-3)
-    assert est.counters["accepted"] == 50 and est.counters["updates"] == 49
+    assert est.counters['accepted'] == 50 and est.counters['updates'] == 49
     r = out[-1]
     assert r.nis == pytest.approx(r.innovation**2 / r.S)
     assert r.P.shape == (2, 2)
@@ -42,40 +43,47 @@ def test_init_then_updates(est):
 def test_every_rejection_reason_counted(est):
     feed(est, 5)
     r = est.process(math.nan, 0.0, *f_of(0.1))
-    assert isinstance(r, Rejection) and r.reason == "nonfinite"
-    assert est.process(0.05, math.inf, *f_of(0.1)).reason == "nonfinite"
-    assert est.process(0.05, 0.0, math.nan, G).reason == "nonfinite"
-    assert est.process(0.04, 0.0, *f_of(0.1)).reason == "duplicate_stamp"
+    assert isinstance(r, Rejection) and r.reason == 'nonfinite'
+    assert est.process(0.05, math.inf, *f_of(0.1)).reason == 'nonfinite'
+    assert est.process(0.05, 0.0, math.nan, G).reason == 'nonfinite'
+    assert est.process(0.04, 0.0, *f_of(0.1)).reason == 'duplicate_stamp'
     r = est.process(0.05, 0.0, *f_of(0.1), saturated=True)
-    assert isinstance(r, Result) and not r.updated and r.event == "predict"
-    r = est.process(0.06, 0.0, 0.0, 0.0)             # free fall
+    assert isinstance(r, Result) and not r.updated and r.event == 'predict'
+    r = est.process(0.06, 0.0, 0.0, 0.0)  # free fall
     assert isinstance(r, Result) and not r.updated and r.flags & TiltFlag.LOW_NORM
-    r = est.process(1.0, 0.0, *f_of(0.1))             # gap 0.94 s > 0.1 s, policy predict
+    r = est.process(1.0, 0.0, *f_of(0.1))  # gap 0.94 s > 0.1 s, policy predict
     assert isinstance(r, Result) and r.updated
-    r = est.process(0.5, 0.0, *f_of(-0.2))            # backwards
-    assert isinstance(r, Result) and r.event == "reset" and r.theta == pytest.approx(-0.2)
+    r = est.process(0.5, 0.0, *f_of(-0.2))  # backwards
+    assert isinstance(r, Result) and r.event == 'reset' and r.theta == pytest.approx(-0.2)
     c = est.counters
-    assert (c["nonfinite"], c["duplicate_stamp"], c["saturated"], c["low_norm"],
-            c["gap"], c["time_backwards"], c["resets"]) == (3, 1, 1, 1, 1, 1, 1)
+    assert (
+        c['nonfinite'],
+        c['duplicate_stamp'],
+        c['saturated'],
+        c['low_norm'],
+        c['gap'],
+        c['time_backwards'],
+        c['resets'],
+    ) == (3, 1, 1, 1, 1, 1, 1)
 
 
 def test_backwards_time_resets_cleanly():
     est = TiltEstimator(noise=NOISE)
-    feed(est, 200, gyro=0.05, theta=0.3)           # gyro bias 0.05 learned a bit
+    feed(est, 200, gyro=0.05, theta=0.3)  # gyro bias 0.05 learned a bit
     assert est.filter.bias != 0.0
     r = est.process(0.5, 0.05, *f_of(-0.4))
-    assert r.event == "reset" and r.theta == pytest.approx(-0.4) and r.bias == 0.0
+    assert r.event == 'reset' and r.theta == pytest.approx(-0.4) and r.bias == 0.0
     # and continues normally from the new time base
     r = est.process(0.51, 0.05, *f_of(-0.4))
     assert r.updated and r.stamp == 0.51
 
 
 def test_gap_policy_reset():
-    est = TiltEstimator(noise=NOISE, max_gap=0.1, gap_policy="reset")
+    est = TiltEstimator(noise=NOISE, max_gap=0.1, gap_policy='reset')
     feed(est, 10)
     r = est.process(5.0, 0.0, *f_of(0.7))
-    assert r.event == "reset" and r.theta == pytest.approx(0.7)
-    assert est.counters["gap"] == 1
+    assert r.event == 'reset' and r.theta == pytest.approx(0.7)
+    assert est.counters['gap'] == 1
 
 
 def test_gap_policy_predict_grows_covariance():
@@ -88,15 +96,15 @@ def test_gap_policy_predict_grows_covariance():
 
 def test_saturated_first_sample_not_initialised(est):
     r = est.process(0.0, 0.0, *f_of(0.1), saturated=True)
-    assert isinstance(r, Rejection) and r.reason == "saturated"
-    assert est.process(0.01, 0.0, *f_of(0.1)).event == "init"
+    assert isinstance(r, Rejection) and r.reason == 'saturated'
+    assert est.process(0.01, 0.0, *f_of(0.1)).event == 'init'
 
 
 def test_asin_clip_counted():
-    est = TiltEstimator(noise=NOISE, measurement="asin")
+    est = TiltEstimator(noise=NOISE, measurement='asin')
     feed(est, 3)
     r = est.process(0.03, 0.0, 1.5 * G, 0.0)
-    assert r.updated and r.flags & TiltFlag.CLIPPED and est.counters["clipped"] == 1
+    assert r.updated and r.flags & TiltFlag.CLIPPED and est.counters['clipped'] == 1
 
 
 def test_no_nan_out_for_random_garbage(est):
@@ -118,7 +126,7 @@ def test_no_nan_out_for_random_garbage(est):
 def test_bias_estimated_and_rate_corrected():
     est = TiltEstimator(noise=NOISE)
     b = 0.02
-    for k in range(6000):                         # 60 s static with a biased gyro
+    for k in range(6000):  # 60 s static with a biased gyro
         r = est.process(k * 0.01, b, *f_of(0.1))
     assert r.bias == pytest.approx(b, rel=0.05)
     assert r.omega == pytest.approx(0.0, abs=1e-3)
@@ -126,10 +134,10 @@ def test_bias_estimated_and_rate_corrected():
 
 def test_constructor_guards():
     with pytest.raises(ValueError):
-        TiltEstimator(kind="ekf", noise=NOISE)
+        TiltEstimator(kind='ekf', noise=NOISE)
     with pytest.raises(ValueError):
         TiltEstimator(noise=None)
     with pytest.raises(ValueError):
-        TiltEstimator(noise=NOISE, gap_policy="ignore")
+        TiltEstimator(noise=NOISE, gap_policy='ignore')
     with pytest.raises(ValueError):
-        TiltEstimator(kind="complementary", noise=FilterNoise(1e-3, 1e-5, 0.05))
+        TiltEstimator(kind='complementary', noise=FilterNoise(1e-3, 1e-5, 0.05))

@@ -1,4 +1,5 @@
 """Closed-form Farrenkopf steady state vs. scipy's DARE and vs. the filter."""
+
 import math
 
 import numpy as np
@@ -10,10 +11,10 @@ from balancin_kf.kalman import TiltKalmanFilter, process_noise, transition
 
 # (sigma_v rad/s/sqrt(Hz), sigma_u rad/s^2/sqrt(Hz), sigma_n rad, dt s)
 CASES = {
-    "mems_100Hz": (1.02e-3, 4e-5, 4e-3, 0.01),     # 3DM-GX1-like
-    "mems_1kHz": (1.02e-3, 4e-5, 4e-3, 0.001),
-    "noisy_50Hz": (2e-2, 1e-3, 5e-2, 0.02),
-    "large_Su": (1e-2, 2.0, 1e-2, 0.05),           # S_u = 2.24
+    'mems_100Hz': (1.02e-3, 4e-5, 4e-3, 0.01),  # 3DM-GX1-like
+    'mems_1kHz': (1.02e-3, 4e-5, 4e-3, 0.001),
+    'noisy_50Hz': (2e-2, 1e-3, 5e-2, 0.02),
+    'large_Su': (1e-2, 2.0, 1e-2, 0.05),  # S_u = 2.24
 }
 RTOL = 1e-9
 
@@ -26,7 +27,7 @@ def dare_reference(sigma_v, sigma_u, sigma_n, dt):
     """
     F = transition(dt)
     H = np.array([[1.0, 0.0]])
-    Q = process_noise(sigma_v, sigma_u, dt, "exact")
+    Q = process_noise(sigma_v, sigma_u, dt, 'exact')
     M = sl.solve_discrete_are(F.T, H.T, Q, np.array([[sigma_n**2]]))
     S = M[0, 0] + sigma_n**2
     K = M[:, 0] / S
@@ -34,7 +35,7 @@ def dare_reference(sigma_v, sigma_u, sigma_n, dt):
     return M, P_plus, K
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize('name', sorted(CASES))
 def test_closed_form_equals_dare(name):
     args = CASES[name]
     ss = steady_state(*args)
@@ -48,10 +49,10 @@ def test_closed_form_equals_dare(name):
 
 
 def test_large_su_case_really_is_large():
-    assert steady_state(*CASES["large_Su"]).S_u > 1.0
+    assert steady_state(*CASES['large_Su']).S_u > 1.0
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize('name', sorted(CASES))
 def test_filter_covariance_converges_to_closed_form(name):
     sigma_v, sigma_u, sigma_n, dt = args = CASES[name]
     ss = steady_state(*args)
@@ -77,10 +78,18 @@ def test_matches_textbook_limits():
     assert ss.gamma == pytest.approx(math.sqrt(1 + ss.S_v**2 / 4), rel=1e-9)
 
 
-@pytest.mark.parametrize("bad", [
-    dict(sigma_n=0.0), dict(sigma_u=0.0), dict(dt=0.0), dict(dt=-0.01),
-    dict(sigma_v=-1.0), dict(sigma_n=math.nan), dict(sigma_u=math.inf),
-])
+@pytest.mark.parametrize(
+    'bad',
+    [
+        dict(sigma_n=0.0),
+        dict(sigma_u=0.0),
+        dict(dt=0.0),
+        dict(dt=-0.01),
+        dict(sigma_v=-1.0),
+        dict(sigma_n=math.nan),
+        dict(sigma_u=math.inf),
+    ],
+)
 def test_guards(bad):
     kw = dict(sigma_v=1e-3, sigma_u=4e-5, sigma_n=4e-3, dt=0.01)
     kw.update(bad)
@@ -89,5 +98,5 @@ def test_guards(bad):
 
 
 def test_sigma_u_zero_message_is_clear():
-    with pytest.raises(ValueError, match="constant gyro bias"):
+    with pytest.raises(ValueError, match='constant gyro bias'):
         steady_state(1e-3, 0.0, 4e-3, 0.01)

@@ -1,4 +1,5 @@
 """TiltKalmanFilter: model matrices, Q forms, Joseph update, API contracts."""
+
 import math
 
 import numpy as np
@@ -16,7 +17,7 @@ from balancin_kf.kalman import (
 SV, SU, DT = 1.02e-3, 4e-5, 0.01
 
 
-def make(q_form="exact", P0=((1e-4, 0.0), (0.0, 1e-6)), theta0=0.1, bias0=0.02):
+def make(q_form='exact', P0=((1e-4, 0.0), (0.0, 1e-6)), theta0=0.1, bias0=0.02):
     kf = TiltKalmanFilter(SV, SU, q_form=q_form)
     kf.initialize(theta0, bias0, np.array(P0))
     return kf
@@ -32,11 +33,12 @@ def van_loan_q(sigma_v, sigma_u, dt):
     return E[2:, 2:].T @ E[:2, 2:]
 
 
-@pytest.mark.parametrize("dt", [1e-3, 0.01, 0.3])
+@pytest.mark.parametrize('dt', [1e-3, 0.01, 0.3])
 def test_exact_q_matches_van_loan(dt):
     # Large sigma_u so the dt^3 and cross terms are not negligible.
-    np.testing.assert_allclose(process_noise(0.05, 0.7, dt), van_loan_q(0.05, 0.7, dt),
-                               rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(
+        process_noise(0.05, 0.7, dt), van_loan_q(0.05, 0.7, dt), rtol=1e-12, atol=1e-300
+    )
 
 
 def test_matrices():
@@ -49,16 +51,19 @@ def test_matrices():
 
 def test_q_forms_differ_as_expected():
     dt, sv, su = 0.05, 0.02, 0.5
-    Qe = process_noise(sv, su, dt, "exact")
-    Qf = process_noise(sv, su, dt, "first_order")
+    Qe = process_noise(sv, su, dt, 'exact')
+    Qf = process_noise(sv, su, dt, 'first_order')
     L = noise_matrix(dt)
     np.testing.assert_allclose(Qf, L @ np.diag([sv**2 / dt, su**2 / dt]) @ L.T)
     np.testing.assert_allclose(Qf, np.diag([sv**2 * dt, su**2 * dt]))
     # The difference is the bias walk inside the step: dt^3/3 and -dt^2/2 terms.
-    np.testing.assert_allclose(Qe - Qf, [[su**2 * dt**3 / 3, -su**2 * dt**2 / 2],
-                                         [-su**2 * dt**2 / 2, 0.0]], atol=1e-18)
+    np.testing.assert_allclose(
+        Qe - Qf,
+        [[su**2 * dt**3 / 3, -(su**2) * dt**2 / 2], [-(su**2) * dt**2 / 2, 0.0]],
+        atol=1e-18,
+    )
     # And the filter actually uses the requested form.
-    for form, Q in (("exact", Qe), ("first_order", Qf)):
+    for form, Q in (('exact', Qe), ('first_order', Qf)):
         kf = TiltKalmanFilter(sv, su, q_form=form)
         kf.initialize(0.0, 0.0, np.diag([1e-3, 1e-3]))
         P0 = kf.P
@@ -66,7 +71,7 @@ def test_q_forms_differ_as_expected():
         F = transition(dt)
         np.testing.assert_allclose(kf.P, F @ P0 @ F.T + Q, rtol=1e-13)
     with pytest.raises(ValueError):
-        TiltKalmanFilter(sv, su, q_form="euler")
+        TiltKalmanFilter(sv, su, q_form='euler')
 
 
 def test_predict_mean():
@@ -131,13 +136,13 @@ def test_simple_form_would_fail_in_same_regime():
     assert bad
 
 
-@pytest.mark.parametrize("dt", [0.0, -1e-3, math.nan, math.inf])
+@pytest.mark.parametrize('dt', [0.0, -1e-3, math.nan, math.inf])
 def test_bad_dt_raises(dt):
     with pytest.raises(ValueError):
         make().predict(0.0, dt)
 
 
-@pytest.mark.parametrize("z,R", [(math.nan, 1e-4), (0.0, 0.0), (0.0, -1.0), (0.0, math.inf)])
+@pytest.mark.parametrize('z,R', [(math.nan, 1e-4), (0.0, 0.0), (0.0, -1.0), (0.0, math.inf)])
 def test_bad_measurement_raises(z, R):
     with pytest.raises(ValueError):
         make().update(z, R)

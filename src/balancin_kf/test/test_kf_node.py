@@ -5,6 +5,7 @@ own parameter values (``build_estimator``) and fed the same samples: the node
 must reproduce it exactly (it only wires messages), so every comparison of
 state, covariance and stamps is exact (or 1e-12 for the quaternion round trip).
 """
+
 import math
 import pathlib
 import subprocess
@@ -29,10 +30,10 @@ pytestmark = pytest.mark.ros
 
 G = 9.80665
 RATE = 100.0
-THETA = 0.1          # rad, static tilt
-BIAS = 0.01          # rad/s, gyro bias of the synthetic data
+THETA = 0.1  # rad, static tilt
+BIAS = 0.01  # rad/s, gyro bias of the synthetic data
 PROFILE = load_profile('3dm_gx1')
-ACC_RANGE = float(np.asarray(PROFILE.accel.range).reshape(-1)[0])   # scalar in the catalog
+ACC_RANGE = float(np.asarray(PROFILE.accel.range).reshape(-1)[0])  # scalar in the catalog
 GYRO_RANGE = float(np.asarray(PROFILE.gyro.range).reshape(-1)[0])
 _uid = [0]
 
@@ -61,11 +62,17 @@ def make_imu(t, gx, fy, fz, frame='imu_link', var_w=1e-4, var_a=4e-3):
 def static_samples(n, t0=1000.0, seed=1, theta=THETA):
     """(t, gx, fy, fz) of a static tilt with the 3DM-GX1 white-noise levels."""
     rng = np.random.default_rng(seed)
-    sw = 1.02e-3 * math.sqrt(RATE)          # rad/s per sample
-    sa = 0.0667                             # m/s^2 per sample
-    return [(t0 + k / RATE, BIAS + sw * rng.standard_normal(),
-             G * math.sin(theta) + sa * rng.standard_normal(),
-             G * math.cos(theta) + sa * rng.standard_normal()) for k in range(n)]
+    sw = 1.02e-3 * math.sqrt(RATE)  # rad/s per sample
+    sa = 0.0667  # m/s^2 per sample
+    return [
+        (
+            t0 + k / RATE,
+            BIAS + sw * rng.standard_normal(),
+            G * math.sin(theta) + sa * rng.standard_normal(),
+            G * math.cos(theta) + sa * rng.standard_normal(),
+        )
+        for k in range(n)
+    ]
 
 
 class Rig:
@@ -82,7 +89,8 @@ class Rig:
             self.out[p] = dict(
                 imu=Collector(self.test, Imu, p + 'imu/data'),
                 est=Collector(self.test, JointState, p + 'balancin/estimate'),
-                bias=Collector(self.test, Vector3Stamped, p + 'imu/gyro_bias'))
+                bias=Collector(self.test, Vector3Stamped, p + 'imu/gyro_bias'),
+            )
         self.diag = Collector(self.test, DiagnosticArray, '/diagnostics')
         for n in nodes:
             executor.add_node(n)
@@ -92,8 +100,12 @@ class Rig:
     def connected(self):
         if self.pub.get_subscription_count() < len(self.nodes):
             return False
-        return all(n.pub_imu.get_subscription_count() >= 1 and n.pub_est.get_subscription_count() >= 1
-                   and n.pub_bias.get_subscription_count() >= 1 for n in self.nodes)
+        return all(
+            n.pub_imu.get_subscription_count() >= 1
+            and n.pub_est.get_subscription_count() >= 1
+            and n.pub_bias.get_subscription_count() >= 1
+            for n in self.nodes
+        )
 
     def send(self, msgs, expect_out, prefix='', timeout=10.0):
         for m in msgs:
@@ -114,6 +126,7 @@ class Rig:
                         found.append(st)
                         return True
             return False
+
         assert spin_until(self.ex, check, timeout), f'no matching diagnostics for {name}'
         return found[0]
 
@@ -138,9 +151,18 @@ def offline(node, samples):
 
 
 def finite_msg(imu):
-    vals = [imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w,
-            imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z,
-            imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z]
+    vals = [
+        imu.orientation.x,
+        imu.orientation.y,
+        imu.orientation.z,
+        imu.orientation.w,
+        imu.angular_velocity.x,
+        imu.angular_velocity.y,
+        imu.angular_velocity.z,
+        imu.linear_acceleration.x,
+        imu.linear_acceleration.y,
+        imu.linear_acceleration.z,
+    ]
     vals += list(imu.orientation_covariance) + list(imu.angular_velocity_covariance)
     vals += list(imu.linear_acceleration_covariance)
     return all(math.isfinite(v) for v in vals)
@@ -160,8 +182,9 @@ def test_outputs_match_estimator_static_tilt(executor, kf_node):
         expected, _ = offline(kf_node, samples)
         o = rig.out['']
         assert len(expected) == 300
-        for m_imu, m_est, m_b, r, s in zip(o['imu'].msgs, o['est'].msgs, o['bias'].msgs,
-                                           expected, samples):
+        for m_imu, m_est, m_b, r, s in zip(
+            o['imu'].msgs, o['est'].msgs, o['bias'].msgs, expected, samples
+        ):
             # header: stamp and frame of the input, exactly
             assert stamp_s(m_imu) == pytest.approx(s[0], abs=1e-9)
             assert m_imu.header.frame_id == 'imu_link' == m_b.header.frame_id
@@ -178,7 +201,17 @@ def test_outputs_match_estimator_static_tilt(executor, kf_node):
             assert m_imu.angular_velocity_covariance[0] == 1e-4 + r.P[1, 1]
             assert (m_imu.angular_velocity.y, m_imu.angular_velocity.z) == (0.001, -0.002)
             assert m_imu.linear_acceleration.y == s[2]
-            assert list(m_imu.linear_acceleration_covariance) == [4e-3, 0, 0, 0, 4e-3, 0, 0, 0, 4e-3]
+            assert list(m_imu.linear_acceleration_covariance) == [
+                4e-3,
+                0,
+                0,
+                0,
+                4e-3,
+                0,
+                0,
+                0,
+                4e-3,
+            ]
             assert m_est.name == ['seesaw_joint']
             assert (m_est.position[0], m_est.velocity[0]) == (r.theta, r.omega)
             assert m_b.vector.x == r.bias
@@ -198,7 +231,9 @@ def test_clean_data_reports_ok_and_consistent_nis(executor, kf_node):
     rig = Rig(executor, [kf_node])
     try:
         rig.send([make_imu(*s) for s in static_samples(400, seed=7)], 400)
-        st = rig.diag_status('balancin_kf: tilt filter', lambda s: int(values(s)['nis_samples']) > 0)
+        st = rig.diag_status(
+            'balancin_kf: tilt filter', lambda s: int(values(s)['nis_samples']) > 0
+        )
         v = values(st)
         n = int(v['nis_samples'])
         lo, hi = map(float, v['nis_band'].split())
@@ -214,7 +249,6 @@ def test_clean_data_reports_ok_and_consistent_nis(executor, kf_node):
 def test_every_bad_input_counted_and_never_nan(executor, kf_node):
     good = static_samples(400, seed=3)
     seq, to_estimator, dropped_node = [], [], 0
-    k = 0
 
     def add(s, reaches_estimator=True, msg=None):
         seq.append(msg if msg is not None else make_imu(*s))
@@ -224,16 +258,16 @@ def test_every_bad_input_counted_and_never_nan(executor, kf_node):
     for s in good[:100]:
         add(s)
     t = good[99][0]
-    add((t + 0.005, math.nan, 1.0, G))                    # NaN gyro -> estimator nonfinite
-    add((t + 0.006, 0.0, math.inf, G))                    # Inf accel -> estimator nonfinite
+    add((t + 0.005, math.nan, 1.0, G))  # NaN gyro -> estimator nonfinite
+    add((t + 0.006, 0.0, math.inf, G))  # Inf accel -> estimator nonfinite
     m = make_imu(t + 0.007, 0.0, 1.0, G)
-    m.angular_velocity.y = math.nan                       # unused axis: node refuses it
+    m.angular_velocity.y = math.nan  # unused axis: node refuses it
     add(None, False, m)
     m = make_imu(t + 0.008, 0.0, 1.0, G)
-    m.linear_acceleration_covariance[4] = math.inf        # covariance passes through: refused
+    m.linear_acceleration_covariance[4] = math.inf  # covariance passes through: refused
     add(None, False, m)
     dropped_node = 2
-    add(good[99])                                          # duplicate stamp
+    add(good[99])  # duplicate stamp
     for s in good[100:150]:
         add(s)
     # saturated accelerometer (y beyond 5 g): predicted, update skipped
@@ -259,9 +293,13 @@ def test_every_bad_input_counted_and_never_nan(executor, kf_node):
         o = rig.out['']
         assert len(o['imu']) == len(expected)
         assert all(finite_msg(m) for m in o['imu'].msgs)
-        assert all(math.isfinite(m.position[0]) and math.isfinite(m.velocity[0]) for m in o['est'].msgs)
+        assert all(
+            math.isfinite(m.position[0]) and math.isfinite(m.velocity[0]) for m in o['est'].msgs
+        )
         assert all(math.isfinite(m.vector.x) for m in o['bias'].msgs)
-        assert [stamp_s(m) for m in o['imu'].msgs] == pytest.approx([r.stamp for r in expected], abs=1e-9)
+        assert [stamp_s(m) for m in o['imu'].msgs] == pytest.approx(
+            [r.stamp for r in expected], abs=1e-9
+        )
         assert [m.position[0] for m in o['est'].msgs] == [r.theta for r in expected]
         events = [r.event for r in expected]
         assert events.count('reset') == 1 and events[0] == 'init'
@@ -269,8 +307,9 @@ def test_every_bad_input_counted_and_never_nan(executor, kf_node):
         assert abs(o['est'].msgs[-1].position[0] - THETA) < 0.02
         assert abs(stamp_s(o['imu'].msgs[-1]) - back[-1][0]) < 1e-9
 
-        st = rig.diag_status('balancin_kf: tilt filter',
-                             lambda s: values(s)['received'] == str(len(seq)))
+        st = rig.diag_status(
+            'balancin_kf: tilt filter', lambda s: values(s)['received'] == str(len(seq))
+        )
         v = values(st)
         counts = {k: int(x) for k, x in v.items() if k.startswith('count.')}
         assert counts['count.nonfinite'] == 2 + dropped_node
@@ -289,38 +328,64 @@ def test_every_bad_input_counted_and_never_nan(executor, kf_node):
         # window that saw a bad input is WARN and names it
         sts = [x for a in rig.diag.msgs[diag0:] for x in a.status if x.name == st.name]
         warned = ' '.join(x.message for x in sts if x.level == DiagnosticStatus.WARN)
-        for reason in ('nonfinite', 'duplicate_stamp', 'time_backwards', 'gap', 'saturated',
-                       'saturated_gyro', 'resets'):
+        for reason in (
+            'nonfinite',
+            'duplicate_stamp',
+            'time_backwards',
+            'gap',
+            'saturated',
+            'saturated_gyro',
+            'resets',
+        ):
             assert reason in warned, (reason, warned)
     finally:
         rig.close()
 
 
 # --------------------------------------------------------------------------- parameters
-@pytest.mark.parametrize('name,value', [
-    ('max_gap', 0.0), ('max_gap', -1.0), ('rate', 0.0), ('sigma_a', -0.5), ('sigma_a', 0.0),
-    ('sigma_v', -2.0), ('sigma_u', -0.1), ('cf_tau', 0.0), ('P0_theta', 0.0), ('P0_bias', -3.0),
-    ('gravity', 0.0), ('filter_type', 'particle'), ('measurement', 'acos'),
-    ('q_form', 'second_order'), ('gap_policy', 'ignore'), ('profile', 'no_such_imu'),
-    ('bias0', 11.0), ('max_gap', 'large'),
-])
+@pytest.mark.parametrize(
+    'name,value',
+    [
+        ('max_gap', 0.0),
+        ('max_gap', -1.0),
+        ('rate', 0.0),
+        ('sigma_a', -0.5),
+        ('sigma_a', 0.0),
+        ('sigma_v', -2.0),
+        ('sigma_u', -0.1),
+        ('cf_tau', 0.0),
+        ('P0_theta', 0.0),
+        ('P0_bias', -3.0),
+        ('gravity', 0.0),
+        ('filter_type', 'particle'),
+        ('measurement', 'acos'),
+        ('q_form', 'second_order'),
+        ('gap_policy', 'ignore'),
+        ('profile', 'no_such_imu'),
+        ('bias0', 11.0),
+        ('max_gap', 'large'),
+    ],
+)
 def test_bad_start_up_parameter_refused_with_its_name(ros, name, value):
     with pytest.raises(ParameterError, match=f"'{name}'"):
         KalmanFilterNode(parameter_overrides=[Parameter(name, value=value)])
 
 
-@pytest.mark.parametrize('name,valid', [
-    ('sigma_v', 'valid: -1 (default) or [0, inf)'),
-    ('sigma_a', 'valid: -1 (default) or (0, inf)'),
-    ('cf_tau', 'valid: -1 (default) or (0, inf)'),
-    ('max_gap', 'valid: (0, 1e+06]'),
-])
+@pytest.mark.parametrize(
+    'name,valid',
+    [
+        ('sigma_v', 'valid: -1 (default) or [0, inf)'),
+        ('sigma_a', 'valid: -1 (default) or (0, inf)'),
+        ('cf_tau', 'valid: -1 (default) or (0, inf)'),
+        ('max_gap', 'valid: (0, 1e+06]'),
+    ],
+)
 def test_descriptor_states_what_validation_accepts(ros, name, valid):
     """ros2 param describe shows the range the node enforces, sentinel included."""
     node = KalmanFilterNode()
     try:
         assert valid in node.describe_parameter(name).description
-        if 'default' in valid:   # the sentinel is accepted, a value outside the range is not
+        if 'default' in valid:  # the sentinel is accepted, a value outside the range is not
             assert node.set_parameters([Parameter(name, value=-1.0)])[0].successful
             res = node.set_parameters([Parameter(name, value=-0.5)])[0]
             assert not res.successful and valid.split(': ')[1] in res.reason
@@ -329,8 +394,12 @@ def test_descriptor_states_what_validation_accepts(ros, name, valid):
 
 
 def test_start_up_exit_code_2_names_the_parameter():
-    r = subprocess.run([sys.executable, '-m', 'balancin_kf.node', '--ros-args', '-p', 'cf_tau:=-7.0'],
-                       capture_output=True, text=True, timeout=30)
+    r = subprocess.run(
+        [sys.executable, '-m', 'balancin_kf.node', '--ros-args', '-p', 'cf_tau:=-7.0'],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert r.returncode == 2, r.stderr
     assert "'cf_tau'" in r.stderr and '-1 (default)' in r.stderr
 
@@ -342,20 +411,23 @@ def test_runtime_parameter_changes(executor, ros):
         res = node.set_parameters([Parameter('max_gap', value=-1.0)])[0]
         # refused by rclpy's descriptor range check: names it and its range
         assert not res.successful and 'max_gap' in res.reason and 'range' in res.reason
-        res = node.set_parameters([Parameter('P0_bias', value=-0.5)])[0]   # our own check
+        res = node.set_parameters([Parameter('P0_bias', value=-0.5)])[0]  # our own check
         assert not res.successful and "'P0_bias'" in res.reason and '-1 (default)' in res.reason
         res = node.set_parameters([Parameter('filter_type', value='complementary')])[0]
-        assert not res.successful                                     # read-only
+        assert not res.successful  # read-only
         assert node.params['filter_type'] == 'kalman'
         # through the real parameter services
         from rclpy.parameter_client import AsyncParameterClient
+
         client = AsyncParameterClient(rig.test, 'balancin_kf')
         assert client.wait_for_services(timeout_sec=5.0)
         fut = client.set_parameters([Parameter('sigma_a', value=-0.25)])
         assert spin_until(executor, fut.done, 5.0)
         r = fut.result().results[0]
         assert not r.successful and "'sigma_a'" in r.reason
-        fut = client.set_parameters([Parameter('sigma_a', value=0.1), Parameter('max_gap', value=0.5)])
+        fut = client.set_parameters(
+            [Parameter('sigma_a', value=0.1), Parameter('max_gap', value=0.5)]
+        )
         assert spin_until(executor, fut.done, 5.0)
         assert all(x.successful for x in fut.result().results)
         assert node.params['max_gap'] == 0.5 and node.est.noise.sigma_a == 0.1
@@ -381,26 +453,39 @@ def test_params_file_defaults_match_the_spec_table():
 def test_kalman_and_complementary_side_by_side(executor, ros):
     kf = KalmanFilterNode()
     cf = KalmanFilterNode(
-        'balancin_cf', parameter_overrides=[Parameter('filter_type', value='complementary')],
-        cli_args=['--ros-args', '-r', 'imu/data:=complementary/imu/data',
-                  '-r', 'balancin/estimate:=complementary/balancin/estimate',
-                  '-r', 'imu/gyro_bias:=complementary/imu/gyro_bias'])
+        'balancin_cf',
+        parameter_overrides=[Parameter('filter_type', value='complementary')],
+        cli_args=[
+            '--ros-args',
+            '-r',
+            'imu/data:=complementary/imu/data',
+            '-r',
+            'balancin/estimate:=complementary/balancin/estimate',
+            '-r',
+            'imu/gyro_bias:=complementary/imu/gyro_bias',
+        ],
+    )
     rig = Rig(executor, [kf, cf], prefixes=('', 'complementary/'))
     try:
         samples = static_samples(200, seed=11)
         rig.send([make_imu(*s) for s in samples], 200, prefix='')
         rig.send([], 200, prefix='complementary/')
         k, c = rig.out[''], rig.out['complementary/']
-        assert len(k['imu']) == len(c['imu']) == 200      # nobody gets the other's output twice
+        assert len(k['imu']) == len(c['imu']) == 200  # nobody gets the other's output twice
         assert [m.header.stamp for m in k['imu'].msgs] == [m.header.stamp for m in c['imu'].msgs]
         exp_cf, _ = offline(cf, samples)
         assert [m.position[0] for m in c['est'].msgs] == [r.theta for r in exp_cf]
-        assert all(m.vector.x == 0.0 for m in c['bias'].msgs)   # CF: fixed bias0
-        assert k['bias'].msgs[-1].vector.x != 0.0                # KF estimates it
+        assert all(m.vector.x == 0.0 for m in c['bias'].msgs)  # CF: fixed bias0
+        assert k['bias'].msgs[-1].vector.x != 0.0  # KF estimates it
         names = set()
-        spin_until(executor, lambda: (names.update(
-            st.name for a in rig.diag.msgs for st in a.status) or
-            {'balancin_kf: tilt filter', 'balancin_cf: tilt filter'} <= names), 4.0)
+        spin_until(
+            executor,
+            lambda: (
+                names.update(st.name for a in rig.diag.msgs for st in a.status)
+                or {'balancin_kf: tilt filter', 'balancin_cf: tilt filter'} <= names
+            ),
+            4.0,
+        )
         assert {'balancin_kf: tilt filter', 'balancin_cf: tilt filter'} <= names
     finally:
         rig.close()

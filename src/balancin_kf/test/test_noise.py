@@ -1,4 +1,5 @@
 """Catalog profile -> FilterNoise mapping."""
+
 import math
 import os
 from dataclasses import dataclass
@@ -23,13 +24,17 @@ class FakeProfile:
 
 
 def test_gauss_markov_mapping_per_axis():
-    gyro = FakeAxis(noise_density=(1e-3, 2e-3, 3e-3), bias_instability=(3e-4, 1.0, 1.0),
-                    corr_time=(100.0, 1.0, 1.0), random_walk=(2e-5, 0.0, 0.0))
+    gyro = FakeAxis(
+        noise_density=(1e-3, 2e-3, 3e-3),
+        bias_instability=(3e-4, 1.0, 1.0),
+        corr_time=(100.0, 1.0, 1.0),
+        random_walk=(2e-5, 0.0, 0.0),
+    )
     accel = FakeAxis(noise_density=(9.0, 6e-3, 8e-3))
     n = filter_noise(FakeProfile(gyro, accel), dt=0.01)
     assert n.sigma_v == 1e-3
     assert n.sigma_u == pytest.approx(math.sqrt(2e-5**2 + 2 * 3e-4**2 / 100.0), rel=1e-12)
-    assert n.sigma_a == pytest.approx(7e-3 / math.sqrt(0.01), rel=1e-12)   # y, z only
+    assert n.sigma_a == pytest.approx(7e-3 / math.sqrt(0.01), rel=1e-12)  # y, z only
     assert n.dt == 0.01
     n1 = filter_noise(FakeProfile(gyro, accel), dt=0.01, axis=1)
     assert n1.sigma_v == 2e-3 and n1.sigma_u == pytest.approx(math.sqrt(2.0))
@@ -49,7 +54,7 @@ def test_gm_psd_gives_short_term_growth():
     assert bias_walk_density(0.0, sb, tau) ** 2 * t == pytest.approx(exact, rel=t / tau)
 
 
-@pytest.mark.parametrize("tau", [0.0, -1.0, math.nan])
+@pytest.mark.parametrize('tau', [0.0, -1.0, math.nan])
 def test_bad_corr_time(tau):
     with pytest.raises(ValueError):
         bias_walk_density(0.0, 1e-4, tau)
@@ -60,14 +65,15 @@ def test_bad_dt():
         filter_noise(FakeProfile(FakeAxis(), FakeAxis()), 0.0)
 
 
-CATALOG = os.path.join(os.path.dirname(__file__), "..", "..", "balancin_imu",
-                       "balancin_imu", "catalog.py")
+CATALOG = os.path.join(
+    os.path.dirname(__file__), '..', '..', 'balancin_imu', 'balancin_imu', 'catalog.py'
+)
 
 
-@pytest.mark.skipif(not os.path.exists(CATALOG), reason="balancin_imu catalog not present")
+@pytest.mark.skipif(not os.path.exists(CATALOG), reason='balancin_imu catalog not present')
 def test_real_3dm_gx1_profile():
-    catalog = pytest.importorskip("balancin_imu.catalog")
-    n = filter_noise(catalog.load_profile("3dm_gx1"), dt=0.01)
+    catalog = pytest.importorskip('balancin_imu.catalog')
+    n = filter_noise(catalog.load_profile('3dm_gx1'), dt=0.01)
     assert isinstance(n, FilterNoise)
     # 3.5 deg/sqrt(h) = 3.5 (pi/180) / 60 rad/s/sqrt(Hz)
     assert n.sigma_v == pytest.approx(math.radians(3.5) / 60.0, rel=1e-9)

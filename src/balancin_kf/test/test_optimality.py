@@ -31,6 +31,7 @@ The RMS ratio band [0.95, 1.05] is fixed by the brief; the test asserts that
 for the chosen N it is at least 4 standard deviations wide, so a pass is not
 luck and a failure is not noise.
 """
+
 import math
 
 import numpy as np
@@ -42,10 +43,10 @@ from balancin_kf.kalman import TiltKalmanFilter, transition
 
 # 3DM-GX1 catalog figures at 100 Hz (sigma_n = 0.4/60/sqrt(0.01)/g), and a noisy 50 Hz case.
 CASES = {
-    "3dm_gx1_100Hz": dict(sigma_v=1.0181e-3, sigma_u=4.94e-5, sigma_n=6.8e-3, dt=0.01,
-                          n=400_000, seed=20240601),
-    "noisy_50Hz": dict(sigma_v=2e-2, sigma_u=1e-3, sigma_n=5e-2, dt=0.02,
-                       n=200_000, seed=77),
+    '3dm_gx1_100Hz': dict(
+        sigma_v=1.0181e-3, sigma_u=4.94e-5, sigma_n=6.8e-3, dt=0.01, n=400_000, seed=20240601
+    ),
+    'noisy_50Hz': dict(sigma_v=2e-2, sigma_u=1e-3, sigma_n=5e-2, dt=0.02, n=200_000, seed=77),
 }
 
 
@@ -65,8 +66,8 @@ def simulate(sigma_v, sigma_u, sigma_n, dt, n, seed, assumed_sigma_n=None):
     for k in range(1, n):
         ar[k] = 0.99 * ar[k - 1] + e_ar[k]
     omega = 0.3 * np.sin(0.7 * t + ph[0]) + 0.1 * np.sin(3.1 * t + ph[1]) + ar
-    theta = np.concatenate([[0.2], 0.2 + np.cumsum(omega) * dt])       # theta_0..theta_n
-    b = np.concatenate([[0.01], 0.01 + np.cumsum(I1)])                  # b_0..b_n
+    theta = np.concatenate([[0.2], 0.2 + np.cumsum(omega) * dt])  # theta_0..theta_n
+    b = np.concatenate([[0.01], 0.01 + np.cumsum(I1)])  # b_0..b_n
     u = omega + b[:-1] + (I2 + V) / dt
     z = theta + rng.normal(0.0, sigma_n, n + 1)
 
@@ -101,7 +102,7 @@ def correlation_sums(ss, dt, tol=1e-13):
             return s_th, s_q
 
 
-@pytest.fixture(scope="module", params=sorted(CASES))
+@pytest.fixture(scope='module', params=sorted(CASES))
 def run(request):
     c = CASES[request.param]
     return c, simulate(**c)
@@ -114,30 +115,30 @@ def test_filter_stays_at_closed_form_steady_state(run):
 
 def test_rms_error_matches_predicted_sigma(run):
     c, (err, P, nus, Ss, ss) = run
-    n = c["n"]
-    s_th, _ = correlation_sums(ss, c["dt"])
+    n = c['n']
+    s_th, _ = correlation_sums(ss, c['dt'])
     # sd of the ratio sqrt(MSE/P) ~ half the relative sd of the MSE.
     sd_ratio = 0.5 * math.sqrt(s_th / n) / ss.P_plus[0, 0]
-    assert 0.05 >= 4 * sd_ratio, "N too small for a meaningful [0.95, 1.05] band"
+    assert 0.05 >= 4 * sd_ratio, 'N too small for a meaningful [0.95, 1.05] band'
     ratio = math.sqrt(np.mean(err[:, 0] ** 2) / ss.P_plus[0, 0])
     assert 0.95 <= ratio <= 1.05, ratio
 
 
 def test_mean_nees_in_chi2_band_with_effective_n(run):
     c, (err, P, nus, Ss, ss) = run
-    n = c["n"]
-    _, s_q = correlation_sums(ss, c["dt"])
+    n = c['n']
+    _, s_q = correlation_sums(ss, c['dt'])
     n_eff = 4.0 * n / s_q
     assert 50 < n_eff < n
     lo, hi = stats.chi2.ppf([0.025, 0.975], 2 * n_eff) / n_eff
     Pi = np.linalg.inv(ss.P_plus)
-    nees = np.einsum("ki,ij,kj->k", err, Pi, err)
+    nees = np.einsum('ki,ij,kj->k', err, Pi, err)
     assert lo <= nees.mean() <= hi, (nees.mean(), lo, hi, n_eff)
 
 
 def test_innovations_white_and_consistent(run):
     c, (err, P, nus, Ss, ss) = run
-    n = c["n"]
+    n = c['n']
     x = nus - nus.mean()
     r1 = np.dot(x[1:], x[:-1]) / np.dot(x, x)
     assert abs(r1) <= 3.0 / math.sqrt(n), r1
@@ -149,12 +150,15 @@ def test_innovations_white_and_consistent(run):
 
 def test_same_statistics_reject_a_mistuned_filter():
     """The checks above can fail: assume sigma_n 3x too large (over-smoothing)."""
-    c = dict(CASES["noisy_50Hz"], n=50_000)
-    err, P, nus, Ss, ss = simulate(**c, assumed_sigma_n=3 * c["sigma_n"])
+    c = dict(CASES['noisy_50Hz'], n=50_000)
+    err, P, nus, Ss, ss = simulate(**c, assumed_sigma_n=3 * c['sigma_n'])
     x = nus - nus.mean()
     r1 = np.dot(x[1:], x[:-1]) / np.dot(x, x)
-    nees = np.einsum("ki,ij,kj->k", err, np.linalg.inv(ss.P_plus), err)
+    nees = np.einsum('ki,ij,kj->k', err, np.linalg.inv(ss.P_plus), err)
     ratio = math.sqrt(np.mean(err[:, 0] ** 2) / ss.P_plus[0, 0])
-    failures = [abs(r1) > 3.0 / math.sqrt(c["n"]), not 0.95 <= ratio <= 1.05,
-                nees.mean() > 2.5 or nees.mean() < 1.5]
+    failures = [
+        abs(r1) > 3.0 / math.sqrt(c['n']),
+        not 0.95 <= ratio <= 1.05,
+        nees.mean() > 2.5 or nees.mean() < 1.5,
+    ]
     assert sum(failures) >= 2, (r1, ratio, nees.mean())

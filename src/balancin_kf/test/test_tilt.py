@@ -1,4 +1,5 @@
 """Accelerometer tilt: exactness, clipping, first-order sigma vs Monte Carlo."""
+
 import math
 
 import numpy as np
@@ -10,7 +11,7 @@ from balancin_kf.tilt import TiltFlag, measure_tilt, tilt_asin, tilt_atan2
 ANGLES = [-1.2, -0.5, -0.1, 0.0, 0.05, 0.4, 1.0, 1.5]
 
 
-@pytest.mark.parametrize("th", ANGLES)
+@pytest.mark.parametrize('th', ANGLES)
 def test_atan2_exact_noiseless(th):
     m = tilt_atan2(G * math.sin(th), G * math.cos(th), 0.05)
     assert m.theta == pytest.approx(th, abs=1e-15)
@@ -18,7 +19,7 @@ def test_atan2_exact_noiseless(th):
     assert m.flags == TiltFlag.OK
 
 
-@pytest.mark.parametrize("th", ANGLES)
+@pytest.mark.parametrize('th', ANGLES)
 def test_asin_exact_noiseless(th):
     m = tilt_asin(G * math.sin(th), 0.05, G)
     assert m.theta == pytest.approx(th, abs=1e-14)
@@ -34,7 +35,7 @@ def test_atan2_full_circle():
     assert tilt_asin(G * math.sin(th), 0.05).theta == pytest.approx(math.pi - th)
 
 
-@pytest.mark.parametrize("fy", [G * 1.0000001, 1.3 * G, -2.0 * G, 1e300])
+@pytest.mark.parametrize('fy', [G * 1.0000001, 1.3 * G, -2.0 * G, 1e300])
 def test_asin_clip_no_nan_r_inflated(fy):
     m = tilt_asin(fy, 0.05, G)
     assert m.flags & TiltFlag.CLIPPED
@@ -50,11 +51,14 @@ def test_asin_exactly_g_is_not_clipped_and_finite():
     assert m.flags == TiltFlag.OK and math.isfinite(m.R)
 
 
-@pytest.mark.parametrize("args", [(math.nan, 1.0), (1.0, math.inf), (-math.inf, math.nan)])
+@pytest.mark.parametrize('args', [(math.nan, 1.0), (1.0, math.inf), (-math.inf, math.nan)])
 def test_nonfinite_is_flagged_not_raised(args):
-    for m in (tilt_atan2(args[0], args[1], 0.05), tilt_asin(args[0], 0.05),
-              measure_tilt("asin", args[1], args[0], 0.05)):
-        if math.isfinite(m.theta):      # asin only looks at f_y
+    for m in (
+        tilt_atan2(args[0], args[1], 0.05),
+        tilt_asin(args[0], 0.05),
+        measure_tilt('asin', args[1], args[0], 0.05),
+    ):
+        if math.isfinite(m.theta):  # asin only looks at f_y
             continue
         assert m.flags & TiltFlag.NONFINITE
         assert math.isnan(m.R)
@@ -69,7 +73,7 @@ def test_free_fall_low_norm_finite():
 
 def test_unknown_mode():
     with pytest.raises(ValueError):
-        measure_tilt("acos", 0.0, G, 0.05)
+        measure_tilt('acos', 0.0, G, 0.05)
 
 
 # Monte Carlo: N = 1e5 samples per angle.  The sample std of N Gaussian draws
@@ -80,8 +84,8 @@ N_MC = 100_000
 MC_RTOL = 5.0 / math.sqrt(2 * N_MC) + 0.004
 
 
-@pytest.mark.parametrize("th", [-0.8, 0.0, 0.3, 1.0])
-@pytest.mark.parametrize("mode", ["atan2", "asin"])
+@pytest.mark.parametrize('th', [-0.8, 0.0, 0.3, 1.0])
+@pytest.mark.parametrize('mode', ['atan2', 'asin'])
 def test_sigma_propagation_vs_monte_carlo(th, mode):
     rng = np.random.default_rng(12345)
     sa = 0.02

@@ -1,1 +1,3 @@
-"""balancin_sim: seesaw physics, PID controller, reference profiles (pure cores) and the ground-truth node."""
+"""balancin_sim: seesaw physics, PID controller, reference profiles (pure cores) and the ground-
+truth node.
+"""

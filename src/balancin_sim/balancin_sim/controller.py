@@ -71,11 +71,11 @@ class PidGains:
         for name in ('kp', 'ki', 'kd', 'derivative_filter'):
             check_range(name, getattr(self, name), 0.0)
         if self.anti_windup not in ANTI_WINDUP_MODES:
-            raise ValueError(f'anti_windup must be in {ANTI_WINDUP_MODES}, '
-                             f'got {self.anti_windup!r}')
+            raise ValueError(
+                f'anti_windup must be in {ANTI_WINDUP_MODES}, got {self.anti_windup!r}'
+            )
         if self.tracking_time is not None:
-            check_range('tracking_time', self.tracking_time, 0.0, math.inf,
-                         low_open=True)
+            check_range('tracking_time', self.tracking_time, 0.0, math.inf, low_open=True)
         if self.base_thrust is not None:
             check_range('base_thrust', self.base_thrust, 0.0)
 
@@ -93,8 +93,7 @@ class PidGains:
 class PidController:
     """PID on the true angle, output as per-rotor thrust commands [N]."""
 
-    def __init__(self, gains: PidGains | None = None,
-                 params: SeesawParams | None = None):
+    def __init__(self, gains: PidGains | None = None, params: SeesawParams | None = None):
         self.params = params if params is not None else SeesawParams()
         self._h = self.params.dt
         self.set_gains(gains if gains is not None else PidGains())
@@ -110,8 +109,7 @@ class PidController:
         check_range('base_thrust', t0, p.thrust_min, p.thrust_max)
         self.gains = gains
         self.base_thrust = float(t0)
-        self.u_max = 2 * p.arm_length * min(p.thrust_max - t0,
-                                            t0 - p.thrust_min)
+        self.u_max = 2 * p.arm_length * min(p.thrust_max - t0, t0 - p.thrust_min)
         self._tt = gains.effective_tracking_time()
 
     def reset(self) -> None:

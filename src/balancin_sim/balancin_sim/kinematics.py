@@ -47,8 +47,7 @@ class ImuReading(NamedTuple):
     specific_force: np.ndarray
 
 
-def imu_reading(theta, omega, alpha, r: float = 0.0,
-                g: float = STANDARD_GRAVITY) -> ImuReading:
+def imu_reading(theta, omega, alpha, r: float = 0.0, g: float = STANDARD_GRAVITY) -> ImuReading:
     """Perfect IMU reading for an IMU at ``r`` [m] along body +y.
 
     Args:
@@ -63,9 +62,11 @@ def imu_reading(theta, omega, alpha, r: float = 0.0,
         ImuReading with arrays of shape ``broadcast_shape + (4,)`` and
         ``broadcast_shape + (3,)``; for scalar inputs (4,) and (3,).
     """
-    th, w, a = np.broadcast_arrays(np.asarray(theta, dtype=float),
-                                   np.asarray(omega, dtype=float),
-                                   np.asarray(alpha, dtype=float))
+    th, w, a = np.broadcast_arrays(
+        np.asarray(theta, dtype=float),
+        np.asarray(omega, dtype=float),
+        np.asarray(alpha, dtype=float),
+    )
     zero = np.zeros_like(th)
     half = 0.5 * th
     quat = np.stack([np.sin(half), zero, zero, np.cos(half)], axis=-1)
@@ -79,5 +80,4 @@ def imu_reading(theta, omega, alpha, r: float = 0.0,
 def mount_position(theta, r: float):
     """World position [m] of the mount point ``r`` along body +y."""
     th = np.asarray(theta, dtype=float)
-    return np.stack([np.zeros_like(th), r * np.cos(th), r * np.sin(th)],
-                    axis=-1)
+    return np.stack([np.zeros_like(th), r * np.cos(th), r * np.sin(th)], axis=-1)

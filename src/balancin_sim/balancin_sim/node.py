@@ -20,12 +20,16 @@ never waits for subscribers.  When the CPU cannot reach ``real_time_factor``
 the simulation runs as fast as it can (simulated time then lags the requested
 factor; every sample is still published, in order).
 """
+
 from __future__ import annotations
 
 import math
 import time
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
@@ -39,79 +43,243 @@ from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import Simulation
 
 JOINT = graph.JOINT
-MIN_TICK = 0.002        # s: shortest wall timer period
-MAX_BURST = 500         # samples per tick at most, so parameter and stop requests stay served
+MIN_TICK = 0.002  # s: shortest wall timer period
+MAX_BURST = 500  # samples per tick at most, so parameter and stop requests stay served
 _PID = PidGains()  # the core's tuned defaults (docs/model.md)
 _PLANT = SeesawParams()
 
 SPECS = [
     # physics: fixed once the node runs
-    Spec('inertia', _PLANT.inertia, 'moment of inertia J about the pivot', 'kg m^2', 0.0, None, low_open=True, read_only=True),
-    Spec('arm_length', _PLANT.arm_length, 'pivot to rotor distance l', 'm', 0.0, None, low_open=True, read_only=True),
-    Spec('motor_time_constant', _PLANT.motor_time_constant, 'first-order rotor thrust lag (0 = instant)', 's', 0.0, None, read_only=True),
-    Spec('thrust_min', _PLANT.thrust_min, 'lowest thrust per rotor', 'N', 0.0, None, read_only=True),
-    Spec('thrust_max', _PLANT.thrust_max, 'highest thrust per rotor (> thrust_min)', 'N', 0.0, None, low_open=True, read_only=True),
-    Spec('damping', _PLANT.damping, 'viscous pivot friction b', 'N m s/rad', 0.0, None, read_only=True),
-    Spec('pendulum_mgd', 0.0, 'm g d of the centre-of-mass offset (> 0 below the pivot)', 'N m', read_only=True),
-    Spec('disturbance_std', 0.0, 'white disturbance torque per physics step, std', 'N m', 0.0, None, read_only=True),
-    Spec('physics_rate', _PLANT.physics_rate, 'fixed integration rate', 'Hz', 0.0, 1e6, low_open=True, read_only=True),
+    Spec(
+        'inertia',
+        _PLANT.inertia,
+        'moment of inertia J about the pivot',
+        'kg m^2',
+        0.0,
+        None,
+        low_open=True,
+        read_only=True,
+    ),
+    Spec(
+        'arm_length',
+        _PLANT.arm_length,
+        'pivot to rotor distance l',
+        'm',
+        0.0,
+        None,
+        low_open=True,
+        read_only=True,
+    ),
+    Spec(
+        'motor_time_constant',
+        _PLANT.motor_time_constant,
+        'first-order rotor thrust lag (0 = instant)',
+        's',
+        0.0,
+        None,
+        read_only=True,
+    ),
+    Spec(
+        'thrust_min', _PLANT.thrust_min, 'lowest thrust per rotor', 'N', 0.0, None, read_only=True
+    ),
+    Spec(
+        'thrust_max',
+        _PLANT.thrust_max,
+        'highest thrust per rotor (> thrust_min)',
+        'N',
+        0.0,
+        None,
+        low_open=True,
+        read_only=True,
+    ),
+    Spec(
+        'damping',
+        _PLANT.damping,
+        'viscous pivot friction b',
+        'N m s/rad',
+        0.0,
+        None,
+        read_only=True,
+    ),
+    Spec(
+        'pendulum_mgd',
+        0.0,
+        'm g d of the centre-of-mass offset (> 0 below the pivot)',
+        'N m',
+        read_only=True,
+    ),
+    Spec(
+        'disturbance_std',
+        0.0,
+        'white disturbance torque per physics step, std',
+        'N m',
+        0.0,
+        None,
+        read_only=True,
+    ),
+    Spec(
+        'physics_rate',
+        _PLANT.physics_rate,
+        'fixed integration rate',
+        'Hz',
+        0.0,
+        1e6,
+        low_open=True,
+        read_only=True,
+    ),
     Spec('gravity', _PLANT.g, 'gravitational acceleration', 'm/s^2', 0.0, 100.0, read_only=True),
     Spec('seed', 0, 'seed of every random draw of the simulator', '', 0, 2**31 - 1, read_only=True),
     Spec('theta0', 0.0, 'initial angle', 'rad', -math.pi, math.pi, read_only=True),
     # outputs
-    Spec('output_rate', 100.0, 'publication rate (must divide physics_rate)', 'Hz', 0.0, 1e6, low_open=True, read_only=True),
-    Spec('imu_offset', 0.0, 'IMU mount distance from the pivot along +y (the bar)', 'm', -10.0, 10.0, read_only=True),
+    Spec(
+        'output_rate',
+        100.0,
+        'publication rate (must divide physics_rate)',
+        'Hz',
+        0.0,
+        1e6,
+        low_open=True,
+        read_only=True,
+    ),
+    Spec(
+        'imu_offset',
+        0.0,
+        'IMU mount distance from the pivot along +y (the bar)',
+        'm',
+        -10.0,
+        10.0,
+        read_only=True,
+    ),
     Spec('frame_id', graph.IMU_FRAME, 'frame of the perfect IMU', read_only=True),
     Spec('publish_clock', True, 'publish /clock with the simulation time', read_only=True),
-    Spec('real_time_factor', 1.0, 'simulated seconds per wall second (0 = as fast as the CPU '
-         'allows: no wall-clock pacing)', '', 0.0, 1e6),
-    Spec('duration', 0.0, 'simulated seconds to run, then exit 0 (0 = until stopped)', 's', 0.0, None, read_only=True),
-    Spec('wait_for_subscribers', 0, 'start the clock only once the perfect-IMU (or JointState) '
-         'ground-truth topic has this many subscribers (the launcher sets it so no chain misses '
-         'the first samples)', '', 0, 1000,
-         read_only=True),
-    Spec('start_timeout', 10.0, 'wall seconds to wait for those subscribers before starting anyway',
-         's', 0.0, None, read_only=True),
-    Spec('start_delay', 0.5, 'extra wall seconds after the subscribers appeared (rest of the graph '
-         'discovers itself meanwhile)', 's', 0.0, 60.0, read_only=True),
+    Spec(
+        'real_time_factor',
+        1.0,
+        'simulated seconds per wall second (0 = as fast as the CPU allows: no wall-clock pacing)',
+        '',
+        0.0,
+        1e6,
+    ),
+    Spec(
+        'duration',
+        0.0,
+        'simulated seconds to run, then exit 0 (0 = until stopped)',
+        's',
+        0.0,
+        None,
+        read_only=True,
+    ),
+    Spec(
+        'wait_for_subscribers',
+        0,
+        'start the clock only once the perfect-IMU (or JointState) '
+        'ground-truth topic has this many subscribers (the launcher sets it so no chain misses '
+        'the first samples)',
+        '',
+        0,
+        1000,
+        read_only=True,
+    ),
+    Spec(
+        'start_timeout',
+        10.0,
+        'wall seconds to wait for those subscribers before starting anyway',
+        's',
+        0.0,
+        None,
+        read_only=True,
+    ),
+    Spec(
+        'start_delay',
+        0.5,
+        'extra wall seconds after the subscribers appeared (rest of the graph '
+        'discovers itself meanwhile)',
+        's',
+        0.0,
+        60.0,
+        read_only=True,
+    ),
     # controller: live tunable
     Spec('kp', _PID.kp, 'PID proportional gain', 'N m/rad', 0.0, None),
     Spec('ki', _PID.ki, 'PID integral gain', 'N m/(rad s)', 0.0, None),
     Spec('kd', _PID.kd, 'PID derivative gain (on the measurement)', 'N m s/rad', 0.0, None),
-    Spec('derivative_filter', _PID.derivative_filter, 'derivative low-pass time constant', 's',
-         0.0, None),
-    Spec('anti_windup', _PID.anti_windup, 'integrator anti-windup scheme',
-         choices=ANTI_WINDUP_MODES),
+    Spec(
+        'derivative_filter',
+        _PID.derivative_filter,
+        'derivative low-pass time constant',
+        's',
+        0.0,
+        None,
+    ),
+    Spec(
+        'anti_windup', _PID.anti_windup, 'integrator anti-windup scheme', choices=ANTI_WINDUP_MODES
+    ),
     Spec('base_thrust', -1.0, 'thrust per rotor at zero command (-1 = mid range)', 'N', -1.0, None),
     # reference profile: live
     Spec('reference.profile', 'square', 'setpoint profile', choices=tuple(refmod.PROFILES)),
-    Spec('reference.amplitude', math.radians(10.0), 'square/sine/chirp amplitude', 'rad', -math.pi, math.pi),
+    Spec(
+        'reference.amplitude',
+        math.radians(10.0),
+        'square/sine/chirp amplitude',
+        'rad',
+        -math.pi,
+        math.pi,
+    ),
     Spec('reference.offset', 0.0, 'square/sine/chirp offset', 'rad', -math.pi, math.pi),
     Spec('reference.period', 8.0, 'square wave period', 's', 0.0, None, low_open=True),
     Spec('reference.frequency', 0.2, 'sine frequency', 'Hz', 0.0, None),
     Spec('reference.value', 0.0, 'hold setpoint', 'rad', -math.pi, math.pi),
     Spec('reference.t0', 1.0, 'step time', 's', 0.0, None),
     Spec('reference.before', 0.0, 'step: setpoint before t0', 'rad', -math.pi, math.pi),
-    Spec('reference.after', math.radians(10.0), 'step: setpoint after t0', 'rad', -math.pi, math.pi),
+    Spec(
+        'reference.after', math.radians(10.0), 'step: setpoint after t0', 'rad', -math.pi, math.pi
+    ),
     Spec('reference.f0', 0.1, 'chirp start frequency', 'Hz', 0.0, None),
     Spec('reference.f1', 2.0, 'chirp end frequency', 'Hz', 0.0, None),
     Spec('reference.sweep_duration', 20.0, 'chirp sweep duration', 's', 0.0, None, low_open=True),
     Spec('reference.chirp_after', 'repeat', 'chirp after the sweep', choices=('repeat', 'hold')),
-    Spec('reference.times', [0.0], 'sequence: switch times (increasing)', 's', 0.0, None, kind='float_list'),
-    Spec('reference.values', [0.0], 'sequence: setpoints', 'rad', -math.pi, math.pi, kind='float_list'),
+    Spec(
+        'reference.times',
+        [0.0],
+        'sequence: switch times (increasing)',
+        's',
+        0.0,
+        None,
+        kind='float_list',
+    ),
+    Spec(
+        'reference.values',
+        [0.0],
+        'sequence: setpoints',
+        'rad',
+        -math.pi,
+        math.pi,
+        kind='float_list',
+    ),
 ]
 
 # reference.<param> -> keyword of balancin_sim.reference.<profile>()
 _REF_ARGS = {
     'hold': {'value': 'reference.value'},
     'step': {'t0': 'reference.t0', 'before': 'reference.before', 'after': 'reference.after'},
-    'square': {'amplitude': 'reference.amplitude', 'period': 'reference.period',
-               'offset': 'reference.offset'},
-    'sine': {'amplitude': 'reference.amplitude', 'frequency': 'reference.frequency',
-             'offset': 'reference.offset'},
-    'chirp': {'amplitude': 'reference.amplitude', 'f0': 'reference.f0', 'f1': 'reference.f1',
-              'duration': 'reference.sweep_duration', 'offset': 'reference.offset',
-              'after': 'reference.chirp_after'},
+    'square': {
+        'amplitude': 'reference.amplitude',
+        'period': 'reference.period',
+        'offset': 'reference.offset',
+    },
+    'sine': {
+        'amplitude': 'reference.amplitude',
+        'frequency': 'reference.frequency',
+        'offset': 'reference.offset',
+    },
+    'chirp': {
+        'amplitude': 'reference.amplitude',
+        'f0': 'reference.f0',
+        'f1': 'reference.f1',
+        'duration': 'reference.sweep_duration',
+        'offset': 'reference.offset',
+        'after': 'reference.chirp_after',
+    },
     'sequence': {'times': 'reference.times', 'values': 'reference.values'},
 }
 
@@ -119,18 +287,30 @@ _REF_ARGS = {
 def seesaw_params(v: dict) -> SeesawParams:
     """Physical parameters from validated parameter values (raises ValueError)."""
     return SeesawParams(
-        inertia=v['inertia'], arm_length=v['arm_length'],
-        motor_time_constant=v['motor_time_constant'], thrust_min=v['thrust_min'],
-        thrust_max=v['thrust_max'], damping=v['damping'], pendulum_mgd=v['pendulum_mgd'],
-        disturbance_std=v['disturbance_std'], disturbance_seed=v['seed'],
-        physics_rate=v['physics_rate'], g=v['gravity'])
+        inertia=v['inertia'],
+        arm_length=v['arm_length'],
+        motor_time_constant=v['motor_time_constant'],
+        thrust_min=v['thrust_min'],
+        thrust_max=v['thrust_max'],
+        damping=v['damping'],
+        pendulum_mgd=v['pendulum_mgd'],
+        disturbance_std=v['disturbance_std'],
+        disturbance_seed=v['seed'],
+        physics_rate=v['physics_rate'],
+        g=v['gravity'],
+    )
 
 
 def pid_gains(v: dict) -> PidGains:
     """Controller gains from validated parameter values (raises ValueError)."""
-    return PidGains(kp=v['kp'], ki=v['ki'], kd=v['kd'],
-                    derivative_filter=v['derivative_filter'], anti_windup=v['anti_windup'],
-                    base_thrust=None if v['base_thrust'] < 0 else v['base_thrust'])
+    return PidGains(
+        kp=v['kp'],
+        ki=v['ki'],
+        kd=v['kd'],
+        derivative_filter=v['derivative_filter'],
+        anti_windup=v['anti_windup'],
+        base_thrust=None if v['base_thrust'] < 0 else v['base_thrust'],
+    )
 
 
 def reference_profile(v: dict):
@@ -149,8 +329,10 @@ def cross_check(v: dict) -> str | None:
         return str(exc)
     ratio = v['physics_rate'] / v['output_rate']
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-        return (f"parameter 'output_rate' must divide physics_rate={v['physics_rate']:g} Hz "
-                f"into a whole number of steps (<= physics_rate), got {v['output_rate']:g}")
+        return (
+            f"parameter 'output_rate' must divide physics_rate={v['physics_rate']:g} Hz "
+            f'into a whole number of steps (<= physics_rate), got {v["output_rate"]:g}'
+        )
     return None
 
 
@@ -167,28 +349,43 @@ class SimulatorNode(GraphNode):
         super().__init__(graph.SIM_NODE, **kwargs)
         self.params = ParameterTable(self, SPECS, cross_check, self._on_change)
         v = self.params.values
-        self.sim = Simulation(seesaw_params(v), pid_gains(v), reference_profile(v),
-                              imu_offset=v['imu_offset'], output_rate=v['output_rate'],
-                              theta0=v['theta0'])
+        self.sim = Simulation(
+            seesaw_params(v),
+            pid_gains(v),
+            reference_profile(v),
+            imu_offset=v['imu_offset'],
+            output_rate=v['output_rate'],
+            theta0=v['theta0'],
+        )
         self.pub_truth = self.create_publisher(JointState, graph.GROUND_TRUTH.name, SENSOR_QOS)
         self.pub_imu = self.create_publisher(Imu, graph.GROUND_TRUTH_IMU.name, SENSOR_QOS)
         self.pub_ref = self.create_publisher(JointState, graph.REFERENCE.name, SENSOR_QOS)
-        self.pub_clock = (self.create_publisher(Clock, graph.CLOCK.name, CLOCK_QOS)
-                          if v['publish_clock'] else None)
+        self.pub_clock = (
+            self.create_publisher(Clock, graph.CLOCK.name, CLOCK_QOS)
+            if v['publish_clock']
+            else None
+        )
         self.published = 0
-        self._n_end = (math.inf if v['duration'] <= 0
-                       else round(v['duration'] * v['output_rate']))
+        self._n_end = math.inf if v['duration'] <= 0 else round(v['duration'] * v['output_rate'])
         self._wall0 = None
         self._sim0 = 0.0
         self._created = time.monotonic()
         self._start_at = None if v['wait_for_subscribers'] > 0 else self._created
         self._tick = self._tick_period(v)
         self.timer = self.create_timer(self._tick, self.guarded(self._on_tick))
+        self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, 10)
+        # wall (steady) clock: reports keep coming whatever the simulated time does
+        self.diag_timer = self.create_timer(
+            1.0,
+            self.guarded(self.publish_diagnostics),
+            clock=RosClock(clock_type=ClockType.STEADY_TIME),
+        )
         self.get_logger().info(
-            f"seesaw: J={v['inertia']:g} kg m^2, output {v['output_rate']:g} Hz, "
-            f"physics {v['physics_rate']:g} Hz, real_time_factor {v['real_time_factor']:g}, "
-            f"reference {v['reference.profile']}, duration "
-            f"{'unbounded' if v['duration'] <= 0 else str(v['duration']) + ' s'}")
+            f'seesaw: J={v["inertia"]:g} kg m^2, output {v["output_rate"]:g} Hz, '
+            f'physics {v["physics_rate"]:g} Hz, real_time_factor {v["real_time_factor"]:g}, '
+            f'reference {v["reference.profile"]}, duration '
+            f'{"unbounded" if v["duration"] <= 0 else str(v["duration"]) + " s"}'
+        )
 
     # -- parameters ---------------------------------------------------------
     def _on_change(self, names: set) -> None:
@@ -206,7 +403,7 @@ class SimulatorNode(GraphNode):
     def _tick_period(v: dict) -> float:
         """Wall period of the timer [s]: one output sample, at least 2 ms."""
         rtf = v['real_time_factor']
-        if rtf == 0.0:   # as fast as possible
+        if rtf == 0.0:  # as fast as possible
             return MIN_TICK
         return max(1.0 / (v['output_rate'] * rtf), MIN_TICK)
 
@@ -226,14 +423,14 @@ class SimulatorNode(GraphNode):
         if self._start_at is None:
             v = self.params.values
             # matched DDS readers (not the graph cache, which runs ahead of matching)
-            n = max(self.pub_imu.get_subscription_count(),
-                    self.pub_truth.get_subscription_count())
+            n = max(self.pub_imu.get_subscription_count(), self.pub_truth.get_subscription_count())
             if n >= v['wait_for_subscribers']:
                 self._start_at = now + v['start_delay']
             elif now - self._created > v['start_timeout']:
                 self.get_logger().warning(
-                    f"only {n} of {v['wait_for_subscribers']} subscribers on "
-                    f"{self.pub_imu.topic_name} / {self.pub_truth.topic_name} after {v['start_timeout']:g} s: starting anyway")
+                    f'only {n} of {v["wait_for_subscribers"]} subscribers on '
+                    f'{self.pub_imu.topic_name} / {self.pub_truth.topic_name} after {v["start_timeout"]:g} s: starting anyway'
+                )
                 self._start_at = now
         return self._start_at is not None and now >= self._start_at
 
@@ -247,7 +444,35 @@ class SimulatorNode(GraphNode):
         if self.published >= self._n_end:
             self.get_logger().info(f'duration reached: {self.published} samples published')
             self.timer.cancel()
+            self.publish_diagnostics()  # the final count, for recorders and the report
             self.finish(EXIT_OK)
+
+    # -- diagnostics ---------------------------------------------------------
+    def publish_diagnostics(self) -> None:
+        """Samples published so far (each one message on every output topic), state."""
+        v = self.params.values
+        st = DiagnosticStatus(name=f'{self.get_name()}: simulator', hardware_id='seesaw')
+        st.level = DiagnosticStatus.OK
+        if self._wall0 is None:
+            st.message = 'waiting for subscribers'
+        else:
+            st.message = f'{self.published} samples published'
+        sim_t = self.published / v['output_rate']
+        pairs = [
+            ('published', self.published),
+            ('sim_time_s', f'{sim_t:.6f}'),
+            ('output_rate_hz', v['output_rate']),
+            ('real_time_factor', v['real_time_factor']),
+        ]
+        pairs += [
+            (f'published.{p.topic_name}', self.published)
+            for p in (self.pub_truth, self.pub_imu, self.pub_ref, self.pub_clock)
+            if p
+        ]
+        st.values = [KeyValue(key=k, value=str(x)) for k, x in pairs]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
 
     # -- messages -----------------------------------------------------------
     def _publish(self, s) -> None:
@@ -267,8 +492,9 @@ class SimulatorNode(GraphNode):
         imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = map(float, q)
         w, f = s.imu_gyro, s.imu_specific_force
         imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = map(float, w)
-        imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = \
-            map(float, f)
+        imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = map(
+            float, f
+        )
         # covariances stay all zero: a perfect sensor, every field known exactly
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=st))

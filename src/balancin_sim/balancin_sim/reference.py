@@ -91,8 +91,7 @@ class Square(_Profile):
     offset: float = 0.0
 
     def __post_init__(self):
-        object.__setattr__(self, 'amplitude',
-                           _finite('amplitude', self.amplitude))
+        object.__setattr__(self, 'amplitude', _finite('amplitude', self.amplitude))
         object.__setattr__(self, 'period', _positive('period', self.period))
         object.__setattr__(self, 'offset', _finite('offset', self.offset))
 
@@ -111,15 +110,12 @@ class Sine(_Profile):
     offset: float = 0.0
 
     def __post_init__(self):
-        object.__setattr__(self, 'amplitude',
-                           _finite('amplitude', self.amplitude))
-        object.__setattr__(self, 'frequency',
-                           _non_negative('frequency', self.frequency))
+        object.__setattr__(self, 'amplitude', _finite('amplitude', self.amplitude))
+        object.__setattr__(self, 'frequency', _non_negative('frequency', self.frequency))
         object.__setattr__(self, 'offset', _finite('offset', self.offset))
 
     def value(self, t):
-        return self.offset + self.amplitude * math.sin(
-            2 * math.pi * self.frequency * t)
+        return self.offset + self.amplitude * math.sin(2 * math.pi * self.frequency * t)
 
 
 @dataclass(frozen=True)
@@ -143,16 +139,13 @@ class Chirp(_Profile):
     after: str = 'repeat'
 
     def __post_init__(self):
-        object.__setattr__(self, 'amplitude',
-                           _finite('amplitude', self.amplitude))
+        object.__setattr__(self, 'amplitude', _finite('amplitude', self.amplitude))
         object.__setattr__(self, 'f0', _non_negative('f0', self.f0))
         object.__setattr__(self, 'f1', _non_negative('f1', self.f1))
-        object.__setattr__(self, 'duration',
-                           _positive('duration', self.duration))
+        object.__setattr__(self, 'duration', _positive('duration', self.duration))
         object.__setattr__(self, 'offset', _finite('offset', self.offset))
         if self.after not in ('repeat', 'hold'):
-            raise ValueError("after must be in {'repeat', 'hold'}, "
-                             f'got {self.after!r}')
+            raise ValueError(f"after must be in {{'repeat', 'hold'}}, got {self.after!r}")
 
     def _sweep(self, tau):
         """Sweep value at time tau in [0, duration]."""
@@ -186,11 +179,11 @@ class Sequence(_Profile):
         if not times:
             raise ValueError('times must be a non-empty sequence, got []')
         if len(times) != len(values):
-            raise ValueError('values must have the same length as times '
-                             f'({len(times)}), got {len(values)}')
+            raise ValueError(
+                f'values must have the same length as times ({len(times)}), got {len(values)}'
+            )
         if any(b <= a for a, b in zip(times, times[1:])):
-            raise ValueError('times must be strictly increasing, '
-                             f'got {times}')
+            raise ValueError(f'times must be strictly increasing, got {times}')
         object.__setattr__(self, 'times', times)
         object.__setattr__(self, 'values', values)
         object.__setattr__(self, '_t', np.array(times))
@@ -205,27 +198,33 @@ def hold(value: float = 0.0) -> Hold:
     return Hold(value)
 
 
-def step(t0: float = 1.0, before: float = 0.0,
-         after: float = math.radians(10.0)) -> Step:
+def step(t0: float = 1.0, before: float = 0.0, after: float = math.radians(10.0)) -> Step:
     """Step from ``before`` to ``after`` [rad] at time ``t0`` [s]."""
     return Step(t0, before, after)
 
 
-def square(amplitude: float = math.radians(10.0), period: float = 8.0,
-           offset: float = 0.0) -> Square:
+def square(
+    amplitude: float = math.radians(10.0), period: float = 8.0, offset: float = 0.0
+) -> Square:
     """Square wave of ``amplitude`` [rad] and ``period`` [s] (> 0)."""
     return Square(amplitude, period, offset)
 
 
-def sine(amplitude: float = math.radians(10.0), frequency: float = 0.2,
-         offset: float = 0.0) -> Sine:
+def sine(
+    amplitude: float = math.radians(10.0), frequency: float = 0.2, offset: float = 0.0
+) -> Sine:
     """Sine of ``amplitude`` [rad] and ``frequency`` [Hz] (>= 0)."""
     return Sine(amplitude, frequency, offset)
 
 
-def chirp(amplitude: float = math.radians(5.0), f0: float = 0.1,
-          f1: float = 2.0, duration: float = 20.0, offset: float = 0.0,
-          after: str = 'repeat') -> Chirp:
+def chirp(
+    amplitude: float = math.radians(5.0),
+    f0: float = 0.1,
+    f1: float = 2.0,
+    duration: float = 20.0,
+    offset: float = 0.0,
+    after: str = 'repeat',
+) -> Chirp:
     """Linear sweep f0 -> f1 [Hz] over ``duration`` [s]; see ``Chirp``."""
     return Chirp(amplitude, f0, f1, duration, offset, after)
 
@@ -263,6 +262,8 @@ def make_reference(name: str, **params) -> _Profile:
     accepted = list(inspect.signature(factory).parameters)
     for key in params:
         if key not in accepted:
-            raise ValueError(f'unknown parameter {key!r} for reference '
-                             f"profile '{name}'; valid: {', '.join(accepted)}")
+            raise ValueError(
+                f'unknown parameter {key!r} for reference '
+                f"profile '{name}'; valid: {', '.join(accepted)}"
+            )
     return factory(**params)

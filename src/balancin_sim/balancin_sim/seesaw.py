@@ -108,20 +108,17 @@ class SeesawParams:
         check_range('arm_length', self.arm_length, 0.0, inf, low_open=True)
         check_range('motor_time_constant', self.motor_time_constant, 0.0)
         check_range('thrust_min', self.thrust_min, 0.0)
-        check_range('thrust_max', self.thrust_max, self.thrust_min, inf,
-                     low_open=True)
+        check_range('thrust_max', self.thrust_max, self.thrust_min, inf, low_open=True)
         check_range('damping', self.damping, 0.0)
         check_range('pendulum_mgd', self.pendulum_mgd)
         check_range('disturbance_std', self.disturbance_std, 0.0)
-        check_range('physics_rate', self.physics_rate, 0.0, inf,
-                     low_open=True)
+        check_range('physics_rate', self.physics_rate, 0.0, inf, low_open=True)
         check_range('g', self.g, 0.0)
         seed = self.disturbance_seed
-        if seed is not None and (isinstance(seed, bool)
-                                 or not isinstance(seed, (int, np.integer))
-                                 or seed < 0):
-            raise ValueError('disturbance_seed must be in [0, inf) integers '
-                             f'or None, got {seed!r}')
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
+        ):
+            raise ValueError(f'disturbance_seed must be in [0, inf) integers or None, got {seed!r}')
 
 
 def linear_flow_coefficients(damping: float, inertia: float, h: float):
@@ -135,10 +132,10 @@ def linear_flow_coefficients(damping: float, inertia: float, h: float):
     x = k * h
     if x < 1e-2:
         # Taylor series in x; the first omitted term is below x^7/8! < 3e-19.
-        phi1 = h * (1 - x / 2 + x**2 / 6 - x**3 / 24 + x**4 / 120
-                    - x**5 / 720 + x**6 / 5040)
-        phi2 = h * h * (0.5 - x / 6 + x**2 / 24 - x**3 / 120 + x**4 / 720
-                        - x**5 / 5040 + x**6 / 40320)
+        phi1 = h * (1 - x / 2 + x**2 / 6 - x**3 / 24 + x**4 / 120 - x**5 / 720 + x**6 / 5040)
+        phi2 = (
+            h * h * (0.5 - x / 6 + x**2 / 24 - x**3 / 120 + x**4 / 720 - x**5 / 5040 + x**6 / 40320)
+        )
         return math.exp(-x), phi1, phi2
     e = math.exp(-x)
     phi1 = -math.expm1(-x) / k
@@ -158,14 +155,14 @@ class Seesaw:
         step_count: number of steps taken; t = step_count / physics_rate.
     """
 
-    def __init__(self, params: SeesawParams | None = None,
-                 theta0: float = 0.0, omega0: float = 0.0):
+    def __init__(
+        self, params: SeesawParams | None = None, theta0: float = 0.0, omega0: float = 0.0
+    ):
         self.params = params if params is not None else SeesawParams()
         self.params.validate()
         p = self.params
         self._h = p.dt
-        self._e, self._phi1, self._phi2 = linear_flow_coefficients(
-            p.damping, p.inertia, self._h)
+        self._e, self._phi1, self._phi2 = linear_flow_coefficients(p.damping, p.inertia, self._h)
         if p.motor_time_constant > 0:
             self._lag = -math.expm1(-self._h / p.motor_time_constant)
         else:
@@ -233,5 +230,4 @@ class Seesaw:
     def energy(self) -> float:
         """Mechanical energy 1/2 J omega^2 + mgd (1 - cos theta) [J]."""
         p = self.params
-        return (0.5 * p.inertia * self.omega**2
-                + p.pendulum_mgd * (1.0 - math.cos(self.theta)))
+        return 0.5 * p.inertia * self.omega**2 + p.pendulum_mgd * (1.0 - math.cos(self.theta))

@@ -58,12 +58,12 @@ def decimation_for(physics_rate: float, output_rate: float) -> int:
         ratio = math.nan
     n = round(ratio) if math.isfinite(ratio) and ratio > 0 else 0
     if n < 1 or abs(ratio - n) > 1e-9 * ratio:
-        examples = ', '.join(f'{physics_rate / k:g}' for k in
-                             (1, 2, 4, 5, 10, 20, 50, 100))
+        examples = ', '.join(f'{physics_rate / k:g}' for k in (1, 2, 4, 5, 10, 20, 50, 100))
         raise ValueError(
             f'output_rate must be physics_rate/n for an integer n >= 1 '
             f'(physics_rate = {physics_rate:g} Hz: e.g. {examples}), '
-            f'got {output_rate!r}')
+            f'got {output_rate!r}'
+        )
     return int(n)
 
 
@@ -80,14 +80,18 @@ class Simulation:
         theta0, omega0: initial state [rad], [rad/s].
     """
 
-    def __init__(self, params: SeesawParams | None = None,
-                 controller_gains: PidGains | None = None,
-                 reference=None, imu_offset: float = 0.0,
-                 output_rate: float = 100.0,
-                 theta0: float = 0.0, omega0: float = 0.0):
+    def __init__(
+        self,
+        params: SeesawParams | None = None,
+        controller_gains: PidGains | None = None,
+        reference=None,
+        imu_offset: float = 0.0,
+        output_rate: float = 100.0,
+        theta0: float = 0.0,
+        omega0: float = 0.0,
+    ):
         self.params = params if params is not None else SeesawParams()
-        self.decimation = decimation_for(self.params.physics_rate,
-                                         output_rate)
+        self.decimation = decimation_for(self.params.physics_rate, output_rate)
         self.output_rate = self.params.physics_rate / self.decimation
         check_range('imu_offset', imu_offset)
         self.imu_offset = float(imu_offset)
@@ -115,8 +119,7 @@ class Simulation:
         sweeping, a step's t0 counts from now); otherwise it is t = 0.
         """
         if not callable(reference):
-            raise ValueError('reference must be a callable theta_ref(t), '
-                             f'got {reference!r}')
+            raise ValueError(f'reference must be a callable theta_ref(t), got {reference!r}')
         self._reference = reference
         self._ref_start = self.plant.step_count if restart else 0
 
@@ -138,15 +141,20 @@ class Simulation:
     def sample(self) -> Sample:
         """Sample of the current state without advancing."""
         s = self.plant
-        q, w, f = imu_reading(s.theta, s.omega, s.alpha, self.imu_offset,
-                              self.params.g)
+        q, w, f = imu_reading(s.theta, s.omega, s.alpha, self.imu_offset, self.params.g)
         return Sample(
-            t=s.t, theta=s.theta, omega=s.omega, alpha=s.alpha,
-            effort=s.tau, reference=self.reference_at(s.step_count),
-            thrust1=s.thrust1, thrust2=s.thrust2,
+            t=s.t,
+            theta=s.theta,
+            omega=s.omega,
+            alpha=s.alpha,
+            effort=s.tau,
+            reference=self.reference_at(s.step_count),
+            thrust1=s.thrust1,
+            thrust2=s.thrust2,
             imu_quaternion=tuple(float(x) for x in q),
             imu_gyro=tuple(float(x) for x in w),
-            imu_specific_force=tuple(float(x) for x in f))
+            imu_specific_force=tuple(float(x) for x in f),
+        )
 
     def advance_to_next_output(self) -> Sample:
         """Run ``decimation`` physics steps and return the new Sample."""
@@ -168,8 +176,7 @@ class Simulation:
         return _stack(samples)
 
 
-_VECTOR_FIELDS = {'imu_quaternion': 4, 'imu_gyro': 3,
-                  'imu_specific_force': 3}
+_VECTOR_FIELDS = {'imu_quaternion': 4, 'imu_gyro': 3, 'imu_specific_force': 3}
 
 
 def _stack(samples) -> dict:

@@ -73,11 +73,9 @@ def test_anti_windup_limits_overshoot_when_saturated():
     ref = math.radians(45.0)
     results = {}
     for mode in ('none', 'back_calculation', 'conditional'):
-        t, theta, u, integ = step_response(
-            PidGains(anti_windup=mode), amplitude_deg=45.0)
+        t, theta, u, integ = step_response(PidGains(anti_windup=mode), amplitude_deg=45.0)
         assert np.any(np.abs(u) >= PidController().u_max - 1e-12)
-        results[mode] = (settling_and_overshoot(t, theta, ref)[1],
-                         np.max(np.abs(integ)))
+        results[mode] = (settling_and_overshoot(t, theta, ref)[1], np.max(np.abs(integ)))
     assert results['none'][0] > 0.10
     assert results['back_calculation'][0] < results['none'][0] / 3
     assert results['conditional'][0] < results['none'][0] / 1.5
@@ -116,16 +114,21 @@ def test_mixing_and_torque_limit_from_thrust_limits():
     assert params.arm_length * (t1 - t2) == pytest.approx(0.5)
     off = PidController(PidGains(base_thrust=4.0), params)
     assert off.u_max == pytest.approx(2 * 0.25 * 1.0)
-    t1, t2 = off.update(-1.0, 1.0)   # huge error: saturated
+    t1, t2 = off.update(-1.0, 1.0)  # huge error: saturated
     assert (t1, t2) == pytest.approx((5.0, 3.0))
 
 
-@pytest.mark.parametrize('kwargs, name', [
-    (dict(kp=-1.0), 'kp'), (dict(ki=-0.1), 'ki'), (dict(kd=-2.0), 'kd'),
-    (dict(derivative_filter=-0.01), 'derivative_filter'),
-    (dict(tracking_time=0.0), 'tracking_time'),
-    (dict(anti_windup='clamp'), 'anti_windup'),
-])
+@pytest.mark.parametrize(
+    'kwargs, name',
+    [
+        (dict(kp=-1.0), 'kp'),
+        (dict(ki=-0.1), 'ki'),
+        (dict(kd=-2.0), 'kd'),
+        (dict(derivative_filter=-0.01), 'derivative_filter'),
+        (dict(tracking_time=0.0), 'tracking_time'),
+        (dict(anti_windup='clamp'), 'anti_windup'),
+    ],
+)
 def test_gain_validation(kwargs, name):
     """Negative gains or bad options raise ValueError naming the field."""
     with pytest.raises(ValueError, match=f'^{name} must be in'):

@@ -48,6 +48,7 @@ def test_lever_arm_against_finite_differences(r):
     ~ h^2/12 * |p''''| ~ 1e-9 * 10 and round-off ~ 4 eps r / h^2 ~ 1e-8
     m/s^2, well inside the 1e-6 tolerance.
     """
+
     def th(t):
         return 0.6 * math.sin(1.7 * t) + 0.3 * t
 
@@ -56,8 +57,11 @@ def test_lever_arm_against_finite_differences(r):
         theta = th(t)
         omega = 0.6 * 1.7 * math.cos(1.7 * t) + 0.3
         alpha = -0.6 * 1.7**2 * math.sin(1.7 * t)
-        acc = (mount_position(th(t + h), r) - 2 * mount_position(theta, r)
-               + mount_position(th(t - h), r)) / h**2
+        acc = (
+            mount_position(th(t + h), r)
+            - 2 * mount_position(theta, r)
+            + mount_position(th(t - h), r)
+        ) / h**2
         f_world = acc + np.array([0.0, 0.0, G])
         expected = _rot_x_transpose(theta, f_world)
         _, _, f = imu_reading(theta, omega, alpha, r=r, g=G)

@@ -74,7 +74,7 @@ def test_chirp_phase_and_after_modes():
     assert r(1.0) == pytest.approx(0.1)
     assert r(math.sqrt(3.0)) == pytest.approx(-0.1)
     assert r(2.0) == pytest.approx(0.0, abs=1e-15)
-    assert r(3.0) == pytest.approx(r(1.0))   # repeats with period D
+    assert r(3.0) == pytest.approx(r(1.0))  # repeats with period D
     assert r(-1.0) == 0.0
     # f1 = 0.5 Hz, D = 1 s: end phase 2 pi (0.5 / 2) = pi/2, value 0.1.
     held = chirp(amplitude=0.1, f0=0.0, f1=0.5, duration=1.0, after='hold')
@@ -99,32 +99,36 @@ def test_factory_builds_each_profile():
     assert make_reference('square', period=2.0)(1.5) == pytest.approx(-D10)
     assert make_reference('hold', value=0.4)(3.0) == 0.4
     assert make_reference('step', t0=0.5, after=0.2)(0.6) == 0.2
-    assert make_reference('sine', amplitude=1.0, frequency=0.25)(1.0) \
-        == pytest.approx(1.0)
-    assert make_reference('chirp', after='hold')(100.0) \
-        == make_reference('chirp', after='hold')(20.0)
+    assert make_reference('sine', amplitude=1.0, frequency=0.25)(1.0) == pytest.approx(1.0)
+    assert make_reference('chirp', after='hold')(100.0) == make_reference('chirp', after='hold')(
+        20.0
+    )
     assert make_reference('sequence', times=[0, 1], values=[1, 2])(1.5) == 2
 
 
 def test_factory_rejects_unknown_name():
     """The message lists the valid names."""
-    with pytest.raises(ValueError, match="unknown reference profile 'x'; "
-                                         'valid: chirp, hold, sequence'):
+    with pytest.raises(
+        ValueError, match="unknown reference profile 'x'; valid: chirp, hold, sequence"
+    ):
         make_reference('x')
 
 
-@pytest.mark.parametrize('name, params, bad', [
-    ('square', dict(period=-1.0), 'period'),
-    ('square', dict(period=0.0), 'period'),
-    ('sine', dict(frequency=-0.1), 'frequency'),
-    ('chirp', dict(duration=0.0), 'duration'),
-    ('chirp', dict(f1=-1.0), 'f1'),
-    ('chirp', dict(after='loop'), 'after'),
-    ('step', dict(t0=float('nan')), 't0'),
-    ('sequence', dict(times=[0, 2, 1], values=[0, 0, 0]), 'times'),
-    ('sequence', dict(times=[0, 1], values=[0]), 'values'),
-    ('sine', dict(phase=1.0), 'phase'),
-])
+@pytest.mark.parametrize(
+    'name, params, bad',
+    [
+        ('square', dict(period=-1.0), 'period'),
+        ('square', dict(period=0.0), 'period'),
+        ('sine', dict(frequency=-0.1), 'frequency'),
+        ('chirp', dict(duration=0.0), 'duration'),
+        ('chirp', dict(f1=-1.0), 'f1'),
+        ('chirp', dict(after='loop'), 'after'),
+        ('step', dict(t0=float('nan')), 't0'),
+        ('sequence', dict(times=[0, 2, 1], values=[0, 0, 0]), 'times'),
+        ('sequence', dict(times=[0, 1], values=[0]), 'values'),
+        ('sine', dict(phase=1.0), 'phase'),
+    ],
+)
 def test_factory_rejects_bad_params(name, params, bad):
     """Out-of-range or unknown parameters raise ValueError naming them."""
     with pytest.raises(ValueError, match=bad):

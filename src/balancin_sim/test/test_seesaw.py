@@ -181,20 +181,23 @@ def test_reset_repeats_the_run():
     assert first == again
 
 
-@pytest.mark.parametrize('kwargs, name', [
-    (dict(inertia=-0.1), 'inertia'),
-    (dict(inertia=0.0), 'inertia'),
-    (dict(arm_length=0.0), 'arm_length'),
-    (dict(physics_rate=0.0), 'physics_rate'),
-    (dict(thrust_max=0.0), 'thrust_max'),
-    (dict(thrust_min=2.0, thrust_max=2.0), 'thrust_max'),
-    (dict(thrust_min=-1.0), 'thrust_min'),
-    (dict(motor_time_constant=-0.01), 'motor_time_constant'),
-    (dict(damping=-1.0), 'damping'),
-    (dict(disturbance_std=-1.0), 'disturbance_std'),
-    (dict(pendulum_mgd=float('nan')), 'pendulum_mgd'),
-    (dict(disturbance_seed=-2), 'disturbance_seed'),
-])
+@pytest.mark.parametrize(
+    'kwargs, name',
+    [
+        (dict(inertia=-0.1), 'inertia'),
+        (dict(inertia=0.0), 'inertia'),
+        (dict(arm_length=0.0), 'arm_length'),
+        (dict(physics_rate=0.0), 'physics_rate'),
+        (dict(thrust_max=0.0), 'thrust_max'),
+        (dict(thrust_min=2.0, thrust_max=2.0), 'thrust_max'),
+        (dict(thrust_min=-1.0), 'thrust_min'),
+        (dict(motor_time_constant=-0.01), 'motor_time_constant'),
+        (dict(damping=-1.0), 'damping'),
+        (dict(disturbance_std=-1.0), 'disturbance_std'),
+        (dict(pendulum_mgd=float('nan')), 'pendulum_mgd'),
+        (dict(disturbance_seed=-2), 'disturbance_seed'),
+    ],
+)
 def test_params_validation_names_the_parameter(kwargs, name):
     """Invalid values raise ValueError '<name> must be in <range>'."""
     with pytest.raises(ValueError, match=f'^{name} must be in'):

@@ -1,4 +1,5 @@
 """SimulatorNode spun in-process over real DDS: topics, stamps, rate, perfect IMU, parameters."""
+
 import math
 import time
 
@@ -34,8 +35,16 @@ def _run(executor, ros, duration, **overrides):
     spin_until(executor, lambda: probe.count_publishers('balancin/ground_truth') > 0, 5.0)
     executor.add_node(sim)
     n = round(duration * sim.params['output_rate'])
-    assert spin_until(executor, lambda: sim.done.done() and len(got['imu']) >= n
-                      and len(got['truth']) >= n and len(got['ref']) >= n, 60.0)
+    assert spin_until(
+        executor,
+        lambda: (
+            sim.done.done()
+            and len(got['imu']) >= n
+            and len(got['truth']) >= n
+            and len(got['ref']) >= n
+        ),
+        60.0,
+    )
     spin_until(executor, lambda: False, 0.2)  # drain
     executor.remove_node(sim)
     executor.remove_node(probe)
@@ -71,8 +80,14 @@ def test_output_rate_within_one_percent_of_wall_time(ros, executor):
 
 def test_perfect_imu_consistent_with_joint_state(ros, executor):
     r, inertia = 0.3, 0.1
-    sim, got = _run(executor, ros, 3.0, real_time_factor=100.0, imu_offset=r,
-                    **{'reference.profile': 'sine', 'reference.frequency': 0.5})
+    sim, got = _run(
+        executor,
+        ros,
+        3.0,
+        real_time_factor=100.0,
+        imu_offset=r,
+        **{'reference.profile': 'sine', 'reference.frequency': 0.5},
+    )
     for js, imu in zip(got['truth'].msgs, got['imu'].msgs):
         th, w = js.position[0], js.velocity[0]
         f = imu.linear_acceleration
@@ -93,21 +108,26 @@ def test_perfect_imu_consistent_with_joint_state(ros, executor):
 
 
 def test_same_seed_same_ground_truth(ros, executor):
-    runs = [_run(executor, ros, 1.0, real_time_factor=100.0, disturbance_std=0.05, seed=s)[1]
-            for s in (7, 7, 8)]
+    runs = [
+        _run(executor, ros, 1.0, real_time_factor=100.0, disturbance_std=0.05, seed=s)[1]
+        for s in (7, 7, 8)
+    ]
     pos = [[m.position[0] for m in g['truth'].msgs] for g in runs]
     assert pos[0] == pos[1]
     assert pos[0] != pos[2]
 
 
-@pytest.mark.parametrize('name,value,needle', [
-    ('inertia', -0.1, "'inertia' must be (0, inf)"),
-    ('output_rate', 0.0, "'output_rate' must be (0, 1e+06]"),
-    ('reference.profile', 'nope', "'reference.profile' must be one of hold, step"),
-    ('real_time_factor', -2.0, "'real_time_factor' must be [0, 1e+06]"),
-    ('output_rate', 300.0, "'output_rate' must divide physics_rate"),
-    ('thrust_max', 0.0, 'thrust_max'),
-])
+@pytest.mark.parametrize(
+    'name,value,needle',
+    [
+        ('inertia', -0.1, "'inertia' must be (0, inf)"),
+        ('output_rate', 0.0, "'output_rate' must be (0, 1e+06]"),
+        ('reference.profile', 'nope', "'reference.profile' must be one of hold, step"),
+        ('real_time_factor', -2.0, "'real_time_factor' must be [0, 1e+06]"),
+        ('output_rate', 300.0, "'output_rate' must divide physics_rate"),
+        ('thrust_max', 0.0, 'thrust_max'),
+    ],
+)
 def test_bad_parameters_refused_at_startup(ros, name, value, needle):
     with pytest.raises(ParameterError) as exc:
         _sim(**{name: value})
@@ -131,6 +151,7 @@ def test_integer_accepted_for_double_parameter(ros):
 
 def test_runtime_set_parameters_over_the_service(ros, executor):
     from rclpy.parameter_client import AsyncParameterClient
+
     sim = _sim(real_time_factor=1.0)
     client_node = ros.create_node('param_client')
     executor.add_node(sim)
@@ -148,8 +169,10 @@ def test_runtime_set_parameters_over_the_service(ros, executor):
     for value in (-1.0, -1, 2e6):
         bad = call([Parameter('real_time_factor', value=value)])
         assert not bad[0].successful, value
-        assert 'real_time_factor' in bad[0].reason and ('[0, 1e+06]' in bad[0].reason or (
-            'Min: 0.0' in bad[0].reason and 'Max: 1000000.0' in bad[0].reason)), bad[0].reason
+        assert 'real_time_factor' in bad[0].reason and (
+            '[0, 1e+06]' in bad[0].reason
+            or ('Min: 0.0' in bad[0].reason and 'Max: 1000000.0' in bad[0].reason)
+        ), bad[0].reason
     assert sim.params['real_time_factor'] == 1.0
     ro = call([Parameter('inertia', value=0.2)])
     assert not ro[0].successful and 'read-only' in ro[0].reason
@@ -169,6 +192,7 @@ def test_guarded_callback_failure_ends_the_node(ros, executor):
 
     def boom(sample):
         raise RuntimeError('injected failure')
+
     sim._publish = boom
     executor.add_node(sim)
     t0 = time.monotonic()
@@ -185,6 +209,7 @@ def test_shipped_params_file_matches_the_declared_defaults(ros):
     import yaml
 
     from balancin_sim.node import SPECS
+
     path = pathlib.Path(__file__).resolve().parents[1] / 'config' / 'sim.yaml'
     doc = yaml.safe_load(path.read_text())['/**/balancin_sim']['ros__parameters']
 
@@ -193,5 +218,6 @@ def test_shipped_params_file_matches_the_declared_defaults(ros):
         for part in name.split('.'):
             node = node[part]
         return node
+
     for spec in SPECS:
         assert lookup(spec.name) == spec.default, spec.name

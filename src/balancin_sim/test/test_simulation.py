@@ -33,8 +33,7 @@ def test_sample_is_consistent_with_plant_and_imu():
     sim = Simulation(params, imu_offset=0.2, output_rate=100.0)
     for _ in range(37):
         s = sim.advance_to_next_output()
-    assert s.effort == pytest.approx(params.arm_length
-                                     * (s.thrust1 - s.thrust2), rel=1e-12)
+    assert s.effort == pytest.approx(params.arm_length * (s.thrust1 - s.thrust2), rel=1e-12)
     q, w, f = imu_reading(s.theta, s.omega, s.alpha, 0.2, params.g)
     assert np.array_equal(s.imu_quaternion, q)
     assert np.array_equal(s.imu_gyro, w)
