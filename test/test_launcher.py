@@ -214,6 +214,14 @@ def test_two_chains_with_recording(tmp_path):
                 for c, _, raw in reader.messages(connections=conns)
             ]
         assert 270 <= counts.get('/balancin/ground_truth', 0) <= 300
+        # nothing lost at start-up: the clock starts only when every reader matched
+        # every writer (readiness), so each data topic begins with the first sample
+        first = {}
+        for c, t, _ in reader.messages():
+            first.setdefault(c.topic, t)
+        data_topics = [t for t in counts if t not in ('/diagnostics',)]
+        assert len(data_topics) >= 14, counts
+        assert {t: first[t] for t in data_topics} == {t: 10_000_000 for t in data_topics}
     # same truth, different error models: the gyro readings differ
     assert gyro['gx1'] != gyro['adis']
     # the report attributes each chain to its own profile (from the launcher's run.json)

@@ -30,6 +30,7 @@ import rclpy
 from balancin_bringup.progress import ClockWatcher, ProgressLine
 from balancin_common import dds, graph
 from balancin_common.params import ParameterError
+from balancin_common.readiness import format_readers
 from balancin_common.runtime import EXIT_BAD_PARAMETER, init, make_executor, spin_until_done
 
 
@@ -69,6 +70,8 @@ def _ros_value(v) -> str:
         return 'true' if v else 'false'
     if isinstance(v, float):
         return repr(v)
+    if v == '':
+        return "''"  # rcl reads -p values as YAML: an empty string must be quoted
     return str(v)
 
 
@@ -234,47 +237,79 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         raise SystemExit('balancin_launch: the graph needs the simulator (sim)')
     root = _ns(a.namespace)
     truth_imu = (root or '') + '/' + graph.GROUND_TRUTH_IMU.name
-    specs = []
+    rec = 1 if a.record else 0  # the recorder reads every topic
+    specs, recorded = [], []  # recorded: absolute names of every published topic
     for chain_ns, profile in a.chains:
         ns = root + _ns(chain_ns)
+        n_filters = len(a.filters) if 'kf' in wanted else 0
         if 'kf' in wanted:
             _, mod, cls = KNOWN['kf']
             for f in a.filters:
                 name, prefix = FILTERS[f]
                 remaps = {t: prefix + t for t in FILTER_OUTPUTS} if prefix else {}
-                params = {'profile': profile, 'filter_type': f}
+                params = {
+                    'profile': profile,
+                    'filter_type': f,
+                    'report_ready': True,
+                    'wait_for_readers': format_readers((t, rec) for t in FILTER_OUTPUTS),
+                }
                 if a.rate is not None:
                     params['rate'] = float(a.rate)
                 specs.append(NodeSpec(name, mod, cls, params, remaps, ns))
+                recorded += [_absolute(ns, prefix + t) for t in FILTER_OUTPUTS]
         if 'imu' in wanted:
             name, mod, cls = KNOWN['imu']
             remaps = {graph.GROUND_TRUTH_IMU.name: truth_imu} if chain_ns else {}
+            outputs = [
+                (graph.IMU_RAW.name, n_filters + rec),
+                (graph.GYRO_BIAS_TRUE.name, rec),
+                (graph.ACCEL_BIAS_TRUE.name, rec),
+            ]
             params = {
                 'profile': profile,
                 'seed': a.seed,
-                'wait_for_subscribers': len(a.filters) if 'kf' in wanted else 0,
+                'report_ready': True,
+                'wait_for_readers': format_readers(outputs),
             }
             if a.rate is not None:
                 params['rate'] = float(a.rate)
             specs.append(NodeSpec(name, mod, cls, params, remaps, ns))
+            recorded += [_absolute(ns, t) for t, _ in outputs]
+    n_imus = sum(1 for s in specs if s.cls == KNOWN['imu'][2])
+    sim_outputs = [
+        (graph.GROUND_TRUTH_IMU.name, n_imus + rec),
+        (graph.GROUND_TRUTH.name, rec),
+        (graph.REFERENCE.name, rec),
+        (graph.CLOCK.name, rec),
+    ]
+    recorded += [_absolute(root, t) for t, _ in sim_outputs] + [graph.DIAGNOSTICS.name]
     if a.record:
         name, mod, cls = RECORDER
         extra = ['--output', a.record]
         chain_ns = [(root + _ns(ns)).strip('/') for ns, _ in a.chains if ns]
         if chain_ns:
             extra += ['--chains', *chain_ns]
+        extra += ['--ready-topics', *recorded]
         specs.append(NodeSpec(name, mod, cls, namespace=root, extra_args=extra))
     name, mod, cls = KNOWN['sim']
-    params = {'seed': a.seed, 'duration': float(a.duration)}
-    waiters = sum(1 for s in specs if s.cls in ('ImuNode', 'RecorderNode'))
-    if waiters:  # otherwise a --params file may set it
-        params['wait_for_subscribers'] = waiters
+    # the clock starts when every other node matched all its peers (readiness)
+    params = {
+        'seed': a.seed,
+        'duration': float(a.duration),
+        'wait_for_readers': format_readers(sim_outputs),
+        'wait_for_nodes': ','.join(s.label for s in specs),
+    }
     if a.rate is not None:
         params['output_rate'] = float(a.rate)
     if a.real_time_factor is not None:
         params['real_time_factor'] = float(a.real_time_factor)
     specs.append(NodeSpec(name, mod, cls, params, namespace=root))
     return specs
+
+
+def _absolute(ns: str, topic: str) -> str:
+    """The absolute name of ``topic`` published in namespace ``ns`` ('' = root)."""
+    return topic if topic.startswith('/') else f'{ns}/{topic}'
 
 
 def _set_pdeathsig():

@@ -40,11 +40,12 @@ from rclpy.utilities import remove_ros_args
 
 from balancin_bringup import bagio
 from balancin_common import graph
+from balancin_common.readiness import ReadyReporter
 from balancin_common.runtime import EXIT_OK, GraphNode, make_executor, spin_until_done, start_node
 
 #: the graph contract: relative topic -> type (subscribed before publishers appear)
 KNOWN_TOPICS = graph.recorded_topics()
-IGNORED = ('/rosout', '/parameter_events')
+IGNORED = ('/rosout', '/parameter_events', graph.READY.name)
 DEPTH = 1000
 
 
@@ -70,6 +71,7 @@ class RecorderNode(GraphNode):
         log=print,
         reliability='best_effort',
         chains=(),
+        ready_topics=None,
         **kwargs,
     ):
         super().__init__(graph.RECORDER_NODE, **kwargs)
@@ -106,6 +108,14 @@ class RecorderNode(GraphNode):
         self.flush_timer = self.create_timer(flush_period, self.guarded(self.writer.flush))
         self._closed = False
         self._scan()
+        # launched graphs: ready once every expected publisher has matched
+        self.ready = None
+        if ready_topics is not None:
+            for name in map(self.resolve_topic_name, ready_topics):
+                if name not in self.subs:
+                    raise bagio.BagError(f'--ready-topics: {name} is not a known graph topic')
+            subs = [self.subs[self.resolve_topic_name(t)] for t in ready_topics]
+            self.ready = ReadyReporter(self, subs)
 
     def _wants(self, name: str) -> bool:
         if name in self.explicit:
@@ -242,6 +252,14 @@ def parse_args(argv=None):
         metavar='S',
         help='wall seconds between graph scans for new topics (default 0.2)',
     )
+    p.add_argument(
+        '--ready-topics',
+        nargs='*',
+        default=None,
+        metavar='TOPIC',
+        help=f'report on {graph.READY.name} once each of these topics has a matched '
+        'publisher (the launcher passes every topic of the graph it starts)',
+    )
     a = p.parse_args(argv)
     if a.flush_period <= 0 or a.scan_period <= 0:
         p.error('--flush-period and --scan-period must be > 0')
@@ -264,6 +282,7 @@ def main(argv=None) -> int:
             log=lambda s: print(s, flush=True),
             reliability=a.reliability,
             chains=a.chains,
+            ready_topics=a.ready_topics,
         ),
         full,
         refused=(bagio.BagError,),

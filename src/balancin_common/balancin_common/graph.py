@@ -20,6 +20,7 @@ balancin/estimate              sensor_msgs/JointState       balancin_kf
 imu/gyro_bias                  geometry_msgs/Vector3Stamped balancin_kf
 complementary/<filter output>  (as above)                   balancin_cf
 /diagnostics                   diagnostic_msgs/DiagnosticArray  every node
+/balancin/ready                std_msgs/String (latched)    every launched node
 =============================  ===========================  ====================
 """
 
@@ -31,6 +32,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import String
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,8 @@ GYRO_BIAS = Topic('imu/gyro_bias', Vector3Stamped)
 FILTER_OUTPUTS = (IMU_FILTERED, ESTIMATE, GYRO_BIAS)
 # --- every node -------------------------------------------------------------------
 DIAGNOSTICS = Topic('/diagnostics', DiagnosticArray)
+#: start-up handshake of a launched graph (balancin_common.readiness)
+READY = Topic('/balancin/ready', String)
 
 TOPICS = (
     GROUND_TRUTH,
@@ -82,6 +86,7 @@ TOPICS = (
     ESTIMATE,
     GYRO_BIAS,
     DIAGNOSTICS,
+    READY,
 )
 
 #: where the complementary filter's outputs go (a remap prefix of the filter node)
@@ -104,6 +109,6 @@ IMU_FRAME = 'imu_link'
 
 def recorded_topics() -> dict[str, str]:
     """Relative or absolute name -> type name of every topic a recorder takes."""
-    names = {t.name: t.type_name for t in TOPICS}
+    names = {t.name: t.type_name for t in TOPICS if t is not READY}
     names.update({t.under(COMPLEMENTARY_PREFIX): t.type_name for t in FILTER_OUTPUTS})
     return names

@@ -47,6 +47,7 @@ from sensor_msgs.msg import Imu
 
 from balancin_common import graph
 from balancin_common.params import ParameterError, ParameterTable, Spec
+from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import SENSOR_QOS, GraphNode, run_node
 from balancin_common.stamps import NS_PER_S, split_ns
 from balancin_imu import catalog
@@ -101,17 +102,7 @@ SPECS = [
         choices=STATIC_BIAS_MODES,
         read_only=True,
     ),
-    Spec(
-        'wait_for_subscribers',
-        0,
-        f'subscribe to the ground truth only once {graph.IMU_RAW.name} '
-        'has this many matched readers (the launcher sets it to the filters of the chain, so the '
-        'simulator, which waits for this subscription, starts when the whole chain listens)',
-        '',
-        0,
-        1000,
-        read_only=True,
-    ),
+    *READY_SPECS,
 ] + [
     Spec(f'enable.{t}', True, f'apply the {t.replace("_", " ")} error term', read_only=True)
     for t in TERMS
@@ -243,11 +234,16 @@ class ImuNode(GraphNode):
             Vector3Stamped, graph.ACCEL_BIAS_TRUE.name, SENSOR_QOS
         )
         self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, 10)
-        self.sub = None
-        if v['wait_for_subscribers'] > 0:
-            self._wait_timer = self.create_timer(0.05, self.guarded(self._subscribe_when_heard))
-        else:
-            self._subscribe()
+        self.sub = self.create_subscription(
+            Imu, TRUTH_TOPIC, self.guarded(self._on_truth), SENSOR_QOS
+        )
+        try:
+            outputs = wanted_outputs(
+                self, (self.pub_imu, self.pub_gbias, self.pub_abias), v['wait_for_readers']
+            )
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        self.ready = ReadyReporter(self, [self.sub], outputs) if v['report_ready'] else None
         # wall (steady) clock: diagnostics keep coming under use_sim_time too
         self.diag_timer = self.create_timer(
             1.0,
@@ -262,16 +258,6 @@ class ImuNode(GraphNode):
         )
 
     # -- input ----------------------------------------------------------------
-    def _subscribe(self) -> None:
-        self.sub = self.create_subscription(
-            Imu, TRUTH_TOPIC, self.guarded(self._on_truth), SENSOR_QOS
-        )
-
-    def _subscribe_when_heard(self) -> None:
-        if self.pub_imu.get_subscription_count() >= self.params['wait_for_subscribers']:
-            self._wait_timer.cancel()
-            self._subscribe()
-
     def _reject(self, reason: str, detail: str) -> None:
         self.rejected[reason] += 1
         self.warn_throttled(

@@ -10,7 +10,8 @@ balancin_imu:
     latency: 0.0                  # [s] added to every truth stamp (>= 0)
     frame_id: imu_link
     static_bias_mode: random_sign # random_sign | gaussian | navego
-    wait_for_subscribers: 0 # subscribe to the ground truth once imu/data_raw has this many readers
+    report_ready: false           # launched graphs: report on /balancin/ready once matched
+    wait_for_readers: ''          # "topic:count,..." readers each output needs to be ready
     enable:                       # switch each error term on/off
       white: true
       static_bias: true

@@ -45,7 +45,8 @@ from sensor_msgs.msg import Imu, JointState
 
 from balancin_common import graph
 from balancin_common.constants import STANDARD_GRAVITY
-from balancin_common.params import ParameterTable, Spec
+from balancin_common.params import ParameterError, ParameterTable, Spec
+from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import SENSOR_QOS, GraphNode, run_node
 from balancin_common.stamps import to_seconds
 from balancin_imu.catalog import as_axes, load_profile, profile_names
@@ -187,6 +188,7 @@ SPECS = [
         100.0,
         low_open=True,
     ),
+    *READY_SPECS,
 ]
 
 
@@ -270,6 +272,13 @@ class KalmanFilterNode(GraphNode):
             DIAG_PERIOD, self.guarded(self._on_diag), clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
         v = self.params.values
+        try:
+            outputs = wanted_outputs(
+                self, (self.pub_imu, self.pub_est, self.pub_bias), v['wait_for_readers']
+            )
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        self.ready = ReadyReporter(self, [self.sub], outputs) if v['report_ready'] else None
         self.get_logger().info(
             f'{v["filter_type"]} filter, profile {v["profile"]}: sigma_v={self.noise.sigma_v:.3g} '
             f'rad/s/sqrt(Hz), sigma_u={self.noise.sigma_u:.3g} rad/s^2/sqrt(Hz), '

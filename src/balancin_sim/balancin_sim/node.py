@@ -34,7 +34,13 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
 from balancin_common import graph
-from balancin_common.params import ParameterTable, Spec
+from balancin_common.params import ParameterError, ParameterTable, Spec
+from balancin_common.readiness import (
+    ReadyWaiter,
+    format_readers,
+    parse_readers,
+    wanted_outputs,
+)
 from balancin_common.runtime import CLOCK_QOS, EXIT_OK, SENSOR_QOS, GraphNode, run_node
 from balancin_common.stamps import split_seconds
 from balancin_sim import reference as refmod
@@ -181,9 +187,23 @@ SPECS = [
         read_only=True,
     ),
     Spec(
+        'wait_for_readers',
+        '',
+        'matched readers each output needs before the clock starts, as "topic:count,..." '
+        '(relative names as published; the launcher sets it)',
+        read_only=True,
+    ),
+    Spec(
+        'wait_for_nodes',
+        '',
+        f'comma list of fully qualified node names that must report on {graph.READY.name} '
+        'before the clock starts (the launcher sets it to every other node of the graph)',
+        read_only=True,
+    ),
+    Spec(
         'start_timeout',
         10.0,
-        'wall seconds to wait for those subscribers before starting anyway',
+        'wall seconds to wait for those subscribers, readers and nodes before starting anyway',
         's',
         0.0,
         None,
@@ -370,7 +390,19 @@ class SimulatorNode(GraphNode):
         self._wall0 = None
         self._sim0 = 0.0
         self._created = time.monotonic()
-        self._start_at = None if v['wait_for_subscribers'] > 0 else self._created
+        pubs = [p for p in (self.pub_truth, self.pub_imu, self.pub_ref, self.pub_clock) if p]
+        try:
+            wanted = parse_readers(v['wait_for_readers'])
+            if self.pub_clock is None:  # publish_clock false: nobody can wait for /clock
+                clock = self.resolve_topic_name(graph.CLOCK.name)
+                wanted = [(t, n) for t, n in wanted if self.resolve_topic_name(t) != clock]
+            self._wanted = wanted_outputs(self, pubs, format_readers(wanted))
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        nodes = [n.strip() for n in v['wait_for_nodes'].split(',') if n.strip()]
+        self._waiter = ReadyWaiter(self, nodes)
+        gated = v['wait_for_subscribers'] > 0 or self._wanted or nodes
+        self._start_at = None if gated else self._created
         self._tick = self._tick_period(v)
         self.timer = self.create_timer(self._tick, self.guarded(self._on_tick))
         self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, 10)
@@ -417,19 +449,36 @@ class SimulatorNode(GraphNode):
             self._wall0 = now - self._tick
         return (self._sim0 + rtf * (now - self._wall0)) * self.params['output_rate']
 
+    def _missing(self) -> list[str]:
+        """What the start still waits for, in words (empty = start)."""
+        v = self.params.values
+        out = []
+        # matched DDS readers (not the graph cache, which runs ahead of matching)
+        n = max(self.pub_imu.get_subscription_count(), self.pub_truth.get_subscription_count())
+        if n < v['wait_for_subscribers']:
+            out.append(
+                f'{v["wait_for_subscribers"]} subscribers on {self.pub_imu.topic_name} (have {n})'
+            )
+        out += [
+            f'{p.topic_name}: {p.get_subscription_count()} of {k} readers'
+            for p, k in self._wanted
+            if p.get_subscription_count() < k
+        ]
+        out += [f'{name} to report ready' for name in self._waiter.missing()]
+        return out
+
     def _ready(self) -> bool:
         """True once the wanted subscribers are there (or the wait timed out)."""
         now = time.monotonic()
         if self._start_at is None:
             v = self.params.values
-            # matched DDS readers (not the graph cache, which runs ahead of matching)
-            n = max(self.pub_imu.get_subscription_count(), self.pub_truth.get_subscription_count())
-            if n >= v['wait_for_subscribers']:
+            missing = self._missing()
+            if not missing:
                 self._start_at = now + v['start_delay']
             elif now - self._created > v['start_timeout']:
                 self.get_logger().warning(
-                    f'only {n} of {v["wait_for_subscribers"]} subscribers on '
-                    f'{self.pub_imu.topic_name} / {self.pub_truth.topic_name} after {v["start_timeout"]:g} s: starting anyway'
+                    f'after {v["start_timeout"]:g} s still waiting for {"; ".join(missing)}: '
+                    'starting anyway (the first samples may be lost)'
                 )
                 self._start_at = now
         return self._start_at is not None and now >= self._start_at

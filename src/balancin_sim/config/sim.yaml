@@ -22,6 +22,8 @@
     real_time_factor: 1.0  # simulated seconds per wall second (large = as fast as the CPU allows)
     duration: 0.0  # simulated seconds to run, then exit 0 (0 = until stopped) [s]
     wait_for_subscribers: 0  # start the clock only once the perfect-IMU (or JointState) ground-truth topic has this many subscribers (the launcher sets it so no chain misses the first samples)
+    wait_for_readers: ''  # "topic:count,..." matched readers each output needs before the clock starts
+    wait_for_nodes: ''  # comma list of node names that must report on /balancin/ready first (the launcher sets it)
     start_timeout: 10.0  # wall seconds to wait for those subscribers before starting anyway [s]
     start_delay: 0.5  # extra wall seconds after the subscribers appeared (rest of the graph discovers itself meanwhile) [s]
     kp: 14.0  # PID proportional gain [N m/rad]
