@@ -111,6 +111,13 @@ def parse_args(argv=None) -> argparse.Namespace:
         'CPU allows, no wall-clock pacing)',
     )
     p.add_argument(
+        '--lockstep',
+        action='store_true',
+        help='the simulator publishes a sample only when every consumer (IMU nodes, filters, '
+        'recorder) is at most lockstep_window samples behind: nothing is lost at any load; '
+        'the run goes as fast as the slowest consumer, --real-time-factor an upper bound',
+    )
+    p.add_argument(
         '--single-process',
         action='store_true',
         help='run every node in this process on one executor',
@@ -250,6 +257,7 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
                 params = {
                     'profile': profile,
                     'filter_type': f,
+                    'lockstep': a.lockstep,
                     'report_ready': True,
                     'wait_for_readers': format_readers((t, rec) for t in FILTER_OUTPUTS),
                 }
@@ -268,6 +276,7 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
             params = {
                 'profile': profile,
                 'seed': a.seed,
+                'lockstep': a.lockstep,
                 'report_ready': True,
                 'wait_for_readers': format_readers(outputs),
             }
@@ -290,6 +299,8 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         if chain_ns:
             extra += ['--chains', *chain_ns]
         extra += ['--ready-topics', *recorded]
+        if a.lockstep:  # reliable readers: a best-effort transport drops under load
+            extra += ['--lockstep', '--reliability', 'reliable']
         specs.append(NodeSpec(name, mod, cls, namespace=root, extra_args=extra))
     name, mod, cls = KNOWN['sim']
     # the clock starts when every other node matched all its peers (readiness)
@@ -298,6 +309,7 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         'duration': float(a.duration),
         'wait_for_readers': format_readers(sim_outputs),
         'wait_for_nodes': ','.join(s.label for s in specs),
+        'lockstep': a.lockstep,
     }
     if a.rate is not None:
         params['output_rate'] = float(a.rate)

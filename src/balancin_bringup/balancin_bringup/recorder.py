@@ -40,12 +40,13 @@ from rclpy.utilities import remove_ros_args
 
 from balancin_bringup import bagio
 from balancin_common import graph
+from balancin_common.lockstep import LockstepAcker
 from balancin_common.readiness import ReadyReporter
 from balancin_common.runtime import EXIT_OK, GraphNode, make_executor, spin_until_done, start_node
 
 #: the graph contract: relative topic -> type (subscribed before publishers appear)
 KNOWN_TOPICS = graph.recorded_topics()
-IGNORED = ('/rosout', '/parameter_events', graph.READY.name)
+IGNORED = ('/rosout', '/parameter_events', *(t.name for t in graph.CONTROL))
 DEPTH = 1000
 
 
@@ -72,6 +73,7 @@ class RecorderNode(GraphNode):
         reliability='best_effort',
         chains=(),
         ready_topics=None,
+        lockstep=False,
         **kwargs,
     ):
         super().__init__(graph.RECORDER_NODE, **kwargs)
@@ -108,6 +110,9 @@ class RecorderNode(GraphNode):
         self.flush_timer = self.create_timer(flush_period, self.guarded(self.writer.flush))
         self._closed = False
         self._scan()
+        # lockstep: a sample is taken once every per-sample topic delivered it
+        self._taken = None
+        self.acker = None
         # launched graphs: ready once every expected publisher has matched
         self.ready = None
         if ready_topics is not None:
@@ -116,6 +121,10 @@ class RecorderNode(GraphNode):
                     raise bagio.BagError(f'--ready-topics: {name} is not a known graph topic')
             subs = [self.subs[self.resolve_topic_name(t)] for t in ready_topics]
             self.ready = ReadyReporter(self, subs)
+            if lockstep:
+                per_sample = {s.topic_name for s in subs} - {graph.DIAGNOSTICS.name}
+                self._taken = dict.fromkeys(per_sample, 0)
+                self.acker = LockstepAcker(self)
 
     def _wants(self, name: str) -> bool:
         if name in self.explicit:
@@ -161,6 +170,9 @@ class RecorderNode(GraphNode):
             if _name not in writer.conns:  # first message: the topic enters the bag
                 self._add_topic(_name, _type)
             writer.write(_name, data, recv_ns=time.time_ns())
+            if self._taken is not None and _name in self._taken:
+                self._taken[_name] += 1
+                self.acker.taken(min(self._taken.values()))
 
         on_msg.__name__ = f'record {name}'
         self.subs[name] = self.create_subscription(cls, name, self.guarded(on_msg), qos, raw=True)
@@ -260,6 +272,12 @@ def parse_args(argv=None):
         help=f'report on {graph.READY.name} once each of these topics has a matched '
         'publisher (the launcher passes every topic of the graph it starts)',
     )
+    p.add_argument(
+        '--lockstep',
+        action='store_true',
+        help=f'report the samples taken on {graph.LOCKSTEP.name} (with --ready-topics: a '
+        'sample is taken once every topic but /diagnostics delivered it)',
+    )
     a = p.parse_args(argv)
     if a.flush_period <= 0 or a.scan_period <= 0:
         p.error('--flush-period and --scan-period must be > 0')
@@ -283,6 +301,7 @@ def main(argv=None) -> int:
             reliability=a.reliability,
             chains=a.chains,
             ready_topics=a.ready_topics,
+            lockstep=a.lockstep,
         ),
         full,
         refused=(bagio.BagError,),

@@ -21,6 +21,7 @@ imu/gyro_bias                  geometry_msgs/Vector3Stamped balancin_kf
 complementary/<filter output>  (as above)                   balancin_cf
 /diagnostics                   diagnostic_msgs/DiagnosticArray  every node
 /balancin/ready                std_msgs/String (latched)    every launched node
+/balancin/lockstep             diagnostic_msgs/KeyValue     consumers, --lockstep
 =============================  ===========================  ====================
 """
 
@@ -28,7 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
@@ -73,6 +74,8 @@ FILTER_OUTPUTS = (IMU_FILTERED, ESTIMATE, GYRO_BIAS)
 DIAGNOSTICS = Topic('/diagnostics', DiagnosticArray)
 #: start-up handshake of a launched graph (balancin_common.readiness)
 READY = Topic('/balancin/ready', String)
+#: samples taken per consumer in lockstep mode (balancin_common.lockstep)
+LOCKSTEP = Topic('/balancin/lockstep', KeyValue)
 
 TOPICS = (
     GROUND_TRUTH,
@@ -87,7 +90,11 @@ TOPICS = (
     GYRO_BIAS,
     DIAGNOSTICS,
     READY,
+    LOCKSTEP,
 )
+
+#: the graph's own control topics: not data, never recorded
+CONTROL = (READY, LOCKSTEP)
 
 #: where the complementary filter's outputs go (a remap prefix of the filter node)
 COMPLEMENTARY_PREFIX = 'complementary/'
@@ -109,6 +116,6 @@ IMU_FRAME = 'imu_link'
 
 def recorded_topics() -> dict[str, str]:
     """Relative or absolute name -> type name of every topic a recorder takes."""
-    names = {t.name: t.type_name for t in TOPICS if t is not READY}
+    names = {t.name: t.type_name for t in TOPICS if t not in CONTROL}
     names.update({t.under(COMPLEMENTARY_PREFIX): t.type_name for t in FILTER_OUTPUTS})
     return names

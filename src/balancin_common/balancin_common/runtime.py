@@ -35,9 +35,11 @@ SENSOR_QOS = QoSProfile(
     depth=1000,
     durability=DurabilityPolicy.VOLATILE,
 )
-# /clock: latest value only matters.
+# /clock: a node's time source needs only the latest value, but a recorder needs
+# every sample, so the writer keeps as much history as the data topics (with 10,
+# a reliable reader one burst behind lost /clock samples for good).
 CLOCK_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10
+    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1000
 )
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_PARAMETER = 0, 1, 2
 

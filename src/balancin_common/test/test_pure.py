@@ -61,4 +61,5 @@ def test_graph_names_are_unique_and_typed():
     assert graph.IMU_FILTERED.under(graph.COMPLEMENTARY_PREFIX) == 'complementary/imu/data'
     rec = graph.recorded_topics()
     assert rec['complementary/balancin/estimate'] == 'sensor_msgs/msg/JointState'
-    assert set(names) <= set(rec)
+    assert set(names) - {t.name for t in graph.CONTROL} <= set(rec)
+    assert not {t.name for t in graph.CONTROL} & set(rec)

@@ -46,6 +46,7 @@ from rclpy.exceptions import ParameterException
 from sensor_msgs.msg import Imu
 
 from balancin_common import graph
+from balancin_common.lockstep import ACK_SPEC, LockstepAcker
 from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import SENSOR_QOS, GraphNode, run_node
@@ -103,6 +104,7 @@ SPECS = [
         read_only=True,
     ),
     *READY_SPECS,
+    ACK_SPEC,
 ] + [
     Spec(f'enable.{t}', True, f'apply the {t.replace("_", " ")} error term', read_only=True)
     for t in TERMS
@@ -210,6 +212,8 @@ class ImuNode(GraphNode):
         self._period_ns = 1e9 / v['rate']
         self._last_ns = None
         self.published = 0
+        self.received = 0
+        self.sent: dict[str, int] = {}  # per output topic (resolved name)
         self.rejected = {r: 0 for r in REJECT_REASONS}
         self.stamp_mismatches = 0
 
@@ -234,9 +238,8 @@ class ImuNode(GraphNode):
             Vector3Stamped, graph.ACCEL_BIAS_TRUE.name, SENSOR_QOS
         )
         self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, 10)
-        self.sub = self.create_subscription(
-            Imu, TRUTH_TOPIC, self.guarded(self._on_truth), SENSOR_QOS
-        )
+        self.sent = {p.topic_name: 0 for p in (self.pub_imu, self.pub_gbias, self.pub_abias)}
+        self.sub = self.create_subscription(Imu, TRUTH_TOPIC, self.guarded(self._take), SENSOR_QOS)
         try:
             outputs = wanted_outputs(
                 self, (self.pub_imu, self.pub_gbias, self.pub_abias), v['wait_for_readers']
@@ -244,6 +247,7 @@ class ImuNode(GraphNode):
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
         self.ready = ReadyReporter(self, [self.sub], outputs) if v['report_ready'] else None
+        self.acker = LockstepAcker(self) if v['lockstep'] else None
         # wall (steady) clock: diagnostics keep coming under use_sim_time too
         self.diag_timer = self.create_timer(
             1.0,
@@ -258,6 +262,13 @@ class ImuNode(GraphNode):
         )
 
     # -- input ----------------------------------------------------------------
+    def _take(self, msg: Imu) -> None:
+        """One ground-truth sample, accepted or not; lockstep hears that it was taken."""
+        self.received += 1
+        self._on_truth(msg)
+        if self.acker is not None:
+            self.acker.taken(self.received)
+
     def _reject(self, reason: str, detail: str) -> None:
         self.rejected[reason] += 1
         self.warn_throttled(
@@ -326,12 +337,15 @@ class ImuNode(GraphNode):
                 v = m.vector
                 v.x, v.y, v.z = b().tolist()
                 pub.publish(m)
+                self.sent[pub.topic_name] += 1
         self.published += 1
+        self.sent[self.pub_imu.topic_name] += 1
 
     # -- diagnostics ----------------------------------------------------------
     def counters(self) -> dict:
         """published, rejected.<reason>, stamp_interval_mismatch, saturated.<sensor>.<axis>."""
-        c = {'published': self.published}
+        c = {'received': self.received, 'published': self.published}
+        c.update({f'published.{t}': n for t, n in self.sent.items()})
         c.update({f'rejected.{r}': n for r, n in self.rejected.items()})
         c['stamp_interval_mismatch'] = self.stamp_mismatches
         for sensor, counts in zip(catalog.SENSORS, self.model.saturation_counts()):

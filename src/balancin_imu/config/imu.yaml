@@ -12,6 +12,7 @@ balancin_imu:
     static_bias_mode: random_sign # random_sign | gaussian | navego
     report_ready: false           # launched graphs: report on /balancin/ready once matched
     wait_for_readers: ''          # "topic:count,..." readers each output needs to be ready
+    lockstep: false               # --lockstep graphs: report samples taken on /balancin/lockstep
     enable:                       # switch each error term on/off
       white: true
       static_bias: true

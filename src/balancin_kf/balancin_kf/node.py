@@ -45,6 +45,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from balancin_common import graph
 from balancin_common.constants import STANDARD_GRAVITY
+from balancin_common.lockstep import ACK_SPEC, LockstepAcker
 from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import SENSOR_QOS, GraphNode, run_node
@@ -189,6 +190,7 @@ SPECS = [
         low_open=True,
     ),
     *READY_SPECS,
+    ACK_SPEC,
 ]
 
 
@@ -266,7 +268,7 @@ class KalmanFilterNode(GraphNode):
             DiagnosticArray, graph.DIAGNOSTICS.name, QoSProfile(depth=10)
         )
         self.sub = self.create_subscription(
-            Imu, graph.IMU_RAW.name, self.guarded(self._on_imu), SENSOR_QOS
+            Imu, graph.IMU_RAW.name, self.guarded(self._take), SENSOR_QOS
         )
         self.diag_timer = self.create_timer(
             DIAG_PERIOD, self.guarded(self._on_diag), clock=Clock(clock_type=ClockType.STEADY_TIME)
@@ -279,6 +281,7 @@ class KalmanFilterNode(GraphNode):
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
         self.ready = ReadyReporter(self, [self.sub], outputs) if v['report_ready'] else None
+        self.acker = LockstepAcker(self) if v['lockstep'] else None
         self.get_logger().info(
             f'{v["filter_type"]} filter, profile {v["profile"]}: sigma_v={self.noise.sigma_v:.3g} '
             f'rad/s/sqrt(Hz), sigma_u={self.noise.sigma_u:.3g} rad/s^2/sqrt(Hz), '
@@ -305,6 +308,12 @@ class KalmanFilterNode(GraphNode):
         self.get_logger().info(f'parameters {sorted(names)} changed: filter restarted')
 
     # -- data path ----------------------------------------------------------
+    def _take(self, msg: Imu) -> None:
+        """One input sample, accepted or not; lockstep hears that it was taken."""
+        self._on_imu(msg)
+        if self.acker is not None:
+            self.acker.taken(self.received)
+
     def _on_imu(self, msg: Imu) -> None:
         self.received += 1
         self._win['received'] += 1
@@ -446,6 +455,10 @@ class KalmanFilterNode(GraphNode):
             ('input_rate_hz', f'{win["received"] / elapsed:.6g}'),
             ('received', str(self.received)),
             ('published', str(self.published)),
+            *(
+                (f'published.{p.topic_name}', str(self.published))
+                for p in (self.pub_imu, self.pub_est, self.pub_bias)
+            ),
             ('mean_nis', 'nan' if not n else f'{mean_nis:.6g}'),
             ('nis_expected', '1'),
             ('nis_band', f'{lo:.6g} {hi:.6g}'),

@@ -21,6 +21,7 @@ balancin_kf:
     gravity: 9.80665           # m/s^2
     report_ready: false        # launched graphs: report on /balancin/ready once matched
     wait_for_readers: ''       # "topic:count,..." readers each output needs to be ready
+    lockstep: false            # --lockstep graphs: report samples taken on /balancin/lockstep
 
 # The complementary instance run side by side (node name balancin_cf).
 balancin_cf:

@@ -34,6 +34,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
 from balancin_common import graph
+from balancin_common.lockstep import LockstepGate
 from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import (
     ReadyWaiter,
@@ -198,6 +199,32 @@ SPECS = [
         '',
         f'comma list of fully qualified node names that must report on {graph.READY.name} '
         'before the clock starts (the launcher sets it to every other node of the graph)',
+        read_only=True,
+    ),
+    Spec(
+        'lockstep',
+        False,
+        'publish sample k only once every node in wait_for_nodes has taken sample '
+        'k - lockstep_window (no loss at any load; runs as fast as the slowest consumer)',
+        read_only=True,
+    ),
+    Spec(
+        'lockstep_window',
+        200,
+        'samples the simulator may run ahead of its slowest consumer (below every queue depth)',
+        '',
+        1,
+        999,
+        read_only=True,
+    ),
+    Spec(
+        'lockstep_timeout',
+        5.0,
+        'wall seconds a lagging consumer may stay silent before lockstep stops waiting for it',
+        's',
+        0.0,
+        None,
+        low_open=True,
         read_only=True,
     ),
     Spec(
@@ -401,6 +428,17 @@ class SimulatorNode(GraphNode):
             raise ParameterError(str(exc)) from None
         nodes = [n.strip() for n in v['wait_for_nodes'].split(',') if n.strip()]
         self._waiter = ReadyWaiter(self, nodes)
+        self.gate = (
+            LockstepGate(
+                self,
+                nodes,
+                v['lockstep_window'],
+                v['lockstep_timeout'],
+                on_ack=self.guarded(self._on_ack),
+            )
+            if v['lockstep']
+            else None
+        )
         gated = v['wait_for_subscribers'] > 0 or self._wanted or nodes
         self._start_at = None if gated else self._created
         self._tick = self._tick_period(v)
@@ -449,6 +487,11 @@ class SimulatorNode(GraphNode):
             self._wall0 = now - self._tick
         return (self._sim0 + rtf * (now - self._wall0)) * self.params['output_rate']
 
+    def _on_ack(self) -> None:
+        """Lockstep: a consumer moved on; publish what the window now allows."""
+        if self._wall0 is not None:
+            self._on_tick()
+
     def _missing(self) -> list[str]:
         """What the start still waits for, in words (empty = start)."""
         v = self.params.values
@@ -487,10 +530,15 @@ class SimulatorNode(GraphNode):
         if self._wall0 is None and not self._ready():
             return
         due = min(self._due(), self._n_end, self.published + MAX_BURST)
+        if self.gate is not None:
+            due = min(due, self.gate.allowed(self.published))
         while self.published < due:
             self._publish(self.sim.advance_to_next_output())
             self.published += 1
-        if self.published >= self._n_end:
+        if self.published >= self._n_end and not self.done.done():
+            if self.gate is not None and self.gate.lagging(self._n_end):
+                self.gate.slowest(self.published)  # drops consumers silent too long
+                return  # lockstep: exit only once every consumer took the last sample
             self.get_logger().info(f'duration reached: {self.published} samples published')
             self.timer.cancel()
             self.publish_diagnostics()  # the final count, for recorders and the report
