@@ -1,0 +1,89 @@
+"""DDS stays on this machine: every socket of every graph process is bound to loopback.
+
+The launcher runs the whole graph (simulator, IMU, both filters, recorder) under the
+default profile; the test maps each process's socket inodes (/proc/<pid>/fd) to the
+kernel's socket tables (/proc/net/udp, udp6, tcp, tcp6) and fails on any local
+address that is not 127.0.0.0/8 or ::1 (0.0.0.0 would accept traffic from the LAN).
+"""
+
+import ipaddress
+import os
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+def _children(pid):
+    out = []
+    for d in os.listdir('/proc'):
+        if d.isdigit():
+            try:
+                with open(f'/proc/{d}/stat') as f:
+                    if int(f.read().rsplit(')', 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _inodes(pid):
+    found = set()
+    for fd in os.listdir(f'/proc/{pid}/fd'):
+        try:
+            m = re.match(r'socket:\[(\d+)\]', os.readlink(f'/proc/{pid}/fd/{fd}'))
+        except OSError:
+            continue
+        if m:
+            found.add(m.group(1))
+    return found
+
+
+def _address(hex_addr: str) -> ipaddress._BaseAddress:
+    host = hex_addr.split(':')[0]
+    raw = bytes.fromhex(host)
+    if len(raw) == 4:
+        return ipaddress.ip_address(socket.inet_ntop(socket.AF_INET, raw[::-1]))
+    words = struct.unpack('<4I', raw)  # each 32-bit word in host (little-endian) order
+    return ipaddress.ip_address(socket.inet_ntop(socket.AF_INET6, struct.pack('>4I', *words)))
+
+
+def _bound(inodes):
+    out = []
+    for table in ('udp', 'udp6', 'tcp', 'tcp6'):
+        with open(f'/proc/net/{table}') as f:
+            for line in list(f)[1:]:
+                cols = line.split()
+                if cols[9] in inodes:
+                    out.append((table, _address(cols[1])))
+    return out
+
+
+def test_every_graph_socket_is_on_loopback(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'balancin_bringup.launcher', '--duration', '0',
+         '--record', str(tmp_path / 'bag')],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ),
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while len(_children(proc.pid)) < 5 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(3.0)  # discovery done: every transport has opened its sockets
+        pids = _children(proc.pid)
+        assert len(pids) == 5, 'launcher did not start the five nodes'
+        inodes = set().union(*(_inodes(p) for p in pids))
+        bound = _bound(inodes)
+        assert len(bound) >= 5 * 2, bound  # every participant has its own sockets
+        outside = [(t, str(a)) for t, a in bound if not a.is_loopback]
+        assert not outside, f'non-loopback binds: {outside}'
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=30)
