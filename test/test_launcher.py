@@ -283,3 +283,46 @@ def test_progress_line_on_a_terminal():
     out = b''.join(chunks).decode(errors='replace')
     assert '\r\x1b[K' in out and 'x real time' in out and 'samples' in out, out[-2000:]
     assert 'duration reached: 600 samples published' in out
+
+
+def _shm_in_use():
+    """/dev/shm files some live process has mapped."""
+    used = set()
+    for d in os.listdir('/proc'):
+        if d.isdigit():
+            try:
+                with open(f'/proc/{d}/maps') as f:
+                    used.update(
+                        line.split()[-1] for line in f if '/dev/shm/' in line
+                    )
+            except OSError:
+                pass
+    return used
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_stop_signal_leaves_no_process_open_bag_or_shared_memory(tmp_path, sig):
+    """The whole graph with the recorder: gone within 5 s, bag closed, no SHM file left."""
+    before = set(os.listdir('/dev/shm'))
+    bag = tmp_path / 'bag'
+    proc = _launch('--real-time-factor', '1', '--record', str(bag))
+    try:
+        kids = _wait_children(proc, 5)
+        time.sleep(4.0)  # running: the clock has started, the bag is being written
+        proc.send_signal(sig)
+        t0 = time.monotonic()
+        out, _ = proc.communicate(timeout=20)
+        assert time.monotonic() - t0 < 5.0, out[-3000:]
+        assert proc.returncode == 0, out[-3000:]
+        assert not [k for k in kids if _alive(k)], 'a child outlived the launcher'
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert (bag / 'metadata.yaml').is_file(), 'the bag was not closed'
+    time.sleep(0.5)
+    in_use = _shm_in_use()
+    left = sorted(
+        f for f in set(os.listdir('/dev/shm')) - before
+        if f.startswith('fastrtps') and f'/dev/shm/{f}' not in in_use
+    )
+    assert not left, f'Fast DDS shared memory left behind: {left}'
