@@ -118,6 +118,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         'the run goes as fast as the slowest consumer, --real-time-factor an upper bound',
     )
     p.add_argument(
+        '--respawn',
+        type=int,
+        default=0,
+        metavar='N',
+        help='restart a node that dies (not the simulator, which is the clock) up to N times '
+        'each (default 0: a dying node stops the graph)',
+    )
+    p.add_argument(
         '--single-process',
         action='store_true',
         help='run every node in this process on one executor',
@@ -174,6 +182,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     a = p.parse_args(argv)
     if a.duration < 0:
         p.error('--duration must be >= 0 simulated seconds')
+    if a.respawn < 0:
+        p.error('--respawn must be >= 0 restarts')
     if a.drain < 0:
         p.error('--drain must be >= 0 s')
     if a.rate is not None and a.rate <= 0:
@@ -379,12 +389,14 @@ class Launcher:
         progress: ProgressLine | None = None,
         duration: float = 0.0,
         rate: float = DEFAULT_RATE,
+        respawn: int = 0,
     ):
         self.specs, self.params_file, self.stop_timeout = specs, params_file, stop_timeout
         self.drain = drain
         self.out = progress or ProgressLine(sys.stdout, enabled=False)
         self.log = log or (lambda text: self.out.write_line(text + '\n'))
         self.duration, self.rate = duration, rate
+        self.respawn, self.restarts = respawn, {}
         self.stop_requested = threading.Event()
 
     def request_stop(self, signum=None, frame=None):
@@ -411,6 +423,9 @@ class Launcher:
                         self.log(f'[balancin_launch] {sim.spec.label} exited with code {code}')
                     break
                 dead = [c for c in children if c.proc.poll() is not None]
+                for c in [c for c in dead if self._may_respawn(c, sim)]:
+                    children[children.index(c)] = self._respawn(c, env)
+                    dead.remove(c)
                 if dead:
                     c = dead[0]
                     code = c.proc.returncode or 1
@@ -429,6 +444,20 @@ class Launcher:
                 self.out.finish()
             code = self._stop(children, code)
         return 1 if code < 0 else code
+
+    def _may_respawn(self, child, sim) -> bool:
+        """A dead node other than the simulator (the clock) with restarts left."""
+        return child is not sim and self.restarts.get(child.spec.label, 0) < self.respawn
+
+    def _respawn(self, child, env):
+        label = child.spec.label
+        self.restarts[label] = self.restarts.get(label, 0) + 1
+        self.log(
+            f'[balancin_launch] {label} died (exit code {child.proc.returncode}); respawning '
+            f'({self.restarts[label]} of {self.respawn})'
+        )
+        child.pump.join(timeout=1.0)
+        return Child(child.spec, self.params_file, env, self.out)
 
     def _stop(self, children, code) -> int:
         """SIGINT, wait, SIGTERM, wait, SIGKILL; fold children's codes into ``code``."""
@@ -500,6 +529,7 @@ def main(argv=None) -> int:
         progress=ProgressLine(sys.stdout),
         duration=a.duration,
         rate=a.rate or DEFAULT_RATE,
+        respawn=a.respawn,
     )
     signal.signal(signal.SIGINT, launcher.request_stop)
     signal.signal(signal.SIGTERM, launcher.request_stop)

@@ -64,6 +64,7 @@ SATURATION_FRACTION = 1.0 - 1e-9
 #: probability mass outside the NIS acceptance band (two-sided)
 NIS_ALPHA = 1e-3
 DIAG_PERIOD = 1.0  # s, steady clock
+STALE_CHECK = 0.1  # s, steady clock
 
 # reasons that drop the sample (nothing is published for it)
 DROPPED = ('nonfinite', 'duplicate_stamp', 'numerical')
@@ -189,6 +190,16 @@ SPECS = [
         100.0,
         low_open=True,
     ),
+    Spec(
+        'stale_after',
+        0.5,
+        'wall seconds without input after which /diagnostics reports stale input at once '
+        '(checked every 0.1 s; cleared when input returns)',
+        's',
+        0.0,
+        60.0,
+        low_open=True,
+    ),
     *READY_SPECS,
     ACK_SPEC,
 ]
@@ -270,8 +281,12 @@ class KalmanFilterNode(GraphNode):
         self.sub = self.create_subscription(
             Imu, graph.IMU_RAW.name, self.guarded(self._take), SENSOR_QOS
         )
-        self.diag_timer = self.create_timer(
-            DIAG_PERIOD, self.guarded(self._on_diag), clock=Clock(clock_type=ClockType.STEADY_TIME)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.diag_timer = self.create_timer(DIAG_PERIOD, self.guarded(self._on_diag), clock=steady)
+        self._last_input: float | None = None  # monotonic s of the last input sample
+        self.stale = False
+        self.stale_timer = self.create_timer(
+            STALE_CHECK, self.guarded(self._check_stale), clock=steady
         )
         v = self.params.values
         try:
@@ -314,7 +329,27 @@ class KalmanFilterNode(GraphNode):
         if self.acker is not None:
             self.acker.taken(self.received)
 
+    def _input_age(self) -> float:
+        """Wall seconds since the last input sample (inf before the first)."""
+        return math.inf if self._last_input is None else time.monotonic() - self._last_input
+
+    def _check_stale(self) -> None:
+        """Report the moment input stops (after stale_after wall s) or comes back."""
+        stale = self._last_input is not None and self._input_age() > self.params['stale_after']
+        if stale != self.stale:
+            self.stale = stale
+            if stale:
+                self.warn_throttled(
+                    'stale',
+                    f'no {graph.IMU_RAW.name} for {self._input_age():.2f} s: input stale',
+                    0.0,
+                )
+            else:
+                self.get_logger().info(f'{graph.IMU_RAW.name} back: input no longer stale')
+            self._on_diag()
+
     def _on_imu(self, msg: Imu) -> None:
+        self._last_input = time.monotonic()
         self.received += 1
         self._win['received'] += 1
         w, a = msg.angular_velocity, msg.linear_acceleration
@@ -436,6 +471,10 @@ class KalmanFilterNode(GraphNode):
             problems.append(
                 'inputs rejected/flagged: ' + ', '.join(f'{k} {d}' for k, d in sorted(bad.items()))
             )
+        if self.stale:
+            problems.append(
+                f'stale input: no {graph.IMU_RAW.name} for {self._input_age():.2f} s (wall)'
+            )
         r = self.last_result
         if r is not None:
             s_th, s_b = math.sqrt(max(r.P[0, 0], 0.0)), math.sqrt(max(r.P[1, 1], 0.0))
@@ -454,6 +493,8 @@ class KalmanFilterNode(GraphNode):
             ('profile', v['profile']),
             ('input_rate_hz', f'{win["received"] / elapsed:.6g}'),
             ('received', str(self.received)),
+            ('input_age_s', f'{self._input_age():.3f}'),
+            ('stale', str(self.stale).lower()),
             ('published', str(self.published)),
             *(
                 (f'published.{p.topic_name}', str(self.published))

@@ -19,6 +19,7 @@ balancin_kf:
     P0_bias: -1.0              # rad/s initial bias std (-1: 1 deg/s)
     cf_tau: -1.0               # s     complementary time constant (-1: noise crossover)
     gravity: 9.80665           # m/s^2
+    stale_after: 0.5           # s (wall) without input before /diagnostics says stale
     report_ready: false        # launched graphs: report on /balancin/ready once matched
     wait_for_readers: ''       # "topic:count,..." readers each output needs to be ready
     lockstep: false            # --lockstep graphs: report samples taken on /balancin/lockstep
