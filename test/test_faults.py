@@ -48,9 +48,21 @@ def test_killed_imu_is_reported_stale_then_respawned_and_the_chain_recovers(ros,
     data = Collector(probe, Imu, '/imu/data')
     executor.add_node(probe)
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'balancin_bringup.launcher', '--filters', 'kalman',
-         '--respawn', '1', '--real-time-factor', '1'],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ),
+        [
+            sys.executable,
+            '-m',
+            'balancin_bringup.launcher',
+            '--filters',
+            'kalman',
+            '--respawn',
+            '1',
+            '--real-time-factor',
+            '1',
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ),
     )
     try:
         assert spin_until(executor, lambda: len(data) >= 200, 40.0), 'no /imu/data'
@@ -63,12 +75,12 @@ def test_killed_imu_is_reported_stale_then_respawned_and_the_chain_recovers(ros,
         t_stale = next(t for t, s in _kf_status(diag) if s)
         assert t_stale - t_kill < 1.0, t_stale - t_kill
         # the launcher restarts it: a new process, data flows again, stale clears
-        assert spin_until(executor, lambda: (_node_pid(proc.pid, 'balancin_imu.node')
-                                             not in (None, imu_pid)), 20.0), 'no respawn'
+        assert spin_until(
+            executor, lambda: _node_pid(proc.pid, 'balancin_imu.node') not in (None, imu_pid), 20.0
+        ), 'no respawn'
         n = len(data)
         assert spin_until(executor, lambda: len(data) >= n + 100, 30.0), 'no data after respawn'
-        assert spin_until(
-            executor, lambda: _kf_status(diag)[-1][1] is False, 10.0), 'still stale'
+        assert spin_until(executor, lambda: _kf_status(diag)[-1][1] is False, 10.0), 'still stale'
     finally:
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=30)

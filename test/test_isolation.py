@@ -68,9 +68,19 @@ def _bound(inodes):
 
 def test_every_graph_socket_is_on_loopback(tmp_path):
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'balancin_bringup.launcher', '--duration', '0',
-         '--record', str(tmp_path / 'bag')],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ),
+        [
+            sys.executable,
+            '-m',
+            'balancin_bringup.launcher',
+            '--duration',
+            '0',
+            '--record',
+            str(tmp_path / 'bag'),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ),
     )
     try:
         deadline = time.monotonic() + 30
@@ -79,9 +89,9 @@ def test_every_graph_socket_is_on_loopback(tmp_path):
         time.sleep(3.0)  # discovery done: every transport has opened its sockets
         pids = _children(proc.pid)
         assert len(pids) == 5, 'launcher did not start the five nodes'
-        inodes = set().union(*(_inodes(p) for p in pids))
-        bound = _bound(inodes)
-        assert len(bound) >= 5 * 2, bound  # every participant has its own sockets
+        per_process = {p: _bound(_inodes(p)) for p in pids}
+        assert all(per_process.values()), per_process  # every participant has sockets
+        bound = [b for socks in per_process.values() for b in socks]
         outside = [(t, str(a)) for t, a in bound if not a.is_loopback]
         assert not outside, f'non-loopback binds: {outside}'
     finally:

@@ -292,9 +292,7 @@ def _shm_in_use():
         if d.isdigit():
             try:
                 with open(f'/proc/{d}/maps') as f:
-                    used.update(
-                        line.split()[-1] for line in f if '/dev/shm/' in line
-                    )
+                    used.update(line.split()[-1] for line in f if '/dev/shm/' in line)
             except OSError:
                 pass
     return used
@@ -322,7 +320,8 @@ def test_stop_signal_leaves_no_process_open_bag_or_shared_memory(tmp_path, sig):
     time.sleep(0.5)
     in_use = _shm_in_use()
     left = sorted(
-        f for f in set(os.listdir('/dev/shm')) - before
+        f
+        for f in set(os.listdir('/dev/shm')) - before
         if f.startswith('fastrtps') and f'/dev/shm/{f}' not in in_use
     )
     assert not left, f'Fast DDS shared memory left behind: {left}'

@@ -152,6 +152,7 @@ def main(argv=None) -> int:
                     f'[balancin_demo] chain {p} {label}: RMS {e["rms_error_rad"] * deg:.3f} deg '
                     f'(Farrenkopf sigma {ch["farrenkopf_sigma_rad"] * deg:.3f} deg)'
                 )
+    print(f'[balancin_demo] bag complete: {"yes" if m["complete"] else "no"}')
     if m['warning']:
         print(f'[balancin_demo] warning: {m["warning"]}')
     print(

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import rclpy
 
+from balancin_bringup import bagio, report
 from balancin_bringup.progress import ClockWatcher, ProgressLine
 from balancin_common import dds, graph
 from balancin_common.params import ParameterError
@@ -445,6 +446,13 @@ class Launcher:
             code = self._stop(children, code)
         return 1 if code < 0 else code
 
+    @staticmethod
+    def _wait(children, seconds: float) -> None:
+        """Until every child has exited, or ``seconds`` pass."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline and any(c.proc.poll() is None for c in children):
+            time.sleep(0.02)
+
     def _may_respawn(self, child, sim) -> bool:
         """A dead node other than the simulator (the clock) with restarts left."""
         return child is not sim and self.restarts.get(child.spec.label, 0) < self.respawn
@@ -460,9 +468,17 @@ class Launcher:
         return Child(child.spec, self.params_file, env, self.out)
 
     def _stop(self, children, code) -> int:
-        """SIGINT, wait, SIGTERM, wait, SIGKILL; fold children's codes into ``code``."""
+        """SIGINT, wait, SIGTERM, wait, SIGKILL; fold children's codes into ``code``.
+
+        Producers stop first and the recorder last, so that the final /diagnostics
+        of every node (its published counts) reaches the bag.
+        """
+        producers = [c for c in children if c.spec.cls != RECORDER[2]]
+        for c in producers:
+            c.signal(signal.SIGINT)
+        self._wait(producers, self.stop_timeout / 2)
         for sig, wait in (
-            (signal.SIGINT, self.stop_timeout),
+            (signal.SIGINT, self.stop_timeout / 2),
             (signal.SIGTERM, 2.0),
             (signal.SIGKILL, 2.0),
         ):
@@ -476,9 +492,7 @@ class Launcher:
                 )
             for c in alive:
                 c.signal(sig)
-            deadline = time.monotonic() + wait
-            while time.monotonic() < deadline and any(c.proc.poll() is None for c in alive):
-                time.sleep(0.02)
+            self._wait(alive, wait)
         for c in children:
             c.proc.wait()
             c.pump.join(timeout=2.0)
@@ -540,12 +554,18 @@ def main(argv=None) -> int:
 
 
 def write_run_description(a: argparse.Namespace) -> None:
-    """``run.json`` beside the bag's files: which profile each chain ran (the report reads it)."""
+    """``run.json`` beside the bag's files: which profile each chain ran (the report reads
+    it) and, per topic, what its publisher sent (final /diagnostics) against the bag."""
     path = os.path.join(a.record, 'run.json')
     if not os.path.isdir(a.record) or os.path.exists(path):
         return
     root = _ns(a.namespace)
     chains = {(root + _ns(ns)) + '/': profile for ns, profile in a.chains}
+    try:
+        rd, data = bagio.read_typed(a.record)
+        delivery = report.delivery_check(rd, data)
+    except bagio.BagError as exc:
+        delivery = {'error': str(exc)}
     with open(path, 'w') as f:
         json.dump(
             {
@@ -554,6 +574,8 @@ def write_run_description(a: argparse.Namespace) -> None:
                 'seed': a.seed,
                 'duration': a.duration,
                 'filters': a.filters,
+                'lockstep': a.lockstep,
+                'delivery': delivery,
             },
             f,
             indent=2,

@@ -102,6 +102,36 @@ def chain_prefixes(topics) -> list[str]:
     return sorted(t[: -len(RAW)] for t in topics if t.endswith('/' + RAW) and CF not in t)
 
 
+def final_counts(diagnostics) -> dict[str, int]:
+    """topic -> messages its publisher says it sent (``published.<topic>`` keys).
+
+    Each node's last status wins (the final report it publishes when it stops).
+    """
+    last: dict[str, dict] = {}
+    for _, arr in diagnostics:
+        for st in arr.status:
+            last[st.name] = {k.key: k.value for k in st.values}
+    sent: dict[str, int] = {}
+    for kv in last.values():
+        for key, value in kv.items():
+            if key.startswith('published.'):
+                topic = key[len('published.') :]
+                sent[topic] = max(sent.get(topic, 0), int(value))
+    return sent
+
+
+def delivery_check(rd, data) -> dict:
+    """Sent (final /diagnostics counts) against recorded, per topic; the shortfalls."""
+    sent = final_counts(data.get(graph.DIAGNOSTICS.name, []))
+    per_topic, shortfall = {}, {}
+    for topic, n in sorted(sent.items()):
+        got = len(data.get(topic, []))
+        per_topic[topic] = {'sent': n, 'recorded': got, 'lost': n - got}
+        if got < n:
+            shortfall[topic] = per_topic[topic]
+    return {'sent': per_topic, 'shortfall': shortfall}
+
+
 def chain_profile(prefix: str, run: dict) -> str:
     chains = run.get('chains') or {}
     for key in (prefix, prefix.strip('/'), '/' + prefix.strip('/') + '/'):
@@ -143,6 +173,22 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
         'topics': {},
         'chains': {},
     }
+    delivery = delivery_check(rd, data)
+    metrics['delivery'] = delivery
+    if delivery['shortfall']:
+        metrics['complete'] = False
+        short = ', '.join(
+            f'{t} {d["recorded"]} of {d["sent"]}' for t, d in delivery['shortfall'].items()
+        )
+        text = f'messages sent but not in the bag: {short}'
+        metrics['warning'] = f'{metrics["warning"]}; {text}' if metrics['warning'] else text
+    elif not delivery['sent']:
+        metrics['complete'] = False
+        text = (
+            'no final published counts in /diagnostics: delivery cannot be checked '
+            '(the publishers were not stopped before the recorder?)'
+        )
+        metrics['warning'] = f'{metrics["warning"]}; {text}' if metrics['warning'] else text
     for topic, info in sorted(rd.topics.items()):
         msgs = data.get(topic, [])
         entry = {'type': info.msgtype, 'messages': len(msgs)}
@@ -462,14 +508,19 @@ def _markdown(metrics: dict, files: list[str]) -> str:
     ]
     for f in files:
         lines += [f'![{f}]({f})', '']
+    sent = metrics.get('delivery', {}).get('sent', {})
     lines += [
         '## Messages',
         '',
-        '| topic | type | messages | lost (stamp gaps) |',
-        '|---|---|---|---|',
+        f'Complete: **{"yes" if metrics["complete"] else "no"}** (every topic holds what its '
+        'publisher says it sent, in its final /diagnostics).',
+        '',
+        '| topic | type | sent | recorded | lost (stamp gaps) |',
+        '|---|---|---|---|---|',
     ]
     for t, e in metrics['topics'].items():
-        lines.append(f'| `{t}` | {e["type"]} | {e["messages"]} | {e.get("lost", "-")} |')
+        n = sent.get(t, {}).get('sent', '-')
+        lines.append(f'| `{t}` | {e["type"]} | {n} | {e["messages"]} | {e.get("lost", "-")} |')
     return '\n'.join(lines) + '\n'
 
 

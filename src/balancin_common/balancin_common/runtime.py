@@ -16,6 +16,7 @@ import time
 import traceback
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -42,6 +43,7 @@ CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1000
 )
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_PARAMETER = 0, 1, 2
+FINAL_REPORT_WAIT = 1.0  # s
 
 
 class GraphNode(Node):
@@ -75,6 +77,21 @@ class GraphNode(Node):
                 return None
 
         return wrapper
+
+    def final_report(self) -> None:
+        """Publish the node's last /diagnostics (final counts) before it goes away.
+
+        Nodes with counters override :meth:`publish_diagnostics`; the report waits
+        up to ``FINAL_REPORT_WAIT`` for reliable readers (a recorder) to acknowledge it.
+        """
+        pub = getattr(self, 'pub_diag', None)
+        if pub is None or not hasattr(self, 'publish_diagnostics') or not rclpy.ok():
+            return
+        try:
+            self.publish_diagnostics()
+            pub.wait_for_all_acked(Duration(seconds=FINAL_REPORT_WAIT))
+        except Exception:  # noqa: BLE001 - shutting down: never block or raise here
+            pass
 
     def warn_throttled(self, key: str, message: str, period: float = 2.0) -> None:
         """Log ``message`` at most once per ``period`` wall seconds per ``key``."""
@@ -116,6 +133,7 @@ def spin_until_done(executor, nodes) -> int:
             signal.signal(sig, handler)
         executor.shutdown()
         for n in nodes:
+            n.final_report()
             n.destroy_node()
         rclpy.try_shutdown()
     return code

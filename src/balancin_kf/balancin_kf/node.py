@@ -282,7 +282,9 @@ class KalmanFilterNode(GraphNode):
             Imu, graph.IMU_RAW.name, self.guarded(self._take), SENSOR_QOS
         )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.diag_timer = self.create_timer(DIAG_PERIOD, self.guarded(self._on_diag), clock=steady)
+        self.diag_timer = self.create_timer(
+            DIAG_PERIOD, self.guarded(self.publish_diagnostics), clock=steady
+        )
         self._last_input: float | None = None  # monotonic s of the last input sample
         self.stale = False
         self.stale_timer = self.create_timer(
@@ -346,7 +348,7 @@ class KalmanFilterNode(GraphNode):
                 )
             else:
                 self.get_logger().info(f'{graph.IMU_RAW.name} back: input no longer stale')
-            self._on_diag()
+            self.publish_diagnostics()
 
     def _on_imu(self, msg: Imu) -> None:
         self._last_input = time.monotonic()
@@ -514,7 +516,7 @@ class KalmanFilterNode(GraphNode):
         st.values = [KeyValue(key=k, value=val) for k, val in kv]
         return st
 
-    def _on_diag(self) -> None:
+    def publish_diagnostics(self) -> None:
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [self.diagnostic_status()]

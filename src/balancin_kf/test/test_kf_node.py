@@ -170,7 +170,26 @@ def finite_msg(imu):
 
 @pytest.fixture
 def kf_node(ros):
-    return KalmanFilterNode()
+    # these tests send bursts and then read the diagnostics: input stops between
+    # bursts by design, so the stale-input report is kept out of their way
+    return KalmanFilterNode(parameter_overrides=[Parameter('stale_after', value=60.0)])
+
+
+def test_stale_input_reported_at_once_and_cleared_when_input_returns(executor, ros):
+    node = KalmanFilterNode(parameter_overrides=[Parameter('stale_after', value=0.3)])
+    rig = Rig(executor, [node])
+    try:
+        samples = static_samples(200, seed=11)
+        rig.send([make_imu(*s) for s in samples[:100]], 100)
+        assert not node.stale
+        st = rig.diag_status('balancin_kf: tilt filter', lambda s: values(s)['stale'] == 'true')
+        assert st.level == DiagnosticStatus.WARN and 'stale input' in st.message
+        assert float(values(st)['input_age_s']) >= 0.3
+        rig.send([make_imu(*s) for s in samples[100:]], 200)
+        st = rig.diag_status('balancin_kf: tilt filter', lambda s: values(s)['stale'] == 'false')
+        assert 'stale' not in st.message
+    finally:
+        rig.close()
 
 
 # --------------------------------------------------------------------------- outputs
