@@ -1,0 +1,461 @@
+"""Batch (whole-array) paths of the tilt filters, equal to the streaming ones.
+
+Why a batch path exists
+-----------------------
+A linear Kalman filter's covariance recursion never reads the state::
+
+    P-_k = F P+_{k-1} F^T + Q          S_k = H P-_k H^T + R_k
+    K_k  = P-_k H^T / S_k              P+_k = (I - K_k H) P-_k (I - K_k H)^T + K_k R_k K_k^T
+
+so the gains K_k are known before the data are filtered whenever R_k is.
+The state recursion is then linear time-varying::
+
+    x_k = A_k x_{k-1} + B_k u_k + K_k z_k,   A_k = (I - K_k H) F,  B_k = (I - K_k H) G
+
+With constant dt and constant R the gain converges (Farrenkopf) and, after a
+transient of m steps, A_k = A, B_k = B, K_k = K are constant: a fixed linear
+filter.  Diagonalising A = V diag(lambda) V^-1 turns it into n first-order
+recursions y_k = lambda y_{k-1} + (V^-1 v)_k, each one ``scipy.signal.lfilter``
+call (``lti_states``).
+
+Three levels, from the general to the tilt estimator:
+
+* ``gain_sequence(filt, dt, R, ...)``: the exact gains of ANY filter object
+  with the TiltKalmanFilter interface (``initialize(x0, b0, P0)``,
+  ``predict(u, dt)``, ``update(z, R) -> (nu, S)``, ``P``), obtained from the
+  object's own covariance code run on zero data (x = 0, u = 0, z = 1 gives
+  x+ = K), stopped when K has converged.  ``linear_batch`` then runs the
+  transient with those gains and the rest as the steady LTI system.  A filter
+  whose gains change (a consider option, other Q) needs no code here.
+* ``kalman_batch``: TiltKalmanFilter on arrays (u, z, R): constant R takes the
+  gain-sequence + lfilter path; an R array (data-dependent gains) takes the
+  compiled exact recursion ``_kf_span``.
+* ``estimator_batch``: TiltEstimator.process on whole arrays.  The
+  accelerometer R_k = sigma_a^2 / |f_k|^2 of the estimator depends on the
+  measured specific force, so its gains are data-dependent (not on the state):
+  regular spans run ``_kf_span`` (or, for the complementary filter, whose gain
+  a = tau/(tau + dt) IS data-independent, one lfilter), and every irregular
+  sample (non-finite, duplicate/backward stamp, gap, saturated, free fall, the
+  first sample) goes through a real TiltEstimator for that sample, so the
+  validation logic is the streaming one.
+
+``_kf_span`` and ``_cf_span`` are compiled with numba when it is importable
+(set BALANCIN_NO_JIT=1 to force plain Python: same source, same results to
+rounding); without numba they run as Python loops (about 1 us/sample).
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+from .kalman import TiltKalmanFilter, input_matrix, process_noise, transition
+from .tilt import TiltFlag
+
+try:  # optional accelerator for the sequential loops
+    if os.environ.get("BALANCIN_NO_JIT"):
+        raise ImportError
+    from numba import njit as _njit
+
+    def jit(fn):
+        return _njit(cache=True, nogil=True)(fn)
+    HAVE_JIT = True
+except ImportError:  # pragma: no cover - depends on the environment
+    def jit(fn):
+        return fn
+    HAVE_JIT = False
+
+
+# ---------------------------------------------------------------- generic
+@dataclass(frozen=True)
+class GainSequence:
+    """Exact gains of a data-independent filter.
+
+    K: (m, n) transient gains; P: (m, n, n) updated covariances; S: (m,)
+    innovation variances; K_ss, P_ss, S_ss: the values every later step uses
+    (converged: max |K_k - K_ss| / |K_ss| <= rtol for ``hold`` steps).
+    """
+
+    K: np.ndarray
+    P: np.ndarray
+    S: np.ndarray
+    K_ss: np.ndarray
+    P_ss: np.ndarray
+    S_ss: float
+
+
+def gain_sequence(filt, dt: float, R: float, P0, max_steps: int,
+                  rtol: float = 4e-16, hold: int = 16) -> GainSequence:
+    """Gains of ``filt`` (TiltKalmanFilter interface) from P0 at constant dt, R.
+
+    Runs ``filt``'s own predict/update on zero data: with x = 0, u = 0 and
+    z = 1 the updated state is x+ = K (x- = F 0 + G 0 = 0, x+ = 0 + K (1 - 0)).
+    Stops after ``max_steps`` or once K has stayed within ``rtol`` of itself
+    for ``hold`` steps (then every later gain equals K_ss to that tolerance).
+    """
+    Ks, Ps, Ss = [], [], []
+    P = np.array(P0, dtype=float)
+    still = 0
+    for _ in range(int(max_steps)):
+        filt.initialize(0.0, 0.0, P)
+        filt.predict(0.0, dt)
+        _, S = filt.update(1.0, R)
+        K = filt.x
+        P = filt.P
+        if Ks and np.max(np.abs(K - Ks[-1])) <= rtol * np.max(np.abs(K)):
+            still += 1
+        else:
+            still = 0
+        Ks.append(K)
+        Ps.append(P)
+        Ss.append(S)
+        if still >= hold:
+            break
+    K, P, S = np.array(Ks), np.array(Ps), np.array(Ss)
+    return GainSequence(K=K, P=P, S=S, K_ss=K[-1], P_ss=P[-1], S_ss=float(S[-1]))
+
+
+def lti_states(A: np.ndarray, v: np.ndarray, x_start: np.ndarray) -> np.ndarray:
+    """x_k = A x_{k-1} + v_k for k = 0..N-1, x_{-1} = x_start; v: (N, n) -> (N, n).
+
+    Modal form: A = V diag(lam) V^-1, y = V^-1 x, y_k = lam y_{k-1} + w_k with
+    w = V^-1 v, one first-order lfilter per mode (complex for a complex pair).
+    """
+    lam, V = np.linalg.eig(A)
+    Vinv = np.linalg.inv(V)
+    w = v @ Vinv.T
+    y0 = Vinv @ x_start
+    x = np.zeros(v.shape, dtype=complex)
+    for i in range(len(lam)):
+        yi, _ = lfilter([1.0], [1.0, -lam[i]], w[:, i], zi=[lam[i] * y0[i]])
+        x += np.outer(yi, V[:, i])
+    return x.real if np.isrealobj(A) else x
+
+
+def linear_batch(F, G, H, gains: GainSequence, x_start, u, z):
+    """States x_k of x_k = (I - K_k H)(F x_{k-1} + G u_k) + K_k z_k.
+
+    F (n, n), G (n,), H (n,); u, z: (N,); gains from ``gain_sequence``
+    (transient K_0..K_{m-1}, then K_ss).  Returns x (N, n) and the prior
+    innovations nu_k = z_k - H (F x_{k-1} + G u_k).
+    """
+    F, G, H = (np.asarray(a, dtype=float) for a in (F, G, H))
+    u, z = np.asarray(u, dtype=float), np.asarray(z, dtype=float)
+    n, N = F.shape[0], len(u)
+    x = np.empty((N, n))
+    m = min(len(gains.K), N)
+    xk = np.asarray(x_start, dtype=float)
+    for k in range(m):                       # transient: exact time-varying gains
+        xm = F @ xk + G * u[k]
+        xk = xm + gains.K[k] * (z[k] - H @ xm)
+        x[k] = xk
+    if N > m:                                # steady state: one fixed linear filter
+        K = gains.K_ss
+        IKH = np.eye(n) - np.outer(K, H)
+        A, B = IKH @ F, IKH @ G
+        v = np.outer(u[m:], B) + np.outer(z[m:], K)
+        x[m:] = lti_states(A, v, xk)
+    prev = np.vstack([np.asarray(x_start, dtype=float)[None, :], x[:-1]])
+    nu = z - (prev @ F.T + np.outer(u, G)) @ H
+    return x, nu
+
+
+# ------------------------------------------------ the 2-state tilt filter
+@jit
+def _kf_span(theta, b, p00, p01, p11, u, z, R, dt, qv, qu, exact_q,
+             o_theta, o_b, o_p00, o_p01, o_p11, o_nu, o_S):
+    """TiltKalmanFilter.predict(u_k, dt_k) + update(z_k, R_k) for every k,
+    same scalar expansion as kalman.py (so the same results to rounding).
+    Returns the number of steps done (stops early if P stops being SPD)."""
+    n = u.shape[0]
+    for k in range(n):
+        h = dt[k]
+        theta += h * (u[k] - b)
+        if exact_q:
+            q00 = qv * h + qu * h * h * h / 3.0
+            q01 = -0.5 * qu * h * h
+        else:
+            q00 = qv * h
+            q01 = 0.0
+        q11 = qu * h
+        a00 = p00 - 2.0 * h * p01 + h * h * p11 + q00
+        a01 = p01 - h * p11 + q01
+        a11 = p11 + q11
+        r = R[k]
+        nu = z[k] - theta
+        S = a00 + r
+        k0 = a00 / S
+        k1 = a01 / S
+        theta += k0 * nu
+        b += k1 * nu
+        a = 1.0 - k0
+        p00 = a * a * a00 + r * k0 * k0
+        p01 = a * (a01 - k1 * a00) + r * k0 * k1
+        p11 = a11 - 2.0 * k1 * a01 + k1 * k1 * a00 + r * k1 * k1
+        if not (p00 > 0.0 and p00 * p11 - p01 * p01 > 0.0):
+            return k
+        o_theta[k] = theta
+        o_b[k] = b
+        o_p00[k] = p00
+        o_p01[k] = p01
+        o_p11[k] = p11
+        o_nu[k] = nu
+        o_S[k] = S
+    return n
+
+
+@jit
+def _kf_gains(p00, p01, p11, r, h, qv, qu, exact_q, rtol, hold,
+              o_k0, o_k1, o_p00, o_p01, o_p11, o_S):
+    """Covariance recursion of _kf_span alone at constant dt = h and R = r,
+    until K has stayed within rtol (relative) for ``hold`` steps or the output
+    arrays are full.  Returns the number of steps m written."""
+    if exact_q:
+        q00 = qv * h + qu * h * h * h / 3.0
+        q01 = -0.5 * qu * h * h
+    else:
+        q00 = qv * h
+        q01 = 0.0
+    q11 = qu * h
+    still = 0
+    pk0 = 0.0
+    pk1 = 0.0
+    for k in range(o_k0.shape[0]):
+        a00 = p00 - 2.0 * h * p01 + h * h * p11 + q00
+        a01 = p01 - h * p11 + q01
+        a11 = p11 + q11
+        S = a00 + r
+        k0 = a00 / S
+        k1 = a01 / S
+        a = 1.0 - k0
+        p00 = a * a * a00 + r * k0 * k0
+        p01 = a * (a01 - k1 * a00) + r * k0 * k1
+        p11 = a11 - 2.0 * k1 * a01 + k1 * k1 * a00 + r * k1 * k1
+        o_k0[k] = k0
+        o_k1[k] = k1
+        o_p00[k] = p00
+        o_p01[k] = p01
+        o_p11[k] = p11
+        o_S[k] = S
+        big = max(abs(k0), abs(k1))
+        if k > 0 and max(abs(k0 - pk0), abs(k1 - pk1)) <= rtol * big:
+            still += 1
+            if still >= hold:
+                return k + 1
+        else:
+            still = 0
+        pk0 = k0
+        pk1 = k1
+    return o_k0.shape[0]
+
+
+def kf_gain_sequence(kf: TiltKalmanFilter, dt: float, R: float, P0, max_steps: int,
+                     rtol: float = 4e-16, hold: int = 16) -> GainSequence:
+    """``gain_sequence`` for TiltKalmanFilter itself, compiled (same recursion)."""
+    P0 = np.asarray(P0, dtype=float)
+    o = tuple(np.empty(int(max_steps)) for _ in range(6))
+    m = _kf_gains(P0[0, 0], 0.5 * (P0[0, 1] + P0[1, 0]), P0[1, 1], float(R), float(dt),
+                  kf.sigma_v ** 2, kf.sigma_u ** 2, kf.q_form == "exact", rtol, hold, *o)
+    k0, k1, p00, p01, p11, S = (a[:m] for a in o)
+    K = np.stack([k0, k1], -1)
+    P = np.stack([np.stack([p00, p01], -1), np.stack([p01, p11], -1)], -2)
+    return GainSequence(K=K, P=P, S=S, K_ss=K[-1], P_ss=P[-1], S_ss=float(S[-1]))
+
+
+@jit
+def _cf_span(theta, b, tau, u, z, dt, o_theta, o_nu):
+    """ComplementaryFilter.predict(u_k, dt_k) + update(z_k) for every k
+    (varying dt; the constant-dt case is one lfilter in ``cf_batch``)."""
+    for k in range(u.shape[0]):
+        h = dt[k]
+        theta += (u[k] - b) * h
+        nu = z[k] - theta
+        theta += (h / (tau + h)) * nu
+        o_theta[k] = theta
+        o_nu[k] = nu
+
+
+def kalman_batch(kf: TiltKalmanFilter, u, z, R, dt, x0, P0) -> dict:
+    """TiltKalmanFilter from (x0, P0): predict(u_k, dt) + update(z_k, R_k) for all k.
+
+    u [rad/s], z [rad]: (N,); dt [s] scalar; R [rad^2]: scalar (data-independent
+    gains: exact transient + steady LTI via lfilter) or (N,) (exact compiled
+    recursion).  Returns theta, bias, P (N, 2, 2), nu, S.
+    """
+    u, z = np.asarray(u, dtype=float), np.asarray(z, dtype=float)
+    N = len(u)
+    if np.ndim(R) == 0:
+        gains = kf_gain_sequence(kf, dt, float(R), P0, max_steps=N)
+        x, nu = linear_batch(transition(dt), input_matrix(dt), np.array([1.0, 0.0]),
+                             gains, x0, u, z)
+        m = len(gains.K)
+        P = np.empty((N, 2, 2))
+        P[:min(m, N)] = gains.P[:N]
+        P[m:] = gains.P_ss
+        S = np.empty(N)
+        S[:min(m, N)] = gains.S[:N]
+        S[m:] = gains.S_ss
+        return dict(theta=x[:, 0], bias=x[:, 1], P=P, nu=nu, S=S)
+    out = _kf_arrays(N)
+    P0 = np.asarray(P0, dtype=float)
+    done = _kf_span(float(x0[0]), float(x0[1]), P0[0, 0], 0.5 * (P0[0, 1] + P0[1, 0]),
+                    P0[1, 1], u, z, np.asarray(R, dtype=float), np.full(N, float(dt)),
+                    kf.sigma_v ** 2, kf.sigma_u ** 2, kf.q_form == "exact", *out)
+    if done < N:
+        raise np.linalg.LinAlgError(f"P lost positive definiteness at sample {done}")
+    th, b, p00, p01, p11, nu, S = out
+    P = np.stack([np.stack([p00, p01], -1), np.stack([p01, p11], -1)], -2)
+    return dict(theta=th, bias=b, P=P, nu=nu, S=S)
+
+
+def _kf_arrays(n):
+    return tuple(np.empty(n) for _ in range(7))
+
+
+def cf_batch(tau: float, b0: float, u, z, dt: float, theta_start: float) -> np.ndarray:
+    """Complementary filter at constant dt: theta_k = a (theta_{k-1} + (u_k - b0) dt)
+    + (1 - a) z_k, a = tau/(tau + dt): one first-order lfilter."""
+    a = 1.0 - dt / (tau + dt)          # the streaming code forms 1 - a = dt/(tau + dt)
+    v = a * (np.asarray(u, dtype=float) - b0) * dt + (1.0 - a) * np.asarray(z, dtype=float)
+    y, _ = lfilter([1.0], [1.0, -a], v, zi=[a * theta_start])
+    return y
+
+
+# ------------------------------------------------- the estimator, batched
+FIELDS = ("theta", "omega", "bias", "p00", "p01", "p11", "innovation", "S", "nis")
+
+
+def _tilt_arrays(measurement, f_y, f_z, sigma_a, g, min_norm=0.1 * 9.80665):
+    """Vectorised tilt.py: (theta_M, R, usable, clipped); usable = the update is
+    made (flags OK or CLIPPED).  Same formulas; rounding may differ by an ulp."""
+    if measurement == "atan2":
+        norm = np.hypot(f_y, f_z)
+        low = norm < min_norm
+        sig = sigma_a / np.maximum(norm, min_norm)
+        return np.arctan2(f_y, f_z), sig * sig, ~low, np.zeros(len(norm), dtype=bool)
+    s = f_y / g
+    clipped = (s > 1.0) | (s < -1.0)
+    th = np.arcsin(np.clip(s, -1.0, 1.0))
+    sig = sigma_a / (g * np.maximum(np.cos(th), 0.05))
+    return th, sig * sig, np.ones(len(th), dtype=bool), clipped
+
+
+def estimator_batch(est, stamps, gyro_x, f_y, f_z, saturated=None) -> dict:
+    """TiltEstimator.process over whole arrays; ``est`` is a fresh TiltEstimator
+    (its configuration is used and its state/counters are advanced).
+
+    Returns arrays (N,) of FIELDS plus ``accepted`` (a Result was returned),
+    ``updated``; rejected samples hold NaN.  est.counters end as after the
+    streaming run.  A sample is *regular* when it and its predecessor are
+    finite, its predecessor was accepted and updated, 0 < dt <= max_gap, it is
+    not saturated and its tilt is usable; maximal runs of regular samples go
+    through the batch kernels, every other sample through ``est.process``.
+    """
+    t = np.asarray(stamps, dtype=float)
+    u = np.asarray(gyro_x, dtype=float)
+    fy = np.asarray(f_y, dtype=float)
+    fz = np.asarray(f_z, dtype=float)
+    N = len(t)
+    sat = np.zeros(N, dtype=bool) if saturated is None else np.asarray(saturated, dtype=bool)
+    finite = np.isfinite(t) & np.isfinite(u) & np.isfinite(fy) & np.isfinite(fz)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        zm, Rm, usable, clip = _tilt_arrays(est.measurement, fy, fz, est.noise.sigma_a, est.g)
+        dt = np.empty(N)
+        dt[0] = np.nan
+        dt[1:] = np.diff(t)
+        good = finite & ~sat & usable & np.isfinite(Rm) & (Rm > 0.0)
+        cand = good & (dt > 0.0) & (dt <= est.max_gap)
+    cand[0] = False
+    cand[1:] &= finite[:-1]
+    out = {k: np.full(N, np.nan) for k in FIELDS}
+    accepted = np.zeros(N, dtype=bool)
+    updated = np.zeros(N, dtype=bool)
+    kalman = est.kind == "kalman"
+    k = 0
+    while k < N:
+        f = est.filter
+        last_ok = (k > 0 and accepted[k - 1] and updated[k - 1] and f.initialized
+                   and est._last_stamp == t[k - 1])
+        if cand[k] and last_ok:
+            e = k + 1
+            while e < N and cand[e]:
+                e += 1
+            done = _batch_span(est, k, e, t, u, zm, Rm, clip, dt, out, kalman)
+            accepted[k:k + done] = True
+            updated[k:k + done] = True
+            k += done
+            if k < e:      # P stopped being SPD: the streaming path decides (reset)
+                _stream_one(est, k, t, u, fy, fz, sat, out, accepted, updated)
+                k += 1
+            continue
+        _stream_one(est, k, t, u, fy, fz, sat, out, accepted, updated)
+        k += 1
+    out["accepted"] = accepted
+    out["updated"] = updated
+    return out
+
+
+def _stream_one(est, k, t, u, fy, fz, sat, out, accepted, updated):
+    """The streaming path for sample k (est keeps its state between calls)."""
+    r = est.process(t[k], u[k], fy[k], fz[k], bool(sat[k]))
+    if not hasattr(r, "theta"):
+        return
+    accepted[k] = True
+    updated[k] = r.updated
+    vals = (r.theta, r.omega, r.bias, r.P[0, 0], r.P[0, 1], r.P[1, 1],
+            r.innovation, r.S, r.nis)
+    for name, v in zip(FIELDS, vals):
+        out[name][k] = v
+
+
+def _batch_span(est, s, e, t, u, zm, Rm, clip, dt, out, kalman) -> int:
+    """Samples s..e-1 (all regular) in one kernel call; returns how many were done
+    and leaves est (filter state, last stamp, counters) as streaming would."""
+    f = est.filter
+    sl = slice(s, e)
+    n = e - s
+    if kalman:
+        o = _kf_arrays(n)
+        done = _kf_span(f.theta, f.bias, *_p_of(f), u[sl], zm[sl], Rm[sl], dt[sl],
+                        f.sigma_v ** 2, f.sigma_u ** 2, f.q_form == "exact", *o)
+        if done == 0:
+            return 0
+        th, b, p00, p01, p11, nu, S = (a[:done] for a in o)
+        f.initialize(th[-1], b[-1], [[p00[-1], p01[-1]], [p01[-1], p11[-1]]])
+    else:
+        th = np.empty(n)
+        nu = np.empty(n)
+        h = dt[sl]
+        if np.max(np.abs(h - h[0])) <= 1e-12 * h[0]:    # constant dt: one lfilter
+            th[:] = cf_batch(f.tau, f.bias, u[sl], zm[sl], h[0], f.theta)
+            prev = np.concatenate(([f.theta], th[:-1]))
+            nu[:] = zm[sl] - (prev + (u[sl] - f.bias) * h)
+        else:
+            _cf_span(f.theta, f.bias, f.tau, u[sl], zm[sl], h, th, nu)
+        done = n
+        p00 = np.full(n, f.var_plus)
+        p01 = np.zeros(n)
+        p11 = np.full(n, f._var_b)
+        S = f.var_minus + Rm[sl]
+        f._theta = float(th[-1])       # dt_acc stays 0: every step updated
+    d = slice(s, s + done)
+    out["theta"][d] = th
+    out["bias"][d] = b if kalman else f.bias
+    out["omega"][d] = u[d] - out["bias"][d]
+    out["p00"][d], out["p01"][d], out["p11"][d] = p00, p01, p11
+    out["innovation"][d] = nu
+    out["S"][d] = S
+    out["nis"][d] = nu * nu / S
+    est._last_stamp = float(t[s + done - 1])
+    est.counters["accepted"] += done
+    est.counters["updates"] += done
+    est.counters["clipped"] += int(np.count_nonzero(clip[s:s + done]))
+    return done
+
+
+def _p_of(f):
+    P = f.P
+    return float(P[0, 0]), float(P[0, 1]), float(P[1, 1])
