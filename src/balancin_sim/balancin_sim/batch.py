@@ -1,0 +1,179 @@
+"""Batch closed-loop simulation: ``Simulation.run`` over whole arrays.
+
+The closed loop (PID on the true angle -> clipped thrusts -> motor lag ->
+Strang-split seesaw step, see controller.py and seesaw.py) is nonlinear
+(sin theta, three clips), so it cannot be vectorised; it is a short scalar
+recursion instead, ``_loop``, a line-by-line mirror of
+``PidController.update`` + ``Seesaw.step``, compiled with numba when it is
+importable (BALANCIN_NO_JIT=1 forces plain Python).  Everything that is not
+in the loop is done on arrays first:
+
+* the reference theta_ref(k / physics_rate) for every physics step
+  (vectorised for Hold / Step / Square, ``np.vectorize`` of the profile
+  otherwise, which is the same scalar code);
+* the disturbance torques: ``Generator.standard_normal(n)`` gives the same
+  numbers as n scalar calls;
+* the IMU reading of the decimated outputs (``kinematics.imu_reading`` on
+  arrays, as ``Simulation.sample`` calls it on scalars).
+
+``run_batch(sim, duration)`` returns the same dict as ``sim.run(duration)``
+(tested equal) and leaves ``sim`` in the same state.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from .kinematics import imu_reading
+from .reference import Hold, Square, Step
+from .seesaw import _check_range
+from .simulation import SAMPLE_FIELDS, Simulation
+
+try:  # optional accelerator for the sequential loop
+    if os.environ.get("BALANCIN_NO_JIT"):
+        raise ImportError
+    from numba import njit as _njit
+
+    def jit(fn):
+        return _njit(cache=True, nogil=True)(fn)
+    HAVE_JIT = True
+except ImportError:  # pragma: no cover - depends on the environment
+    def jit(fn):
+        return fn
+    HAVE_JIT = False
+
+_AW = {'back_calculation': 0, 'conditional': 1, 'none': 2}
+
+
+def reference_array(profile, tau: np.ndarray) -> np.ndarray:
+    """theta_ref(tau) [rad] for an array of profile times [s]."""
+    if isinstance(profile, Hold):
+        return np.full(tau.shape, float(profile.value_rad))
+    if isinstance(profile, Step):
+        return np.where(tau < profile.t0, profile.before, profile.after)
+    if isinstance(profile, Square):
+        phase = np.mod(tau, profile.period)
+        sign = np.where(phase < 0.5 * profile.period, 1.0, -1.0)
+        return profile.offset + sign * profile.amplitude
+    return np.vectorize(profile.value, otypes=[float])(tau)
+
+
+@jit
+def _loop(st, ref, dist, dec, kp, ki, kd, tf, aw, tt, u_max, t0, arm, tmin, tmax,
+          lag, inertia, kick, e, phi1, phi2, h, o_th, o_om, o_al, o_tau, o_t1, o_t2):
+    """Physics steps k = 0..len(ref)-1; every ``dec`` steps write one output.
+
+    st = [theta, omega, alpha, thrust1, thrust2, tau, integral, derivative,
+    prev_theta, has_prev, proportional, u, u_unsat, tau_d] is updated in place.
+    """
+    theta, omega, alpha = st[0], st[1], st[2]
+    thr1, thr2, tau = st[3], st[4], st[5]
+    integ, deriv, prev, has_prev = st[6], st[7], st[8], st[9]
+    prop, u, v, tau_d = st[10], st[11], st[12], st[13]
+    j = 0
+    for k in range(ref.shape[0]):
+        # ---- PidController.update(theta, ref[k])
+        error = ref[k] - theta
+        prop = kp * error
+        if has_prev == 0.0:
+            prev = theta
+            has_prev = 1.0
+        d_theta = theta - prev
+        prev = theta
+        deriv = (tf * deriv - kd * d_theta) / (tf + h)
+        v = prop + integ + deriv
+        u = min(max(v, -u_max), u_max)
+        inc = ki * error
+        if aw == 0 and math.isfinite(tt):
+            inc += (u - v) / tt
+        elif aw == 1 and u != v:
+            if error * v > 0:
+                inc = 0.0
+        integ += h * inc
+        dtt = u / (2 * arm)
+        c1 = min(max(t0 + dtt, tmin), tmax)
+        c2 = min(max(t0 - dtt, tmin), tmax)
+        # ---- Seesaw.step(c1, c2)
+        c1 = min(max(c1, tmin), tmax)
+        c2 = min(max(c2, tmin), tmax)
+        thr1 += lag * (c1 - thr1)
+        thr2 += lag * (c2 - thr2)
+        tau = arm * (thr1 - thr2)
+        tau_d = dist[k]
+        acc = (tau + tau_d) / inertia
+        omega_old = omega
+        w = omega_old - kick * math.sin(theta)
+        theta += phi1 * w + phi2 * acc
+        w = e * w + phi1 * acc
+        omega = w - kick * math.sin(theta)
+        alpha = (omega - omega_old) / h
+        if (k + 1) % dec == 0:
+            o_th[j] = theta
+            o_om[j] = omega
+            o_al[j] = alpha
+            o_tau[j] = tau
+            o_t1[j] = thr1
+            o_t2[j] = thr2
+            j += 1
+    st[0], st[1], st[2] = theta, omega, alpha
+    st[3], st[4], st[5] = thr1, thr2, tau
+    st[6], st[7], st[8], st[9] = integ, deriv, prev, has_prev
+    st[10], st[11], st[12], st[13] = prop, u, v, tau_d
+
+
+def _state(sim: Simulation) -> np.ndarray:
+    p, c = sim.plant, sim.controller
+    has_prev = c._prev_theta is not None
+    return np.array([p.theta, p.omega, p.alpha, p.thrust1, p.thrust2, p.tau,
+                     c.integral, c.derivative, c._prev_theta if has_prev else 0.0,
+                     1.0 if has_prev else 0.0, c.proportional, c.u, c.u_unsaturated,
+                     p.tau_disturbance])
+
+
+def _restore(sim: Simulation, st: np.ndarray, steps: int) -> None:
+    p, c = sim.plant, sim.controller
+    p.theta, p.omega, p.alpha = float(st[0]), float(st[1]), float(st[2])
+    p.thrust1, p.thrust2, p.tau = float(st[3]), float(st[4]), float(st[5])
+    p.tau_disturbance = float(st[13])
+    p.step_count += steps
+    c.integral, c.derivative = float(st[6]), float(st[7])
+    c._prev_theta = float(st[8]) if st[9] else None
+    c.proportional, c.u, c.u_unsaturated = float(st[10]), float(st[11]), float(st[12])
+
+
+def run_batch(sim: Simulation, duration: float, include_initial: bool = True) -> dict:
+    """Same result as ``sim.run(duration, include_initial)``, same final state."""
+    _check_range('duration', duration, 0.0)
+    n = int(round(duration * sim.output_rate))
+    dec = sim.decimation
+    steps = n * dec
+    p, c, pl = sim.params, sim.controller, sim.plant
+    k0 = pl.step_count
+    tau = (np.arange(k0, k0 + steps + 1) - sim._ref_start) / p.physics_rate
+    ref_all = reference_array(sim._reference, tau)
+    if p.disturbance_std > 0:
+        dist = p.disturbance_std * pl._rng.standard_normal(steps)
+    else:
+        dist = np.zeros(steps)
+    out = tuple(np.empty(n) for _ in range(6))
+    first = sim.sample() if include_initial else None
+    st = _state(sim)
+    g = c.gains
+    _loop(st, ref_all[:steps], dist, dec, g.kp, g.ki, g.kd, g.derivative_filter,
+          _AW[g.anti_windup], c._tt, c.u_max, c.base_thrust, p.arm_length,
+          p.thrust_min, p.thrust_max, pl._lag, p.inertia,
+          0.5 * pl._h * p.pendulum_mgd / p.inertia, pl._e, pl._phi1, pl._phi2, pl._h, *out)
+    _restore(sim, st, steps)
+    th, om, al, tq, t1, t2 = out
+    k_out = k0 + dec * np.arange(1, n + 1)
+    res = dict(t=k_out / p.physics_rate, theta=th, omega=om, alpha=al, effort=tq,
+               reference=ref_all[dec * np.arange(1, n + 1)], thrust1=t1, thrust2=t2)
+    q, w, f = imu_reading(th, om, al, sim.imu_offset, p.g)
+    res.update(imu_quaternion=q, imu_gyro=w, imu_specific_force=f)
+    if first is not None:
+        for name in SAMPLE_FIELDS:
+            v = np.asarray(getattr(first, name), dtype=float)
+            res[name] = np.concatenate([v[None, ...], res[name]])
+    return {name: np.asarray(res[name], dtype=float) for name in SAMPLE_FIELDS}
