@@ -343,7 +343,15 @@ def _tilt_arrays(measurement, f_y, f_z, sigma_a, g, min_norm=0.1 * 9.80665):
     return th, sig * sig, np.ones(len(th), dtype=bool), clipped
 
 
-def estimator_batch(est, stamps, gyro_x, f_y, f_z, saturated=None) -> dict:
+def tilt_inputs(est, f_y, f_z):
+    """(theta_M, R, usable, clipped) arrays of ``est``'s tilt measurement; pass
+    them as ``tilt`` to several ``estimator_batch`` calls on the same data."""
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        return _tilt_arrays(est.measurement, np.asarray(f_y, dtype=float),
+                            np.asarray(f_z, dtype=float), est.noise.sigma_a, est.g)
+
+
+def estimator_batch(est, stamps, gyro_x, f_y, f_z, saturated=None, tilt=None) -> dict:
     """TiltEstimator.process over whole arrays; ``est`` is a fresh TiltEstimator
     (its configuration is used and its state/counters are advanced).
 
@@ -362,7 +370,7 @@ def estimator_batch(est, stamps, gyro_x, f_y, f_z, saturated=None) -> dict:
     sat = np.zeros(N, dtype=bool) if saturated is None else np.asarray(saturated, dtype=bool)
     finite = np.isfinite(t) & np.isfinite(u) & np.isfinite(fy) & np.isfinite(fz)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        zm, Rm, usable, clip = _tilt_arrays(est.measurement, fy, fz, est.noise.sigma_a, est.g)
+        zm, Rm, usable, clip = tilt_inputs(est, fy, fz) if tilt is None else tilt
         dt = np.empty(N)
         dt[0] = np.nan
         dt[1:] = np.diff(t)
@@ -370,6 +378,7 @@ def estimator_batch(est, stamps, gyro_x, f_y, f_z, saturated=None) -> dict:
         cand = good & (dt > 0.0) & (dt <= est.max_gap)
     cand[0] = False
     cand[1:] &= finite[:-1]
+    breaks = np.flatnonzero(~cand)             # the samples that end a regular run
     out = {k: np.full(N, np.nan) for k in FIELDS}
     accepted = np.zeros(N, dtype=bool)
     updated = np.zeros(N, dtype=bool)
@@ -380,9 +389,8 @@ def estimator_batch(est, stamps, gyro_x, f_y, f_z, saturated=None) -> dict:
         last_ok = (k > 0 and accepted[k - 1] and updated[k - 1] and f.initialized
                    and est._last_stamp == t[k - 1])
         if cand[k] and last_ok:
-            e = k + 1
-            while e < N and cand[e]:
-                e += 1
+            j = np.searchsorted(breaks, k + 1)
+            e = int(breaks[j]) if j < len(breaks) else N
             done = _batch_span(est, k, e, t, u, zm, Rm, clip, dt, out, kalman)
             accepted[k:k + done] = True
             updated[k:k + done] = True

@@ -1,0 +1,230 @@
+"""Offline pipeline, no ROS: simulator -> IMU error model -> every filter, batched.
+
+One run (``run(Scenario)``) processes the data in chunks of ``chunk`` samples
+so memory stays flat for hours of data at 1 kHz:
+
+1. ``balancin_sim.batch.run_batch``: the closed loop (equal to Simulation.run);
+2. ``ImuErrorModel.generate_with_bias``: measured gyro / specific force and
+   the true additive biases (equal to the streaming ``step``);
+3. ``balancin_kf.batch.estimator_batch`` for each filter (equal to
+   TiltEstimator.process), with the Kalman node's saturation rule;
+4. running sums of the metrics below, after the convergence cut t >= ``cut``.
+
+Metrics per filter (e = theta_hat - theta_true [rad], P the published
+covariance; samples where the estimator returned a Result)::
+
+    RMS      = sqrt(mean e^2)
+    NEES     = e^T P^-1 e with e = [e_theta, b_hat - b_true] (Kalman, 2 dof)
+               or e_theta^2 / P_thth (complementary: its bias is a constant
+               that it does not estimate, 1 dof)
+    NIS      = nu^2 / S on updated samples (1 dof)
+    in3sigma = fraction with |e_theta| <= 3 sqrt(P_thth)
+
+b_true is the error model's total additive gyro-x bias (static + instability
++ rate random walk); scale factor, nonlinearity and quantisation are errors
+the filters do not model, and the NEES shows them.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from balancin_imu.catalog import as_axes, load_profile
+from balancin_imu.error_model import ImuErrorModel
+from balancin_kf.batch import estimator_batch, jit, tilt_inputs
+from balancin_kf.estimator import TiltEstimator
+from balancin_kf.farrenkopf import steady_state
+from balancin_kf.noise import FilterNoise, filter_noise
+from balancin_sim.batch import run_batch
+from balancin_sim.simulation import Simulation
+
+FILTERS = ("kalman", "complementary")
+#: the Kalman node's rule: a reading at or above this fraction of full scale is saturated
+SATURATION_FRACTION = 1.0 - 1e-9
+#: catalog overrides of a profile whose errors the 2-state filter models exactly
+#: (no accelerometer static bias, scale factor, nonlinearity or quantisation)
+MATCHED = {"accel.static_bias": 0.0, "gyro.scale_factor": 0.0, "accel.scale_factor": 0.0,
+           "gyro.nonlinearity": 0.0, "accel.nonlinearity": 0.0,
+           "gyro.bits": 0, "accel.bits": 0}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One offline run (JSON-friendly: plain numbers, strings and dicts).
+
+    duration [s]; rate: IMU / filter rate [Hz] (physics runs at 1 kHz, so a
+    divisor of 1000); profile: catalog name; overrides: flat catalog
+    overrides (``MATCHED`` for a matched model); seed: IMU error seed (the
+    simulator has no randomness unless disturbance_std > 0, seeded the same);
+    imu_offset [m]; cut: convergence cut [s]; noise_scale: (sQ, sR) factors on
+    (sigma_v^2, sigma_u^2) and sigma_a^2 (the Q/R map); trace_every: keep every
+    n-th sample of the error traces (0: none); chunk: samples per chunk.
+    """
+
+    duration: float = 120.0
+    rate: float = 100.0
+    profile: str = "3dm_gx1"
+    overrides: dict = field(default_factory=dict)
+    seed: int = 0
+    imu_offset: float = 0.0
+    disturbance_std: float = 0.0
+    cut: float = 10.0
+    filters: tuple = FILTERS
+    noise_scale: tuple = (1.0, 1.0)
+    trace_every: int = 0
+    chunk: int = 1 << 16
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Scenario":
+        d = dict(d)
+        for k in ("filters", "noise_scale"):
+            if k in d:
+                d[k] = tuple(d[k])
+        return cls(**d)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def filter_noise_for(sc: Scenario, profile) -> FilterNoise:
+    """FilterNoise of the profile at sc.rate, scaled by sc.noise_scale."""
+    base = filter_noise(profile, 1.0 / sc.rate)
+    sq, sr = sc.noise_scale
+    return FilterNoise(sigma_v=base.sigma_v * math.sqrt(sq), sigma_u=base.sigma_u * math.sqrt(sq),
+                       sigma_a=base.sigma_a * math.sqrt(sr), dt=base.dt)
+
+
+def farrenkopf_sigma(noise: FilterNoise, g: float = 9.80665) -> float:
+    """Steady-state sqrt(P+_thth) [rad] at the level tilt std sigma_a / g."""
+    return math.sqrt(steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_a / g,
+                                  noise.dt).P_plus[0, 0])
+
+
+@jit
+def _sums_kernel(acc, kalman, accepted, updated, t, cut, theta, bias, p00, p01, p11, nis,
+                 theta_true, bias_true):
+    """One pass over a chunk; acc = [n, sum e^2, max|e|, sum e, sum NEES,
+    n within 3 sigma, sum NIS, n NIS, n rejected] is updated in place."""
+    for k in range(theta.shape[0]):
+        if not accepted[k]:
+            acc[8] += 1.0
+            continue
+        if t[k] < cut:
+            continue
+        e = theta[k] - theta_true[k]
+        if kalman:
+            eb = bias[k] - bias_true[k]
+            det = p00[k] * p11[k] - p01[k] * p01[k]
+            nees = (p11[k] * e * e - 2.0 * p01[k] * e * eb + p00[k] * eb * eb) / det
+        else:
+            nees = e * e / p00[k]
+        acc[0] += 1.0
+        acc[1] += e * e
+        acc[2] = max(acc[2], abs(e))
+        acc[3] += e
+        acc[4] += nees
+        if e * e <= 9.0 * p00[k]:
+            acc[5] += 1.0
+        if updated[k]:
+            acc[6] += nis[k]
+            acc[7] += 1.0
+
+
+def _sums_result(acc, dof: int) -> dict:
+    n = max(acc[0], 1.0)
+    return dict(samples=int(acc[0]), rms=math.sqrt(acc[1] / n), mean_error=acc[3] / n,
+                max_abs_error=float(acc[2]), nees=acc[4] / n, nees_dof=dof,
+                in3sigma=acc[5] / n, nis=acc[6] / max(acc[7], 1.0), nis_samples=int(acc[7]),
+                rejected=int(acc[8]))
+
+
+def run(sc: Scenario) -> dict:
+    """Run the pipeline; returns metrics per filter, timings per stage [s],
+    counters, the Farrenkopf bound and (if trace_every) decimated traces."""
+    profile = load_profile(sc.profile, sc.overrides or None)
+    sim = Simulation(output_rate=sc.rate)
+    if sc.disturbance_std > 0:
+        from balancin_sim.seesaw import SeesawParams
+        sim = Simulation(params=SeesawParams(disturbance_std=sc.disturbance_std,
+                                             disturbance_seed=sc.seed), output_rate=sc.rate)
+    sim.imu_offset = float(sc.imu_offset)
+    dt = 1.0 / sc.rate
+    imu = ImuErrorModel(profile, dt, seed=sc.seed)
+    noise = filter_noise_for(sc, profile)
+    ests = {k: TiltEstimator(kind=k, noise=noise) for k in sc.filters}
+    sums = {k: np.zeros(9) for k in sc.filters}
+    arange = as_axes(profile.accel.range) * SATURATION_FRACTION
+    timing = dict(simulator=0.0, imu=0.0, **{k: 0.0 for k in sc.filters}, metrics=0.0)
+    traces = {"t": [], "theta": []} | {k: [] for k in sc.filters} | {k + "_sigma": [] for k in sc.filters}
+    n_total = int(round(sc.duration * sc.rate))
+    done, first = 0, True
+    while done < n_total:
+        m = min(sc.chunk, n_total - done)
+        c0 = time.perf_counter()
+        s = run_batch(sim, m / sc.rate, include_initial=first,
+                      fields=("t", "theta", "imu_gyro", "imu_specific_force"))
+        c1 = time.perf_counter()
+        w, f, bg, _ = imu.generate_with_bias(s["imu_gyro"], s["imu_specific_force"])
+        c2 = time.perf_counter()
+        timing["simulator"] += c1 - c0
+        timing["imu"] += c2 - c1
+        t, th = s["t"], s["theta"]
+        sat = (np.abs(f[:, 1]) >= arange[1]) | (np.abs(f[:, 2]) >= arange[2])
+        tilt = None                       # same noise and measurement: shared
+        for k, est in ests.items():
+            c3 = time.perf_counter()
+            tilt = tilt_inputs(est, f[:, 1], f[:, 2]) if tilt is None else tilt
+            r = estimator_batch(est, t, w[:, 0], f[:, 1], f[:, 2], sat, tilt=tilt)
+            c4 = time.perf_counter()
+            timing[k] += c4 - c3
+            _sums_kernel(sums[k], k == "kalman", r["accepted"], r["updated"], t, sc.cut,
+                         r["theta"], r["bias"], r["p00"], r["p01"], r["p11"], r["nis"],
+                         th, np.ascontiguousarray(bg[:, 0]))
+            if sc.trace_every:
+                sl = slice(0, None, sc.trace_every)
+                traces[k].append(r["theta"][sl] - th[sl])
+                traces[k + "_sigma"].append(np.sqrt(r["p00"][sl]))
+            timing["metrics"] += time.perf_counter() - c4
+        if sc.trace_every:
+            traces["t"].append(t[::sc.trace_every])
+            traces["theta"].append(th[::sc.trace_every])
+        done += m
+        first = False
+    out = dict(scenario=sc.to_dict(), samples=n_total + 1, timing=timing,
+               farrenkopf_sigma=farrenkopf_sigma(noise),
+               filters={k: _sums_result(sums[k], 2 if k == "kalman" else 1)
+                        | {"counters": dict(ests[k].counters)}
+                        for k in sc.filters})
+    if sc.trace_every:
+        out["traces"] = {k: np.concatenate(v) for k, v in traces.items()}
+    return out
+
+
+def main(argv=None) -> int:
+    """``python -m balancin_bringup.pipeline [--duration S] [--rate HZ] ...``: one
+    run, its metrics and the time of each stage."""
+    import argparse
+    import json
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration", type=float, default=3600.0)
+    ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--profile", default="3dm_gx1")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--matched", action="store_true", help="profile overrides MATCHED")
+    a = ap.parse_args(argv)
+    sc = Scenario(duration=a.duration, rate=a.rate, profile=a.profile, seed=a.seed,
+                  overrides=MATCHED if a.matched else {})
+    run(Scenario(duration=1.0, rate=a.rate))          # compile / warm up
+    t0 = time.perf_counter()
+    res = run(sc)
+    res["timing"]["total"] = time.perf_counter() - t0
+    print(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
