@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -142,9 +143,12 @@ def _sums_result(acc, dof: int) -> dict:
                 rejected=int(acc[8]))
 
 
-def run(sc: Scenario) -> dict:
+def run(sc: Scenario, overlap: bool = False) -> dict:
     """Run the pipeline; returns metrics per filter, timings per stage [s],
-    counters, the Farrenkopf bound and (if trace_every) decimated traces."""
+    counters, the Farrenkopf bound and (if trace_every) decimated traces.
+
+    ``overlap``: produce the next chunk on a second thread (same results).
+    """
     profile = load_profile(sc.profile, sc.overrides or None)
     sim = Simulation(output_rate=sc.rate)
     if sc.disturbance_std > 0:
@@ -161,20 +165,22 @@ def run(sc: Scenario) -> dict:
     timing = dict(simulator=0.0, imu=0.0, **{k: 0.0 for k in sc.filters}, metrics=0.0)
     traces = {"t": [], "theta": []} | {k: [] for k in sc.filters} | {k + "_sigma": [] for k in sc.filters}
     n_total = int(round(sc.duration * sc.rate))
-    done, first = 0, True
-    while done < n_total:
-        m = min(sc.chunk, n_total - done)
+    sizes = [min(sc.chunk, n_total - d) for d in range(0, n_total, sc.chunk)]
+
+    def produce(i):
+        """Chunk i of simulator + IMU (only ever called in chunk order)."""
         c0 = time.perf_counter()
-        s = run_batch(sim, m / sc.rate, include_initial=first,
+        s = run_batch(sim, sizes[i] / sc.rate, include_initial=(i == 0),
                       fields=("t", "theta", "imu_gyro", "imu_specific_force"))
         c1 = time.perf_counter()
         w, f, bg, _ = imu.generate_with_bias(s["imu_gyro"], s["imu_specific_force"])
-        c2 = time.perf_counter()
-        timing["simulator"] += c1 - c0
-        timing["imu"] += c2 - c1
+        return s, w, f, bg, c1 - c0, time.perf_counter() - c1
+
+    def consume(s, w, f, bg):
         t, th = s["t"], s["theta"]
         sat = (np.abs(f[:, 1]) >= arange[1]) | (np.abs(f[:, 2]) >= arange[2])
         tilt = None                       # same noise and measurement: shared
+        bias_true = np.ascontiguousarray(bg[:, 0])
         for k, est in ests.items():
             c3 = time.perf_counter()
             tilt = tilt_inputs(est, f[:, 1], f[:, 2]) if tilt is None else tilt
@@ -183,7 +189,7 @@ def run(sc: Scenario) -> dict:
             timing[k] += c4 - c3
             _sums_kernel(sums[k], k == "kalman", r["accepted"], r["updated"], t, sc.cut,
                          r["theta"], r["bias"], r["p00"], r["p01"], r["p11"], r["nis"],
-                         th, np.ascontiguousarray(bg[:, 0]))
+                         th, bias_true)
             if sc.trace_every:
                 sl = slice(0, None, sc.trace_every)
                 traces[k].append(r["theta"][sl] - th[sl])
@@ -192,8 +198,26 @@ def run(sc: Scenario) -> dict:
         if sc.trace_every:
             traces["t"].append(t[::sc.trace_every])
             traces["theta"].append(th[::sc.trace_every])
-        done += m
-        first = False
+
+    def account(item):
+        timing["simulator"] += item[4]
+        timing["imu"] += item[5]
+        return item[:4]
+
+    if overlap and len(sizes) > 1:
+        # two stages on two threads: chunk i+1 is simulated and corrupted while
+        # chunk i is filtered (the compiled kernels and numpy release the GIL);
+        # each stage still runs its chunks in order, so results are unchanged.
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            fut = pool.submit(produce, 0)
+            for i in range(len(sizes)):
+                item = account(fut.result())
+                if i + 1 < len(sizes):
+                    fut = pool.submit(produce, i + 1)
+                consume(*item)
+    else:
+        for i in range(len(sizes)):
+            consume(*account(produce(i)))
     out = dict(scenario=sc.to_dict(), samples=n_total + 1, timing=timing,
                farrenkopf_sigma=farrenkopf_sigma(noise),
                filters={k: _sums_result(sums[k], 2 if k == "kalman" else 1)
@@ -215,12 +239,14 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", default="3dm_gx1")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--matched", action="store_true", help="profile overrides MATCHED")
+    ap.add_argument("--overlap", action="store_true",
+                    help="simulate/corrupt the next chunk on a second thread")
     a = ap.parse_args(argv)
     sc = Scenario(duration=a.duration, rate=a.rate, profile=a.profile, seed=a.seed,
                   overrides=MATCHED if a.matched else {})
     run(Scenario(duration=1.0, rate=a.rate))          # compile / warm up
     t0 = time.perf_counter()
-    res = run(sc)
+    res = run(sc, overlap=a.overlap)
     res["timing"]["total"] = time.perf_counter() - t0
     print(json.dumps(res, indent=1))
     return 0

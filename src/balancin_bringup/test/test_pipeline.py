@@ -41,8 +41,9 @@ def streaming(sc):
     P.Scenario(duration=6.0, rate=200.0, seed=5, chunk=333, trace_every=1, imu_offset=0.1,
                disturbance_std=0.01, overrides=P.MATCHED, cut=1.0),
 ], ids=["demo", "matched_offset_disturbed"])
-def test_pipeline_equals_streaming_chain(sc):
-    res = P.run(sc)
+@pytest.mark.parametrize("overlap", [False, True])
+def test_pipeline_equals_streaming_chain(sc, overlap):
+    res = P.run(sc, overlap=overlap)
     s, ref = streaming(sc)
     tr = res["traces"]
     np.testing.assert_allclose(tr["theta"], s["theta"], rtol=0, atol=1e-12)

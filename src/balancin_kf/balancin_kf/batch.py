@@ -437,7 +437,7 @@ def _batch_span(est, s, e, t, u, zm, Rm, clip, dt, out, kalman) -> int:
         th = np.empty(n)
         nu = np.empty(n)
         h = dt[sl]
-        if np.max(np.abs(h - h[0])) <= 1e-12 * h[0]:    # constant dt: one lfilter
+        if np.max(np.abs(h - h[0])) <= 1e-9 * h[0]:     # constant dt (stamp rounding aside): one lfilter
             th[:] = cf_batch(f.tau, f.bias, u[sl], zm[sl], h[0], f.theta)
             prev = np.concatenate(([f.theta], th[:-1]))
             nu[:] = zm[sl] - (prev + (u[sl] - f.bias) * h)

@@ -143,37 +143,59 @@ def _restore(sim: Simulation, st: np.ndarray, steps: int) -> None:
     c.proportional, c.u, c.u_unsaturated = float(st[10]), float(st[11]), float(st[12])
 
 
-def run_batch(sim: Simulation, duration: float, include_initial: bool = True) -> dict:
-    """Same result as ``sim.run(duration, include_initial)``, same final state."""
+def run_batch(sim: Simulation, duration: float, include_initial: bool = True,
+              fields=SAMPLE_FIELDS) -> dict:
+    """Same result as ``sim.run(duration, include_initial)``, same final state.
+
+    ``fields``: the Sample fields wanted (all by default); asking for fewer
+    skips their computation (the quaternion's sin/cos, for one).
+    """
     _check_range('duration', duration, 0.0)
+    unknown = set(fields) - set(SAMPLE_FIELDS)
+    if unknown:
+        raise ValueError(f'unknown fields {sorted(unknown)}; valid: {SAMPLE_FIELDS}')
     n = int(round(duration * sim.output_rate))
     dec = sim.decimation
     steps = n * dec
     p, c, pl = sim.params, sim.controller, sim.plant
     k0 = pl.step_count
+    m = n + 1 if include_initial else n
+    off = m - n
     tau = (np.arange(k0, k0 + steps + 1) - sim._ref_start) / p.physics_rate
     ref_all = reference_array(sim._reference, tau)
     if p.disturbance_std > 0:
         dist = p.disturbance_std * pl._rng.standard_normal(steps)
     else:
         dist = np.zeros(steps)
-    out = tuple(np.empty(n) for _ in range(6))
-    first = sim.sample() if include_initial else None
+    res = {name: np.empty(m) for name in
+           ('theta', 'omega', 'alpha', 'effort', 'thrust1', 'thrust2')}
+    if include_initial:
+        for name, v in (('theta', pl.theta), ('omega', pl.omega), ('alpha', pl.alpha),
+                        ('effort', pl.tau), ('thrust1', pl.thrust1), ('thrust2', pl.thrust2)):
+            res[name][0] = v
     st = _state(sim)
     g = c.gains
     _loop(st, ref_all[:steps], dist, dec, g.kp, g.ki, g.kd, g.derivative_filter,
           _AW[g.anti_windup], c._tt, c.u_max, c.base_thrust, p.arm_length,
           p.thrust_min, p.thrust_max, pl._lag, p.inertia,
-          0.5 * pl._h * p.pendulum_mgd / p.inertia, pl._e, pl._phi1, pl._phi2, pl._h, *out)
+          0.5 * pl._h * p.pendulum_mgd / p.inertia, pl._e, pl._phi1, pl._phi2, pl._h,
+          *(res[name][off:] for name in
+            ('theta', 'omega', 'alpha', 'effort', 'thrust1', 'thrust2')))
     _restore(sim, st, steps)
-    th, om, al, tq, t1, t2 = out
-    k_out = k0 + dec * np.arange(1, n + 1)
-    res = dict(t=k_out / p.physics_rate, theta=th, omega=om, alpha=al, effort=tq,
-               reference=ref_all[dec * np.arange(1, n + 1)], thrust1=t1, thrust2=t2)
-    q, w, f = imu_reading(th, om, al, sim.imu_offset, p.g)
-    res.update(imu_quaternion=q, imu_gyro=w, imu_specific_force=f)
-    if first is not None:
-        for name in SAMPLE_FIELDS:
-            v = np.asarray(getattr(first, name), dtype=float)
-            res[name] = np.concatenate([v[None, ...], res[name]])
-    return {name: np.asarray(res[name], dtype=float) for name in SAMPLE_FIELDS}
+    idx = dec * np.arange(1 - off, n + 1)          # output step offsets from k0
+    res['t'] = (k0 + idx) / p.physics_rate
+    res['reference'] = ref_all[idx]
+    th, om, al = res['theta'], res['omega'], res['alpha']
+    if 'imu_quaternion' in fields:
+        res['imu_quaternion'] = imu_reading(th, om, al, sim.imu_offset, p.g).orientation
+    if 'imu_gyro' in fields:
+        w = np.zeros((m, 3))
+        w[:, 0] = om
+        res['imu_gyro'] = w
+    if 'imu_specific_force' in fields:      # kinematics.imu_reading, same expressions
+        f = np.zeros((m, 3))
+        r = sim.imu_offset
+        f[:, 1] = p.g * np.sin(th) - r * om * om
+        f[:, 2] = p.g * np.cos(th) + r * al
+        res['imu_specific_force'] = f
+    return {name: res[name] for name in fields}
