@@ -135,6 +135,16 @@ def _sums_kernel(acc, kalman, accepted, updated, t, cut, theta, bias, p00, p01, 
             acc[7] += 1.0
 
 
+def _nees(kind, r, theta_true, bias_true):
+    """Per-sample NEES (module docstring); NaN where the sample was rejected."""
+    e = r["theta"] - theta_true
+    if kind != "kalman":
+        return e * e / r["p00"]
+    eb = r["bias"] - bias_true
+    p00, p01, p11 = r["p00"], r["p01"], r["p11"]
+    return (p11 * e * e - 2.0 * p01 * e * eb + p00 * eb * eb) / (p00 * p11 - p01 * p01)
+
+
 def _sums_result(acc, dof: int) -> dict:
     n = max(acc[0], 1.0)
     return dict(samples=int(acc[0]), rms=math.sqrt(acc[1] / n), mean_error=acc[3] / n,
@@ -163,7 +173,9 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
     sums = {k: np.zeros(9) for k in sc.filters}
     arange = as_axes(profile.accel.range) * SATURATION_FRACTION
     timing = dict(simulator=0.0, imu=0.0, **{k: 0.0 for k in sc.filters}, metrics=0.0)
-    traces = {"t": [], "theta": []} | {k: [] for k in sc.filters} | {k + "_sigma": [] for k in sc.filters}
+    traces = {"t": [], "theta": []}
+    for k in sc.filters:
+        traces.update({k: [], k + "_sigma": [], k + "_nees": []})
     n_total = int(round(sc.duration * sc.rate))
     sizes = [min(sc.chunk, n_total - d) for d in range(0, n_total, sc.chunk)]
 
@@ -194,6 +206,7 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
                 sl = slice(0, None, sc.trace_every)
                 traces[k].append(r["theta"][sl] - th[sl])
                 traces[k + "_sigma"].append(np.sqrt(r["p00"][sl]))
+                traces[k + "_nees"].append(_nees(k, r, th, bias_true)[sl])
             timing["metrics"] += time.perf_counter() - c4
         if sc.trace_every:
             traces["t"].append(t[::sc.trace_every])
