@@ -147,20 +147,41 @@ def linear_batch(F, G, H, gains: GainSequence, x_start, u, z):
     n, N = F.shape[0], len(u)
     x = np.empty((N, n))
     m = min(len(gains.K), N)
-    xk = np.asarray(x_start, dtype=float)
-    for k in range(m):                       # transient: exact time-varying gains
-        xm = F @ xk + G * u[k]
-        xk = xm + gains.K[k] * (z[k] - H @ xm)
-        x[k] = xk
+    xk = np.array(x_start, dtype=float)
+    nu = np.empty(N)
+    if m:                                    # transient: exact time-varying gains
+        _ltv_span(F, G, H, np.ascontiguousarray(gains.K[:m]), xk, u, z, x, nu)
+        xk = x[m - 1].copy()
     if N > m:                                # steady state: one fixed linear filter
         K = gains.K_ss
         IKH = np.eye(n) - np.outer(K, H)
         A, B = IKH @ F, IKH @ G
         v = np.outer(u[m:], B) + np.outer(z[m:], K)
         x[m:] = lti_states(A, v, xk)
-    prev = np.vstack([np.asarray(x_start, dtype=float)[None, :], x[:-1]])
-    nu = z - (prev @ F.T + np.outer(u, G)) @ H
+        prev = x[m - 1:N - 1]
+        nu[m:] = z[m:] - (prev @ F.T + np.outer(u[m:], G)) @ H
     return x, nu
+
+
+@jit
+def _ltv_span(F, G, H, K, x, u, z, o_x, o_nu):
+    """x- = F x + G u_k;  nu = z_k - H x-;  x = x- + K_k nu, for k < len(K)
+    (x is updated in place; o_x[k], o_nu[k] written)."""
+    n = x.shape[0]
+    xm = np.empty(n)
+    for k in range(K.shape[0]):
+        hx = 0.0
+        for i in range(n):
+            acc = G[i] * u[k]
+            for j in range(n):
+                acc += F[i, j] * x[j]
+            xm[i] = acc
+            hx += H[i] * acc
+        nu = z[k] - hx
+        for i in range(n):
+            x[i] = xm[i] + K[k, i] * nu
+            o_x[k, i] = x[i]
+        o_nu[k] = nu
 
 
 # ------------------------------------------------ the 2-state tilt filter
