@@ -3,9 +3,14 @@
     PYTHONPATH=src/balancin_kf:src/balancin_imu python bench/bench_kf_update.py
 """
 import math
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import emit  # noqa: E402
 
 from balancin_kf.estimator import TiltEstimator
 from balancin_kf.kalman import TiltKalmanFilter
@@ -58,9 +63,13 @@ def bench_estimator(kind, gyro, fy, fz):
 def main():
     gyro, fy, fz, th = inputs(N)
     print(f"samples per run: {N}, best of 5 runs")
-    print(f"TiltKalmanFilter predict+update : {bench_kf(gyro, th):6.2f} us/sample")
-    print(f"TiltEstimator.process (kalman)  : {bench_estimator('kalman', gyro, fy, fz):6.2f} us/sample")
-    print(f"TiltEstimator.process (CF)      : {bench_estimator('complementary', gyro, fy, fz):6.2f} us/sample")
+    fig = dict(kf=bench_kf(gyro, th), est_kalman=bench_estimator('kalman', gyro, fy, fz),
+               est_cf=bench_estimator('complementary', gyro, fy, fz))
+    print(f"TiltKalmanFilter predict+update : {fig['kf']:6.2f} us/sample")
+    print(f"TiltEstimator.process (kalman)  : {fig['est_kalman']:6.2f} us/sample")
+    print(f"TiltEstimator.process (CF)      : {fig['est_cf']:6.2f} us/sample")
+    emit("kf_update", fig, f"KF {fig['kf']:.2f} us, TiltEstimator.process kalman "
+         f"{fig['est_kalman']:.2f} us, CF {fig['est_cf']:.2f} us per sample")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,69 @@
+"""The offline pipeline on 1 h at 1 kHz (3.6 M samples), stage by stage, and the
+simulator's batch against its streaming loop (prints figures, asserts nothing).
+
+Stages (balancin_bringup.pipeline): closed-loop simulator (balancin_sim.batch),
+IMU error model batch (6 axes), the Kalman and complementary estimators
+(balancin_kf.batch, every validation kept), metrics.  The JIT compile (or
+cache load) is done by a 1 s warm-up run and quoted separately.  Serial and
+two-thread overlapped runs give the same numbers (tested); both are timed.
+
+Run: PYTHONPATH=src/balancin_sim:src/balancin_imu:src/balancin_kf:src/balancin_bringup \
+     python bench/bench_pipeline.py [--duration 3600] [--rate 1000]
+"""
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import emit  # noqa: E402
+
+from balancin_bringup import pipeline as P  # noqa: E402
+from balancin_kf import batch as kf_batch  # noqa: E402
+from balancin_sim.batch import run_batch  # noqa: E402
+from balancin_sim.simulation import Simulation  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=3600.0)
+    ap.add_argument("--rate", type=float, default=1000.0)
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    P.run(P.Scenario(duration=1.0, rate=a.rate))
+    warm = time.perf_counter() - t0
+    sc = P.Scenario(duration=a.duration, rate=a.rate)
+    n = int(round(a.duration * a.rate))
+    fig = dict(samples=n, warmup_s=warm, jit=kf_batch.HAVE_JIT)
+    for overlap in (False, True):
+        t0 = time.perf_counter()
+        res = P.run(sc, overlap=overlap)
+        total = time.perf_counter() - t0
+        key = "overlap" if overlap else "serial"
+        fig[key] = dict(res["timing"], total=total)
+        st = ", ".join(f"{k} {v:.2f}" for k, v in res["timing"].items())
+        print(f"pipeline {key:7s}: {n} samples ({a.duration:g} s at {a.rate:g} Hz) in {total:.2f} s "
+              f"= {total / n * 1e9:.0f} ns/sample, {a.duration / total:.0f}x real time  [{st}]")
+    kf = res["filters"]["kalman"]
+    print(f"  (warm-up incl. JIT compile/cache load: {warm:.2f} s; numba {'on' if kf_batch.HAVE_JIT else 'OFF'}; "
+          f"Kalman RMS {kf['rms'] * 57.29578:.3f} deg)")
+    m = int(min(20.0, a.duration) * a.rate)
+    sim = Simulation(output_rate=a.rate)
+    t0 = time.perf_counter()
+    sim.run(m / a.rate)
+    stream = (time.perf_counter() - t0) / m
+    sim = Simulation(output_rate=a.rate)
+    t0 = time.perf_counter()
+    run_batch(sim, a.duration)
+    bat = (time.perf_counter() - t0) / n
+    fig.update(sim_stream_us=stream * 1e6, sim_batch_us=bat * 1e6, sim_ratio=stream / bat)
+    print(f"simulator: Simulation.run {stream * 1e6:.1f} us/output (on {m} outputs), run_batch "
+          f"{bat * 1e6:.3f} us/output (all fields) -> {stream / bat:.0f}x")
+    best = min(fig["serial"]["total"], fig["overlap"]["total"])
+    emit("pipeline", fig, f"{n} samples sim->IMU->2 filters in {best:.2f} s "
+         f"(serial {fig['serial']['total']:.2f}, overlap {fig['overlap']['total']:.2f}; IMU "
+         f"{fig['serial']['imu']:.2f} s of it); simulator batch {stream / bat:.0f}x streaming")
+
+
+if __name__ == "__main__":
+    main()
