@@ -122,17 +122,19 @@ def lti_states(A: np.ndarray, v: np.ndarray, x_start: np.ndarray) -> np.ndarray:
     """x_k = A x_{k-1} + v_k for k = 0..N-1, x_{-1} = x_start; v: (N, n) -> (N, n).
 
     Modal form: A = V diag(lam) V^-1, y = V^-1 x, y_k = lam y_{k-1} + w_k with
-    w = V^-1 v, one first-order lfilter per mode (complex for a complex pair).
+    w = V^-1 v, one first-order lfilter per mode (complex for a complex pair,
+    real arithmetic when every eigenvalue is real, the tilt filter's case).
     """
     lam, V = np.linalg.eig(A)
+    if np.all(np.isreal(lam)):
+        lam, V = lam.real, V.real
     Vinv = np.linalg.inv(V)
     w = v @ Vinv.T
     y0 = Vinv @ x_start
-    x = np.zeros(v.shape, dtype=complex)
     for i in range(len(lam)):
-        yi, _ = lfilter([1.0], [1.0, -lam[i]], w[:, i], zi=[lam[i] * y0[i]])
-        x += np.outer(yi, V[:, i])
-    return x.real if np.isrealobj(A) else x
+        w[:, i], _ = lfilter([1.0], [1.0, -lam[i]], w[:, i], zi=[lam[i] * y0[i]])
+    x = w @ V.T
+    return x.real if np.iscomplexobj(x) and np.isrealobj(A) else x
 
 
 def linear_batch(F, G, H, gains: GainSequence, x_start, u, z):
@@ -156,10 +158,18 @@ def linear_batch(F, G, H, gains: GainSequence, x_start, u, z):
         K = gains.K_ss
         IKH = np.eye(n) - np.outer(K, H)
         A, B = IKH @ F, IKH @ G
-        v = np.outer(u[m:], B) + np.outer(z[m:], K)
+        v = np.empty((N - m, n))
+        for i in range(n):
+            v[:, i] = B[i] * u[m:] + K[i] * z[m:]
         x[m:] = lti_states(A, v, xk)
         prev = x[m - 1:N - 1]
-        nu[m:] = z[m:] - (prev @ F.T + np.outer(u[m:], G)) @ H
+        hx = np.zeros(N - m)
+        for i in range(n):               # H (F x_{k-1} + G u_k), column by column
+            xm = G[i] * u[m:]
+            for j in range(n):
+                xm += F[i, j] * prev[:, j]
+            hx += H[i] * xm
+        nu[m:] = z[m:] - hx
     return x, nu
 
 
