@@ -36,7 +36,7 @@ import numpy as np
 
 from balancin_imu.catalog import as_axes, load_profile
 from balancin_imu.error_model import ImuErrorModel
-from balancin_kf.batch import estimator_batch, jit, tilt_inputs
+from balancin_kf.batch import estimator_batch, jit, prepare
 from balancin_kf.estimator import TiltEstimator
 from balancin_kf.farrenkopf import steady_state
 from balancin_kf.noise import FilterNoise, filter_noise
@@ -191,12 +191,12 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
     def consume(s, w, f, bg):
         t, th = s["t"], s["theta"]
         sat = (np.abs(f[:, 1]) >= arange[1]) | (np.abs(f[:, 2]) >= arange[2])
-        tilt = None                       # same noise and measurement: shared
+        prep = None                       # same noise and measurement: shared
         bias_true = np.ascontiguousarray(bg[:, 0])
         for k, est in ests.items():
             c3 = time.perf_counter()
-            tilt = tilt_inputs(est, f[:, 1], f[:, 2]) if tilt is None else tilt
-            r = estimator_batch(est, t, w[:, 0], f[:, 1], f[:, 2], sat, tilt=tilt)
+            prep = prepare(est, t, w[:, 0], f[:, 1], f[:, 2], sat) if prep is None else prep
+            r = estimator_batch(est, prep=prep)
             c4 = time.perf_counter()
             timing[k] += c4 - c3
             _sums_kernel(sums[k], k == "kalman", r["accepted"], r["updated"], t, sc.cut,

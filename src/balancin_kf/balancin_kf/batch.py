@@ -53,7 +53,6 @@ import numpy as np
 from scipy.signal import lfilter
 
 from .kalman import TiltKalmanFilter, input_matrix, process_noise, transition
-from .tilt import TiltFlag
 
 try:  # optional accelerator for the sequential loops
     if os.environ.get("BALANCIN_NO_JIT"):
@@ -359,32 +358,69 @@ def cf_batch(tau: float, b0: float, u, z, dt: float, theta_start: float) -> np.n
 FIELDS = ("theta", "omega", "bias", "p00", "p01", "p11", "innovation", "S", "nis")
 
 
-def _tilt_arrays(measurement, f_y, f_z, sigma_a, g, min_norm=0.1 * 9.80665):
-    """Vectorised tilt.py: (theta_M, R, usable, clipped); usable = the update is
-    made (flags OK or CLIPPED).  Same formulas; rounding may differ by an ulp."""
-    if measurement == "atan2":
-        norm = np.hypot(f_y, f_z)
-        low = norm < min_norm
-        sig = sigma_a / np.maximum(norm, min_norm)
-        return np.arctan2(f_y, f_z), sig * sig, ~low, np.zeros(len(norm), dtype=bool)
-    s = f_y / g
-    clipped = (s > 1.0) | (s < -1.0)
-    th = np.arcsin(np.clip(s, -1.0, 1.0))
-    sig = sigma_a / (g * np.maximum(np.cos(th), 0.05))
-    return th, sig * sig, np.ones(len(th), dtype=bool), clipped
+@jit
+def _prep(t, u, fy, fz, sat, asin, sigma_a, g, min_norm, max_gap, o_z, o_R, o_clip, o_cand):
+    """One pass of tilt.py + the regularity test of ``estimator_batch``.
+
+    o_z, o_R: theta_M [rad] and R [rad^2] as tilt_atan2 / tilt_asin compute
+    them; o_clip: asin CLIPPED; o_cand: finite here and before, not saturated,
+    usable tilt (not LOW_NORM), finite R > 0 and 0 < dt <= max_gap."""
+    prev_finite = False
+    for k in range(t.shape[0]):
+        fin = (math.isfinite(t[k]) and math.isfinite(u[k]) and math.isfinite(fy[k])
+               and math.isfinite(fz[k]))
+        ok = fin and not sat[k]
+        o_clip[k] = False
+        if not fin:
+            o_z[k] = math.nan
+            o_R[k] = math.nan
+        elif asin:
+            sv = fy[k] / g
+            if sv > 1.0 or sv < -1.0:
+                sv = math.copysign(1.0, sv)
+                o_clip[k] = True
+            th = math.asin(sv)
+            sig = sigma_a / (g * max(math.cos(th), 0.05))
+            o_z[k] = th
+            o_R[k] = sig * sig
+        else:
+            norm = math.hypot(fy[k], fz[k])
+            if norm < min_norm:
+                ok = False
+                norm = min_norm
+            sig = sigma_a / norm
+            o_z[k] = math.atan2(fy[k], fz[k])
+            o_R[k] = sig * sig
+        if ok:
+            r = o_R[k]
+            ok = math.isfinite(r) and r > 0.0
+        if ok and k > 0 and prev_finite:
+            h = t[k] - t[k - 1]
+            o_cand[k] = h > 0.0 and h <= max_gap
+        else:
+            o_cand[k] = False
+        prev_finite = fin
 
 
-def tilt_inputs(est, f_y, f_z):
-    """(theta_M, R, usable, clipped) arrays of ``est``'s tilt measurement; pass
-    them as ``tilt`` to several ``estimator_batch`` calls on the same data."""
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        return _tilt_arrays(est.measurement, np.asarray(f_y, dtype=float),
-                            np.asarray(f_z, dtype=float), est.noise.sigma_a, est.g)
+def prepare(est, stamps, gyro_x, f_y, f_z, saturated=None):
+    """Inputs of ``estimator_batch`` for ``est``'s configuration: (t, u, f_y,
+    f_z, saturated, theta_M, R, clipped, regular).  Compute once, pass as
+    ``prep`` to several estimators of the same configuration."""
+    t, u, fy, fz = (np.ascontiguousarray(a, dtype=float) for a in (stamps, gyro_x, f_y, f_z))
+    N = len(t)
+    sat = np.zeros(N, dtype=bool) if saturated is None else np.ascontiguousarray(saturated, dtype=bool)
+    zm, Rm = np.empty(N), np.empty(N)
+    clip, cand = np.empty(N, dtype=bool), np.empty(N, dtype=bool)
+    _prep(t, u, fy, fz, sat, est.measurement == "asin", float(est.noise.sigma_a), float(est.g),
+          0.1 * 9.80665, float(est.max_gap), zm, Rm, clip, cand)
+    return t, u, fy, fz, sat, zm, Rm, clip, cand
 
 
-def estimator_batch(est, stamps, gyro_x, f_y, f_z, saturated=None, tilt=None) -> dict:
+def estimator_batch(est, stamps=None, gyro_x=None, f_y=None, f_z=None, saturated=None,
+                    prep=None) -> dict:
     """TiltEstimator.process over whole arrays; ``est`` is a fresh TiltEstimator
-    (its configuration is used and its state/counters are advanced).
+    (its configuration is used and its state/counters are advanced; calling it
+    again on the next chunk continues the stream).
 
     Returns arrays (N,) of FIELDS plus ``accepted`` (a Result was returned),
     ``updated``; rejected samples hold NaN.  est.counters end as after the
@@ -393,24 +429,12 @@ def estimator_batch(est, stamps, gyro_x, f_y, f_z, saturated=None, tilt=None) ->
     not saturated and its tilt is usable; maximal runs of regular samples go
     through the batch kernels, every other sample through ``est.process``.
     """
-    t = np.asarray(stamps, dtype=float)
-    u = np.asarray(gyro_x, dtype=float)
-    fy = np.asarray(f_y, dtype=float)
-    fz = np.asarray(f_z, dtype=float)
+    if prep is None:
+        prep = prepare(est, stamps, gyro_x, f_y, f_z, saturated)
+    t, u, fy, fz, sat, zm, Rm, clip, cand = prep
     N = len(t)
-    sat = np.zeros(N, dtype=bool) if saturated is None else np.asarray(saturated, dtype=bool)
-    finite = np.isfinite(t) & np.isfinite(u) & np.isfinite(fy) & np.isfinite(fz)
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        zm, Rm, usable, clip = tilt_inputs(est, fy, fz) if tilt is None else tilt
-        dt = np.empty(N)
-        dt[0] = np.nan
-        dt[1:] = np.diff(t)
-        good = finite & ~sat & usable & np.isfinite(Rm) & (Rm > 0.0)
-        cand = good & (dt > 0.0) & (dt <= est.max_gap)
-    cand[0] = False
-    cand[1:] &= finite[:-1]
     breaks = np.flatnonzero(~cand)             # the samples that end a regular run
-    out = {k: np.full(N, np.nan) for k in FIELDS}
+    out = {k: np.empty(N) for k in FIELDS}     # every sample is written below
     accepted = np.zeros(N, dtype=bool)
     updated = np.zeros(N, dtype=bool)
     kalman = est.kind == "kalman"
@@ -422,7 +446,7 @@ def estimator_batch(est, stamps, gyro_x, f_y, f_z, saturated=None, tilt=None) ->
         if cand[k] and last_ok:
             j = np.searchsorted(breaks, k + 1)
             e = int(breaks[j]) if j < len(breaks) else N
-            done = _batch_span(est, k, e, t, u, zm, Rm, clip, dt, out, kalman)
+            done = _batch_span(est, k, e, t, u, zm, Rm, clip, out, kalman)
             accepted[k:k + done] = True
             updated[k:k + done] = True
             k += done
@@ -441,6 +465,8 @@ def _stream_one(est, k, t, u, fy, fz, sat, out, accepted, updated):
     """The streaming path for sample k (est keeps its state between calls)."""
     r = est.process(t[k], u[k], fy[k], fz[k], bool(sat[k]))
     if not hasattr(r, "theta"):
+        for name in FIELDS:
+            out[name][k] = math.nan
         return
     accepted[k] = True
     updated[k] = r.updated
@@ -450,48 +476,48 @@ def _stream_one(est, k, t, u, fy, fz, sat, out, accepted, updated):
         out[name][k] = v
 
 
-def _batch_span(est, s, e, t, u, zm, Rm, clip, dt, out, kalman) -> int:
-    """Samples s..e-1 (all regular) in one kernel call; returns how many were done
-    and leaves est (filter state, last stamp, counters) as streaming would."""
+def _batch_span(est, s, e, t, u, zm, Rm, clip, out, kalman) -> int:
+    """Samples s..e-1 (all regular) in one kernel call, written straight into
+    ``out``; returns how many were done and leaves est (filter state, last
+    stamp, counters) as streaming would."""
     f = est.filter
     sl = slice(s, e)
     n = e - s
+    dt = t[s:e] - t[s - 1:e - 1]               # the streaming dt: stamp differences
     if kalman:
-        o = _kf_arrays(n)
-        done = _kf_span(f.theta, f.bias, *_p_of(f), u[sl], zm[sl], Rm[sl], dt[sl],
-                        f.sigma_v ** 2, f.sigma_u ** 2, f.q_form == "exact", *o)
+        done = _kf_span(f.theta, f.bias, *_p_of(f), u[sl], zm[sl], Rm[sl], dt,
+                        f.sigma_v ** 2, f.sigma_u ** 2, f.q_form == "exact",
+                        *(out[name][sl] for name in ("theta", "bias", "p00", "p01", "p11",
+                                                     "innovation", "S")))
         if done == 0:
             return 0
-        th, b, p00, p01, p11, nu, S = (a[:done] for a in o)
-        f.initialize(th[-1], b[-1], [[p00[-1], p01[-1]], [p01[-1], p11[-1]]])
+        d = slice(s, s + done)
+        last = s + done - 1
+        f.initialize(out["theta"][last], out["bias"][last],
+                     [[out["p00"][last], out["p01"][last]], [out["p01"][last], out["p11"][last]]])
+        np.subtract(u[d], out["bias"][d], out=out["omega"][d])
     else:
-        th = np.empty(n)
-        nu = np.empty(n)
-        h = dt[sl]
-        if np.max(np.abs(h - h[0])) <= 1e-9 * h[0]:     # constant dt (stamp rounding aside): one lfilter
-            th[:] = cf_batch(f.tau, f.bias, u[sl], zm[sl], h[0], f.theta)
-            prev = np.concatenate(([f.theta], th[:-1]))
-            nu[:] = zm[sl] - (prev + (u[sl] - f.bias) * h)
+        done, d = n, sl
+        th, nu = out["theta"][sl], out["innovation"][sl]
+        if np.max(np.abs(dt - dt[0])) <= 1e-9 * dt[0]:  # constant dt (stamp rounding aside): one lfilter
+            th[:] = cf_batch(f.tau, f.bias, u[sl], zm[sl], dt[0], f.theta)
+            nu[0] = zm[s] - (f.theta + (u[s] - f.bias) * dt[0])
+            nu[1:] = zm[s + 1:e] - (th[:-1] + (u[s + 1:e] - f.bias) * dt[1:])
         else:
-            _cf_span(f.theta, f.bias, f.tau, u[sl], zm[sl], h, th, nu)
-        done = n
-        p00 = np.full(n, f.var_plus)
-        p01 = np.zeros(n)
-        p11 = np.full(n, f._var_b)
-        S = f.var_minus + Rm[sl]
+            _cf_span(f.theta, f.bias, f.tau, u[sl], zm[sl], dt, th, nu)
+        out["bias"][sl] = f.bias
+        np.subtract(u[sl], f.bias, out=out["omega"][sl])
+        out["p00"][sl] = f.var_plus
+        out["p01"][sl] = 0.0
+        out["p11"][sl] = f._var_b
+        np.add(Rm[sl], f.var_minus, out=out["S"][sl])
         f._theta = float(th[-1])       # dt_acc stays 0: every step updated
-    d = slice(s, s + done)
-    out["theta"][d] = th
-    out["bias"][d] = b if kalman else f.bias
-    out["omega"][d] = u[d] - out["bias"][d]
-    out["p00"][d], out["p01"][d], out["p11"][d] = p00, p01, p11
-    out["innovation"][d] = nu
-    out["S"][d] = S
-    out["nis"][d] = nu * nu / S
+    nu = out["innovation"][d]
+    np.divide(nu * nu, out["S"][d], out=out["nis"][d])
     est._last_stamp = float(t[s + done - 1])
     est.counters["accepted"] += done
     est.counters["updates"] += done
-    est.counters["clipped"] += int(np.count_nonzero(clip[s:s + done]))
+    est.counters["clipped"] += int(np.count_nonzero(clip[d]))
     return done
 
 
