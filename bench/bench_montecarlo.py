@@ -1,6 +1,8 @@
-"""Monte Carlo throughput: 20 seeds x 120 s (the issue's target) and a scaling
-sweep over N = 1, 2, 4, 8 seeds with one worker per core (prints figures,
-asserts nothing).  Wall times include the process pool start-up.
+"""Monte Carlo throughput: 20 seeds x 120 s at 100 Hz (the issue's target) and a
+scaling sweep over N = 1, 2, 4, 8 seeds of 120 s at 1 kHz (heavier seeds, so
+the pool start-up does not hide the scaling), in this process (1 worker) and
+on one worker per core (prints figures, asserts nothing).  Wall times include
+the process pool start-up.
 
 Run: PYTHONPATH=src/balancin_sim:src/balancin_imu:src/balancin_kf:src/balancin_bringup \
      python bench/bench_montecarlo.py
@@ -34,6 +36,8 @@ def main():
     print(f"20 seeds x 120 s at 100 Hz on {cores} workers: {wall:.2f} s wall "
           f"({summ['wall_per_seed_s']:.3f} s per seed inside a worker)")
     sweep = []
+    sc = Scenario(duration=120.0, rate=1000.0).to_dict()
+    MC.run_seed(0, dict(sc, duration=1.0))
     for n in (1, 2, 4, 8):
         for workers in sorted({1, min(n, cores)}):
             w, _ = timed(range(n), workers, sc)
