@@ -41,7 +41,8 @@ def main():
     for n in (1, 2, 4, 8):
         for workers in sorted({1, min(n, cores)}):
             w, _ = timed(range(n), workers, sc)
-            sweep.append(dict(seeds=n, workers=workers, wall_s=w, seeds_per_s=n / w,
+            sweep.append(dict(seeds=n, workers=workers, duration=sc["duration"], rate=sc["rate"],
+                              wall_s=w, seeds_per_s=n / w,
                               seeds_per_s_per_core=n / w / workers))
             print(f"  N = {n}, {workers} worker(s): {w:.2f} s, {n / w:.2f} seeds/s, "
                   f"{n / w / workers:.2f} seeds/s per core")
