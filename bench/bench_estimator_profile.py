@@ -9,6 +9,7 @@ they show which ones a faster process() must cut.
 
 Run: PYTHONPATH=src/balancin_kf python bench/bench_estimator_profile.py
 """
+
 import cProfile
 import io
 import math
@@ -54,7 +55,7 @@ def main():
     t, gyro, fy, fz = inputs(N)
 
     def process():
-        est = TiltEstimator(kind="kalman", noise=NOISE)
+        est = TiltEstimator(kind='kalman', noise=NOISE)
         p = est.process
         for k in range(N):
             p(t[k], gyro[k], fy[k], fz[k])
@@ -69,7 +70,7 @@ def main():
 
     def tilt_only():
         for k in range(N):
-            measure_tilt("atan2", fy[k], fz[k], NOISE.sigma_a, 9.80665)
+            measure_tilt('atan2', fy[k], fz[k], NOISE.sigma_a, 9.80665)
 
     kf = TiltKalmanFilter(NOISE.sigma_v, NOISE.sigma_u)
     kf.initialize(0.0, 0.0, np.eye(2))
@@ -82,37 +83,56 @@ def main():
 
     def result_only():
         for k in range(N):
-            Result(stamp=t[k], theta=0.1, omega=0.0, bias=0.0, P=P, innovation=0.0, S=1.0,
-                   nis=0.0, updated=True, event="update", flags=TiltFlag.OK)
+            Result(
+                stamp=t[k],
+                theta=0.1,
+                omega=0.0,
+                bias=0.0,
+                P=P,
+                innovation=0.0,
+                S=1.0,
+                nis=0.0,
+                updated=True,
+                event='update',
+                flags=TiltFlag.OK,
+            )
 
     def floats_only():
         for k in range(N):
             float(t[k]), float(gyro[k]), float(fy[k]), float(fz[k])
             math.isfinite(t[k] + gyro[k] + fy[k] + fz[k])
 
-    fig = dict(process=per_sample(process), kf_predict_update=per_sample(kf_only),
-               measure_tilt=per_sample(tilt_only), P_copy=per_sample(p_copy),
-               Result=per_sample(result_only), float_and_isfinite=per_sample(floats_only))
-    print(f"{N} samples, best of 3, us/sample")
+    fig = dict(
+        process=per_sample(process),
+        kf_predict_update=per_sample(kf_only),
+        measure_tilt=per_sample(tilt_only),
+        P_copy=per_sample(p_copy),
+        Result=per_sample(result_only),
+        float_and_isfinite=per_sample(floats_only),
+    )
+    print(f'{N} samples, best of 3, us/sample')
     for k, v in fig.items():
-        share = "" if k == "process" else f"  ({100 * v / fig['process']:.0f} % of process)"
-        print(f"  {k:22s} {v:7.3f}{share}")
+        share = '' if k == 'process' else f'  ({100 * v / fig["process"]:.0f} % of process)'
+        print(f'  {k:22s} {v:7.3f}{share}')
 
     pr = cProfile.Profile()
     pr.enable()
-    est = TiltEstimator(kind="kalman", noise=NOISE)
+    est = TiltEstimator(kind='kalman', noise=NOISE)
     for k in range(N):
         est.process(t[k], gyro[k], fy[k], fz[k])
     pr.disable()
     buf = io.StringIO()
-    pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(12)
-    print("cProfile of process() (tottime order; cProfile inflates small calls):")
-    print("\n".join(ln for ln in buf.getvalue().splitlines() if ln.strip())[:4000])
-    top = sorted(((k, v) for k, v in fig.items() if k != "process"), key=lambda kv: -kv[1])
-    emit("estimator_profile", fig,
-         f"TiltEstimator.process {fig['process']:.2f} us/sample; largest pieces: "
-         + ", ".join(f"{k} {v:.2f} us" for k, v in top[:3]))
+    pstats.Stats(pr, stream=buf).sort_stats('tottime').print_stats(12)
+    print('cProfile of process() (tottime order; cProfile inflates small calls):')
+    print('\n'.join(ln for ln in buf.getvalue().splitlines() if ln.strip())[:4000])
+    top = sorted(((k, v) for k, v in fig.items() if k != 'process'), key=lambda kv: -kv[1])
+    emit(
+        'estimator_profile',
+        fig,
+        f'TiltEstimator.process {fig["process"]:.2f} us/sample; largest pieces: '
+        + ', '.join(f'{k} {v:.2f} us' for k, v in top[:3]),
+    )
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

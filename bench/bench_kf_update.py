@@ -1,7 +1,8 @@
 """Per-sample cost of the tilt filter (prints figures, asserts nothing).
 
-    PYTHONPATH=src/balancin_kf:src/balancin_imu python bench/bench_kf_update.py
+PYTHONPATH=src/balancin_kf:src/balancin_imu python bench/bench_kf_update.py
 """
+
 import math
 import sys
 import time
@@ -49,6 +50,7 @@ def bench_kf(gyro, z):
         for k in range(N):
             kf.predict(gyro[k], DT)
             kf.update(z[k], R)
+
     return best_of(run)
 
 
@@ -57,20 +59,28 @@ def bench_estimator(kind, gyro, fy, fz):
         est = TiltEstimator(kind=kind, noise=NOISE)
         for k in range(N):
             est.process(k * DT, gyro[k], fy[k], fz[k])
+
     return best_of(run)
 
 
 def main():
     gyro, fy, fz, th = inputs(N)
-    print(f"samples per run: {N}, best of 5 runs")
-    fig = dict(kf=bench_kf(gyro, th), est_kalman=bench_estimator('kalman', gyro, fy, fz),
-               est_cf=bench_estimator('complementary', gyro, fy, fz))
-    print(f"TiltKalmanFilter predict+update : {fig['kf']:6.2f} us/sample")
-    print(f"TiltEstimator.process (kalman)  : {fig['est_kalman']:6.2f} us/sample")
-    print(f"TiltEstimator.process (CF)      : {fig['est_cf']:6.2f} us/sample")
-    emit("kf_update", fig, f"KF {fig['kf']:.2f} us, TiltEstimator.process kalman "
-         f"{fig['est_kalman']:.2f} us, CF {fig['est_cf']:.2f} us per sample")
+    print(f'samples per run: {N}, best of 5 runs')
+    fig = dict(
+        kf=bench_kf(gyro, th),
+        est_kalman=bench_estimator('kalman', gyro, fy, fz),
+        est_cf=bench_estimator('complementary', gyro, fy, fz),
+    )
+    print(f'TiltKalmanFilter predict+update : {fig["kf"]:6.2f} us/sample')
+    print(f'TiltEstimator.process (kalman)  : {fig["est_kalman"]:6.2f} us/sample')
+    print(f'TiltEstimator.process (CF)      : {fig["est_cf"]:6.2f} us/sample')
+    emit(
+        'kf_update',
+        fig,
+        f'KF {fig["kf"]:.2f} us, TiltEstimator.process kalman '
+        f'{fig["est_kalman"]:.2f} us, CF {fig["est_cf"]:.2f} us per sample',
+    )
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

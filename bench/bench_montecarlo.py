@@ -7,6 +7,7 @@ the process pool start-up.
 Run: PYTHONPATH=src/balancin_sim:src/balancin_imu:src/balancin_kf:src/balancin_bringup \
      python bench/bench_montecarlo.py
 """
+
 import os
 import sys
 import time
@@ -28,27 +29,42 @@ def timed(seeds, workers, scenario):
 def main():
     sc = Scenario(duration=120.0, rate=100.0).to_dict()
     cores = os.cpu_count() or 1
-    MC.run_seed(0, dict(sc, duration=1.0))                   # JIT cache warm
+    MC.run_seed(0, dict(sc, duration=1.0))  # JIT cache warm
     wall, res = timed(range(20), None, sc)
     summ = MC.summarise(res, sc)
-    fig = dict(target_wall_s=wall, cores=cores,
-               rms_mean_deg={k: f["rms_mean_deg"] for k, f in summ["filters"].items()})
-    print(f"20 seeds x 120 s at 100 Hz on {cores} workers: {wall:.2f} s wall "
-          f"({summ['wall_per_seed_s']:.3f} s per seed inside a worker)")
+    fig = dict(
+        target_wall_s=wall,
+        cores=cores,
+        rms_mean_deg={k: f['rms_mean_deg'] for k, f in summ['filters'].items()},
+    )
+    print(
+        f'20 seeds x 120 s at 100 Hz on {cores} workers: {wall:.2f} s wall '
+        f'({summ["wall_per_seed_s"]:.3f} s per seed inside a worker)'
+    )
     sweep = []
     sc = Scenario(duration=120.0, rate=1000.0).to_dict()
     MC.run_seed(0, dict(sc, duration=1.0))
     for n in (1, 2, 4, 8):
         for workers in sorted({1, min(n, cores)}):
             w, _ = timed(range(n), workers, sc)
-            sweep.append(dict(seeds=n, workers=workers, duration=sc["duration"], rate=sc["rate"],
-                              wall_s=w, seeds_per_s=n / w,
-                              seeds_per_s_per_core=n / w / workers))
-            print(f"  N = {n}, {workers} worker(s): {w:.2f} s, {n / w:.2f} seeds/s, "
-                  f"{n / w / workers:.2f} seeds/s per core")
-    fig["sweep"] = sweep
-    emit("montecarlo", fig, f"20 seeds x 120 s in {wall:.1f} s on {cores} cores")
+            sweep.append(
+                dict(
+                    seeds=n,
+                    workers=workers,
+                    duration=sc['duration'],
+                    rate=sc['rate'],
+                    wall_s=w,
+                    seeds_per_s=n / w,
+                    seeds_per_s_per_core=n / w / workers,
+                )
+            )
+            print(
+                f'  N = {n}, {workers} worker(s): {w:.2f} s, {n / w:.2f} seeds/s, '
+                f'{n / w / workers:.2f} seeds/s per core'
+            )
+    fig['sweep'] = sweep
+    emit('montecarlo', fig, f'20 seeds x 120 s in {wall:.1f} s on {cores} cores')
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

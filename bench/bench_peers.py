@@ -21,6 +21,7 @@ paths (balancin_kf.batch), plus the batch path on 1 h at 1 kHz.
 Run: PYTHONPATH=src/balancin_sim:src/balancin_imu:src/balancin_kf:src/balancin_bringup \
      python bench/bench_peers.py
 """
+
 import math
 import sys
 import time
@@ -46,10 +47,10 @@ CUT = 10.0
 
 
 def dataset(duration=120.0, rate=100.0, seed=0):
-    p = load_profile("3dm_gx1", {"accel.static_bias": 0.0})
+    p = load_profile('3dm_gx1', {'accel.static_bias': 0.0})
     s = run_batch(Simulation(output_rate=rate), duration)
-    w, f = ImuErrorModel(p, 1.0 / rate, seed=seed).generate(s["imu_gyro"], s["imu_specific_force"])
-    return s["t"], s["theta"], w, f, filter_noise(p, 1.0 / rate)
+    w, f = ImuErrorModel(p, 1.0 / rate, seed=seed).generate(s['imu_gyro'], s['imu_specific_force'])
+    return s['t'], s['theta'], w, f, filter_noise(p, 1.0 / rate)
 
 
 def best_of(fn, repeats=3):
@@ -75,7 +76,7 @@ def ours_kf(u, z, R, dt, P0):
 
 def ours_kf_batch(u, z, R, dt, P0):
     kf = TiltKalmanFilter(NOISE.sigma_v, NOISE.sigma_u)
-    th = batch.kalman_batch(kf, u[1:], z[1:], R, dt, (z[0], 0.0), P0)["theta"]
+    th = batch.kalman_batch(kf, u[1:], z[1:], R, dt, (z[0], 0.0), P0)['theta']
     return np.concatenate([[z[0]], th])
 
 
@@ -88,11 +89,12 @@ def estimator(kind, t, u, fy, fz):
 
 
 def estimator_batch(kind, t, u, fy, fz):
-    return batch.estimator_batch(TiltEstimator(kind=kind, noise=NOISE), t, u, fy, fz)["theta"]
+    return batch.estimator_batch(TiltEstimator(kind=kind, noise=NOISE), t, u, fy, fz)['theta']
 
 
 def filterpy_kf(u, z, R, dt, P0):
     from filterpy.kalman import KalmanFilter
+
     kf = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
     kf.F = transition(dt)
     kf.B = input_matrix(dt).reshape(2, 1)
@@ -117,11 +119,12 @@ def roll_of(Q):
 
 def ahrs_filter(name, w, f, rate):
     import ahrs.filters as F
-    sg = NOISE.sigma_v * math.sqrt(rate)             # per-sample gyro std [rad/s]
+
+    sg = NOISE.sigma_v * math.sqrt(rate)  # per-sample gyro std [rad/s]
     kw = dict(frequency=rate)
-    if name == "EKF":
+    if name == 'EKF':
         # ahrs normalises the accelerometer: its variance in units of g^2
-        kw.update(frame="NED", noises=[sg ** 2, (NOISE.sigma_a / G) ** 2, 0.8 ** 2])
+        kw.update(frame='NED', noises=[sg**2, (NOISE.sigma_a / G) ** 2, 0.8**2])
     return roll_of(getattr(F, name)(gyr=w, acc=f, **kw).Q)
 
 
@@ -145,25 +148,41 @@ def main():
 
     def add(label, seconds, est, group):
         sign = 1.0 if np.dot(est - est.mean(), z - z.mean()) >= 0 else -1.0
-        rows.append(dict(name=label, us=seconds / n * 1e6, rms_deg=rms(sign * est, th, t), group=group))
+        rows.append(
+            dict(name=label, us=seconds / n * 1e6, rms_deg=rms(sign * est, th, t), group=group)
+        )
 
-    add("TiltKalmanFilter predict+update", *best_of(lambda: ours_kf(u, z, R, dt, P0)), "ours")
-    add("TiltKalmanFilter batch (kalman_batch)", *best_of(lambda: ours_kf_batch(u, z, R, dt, P0)), "ours")
-    add("TiltEstimator.process kalman", *best_of(lambda: estimator("kalman", t, u, fy, fz)), "ours")
-    add("TiltEstimator batch kalman", *best_of(lambda: estimator_batch("kalman", t, u, fy, fz)), "ours")
-    add("TiltEstimator.process complementary",
-        *best_of(lambda: estimator("complementary", t, u, fy, fz)), "ours")
-    add("TiltEstimator batch complementary",
-        *best_of(lambda: estimator_batch("complementary", t, u, fy, fz)), "ours")
+    add('TiltKalmanFilter predict+update', *best_of(lambda: ours_kf(u, z, R, dt, P0)), 'ours')
+    add(
+        'TiltKalmanFilter batch (kalman_batch)',
+        *best_of(lambda: ours_kf_batch(u, z, R, dt, P0)),
+        'ours',
+    )
+    add('TiltEstimator.process kalman', *best_of(lambda: estimator('kalman', t, u, fy, fz)), 'ours')
+    add(
+        'TiltEstimator batch kalman',
+        *best_of(lambda: estimator_batch('kalman', t, u, fy, fz)),
+        'ours',
+    )
+    add(
+        'TiltEstimator.process complementary',
+        *best_of(lambda: estimator('complementary', t, u, fy, fz)),
+        'ours',
+    )
+    add(
+        'TiltEstimator batch complementary',
+        *best_of(lambda: estimator_batch('complementary', t, u, fy, fz)),
+        'ours',
+    )
     try:
-        add("filterpy KalmanFilter", *best_of(lambda: filterpy_kf(u, z, R, dt, P0)), "filterpy")
+        add('filterpy KalmanFilter', *best_of(lambda: filterpy_kf(u, z, R, dt, P0)), 'filterpy')
     except ImportError:
-        print("filterpy not installed (pip install -r bench/requirements.txt)")
+        print('filterpy not installed (pip install -r bench/requirements.txt)')
     try:
-        for name in ("Complementary", "Madgwick", "Mahony", "EKF"):
-            add(f"ahrs {name}", *best_of(lambda: ahrs_filter(name, w, f, 100.0), 1), "ahrs")
+        for name in ('Complementary', 'Madgwick', 'Mahony', 'EKF'):
+            add(f'ahrs {name}', *best_of(lambda: ahrs_filter(name, w, f, 100.0), 1), 'ahrs')
     except ImportError:
-        print("ahrs not installed (pip install -r bench/requirements.txt)")
+        print('ahrs not installed (pip install -r bench/requirements.txt)')
 
     # the batch path at scale: 1 h at 1 kHz
     tl, thl, wl, fl, noise_l = dataset(3600.0, 1000.0)
@@ -171,44 +190,59 @@ def main():
     Rl = (noise_l.sigma_a / G) ** 2
     kf = TiltKalmanFilter(noise_l.sigma_v, noise_l.sigma_u)
     P0l = np.diag([Rl, math.radians(1.0) ** 2])
-    s_long, res = best_of(lambda: batch.kalman_batch(kf, ul[1:], zl[1:], Rl, 1e-3, (zl[0], 0.0), P0l), 2)
-    s_est, _ = best_of(lambda: batch.estimator_batch(TiltEstimator(noise=noise_l), tl, ul,
-                                                     fl[:, 1], fl[:, 2]), 1)
+    s_long, res = best_of(
+        lambda: batch.kalman_batch(kf, ul[1:], zl[1:], Rl, 1e-3, (zl[0], 0.0), P0l), 2
+    )
+    s_est, _ = best_of(
+        lambda: batch.estimator_batch(TiltEstimator(noise=noise_l), tl, ul, fl[:, 1], fl[:, 2]), 1
+    )
     nl = len(tl)
 
-    print(f"data: {n} samples at 100 Hz (120 s), 3DM-GX1 without accel static bias, seed 0; "
-          f"RMS after t >= {CUT:g} s")
-    print(f"{'filter':42s} {'us/sample':>10s} {'RMS [deg]':>10s}")
+    print(
+        f'data: {n} samples at 100 Hz (120 s), 3DM-GX1 without accel static bias, seed 0; '
+        f'RMS after t >= {CUT:g} s'
+    )
+    print(f'{"filter":42s} {"us/sample":>10s} {"RMS [deg]":>10s}')
     for r in rows:
-        print(f"{r['name']:42s} {r['us']:10.3f} {r['rms_deg']:10.4f}")
-    print(f"{'kalman_batch, 1 h at 1 kHz (R level)':42s} {s_long / nl * 1e6:10.4f}")
-    print(f"{'estimator_batch kalman, 1 h at 1 kHz':42s} {s_est / nl * 1e6:10.4f}")
-    by = {r["name"]: r for r in rows}
-    fig = dict(rows=rows, samples=n, kalman_batch_1h_1kHz_us=s_long / nl * 1e6,
-               estimator_batch_1h_1kHz_us=s_est / nl * 1e6)
+        print(f'{r["name"]:42s} {r["us"]:10.3f} {r["rms_deg"]:10.4f}')
+    print(f'{"kalman_batch, 1 h at 1 kHz (R level)":42s} {s_long / nl * 1e6:10.4f}')
+    print(f'{"estimator_batch kalman, 1 h at 1 kHz":42s} {s_est / nl * 1e6:10.4f}')
+    by = {r['name']: r for r in rows}
+    fig = dict(
+        rows=rows,
+        samples=n,
+        kalman_batch_1h_1kHz_us=s_long / nl * 1e6,
+        estimator_batch_1h_1kHz_us=s_est / nl * 1e6,
+    )
     parts = []
-    if "filterpy KalmanFilter" in by:
-        fp = by["filterpy KalmanFilter"]
-        ours = by["TiltKalmanFilter predict+update"]
-        b = by["TiltKalmanFilter batch (kalman_batch)"]
-        fig.update(rms_vs_filterpy=ours["rms_deg"] / fp["rms_deg"] - 1.0,
-                   batch_speedup_vs_filterpy=fp["us"] / b["us"],
-                   batch_speedup_vs_filterpy_1h=fp["us"] / fig["kalman_batch_1h_1kHz_us"])
-        print(f"RMS ours / filterpy - 1 = {fig['rms_vs_filterpy']:+.2e}; batch per sample "
-              f"{fig['batch_speedup_vs_filterpy']:.0f}x faster than filterpy on this record, "
-              f"{fig['batch_speedup_vs_filterpy_1h']:.0f}x at 1 h / 1 kHz")
-        parts.append(f"batch {fig['batch_speedup_vs_filterpy']:.0f}x (1 h: "
-                     f"{fig['batch_speedup_vs_filterpy_1h']:.0f}x) filterpy per sample")
-    ah = [r for r in rows if r["group"] == "ahrs"]
+    if 'filterpy KalmanFilter' in by:
+        fp = by['filterpy KalmanFilter']
+        ours = by['TiltKalmanFilter predict+update']
+        b = by['TiltKalmanFilter batch (kalman_batch)']
+        fig.update(
+            rms_vs_filterpy=ours['rms_deg'] / fp['rms_deg'] - 1.0,
+            batch_speedup_vs_filterpy=fp['us'] / b['us'],
+            batch_speedup_vs_filterpy_1h=fp['us'] / fig['kalman_batch_1h_1kHz_us'],
+        )
+        print(
+            f'RMS ours / filterpy - 1 = {fig["rms_vs_filterpy"]:+.2e}; batch per sample '
+            f'{fig["batch_speedup_vs_filterpy"]:.0f}x faster than filterpy on this record, '
+            f'{fig["batch_speedup_vs_filterpy_1h"]:.0f}x at 1 h / 1 kHz'
+        )
+        parts.append(
+            f'batch {fig["batch_speedup_vs_filterpy"]:.0f}x (1 h: '
+            f'{fig["batch_speedup_vs_filterpy_1h"]:.0f}x) filterpy per sample'
+        )
+    ah = [r for r in rows if r['group'] == 'ahrs']
     if ah:
-        best = min(ah, key=lambda r: r["rms_deg"])
-        k = by["TiltEstimator.process kalman"]
-        fig["rms_vs_best_ahrs"] = k["rms_deg"] / best["rms_deg"]
-        print(f"our Kalman RMS / best ahrs ({best['name']}) = {fig['rms_vs_best_ahrs']:.2f}")
-        parts.append(f"RMS {fig['rms_vs_best_ahrs']:.2f}x best ahrs ({best['name']})")
-    parts.append(f"TiltEstimator.process {by['TiltEstimator.process kalman']['us']:.1f} us")
-    emit("peers", fig, "; ".join(parts))
+        best = min(ah, key=lambda r: r['rms_deg'])
+        k = by['TiltEstimator.process kalman']
+        fig['rms_vs_best_ahrs'] = k['rms_deg'] / best['rms_deg']
+        print(f'our Kalman RMS / best ahrs ({best["name"]}) = {fig["rms_vs_best_ahrs"]:.2f}')
+        parts.append(f'RMS {fig["rms_vs_best_ahrs"]:.2f}x best ahrs ({best["name"]})')
+    parts.append(f'TiltEstimator.process {by["TiltEstimator.process kalman"]["us"]:.1f} us')
+    emit('peers', fig, '; '.join(parts))
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

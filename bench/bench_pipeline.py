@@ -10,6 +10,7 @@ two-thread overlapped runs give the same numbers (tested); both are timed.
 Run: PYTHONPATH=src/balancin_sim:src/balancin_imu:src/balancin_kf:src/balancin_bringup \
      python bench/bench_pipeline.py [--duration 3600] [--rate 1000]
 """
+
 import argparse
 import sys
 import time
@@ -26,8 +27,8 @@ from balancin_sim.simulation import Simulation  # noqa: E402
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--duration", type=float, default=3600.0)
-    ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument('--duration', type=float, default=3600.0)
+    ap.add_argument('--rate', type=float, default=1000.0)
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     P.run(P.Scenario(duration=1.0, rate=a.rate))
@@ -39,14 +40,18 @@ def main(argv=None):
         t0 = time.perf_counter()
         res = P.run(sc, overlap=overlap)
         total = time.perf_counter() - t0
-        key = "overlap" if overlap else "serial"
-        fig[key] = dict(res["timing"], total=total)
-        st = ", ".join(f"{k} {v:.2f}" for k, v in res["timing"].items())
-        print(f"pipeline {key:7s}: {n} samples ({a.duration:g} s at {a.rate:g} Hz) in {total:.2f} s "
-              f"= {total / n * 1e9:.0f} ns/sample, {a.duration / total:.0f}x real time  [{st}]")
-    kf = res["filters"]["kalman"]
-    print(f"  (warm-up incl. JIT compile/cache load: {warm:.2f} s; numba {'on' if kf_batch.HAVE_JIT else 'OFF'}; "
-          f"Kalman RMS {kf['rms'] * 57.29578:.3f} deg)")
+        key = 'overlap' if overlap else 'serial'
+        fig[key] = dict(res['timing'], total=total)
+        st = ', '.join(f'{k} {v:.2f}' for k, v in res['timing'].items())
+        print(
+            f'pipeline {key:7s}: {n} samples ({a.duration:g} s at {a.rate:g} Hz) in {total:.2f} s '
+            f'= {total / n * 1e9:.0f} ns/sample, {a.duration / total:.0f}x real time  [{st}]'
+        )
+    kf = res['filters']['kalman']
+    print(
+        f'  (warm-up incl. JIT compile/cache load: {warm:.2f} s; numba {"on" if kf_batch.HAVE_JIT else "OFF"}; '
+        f'Kalman RMS {kf["rms"] * 57.29578:.3f} deg)'
+    )
     m = int(min(20.0, a.duration) * a.rate)
     sim = Simulation(output_rate=a.rate)
     t0 = time.perf_counter()
@@ -57,13 +62,19 @@ def main(argv=None):
     run_batch(sim, a.duration)
     bat = (time.perf_counter() - t0) / n
     fig.update(sim_stream_us=stream * 1e6, sim_batch_us=bat * 1e6, sim_ratio=stream / bat)
-    print(f"simulator: Simulation.run {stream * 1e6:.1f} us/output (on {m} outputs), run_batch "
-          f"{bat * 1e6:.3f} us/output (all fields) -> {stream / bat:.0f}x")
-    best = min(fig["serial"]["total"], fig["overlap"]["total"])
-    emit("pipeline", fig, f"{n} samples sim->IMU->2 filters in {best:.2f} s "
-         f"(serial {fig['serial']['total']:.2f}, overlap {fig['overlap']['total']:.2f}; IMU "
-         f"{fig['serial']['imu']:.2f} s of it); simulator batch {stream / bat:.0f}x streaming")
+    print(
+        f'simulator: Simulation.run {stream * 1e6:.1f} us/output (on {m} outputs), run_batch '
+        f'{bat * 1e6:.3f} us/output (all fields) -> {stream / bat:.0f}x'
+    )
+    best = min(fig['serial']['total'], fig['overlap']['total'])
+    emit(
+        'pipeline',
+        fig,
+        f'{n} samples sim->IMU->2 filters in {best:.2f} s '
+        f'(serial {fig["serial"]["total"]:.2f}, overlap {fig["overlap"]["total"]:.2f}; IMU '
+        f'{fig["serial"]["imu"]:.2f} s of it); simulator batch {stream / bat:.0f}x streaming',
+    )
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

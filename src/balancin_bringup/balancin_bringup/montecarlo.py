@@ -26,6 +26,7 @@ Reported per filter (after the convergence cut; M seeds, K samples each):
 * the fraction of samples within +-3 sigma of the published P_thth
   (99.7 % if consistent and Gaussian).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,16 +53,16 @@ def run_seed(seed: int, scenario: dict) -> dict:
     """One seeded run: plain int and dict in, plain dict out (JSON-able but
     for the numpy NEES traces).  Safe to hand to Dask or Ray unchanged."""
     sc = dict(scenario)
-    n = int(round(sc.get("duration", 120.0) * sc.get("rate", 100.0)))
-    if not sc.get("trace_every"):
-        sc["trace_every"] = max(1, n // TRACE_POINTS)
-    sc["seed"] = int(seed)
+    n = int(round(sc.get('duration', 120.0) * sc.get('rate', 100.0)))
+    if not sc.get('trace_every'):
+        sc['trace_every'] = max(1, n // TRACE_POINTS)
+    sc['seed'] = int(seed)
     t0 = time.perf_counter()
     res = pipeline.run(Scenario.from_dict(sc))
-    tr = res.pop("traces")
-    res["nees_trace"] = {k: tr[k + "_nees"] for k in res["filters"]}
-    res["t_trace"] = tr["t"]
-    res["wall"] = time.perf_counter() - t0
+    tr = res.pop('traces')
+    res['nees_trace'] = {k: tr[k + '_nees'] for k in res['filters']}
+    res['t_trace'] = tr['t']
+    res['wall'] = time.perf_counter() - t0
     return res
 
 
@@ -71,51 +72,63 @@ def _band(dof_total: float, count: float) -> list:
 
 def summarise(results: list, scenario: dict) -> dict:
     """Aggregate ``run_seed`` outputs (any order) into the report dict."""
-    results = sorted(results, key=lambda r: r["scenario"]["seed"])
+    results = sorted(results, key=lambda r: r['scenario']['seed'])
     M = len(results)
-    out = {"scenario": scenario, "seeds": [r["scenario"]["seed"] for r in results],
-           "farrenkopf_sigma_deg": results[0]["farrenkopf_sigma"] * DEG, "filters": {}}
-    cut = results[0]["scenario"]["cut"]
-    t = results[0]["t_trace"]
+    out = {
+        'scenario': scenario,
+        'seeds': [r['scenario']['seed'] for r in results],
+        'farrenkopf_sigma_deg': results[0]['farrenkopf_sigma'] * DEG,
+        'filters': {},
+    }
+    cut = results[0]['scenario']['cut']
+    t = results[0]['t_trace']
     after = t >= cut
-    for k in results[0]["filters"]:
-        f = [r["filters"][k] for r in results]
-        dof = f[0]["nees_dof"]
-        rms = np.array([x["rms"] for x in f]) * DEG
-        K = sum(x["samples"] for x in f)
-        Kn = sum(x["nis_samples"] for x in f)
-        nees = sum(x["nees"] * x["samples"] for x in f) / K
-        nis = sum(x["nis"] * x["nis_samples"] for x in f) / max(Kn, 1)
-        ens = np.nanmean(np.array([r["nees_trace"][k] for r in results]), axis=0)[after]
+    for k in results[0]['filters']:
+        f = [r['filters'][k] for r in results]
+        dof = f[0]['nees_dof']
+        rms = np.array([x['rms'] for x in f]) * DEG
+        K = sum(x['samples'] for x in f)
+        Kn = sum(x['nis_samples'] for x in f)
+        nees = sum(x['nees'] * x['samples'] for x in f) / K
+        nis = sum(x['nis'] * x['nis_samples'] for x in f) / max(Kn, 1)
+        ens = np.nanmean(np.array([r['nees_trace'][k] for r in results]), axis=0)[after]
         band_ens = _band(dof * M, M)
         inside = float(np.mean((ens >= band_ens[0]) & (ens <= band_ens[1])))
-        out["filters"][k] = dict(
-            rms_deg=rms.tolist(), rms_mean_deg=float(rms.mean()), rms_std_deg=float(rms.std(ddof=1)) if M > 1 else 0.0,
-            rms_min_deg=float(rms.min()), rms_max_deg=float(rms.max()),
-            rms_over_farrenkopf=float(rms.mean() / out["farrenkopf_sigma_deg"]),
-            nees_mean=nees, nees_dof=dof, nees_band_independent=_band(dof * K, K),
-            nees_ensemble_band=band_ens, nees_ensemble_fraction_inside=inside,
-            nis_mean=nis, nis_band=_band(Kn, Kn),
-            in3sigma=float(np.mean([x["in3sigma"] for x in f])),
-            in3sigma_min=float(np.min([x["in3sigma"] for x in f])),
-            rejected=int(sum(x["rejected"] for x in f)))
-    out["wall_per_seed_s"] = float(np.mean([r["wall"] for r in results]))
+        out['filters'][k] = dict(
+            rms_deg=rms.tolist(),
+            rms_mean_deg=float(rms.mean()),
+            rms_std_deg=float(rms.std(ddof=1)) if M > 1 else 0.0,
+            rms_min_deg=float(rms.min()),
+            rms_max_deg=float(rms.max()),
+            rms_over_farrenkopf=float(rms.mean() / out['farrenkopf_sigma_deg']),
+            nees_mean=nees,
+            nees_dof=dof,
+            nees_band_independent=_band(dof * K, K),
+            nees_ensemble_band=band_ens,
+            nees_ensemble_fraction_inside=inside,
+            nis_mean=nis,
+            nis_band=_band(Kn, Kn),
+            in3sigma=float(np.mean([x['in3sigma'] for x in f])),
+            in3sigma_min=float(np.min([x['in3sigma'] for x in f])),
+            rejected=int(sum(x['rejected'] for x in f)),
+        )
+    out['wall_per_seed_s'] = float(np.mean([r['wall'] for r in results]))
     return out
 
 
 def _bar(done: int, total: int, t0: float, width: int = 30) -> None:
     fill = int(width * done / total)
     el = time.perf_counter() - t0
-    sys.stderr.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {done}/{total} seeds  {el:5.1f} s")
+    sys.stderr.write(f'\r[{"#" * fill}{"." * (width - fill)}] {done}/{total} seeds  {el:5.1f} s')
     sys.stderr.flush()
     if done == total:
-        sys.stderr.write("\n")
+        sys.stderr.write('\n')
 
 
 def _init_worker() -> None:
     """One BLAS thread per worker: the pool already uses every core."""
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[var] = "1"
+    for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+        os.environ[var] = '1'
 
 
 def run_many(seeds, scenario: dict, workers: int | None = None, progress: bool = True) -> list:
@@ -141,89 +154,106 @@ def run_many(seeds, scenario: dict, workers: int | None = None, progress: bool =
 def plot(summary: dict, results: list, out_dir: Path) -> list:
     """montecarlo_rms.png and montecarlo_nees.png in out_dir; returns the paths."""
     import matplotlib
-    matplotlib.use("Agg")
+
+    matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+
     paths = []
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    for k, f in summary["filters"].items():
-        ax.plot(summary["seeds"], f["rms_deg"], "o-", label=f"{k} (mean {f['rms_mean_deg']:.3f} deg)")
-    ax.axhline(summary["farrenkopf_sigma_deg"], color="k", ls="--", label="Farrenkopf sigma")
-    ax.set_xlabel("seed")
-    ax.set_ylabel("RMS tilt error [deg]")
-    ax.set_yscale("log")
+    for k, f in summary['filters'].items():
+        ax.plot(
+            summary['seeds'], f['rms_deg'], 'o-', label=f'{k} (mean {f["rms_mean_deg"]:.3f} deg)'
+        )
+    ax.axhline(summary['farrenkopf_sigma_deg'], color='k', ls='--', label='Farrenkopf sigma')
+    ax.set_xlabel('seed')
+    ax.set_ylabel('RMS tilt error [deg]')
+    ax.set_yscale('log')
     ax.legend(fontsize=8)
-    ax.set_title("Monte Carlo: RMS error per seed")
+    ax.set_title('Monte Carlo: RMS error per seed')
     fig.tight_layout()
-    paths.append(out_dir / "montecarlo_rms.png")
+    paths.append(out_dir / 'montecarlo_rms.png')
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
-    fig, axes = plt.subplots(len(summary["filters"]), 1, figsize=(7, 2.6 * len(summary["filters"])),
-                             squeeze=False)
-    t = results[0]["t_trace"]
-    for ax, (k, f) in zip(axes[:, 0], summary["filters"].items()):
-        ens = np.nanmean(np.array([r["nees_trace"][k] for r in results]), axis=0)
-        ax.semilogy(t, ens, lw=0.8, label=f"{k}: mean NEES over {len(results)} seeds")
-        for b in f["nees_ensemble_band"]:
-            ax.axhline(b, color="k", ls="--", lw=0.8)
-        ax.set_ylabel(f"NEES (dof {f['nees_dof']})")
-        ax.legend(fontsize=8, loc="upper right")
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle("Ensemble NEES and its chi2 95 % band")
+    fig, axes = plt.subplots(
+        len(summary['filters']), 1, figsize=(7, 2.6 * len(summary['filters'])), squeeze=False
+    )
+    t = results[0]['t_trace']
+    for ax, (k, f) in zip(axes[:, 0], summary['filters'].items()):
+        ens = np.nanmean(np.array([r['nees_trace'][k] for r in results]), axis=0)
+        ax.semilogy(t, ens, lw=0.8, label=f'{k}: mean NEES over {len(results)} seeds')
+        for b in f['nees_ensemble_band']:
+            ax.axhline(b, color='k', ls='--', lw=0.8)
+        ax.set_ylabel(f'NEES (dof {f["nees_dof"]})')
+        ax.legend(fontsize=8, loc='upper right')
+    axes[-1, 0].set_xlabel('t [s]')
+    fig.suptitle('Ensemble NEES and its chi2 95 % band')
     fig.tight_layout()
-    paths.append(out_dir / "montecarlo_nees.png")
+    paths.append(out_dir / 'montecarlo_nees.png')
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
     return paths
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(prog="balancin_montecarlo", description=__doc__.split("\n\n")[0])
-    p.add_argument("--seeds", type=int, default=20, help="number of seeds (default 20)")
-    p.add_argument("--first-seed", type=int, default=0)
-    p.add_argument("--duration", type=float, default=120.0, help="simulated s per seed")
-    p.add_argument("--rate", type=float, default=100.0, help="IMU rate [Hz] (divisor of 1000)")
-    p.add_argument("--profile", default="3dm_gx1")
-    p.add_argument("--matched", action="store_true",
-                   help="profile without accel static bias, scale factor, nonlinearity, quantisation")
-    p.add_argument("--cut", type=float, default=10.0, help="convergence cut [s] (default 10)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: every core)")
-    p.add_argument("--out", default="montecarlo", help="output directory")
-    p.add_argument("--no-plots", action="store_true")
+    p = argparse.ArgumentParser(prog='balancin_montecarlo', description=__doc__.split('\n\n')[0])
+    p.add_argument('--seeds', type=int, default=20, help='number of seeds (default 20)')
+    p.add_argument('--first-seed', type=int, default=0)
+    p.add_argument('--duration', type=float, default=120.0, help='simulated s per seed')
+    p.add_argument('--rate', type=float, default=100.0, help='IMU rate [Hz] (divisor of 1000)')
+    p.add_argument('--profile', default='3dm_gx1')
+    p.add_argument(
+        '--matched',
+        action='store_true',
+        help='profile without accel static bias, scale factor, nonlinearity, quantisation',
+    )
+    p.add_argument('--cut', type=float, default=10.0, help='convergence cut [s] (default 10)')
+    p.add_argument('--workers', type=int, default=None, help='processes (default: every core)')
+    p.add_argument('--out', default='montecarlo', help='output directory')
+    p.add_argument('--no-plots', action='store_true')
     a = p.parse_args(argv)
     if a.seeds < 1 or not a.duration > a.cut:
-        p.error("need --seeds >= 1 and --duration > --cut")
+        p.error('need --seeds >= 1 and --duration > --cut')
     return a
 
 
 def main(argv=None) -> int:
     a = parse_args(argv)
-    scenario = Scenario(duration=a.duration, rate=a.rate, profile=a.profile, cut=a.cut,
-                        overrides=MATCHED if a.matched else {}).to_dict()
-    scenario.pop("seed")
+    scenario = Scenario(
+        duration=a.duration,
+        rate=a.rate,
+        profile=a.profile,
+        cut=a.cut,
+        overrides=MATCHED if a.matched else {},
+    ).to_dict()
+    scenario.pop('seed')
     t0 = time.perf_counter()
     results = run_many(range(a.first_seed, a.first_seed + a.seeds), scenario, a.workers)
     summary = summarise(results, scenario)
-    summary["wall_total_s"] = time.perf_counter() - t0
-    summary["workers"] = a.workers or os.cpu_count()
+    summary['wall_total_s'] = time.perf_counter() - t0
+    summary['workers'] = a.workers or os.cpu_count()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "montecarlo.json").write_text(json.dumps(summary, indent=1))
+    (out / 'montecarlo.json').write_text(json.dumps(summary, indent=1))
     if not a.no_plots:
         plot(summary, results, out)
-    print(f"{a.seeds} seeds x {a.duration:g} s at {a.rate:g} Hz, {a.profile}"
-          f"{' (matched)' if a.matched else ''}, cut {a.cut:g} s: "
-          f"{summary['wall_total_s']:.1f} s wall on {summary['workers']} workers")
-    print(f"Farrenkopf sigma {summary['farrenkopf_sigma_deg']:.4f} deg")
-    for k, f in summary["filters"].items():
-        lo, hi = f["nis_band"]
-        print(f"{k:14s} RMS {f['rms_mean_deg']:.4f} +- {f['rms_std_deg']:.4f} deg "
-              f"[{f['rms_min_deg']:.4f}, {f['rms_max_deg']:.4f}]  "
-              f"NEES {f['nees_mean']:.3g} (dof {f['nees_dof']}, ensemble in band "
-              f"{100 * f['nees_ensemble_fraction_inside']:.0f} %)  NIS {f['nis_mean']:.3f} "
-              f"[{lo:.3f}, {hi:.3f}]  within 3 sigma {100 * f['in3sigma']:.1f} %")
-    print(f"wrote {out / 'montecarlo.json'}")
+    print(
+        f'{a.seeds} seeds x {a.duration:g} s at {a.rate:g} Hz, {a.profile}'
+        f'{" (matched)" if a.matched else ""}, cut {a.cut:g} s: '
+        f'{summary["wall_total_s"]:.1f} s wall on {summary["workers"]} workers'
+    )
+    print(f'Farrenkopf sigma {summary["farrenkopf_sigma_deg"]:.4f} deg')
+    for k, f in summary['filters'].items():
+        lo, hi = f['nis_band']
+        print(
+            f'{k:14s} RMS {f["rms_mean_deg"]:.4f} +- {f["rms_std_deg"]:.4f} deg '
+            f'[{f["rms_min_deg"]:.4f}, {f["rms_max_deg"]:.4f}]  '
+            f'NEES {f["nees_mean"]:.3g} (dof {f["nees_dof"]}, ensemble in band '
+            f'{100 * f["nees_ensemble_fraction_inside"]:.0f} %)  NIS {f["nis_mean"]:.3f} '
+            f'[{lo:.3f}, {hi:.3f}]  within 3 sigma {100 * f["in3sigma"]:.1f} %'
+        )
+    print(f'wrote {out / "montecarlo.json"}')
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

@@ -24,6 +24,7 @@ b_true is the error model's total additive gyro-x bias (static + instability
 + rate random walk); scale factor, nonlinearity and quantisation are errors
 the filters do not model, and the NEES shows them.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -43,14 +44,20 @@ from balancin_kf.noise import FilterNoise, filter_noise
 from balancin_sim.batch import run_batch
 from balancin_sim.simulation import Simulation
 
-FILTERS = ("kalman", "complementary")
+FILTERS = ('kalman', 'complementary')
 #: the Kalman node's rule: a reading at or above this fraction of full scale is saturated
 SATURATION_FRACTION = 1.0 - 1e-9
 #: catalog overrides of a profile whose errors the 2-state filter models exactly
 #: (no accelerometer static bias, scale factor, nonlinearity or quantisation)
-MATCHED = {"accel.static_bias": 0.0, "gyro.scale_factor": 0.0, "accel.scale_factor": 0.0,
-           "gyro.nonlinearity": 0.0, "accel.nonlinearity": 0.0,
-           "gyro.bits": 0, "accel.bits": 0}
+MATCHED = {
+    'accel.static_bias': 0.0,
+    'gyro.scale_factor': 0.0,
+    'accel.scale_factor': 0.0,
+    'gyro.nonlinearity': 0.0,
+    'accel.nonlinearity': 0.0,
+    'gyro.bits': 0,
+    'accel.bits': 0,
+}
 
 
 @dataclass(frozen=True)
@@ -68,7 +75,7 @@ class Scenario:
 
     duration: float = 120.0
     rate: float = 100.0
-    profile: str = "3dm_gx1"
+    profile: str = '3dm_gx1'
     overrides: dict = field(default_factory=dict)
     seed: int = 0
     imu_offset: float = 0.0
@@ -80,9 +87,9 @@ class Scenario:
     chunk: int = 1 << 16
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Scenario":
+    def from_dict(cls, d: dict) -> 'Scenario':
         d = dict(d)
-        for k in ("filters", "noise_scale"):
+        for k in ('filters', 'noise_scale'):
             if k in d:
                 d[k] = tuple(d[k])
         return cls(**d)
@@ -95,19 +102,25 @@ def filter_noise_for(sc: Scenario, profile) -> FilterNoise:
     """FilterNoise of the profile at sc.rate, scaled by sc.noise_scale."""
     base = filter_noise(profile, 1.0 / sc.rate)
     sq, sr = sc.noise_scale
-    return FilterNoise(sigma_v=base.sigma_v * math.sqrt(sq), sigma_u=base.sigma_u * math.sqrt(sq),
-                       sigma_a=base.sigma_a * math.sqrt(sr), dt=base.dt)
+    return FilterNoise(
+        sigma_v=base.sigma_v * math.sqrt(sq),
+        sigma_u=base.sigma_u * math.sqrt(sq),
+        sigma_a=base.sigma_a * math.sqrt(sr),
+        dt=base.dt,
+    )
 
 
 def farrenkopf_sigma(noise: FilterNoise, g: float = 9.80665) -> float:
     """Steady-state sqrt(P+_thth) [rad] at the level tilt std sigma_a / g."""
-    return math.sqrt(steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_a / g,
-                                  noise.dt).P_plus[0, 0])
+    return math.sqrt(
+        steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_a / g, noise.dt).P_plus[0, 0]
+    )
 
 
 @jit
-def _sums_kernel(acc, kalman, accepted, updated, t, cut, theta, bias, p00, p01, p11, nis,
-                 theta_true, bias_true):
+def _sums_kernel(
+    acc, kalman, accepted, updated, t, cut, theta, bias, p00, p01, p11, nis, theta_true, bias_true
+):
     """One pass over a chunk; acc = [n, sum e^2, max|e|, sum e, sum NEES,
     n within 3 sigma, sum NIS, n NIS, n rejected] is updated in place."""
     for k in range(theta.shape[0]):
@@ -137,20 +150,28 @@ def _sums_kernel(acc, kalman, accepted, updated, t, cut, theta, bias, p00, p01, 
 
 def _nees(kind, r, theta_true, bias_true):
     """Per-sample NEES (module docstring); NaN where the sample was rejected."""
-    e = r["theta"] - theta_true
-    if kind != "kalman":
-        return e * e / r["p00"]
-    eb = r["bias"] - bias_true
-    p00, p01, p11 = r["p00"], r["p01"], r["p11"]
+    e = r['theta'] - theta_true
+    if kind != 'kalman':
+        return e * e / r['p00']
+    eb = r['bias'] - bias_true
+    p00, p01, p11 = r['p00'], r['p01'], r['p11']
     return (p11 * e * e - 2.0 * p01 * e * eb + p00 * eb * eb) / (p00 * p11 - p01 * p01)
 
 
 def _sums_result(acc, dof: int) -> dict:
     n = max(acc[0], 1.0)
-    return dict(samples=int(acc[0]), rms=math.sqrt(acc[1] / n), mean_error=acc[3] / n,
-                max_abs_error=float(acc[2]), nees=acc[4] / n, nees_dof=dof,
-                in3sigma=acc[5] / n, nis=acc[6] / max(acc[7], 1.0), nis_samples=int(acc[7]),
-                rejected=int(acc[8]))
+    return dict(
+        samples=int(acc[0]),
+        rms=math.sqrt(acc[1] / n),
+        mean_error=acc[3] / n,
+        max_abs_error=float(acc[2]),
+        nees=acc[4] / n,
+        nees_dof=dof,
+        in3sigma=acc[5] / n,
+        nis=acc[6] / max(acc[7], 1.0),
+        nis_samples=int(acc[7]),
+        rejected=int(acc[8]),
+    )
 
 
 def run(sc: Scenario, overlap: bool = False) -> dict:
@@ -163,8 +184,11 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
     sim = Simulation(output_rate=sc.rate)
     if sc.disturbance_std > 0:
         from balancin_sim.seesaw import SeesawParams
-        sim = Simulation(params=SeesawParams(disturbance_std=sc.disturbance_std,
-                                             disturbance_seed=sc.seed), output_rate=sc.rate)
+
+        sim = Simulation(
+            params=SeesawParams(disturbance_std=sc.disturbance_std, disturbance_seed=sc.seed),
+            output_rate=sc.rate,
+        )
     sim.imu_offset = float(sc.imu_offset)
     dt = 1.0 / sc.rate
     imu = ImuErrorModel(profile, dt, seed=sc.seed)
@@ -173,25 +197,29 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
     sums = {k: np.zeros(9) for k in sc.filters}
     arange = as_axes(profile.accel.range) * SATURATION_FRACTION
     timing = dict(simulator=0.0, imu=0.0, **{k: 0.0 for k in sc.filters}, metrics=0.0)
-    traces = {"t": [], "theta": []}
+    traces = {'t': [], 'theta': []}
     for k in sc.filters:
-        traces.update({k: [], k + "_sigma": [], k + "_nees": []})
+        traces.update({k: [], k + '_sigma': [], k + '_nees': []})
     n_total = int(round(sc.duration * sc.rate))
     sizes = [min(sc.chunk, n_total - d) for d in range(0, n_total, sc.chunk)]
 
     def produce(i):
         """Chunk i of simulator + IMU (only ever called in chunk order)."""
         c0 = time.perf_counter()
-        s = run_batch(sim, sizes[i] / sc.rate, include_initial=(i == 0),
-                      fields=("t", "theta", "imu_gyro", "imu_specific_force"))
+        s = run_batch(
+            sim,
+            sizes[i] / sc.rate,
+            include_initial=(i == 0),
+            fields=('t', 'theta', 'imu_gyro', 'imu_specific_force'),
+        )
         c1 = time.perf_counter()
-        w, f, bg, _ = imu.generate_with_bias(s["imu_gyro"], s["imu_specific_force"])
+        w, f, bg, _ = imu.generate_with_bias(s['imu_gyro'], s['imu_specific_force'])
         return s, w, f, bg, c1 - c0, time.perf_counter() - c1
 
     def consume(s, w, f, bg):
-        t, th = s["t"], s["theta"]
+        t, th = s['t'], s['theta']
         sat = (np.abs(f[:, 1]) >= arange[1]) | (np.abs(f[:, 2]) >= arange[2])
-        prep = None                       # same noise and measurement: shared
+        prep = None  # same noise and measurement: shared
         bias_true = np.ascontiguousarray(bg[:, 0])
         for k, est in ests.items():
             c3 = time.perf_counter()
@@ -199,22 +227,35 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
             r = estimator_batch(est, prep=prep)
             c4 = time.perf_counter()
             timing[k] += c4 - c3
-            _sums_kernel(sums[k], k == "kalman", r["accepted"], r["updated"], t, sc.cut,
-                         r["theta"], r["bias"], r["p00"], r["p01"], r["p11"], r["nis"],
-                         th, bias_true)
+            _sums_kernel(
+                sums[k],
+                k == 'kalman',
+                r['accepted'],
+                r['updated'],
+                t,
+                sc.cut,
+                r['theta'],
+                r['bias'],
+                r['p00'],
+                r['p01'],
+                r['p11'],
+                r['nis'],
+                th,
+                bias_true,
+            )
             if sc.trace_every:
                 sl = slice(0, None, sc.trace_every)
-                traces[k].append(r["theta"][sl] - th[sl])
-                traces[k + "_sigma"].append(np.sqrt(r["p00"][sl]))
-                traces[k + "_nees"].append(_nees(k, r, th, bias_true)[sl])
-            timing["metrics"] += time.perf_counter() - c4
+                traces[k].append(r['theta'][sl] - th[sl])
+                traces[k + '_sigma'].append(np.sqrt(r['p00'][sl]))
+                traces[k + '_nees'].append(_nees(k, r, th, bias_true)[sl])
+            timing['metrics'] += time.perf_counter() - c4
         if sc.trace_every:
-            traces["t"].append(t[::sc.trace_every])
-            traces["theta"].append(th[::sc.trace_every])
+            traces['t'].append(t[:: sc.trace_every])
+            traces['theta'].append(th[:: sc.trace_every])
 
     def account(item):
-        timing["simulator"] += item[4]
-        timing["imu"] += item[5]
+        timing['simulator'] += item[4]
+        timing['imu'] += item[5]
         return item[:4]
 
     if overlap and len(sizes) > 1:
@@ -231,13 +272,19 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
     else:
         for i in range(len(sizes)):
             consume(*account(produce(i)))
-    out = dict(scenario=sc.to_dict(), samples=n_total + 1, timing=timing,
-               farrenkopf_sigma=farrenkopf_sigma(noise),
-               filters={k: _sums_result(sums[k], 2 if k == "kalman" else 1)
-                        | {"counters": dict(ests[k].counters)}
-                        for k in sc.filters})
+    out = dict(
+        scenario=sc.to_dict(),
+        samples=n_total + 1,
+        timing=timing,
+        farrenkopf_sigma=farrenkopf_sigma(noise),
+        filters={
+            k: _sums_result(sums[k], 2 if k == 'kalman' else 1)
+            | {'counters': dict(ests[k].counters)}
+            for k in sc.filters
+        },
+    )
     if sc.trace_every:
-        out["traces"] = {k: np.concatenate(v) for k, v in traces.items()}
+        out['traces'] = {k: np.concatenate(v) for k, v in traces.items()}
     return out
 
 
@@ -246,24 +293,31 @@ def main(argv=None) -> int:
     run, its metrics and the time of each stage."""
     import argparse
     import json
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--duration", type=float, default=3600.0)
-    ap.add_argument("--rate", type=float, default=1000.0)
-    ap.add_argument("--profile", default="3dm_gx1")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--matched", action="store_true", help="profile overrides MATCHED")
-    ap.add_argument("--overlap", action="store_true",
-                    help="simulate/corrupt the next chunk on a second thread")
+
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--duration', type=float, default=3600.0)
+    ap.add_argument('--rate', type=float, default=1000.0)
+    ap.add_argument('--profile', default='3dm_gx1')
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--matched', action='store_true', help='profile overrides MATCHED')
+    ap.add_argument(
+        '--overlap', action='store_true', help='simulate/corrupt the next chunk on a second thread'
+    )
     a = ap.parse_args(argv)
-    sc = Scenario(duration=a.duration, rate=a.rate, profile=a.profile, seed=a.seed,
-                  overrides=MATCHED if a.matched else {})
-    run(Scenario(duration=1.0, rate=a.rate))          # compile / warm up
+    sc = Scenario(
+        duration=a.duration,
+        rate=a.rate,
+        profile=a.profile,
+        seed=a.seed,
+        overrides=MATCHED if a.matched else {},
+    )
+    run(Scenario(duration=1.0, rate=a.rate))  # compile / warm up
     t0 = time.perf_counter()
     res = run(sc, overlap=a.overlap)
-    res["timing"]["total"] = time.perf_counter() - t0
+    res['timing']['total'] = time.perf_counter() - t0
     print(json.dumps(res, indent=1))
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

@@ -9,12 +9,12 @@ grid minimum.  On a matched model (``--matched``: no accelerometer static
 bias, scale factor, nonlinearity or quantisation) the derived point should sit
 at the minimum; on the full profile the unmodelled accelerometer bias moves it.
 """
+
 from __future__ import annotations
 
 import argparse
 import json
 import math
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -25,14 +25,14 @@ from . import pipeline
 from .pipeline import MATCHED, Scenario
 
 DEG = 180.0 / math.pi
-SCALES = tuple(2.0 ** k for k in range(-4, 5))
+SCALES = tuple(2.0**k for k in range(-4, 5))
 
 
 def qr_point(sq: float, sr: float, scenario: dict) -> dict:
     """Kalman metrics at noise scale (sq, sr): a plain top-level task."""
-    sc = Scenario.from_dict({**scenario, "noise_scale": (sq, sr), "filters": ("kalman",)})
-    f = pipeline.run(sc)["filters"]["kalman"]
-    return dict(sq=sq, sr=sr, rms_deg=f["rms"] * DEG, nees=f["nees"], in3sigma=f["in3sigma"])
+    sc = Scenario.from_dict({**scenario, 'noise_scale': (sq, sr), 'filters': ('kalman',)})
+    f = pipeline.run(sc)['filters']['kalman']
+    return dict(sq=sq, sr=sr, rms_deg=f['rms'] * DEG, nees=f['nees'], in3sigma=f['in3sigma'])
 
 
 def qr_map(scenario: dict, scales=SCALES, workers: int | None = None) -> dict:
@@ -41,68 +41,96 @@ def qr_map(scenario: dict, scales=SCALES, workers: int | None = None) -> dict:
     with ProcessPoolExecutor(max_workers=workers) as pool:
         pts = list(pool.map(qr_point, *zip(*jobs), [scenario] * len(jobs)))
     n = len(scales)
-    rms = np.array([p["rms_deg"] for p in pts]).reshape(n, n)
-    in3 = np.array([p["in3sigma"] for p in pts]).reshape(n, n)
+    rms = np.array([p['rms_deg'] for p in pts]).reshape(n, n)
+    in3 = np.array([p['in3sigma'] for p in pts]).reshape(n, n)
     i, j = np.unravel_index(np.argmin(rms), rms.shape)
     c = scales.index(1.0)
-    return dict(scenario=scenario, scales=list(scales), rms_deg=rms.tolist(), in3sigma=in3.tolist(),
-                derived=dict(sq=1.0, sr=1.0, rms_deg=float(rms[c, c])),
-                best=dict(sq=scales[i], sr=scales[j], rms_deg=float(rms[i, j])))
+    return dict(
+        scenario=scenario,
+        scales=list(scales),
+        rms_deg=rms.tolist(),
+        in3sigma=in3.tolist(),
+        derived=dict(sq=1.0, sr=1.0, rms_deg=float(rms[c, c])),
+        best=dict(sq=scales[i], sr=scales[j], rms_deg=float(rms[i, j])),
+    )
 
 
 def plot(m: dict, path: Path, title: str) -> None:
     import matplotlib
-    matplotlib.use("Agg")
+
+    matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    lg = np.log2(m["scales"])
-    rms = np.array(m["rms_deg"])
+
+    lg = np.log2(m['scales'])
+    rms = np.array(m['rms_deg'])
     fig, ax = plt.subplots(figsize=(5.6, 4.6))
-    im = ax.imshow(rms, origin="lower", cmap="viridis",
-                   extent=[lg[0] - 0.5, lg[-1] + 0.5, lg[0] - 0.5, lg[-1] + 0.5],
-                   norm=matplotlib.colors.LogNorm())
-    fig.colorbar(im, ax=ax, label="RMS tilt error [deg]")
-    ax.plot(0, 0, "r*", ms=14, label=f"derived Q, R: {m['derived']['rms_deg']:.3f} deg")
-    ax.plot(math.log2(m["best"]["sr"]), math.log2(m["best"]["sq"]), "wo", mfc="none", ms=12,
-            label=f"grid minimum: {m['best']['rms_deg']:.3f} deg")
-    ax.set_xlabel("log2 s_R (R = s_R sigma_a^2/|f|^2)")
-    ax.set_ylabel("log2 s_Q (Q scaled)")
+    im = ax.imshow(
+        rms,
+        origin='lower',
+        cmap='viridis',
+        extent=[lg[0] - 0.5, lg[-1] + 0.5, lg[0] - 0.5, lg[-1] + 0.5],
+        norm=matplotlib.colors.LogNorm(),
+    )
+    fig.colorbar(im, ax=ax, label='RMS tilt error [deg]')
+    ax.plot(0, 0, 'r*', ms=14, label=f'derived Q, R: {m["derived"]["rms_deg"]:.3f} deg')
+    ax.plot(
+        math.log2(m['best']['sr']),
+        math.log2(m['best']['sq']),
+        'wo',
+        mfc='none',
+        ms=12,
+        label=f'grid minimum: {m["best"]["rms_deg"]:.3f} deg',
+    )
+    ax.set_xlabel('log2 s_R (R = s_R sigma_a^2/|f|^2)')
+    ax.set_ylabel('log2 s_Q (Q scaled)')
     ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc='upper left')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="balancin_qrmap", description=__doc__.split("\n\n")[0])
-    p.add_argument("--duration", type=float, default=120.0)
-    p.add_argument("--rate", type=float, default=100.0)
-    p.add_argument("--profile", default="3dm_gx1")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--cut", type=float, default=10.0)
-    p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--out", default="qrmap")
+    p = argparse.ArgumentParser(prog='balancin_qrmap', description=__doc__.split('\n\n')[0])
+    p.add_argument('--duration', type=float, default=120.0)
+    p.add_argument('--rate', type=float, default=100.0)
+    p.add_argument('--profile', default='3dm_gx1')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--cut', type=float, default=10.0)
+    p.add_argument('--workers', type=int, default=None)
+    p.add_argument('--out', default='qrmap')
     a = p.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     res = {}
-    for name, ov in (("matched", MATCHED), ("full", {})):
-        sc = Scenario(duration=a.duration, rate=a.rate, profile=a.profile, seed=a.seed,
-                      cut=a.cut, overrides=ov).to_dict()
+    for name, ov in (('matched', MATCHED), ('full', {})):
+        sc = Scenario(
+            duration=a.duration,
+            rate=a.rate,
+            profile=a.profile,
+            seed=a.seed,
+            cut=a.cut,
+            overrides=ov,
+        ).to_dict()
         t0 = time.perf_counter()
         m = qr_map(sc, workers=a.workers)
-        m["wall_s"] = time.perf_counter() - t0
+        m['wall_s'] = time.perf_counter() - t0
         res[name] = m
-        plot(m, out / f"qrmap_{name}.png",
-             f"{a.profile} {'matched model' if ov else 'full profile'}, seed {a.seed}, "
-             f"{a.duration:g} s at {a.rate:g} Hz")
-        print(f"{name:8s} derived (1, 1): {m['derived']['rms_deg']:.4f} deg; grid minimum "
-              f"{m['best']['rms_deg']:.4f} deg at s_Q = {m['best']['sq']:g}, s_R = {m['best']['sr']:g}"
-              f"  ({m['wall_s']:.1f} s, {len(SCALES) ** 2} runs)")
-    (out / "qrmap.json").write_text(json.dumps(res, indent=1))
-    print(f"wrote {out}/qrmap.json, qrmap_matched.png, qrmap_full.png")
+        plot(
+            m,
+            out / f'qrmap_{name}.png',
+            f'{a.profile} {"matched model" if ov else "full profile"}, seed {a.seed}, '
+            f'{a.duration:g} s at {a.rate:g} Hz',
+        )
+        print(
+            f'{name:8s} derived (1, 1): {m["derived"]["rms_deg"]:.4f} deg; grid minimum '
+            f'{m["best"]["rms_deg"]:.4f} deg at s_Q = {m["best"]["sq"]:g}, s_R = {m["best"]["sr"]:g}'
+            f'  ({m["wall_s"]:.1f} s, {len(SCALES) ** 2} runs)'
+        )
+    (out / 'qrmap.json').write_text(json.dumps(res, indent=1))
+    print(f'wrote {out}/qrmap.json, qrmap_matched.png, qrmap_full.png')
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     raise SystemExit(main())

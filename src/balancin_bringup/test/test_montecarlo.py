@@ -1,5 +1,6 @@
 """Monte Carlo: the task function is plain and picklable, results do not depend on
 how the seeds are spread over processes, and the summary follows its definitions."""
+
 import json
 import math
 import pickle
@@ -17,8 +18,8 @@ SCEN = Scenario(duration=15.0, rate=100.0, cut=2.0).to_dict()
 def test_task_function_is_plain_and_picklable():
     assert pickle.loads(pickle.dumps(MC.run_seed)) is MC.run_seed
     r = MC.run_seed(4, SCEN)
-    assert r["scenario"]["seed"] == 4
-    json.dumps({k: v for k, v in r.items() if k not in ("nees_trace", "t_trace")})
+    assert r['scenario']['seed'] == 4
+    json.dumps({k: v for k, v in r.items() if k not in ('nees_trace', 't_trace')})
 
 
 def test_processes_equal_in_process_and_summary_definitions():
@@ -26,16 +27,20 @@ def test_processes_equal_in_process_and_summary_definitions():
     a = MC.run_many(seeds, SCEN, workers=1, progress=False)
     b = MC.run_many(seeds, SCEN, workers=2, progress=False)
     sa, sb = MC.summarise(a, SCEN), MC.summarise(b, SCEN)
-    for k in sa["filters"]:
-        assert sa["filters"][k]["rms_deg"] == sb["filters"][k]["rms_deg"]
-        assert sa["filters"][k]["nees_mean"] == sb["filters"][k]["nees_mean"]
-    for k, f in sa["filters"].items():
-        per_seed = [r["filters"][k]["rms"] * 180 / math.pi for r in sorted(a, key=lambda r: r["scenario"]["seed"])]
-        assert f["rms_deg"] == pytest.approx(per_seed)
-        assert f["rms_mean_deg"] == pytest.approx(np.mean(per_seed))
-        M, dof = len(seeds), f["nees_dof"]
-        assert f["nees_ensemble_band"] == pytest.approx(
-            [chi2.ppf(0.025, dof * M) / M, chi2.ppf(0.975, dof * M) / M])
-        lo, hi = f["nis_band"]
+    for k in sa['filters']:
+        assert sa['filters'][k]['rms_deg'] == sb['filters'][k]['rms_deg']
+        assert sa['filters'][k]['nees_mean'] == sb['filters'][k]['nees_mean']
+    for k, f in sa['filters'].items():
+        per_seed = [
+            r['filters'][k]['rms'] * 180 / math.pi
+            for r in sorted(a, key=lambda r: r['scenario']['seed'])
+        ]
+        assert f['rms_deg'] == pytest.approx(per_seed)
+        assert f['rms_mean_deg'] == pytest.approx(np.mean(per_seed))
+        M, dof = len(seeds), f['nees_dof']
+        assert f['nees_ensemble_band'] == pytest.approx(
+            [chi2.ppf(0.025, dof * M) / M, chi2.ppf(0.975, dof * M) / M]
+        )
+        lo, hi = f['nis_band']
         assert lo < 1.0 < hi
-        assert 0.0 <= f["in3sigma"] <= 1.0
+        assert 0.0 <= f['in3sigma'] <= 1.0

@@ -1,5 +1,6 @@
 """The offline pipeline equals the streaming chain Simulation -> ImuErrorModel.step
 -> TiltEstimator.process, sample for sample, across chunk boundaries."""
+
 import math
 
 import numpy as np
@@ -25,34 +26,47 @@ def streaming(sc):
     for kind in sc.filters:
         out[kind] = dict(err=[], sig=[], nis=[])
     ests = {k: TiltEstimator(kind=k, noise=noise) for k in sc.filters}
-    imu_out = [imu.step(s["imu_gyro"][i], s["imu_specific_force"][i]) for i in range(len(s["t"]))]
+    imu_out = [imu.step(s['imu_gyro'][i], s['imu_specific_force'][i]) for i in range(len(s['t']))]
     for kind, est in ests.items():
         for i, (w, f) in enumerate(imu_out):
             sat = abs(f[1]) >= rng[1] or abs(f[2]) >= rng[2]
-            r = est.process(s["t"][i], w[0], f[1], f[2], sat)
+            r = est.process(s['t'][i], w[0], f[1], f[2], sat)
             assert isinstance(r, Result)
-            out[kind]["err"].append(r.theta - s["theta"][i])
-            out[kind]["sig"].append(math.sqrt(r.P[0, 0]))
+            out[kind]['err'].append(r.theta - s['theta'][i])
+            out[kind]['sig'].append(math.sqrt(r.P[0, 0]))
     return s, out
 
 
-@pytest.mark.parametrize("sc", [
-    P.Scenario(duration=20.0, rate=100.0, seed=3, chunk=700, trace_every=1),
-    P.Scenario(duration=6.0, rate=200.0, seed=5, chunk=333, trace_every=1, imu_offset=0.1,
-               disturbance_std=0.01, overrides=P.MATCHED, cut=1.0),
-], ids=["demo", "matched_offset_disturbed"])
-@pytest.mark.parametrize("overlap", [False, True])
+@pytest.mark.parametrize(
+    'sc',
+    [
+        P.Scenario(duration=20.0, rate=100.0, seed=3, chunk=700, trace_every=1),
+        P.Scenario(
+            duration=6.0,
+            rate=200.0,
+            seed=5,
+            chunk=333,
+            trace_every=1,
+            imu_offset=0.1,
+            disturbance_std=0.01,
+            overrides=P.MATCHED,
+            cut=1.0,
+        ),
+    ],
+    ids=['demo', 'matched_offset_disturbed'],
+)
+@pytest.mark.parametrize('overlap', [False, True])
 def test_pipeline_equals_streaming_chain(sc, overlap):
     res = P.run(sc, overlap=overlap)
     s, ref = streaming(sc)
-    tr = res["traces"]
-    np.testing.assert_allclose(tr["theta"], s["theta"], rtol=0, atol=1e-12)
-    keep = s["t"] >= sc.cut
+    tr = res['traces']
+    np.testing.assert_allclose(tr['theta'], s['theta'], rtol=0, atol=1e-12)
+    keep = s['t'] >= sc.cut
     for kind in sc.filters:
-        err = np.array(ref[kind]["err"])
+        err = np.array(ref[kind]['err'])
         assert np.max(np.abs(tr[kind] - err)) < 1e-9
-        np.testing.assert_allclose(tr[kind + "_sigma"], ref[kind]["sig"], rtol=1e-9)
+        np.testing.assert_allclose(tr[kind + '_sigma'], ref[kind]['sig'], rtol=1e-9)
         rms = math.sqrt(np.mean(err[keep] ** 2))
-        assert res["filters"][kind]["rms"] == pytest.approx(rms, rel=1e-9)
-        in3 = np.mean(np.abs(err[keep]) <= 3 * np.array(ref[kind]["sig"])[keep])
-        assert res["filters"][kind]["in3sigma"] == pytest.approx(in3, abs=2.0 / keep.sum())
+        assert res['filters'][kind]['rms'] == pytest.approx(rms, rel=1e-9)
+        in3 = np.mean(np.abs(err[keep]) <= 3 * np.array(ref[kind]['sig'])[keep])
+        assert res['filters'][kind]['in3sigma'] == pytest.approx(in3, abs=2.0 / keep.sum())

@@ -43,6 +43,7 @@ Three levels, from the general to the tilt estimator:
 (set BALANCIN_NO_JIT=1 to force plain Python: same source, same results to
 rounding); without numba they run as Python loops (about 1 us/sample).
 """
+
 from __future__ import annotations
 
 import math
@@ -52,19 +53,22 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from .kalman import TiltKalmanFilter, input_matrix, process_noise, transition
+from .kalman import TiltKalmanFilter, input_matrix, transition
 
 try:  # optional accelerator for the sequential loops
-    if os.environ.get("BALANCIN_NO_JIT"):
+    if os.environ.get('BALANCIN_NO_JIT'):
         raise ImportError
     from numba import njit as _njit
 
     def jit(fn):
         return _njit(cache=True, nogil=True)(fn)
+
     HAVE_JIT = True
 except ImportError:  # pragma: no cover - depends on the environment
+
     def jit(fn):
         return fn
+
     HAVE_JIT = False
 
 
@@ -86,8 +90,9 @@ class GainSequence:
     S_ss: float
 
 
-def gain_sequence(filt, dt: float, R: float, P0, max_steps: int,
-                  rtol: float = 4e-16, hold: int = 16) -> GainSequence:
+def gain_sequence(
+    filt, dt: float, R: float, P0, max_steps: int, rtol: float = 4e-16, hold: int = 16
+) -> GainSequence:
     """Gains of ``filt`` (TiltKalmanFilter interface) from P0 at constant dt, R.
 
     Runs ``filt``'s own predict/update on zero data: with x = 0, u = 0 and
@@ -128,12 +133,23 @@ def lti_states(A: np.ndarray, v: np.ndarray, x_start: np.ndarray) -> np.ndarray:
     if np.all(np.isreal(lam)):
         lam, V = lam.real, V.real
     Vinv = np.linalg.inv(V)
-    w = v @ Vinv.T
+    n = len(lam)
     y0 = Vinv @ x_start
-    for i in range(len(lam)):
-        w[:, i], _ = lfilter([1.0], [1.0, -lam[i]], w[:, i], zi=[lam[i] * y0[i]])
-    x = w @ V.T
+    # (N, n) @ (n, n) column by column: no BLAS threads for a 2 x 2 product
+    y = [_combine(Vinv[i], v) for i in range(n)]
+    y = [lfilter([1.0], [1.0, -lam[i]], y[i], zi=[lam[i] * y0[i]])[0] for i in range(n)]
+    x = np.empty(v.shape, dtype=np.result_type(V, v))
+    for i in range(n):
+        x[:, i] = _combine(V[i], y, columns=False)
     return x.real if np.iscomplexobj(x) and np.isrealobj(A) else x
+
+
+def _combine(coef, cols, columns=True):
+    """sum_j coef[j] * cols[:, j] (columns) or sum_j coef[j] * cols[j] (list)."""
+    out = coef[0] * (cols[:, 0] if columns else cols[0])
+    for j in range(1, len(coef)):
+        out = out + coef[j] * (cols[:, j] if columns else cols[j])
+    return out
 
 
 def linear_batch(F, G, H, gains: GainSequence, x_start, u, z):
@@ -150,10 +166,10 @@ def linear_batch(F, G, H, gains: GainSequence, x_start, u, z):
     m = min(len(gains.K), N)
     xk = np.array(x_start, dtype=float)
     nu = np.empty(N)
-    if m:                                    # transient: exact time-varying gains
+    if m:  # transient: exact time-varying gains
         _ltv_span(F, G, H, np.ascontiguousarray(gains.K[:m]), xk, u, z, x, nu)
         xk = x[m - 1].copy()
-    if N > m:                                # steady state: one fixed linear filter
+    if N > m:  # steady state: one fixed linear filter
         K = gains.K_ss
         IKH = np.eye(n) - np.outer(K, H)
         A, B = IKH @ F, IKH @ G
@@ -161,12 +177,15 @@ def linear_batch(F, G, H, gains: GainSequence, x_start, u, z):
         for i in range(n):
             v[:, i] = B[i] * u[m:] + K[i] * z[m:]
         x[m:] = lti_states(A, v, xk)
-        prev = x[m - 1:N - 1]
+        prev = x[m - 1 : N - 1]
         hx = np.zeros(N - m)
-        for i in range(n):               # H (F x_{k-1} + G u_k), column by column
+        for i in range(n):  # H (F x_{k-1} + G u_k), column by column
+            if H[i] == 0.0:
+                continue
             xm = G[i] * u[m:]
             for j in range(n):
-                xm += F[i, j] * prev[:, j]
+                if F[i, j] != 0.0:
+                    xm += F[i, j] * prev[:, j]
             hx += H[i] * xm
         nu[m:] = z[m:] - hx
     return x, nu
@@ -195,8 +214,27 @@ def _ltv_span(F, G, H, K, x, u, z, o_x, o_nu):
 
 # ------------------------------------------------ the 2-state tilt filter
 @jit
-def _kf_span(theta, b, p00, p01, p11, u, z, R, dt, qv, qu, exact_q,
-             o_theta, o_b, o_p00, o_p01, o_p11, o_nu, o_S):
+def _kf_span(
+    theta,
+    b,
+    p00,
+    p01,
+    p11,
+    u,
+    z,
+    R,
+    dt,
+    qv,
+    qu,
+    exact_q,
+    o_theta,
+    o_b,
+    o_p00,
+    o_p01,
+    o_p11,
+    o_nu,
+    o_S,
+):
     """TiltKalmanFilter.predict(u_k, dt_k) + update(z_k, R_k) for every k,
     same scalar expansion as kalman.py (so the same results to rounding).
     Returns the number of steps done (stops early if P stops being SPD)."""
@@ -238,8 +276,9 @@ def _kf_span(theta, b, p00, p01, p11, u, z, R, dt, qv, qu, exact_q,
 
 
 @jit
-def _kf_gains(p00, p01, p11, r, h, qv, qu, exact_q, rtol, hold,
-              o_k0, o_k1, o_p00, o_p01, o_p11, o_S):
+def _kf_gains(
+    p00, p01, p11, r, h, qv, qu, exact_q, rtol, hold, o_k0, o_k1, o_p00, o_p01, o_p11, o_S
+):
     """Covariance recursion of _kf_span alone at constant dt = h and R = r,
     until K has stayed within rtol (relative) for ``hold`` steps or the output
     arrays are full.  Returns the number of steps m written."""
@@ -282,13 +321,31 @@ def _kf_gains(p00, p01, p11, r, h, qv, qu, exact_q, rtol, hold,
     return o_k0.shape[0]
 
 
-def kf_gain_sequence(kf: TiltKalmanFilter, dt: float, R: float, P0, max_steps: int,
-                     rtol: float = 4e-16, hold: int = 16) -> GainSequence:
+def kf_gain_sequence(
+    kf: TiltKalmanFilter,
+    dt: float,
+    R: float,
+    P0,
+    max_steps: int,
+    rtol: float = 4e-16,
+    hold: int = 16,
+) -> GainSequence:
     """``gain_sequence`` for TiltKalmanFilter itself, compiled (same recursion)."""
     P0 = np.asarray(P0, dtype=float)
     o = tuple(np.empty(int(max_steps)) for _ in range(6))
-    m = _kf_gains(P0[0, 0], 0.5 * (P0[0, 1] + P0[1, 0]), P0[1, 1], float(R), float(dt),
-                  kf.sigma_v ** 2, kf.sigma_u ** 2, kf.q_form == "exact", rtol, hold, *o)
+    m = _kf_gains(
+        P0[0, 0],
+        0.5 * (P0[0, 1] + P0[1, 0]),
+        P0[1, 1],
+        float(R),
+        float(dt),
+        kf.sigma_v**2,
+        kf.sigma_u**2,
+        kf.q_form == 'exact',
+        rtol,
+        hold,
+        *o,
+    )
     k0, k1, p00, p01, p11, S = (a[:m] for a in o)
     K = np.stack([k0, k1], -1)
     P = np.stack([np.stack([p00, p01], -1), np.stack([p01, p11], -1)], -2)
@@ -319,23 +376,36 @@ def kalman_batch(kf: TiltKalmanFilter, u, z, R, dt, x0, P0) -> dict:
     N = len(u)
     if np.ndim(R) == 0:
         gains = kf_gain_sequence(kf, dt, float(R), P0, max_steps=N)
-        x, nu = linear_batch(transition(dt), input_matrix(dt), np.array([1.0, 0.0]),
-                             gains, x0, u, z)
+        x, nu = linear_batch(
+            transition(dt), input_matrix(dt), np.array([1.0, 0.0]), gains, x0, u, z
+        )
         m = len(gains.K)
         P = np.empty((N, 2, 2))
-        P[:min(m, N)] = gains.P[:N]
+        P[: min(m, N)] = gains.P[:N]
         P[m:] = gains.P_ss
         S = np.empty(N)
-        S[:min(m, N)] = gains.S[:N]
+        S[: min(m, N)] = gains.S[:N]
         S[m:] = gains.S_ss
         return dict(theta=x[:, 0], bias=x[:, 1], P=P, nu=nu, S=S)
     out = _kf_arrays(N)
     P0 = np.asarray(P0, dtype=float)
-    done = _kf_span(float(x0[0]), float(x0[1]), P0[0, 0], 0.5 * (P0[0, 1] + P0[1, 0]),
-                    P0[1, 1], u, z, np.asarray(R, dtype=float), np.full(N, float(dt)),
-                    kf.sigma_v ** 2, kf.sigma_u ** 2, kf.q_form == "exact", *out)
+    done = _kf_span(
+        float(x0[0]),
+        float(x0[1]),
+        P0[0, 0],
+        0.5 * (P0[0, 1] + P0[1, 0]),
+        P0[1, 1],
+        u,
+        z,
+        np.asarray(R, dtype=float),
+        np.full(N, float(dt)),
+        kf.sigma_v**2,
+        kf.sigma_u**2,
+        kf.q_form == 'exact',
+        *out,
+    )
     if done < N:
-        raise np.linalg.LinAlgError(f"P lost positive definiteness at sample {done}")
+        raise np.linalg.LinAlgError(f'P lost positive definiteness at sample {done}')
     th, b, p00, p01, p11, nu, S = out
     P = np.stack([np.stack([p00, p01], -1), np.stack([p01, p11], -1)], -2)
     return dict(theta=th, bias=b, P=P, nu=nu, S=S)
@@ -348,14 +418,14 @@ def _kf_arrays(n):
 def cf_batch(tau: float, b0: float, u, z, dt: float, theta_start: float) -> np.ndarray:
     """Complementary filter at constant dt: theta_k = a (theta_{k-1} + (u_k - b0) dt)
     + (1 - a) z_k, a = tau/(tau + dt): one first-order lfilter."""
-    a = 1.0 - dt / (tau + dt)          # the streaming code forms 1 - a = dt/(tau + dt)
+    a = 1.0 - dt / (tau + dt)  # the streaming code forms 1 - a = dt/(tau + dt)
     v = a * (np.asarray(u, dtype=float) - b0) * dt + (1.0 - a) * np.asarray(z, dtype=float)
     y, _ = lfilter([1.0], [1.0, -a], v, zi=[a * theta_start])
     return y
 
 
 # ------------------------------------------------- the estimator, batched
-FIELDS = ("theta", "omega", "bias", "p00", "p01", "p11", "innovation", "S", "nis")
+FIELDS = ('theta', 'omega', 'bias', 'p00', 'p01', 'p11', 'innovation', 'S', 'nis')
 
 
 @jit
@@ -367,8 +437,12 @@ def _prep(t, u, fy, fz, sat, asin, sigma_a, g, min_norm, max_gap, o_z, o_R, o_cl
     usable tilt (not LOW_NORM), finite R > 0 and 0 < dt <= max_gap."""
     prev_finite = False
     for k in range(t.shape[0]):
-        fin = (math.isfinite(t[k]) and math.isfinite(u[k]) and math.isfinite(fy[k])
-               and math.isfinite(fz[k]))
+        fin = (
+            math.isfinite(t[k])
+            and math.isfinite(u[k])
+            and math.isfinite(fy[k])
+            and math.isfinite(fz[k])
+        )
         ok = fin and not sat[k]
         o_clip[k] = False
         if not fin:
@@ -408,16 +482,35 @@ def prepare(est, stamps, gyro_x, f_y, f_z, saturated=None):
     ``prep`` to several estimators of the same configuration."""
     t, u, fy, fz = (np.ascontiguousarray(a, dtype=float) for a in (stamps, gyro_x, f_y, f_z))
     N = len(t)
-    sat = np.zeros(N, dtype=bool) if saturated is None else np.ascontiguousarray(saturated, dtype=bool)
+    sat = (
+        np.zeros(N, dtype=bool)
+        if saturated is None
+        else np.ascontiguousarray(saturated, dtype=bool)
+    )
     zm, Rm = np.empty(N), np.empty(N)
     clip, cand = np.empty(N, dtype=bool), np.empty(N, dtype=bool)
-    _prep(t, u, fy, fz, sat, est.measurement == "asin", float(est.noise.sigma_a), float(est.g),
-          0.1 * 9.80665, float(est.max_gap), zm, Rm, clip, cand)
+    _prep(
+        t,
+        u,
+        fy,
+        fz,
+        sat,
+        est.measurement == 'asin',
+        float(est.noise.sigma_a),
+        float(est.g),
+        0.1 * 9.80665,
+        float(est.max_gap),
+        zm,
+        Rm,
+        clip,
+        cand,
+    )
     return t, u, fy, fz, sat, zm, Rm, clip, cand
 
 
-def estimator_batch(est, stamps=None, gyro_x=None, f_y=None, f_z=None, saturated=None,
-                    prep=None) -> dict:
+def estimator_batch(
+    est, stamps=None, gyro_x=None, f_y=None, f_z=None, saturated=None, prep=None
+) -> dict:
     """TiltEstimator.process over whole arrays; ``est`` is a fresh TiltEstimator
     (its configuration is used and its state/counters are advanced; calling it
     again on the next chunk continues the stream).
@@ -433,45 +526,49 @@ def estimator_batch(est, stamps=None, gyro_x=None, f_y=None, f_z=None, saturated
         prep = prepare(est, stamps, gyro_x, f_y, f_z, saturated)
     t, u, fy, fz, sat, zm, Rm, clip, cand = prep
     N = len(t)
-    breaks = np.flatnonzero(~cand)             # the samples that end a regular run
-    out = {k: np.empty(N) for k in FIELDS}     # every sample is written below
+    breaks = np.flatnonzero(~cand)  # the samples that end a regular run
+    out = {k: np.empty(N) for k in FIELDS}  # every sample is written below
     accepted = np.zeros(N, dtype=bool)
     updated = np.zeros(N, dtype=bool)
-    kalman = est.kind == "kalman"
+    kalman = est.kind == 'kalman'
     k = 0
     while k < N:
         f = est.filter
-        last_ok = (k > 0 and accepted[k - 1] and updated[k - 1] and f.initialized
-                   and est._last_stamp == t[k - 1])
+        last_ok = (
+            k > 0
+            and accepted[k - 1]
+            and updated[k - 1]
+            and f.initialized
+            and est._last_stamp == t[k - 1]
+        )
         if cand[k] and last_ok:
             j = np.searchsorted(breaks, k + 1)
             e = int(breaks[j]) if j < len(breaks) else N
             done = _batch_span(est, k, e, t, u, zm, Rm, clip, out, kalman)
-            accepted[k:k + done] = True
-            updated[k:k + done] = True
+            accepted[k : k + done] = True
+            updated[k : k + done] = True
             k += done
-            if k < e:      # P stopped being SPD: the streaming path decides (reset)
+            if k < e:  # P stopped being SPD: the streaming path decides (reset)
                 _stream_one(est, k, t, u, fy, fz, sat, out, accepted, updated)
                 k += 1
             continue
         _stream_one(est, k, t, u, fy, fz, sat, out, accepted, updated)
         k += 1
-    out["accepted"] = accepted
-    out["updated"] = updated
+    out['accepted'] = accepted
+    out['updated'] = updated
     return out
 
 
 def _stream_one(est, k, t, u, fy, fz, sat, out, accepted, updated):
     """The streaming path for sample k (est keeps its state between calls)."""
     r = est.process(t[k], u[k], fy[k], fz[k], bool(sat[k]))
-    if not hasattr(r, "theta"):
+    if not hasattr(r, 'theta'):
         for name in FIELDS:
             out[name][k] = math.nan
         return
     accepted[k] = True
     updated[k] = r.updated
-    vals = (r.theta, r.omega, r.bias, r.P[0, 0], r.P[0, 1], r.P[1, 1],
-            r.innovation, r.S, r.nis)
+    vals = (r.theta, r.omega, r.bias, r.P[0, 0], r.P[0, 1], r.P[1, 1], r.innovation, r.S, r.nis)
     for name, v in zip(FIELDS, vals):
         out[name][k] = v
 
@@ -483,41 +580,55 @@ def _batch_span(est, s, e, t, u, zm, Rm, clip, out, kalman) -> int:
     f = est.filter
     sl = slice(s, e)
     n = e - s
-    dt = t[s:e] - t[s - 1:e - 1]               # the streaming dt: stamp differences
+    dt = t[s:e] - t[s - 1 : e - 1]  # the streaming dt: stamp differences
     if kalman:
-        done = _kf_span(f.theta, f.bias, *_p_of(f), u[sl], zm[sl], Rm[sl], dt,
-                        f.sigma_v ** 2, f.sigma_u ** 2, f.q_form == "exact",
-                        *(out[name][sl] for name in ("theta", "bias", "p00", "p01", "p11",
-                                                     "innovation", "S")))
+        done = _kf_span(
+            f.theta,
+            f.bias,
+            *_p_of(f),
+            u[sl],
+            zm[sl],
+            Rm[sl],
+            dt,
+            f.sigma_v**2,
+            f.sigma_u**2,
+            f.q_form == 'exact',
+            *(out[name][sl] for name in ('theta', 'bias', 'p00', 'p01', 'p11', 'innovation', 'S')),
+        )
         if done == 0:
             return 0
         d = slice(s, s + done)
         last = s + done - 1
-        f.initialize(out["theta"][last], out["bias"][last],
-                     [[out["p00"][last], out["p01"][last]], [out["p01"][last], out["p11"][last]]])
-        np.subtract(u[d], out["bias"][d], out=out["omega"][d])
+        f.initialize(
+            out['theta'][last],
+            out['bias'][last],
+            [[out['p00'][last], out['p01'][last]], [out['p01'][last], out['p11'][last]]],
+        )
+        np.subtract(u[d], out['bias'][d], out=out['omega'][d])
     else:
         done, d = n, sl
-        th, nu = out["theta"][sl], out["innovation"][sl]
-        if np.max(np.abs(dt - dt[0])) <= 1e-9 * dt[0]:  # constant dt (stamp rounding aside): one lfilter
+        th, nu = out['theta'][sl], out['innovation'][sl]
+        if (
+            np.max(np.abs(dt - dt[0])) <= 1e-9 * dt[0]
+        ):  # constant dt (stamp rounding aside): one lfilter
             th[:] = cf_batch(f.tau, f.bias, u[sl], zm[sl], dt[0], f.theta)
             nu[0] = zm[s] - (f.theta + (u[s] - f.bias) * dt[0])
-            nu[1:] = zm[s + 1:e] - (th[:-1] + (u[s + 1:e] - f.bias) * dt[1:])
+            nu[1:] = zm[s + 1 : e] - (th[:-1] + (u[s + 1 : e] - f.bias) * dt[1:])
         else:
             _cf_span(f.theta, f.bias, f.tau, u[sl], zm[sl], dt, th, nu)
-        out["bias"][sl] = f.bias
-        np.subtract(u[sl], f.bias, out=out["omega"][sl])
-        out["p00"][sl] = f.var_plus
-        out["p01"][sl] = 0.0
-        out["p11"][sl] = f._var_b
-        np.add(Rm[sl], f.var_minus, out=out["S"][sl])
-        f._theta = float(th[-1])       # dt_acc stays 0: every step updated
-    nu = out["innovation"][d]
-    np.divide(nu * nu, out["S"][d], out=out["nis"][d])
+        out['bias'][sl] = f.bias
+        np.subtract(u[sl], f.bias, out=out['omega'][sl])
+        out['p00'][sl] = f.var_plus
+        out['p01'][sl] = 0.0
+        out['p11'][sl] = f._var_b
+        np.add(Rm[sl], f.var_minus, out=out['S'][sl])
+        f._theta = float(th[-1])  # dt_acc stays 0: every step updated
+    nu = out['innovation'][d]
+    np.divide(nu * nu, out['S'][d], out=out['nis'][d])
     est._last_stamp = float(t[s + done - 1])
-    est.counters["accepted"] += done
-    est.counters["updates"] += done
-    est.counters["clipped"] += int(np.count_nonzero(clip[d]))
+    est.counters['accepted'] += done
+    est.counters['updates'] += done
+    est.counters['clipped'] += int(np.count_nonzero(clip[d]))
     return done
 
 

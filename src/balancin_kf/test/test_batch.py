@@ -1,4 +1,5 @@
 """Batch paths (batch.py) equal the streaming filters to 1e-9 rad over whole seeded runs."""
+
 import math
 
 import numpy as np
@@ -14,7 +15,7 @@ from balancin_kf.tilt import STANDARD_GRAVITY as G
 
 DT = 0.01
 NOISE = FilterNoise(sigma_v=1.02e-3, sigma_u=4.9e-5, sigma_a=0.0667, dt=DT)
-TOL = 1e-9          # rad, the issue's requirement
+TOL = 1e-9  # rad, the issue's requirement
 
 
 def data(n, seed=0, dt=DT):
@@ -37,8 +38,7 @@ def stream_kf(u, z, R, dt, x0, P0):
         kf.predict(u[k], dt)
         n_, s_ = kf.update(z[k], R if np.ndim(R) == 0 else R[k])
         th.append(kf.theta), b.append(kf.bias), P.append(kf.P), nu.append(n_), S.append(s_)
-    return dict(theta=np.array(th), bias=np.array(b), P=np.array(P), nu=np.array(nu),
-                S=np.array(S))
+    return dict(theta=np.array(th), bias=np.array(b), P=np.array(P), nu=np.array(nu), S=np.array(S))
 
 
 def test_generic_gains_equal_compiled_gains_and_farrenkopf():
@@ -53,7 +53,7 @@ def test_generic_gains_equal_compiled_gains_and_farrenkopf():
     np.testing.assert_allclose(g1.K, g2.K, rtol=1e-12, atol=0.0)
     np.testing.assert_allclose(g1.S, g2.S, rtol=1e-12)
     full = batch.kf_gain_sequence(kf, DT, R, P0, max_steps=200_000)
-    assert len(full.K) < 200_000                     # converged
+    assert len(full.K) < 200_000  # converged
     ss = steady_state(NOISE.sigma_v, NOISE.sigma_u, math.sqrt(R), DT)
     np.testing.assert_allclose(full.K_ss, ss.gain, rtol=1e-8)
     np.testing.assert_allclose(full.P_ss, ss.P_plus, rtol=1e-7)
@@ -81,27 +81,27 @@ def test_kalman_batch_constant_R_equals_streaming():
     x0, P0 = (z[0], 0.0), np.diag([R, math.radians(1.0) ** 2])
     kf = TiltKalmanFilter(NOISE.sigma_v, NOISE.sigma_u)
     gains = batch.kf_gain_sequence(kf, DT, R, P0, max_steps=n)
-    assert len(gains.K) < n / 2                      # most of the run is the LTI part
+    assert len(gains.K) < n / 2  # most of the run is the LTI part
     b = batch.kalman_batch(kf, gyro, z, R, DT, x0, P0)
     s = stream_kf(gyro, z, R, DT, x0, P0)
-    assert np.max(np.abs(b["theta"] - s["theta"])) < TOL
-    assert np.max(np.abs(b["bias"] - s["bias"])) < TOL
-    np.testing.assert_allclose(b["P"], s["P"], rtol=1e-10)
-    np.testing.assert_allclose(b["S"], s["S"], rtol=1e-12)
-    assert np.max(np.abs(b["nu"] - s["nu"])) < TOL
+    assert np.max(np.abs(b['theta'] - s['theta'])) < TOL
+    assert np.max(np.abs(b['bias'] - s['bias'])) < TOL
+    np.testing.assert_allclose(b['P'], s['P'], rtol=1e-10)
+    np.testing.assert_allclose(b['S'], s['S'], rtol=1e-12)
+    assert np.max(np.abs(b['nu'] - s['nu'])) < TOL
 
 
 def test_kalman_batch_varying_R_equals_streaming():
     n = 20_000
     _, gyro, fy, fz, _ = data(n, seed=3)
     z = np.arctan2(fy, fz)
-    R = NOISE.sigma_a ** 2 / (fy ** 2 + fz ** 2)
+    R = NOISE.sigma_a**2 / (fy**2 + fz**2)
     x0, P0 = (z[0], 0.0), np.diag([R[0], 1e-4])
     kf = TiltKalmanFilter(NOISE.sigma_v, NOISE.sigma_u)
     b = batch.kalman_batch(kf, gyro, z, R, DT, x0, P0)
     s = stream_kf(gyro, z, R, DT, x0, P0)
-    assert np.max(np.abs(b["theta"] - s["theta"])) < TOL
-    np.testing.assert_allclose(b["P"], s["P"], rtol=1e-10)
+    assert np.max(np.abs(b['theta'] - s['theta'])) < TOL
+    np.testing.assert_allclose(b['P'], s['P'], rtol=1e-10)
 
 
 def test_cf_batch_equals_streaming():
@@ -123,13 +123,13 @@ def corrupt(t, gyro, fy, fz):
     """Inject every irregular case the estimator handles."""
     t, gyro, fy, fz = t.copy(), gyro.copy(), fy.copy(), fz.copy()
     sat = np.zeros(len(t), dtype=bool)
-    gyro[500] = np.nan                 # nonfinite
+    gyro[500] = np.nan  # nonfinite
     fy[900:905] = np.nan
-    t[1500] = t[1499]                  # duplicate stamp
-    t[2000:] += 0.5                    # gap > max_gap
-    t[3000] = t[2999] - 0.05           # backwards -> reset
-    sat[4000:4050] = True              # saturated: predict only
-    fy[5000], fz[5000] = 0.1, 0.1      # free fall: LOW_NORM, predict only
+    t[1500] = t[1499]  # duplicate stamp
+    t[2000:] += 0.5  # gap > max_gap
+    t[3000] = t[2999] - 0.05  # backwards -> reset
+    sat[4000:4050] = True  # saturated: predict only
+    fy[5000], fz[5000] = 0.1, 0.1  # free fall: LOW_NORM, predict only
     fz[5500] = np.inf
     return t, gyro, fy, fz, sat
 
@@ -142,38 +142,50 @@ def stream_est(est, t, gyro, fy, fz, sat):
         r = est.process(t[k], gyro[k], fy[k], fz[k], bool(sat[k]))
         if isinstance(r, Result):
             acc[k], upd[k] = True, r.updated
-            for name, v in zip(batch.FIELDS, (r.theta, r.omega, r.bias, r.P[0, 0],
-                                              r.P[0, 1], r.P[1, 1], r.innovation, r.S, r.nis)):
+            for name, v in zip(
+                batch.FIELDS,
+                (
+                    r.theta,
+                    r.omega,
+                    r.bias,
+                    r.P[0, 0],
+                    r.P[0, 1],
+                    r.P[1, 1],
+                    r.innovation,
+                    r.S,
+                    r.nis,
+                ),
+            ):
                 out[name][k] = v
-    out["accepted"], out["updated"] = acc, upd
+    out['accepted'], out['updated'] = acc, upd
     return out
 
 
-@pytest.mark.parametrize("kind", ["kalman", "complementary"])
-@pytest.mark.parametrize("measurement,gap_policy", [("atan2", "predict"), ("asin", "reset")])
-@pytest.mark.parametrize("dirty", [False, True])
+@pytest.mark.parametrize('kind', ['kalman', 'complementary'])
+@pytest.mark.parametrize('measurement,gap_policy', [('atan2', 'predict'), ('asin', 'reset')])
+@pytest.mark.parametrize('dirty', [False, True])
 def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty):
     n = 8000
     t, gyro, fy, fz, _ = data(n, seed=7)
     sat = np.zeros(n, dtype=bool)
     if dirty:
         t, gyro, fy, fz, sat = corrupt(t, gyro, fy, fz)
-    if measurement == "asin":
-        fy[6000:6003] = 1.05 * G       # asin CLIPPED: used with its maximum R
+    if measurement == 'asin':
+        fy[6000:6003] = 1.05 * G  # asin CLIPPED: used with its maximum R
     kw = dict(kind=kind, noise=NOISE, measurement=measurement, gap_policy=gap_policy)
     e_s, e_b = TiltEstimator(**kw), TiltEstimator(**kw)
     s = stream_est(e_s, t, gyro, fy, fz, sat)
     b = batch.estimator_batch(e_b, t, gyro, fy, fz, sat)
-    np.testing.assert_array_equal(b["accepted"], s["accepted"])
-    np.testing.assert_array_equal(b["updated"], s["updated"])
+    np.testing.assert_array_equal(b['accepted'], s['accepted'])
+    np.testing.assert_array_equal(b['updated'], s['updated'])
     assert e_b.counters == e_s.counters
-    for name in ("theta", "bias", "omega", "innovation"):
+    for name in ('theta', 'bias', 'omega', 'innovation'):
         np.testing.assert_array_equal(np.isnan(b[name]), np.isnan(s[name]))
         assert np.nanmax(np.abs(b[name] - s[name])) < TOL, name
-    for name in ("p00", "p01", "p11", "S"):
+    for name in ('p00', 'p01', 'p11', 'S'):
         np.testing.assert_allclose(b[name], s[name], rtol=1e-9, atol=1e-18, err_msg=name)
     # NIS = nu^2/S: an innovation equal to 1e-9 rad gives NIS equal to ~1e-9 absolute
-    np.testing.assert_allclose(b["nis"], s["nis"], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(b['nis'], s['nis'], rtol=1e-9, atol=1e-9)
     if dirty:
-        assert e_s.counters["resets"] >= 1 and e_s.counters["gap"] >= 1
-        assert e_s.counters["nonfinite"] == 7 and e_s.counters["saturated"] == 50
+        assert e_s.counters['resets'] >= 1 and e_s.counters['gap'] >= 1
+        assert e_s.counters['nonfinite'] == 7 and e_s.counters['saturated'] == 50

@@ -19,6 +19,7 @@ in the loop is done on arrays first:
 ``run_batch(sim, duration)`` returns the same dict as ``sim.run(duration)``
 (tested equal) and leaves ``sim`` in the same state.
 """
+
 from __future__ import annotations
 
 import math
@@ -32,16 +33,19 @@ from .seesaw import _check_range
 from .simulation import SAMPLE_FIELDS, Simulation
 
 try:  # optional accelerator for the sequential loop
-    if os.environ.get("BALANCIN_NO_JIT"):
+    if os.environ.get('BALANCIN_NO_JIT'):
         raise ImportError
     from numba import njit as _njit
 
     def jit(fn):
         return _njit(cache=True, nogil=True)(fn)
+
     HAVE_JIT = True
 except ImportError:  # pragma: no cover - depends on the environment
+
     def jit(fn):
         return fn
+
     HAVE_JIT = False
 
 _AW = {'back_calculation': 0, 'conditional': 1, 'none': 2}
@@ -61,8 +65,36 @@ def reference_array(profile, tau: np.ndarray) -> np.ndarray:
 
 
 @jit
-def _loop(st, ref, dist, dec, kp, ki, kd, tf, aw, tt, u_max, t0, arm, tmin, tmax,
-          lag, inertia, kick, e, phi1, phi2, h, o_th, o_om, o_al, o_tau, o_t1, o_t2):
+def _loop(
+    st,
+    ref,
+    dist,
+    dec,
+    kp,
+    ki,
+    kd,
+    tf,
+    aw,
+    tt,
+    u_max,
+    t0,
+    arm,
+    tmin,
+    tmax,
+    lag,
+    inertia,
+    kick,
+    e,
+    phi1,
+    phi2,
+    h,
+    o_th,
+    o_om,
+    o_al,
+    o_tau,
+    o_t1,
+    o_t2,
+):
     """Physics steps k = 0..len(ref)-1; every ``dec`` steps write one output.
 
     st = [theta, omega, alpha, thrust1, thrust2, tau, integral, derivative,
@@ -126,10 +158,24 @@ def _loop(st, ref, dist, dec, kp, ki, kd, tf, aw, tt, u_max, t0, arm, tmin, tmax
 def _state(sim: Simulation) -> np.ndarray:
     p, c = sim.plant, sim.controller
     has_prev = c._prev_theta is not None
-    return np.array([p.theta, p.omega, p.alpha, p.thrust1, p.thrust2, p.tau,
-                     c.integral, c.derivative, c._prev_theta if has_prev else 0.0,
-                     1.0 if has_prev else 0.0, c.proportional, c.u, c.u_unsaturated,
-                     p.tau_disturbance])
+    return np.array(
+        [
+            p.theta,
+            p.omega,
+            p.alpha,
+            p.thrust1,
+            p.thrust2,
+            p.tau,
+            c.integral,
+            c.derivative,
+            c._prev_theta if has_prev else 0.0,
+            1.0 if has_prev else 0.0,
+            c.proportional,
+            c.u,
+            c.u_unsaturated,
+            p.tau_disturbance,
+        ]
+    )
 
 
 def _restore(sim: Simulation, st: np.ndarray, steps: int) -> None:
@@ -143,8 +189,9 @@ def _restore(sim: Simulation, st: np.ndarray, steps: int) -> None:
     c.proportional, c.u, c.u_unsaturated = float(st[10]), float(st[11]), float(st[12])
 
 
-def run_batch(sim: Simulation, duration: float, include_initial: bool = True,
-              fields=SAMPLE_FIELDS) -> dict:
+def run_batch(
+    sim: Simulation, duration: float, include_initial: bool = True, fields=SAMPLE_FIELDS
+) -> dict:
     """Same result as ``sim.run(duration, include_initial)``, same final state.
 
     ``fields``: the Sample fields wanted (all by default); asking for fewer
@@ -167,22 +214,48 @@ def run_batch(sim: Simulation, duration: float, include_initial: bool = True,
         dist = p.disturbance_std * pl._rng.standard_normal(steps)
     else:
         dist = np.zeros(steps)
-    res = {name: np.empty(m) for name in
-           ('theta', 'omega', 'alpha', 'effort', 'thrust1', 'thrust2')}
+    res = {
+        name: np.empty(m) for name in ('theta', 'omega', 'alpha', 'effort', 'thrust1', 'thrust2')
+    }
     if include_initial:
-        for name, v in (('theta', pl.theta), ('omega', pl.omega), ('alpha', pl.alpha),
-                        ('effort', pl.tau), ('thrust1', pl.thrust1), ('thrust2', pl.thrust2)):
+        for name, v in (
+            ('theta', pl.theta),
+            ('omega', pl.omega),
+            ('alpha', pl.alpha),
+            ('effort', pl.tau),
+            ('thrust1', pl.thrust1),
+            ('thrust2', pl.thrust2),
+        ):
             res[name][0] = v
     st = _state(sim)
     g = c.gains
-    _loop(st, ref_all[:steps], dist, dec, g.kp, g.ki, g.kd, g.derivative_filter,
-          _AW[g.anti_windup], c._tt, c.u_max, c.base_thrust, p.arm_length,
-          p.thrust_min, p.thrust_max, pl._lag, p.inertia,
-          0.5 * pl._h * p.pendulum_mgd / p.inertia, pl._e, pl._phi1, pl._phi2, pl._h,
-          *(res[name][off:] for name in
-            ('theta', 'omega', 'alpha', 'effort', 'thrust1', 'thrust2')))
+    _loop(
+        st,
+        ref_all[:steps],
+        dist,
+        dec,
+        g.kp,
+        g.ki,
+        g.kd,
+        g.derivative_filter,
+        _AW[g.anti_windup],
+        c._tt,
+        c.u_max,
+        c.base_thrust,
+        p.arm_length,
+        p.thrust_min,
+        p.thrust_max,
+        pl._lag,
+        p.inertia,
+        0.5 * pl._h * p.pendulum_mgd / p.inertia,
+        pl._e,
+        pl._phi1,
+        pl._phi2,
+        pl._h,
+        *(res[name][off:] for name in ('theta', 'omega', 'alpha', 'effort', 'thrust1', 'thrust2')),
+    )
     _restore(sim, st, steps)
-    idx = dec * np.arange(1 - off, n + 1)          # output step offsets from k0
+    idx = dec * np.arange(1 - off, n + 1)  # output step offsets from k0
     res['t'] = (k0 + idx) / p.physics_rate
     res['reference'] = ref_all[idx]
     th, om, al = res['theta'], res['omega'], res['alpha']
@@ -192,7 +265,7 @@ def run_batch(sim: Simulation, duration: float, include_initial: bool = True,
         w = np.zeros((m, 3))
         w[:, 0] = om
         res['imu_gyro'] = w
-    if 'imu_specific_force' in fields:      # kinematics.imu_reading, same expressions
+    if 'imu_specific_force' in fields:  # kinematics.imu_reading, same expressions
         f = np.zeros((m, 3))
         r = sim.imu_offset
         f[:, 1] = p.g * np.sin(th) - r * om * om

@@ -1,4 +1,5 @@
 """run_batch (batch.py) equals Simulation.run sample for sample."""
+
 import math
 
 import numpy as np
@@ -11,21 +12,28 @@ from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import SAMPLE_FIELDS, Simulation
 
 CASES = {
-    "default": dict(),
-    "disturbed_offset_100Hz": dict(
+    'default': dict(),
+    'disturbed_offset_100Hz': dict(
         params=SeesawParams(disturbance_std=0.02, disturbance_seed=3, pendulum_mgd=-0.05),
-        imu_offset=0.1, output_rate=100.0),
-    "saturating_sine": dict(
+        imu_offset=0.1,
+        output_rate=100.0,
+    ),
+    'saturating_sine': dict(
         params=SeesawParams(thrust_max=1.0, motor_time_constant=0.0),
-        controller_gains=PidGains(kp=40.0, anti_windup="conditional"),
-        reference=reference.sine(math.radians(30.0), 0.7), output_rate=250.0),
-    "step_no_windup": dict(
-        controller_gains=PidGains(anti_windup="none", derivative_filter=0.0),
-        reference=reference.step(0.5, 0.0, 0.3), theta0=0.05, omega0=-0.1),
+        controller_gains=PidGains(kp=40.0, anti_windup='conditional'),
+        reference=reference.sine(math.radians(30.0), 0.7),
+        output_rate=250.0,
+    ),
+    'step_no_windup': dict(
+        controller_gains=PidGains(anti_windup='none', derivative_filter=0.0),
+        reference=reference.step(0.5, 0.0, 0.3),
+        theta0=0.05,
+        omega0=-0.1,
+    ),
 }
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize('case', sorted(CASES))
 def test_batch_equals_streaming(case):
     a, b = Simulation(**CASES[case]), Simulation(**CASES[case])
     duration = 9.0
