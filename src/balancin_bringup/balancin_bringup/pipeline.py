@@ -40,8 +40,9 @@ from balancin_imu.error_model import ImuErrorModel
 from balancin_kf.batch import estimator_batch, jit, prepare
 from balancin_kf.estimator import TiltEstimator
 from balancin_kf.farrenkopf import steady_state
-from balancin_kf.noise import FilterNoise, filter_noise
+from balancin_kf.noise import STANDARD_GRAVITY, FilterNoise, filter_noise
 from balancin_sim.batch import run_batch
+from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import Simulation
 
 FILTERS = ('kalman', 'complementary')
@@ -110,7 +111,7 @@ def filter_noise_for(sc: Scenario, profile) -> FilterNoise:
     )
 
 
-def farrenkopf_sigma(noise: FilterNoise, g: float = 9.80665) -> float:
+def farrenkopf_sigma(noise: FilterNoise, g: float = STANDARD_GRAVITY) -> float:
     """Steady-state sqrt(P+_thth) [rad] at the level tilt std sigma_a / g."""
     return math.sqrt(
         steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_a / g, noise.dt).P_plus[0, 0]
@@ -181,15 +182,8 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
     ``overlap``: produce the next chunk on a second thread (same results).
     """
     profile = load_profile(sc.profile, sc.overrides or None)
-    sim = Simulation(output_rate=sc.rate)
-    if sc.disturbance_std > 0:
-        from balancin_sim.seesaw import SeesawParams
-
-        sim = Simulation(
-            params=SeesawParams(disturbance_std=sc.disturbance_std, disturbance_seed=sc.seed),
-            output_rate=sc.rate,
-        )
-    sim.imu_offset = float(sc.imu_offset)
+    params = SeesawParams(disturbance_std=sc.disturbance_std, disturbance_seed=sc.seed)
+    sim = Simulation(params=params, output_rate=sc.rate, imu_offset=sc.imu_offset)
     dt = 1.0 / sc.rate
     imu = ImuErrorModel(profile, dt, seed=sc.seed)
     noise = filter_noise_for(sc, profile)

@@ -54,6 +54,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from .kalman import TiltKalmanFilter, input_matrix, transition
+from .tilt import STANDARD_GRAVITY
 
 try:  # optional accelerator for the sequential loops
     if os.environ.get('BALANCIN_NO_JIT'):
@@ -498,7 +499,7 @@ def prepare(est, stamps, gyro_x, f_y, f_z, saturated=None):
         est.measurement == 'asin',
         float(est.noise.sigma_a),
         float(est.g),
-        0.1 * 9.80665,
+        0.1 * STANDARD_GRAVITY,  # tilt_atan2's default min_norm
         float(est.max_gap),
         zm,
         Rm,
