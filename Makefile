@@ -66,8 +66,15 @@ colcon-test: build
 launch: build
 	$(RUN) balancin_launch $(ARGS)
 
-bench: build
-	for b in bench/*.py; do echo "== $$b"; $(RUN) python $$b; done
+# benchmark-only extras (peers: filterpy, ahrs), pinned in bench/requirements.txt
+BENCH_STAMP := $(VENV)/.bench.stamp
+$(BENCH_STAMP): bench/requirements.txt $(STAMP)
+	$(VPY) -m pip install --quiet --disable-pip-version-check -r bench/requirements.txt
+	touch $@
+
+# every benchmark, one after the other; figures printed and written to bench/results.json
+bench: build $(BENCH_STAMP)
+	$(RUN) python bench/run_all.py
 
 # Re-resolve the pinned set from requirements.in (what pip would install from
 # the index; `pip freeze` is not usable: the ROS wheels add metadata of inner

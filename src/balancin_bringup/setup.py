@@ -36,6 +36,8 @@ setup(
             'balancin_report = balancin_bringup.report:main',
             'balancin_demo = balancin_bringup.demo:main',
             'balancin_allan = balancin_bringup.allan_tool:main',
+            'balancin_montecarlo = balancin_bringup.montecarlo:main',
+            'balancin_qrmap = balancin_bringup.qrmap:main',
         ],
     },
 )
