@@ -38,6 +38,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile
+# at import, not inside the 1 Hz diagnostics callback: a first ``import
+# scipy.stats`` there takes 1-4 s of CPU and stalls the subscription meanwhile
+# (at 1 kHz the 1000-deep reader history overflows: docs/dds-delivery.md)
+from scipy.stats import chi2
 from sensor_msgs.msg import Imu, JointState
 
 from balancin_imu.catalog import as_axes, load_profile, profile_names
@@ -150,7 +154,6 @@ def cross_check(v: dict) -> str | None:
 
 def nis_band(n: int, alpha: float = NIS_ALPHA) -> tuple[float, float]:
     """Two-sided (1 - alpha) band of the mean of n chi2(1) NIS values (expected 1)."""
-    from scipy.stats import chi2
     return (float(chi2.ppf(alpha / 2.0, n)) / n, float(chi2.ppf(1.0 - alpha / 2.0, n)) / n)
 
 

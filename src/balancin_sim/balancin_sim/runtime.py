@@ -9,6 +9,7 @@ executor then returns and the process exits non-zero.
 from __future__ import annotations
 
 import functools
+import os
 import signal
 import sys
 import time
@@ -71,7 +72,14 @@ class GraphNode(Node):
 
 
 def make_executor():
-    """The executor all balancin processes spin: rclpy's EventsExecutor."""
+    """The executor every balancin process spins (``BALANCIN_EXECUTOR``, default ``events``).
+
+    ``events``: rclpy's EventsExecutor; ``single``: SingleThreadedExecutor.
+    """
+    kind = os.environ.get('BALANCIN_EXECUTOR', 'events')
+    if kind == 'single':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
     from rclpy.experimental import EventsExecutor
     return EventsExecutor()
 

@@ -1,0 +1,330 @@
+"""Reproducer of the delivery stalls (issue 9 item 1): does every message arrive?
+
+Runs the whole graph through ``balancin_launch`` (every node its own process)
+at a rate R [Hz] for D simulated seconds at real_time_factor 1, while k CPU
+hogs (``python -c 'while True: pass'``, started and stopped here) compete for
+the CPU, and listens with reliable KEEP_LAST 1000 subscribers in other
+processes (one process per topic, or one for all with ``--one-listener``).  Each listener reports, per topic:
+
+* ``received`` vs ``expected`` = R * D (samples 1..N, stamps k / R [s]),
+  ``unique`` stamps, ``missing`` = expected - unique;
+* ``first_stamp`` / ``last_stamp`` [s, simulation time];
+* the ``gaps``: the largest stamp steps [s] (a step of 1/R is no gap);
+* ``stopped``: the stream ended more than 1 s of simulated time before D
+  (``tail_missing_s`` = D - last_stamp), i.e. delivery stopped for good;
+* ``wall_silence_s``: wall time from its last message to the end of listening.
+
+The listener of ``/imu/data_raw`` also reads ``/diagnostics``: the last
+``received``/``published`` counts of both filter nodes and ``published`` of
+the IMU node, so a loss on ``/imu/data`` can be split into inputs the filter
+never took (kf received < data_raw published) and outputs that never arrived
+(kf published > listener received).
+
+Variants (each a comma list; every combination is one configuration):
+
+* ``--rates``  output rate of the simulator / IMU [Hz];
+* ``--hogs``   number of CPU hogs;
+* ``--transport`` Fast DDS profile: ``shm+udp`` (the shipped profile),
+  ``udp`` (UDPv4 127.0.0.1 only), ``shm`` (shared memory only); the XML files
+  are in ``bench/fastdds/`` (all loopback only); ``default``: no profile,
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (what a user without ours gets);
+* ``--executor`` executor of the graph nodes (``BALANCIN_EXECUTOR``: ``events``
+  = rclpy's EventsExecutor, ``single`` = SingleThreadedExecutor);
+* ``--sub-executor`` executor of the listeners (same names).
+
+Output: one JSON document (``--out FILE``, default stdout) with every
+configuration, and one summary line per configuration on stderr, e.g.::
+
+  rate=1000 hogs=2 tr=shm+udp ex=events sub=events | /imu/data 9980/10000 last 9.99 s
+  gap 0.012 s STOP? no | ...
+
+Run it under the CPU lock, inside the environment, with a domain of your own::
+
+  ROS_DOMAIN_ID=201 flock /tmp/balancin-cpu.lock ./env.sh \\
+      python bench/repro_delivery.py --rates 1000 --hogs 0,2 --duration 20
+
+Runtime: about D + 10 s wall per configuration.  Every child (hogs, graph,
+listeners) is stopped before the script exits, also on Ctrl-C.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+PROFILES = {
+    'shm+udp': HERE.parent / 'src' / 'balancin_sim' / 'config' / 'fastdds_localhost.xml',
+    'udp': HERE / 'fastdds' / 'udp_only.xml',
+    'shm': HERE / 'fastdds' / 'shm_only.xml',
+    'default': None,   # no profile: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (rmw's SHM + UDP)
+}
+# /balancin/reference, not /balancin/ground_truth(/imu), as the simulator's
+# control stream: the simulator starts once those two have a reader, and a
+# listener there would let it start before the IMU node subscribed.
+DEFAULT_TOPICS = ('/imu/data_raw', '/imu/data', '/complementary/imu/data',
+                  '/balancin/reference')
+TYPES = {'/balancin/ground_truth': 'JointState', '/balancin/reference': 'JointState',
+         '/balancin/estimate': 'JointState', '/complementary/balancin/estimate': 'JointState'}
+HOG = 'import time\nend = time.monotonic() + {limit}\nwhile True:\n    if time.monotonic() > end: break\n'
+
+
+# --------------------------------------------------------------------------
+# listener process
+# --------------------------------------------------------------------------
+def make_executor(kind: str):
+    """rclpy executor by name: ``events`` (EventsExecutor) or ``single``."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
+
+
+def listen(topics, out_path, executor_kind, diagnostics):
+    """Subscribe ``topics`` reliably; on SIGINT/SIGTERM write the stamps summary to ``out_path``."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.event_handler import SubscriptionEventCallbacks
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import Imu, JointState
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('repro_listener_%d' % os.getpid())
+    qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                     depth=1000, durability=DurabilityPolicy.VOLATILE)
+    stamps = {t: [] for t in topics}
+    last_wall = {t: None for t in topics}
+    diag = {}
+
+    def on_msg(topic):
+        lst = stamps[topic]
+
+        def cb(msg):
+            s = msg.header.stamp
+            lst.append(s.sec * 1_000_000_000 + s.nanosec)
+            last_wall[topic] = time.monotonic()
+        return cb
+
+    lost = {t: 0 for t in topics}
+
+    def on_lost(topic):
+        def cb(status):   # DDS SAMPLE_LOST: samples the writer will never send
+            lost[topic] += status.total_count_change
+        return cb
+
+    subs = [node.create_subscription(
+        JointState if TYPES.get(t) == 'JointState' else Imu, t, on_msg(t), qos,
+        event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost(t))) for t in topics]
+
+    def on_diag(msg):
+        for st in msg.status:
+            diag[st.name] = {kv.key: kv.value for kv in st.values}
+    if diagnostics:
+        subs.append(node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
+                                             QoSProfile(depth=100)))
+    stop = {'flag': False}
+    from rclpy.task import Future
+    never = Future()
+
+    def handler(signum, frame):
+        stop['flag'] = True
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    ex = make_executor(executor_kind)
+    ex.add_node(node)
+    Path(out_path + '.ready').write_text('1')
+    while not stop['flag']:   # bounded waits so the signal flag is seen
+        ex.spin_until_future_complete(never, timeout_sec=0.1)
+    t_end = time.monotonic()
+    out = {'topics': {t: {'stamps_ns': stamps[t], 'message_lost': lost[t],
+                          'wall_silence_s': (None if last_wall[t] is None
+                                             else t_end - last_wall[t])} for t in topics},
+           'diagnostics': diag}
+    Path(out_path).write_text(json.dumps(out))
+    os._exit(0)   # skip rclpy teardown: nothing left to flush
+
+
+# --------------------------------------------------------------------------
+# analysis
+# --------------------------------------------------------------------------
+def analyse(stamps_ns, rate, duration, n_gaps=3):
+    """Per-topic figures from the received stamps [ns] (see the module docstring)."""
+    expected = int(round(rate * duration))
+    period = 1.0 / rate
+    s = sorted(set(stamps_ns))
+    res = {'received': len(stamps_ns), 'unique': len(s), 'expected': expected,
+           'missing': expected - len(s)}
+    if not s:
+        res.update(first_stamp=None, last_stamp=None, gaps=[], stopped=True,
+                   tail_missing_s=duration)
+        return res
+    t = [x * 1e-9 for x in s]
+    steps = sorted(((b - a, a) for a, b in zip(t, t[1:]) if b - a > 1.5 * period), reverse=True)
+    res.update(first_stamp=t[0], last_stamp=t[-1],
+               gaps=[{'at': round(a, 6), 'gap_s': round(g, 6)} for g, a in steps[:n_gaps]],
+               n_gaps=len(steps), tail_missing_s=round(duration - t[-1], 6))
+    res['stopped'] = res['tail_missing_s'] > 1.0
+    return res
+
+
+# --------------------------------------------------------------------------
+# one configuration
+# --------------------------------------------------------------------------
+def kill_group(proc, sig=signal.SIGINT, wait=8.0):
+    """Signal the process group of ``proc``; escalate to SIGKILL after ``wait`` s."""
+    if proc.poll() is not None:
+        return
+    try:
+        os.killpg(proc.pid, sig)
+        proc.wait(timeout=wait)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    except ProcessLookupError:
+        pass
+
+
+def run_config(cfg, args, workdir):
+    """Hogs, listeners, graph; returns the result dict of one configuration."""
+    env = dict(os.environ)
+    if PROFILES[cfg['transport']] is None:
+        env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    else:
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(PROFILES[cfg['transport']])
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
+    env['BALANCIN_EXECUTOR'] = cfg['executor']
+    env.pop('BALANCIN_DDS_PROFILE', None)
+    tag = '%(rate)g_%(hogs)d_%(transport)s_%(executor)s_%(sub)s' % cfg
+    wall_limit = args.duration * 3 + 60
+    hogs = [subprocess.Popen([sys.executable, '-c', HOG.format(limit=wall_limit)],
+                             start_new_session=True) for _ in range(cfg['hogs'])]
+    listeners = []
+    try:
+        groups = [list(args.topics)] if args.one_listener else [[t] for t in args.topics]
+        for i, g in enumerate(groups):
+            out = str(workdir / f'{tag}_listener{i}.json')
+            cmd = [sys.executable, __file__, '--listen', out, '--sub-executor', cfg['sub'],
+                   '--topics', *g] + (['--diagnostics'] if i == 0 else [])
+            listeners.append((subprocess.Popen(cmd, env=env, start_new_session=True), out))
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not all(
+                os.path.exists(o + '.ready') for _, o in listeners):
+            time.sleep(0.05)
+        time.sleep(1.0)   # discovery of the listeners by the graph
+        log_path = workdir / f'{tag}_launch.log'
+        cmd = ['balancin_launch', '--rate', str(cfg['rate']), '--duration', str(args.duration),
+               '--real-time-factor', '1', '--drain', str(args.drain)]
+        t0 = time.monotonic()
+        with open(log_path, 'w') as log:
+            launch = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                      start_new_session=True)
+            try:
+                rc = launch.wait(timeout=wall_limit)
+            except subprocess.TimeoutExpired:
+                kill_group(launch)
+                rc = 'timeout'
+        wall = time.monotonic() - t0
+        time.sleep(1.0)
+    finally:
+        for h in hogs:
+            kill_group(h, signal.SIGKILL, 2)
+        for p, _ in listeners:
+            kill_group(p, signal.SIGINT, 10)
+    result = dict(cfg, launcher_rc=rc, wall_s=round(wall, 2), topics={}, diagnostics={},
+                  loadavg_1min_end=round(os.getloadavg()[0], 2))
+    text = log_path.read_text(errors='replace')
+    result['launcher_log_tail'] = text.splitlines()[-6:]
+    result['imu_interval_warnings'] = text.count('differs from 1/rate')
+    for _, out in listeners:
+        if not os.path.exists(out):
+            continue
+        data = json.loads(Path(out).read_text())
+        for t, d in data['topics'].items():
+            r = analyse(d['stamps_ns'], cfg['rate'], args.duration)
+            r['message_lost_events'] = d.get('message_lost')
+            r['wall_silence_s'] = (None if d['wall_silence_s'] is None
+                                   else round(d['wall_silence_s'], 2))
+            result['topics'][t] = r
+        result['diagnostics'].update(data['diagnostics'])
+    result['counts'] = node_counts(result['diagnostics'])
+    return result
+
+
+def node_counts(diag):
+    """received/published of the filters and published of the IMU node, from /diagnostics."""
+    out = {}
+    for name, kv in diag.items():
+        keys = ('received', 'published', 'count.accepted', 'count.duplicate_stamp',
+                'stamp_interval_mismatch')
+        out[name] = {k: int(kv[k]) for k in keys if k in kv}
+    return out
+
+
+def summary(r):
+    """One line per configuration."""
+    head = 'rate=%(rate)g hogs=%(hogs)d tr=%(transport)s ex=%(executor)s sub=%(sub)s' % r
+    parts = []
+    for t, d in r['topics'].items():
+        gap = d['gaps'][0]['gap_s'] if d.get('gaps') else 0.0
+        last = d['last_stamp'] if d['last_stamp'] is not None else float('nan')
+        parts.append(f"{t} {d['unique']}/{d['expected']} first {d['first_stamp'] or 0:.2f}s "
+                     f"last {last:.2f}s maxgap {gap:.3f}s lost_ev {d.get('message_lost_events')}"
+                     + (' STOPPED' if d['stopped'] else ''))
+    cnt = '; '.join(f"{n.split(':')[0]} " + ' '.join(f'{k}={v}' for k, v in c.items())
+                    for n, c in sorted(r['counts'].items()))
+    return (f"{head} | " + ' | '.join(parts) + f" || {cnt} || rc={r['launcher_rc']}"
+            f" load={r['loadavg_1min_end']}")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--rates', default='1000,100')
+    p.add_argument('--hogs', default='0,2')
+    p.add_argument('--transport', default='shm+udp', help='comma list of ' + ', '.join(PROFILES))
+    p.add_argument('--executor', default='events', help='graph nodes: events,single')
+    p.add_argument('--sub-executor', default='events', help='listeners: events,single')
+    p.add_argument('--duration', type=float, default=20.0, help='simulated seconds per run')
+    p.add_argument('--drain', type=float, default=3.0, help='launcher --drain [s]')
+    p.add_argument('--topics', nargs='+', default=list(DEFAULT_TOPICS))
+    p.add_argument('--one-listener', action='store_true',
+                   help='one listener process for every topic (default: one per topic)')
+    p.add_argument('--out', help='JSON output file (default: stdout)')
+    p.add_argument('--listen', help=argparse.SUPPRESS)
+    p.add_argument('--diagnostics', action='store_true', help=argparse.SUPPRESS)
+    a = p.parse_args(argv)
+    if a.listen:
+        listen(a.topics, a.listen, a.sub_executor, a.diagnostics)
+        return 0
+    if 'ROS_DOMAIN_ID' not in os.environ:
+        p.error('export ROS_DOMAIN_ID (a domain of your own) first')
+    results = []
+    configs = itertools.product(
+        [float(x) for x in a.rates.split(',')], [int(x) for x in a.hogs.split(',')],
+        a.transport.split(','), a.executor.split(','), a.sub_executor.split(','))
+    with tempfile.TemporaryDirectory(prefix='repro_delivery_') as tmp:
+        for rate, hogs, tr, ex, sub in configs:
+            cfg = {'rate': rate, 'hogs': hogs, 'transport': tr, 'executor': ex, 'sub': sub,
+                   'duration': a.duration, 'domain': os.environ['ROS_DOMAIN_ID']}
+            r = run_config(cfg, a, Path(tmp))
+            results.append(r)
+            print(summary(r), file=sys.stderr, flush=True)
+    doc = json.dumps({'results': results}, indent=1)
+    if a.out:
+        Path(a.out).write_text(doc)
+    else:
+        print(doc)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
