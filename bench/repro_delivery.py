@@ -12,7 +12,16 @@ processes (one process per topic, or one for all with ``--one-listener``).  Each
 * the ``gaps``: the largest stamp steps [s] (a step of 1/R is no gap);
 * ``stopped``: the stream ended more than 1 s of simulated time before D
   (``tail_missing_s`` = D - last_stamp), i.e. delivery stopped for good;
-* ``wall_silence_s``: wall time from its last message to the end of listening.
+* ``wall_silence_s``: wall time from its last message to the end of listening;
+* ``max_wall_gap_s``: the longest wall time between two consecutive receipts
+  (a reliable reader holding samples back while it waits for a repair);
+* ``message_lost_events``: DDS SAMPLE_LOST counted by the listener (samples the
+  writer removed from its history before this reader had them).
+
+Per configuration also: ``udp_socket_drops``, datagrams the kernel dropped
+because a socket's receive buffer was full (``drops`` column of
+``/proc/net/udp``, sampled every 0.25 s, sockets on the domain's ports only),
+and ``udp_rcvbuf_errors_machine`` (machine-wide RcvbufErrors delta).
 
 The listener of ``/imu/data_raw`` also reads ``/diagnostics``: the last
 ``received``/``published`` counts of both filter nodes and ``published`` of
@@ -64,6 +73,10 @@ PROFILES = {
     'shm+udp': HERE.parent / 'src' / 'balancin_sim' / 'config' / 'fastdds_localhost.xml',
     'udp': HERE / 'fastdds' / 'udp_only.xml',
     'shm': HERE / 'fastdds' / 'shm_only.xml',
+    'udp_bigbuf': HERE / 'fastdds' / 'udp_bigbuf.xml',
+    'udp_hb': HERE / 'fastdds' / 'udp_hb.xml',
+    'udp_bigbuf_hb': HERE / 'fastdds' / 'udp_bigbuf_hb.xml',
+    'shm_data': HERE / 'fastdds' / 'shm_data.xml',
     'default': None,   # no profile: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (rmw's SHM + UDP)
 }
 # /balancin/reference, not /balancin/ground_truth(/imu), as the simulator's
@@ -103,6 +116,7 @@ def listen(topics, out_path, executor_kind, diagnostics):
                      depth=1000, durability=DurabilityPolicy.VOLATILE)
     stamps = {t: [] for t in topics}
     last_wall = {t: None for t in topics}
+    wall_gap = {t: 0.0 for t in topics}
     diag = {}
 
     def on_msg(topic):
@@ -111,7 +125,10 @@ def listen(topics, out_path, executor_kind, diagnostics):
         def cb(msg):
             s = msg.header.stamp
             lst.append(s.sec * 1_000_000_000 + s.nanosec)
-            last_wall[topic] = time.monotonic()
+            now = time.monotonic()
+            if last_wall[topic] is not None and now - last_wall[topic] > wall_gap[topic]:
+                wall_gap[topic] = now - last_wall[topic]
+            last_wall[topic] = now
         return cb
 
     lost = {t: 0 for t in topics}
@@ -146,6 +163,7 @@ def listen(topics, out_path, executor_kind, diagnostics):
         ex.spin_until_future_complete(never, timeout_sec=0.1)
     t_end = time.monotonic()
     out = {'topics': {t: {'stamps_ns': stamps[t], 'message_lost': lost[t],
+                          'max_wall_gap_s': wall_gap[t],
                           'wall_silence_s': (None if last_wall[t] is None
                                              else t_end - last_wall[t])} for t in topics},
            'diagnostics': diag}
@@ -174,6 +192,39 @@ def analyse(stamps_ns, rate, duration, n_gaps=3):
                n_gaps=len(steps), tail_missing_s=round(duration - t[-1], 6))
     res['stopped'] = res['tail_missing_s'] > 1.0
     return res
+
+
+# --------------------------------------------------------------------------
+# UDP socket drops of the domain (receive buffer full: the kernel dropped a datagram)
+# --------------------------------------------------------------------------
+def domain_ports(domain: int) -> range:
+    """UDP ports of a DDS domain (RTPS well-known ports: 7400 + 250 d + offsets < 250)."""
+    base = 7400 + 250 * domain
+    return range(base, base + 250)
+
+
+def udp_socket_drops(ports) -> dict:
+    """{(local address:port, inode): drops} from /proc/net/udp for the given ports."""
+    out = {}
+    for f in ('/proc/net/udp', '/proc/net/udp6'):
+        try:
+            lines = Path(f).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for ln in lines:
+            c = ln.split()
+            addr, port = c[1].rsplit(':', 1)
+            port = int(port, 16)
+            if port in ports:
+                out[(f'{addr}:{port}', c[9])] = int(c[-1])
+    return out
+
+
+def rcvbuf_errors() -> int:
+    """Machine-wide UDP RcvbufErrors (/proc/net/snmp; other programs count too)."""
+    rows = [ln.split() for ln in Path('/proc/net/snmp').read_text().splitlines()
+            if ln.startswith('Udp:')]
+    return int(rows[1][rows[0].index('RcvbufErrors')])
 
 
 # --------------------------------------------------------------------------
@@ -225,14 +276,22 @@ def run_config(cfg, args, workdir):
         cmd = ['balancin_launch', '--rate', str(cfg['rate']), '--duration', str(args.duration),
                '--real-time-factor', '1', '--drain', str(args.drain)]
         t0 = time.monotonic()
+        ports = domain_ports(int(os.environ['ROS_DOMAIN_ID']))
+        drops, rcv0 = {}, rcvbuf_errors()
         with open(log_path, 'w') as log:
             launch = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                       start_new_session=True)
-            try:
-                rc = launch.wait(timeout=wall_limit)
-            except subprocess.TimeoutExpired:
-                kill_group(launch)
-                rc = 'timeout'
+            rc = None
+            while rc is None:
+                for k, v in udp_socket_drops(ports).items():
+                    drops[k] = max(v, drops.get(k, 0))
+                try:
+                    rc = launch.wait(timeout=0.25)
+                except subprocess.TimeoutExpired:
+                    if time.monotonic() - t0 > wall_limit:
+                        kill_group(launch)
+                        rc = 'timeout'
+        rcv1 = rcvbuf_errors()
         wall = time.monotonic() - t0
         time.sleep(1.0)
     finally:
@@ -241,7 +300,10 @@ def run_config(cfg, args, workdir):
         for p, _ in listeners:
             kill_group(p, signal.SIGINT, 10)
     result = dict(cfg, launcher_rc=rc, wall_s=round(wall, 2), topics={}, diagnostics={},
-                  loadavg_1min_end=round(os.getloadavg()[0], 2))
+                  loadavg_1min_end=round(os.getloadavg()[0], 2),
+                  udp_socket_drops=sum(drops.values()),
+                  udp_sockets={f'{a} inode {i}': n for (a, i), n in drops.items()},
+                  udp_rcvbuf_errors_machine=rcv1 - rcv0)
     text = log_path.read_text(errors='replace')
     result['launcher_log_tail'] = text.splitlines()[-6:]
     result['imu_interval_warnings'] = text.count('differs from 1/rate')
@@ -252,6 +314,7 @@ def run_config(cfg, args, workdir):
         for t, d in data['topics'].items():
             r = analyse(d['stamps_ns'], cfg['rate'], args.duration)
             r['message_lost_events'] = d.get('message_lost')
+            r['max_wall_gap_s'] = round(d.get('max_wall_gap_s', 0.0), 3)
             r['wall_silence_s'] = (None if d['wall_silence_s'] is None
                                    else round(d['wall_silence_s'], 2))
             result['topics'][t] = r
@@ -278,12 +341,14 @@ def summary(r):
         gap = d['gaps'][0]['gap_s'] if d.get('gaps') else 0.0
         last = d['last_stamp'] if d['last_stamp'] is not None else float('nan')
         parts.append(f"{t} {d['unique']}/{d['expected']} first {d['first_stamp'] or 0:.2f}s "
-                     f"last {last:.2f}s maxgap {gap:.3f}s lost_ev {d.get('message_lost_events')}"
+                     f"last {last:.2f}s maxgap {gap:.3f}s lost_ev {d.get('message_lost_events')} "
+                     f"wallgap {d.get('max_wall_gap_s')}s"
                      + (' STOPPED' if d['stopped'] else ''))
     cnt = '; '.join(f"{n.split(':')[0]} " + ' '.join(f'{k}={v}' for k, v in c.items())
                     for n, c in sorted(r['counts'].items()))
     return (f"{head} | " + ' | '.join(parts) + f" || {cnt} || rc={r['launcher_rc']}"
-            f" load={r['loadavg_1min_end']}")
+            f" load={r['loadavg_1min_end']} udp_drops={r['udp_socket_drops']}"
+            f" (machine {r['udp_rcvbuf_errors_machine']})")
 
 
 def main(argv=None):
