@@ -3,7 +3,7 @@
 Runs the whole graph through ``balancin_launch`` (every node its own process)
 at a rate R [Hz] for D simulated seconds at real_time_factor 1, while k CPU
 hogs (``python -c 'while True: pass'``, started and stopped here) compete for
-the CPU, and listens with reliable KEEP_LAST 1000 subscribers in other
+the CPU, and listens with reliable KEEP_LAST (``--depth``, default 1000) subscribers in other
 processes (one process per topic, or one for all with ``--one-listener``).  Each listener reports, per topic:
 
 * ``received`` vs ``expected`` = R * D (samples 1..N, stamps k / R [s]),
@@ -33,9 +33,13 @@ Variants (each a comma list; every combination is one configuration):
 
 * ``--rates``  output rate of the simulator / IMU [Hz];
 * ``--hogs``   number of CPU hogs;
-* ``--transport`` Fast DDS profile: ``shm+udp`` (the shipped profile),
-  ``udp`` (UDPv4 127.0.0.1 only), ``shm`` (shared memory only); the XML files
-  are in ``bench/fastdds/`` (all loopback only); ``default``: no profile,
+* ``--transport`` Fast DDS profile: ``shipped`` (src/balancin_sim/config),
+  ``shm+udp`` (the profile shipped before: SHM + UDP transports, data on UDP),
+  ``udp`` (UDPv4 127.0.0.1 only), ``shm`` (shared memory only, discovery too),
+  ``shm_data`` / ``shm_hb`` (SHM data path, UDP discovery; + 100 ms heartbeat),
+  ``udp_bigbuf`` / ``udp_hb`` / ``udp_bigbuf_hb`` (4 MiB socket buffers and/or
+  100 ms writer heartbeat), ``udp_tuned`` (UDP only, both); the XML files are
+  in ``bench/fastdds/`` (all loopback only); ``default``: no profile,
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (what a user without ours gets);
 * ``--executor`` executor of the graph nodes (``BALANCIN_EXECUTOR``: ``events``
   = rclpy's EventsExecutor, ``single`` = SingleThreadedExecutor);
@@ -70,13 +74,16 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 PROFILES = {
-    'shm+udp': HERE.parent / 'src' / 'balancin_sim' / 'config' / 'fastdds_localhost.xml',
+    'shipped': HERE.parent / 'src' / 'balancin_sim' / 'config' / 'fastdds_localhost.xml',
+    'shm+udp': HERE / 'fastdds' / 'shm_udp_original.xml',
     'udp': HERE / 'fastdds' / 'udp_only.xml',
     'shm': HERE / 'fastdds' / 'shm_only.xml',
     'udp_bigbuf': HERE / 'fastdds' / 'udp_bigbuf.xml',
     'udp_hb': HERE / 'fastdds' / 'udp_hb.xml',
     'udp_bigbuf_hb': HERE / 'fastdds' / 'udp_bigbuf_hb.xml',
     'shm_data': HERE / 'fastdds' / 'shm_data.xml',
+    'shm_hb': HERE / 'fastdds' / 'shm_hb.xml',
+    'udp_tuned': HERE / 'fastdds' / 'udp_tuned.xml',
     'default': None,   # no profile: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (rmw's SHM + UDP)
 }
 # /balancin/reference, not /balancin/ground_truth(/imu), as the simulator's
@@ -101,7 +108,7 @@ def make_executor(kind: str):
     return SingleThreadedExecutor()
 
 
-def listen(topics, out_path, executor_kind, diagnostics):
+def listen(topics, out_path, executor_kind, diagnostics, depth):
     """Subscribe ``topics`` reliably; on SIGINT/SIGTERM write the stamps summary to ``out_path``."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -113,7 +120,7 @@ def listen(topics, out_path, executor_kind, diagnostics):
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('repro_listener_%d' % os.getpid())
     qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                     depth=1000, durability=DurabilityPolicy.VOLATILE)
+                     depth=depth, durability=DurabilityPolicy.VOLATILE)
     stamps = {t: [] for t in topics}
     last_wall = {t: None for t in topics}
     wall_gap = {t: 0.0 for t in topics}
@@ -168,7 +175,10 @@ def listen(topics, out_path, executor_kind, diagnostics):
                                              else t_end - last_wall[t])} for t in topics},
            'diagnostics': diag}
     Path(out_path).write_text(json.dumps(out))
-    os._exit(0)   # skip rclpy teardown: nothing left to flush
+    # a clean teardown: destroying the participant removes its /dev/shm files
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
 
 
 # --------------------------------------------------------------------------
@@ -265,6 +275,7 @@ def run_config(cfg, args, workdir):
         for i, g in enumerate(groups):
             out = str(workdir / f'{tag}_listener{i}.json')
             cmd = [sys.executable, __file__, '--listen', out, '--sub-executor', cfg['sub'],
+                   '--depth', str(args.depth),
                    '--topics', *g] + (['--diagnostics'] if i == 0 else [])
             listeners.append((subprocess.Popen(cmd, env=env, start_new_session=True), out))
         deadline = time.monotonic() + 20
@@ -355,12 +366,14 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--rates', default='1000,100')
     p.add_argument('--hogs', default='0,2')
-    p.add_argument('--transport', default='shm+udp', help='comma list of ' + ', '.join(PROFILES))
+    p.add_argument('--transport', default='shipped', help='comma list of ' + ', '.join(PROFILES))
     p.add_argument('--executor', default='events', help='graph nodes: events,single')
     p.add_argument('--sub-executor', default='events', help='listeners: events,single')
     p.add_argument('--duration', type=float, default=20.0, help='simulated seconds per run')
     p.add_argument('--drain', type=float, default=3.0, help='launcher --drain [s]')
     p.add_argument('--topics', nargs='+', default=list(DEFAULT_TOPICS))
+    p.add_argument('--depth', type=int, default=1000,
+                   help='KEEP_LAST depth of the listeners (default 1000)')
     p.add_argument('--one-listener', action='store_true',
                    help='one listener process for every topic (default: one per topic)')
     p.add_argument('--out', help='JSON output file (default: stdout)')
@@ -368,7 +381,7 @@ def main(argv=None):
     p.add_argument('--diagnostics', action='store_true', help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.listen:
-        listen(a.topics, a.listen, a.sub_executor, a.diagnostics)
+        listen(a.topics, a.listen, a.sub_executor, a.diagnostics, a.depth)
         return 0
     if 'ROS_DOMAIN_ID' not in os.environ:
         p.error('export ROS_DOMAIN_ID (a domain of your own) first')
@@ -379,6 +392,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory(prefix='repro_delivery_') as tmp:
         for rate, hogs, tr, ex, sub in configs:
             cfg = {'rate': rate, 'hogs': hogs, 'transport': tr, 'executor': ex, 'sub': sub,
+                   'listener_depth': a.depth,
                    'duration': a.duration, 'domain': os.environ['ROS_DOMAIN_ID']}
             r = run_config(cfg, a, Path(tmp))
             results.append(r)

@@ -47,7 +47,7 @@ from sensor_msgs.msg import Imu
 from balancin_imu import catalog
 from balancin_imu.error_model import STATIC_BIAS_MODES, ErrorOptions, ImuErrorModel
 from balancin_sim.params import ParameterError, ParameterTable, Spec
-from balancin_sim.runtime import SENSOR_QOS, GraphNode, run_node
+from balancin_sim.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
 
 NODE_NAME = 'balancin_imu'
 TRUTH_TOPIC = 'balancin/ground_truth/imu'
@@ -203,7 +203,7 @@ class ImuNode(GraphNode):
     # -- input ----------------------------------------------------------------
     def _subscribe(self) -> None:
         self.sub = self.create_subscription(Imu, TRUTH_TOPIC, self.guarded(self._on_truth),
-                                            SENSOR_QOS)
+                                            INPUT_QOS)
 
     def _subscribe_when_heard(self) -> None:
         if self.pub_imu.get_subscription_count() >= self.params['wait_for_subscribers']:

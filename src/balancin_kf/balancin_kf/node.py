@@ -48,7 +48,7 @@ from balancin_imu.catalog import as_axes, load_profile, profile_names
 from balancin_kf.estimator import REASONS, Rejection, TiltEstimator
 from balancin_kf.noise import STANDARD_GRAVITY, FilterNoise, filter_noise
 from balancin_sim.params import ParameterTable, Spec
-from balancin_sim.runtime import SENSOR_QOS, GraphNode, run_node
+from balancin_sim.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
 
 JOINT = 'seesaw_joint'
 #: "use the profile / the estimator's default" for the optional overrides
@@ -180,7 +180,7 @@ class KalmanFilterNode(GraphNode):
         self.pub_bias = self.create_publisher(Vector3Stamped, 'imu/gyro_bias', SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', QoSProfile(depth=10))
         self.sub = self.create_subscription(Imu, 'imu/data_raw', self.guarded(self._on_imu),
-                                            SENSOR_QOS)
+                                            INPUT_QOS)
         self.diag_timer = self.create_timer(DIAG_PERIOD, self.guarded(self._on_diag),
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         v = self.params.values

@@ -29,6 +29,13 @@ from balancin_sim.params import ParameterError
 SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                         history=HistoryPolicy.KEEP_LAST, depth=1000,
                         durability=DurabilityPolicy.VOLATILE)
+# The graph's own readers (IMU node, filters): five seconds of 1 kHz input, so
+# a reader process starved of CPU for a few seconds catches up instead of
+# dropping the oldest samples (a reader's history is the only buffer that
+# survives starvation: docs/dds-delivery.md).  Compatible with any writer depth.
+INPUT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                       history=HistoryPolicy.KEEP_LAST, depth=5000,
+                       durability=DurabilityPolicy.VOLATILE)
 # /clock: latest value only matters.
 CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                        history=HistoryPolicy.KEEP_LAST, depth=10)

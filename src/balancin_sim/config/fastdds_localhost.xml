@@ -2,8 +2,16 @@
 <!--
   balancin: Fast DDS profile that keeps all DDS traffic on this machine.
 
-  - Built-in transports are off; only UDPv4 restricted to 127.0.0.1 and shared
-    memory are used, so no socket is bound to 0.0.0.0 or to a LAN address.
+  - Built-in transports are off; only UDPv4 restricted to 127.0.0.1 is used,
+    so no socket is bound to 0.0.0.0 or to a LAN address.  No shared-memory
+    transport: with the unicast locators below it never carried data (they
+    are UDP), it only left segments in /dev/shm; measured over UDP with the
+    settings below, it also lost more under CPU load (docs/dds-delivery.md).
+  - 4 MiB socket buffers: the OS default (212992 B, about 90 small datagrams)
+    overflowed under CPU load and the kernel dropped thousands of datagrams
+    per run.  Fast DDS falls back to what net.core.rmem_max / wmem_max allow.
+  - Writer heartbeat every 100 ms (default 3 s): a datagram that is lost
+    anyway is repaired long before a 1000-deep history at 1 kHz (1 s) drops it.
   - Discovery is unicast to 127.0.0.1 (initial peers), no multicast.
   - Fast initial announcements make cross-process discovery take well under a
     second instead of waiting for the 3 s default announcement period.
@@ -25,10 +33,8 @@
         </interfaceWhiteList>
         <!-- up to 32 participants (processes) per domain on this host -->
         <maxInitialPeersRange>32</maxInitialPeersRange>
-      </transport_descriptor>
-      <transport_descriptor>
-        <transport_id>balancin_shm</transport_id>
-        <type>SHM</type>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
       </transport_descriptor>
     </transport_descriptors>
 
@@ -36,7 +42,6 @@
       <rtps>
         <useBuiltinTransports>false</useBuiltinTransports>
         <userTransports>
-          <transport_id>balancin_shm</transport_id>
           <transport_id>balancin_udp_loopback</transport_id>
         </userTransports>
         <defaultUnicastLocatorList>
@@ -66,5 +71,13 @@
         </builtin>
       </rtps>
     </participant>
+
+    <!-- every DataWriter rmw_fastrtps creates starts from this QoS (rmw then
+         sets reliability, history, depth, durability; not the times) -->
+    <data_writer profile_name="balancin_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
   </profiles>
 </dds>
