@@ -338,8 +338,7 @@ def node_counts(diag):
     """received/published of the filters and published of the IMU node, from /diagnostics."""
     out = {}
     for name, kv in diag.items():
-        keys = ('received', 'published', 'count.accepted', 'count.duplicate_stamp',
-                'stamp_interval_mismatch')
+        keys = ('received', 'published', 'input_lost', 'stamp_interval_mismatch')
         out[name] = {k: int(kv[k]) for k in keys if k in kv}
     return out
 

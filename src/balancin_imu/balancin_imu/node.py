@@ -41,6 +41,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from sensor_msgs.msg import Imu
 
@@ -168,6 +169,7 @@ class ImuNode(GraphNode):
         self.published = 0
         self.rejected = {r: 0 for r in REJECT_REASONS}
         self.stamp_mismatches = 0
+        self.input_lost = 0
 
         # message templates: constant fields set once
         sg, sa = self.model.white_sigma()
@@ -202,8 +204,13 @@ class ImuNode(GraphNode):
 
     # -- input ----------------------------------------------------------------
     def _subscribe(self) -> None:
-        self.sub = self.create_subscription(Imu, TRUTH_TOPIC, self.guarded(self._on_truth),
-                                            INPUT_QOS)
+        self.sub = self.create_subscription(
+            Imu, TRUTH_TOPIC, self.guarded(self._on_truth), INPUT_QOS,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost))
+
+    def _on_lost(self, status) -> None:
+        """DDS SAMPLE_LOST: truth samples the writer dropped before this reader had them."""
+        self.input_lost += status.total_count_change
 
     def _subscribe_when_heard(self) -> None:
         if self.pub_imu.get_subscription_count() >= self.params['wait_for_subscribers']:
@@ -275,6 +282,7 @@ class ImuNode(GraphNode):
         c = {'published': self.published}
         c.update({f'rejected.{r}': n for r, n in self.rejected.items()})
         c['stamp_interval_mismatch'] = self.stamp_mismatches
+        c['input_lost'] = self.input_lost
         for sensor, counts in zip(catalog.SENSORS, self.model.saturation_counts()):
             for ax, n in zip(AXES, counts):
                 c[f'saturated.{sensor}.{ax}'] = int(n)

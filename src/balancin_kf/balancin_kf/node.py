@@ -37,6 +37,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import QoSProfile
 # at import, not inside the 1 Hz diagnostics callback: a first ``import
 # scipy.stats`` there takes 1-4 s of CPU and stalls the subscription meanwhile
@@ -179,8 +180,11 @@ class KalmanFilterNode(GraphNode):
         self.pub_est = self.create_publisher(JointState, 'balancin/estimate', SENSOR_QOS)
         self.pub_bias = self.create_publisher(Vector3Stamped, 'imu/gyro_bias', SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', QoSProfile(depth=10))
-        self.sub = self.create_subscription(Imu, 'imu/data_raw', self.guarded(self._on_imu),
-                                            INPUT_QOS)
+        # input_lost: DDS SAMPLE_LOST, samples the writer dropped before this reader had them
+        self.input_lost = 0
+        self.sub = self.create_subscription(
+            Imu, 'imu/data_raw', self.guarded(self._on_imu), INPUT_QOS,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost))
         self.diag_timer = self.create_timer(DIAG_PERIOD, self.guarded(self._on_diag),
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         v = self.params.values
@@ -209,6 +213,9 @@ class KalmanFilterNode(GraphNode):
         self.get_logger().info(f"parameters {sorted(names)} changed: filter restarted")
 
     # -- data path ----------------------------------------------------------
+    def _on_lost(self, status) -> None:
+        self.input_lost += status.total_count_change
+
     def _on_imu(self, msg: Imu) -> None:
         self.received += 1
         self._win['received'] += 1
@@ -327,6 +334,7 @@ class KalmanFilterNode(GraphNode):
         kv = [('filter_type', v['filter_type']), ('profile', v['profile']),
               ('input_rate_hz', f"{win['received'] / elapsed:.6g}"),
               ('received', str(self.received)), ('published', str(self.published)),
+              ('input_lost', str(self.input_lost)),
               ('mean_nis', 'nan' if not n else f'{mean_nis:.6g}'),
               ('nis_expected', '1'), ('nis_band', f'{lo:.6g} {hi:.6g}'), ('nis_samples', str(n)),
               ('sigma_theta_rad', f'{s_th:.6g}'), ('sigma_b_rad_s', f'{s_b:.6g}'),

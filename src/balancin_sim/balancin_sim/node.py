@@ -26,6 +26,7 @@ import math
 import time
 
 from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
@@ -38,6 +39,7 @@ from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import Simulation
 
 JOINT = 'seesaw_joint'
+END_ACK_TIMEOUT = 2.0   # wall s the simulator waits at the end for its readers' acks
 _PID = PidGains()  # the core's tuned defaults (README.md)
 _PLANT = SeesawParams()
 
@@ -238,6 +240,13 @@ class SimulatorNode(GraphNode):
         if self.published >= self._n_end:
             self.get_logger().info(f'duration reached: {self.published} samples published')
             self.timer.cancel()
+            # the last samples may still be in flight or under repair: a writer that
+            # exits now takes them with it (seen: the last 1-7 samples lost)
+            for pub in (self.pub_truth, self.pub_imu, self.pub_ref):
+                if not pub.wait_for_all_acked(Duration(seconds=END_ACK_TIMEOUT)):
+                    self.get_logger().warning(
+                        f'{pub.topic_name}: not every reliable reader acknowledged the last '
+                        f'samples within {END_ACK_TIMEOUT:g} s')
             self.finish(EXIT_OK)
 
     # -- messages -----------------------------------------------------------
