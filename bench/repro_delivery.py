@@ -3,8 +3,9 @@
 Runs the whole graph through ``balancin_launch`` (every node its own process)
 at a rate R [Hz] for D simulated seconds at real_time_factor 1, while k CPU
 hogs (``python -c 'while True: pass'``, started and stopped here) compete for
-the CPU, and listens with reliable KEEP_LAST (``--depth``, default 1000) subscribers in other
-processes (one process per topic, or one for all with ``--one-listener``).  Each listener reports, per topic:
+the CPU, and listens with reliable KEEP_LAST subscribers (``--depth``, default
+1000) in other processes (one per topic, or one for all: ``--one-listener``).
+Each listener reports, per topic:
 
 * ``received`` vs ``expected`` = R * D (samples 1..N, stamps k / R [s]),
   ``unique`` stamps, ``missing`` = expected - unique;
@@ -93,7 +94,9 @@ DEFAULT_TOPICS = ('/imu/data_raw', '/imu/data', '/complementary/imu/data',
                   '/balancin/reference')
 TYPES = {'/balancin/ground_truth': 'JointState', '/balancin/reference': 'JointState',
          '/balancin/estimate': 'JointState', '/complementary/balancin/estimate': 'JointState'}
-HOG = 'import time\nend = time.monotonic() + {limit}\nwhile True:\n    if time.monotonic() > end: break\n'
+# a CPU hog that also ends by itself after {limit} s, should this script be killed
+HOG = ('import time\nend = time.monotonic() + {limit}\nwhile True:\n'
+       '    if time.monotonic() > end: break\n')
 
 
 # --------------------------------------------------------------------------
