@@ -10,8 +10,9 @@
   - 4 MiB socket buffers: the OS default (212992 B, about 90 small datagrams)
     overflowed under CPU load and the kernel dropped thousands of datagrams
     per run.  Fast DDS falls back to what net.core.rmem_max / wmem_max allow.
-  - Writer heartbeat every 100 ms (default 3 s): a datagram that is lost
-    anyway is repaired long before a 1000-deep history at 1 kHz (1 s) drops it.
+  - Writer heartbeat every 100 ms (default 3 s): repairs are asked for
+    quickly also before a writer's history first fills (once it is full,
+    Fast DDS piggybacks a heartbeat on every sample anyway).
   - Discovery is unicast to 127.0.0.1 (initial peers), no multicast.
   - Fast initial announcements make cross-process discovery take well under a
     second instead of waiting for the 3 s default announcement period.
