@@ -10,6 +10,7 @@ executor then returns and the process exits non-zero.
 from __future__ import annotations
 
 import functools
+import os
 import signal
 import sys
 import time
@@ -17,7 +18,7 @@ import traceback
 
 import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -34,6 +35,16 @@ SENSOR_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     history=HistoryPolicy.KEEP_LAST,
     depth=1000,
+    durability=DurabilityPolicy.VOLATILE,
+)
+# The graph's own readers (IMU node, filters): five seconds of 1 kHz input, so a
+# reader process starved of CPU for a few seconds catches up instead of dropping
+# the oldest samples (a reader's history is the only buffer that survives
+# starvation: docs/dds-delivery.md).  Compatible with any writer depth.
+INPUT_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=5000,
     durability=DurabilityPolicy.VOLATILE,
 )
 # /clock: a node's time source needs only the latest value, but a recorder needs
@@ -102,7 +113,13 @@ class GraphNode(Node):
 
 
 def make_executor():
-    """The executor all balancin processes spin: rclpy's EventsExecutor."""
+    """The executor every balancin process spins (``BALANCIN_EXECUTOR``, default ``events``).
+
+    ``events``: rclpy's EventsExecutor; ``single``: SingleThreadedExecutor (for
+    comparisons such as bench/repro_delivery.py; it loses more under load).
+    """
+    if os.environ.get('BALANCIN_EXECUTOR', 'events') == 'single':
+        return SingleThreadedExecutor()
     return EventsExecutor()
 
 

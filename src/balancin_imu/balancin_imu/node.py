@@ -42,6 +42,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from sensor_msgs.msg import Imu
 
@@ -49,7 +50,7 @@ from balancin_common import graph
 from balancin_common.lockstep import ACK_SPEC, LockstepAcker
 from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
-from balancin_common.runtime import SENSOR_QOS, GraphNode, run_node
+from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
 from balancin_common.stamps import NS_PER_S, split_ns
 from balancin_imu import catalog
 from balancin_imu.error_model import STATIC_BIAS_MODES, ErrorOptions, ImuErrorModel
@@ -216,6 +217,7 @@ class ImuNode(GraphNode):
         self.sent: dict[str, int] = {}  # per output topic (resolved name)
         self.rejected = {r: 0 for r in REJECT_REASONS}
         self.stamp_mismatches = 0
+        self.input_lost = 0
 
         # message templates: constant fields set once
         sg, sa = self.model.white_sigma()
@@ -239,7 +241,13 @@ class ImuNode(GraphNode):
         )
         self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, 10)
         self.sent = {p.topic_name: 0 for p in (self.pub_imu, self.pub_gbias, self.pub_abias)}
-        self.sub = self.create_subscription(Imu, TRUTH_TOPIC, self.guarded(self._take), SENSOR_QOS)
+        self.sub = self.create_subscription(
+            Imu,
+            TRUTH_TOPIC,
+            self.guarded(self._take),
+            INPUT_QOS,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost),
+        )
         try:
             outputs = wanted_outputs(
                 self, (self.pub_imu, self.pub_gbias, self.pub_abias), v['wait_for_readers']
@@ -268,6 +276,10 @@ class ImuNode(GraphNode):
         self._on_truth(msg)
         if self.acker is not None:
             self.acker.taken(self.received)
+
+    def _on_lost(self, status) -> None:
+        """DDS SAMPLE_LOST: truth samples the writer dropped before this reader had them."""
+        self.input_lost += status.total_count_change
 
     def _reject(self, reason: str, detail: str) -> None:
         self.rejected[reason] += 1
@@ -348,6 +360,7 @@ class ImuNode(GraphNode):
         c.update({f'published.{t}': n for t, n in self.sent.items()})
         c.update({f'rejected.{r}': n for r, n in self.rejected.items()})
         c['stamp_interval_mismatch'] = self.stamp_mismatches
+        c['input_lost'] = self.input_lost
         for sensor, counts in zip(catalog.SENSORS, self.model.saturation_counts()):
             for ax, n in zip(AXES, counts):
                 c[f'saturated.{sensor}.{ax}'] = int(n)

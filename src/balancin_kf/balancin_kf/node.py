@@ -39,7 +39,12 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import QoSProfile
+
+# at import, not inside the 1 Hz diagnostics callback: a first ``import
+# scipy.stats`` there takes 1-4 s of CPU and stalls the subscription meanwhile
+# (at 1 kHz the 1000-deep reader history overflows: docs/dds-delivery.md)
 from scipy.stats import chi2
 from sensor_msgs.msg import Imu, JointState
 
@@ -48,7 +53,7 @@ from balancin_common.constants import STANDARD_GRAVITY
 from balancin_common.lockstep import ACK_SPEC, LockstepAcker
 from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
-from balancin_common.runtime import SENSOR_QOS, GraphNode, run_node
+from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
 from balancin_common.stamps import to_seconds
 from balancin_imu.catalog import as_axes, load_profile, profile_names
 from balancin_kf.estimator import REASONS, Rejection, TiltEstimator
@@ -278,8 +283,14 @@ class KalmanFilterNode(GraphNode):
         self.pub_diag = self.create_publisher(
             DiagnosticArray, graph.DIAGNOSTICS.name, QoSProfile(depth=10)
         )
+        # input_lost: DDS SAMPLE_LOST, samples the writer dropped before this reader had them
+        self.input_lost = 0
         self.sub = self.create_subscription(
-            Imu, graph.IMU_RAW.name, self.guarded(self._take), SENSOR_QOS
+            Imu,
+            graph.IMU_RAW.name,
+            self.guarded(self._take),
+            INPUT_QOS,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost),
         )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.diag_timer = self.create_timer(
@@ -349,6 +360,10 @@ class KalmanFilterNode(GraphNode):
             else:
                 self.get_logger().info(f'{graph.IMU_RAW.name} back: input no longer stale')
             self.publish_diagnostics()
+
+    def _on_lost(self, status) -> None:
+        """DDS SAMPLE_LOST on the input: counted, reported in /diagnostics."""
+        self.input_lost += status.total_count_change
 
     def _on_imu(self, msg: Imu) -> None:
         self._last_input = time.monotonic()
@@ -498,6 +513,7 @@ class KalmanFilterNode(GraphNode):
             ('input_age_s', f'{self._input_age():.3f}'),
             ('stale', str(self.stale).lower()),
             ('published', str(self.published)),
+            ('input_lost', str(self.input_lost)),
             *(
                 (f'published.{p.topic_name}', str(self.published))
                 for p in (self.pub_imu, self.pub_est, self.pub_bias)

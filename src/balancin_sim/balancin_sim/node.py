@@ -30,6 +30,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
+from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
@@ -53,6 +54,7 @@ JOINT = graph.JOINT
 MIN_TICK = 0.002  # s: shortest wall timer period
 MAX_BURST = 500  # samples per tick at most, so parameter and stop requests stay served
 _PID = PidGains()  # the core's tuned defaults (docs/model.md)
+END_ACK_TIMEOUT = 2.0  # wall s the simulator waits at the end for its readers' acks
 _PLANT = SeesawParams()
 
 SPECS = [
@@ -541,6 +543,16 @@ class SimulatorNode(GraphNode):
                 return  # lockstep: exit only once every consumer took the last sample
             self.get_logger().info(f'duration reached: {self.published} samples published')
             self.timer.cancel()
+            # the last samples may still be in flight or under repair: a writer that
+            # exits now takes them with it (seen: the last 1-7 samples lost)
+            for pub in (
+                p for p in (self.pub_truth, self.pub_imu, self.pub_ref, self.pub_clock) if p
+            ):
+                if not pub.wait_for_all_acked(Duration(seconds=END_ACK_TIMEOUT)):
+                    self.get_logger().warning(
+                        f'{pub.topic_name}: not every reliable reader acknowledged the last '
+                        f'samples within {END_ACK_TIMEOUT:g} s'
+                    )
             self.publish_diagnostics()  # the final count, for recorders and the report
             self.finish(EXIT_OK)
 
