@@ -23,10 +23,29 @@ it in the body frame, ``f_b = R^T f_w``; with
 the body angular velocity ``(omega, 0, 0)``, and the orientation of the
 body in the world is the quaternion ``(x, y, z, w) =
 (sin(th/2), 0, 0, cos(th/2))``.
+
+Output convention (interval mean)
+---------------------------------
+An integrating MEMS IMU (and most data sheets) defines the sample stamped
+``t_k`` as the *mean* over the sample interval ``(t_{k-1}, t_k]`` of length
+``T``: delta-angle / T and delta-velocity / T.  :func:`interval_mean_reading`
+gives that output from the physics sub-steps ``t_{k-1} = s_0 < ... < s_n =
+t_k``::
+
+    gyro_x = (th(t_k) - th(t_{k-1})) / T                      exact
+    f_y    = g <sin th> - r <omega^2>                          trapezoid
+    f_z    = g <cos th> + r (omega(t_k) - omega(t_{k-1})) / T  exact, r alpha
+
+``<.>`` is the trapezoid mean over the sub-steps (error O(h^2) per step).
+The filter side (balancin_kf) integrates the gyro sample as the mean rate
+over the interval, and reads the accelerometer tilt as the tilt at the
+interval's midpoint, ``th(t_k) - gyro_x T / 2`` to O(alpha T^2 / 12).
+:func:`imu_reading` is the instantaneous value at one instant.
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -79,3 +98,38 @@ def mount_position(theta, r: float):
     th = np.asarray(theta, dtype=float)
     return np.stack([np.zeros_like(th), r * np.cos(th), r * np.sin(th)],
                     axis=-1)
+
+
+def interval_mean_reading(theta, omega, h: float, r: float = 0.0,
+                          g: float = 9.80665) -> ImuReading:
+    """Interval-mean IMU output from sub-step samples (module docstring).
+
+    Args:
+        theta: angles [rad] at the sub-step instants s_0 .. s_n (n >= 1),
+            equally spaced by ``h``; s_0 = t_{k-1}, s_n = t_k.
+        omega: rates [rad/s] at the same instants.
+        h: sub-step [s]; the interval is T = n h.
+        r: mount distance from the pivot along body +y [m].
+        g: gravitational acceleration [m/s^2].
+
+    Returns:
+        ImuReading of shapes (4,), (3,), (3,): orientation at t_k (an
+        instant, like the ground truth), mean body rate and mean specific
+        force over (t_{k-1}, t_k].
+    """
+    th = np.asarray(theta, dtype=float)
+    w = np.asarray(omega, dtype=float)
+    if th.ndim != 1 or th.shape != w.shape or th.size < 2:
+        raise ValueError('theta and omega must be 1-D, same length >= 2')
+    n = th.size - 1
+    T = n * float(h)
+
+    def mean(x):                       # trapezoid mean over the n sub-steps
+        return (0.5 * (x[0] + x[-1]) + x[1:-1].sum()) / n
+
+    half = 0.5 * th[-1]
+    quat = np.array([math.sin(half), 0.0, 0.0, math.cos(half)])
+    gyro = np.array([(th[-1] - th[0]) / T, 0.0, 0.0])
+    f_y = g * mean(np.sin(th)) - r * mean(w * w)
+    f_z = g * mean(np.cos(th)) + r * (w[-1] - w[0]) / T
+    return ImuReading(quat, gyro, np.array([0.0, f_y, f_z]))

@@ -5,6 +5,21 @@ This is the only module the ROS node needs.  Each physics step (rate
 reference at the current time, commands thrusts, and the plant advances one
 step.  Every ``decimation = physics_rate / output_rate`` steps a frozen
 ``Sample`` is produced.  Time is exact: ``t = step_count / physics_rate``.
+
+IMU output convention (``imu_output``):
+
+* ``"mean"`` (default): the perfect IMU sample stamped t_k is the mean over
+  the output interval (t_{k-1}, t_k] -- delta-angle / T and delta-velocity
+  / T, as integrating MEMS IMUs define their output -- computed from the
+  ``decimation`` physics sub-steps (kinematics.interval_mean_reading).
+  This is the convention the filters of balancin_kf integrate.
+* ``"instantaneous"``: the value at t_k (kinematics.imu_reading).  During a
+  step (large alpha) its gyro differs from the interval mean by about
+  alpha T / 2, i.e. the integrated angle by alpha T^2 / 2 per sample.
+
+Ground truth (theta, omega, alpha, quaternion) is always the instant t_k.
+A sample taken before any output interval (the initial sample, or after
+external ``step()`` calls) falls back to the instantaneous reading.
 """
 
 from __future__ import annotations
@@ -15,7 +30,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .controller import PidController, PidGains
-from .kinematics import imu_reading
+from .kinematics import imu_reading, interval_mean_reading
 from .reference import default_reference
 from .seesaw import Seesaw, SeesawParams, _check_range
 
@@ -47,6 +62,8 @@ class Sample:
 
 SAMPLE_FIELDS = tuple(f.name for f in fields(Sample))
 
+IMU_OUTPUTS = ('mean', 'instantaneous')
+
 
 def decimation_for(physics_rate: float, output_rate: float) -> int:
     """Integer number of physics steps per output, or ValueError."""
@@ -76,13 +93,21 @@ class Simulation:
         imu_offset: IMU mount distance r along body +y from the pivot [m].
         output_rate: sample rate [Hz]; must be physics_rate / n.
         theta0, omega0: initial state [rad], [rad/s].
+        imu_output: "mean" (interval mean, default) or "instantaneous"
+            (module docstring).
     """
 
     def __init__(self, params: SeesawParams | None = None,
                  controller_gains: PidGains | None = None,
                  reference=None, imu_offset: float = 0.0,
                  output_rate: float = 100.0,
-                 theta0: float = 0.0, omega0: float = 0.0):
+                 theta0: float = 0.0, omega0: float = 0.0,
+                 imu_output: str = 'mean'):
+        if imu_output not in IMU_OUTPUTS:
+            raise ValueError(f'imu_output must be one of {IMU_OUTPUTS}, '
+                             f'got {imu_output!r}')
+        self.imu_output = imu_output
+        self._mean_imu = None      # (step_count, ImuReading) of the last interval
         self.params = params if params is not None else SeesawParams()
         self.decimation = decimation_for(self.params.physics_rate,
                                          output_rate)
@@ -136,8 +161,12 @@ class Simulation:
     def sample(self) -> Sample:
         """Sample of the current state without advancing."""
         s = self.plant
-        q, w, f = imu_reading(s.theta, s.omega, s.alpha, self.imu_offset,
-                              self.params.g)
+        mean = self._mean_imu
+        if mean is not None and mean[0] == s.step_count:
+            q, w, f = mean[1]
+        else:
+            q, w, f = imu_reading(s.theta, s.omega, s.alpha, self.imu_offset,
+                                  self.params.g)
         return Sample(
             t=s.t, theta=s.theta, omega=s.omega, alpha=s.alpha,
             effort=s.tau, reference=self.reference_at(s.step_count),
@@ -148,8 +177,18 @@ class Simulation:
 
     def advance_to_next_output(self) -> Sample:
         """Run ``decimation`` physics steps and return the new Sample."""
+        if self.imu_output == 'instantaneous':
+            for _ in range(self.decimation):
+                self.step()
+            return self.sample()
+        p = self.plant
+        th, om = [p.theta], [p.omega]
         for _ in range(self.decimation):
             self.step()
+            th.append(p.theta)
+            om.append(p.omega)
+        self._mean_imu = (p.step_count, interval_mean_reading(
+            th, om, self.params.dt, self.imu_offset, self.params.g))
         return self.sample()
 
     def run(self, duration: float, include_initial: bool = True) -> dict:

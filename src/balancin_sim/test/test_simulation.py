@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from balancin_sim.controller import PidGains
-from balancin_sim.kinematics import imu_reading
+from balancin_sim.kinematics import imu_reading, interval_mean_reading
 from balancin_sim.reference import hold, step
 from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import SAMPLE_FIELDS, Sample, Simulation
@@ -28,9 +28,10 @@ def test_sample_fields_and_exact_time():
 
 
 def test_sample_is_consistent_with_plant_and_imu():
-    """effort = l (T1 - T2); IMU fields from the kinematics module."""
+    """effort = l (T1 - T2); instantaneous IMU fields from the kinematics module."""
     params = SeesawParams()
-    sim = Simulation(params, imu_offset=0.2, output_rate=100.0)
+    sim = Simulation(params, imu_offset=0.2, output_rate=100.0,
+                     imu_output='instantaneous')
     for _ in range(37):
         s = sim.advance_to_next_output()
     assert s.effort == pytest.approx(params.arm_length
@@ -113,3 +114,72 @@ def test_live_gains_and_disturbance():
 def test_sample_type():
     """advance_to_next_output returns a Sample."""
     assert isinstance(Simulation().advance_to_next_output(), Sample)
+
+
+def _substeps(sim):
+    """Advance one output interval by hand, returning the sub-step states."""
+    th, om = [sim.plant.theta], [sim.plant.omega]
+    for _ in range(sim.decimation):
+        sim.step()
+        th.append(sim.plant.theta)
+        om.append(sim.plant.omega)
+    return np.array(th), np.array(om)
+
+
+def test_mean_output_is_the_interval_mean():
+    """Default output: delta-angle / T, and the sub-step mean specific force.
+
+    A twin simulation advanced step by step supplies the reference; the
+    ground truth (theta, omega, quaternion) stays the instant t_k.
+    """
+    r = 0.2
+    sim = Simulation(imu_offset=r, output_rate=100.0)
+    twin = Simulation(imu_offset=r, output_rate=100.0)
+    assert sim.imu_output == 'mean'
+    for _ in range(50):          # t = 0.5 s: inside the first step response
+        th0 = twin.plant.theta
+        th, om = _substeps(twin)
+        s = sim.advance_to_next_output()
+    T = 0.01
+    assert s.theta == twin.plant.theta and s.t == twin.t
+    assert s.imu_gyro[0] == pytest.approx((th[-1] - th0) / T, rel=1e-12)
+    # independent trapezoid of the instantaneous readings at the sub-steps
+    inst = np.array([imu_reading(a, w, 0.0, r).specific_force for a, w in zip(th, om)])
+    trap_y = (0.5 * (inst[0, 1] + inst[-1, 1]) + inst[1:-1, 1].sum()) / 10
+    assert s.imu_specific_force[1] == pytest.approx(trap_y, rel=1e-12)
+    g = SeesawParams().g
+    mean_cos = (0.5 * (np.cos(th[0]) + np.cos(th[-1])) + np.cos(th[1:-1]).sum()) / 10
+    assert s.imu_specific_force[2] == pytest.approx(
+        g * mean_cos + r * (om[-1] - om[0]) / T, rel=1e-12)
+    q = imu_reading(s.theta, 0.0, 0.0).orientation
+    assert np.array_equal(s.imu_quaternion, q)
+
+
+def test_mean_and_instantaneous_differ_by_half_alpha_T():
+    """During a step the instantaneous rate leads the mean by ~ alpha T / 2."""
+    a = Simulation(output_rate=100.0)
+    b = Simulation(output_rate=100.0, imu_output='instantaneous')
+    ra, rb = a.run(1.0), b.run(1.0)
+    assert np.array_equal(ra['theta'], rb['theta'])     # same physics
+    d = rb['imu_gyro'][1:, 0] - ra['imu_gyro'][1:, 0]
+    # alpha varies within a sample (motor lag), so compare loosely but
+    # require the second-order term to be the dominant difference
+    pred = 0.5 * 0.01 * rb['alpha'][1:]
+    big = np.abs(pred) > 0.01
+    assert big.sum() > 10
+    assert np.allclose(d[big], pred[big], rtol=0.3, atol=2e-3)
+    with pytest.raises(ValueError, match='imu_output'):
+        Simulation(imu_output='average')
+
+
+def test_interval_mean_reading_exact_for_uniform_rotation():
+    """Constant rate w: gyro = w exactly; <sin> of a uniform sweep analytic."""
+    w, T, n = 2.0, 0.01, 10
+    t = np.linspace(0.0, T, n + 1)
+    th = 0.3 + w * t
+    q, gyro, f = interval_mean_reading(th, np.full_like(th, w), T / n, r=0.0, g=1.0)
+    assert gyro[0] == pytest.approx(w, rel=1e-12)
+    exact = (np.cos(th[0]) - np.cos(th[-1])) / (w * T)
+    assert f[1] == pytest.approx(exact, rel=1e-5)     # trapezoid O(h^2)
+    with pytest.raises(ValueError):
+        interval_mean_reading([0.0], [0.0], 0.001)
