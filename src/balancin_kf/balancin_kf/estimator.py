@@ -30,6 +30,21 @@ over (t_{k-1}, t_k] -- what an integrating / low-pass-filtered MEMS output
 gives -- so it drives the prediction *into* t_k ("current sample").  The
 bias-corrected rate output is omega = gyro_x(t_k) - b_hat.
 
+Accelerometer convention (``imu_output``): "mean" (default, the simulator's
+and integrating IMUs' output) -- the specific force is the mean over the same
+interval, so its tilt is the tilt at the midpoint; the tilt filters use
+z = theta_M + omega_hat dt / 2 (tilt.midpoint_to_stamp) and the bias-aware
+EKF evaluates h at the midpoint (bias_kalman.py).  "instantaneous": no shift.
+
+Kinds: "kalman" = the course filter x = [theta, b] (with ``consider`` on,
+default, the accelerometer bias is a Schmidt consider state, consider.py:
+P includes the error it cannot remove); "bias_kalman" = the EKF with the
+accelerometer biases in the state (bias_kalman.py, P 4x4, ``accel_bias``
+in the Result, NIS with 2 dof); "complementary".
+
+``imu_offset`` r != 0: the lever-arm terms r omega^2, r alpha are removed
+with the bias-corrected gyro and their noise added to R (leverarm.py).
+
 When no update happened (``updated`` False) innovation, S and NIS are 0.0.
 Outputs are never NaN: if the filter state ever became non-finite or P lost
 definiteness, the estimator resets and returns Rejection "numerical".
@@ -42,15 +57,24 @@ from typing import Optional, Union
 
 import numpy as np
 
+from .bias_kalman import BiasAwareTiltFilter, initial_covariance
 from .complementary import ComplementaryFilter
+from .consider import ConsiderTiltFilter
 from .kalman import TiltKalmanFilter
-from .noise import STANDARD_GRAVITY, FilterNoise
-from .tilt import TiltFlag, measure_tilt
+from .leverarm import remove_lever_arm
+from .noise import STANDARD_GRAVITY, AccelBiasModel, FilterNoise
+from .tilt import TiltFlag, measure_tilt, midpoint_to_stamp, sensitivity, tilt_with_variances
 
 REASONS = ("nonfinite", "duplicate_stamp", "time_backwards", "gap", "saturated",
            "low_norm", "clipped", "numerical")
 
 DEFAULT_BIAS_SIGMA0 = math.radians(1.0)   # rad/s, prior bias std if P0 is None
+
+KINDS = ("kalman", "bias_kalman", "complementary")
+
+
+def _has_bias(noise: FilterNoise) -> bool:
+    return noise.accel_bias is not None and not noise.accel_bias.is_zero()
 
 
 @dataclass(frozen=True)
@@ -60,7 +84,10 @@ class Result:
     stamp [s], theta [rad], omega = bias-corrected rate [rad/s], bias [rad/s],
     P 2x2 [[rad^2, rad^2/s], [rad^2/s, rad^2/s^2]], innovation [rad],
     S [rad^2], nis [-], updated (measurement used), event ("init", "reset",
-    "update", "predict"), flags (TiltFlag of the measurement).
+    "update", "predict"), flags (TiltFlag of the measurement),
+    accel_bias (b_ay, b_az) [m/s^2] or None (bias_kalman only), nis_dof
+    (degrees of freedom of nis: 1, or 2 for bias_kalman whose innovation is
+    (f_y, f_z) [m/s^2] and S 2x2 [m^2/s^4]).
     """
 
     stamp: float
@@ -74,6 +101,8 @@ class Result:
     updated: bool
     event: str
     flags: TiltFlag = TiltFlag.OK
+    accel_bias: Optional[tuple] = None
+    nis_dof: int = 1
 
 
 @dataclass(frozen=True)
@@ -86,15 +115,16 @@ class Rejection:
 
 
 class TiltEstimator:
-    """Seesaw tilt estimator wrapping TiltKalmanFilter or ComplementaryFilter."""
+    """Seesaw tilt estimator wrapping one filter kind (module docstring)."""
 
     def __init__(self, kind: str = "kalman", noise: Optional[FilterNoise] = None,
                  measurement: str = "atan2", max_gap: float = 0.25,
                  gap_policy: str = "predict", P0=None, bias0: float = 0.0,
                  g: float = STANDARD_GRAVITY, q_form: str = "exact",
-                 tau: Optional[float] = None):
+                 tau: Optional[float] = None, consider: bool = True,
+                 imu_output: str = "mean", imu_offset: float = 0.0):
         """Args:
-            kind: "kalman" or "complementary".
+            kind: "kalman", "bias_kalman" or "complementary".
             noise: FilterNoise (required).  For the CF, noise.dt (or tau) sets tau.
             measurement: "atan2" or "asin" (tilt.py).
             max_gap: largest accepted stamp step [s] before the gap policy.
@@ -105,11 +135,19 @@ class TiltEstimator:
             g: gravity [m/s^2] for asin and the CF's level tilt std.
             q_form: KF process noise form ("exact" | "first_order").
             tau: CF time constant [s]; None -> crossover_tau at noise.dt.
+            consider: kalman only: consider the accelerometer bias of
+                noise.accel_bias (no effect when it is None or zero).
+            imu_output: "mean" or "instantaneous" sample convention.
+            imu_offset: IMU distance from the pivot along the bar [m].
         """
         if noise is None:
             raise ValueError("noise (FilterNoise) is required")
-        if kind not in ("kalman", "complementary"):
-            raise ValueError(f"kind must be 'kalman' or 'complementary', got {kind!r}")
+        if kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        if imu_output not in ("mean", "instantaneous"):
+            raise ValueError(f"imu_output must be 'mean' or 'instantaneous', got {imu_output!r}")
+        if not math.isfinite(imu_offset):
+            raise ValueError(f"imu_offset must be finite, got {imu_offset!r}")
         if measurement not in ("atan2", "asin"):
             raise ValueError(f"measurement must be 'atan2' or 'asin', got {measurement!r}")
         if gap_policy not in ("predict", "reset"):
@@ -120,14 +158,25 @@ class TiltEstimator:
         self.max_gap, self.gap_policy, self.g = float(max_gap), gap_policy, float(g)
         self.P0 = None if P0 is None else np.array(P0, dtype=float).reshape(2, 2)
         self.bias0 = float(bias0)
+        self.midpoint = imu_output == "mean"
+        self.imu_offset = float(imu_offset)
+        self.consider = bool(consider) and kind == "kalman" and _has_bias(noise)
         self.filter = self._make_filter(kind, noise, q_form, tau)
+        self._prev_rate = 0.0
         self.counters = {reason: 0 for reason in REASONS}
         self.counters.update(accepted=0, updates=0, resets=0)
         self._last_stamp: Optional[float] = None
 
     def _make_filter(self, kind, noise, q_form, tau):
+        if kind == "kalman" and self.consider:
+            return ConsiderTiltFilter(noise.sigma_v, noise.sigma_u, noise.accel_bias,
+                                      q_form=q_form, g=self.g)
         if kind == "kalman":
             return TiltKalmanFilter(noise.sigma_v, noise.sigma_u, q_form=q_form)
+        if kind == "bias_kalman":
+            model = noise.accel_bias if noise.accel_bias is not None else AccelBiasModel()
+            return BiasAwareTiltFilter(noise.sigma_v, noise.sigma_u, model, q_form=q_form,
+                                       g=self.g, midpoint=self.midpoint)
         if tau is None and noise.dt is None:
             raise ValueError("complementary filter needs tau or noise.dt")
         dt = noise.dt if noise.dt is not None else 0.01
@@ -174,8 +223,22 @@ class TiltEstimator:
                 return self._restart(stamp_s, gyro_x, f_y, f_z, saturated)
         return self._step(stamp_s, dt, gyro_x, f_y, f_z, saturated)
 
-    def _tilt(self, f_y, f_z):
-        return measure_tilt(self.measurement, f_y, f_z, self.noise.sigma_a, self.g)
+    def _force(self, f_y, f_z, rate, dt):
+        """Specific force with the lever arm removed and its variances."""
+        n = self.noise
+        if self.imu_offset == 0.0 or dt is None:
+            v = n.sigma_a * n.sigma_a
+            return f_y, f_z, v, v
+        rate_var = n.sigma_v * n.sigma_v / dt
+        bias_var = float(self.filter.P[1, 1]) if self.kind != "complementary" else 0.0
+        return remove_lever_arm(f_y, f_z, rate, self._prev_rate, dt, self.imu_offset,
+                                n.sigma_a, rate_var, bias_var)
+
+    def _tilt(self, f_y, f_z, var_y=None, var_z=None):
+        if var_y is None or var_y == var_z:
+            sigma = self.noise.sigma_a if var_y is None else math.sqrt(var_y)
+            return measure_tilt(self.measurement, f_y, f_z, sigma, self.g)
+        return tilt_with_variances(self.measurement, f_y, f_z, var_y, var_z, self.g)
 
     def _restart(self, stamp_s, gyro_x, f_y, f_z, saturated):
         self.counters["resets"] += 1
@@ -185,32 +248,62 @@ class TiltEstimator:
     def _initialise(self, stamp_s, gyro_x, f_y, f_z, saturated, event):
         if saturated:
             return self._reject(stamp_s, "saturated", "cannot initialise from a saturated sample")
-        meas = self._tilt(f_y, f_z)
+        rate0 = gyro_x - self.bias0
+        fy, fz, vy, vz = self._force(f_y, f_z, rate0, None)
+        meas = self._tilt(fy, fz)
         if meas.flags & TiltFlag.LOW_NORM:
             return self._reject(stamp_s, "low_norm", "cannot initialise in free fall")
         if meas.flags & TiltFlag.CLIPPED:
             self.counters["clipped"] += 1
+        theta0 = meas.theta      # no midpoint shift: dt unknown, rate dt/2 << sqrt(R)
         P0 = self.P0 if self.P0 is not None else np.diag([meas.R, DEFAULT_BIAS_SIGMA0**2])
-        self.filter.initialize(meas.theta, self.bias0, P0)
+        hc0 = sensitivity(self.measurement, fy, fz, self.g)
+        if self.kind == "bias_kalman":
+            P = initial_covariance(P0[0, 0], P0[1, 1], self.filter.bias_model, hc0)
+            P[0, 1] = P[1, 0] = P0[0, 1]
+            self.filter.initialize(theta0, self.bias0, P)
+        elif self.consider:
+            self.filter.initialize(theta0, self.bias0, P0, hc0)
+        else:
+            self.filter.initialize(theta0, self.bias0, P0)
+        self._prev_rate = rate0
         self._last_stamp = stamp_s
         self.counters["accepted"] += 1
         return self._result(stamp_s, gyro_x, 0.0, 0.0, False, event, meas.flags)
 
     def _step(self, stamp_s, dt, gyro_x, f_y, f_z, saturated):
-        self.filter.predict(gyro_x, dt)
+        f = self.filter
+        f.predict(gyro_x, dt)
         self._last_stamp = stamp_s
         self.counters["accepted"] += 1
+        rate = f.rate_estimate(gyro_x)
+        prev, self._prev_rate = self._prev_rate, rate
         if saturated:
             self.counters["saturated"] += 1
             return self._result(stamp_s, gyro_x, 0.0, 0.0, False, "predict")
-        meas = self._tilt(f_y, f_z)
+        if self.imu_offset != 0.0:
+            self._prev_rate = prev
+            fy, fz, vy, vz = self._force(f_y, f_z, rate, dt)
+            self._prev_rate = rate
+        else:
+            fy, fz, vy, vz = f_y, f_z, None, None
+        meas = self._tilt(fy, fz, vy, vz)
         if meas.flags:                       # fast path: flags == OK (0)
             if meas.flags & TiltFlag.LOW_NORM:
                 self.counters["low_norm"] += 1
                 return self._result(stamp_s, gyro_x, 0.0, 0.0, False, "predict", meas.flags)
             if meas.flags & TiltFlag.CLIPPED:
                 self.counters["clipped"] += 1
-        nu, S = self.filter.update(meas.theta, meas.R)
+        if self.kind == "bias_kalman":
+            if vy is None:
+                vy = vz = self.noise.sigma_a * self.noise.sigma_a
+            nu, S = f.update(fy, fz, vy, vz)
+        else:
+            z = midpoint_to_stamp(meas.theta, rate, dt) if self.midpoint else meas.theta
+            if self.consider:
+                nu, S = f.update(z, meas.R, sensitivity(self.measurement, fy, fz, self.g))
+            else:
+                nu, S = f.update(z, meas.R)
         self.counters["updates"] += 1
         return self._result(stamp_s, gyro_x, nu, S, True, "update", meas.flags)
 
@@ -218,17 +311,27 @@ class TiltEstimator:
         f = self.filter
         theta, bias, P = f.theta, f.bias, f.P
         omega = f.rate_estimate(gyro_x)
-        nis = nu * nu / S if updated else 0.0    # Python floats: overflow -> inf, no warning
+        accel_bias, dof = None, 1
+        if self.kind == "bias_kalman":
+            ab = f.accel_bias
+            accel_bias, dof = (float(ab[0]), float(ab[1])), 2
+            if updated:
+                nis = float(nu @ np.linalg.solve(S, nu))
+                check = nis + float(nu.sum() + S.sum()) + ab.sum()
+            else:
+                nis, check = 0.0, float(ab.sum())
+        else:
+            nis = nu * nu / S if updated else 0.0    # Python floats: overflow -> inf, no warning
+            check = nu + S + nis
         # Finite-but-absurd inputs (1e308 rad/s) can overflow: never publish it.
-        # One sum tests all nine values: inf/NaN propagate through it, and a
+        # One sum tests all values: inf/NaN propagate through it, and a
         # sum of finite terms only overflows if they are ~1e307 (absurd too).
-        if not math.isfinite(theta + bias + omega + nu + S + nis
-                             + P[0, 0] + P[0, 1] + P[1, 1]):
+        if not math.isfinite(theta + bias + omega + check + P[0, 0] + P[0, 1] + P[1, 1]):
             self.reset()
             return self._reject(stamp_s, "numerical", "non-finite filter output")
         return Result(stamp=stamp_s, theta=theta, omega=omega, bias=bias, P=P,
                       innovation=nu, S=S, nis=nis, updated=updated, event=event,
-                      flags=flags)
+                      flags=flags, accel_bias=accel_bias, nis_dof=dof)
 
     def _reject(self, stamp_s, reason, detail=""):
         self.counters[reason] += 1

@@ -27,6 +27,17 @@ random-walk density and adds in quadrature.
 sigma_a converts the accelerometer noise density to a per-sample std,
 assuming the sensor's noise bandwidth equals the sample rate's Nyquist band
 (white noise sampled at 1/dt).  The tilt std is then sigma_a/|f| (tilt.py).
+
+Accelerometer bias (y, z), :class:`AccelBiasModel`, for the consider state of
+the course filter (consider.py) and the bias states of bias_kalman.py::
+
+    b_a = b_s + b_gm          b_s constant, prior N(0, B^2)   (static_bias B)
+                              b_gm' = -b_gm/tau_a + w          (bias_instability, corr_time)
+
+    prior variance  = B^2 + sigma_ba^2        (tau_a finite; 0 for tau_a = inf)
+    walk density    = sqrt(K_a^2 + 2 sigma_ba^2 / tau_a)   (bias_walk_density)
+
+The error model's "random_sign" static bias is +-B exactly: variance B^2.
 """
 from __future__ import annotations
 
@@ -40,6 +51,34 @@ STANDARD_GRAVITY = 9.80665  # m/s^2
 
 
 @dataclass(frozen=True)
+class AccelBiasModel:
+    """Accelerometer bias model on the y (index 0) and z (index 1) axes, SI.
+
+    static: turn-on bias B, 1 sigma [m/s^2]; instability: Gauss-Markov sigma
+    [m/s^2] (a random-walk intensity [m/s^2/sqrt(s)] when corr_time = inf);
+    corr_time: tau [s]; random_walk: K [m/s^3/sqrt(Hz)].
+    """
+
+    static: tuple = (0.0, 0.0)
+    instability: tuple = (0.0, 0.0)
+    corr_time: tuple = (math.inf, math.inf)
+    random_walk: tuple = (0.0, 0.0)
+
+    def prior_var(self, i: int) -> float:
+        """Variance of the bias at turn-on, axis i (0 = y, 1 = z) [m^2/s^4]."""
+        gm = self.instability[i] ** 2 if math.isfinite(self.corr_time[i]) else 0.0
+        return self.static[i] ** 2 + gm
+
+    def walk_density(self, i: int) -> float:
+        """Random-walk density of the in-run bias, axis i [m/s^2/sqrt(s)]."""
+        return bias_walk_density(self.random_walk[i], self.instability[i], self.corr_time[i])
+
+    def is_zero(self) -> bool:
+        """True if the model has no bias at all (nothing to consider)."""
+        return not any(self.static + self.instability + self.random_walk)
+
+
+@dataclass(frozen=True)
 class FilterNoise:
     """Noise parameters of the tilt filter.
 
@@ -47,21 +86,26 @@ class FilterNoise:
     sigma_u: gyro bias random-walk density [rad/s^2/sqrt(Hz)].
     sigma_a: per-sample accelerometer noise std on each of y, z [m/s^2].
     dt: nominal sample period sigma_a was computed for [s] (None if unknown).
+    accel_bias: AccelBiasModel of the y, z accelerometer axes (None = no bias).
     """
 
     sigma_v: float
     sigma_u: float
     sigma_a: float
     dt: Optional[float] = None
+    accel_bias: Optional[AccelBiasModel] = None
 
     def sigma_theta_level(self, g: float = STANDARD_GRAVITY) -> float:
         """Tilt std sigma_a / g at small tilt and no acceleration [rad]."""
         return self.sigma_a / g
 
 
+_ABSENT = {"corr_time": math.inf}   # field missing on a duck-typed profile
+
+
 def _axis_value(errors, name: str, axis: int) -> float:
     """Field ``name`` of an AxisErrors-like object on ``axis`` (scalar broadcast)."""
-    value = np.asarray(getattr(errors, name), dtype=float)
+    value = np.asarray(getattr(errors, name, _ABSENT.get(name, 0.0)), dtype=float)
     if value.ndim == 0:
         return float(value)
     return float(value.reshape(-1)[axis])
@@ -100,4 +144,13 @@ def filter_noise(profile, dt: float, axis: int = 0) -> FilterNoise:
     for name, val in (("sigma_v", sigma_v), ("sigma_u", sigma_u), ("sigma_a", sigma_a)):
         if not (math.isfinite(val) and val >= 0.0):
             raise ValueError(f"{name} from the profile is not a finite >= 0 value: {val!r}")
-    return FilterNoise(sigma_v=sigma_v, sigma_u=sigma_u, sigma_a=sigma_a, dt=float(dt))
+    return FilterNoise(sigma_v=sigma_v, sigma_u=sigma_u, sigma_a=sigma_a, dt=float(dt),
+                       accel_bias=accel_bias_model(accel))
+
+
+def accel_bias_model(accel) -> AccelBiasModel:
+    """AccelBiasModel of the y, z axes of an AxisErrors-like ``accel``."""
+    def yz(name):
+        return tuple(_axis_value(accel, name, i) for i in (1, 2))
+    return AccelBiasModel(static=yz("static_bias"), instability=yz("bias_instability"),
+                          corr_time=yz("corr_time"), random_walk=yz("random_walk"))

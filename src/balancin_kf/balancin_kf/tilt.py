@@ -103,6 +103,51 @@ def tilt_asin(f_y: float, sigma_a: float, g: float = STANDARD_GRAVITY,
     return TiltMeasurement(theta, sigma * sigma, flags)
 
 
+def tilt_with_variances(mode: str, f_y: float, f_z: float, var_y: float, var_z: float,
+                        g: float = STANDARD_GRAVITY,
+                        min_norm: float = 0.1 * STANDARD_GRAVITY) -> TiltMeasurement:
+    """Tilt with unequal noise variances var_y, var_z [m^2/s^4] on f_y, f_z.
+
+    atan2: R = (f_z^2 var_y + f_y^2 var_z) / |f|^4 (gradient (f_z, -f_y)/|f|^2);
+    asin:  R = var_y / (g cos theta)^2.  Flags as the equal-noise functions
+    (used after the lever-arm removal, leverarm.py).
+    """
+    if mode == "asin":
+        return tilt_asin(f_y, math.sqrt(var_y), g)
+    if mode != "atan2":
+        raise ValueError(f"measurement mode must be 'atan2' or 'asin', got {mode!r}")
+    meas = tilt_atan2(f_y, f_z, 1.0, min_norm)
+    if meas.flags & (TiltFlag.NONFINITE | TiltFlag.LOW_NORM):
+        return tilt_atan2(f_y, f_z, math.sqrt(max(var_y, var_z)), min_norm)
+    n2 = f_y * f_y + f_z * f_z
+    return TiltMeasurement(meas.theta, (f_z * f_z * var_y + f_y * f_y * var_z) / (n2 * n2),
+                           meas.flags)
+
+
+def sensitivity(mode: str, f_y: float, f_z: float, g: float = STANDARD_GRAVITY) -> tuple:
+    """(d theta_M / d f_y, d theta_M / d f_z) [rad per m/s^2] at the measured force.
+
+    atan2: (f_z, -f_y) / |f|^2;  asin: (1 / (g cos theta_M), 0).  This is
+    how an accelerometer bias enters the tilt (consider.py).
+    """
+    if mode == "asin":
+        c = math.sqrt(max(1.0 - (f_y / g) ** 2, 0.05 ** 2))
+        return (1.0 / (g * c), 0.0)
+    n2 = max(f_y * f_y + f_z * f_z, (0.1 * STANDARD_GRAVITY) ** 2)
+    return (f_z / n2, -f_y / n2)
+
+
+def midpoint_to_stamp(theta_mid: float, rate: float, dt: float) -> float:
+    """Tilt at the stamp t_k from the interval-mean tilt (mean convention).
+
+    The mean specific force over (t_{k-1}, t_k] gives the tilt at the
+    interval midpoint; with the mean rate ``rate`` [rad/s] over the
+    interval of ``dt`` [s]: theta(t_k) = theta_mid + rate dt / 2
+    (+ O(alpha dt^2 / 12), not modelled).
+    """
+    return theta_mid + 0.5 * rate * dt
+
+
 def measure_tilt(mode: str, f_y: float, f_z: float, sigma_a: float,
                  g: float = STANDARD_GRAVITY) -> TiltMeasurement:
     """Dispatch on ``mode`` ("atan2" or "asin"); see the module docstring."""
