@@ -55,8 +55,9 @@ def initial_covariance(R_theta: float, P_gyro_bias: float, bias_model: AccelBias
                        hc0) -> np.ndarray:
     """P0 (4x4) when theta0 is the accelerometer tilt of a biased sensor.
 
-    theta0 - theta = h_c . b_a + eta, so P_thth = R_theta + h_c Pa h_c^T and
-    P_th,ba = h_c Pa with Pa = diag(prior_var y, z), floored at PRIOR_FLOOR.
+    theta0 = theta + h_c . b_a + eta, so the error theta - theta0 =
+    -(h_c . b_a + eta) gives P_thth = R_theta + h_c Pa h_c^T and
+    P_th,ba = -h_c Pa (errors are truth - estimate, b_a0 = 0) with Pa = diag(prior_var y, z), floored at PRIOR_FLOOR.
     P_gyro_bias [rad^2/s^2].
     """
     pa = np.maximum([bias_model.prior_var(0), bias_model.prior_var(1)], PRIOR_FLOOR)
@@ -65,7 +66,7 @@ def initial_covariance(R_theta: float, P_gyro_bias: float, bias_model: AccelBias
     P[0, 0] = R_theta + float(hc @ (pa * hc))
     P[1, 1] = P_gyro_bias
     P[2, 2], P[3, 3] = pa
-    P[0, 2:] = P[2:, 0] = hc * pa
+    P[0, 2:] = P[2:, 0] = -hc * pa
     return P
 
 

@@ -111,8 +111,10 @@ class ConsiderTiltFilter:
         """x = [theta0, bias0], Pxx = P0, Ppp = prior.
 
         ``hc0``: sensitivity h_c (2,) of the accelerometer tilt theta0 came
-        from.  Its error then contains h_c.b, so Pxp[0] = H_p Ppp and
+        from.  Then theta0 = theta + H_p p + eta, so the error
+        theta - theta0 = -(H_p p + eta) gives Pxp[0] = -H_p Ppp and
         Pxx[0, 0] += H_p Ppp H_p^T.  None: theta0 independent of b_a.
+        (Errors are truth - estimate; the consider estimate is p_hat = 0.)
         """
         P0 = np.array(P0, dtype=float).reshape(2, 2)
         if not (math.isfinite(theta0) and math.isfinite(bias0)):
@@ -126,7 +128,7 @@ class ConsiderTiltFilter:
         if hc0 is not None:
             hp = np.tile(np.asarray(hc0, dtype=float), 2)
             row = self._Ppp0 @ hp
-            Pa[0, 2:] = Pa[2:, 0] = row
+            Pa[0, 2:] = Pa[2:, 0] = -row
             Pa[0, 0] += hp @ row
         self._x = np.array([float(theta0), float(bias0)])
         self._Pa = Pa

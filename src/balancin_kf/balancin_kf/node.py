@@ -22,6 +22,9 @@ the data path):
 * ``balancin/estimate`` (sensor_msgs/JointState ``seesaw_joint``: theta_hat,
   omega_hat), directly comparable with ``balancin/ground_truth``.
 * ``imu/gyro_bias`` (geometry_msgs/Vector3Stamped: x = b_hat [rad/s]).
+* ``imu/accel_bias`` (geometry_msgs/Vector3Stamped: y, z = accelerometer bias
+  estimate [m/s^2]; ``filter_type`` bias_kalman only).  With bias_kalman
+  the NIS has 2 degrees of freedom (innovation f_y, f_z).
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), 1 Hz steady (wall) timer,
   status ``<node name>: tilt filter``.
 
@@ -41,7 +44,7 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Imu, JointState
 
 from balancin_imu.catalog import as_axes, load_profile, profile_names
-from balancin_kf.estimator import REASONS, Rejection, TiltEstimator
+from balancin_kf.estimator import KINDS, REASONS, Rejection, TiltEstimator
 from balancin_kf.noise import STANDARD_GRAVITY, FilterNoise, filter_noise
 from balancin_sim.params import ParameterTable, Spec
 from balancin_sim.runtime import SENSOR_QOS, GraphNode, run_node
@@ -63,8 +66,15 @@ DROPPED = ('nonfinite', 'duplicate_stamp', 'numerical')
 _PROFILES = tuple(profile_names())
 
 SPECS = [
-    Spec('filter_type', 'kalman', 'estimator: Kalman (tilt + gyro bias) or complementary (tilt only)',
-         choices=('kalman', 'complementary'), read_only=True),
+    Spec('filter_type', 'kalman', 'estimator: kalman (course filter, tilt + gyro bias), bias_kalman '
+         '(+ accelerometer biases, EKF) or complementary (tilt only)',
+         choices=KINDS, read_only=True),
+    Spec('consider', True, 'kalman: consider the accelerometer bias of the profile in P '
+         '(Schmidt-Kalman; off = the plain course filter)'),
+    Spec('imu_output', 'mean', 'input sample convention: interval mean (integrating IMU, the '
+         'simulator) or instantaneous', choices=('mean', 'instantaneous')),
+    Spec('imu_offset', 0.0, 'IMU distance from the pivot along the bar; the lever-arm terms are '
+         'removed', 'm', -100.0, 100.0),
     Spec('profile', '3dm_gx1', 'IMU catalog profile giving the default noise (balancin_imu.catalog)',
          choices=_PROFILES, read_only=True),
     Spec('rate', 100.0, 'nominal IMU rate the per-sample defaults are computed for', 'Hz',
@@ -120,7 +130,7 @@ def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
         sigma_v=base.sigma_v if v['sigma_v'] == UNSET else v['sigma_v'],
         sigma_u=base.sigma_u if v['sigma_u'] == UNSET else v['sigma_u'],
         sigma_a=base.sigma_a if v['sigma_a'] == UNSET else v['sigma_a'],
-        dt=base.dt)
+        dt=base.dt, accel_bias=base.accel_bias)
     if not noise.sigma_a > 0.0:
         raise ValueError(f"sigma_a must be > 0 (profile {v['profile']!r} gives {noise.sigma_a!r}): "
                          "a noiseless accelerometer makes R = 0")
@@ -132,7 +142,9 @@ def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
     est = TiltEstimator(kind=v['filter_type'], noise=noise, measurement=v['measurement'],
                         max_gap=v['max_gap'], gap_policy=v['gap_policy'], P0=P0,
                         bias0=v['bias0'], g=v['gravity'], q_form=v['q_form'],
-                        tau=None if v['cf_tau'] == UNSET else v['cf_tau'])
+                        tau=None if v['cf_tau'] == UNSET else v['cf_tau'],
+                        consider=v['consider'], imu_output=v['imu_output'],
+                        imu_offset=v['imu_offset'])
     return est, noise, profile
 
 
@@ -148,10 +160,11 @@ def cross_check(v: dict) -> str | None:
     return None
 
 
-def nis_band(n: int, alpha: float = NIS_ALPHA) -> tuple[float, float]:
-    """Two-sided (1 - alpha) band of the mean of n chi2(1) NIS values (expected 1)."""
+def nis_band(n: int, alpha: float = NIS_ALPHA, dof: int = 1) -> tuple[float, float]:
+    """Two-sided (1 - alpha) band of the mean of n chi2(dof) NIS values (expected dof)."""
     from scipy.stats import chi2
-    return (float(chi2.ppf(alpha / 2.0, n)) / n, float(chi2.ppf(1.0 - alpha / 2.0, n)) / n)
+    m = n * dof
+    return (float(chi2.ppf(alpha / 2.0, m)) / n, float(chi2.ppf(1.0 - alpha / 2.0, m)) / n)
 
 
 def quaternion_x(theta: float) -> tuple[float, float, float, float]:
@@ -175,6 +188,7 @@ class KalmanFilterNode(GraphNode):
         self.pub_imu = self.create_publisher(Imu, 'imu/data', SENSOR_QOS)
         self.pub_est = self.create_publisher(JointState, 'balancin/estimate', SENSOR_QOS)
         self.pub_bias = self.create_publisher(Vector3Stamped, 'imu/gyro_bias', SENSOR_QOS)
+        self.pub_abias = self.create_publisher(Vector3Stamped, 'imu/accel_bias', SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', QoSProfile(depth=10))
         self.sub = self.create_subscription(Imu, 'imu/data_raw', self.guarded(self._on_imu),
                                             SENSOR_QOS)
@@ -276,6 +290,11 @@ class KalmanFilterNode(GraphNode):
         b.header = msg.header
         b.vector.x = r.bias
         self.pub_bias.publish(b)
+        if r.accel_bias is not None:
+            ab = Vector3Stamped()
+            ab.header = msg.header
+            ab.vector.y, ab.vector.z = r.accel_bias
+            self.pub_abias.publish(ab)
         self.published += 1
 
     # -- diagnostics --------------------------------------------------------
@@ -301,7 +320,8 @@ class KalmanFilterNode(GraphNode):
         problems = []
         n = win['nis_n']
         mean_nis = win['nis_sum'] / n if n else float('nan')
-        lo, hi = nis_band(n) if n else (0.0, math.inf)
+        dof = 2 if v['filter_type'] == 'bias_kalman' else 1
+        lo, hi = nis_band(n, dof=dof) if n else (0.0, math.inf)
         if n and not (lo <= mean_nis <= hi):
             problems.append(f'mean NIS {mean_nis:.3g} outside [{lo:.3g}, {hi:.3g}]')
         bad = {k: d for k, d in delta.items() if d and k not in ('accepted', 'updates')}
@@ -325,7 +345,7 @@ class KalmanFilterNode(GraphNode):
               ('input_rate_hz', f"{win['received'] / elapsed:.6g}"),
               ('received', str(self.received)), ('published', str(self.published)),
               ('mean_nis', 'nan' if not n else f'{mean_nis:.6g}'),
-              ('nis_expected', '1'), ('nis_band', f'{lo:.6g} {hi:.6g}'), ('nis_samples', str(n)),
+              ('nis_expected', str(dof)), ('nis_band', f'{lo:.6g} {hi:.6g}'), ('nis_samples', str(n)),
               ('sigma_theta_rad', f'{s_th:.6g}'), ('sigma_b_rad_s', f'{s_b:.6g}'),
               ('theta_rad', 'nan' if r is None else f'{r.theta:.6g}'),
               ('bias_rad_s', 'nan' if r is None else f'{r.bias:.6g}')]

@@ -4,7 +4,10 @@
 # estimator's default (P0_*, cf_tau).  P0_* are standard deviations.
 balancin_kf:
   ros__parameters:
-    filter_type: kalman        # kalman | complementary (read-only)
+    filter_type: kalman        # kalman | bias_kalman | complementary (read-only)
+    consider: true             # kalman: accelerometer bias as a consider state in P
+    imu_output: mean           # mean | instantaneous  (input sample convention)
+    imu_offset: 0.0            # m     IMU distance from the pivot along the bar
     profile: 3dm_gx1           # balancin_imu catalog key: Q and R defaults (read-only)
     rate: 100.0                # Hz, nominal rate of the per-sample defaults
     sigma_v: -1.0              # rad/s/sqrt(Hz)   gyro white-noise density
