@@ -1,0 +1,164 @@
+"""Bias-aware EKF: equations against a brute-force EKF, observability on a seeded run."""
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from balancin_imu.catalog import load_profile
+from balancin_imu.error_model import ImuErrorModel
+from balancin_kf.bias_kalman import BiasAwareTiltFilter, initial_covariance
+from balancin_kf.estimator import TiltEstimator
+from balancin_kf.noise import AccelBiasModel, filter_noise
+from balancin_sim.reference import sequence
+from balancin_sim.simulation import Simulation
+
+G = 9.80665
+SV, SU = 1.0e-3, 5.0e-5
+MODEL = AccelBiasModel(static=(0.098, 0.098), instability=(2e-3, 2e-3),
+                       corr_time=(100.0, 100.0))
+
+
+# --------------------------------------------------------- brute-force reference
+class BruteEKF:
+    """Generic EKF: Van Loan discretisation, central-difference Jacobian of h."""
+
+    def __init__(self, x0, P0, qa):
+        self.x, self.P = np.array(x0, float), np.array(P0, float)
+        A = np.zeros((4, 4))
+        A[0, 1] = -1.0
+        self.A = A
+        self.Qc = np.diag([SV**2, SU**2, qa, qa])
+        self.u = self.dt = 0.0
+
+    def predict(self, u, dt):
+        n = 4
+        M = np.zeros((8, 8))
+        M[:n, :n], M[:n, n:], M[n:, n:] = -self.A, self.Qc, self.A.T
+        E = expm(M * dt)
+        Phi = E[n:, n:].T
+        self.x = Phi @ self.x + np.array([dt * u, 0, 0, 0])
+        self.P = Phi @ self.P @ Phi.T + Phi @ E[:n, n:]
+        self.u, self.dt = u, dt
+
+    def h(self, x):
+        th_mid = x[0] - 0.5 * self.dt * (self.u - x[1])   # tilt at the interval midpoint
+        return np.array([G * math.sin(th_mid) + x[2], G * math.cos(th_mid) + x[3]])
+
+    def update(self, z, Rdiag):
+        eps = 1e-7
+        H = np.column_stack([(self.h(self.x + eps * e) - self.h(self.x - eps * e)) / (2 * eps)
+                             for e in np.eye(4)])
+        S = H @ self.P @ H.T + np.diag(Rdiag)
+        K = self.P @ H.T @ np.linalg.inv(S)
+        self.x = self.x + K @ (z - self.h(self.x))
+        IKH = np.eye(4) - K @ H
+        self.P = IKH @ self.P @ IKH.T + K @ np.diag(Rdiag) @ K.T
+
+
+def test_matches_brute_force_ekf():
+    """Random rates, steps and forces: x, P agree with the generic EKF.
+
+    The random-walk bias has Qd = q dt exactly; the (theta, b_g) block is the
+    exact Van Loan Q of kalman.py, so the agreement is to rounding/Jacobian error.
+    """
+    rng = np.random.default_rng(5)
+    qa = MODEL.walk_density(0) ** 2
+    hc = np.array([math.cos(0.1), -math.sin(0.1)]) / G
+    P0 = initial_covariance(4.6e-5, 1e-4, MODEL, hc)
+    f = BiasAwareTiltFilter(SV, SU, MODEL)
+    f.initialize(0.1, 0.0, P0)
+    ref = BruteEKF([0.1, 0.0, 0.0, 0.0], P0, qa)
+    th = 0.1
+    for _ in range(400):
+        dt, u = rng.uniform(0.005, 0.02), rng.normal(0.0, 1.0)
+        th += dt * u
+        f.predict(u, dt)
+        ref.predict(u, dt)
+        z = np.array([G * math.sin(th) + 0.05, G * math.cos(th) - 0.08]) + rng.normal(0, 0.07, 2)
+        nu, S = f.update(z[0], z[1], 0.0045, 0.005)
+        ref.update(z, [0.0045, 0.005])
+    np.testing.assert_allclose(f.x, ref.x, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(f.P, ref.P, rtol=1e-5, atol=1e-14)
+
+
+def test_initial_covariance_is_that_of_the_accelerometer_tilt():
+    """theta0 = atan2 of a biased reading: P0 from the formula equals the sample
+    covariance of (theta - theta0, b_y, b_z) over biases drawn from the prior."""
+    rng = np.random.default_rng(0)
+    th, n = 0.3, 200_000
+    b = rng.normal(0.0, 0.098, (n, 2))
+    v = rng.normal(0.0, 0.0667, (n, 2))
+    f = np.column_stack([G * math.sin(th) + b[:, 0] + v[:, 0], G * math.cos(th) + b[:, 1] + v[:, 1]])
+    err = np.column_stack([th - np.arctan2(f[:, 0], f[:, 1]), b])
+    emp = np.cov(err.T)
+    model = AccelBiasModel(static=(0.098, 0.098))
+    P = initial_covariance((0.0667 / G) ** 2, 1.0, model,
+                           np.array([math.cos(th), -math.sin(th)]) / G)
+    sel = [0, 2, 3]
+    # sample-covariance std of a product of independent normals: sigma_i sigma_j / sqrt(n)
+    tol = 5.0 * np.sqrt(np.outer(np.diag(emp), np.diag(emp)) / n)
+    assert np.all(np.abs(P[np.ix_(sel, sel)] - emp) <= tol), (P[np.ix_(sel, sel)], emp)
+
+
+def test_rejects_bad_input():
+    f = BiasAwareTiltFilter(SV, SU, MODEL)
+    with pytest.raises(RuntimeError):
+        f.predict(0.0, 0.01)
+    f.initialize(0.0, 0.0, np.eye(4) * 1e-4)
+    with pytest.raises(ValueError):
+        f.update(math.nan, 9.8, 1e-3, 1e-3)
+    with pytest.raises(ValueError):
+        f.update(0.0, 9.8, 0.0, 1e-3)
+
+
+# ------------------------------------------------------------------ observability
+@pytest.fixture(scope="module")
+def hold_then_steps():
+    """20 s held at 0.2 rad, then steps between 0.2 and -0.1 rad every 4 s (60 s)."""
+    times = [0.0, 20.0] + [20.0 + 4.0 * k for k in range(1, 11)]
+    values = [0.2, -0.1] + [0.2 if k % 2 else -0.1 for k in range(1, 11)]
+    sim = Simulation(reference=sequence(times, values), theta0=0.2, output_rate=100.0)
+    truth = sim.run(60.0)
+    # matched model: no scale factor, nonlinearity or quantisation (static + GM biases on)
+    prof = load_profile("3dm_gx1", {"accel.nonlinearity": 0.0, "accel.bits": 0,
+                                    "gyro.nonlinearity": 0.0, "gyro.bits": 0})
+    model = ImuErrorModel(prof, 0.01, seed=4)
+    gyro, force, _, abias = model.generate_with_bias(truth["imu_gyro"], truth["imu_specific_force"])
+    est = TiltEstimator(kind="bias_kalman", noise=filter_noise(prof, 0.01))
+    res = [est.process(t, gyro[k, 0], force[k, 1], force[k, 2]) for k, t in enumerate(truth["t"])]
+    return truth, abias, res, est
+
+
+def test_accel_bias_does_not_move_while_theta_is_held(hold_then_steps):
+    """At constant theta the combination c = cos th b_y - sin th b_z (the tilt
+    error direction) is unobservable: its sigma stays at the prior sigma and its
+    estimate near the prior mean 0 (it only wanders with the gyro's angle random
+    walk along (1, -g cos th, g sin th), ~ g sigma_v sqrt(t) = 0.04 m/s^2 at 20 s),
+    never reaching the truth (|c| ~ prior); the orthogonal combination is learned."""
+    truth, abias, res, est = hold_then_steps
+    th0 = 0.2
+    u = np.array([math.cos(th0), -math.sin(th0)])       # unobservable bias direction
+    w = np.array([math.sin(th0), math.cos(th0)])        # observable one (f-norm direction)
+    prior = math.sqrt(est.filter.bias_model.prior_var(0))
+    for r in res[100:1990]:                              # 1 s .. 19.9 s, theta held
+        b, P = np.array(r.accel_bias), r.P[2:, 2:]
+        assert abs(u @ b) < 0.25 * prior
+        assert math.sqrt(u @ P @ u) > 0.97 * prior
+    assert abs(u @ abias[1000, 1:]) > 0.5 * prior      # so "not learned" is visible
+    r = res[1990]
+    assert math.sqrt(w @ r.P[2:, 2:] @ w) < 0.1 * prior     # learned: |f| fixes it
+    assert abs(w @ (np.array(r.accel_bias) - abias[1990, 1:])) < 3 * math.sqrt(w @ r.P[2:, 2:] @ w)
+
+
+def test_accel_bias_converges_after_tilt_changes(hold_then_steps):
+    """After ten tilt changes both biases are within 3 sigma of the truth and
+    sigma is below a fifth of the prior."""
+    truth, abias, res, est = hold_then_steps
+    prior = math.sqrt(est.filter.bias_model.prior_var(0))
+    r = res[-1]
+    err = np.array(r.accel_bias) - abias[-1, 1:]
+    sig = np.sqrt(np.diag(r.P)[2:])
+    assert np.all(np.abs(err) <= 3 * sig), (err, sig)
+    assert np.all(sig < 0.2 * prior), sig
+    assert abs(r.theta - truth["theta"][-1]) <= 3 * math.sqrt(r.P[0, 0])
