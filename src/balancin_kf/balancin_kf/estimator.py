@@ -234,6 +234,12 @@ class TiltEstimator:
         return remove_lever_arm(f_y, f_z, rate, self._prev_rate, dt, self.imu_offset,
                                 n.sigma_a, rate_var, bias_var)
 
+    def _sensitivity(self, theta):
+        """h_c = d theta_M / d b_a at the tilt estimate (not at the noisy force:
+        a jittering H_p would feed noise into the gyro-bias gain)."""
+        g = self.g
+        return sensitivity(self.measurement, g * math.sin(theta), g * math.cos(theta), g)
+
     def _tilt(self, f_y, f_z, var_y=None, var_z=None):
         if var_y is None or var_y == var_z:
             sigma = self.noise.sigma_a if var_y is None else math.sqrt(var_y)
@@ -257,7 +263,7 @@ class TiltEstimator:
             self.counters["clipped"] += 1
         theta0 = meas.theta      # no midpoint shift: dt unknown, rate dt/2 << sqrt(R)
         P0 = self.P0 if self.P0 is not None else np.diag([meas.R, DEFAULT_BIAS_SIGMA0**2])
-        hc0 = sensitivity(self.measurement, fy, fz, self.g)
+        hc0 = self._sensitivity(meas.theta)
         if self.kind == "bias_kalman":
             P = initial_covariance(P0[0, 0], P0[1, 1], self.filter.bias_model, hc0)
             P[0, 1] = P[1, 0] = P0[0, 1]
@@ -301,7 +307,7 @@ class TiltEstimator:
         else:
             z = midpoint_to_stamp(meas.theta, rate, dt) if self.midpoint else meas.theta
             if self.consider:
-                nu, S = f.update(z, meas.R, sensitivity(self.measurement, fy, fz, self.g))
+                nu, S = f.update(z, meas.R, self._sensitivity(f.theta))
             else:
                 nu, S = f.update(z, meas.R)
         self.counters["updates"] += 1
