@@ -70,26 +70,32 @@ def test_output_rate_within_one_percent_of_wall_time(ros, executor):
 
 
 def test_perfect_imu_consistent_with_joint_state(ros, executor):
-    r, inertia = 0.3, 0.1
+    """The IMU sample at t_k is the mean over (t_{k-1}, t_k] (simulation.py):
+    gyro = delta-angle / T exactly; specific force = interval mean, which the
+    end-point average of the instantaneous values gives to O(T^2)."""
+    r, T = 0.3, 0.01
     sim, got = _run(executor, ros, 3.0, real_time_factor=100.0, imu_offset=r,
                     **{'reference.profile': 'sine', 'reference.frequency': 0.5})
-    for js, imu in zip(got['truth'].msgs, got['imu'].msgs):
+    truth, imus = got['truth'].msgs, got['imu'].msgs
+    prev = truth[:-1]
+    for js0, js, imu in zip(prev, truth[1:], imus[1:]):
+        th0, w0 = js0.position[0], js0.velocity[0]
         th, w = js.position[0], js.velocity[0]
         f = imu.linear_acceleration
-        assert imu.angular_velocity.x == pytest.approx(w, abs=1e-12)
+        assert imu.angular_velocity.x == pytest.approx((th - th0) / T, abs=1e-9)
         assert f.x == 0.0
-        # centripetal term along the bar, gravity components (within 1e-9)
-        assert abs(f.y - (G * math.sin(th) - r * w * w)) < 1e-9
-        # tangential term r*alpha on z: alpha is not in JointState; bound it by
-        # the torque authority (|alpha| <= (|effort| + damping*|w| + slack)/J)
-        alpha = (f.z - G * math.cos(th)) / r
-        assert abs(alpha) < (abs(js.effort[0]) + 0.01 * abs(w)) / inertia + 50.0
+        # centripetal term along the bar, gravity components
+        mean_y = 0.5 * ((G * math.sin(th0) - r * w0 * w0) + (G * math.sin(th) - r * w * w))
+        assert abs(f.y - mean_y) < 1e-3
+        # tangential term: the interval-mean alpha is (w_k - w_{k-1}) / T
+        mean_z = 0.5 * G * (math.cos(th0) + math.cos(th)) + r * (w - w0) / T
+        assert abs(f.z - mean_z) < 1e-3
         q = imu.orientation
         assert q.x == pytest.approx(math.sin(th / 2), abs=1e-12)
         assert q.w == pytest.approx(math.cos(th / 2), abs=1e-12)
         assert q.y == q.z == 0.0
     # the rotors actually move the bar: the sine reference is tracked
-    assert max(abs(m.position[0]) for m in got['truth'].msgs) > math.radians(5)
+    assert max(abs(m.position[0]) for m in truth) > math.radians(5)
 
 
 def test_same_seed_same_ground_truth(ros, executor):
