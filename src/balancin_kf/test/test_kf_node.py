@@ -386,3 +386,37 @@ def test_kalman_and_complementary_side_by_side(executor, ros):
         assert {'balancin_kf: tilt filter', 'balancin_cf: tilt filter'} <= names
     finally:
         rig.close()
+
+
+# --------------------------------------------------------------------------- bias-aware filter
+def test_bias_kalman_node_publishes_accel_bias_and_2_dof_nis(executor, ros):
+    node = KalmanFilterNode(parameter_overrides=[Parameter('filter_type', value='bias_kalman')])
+    rig = Rig(executor, [node])
+    abias = Collector(rig.test, Vector3Stamped, 'imu/accel_bias')
+    try:
+        assert spin_until(executor, lambda: node.pub_abias.get_subscription_count() >= 1, 5.0)
+        samples = static_samples(300, seed=3)
+        rig.send([make_imu(*s) for s in samples], 300)
+        assert spin_until(executor, lambda: len(abias) >= 300, 5.0)
+        expected, _ = offline(node, samples)
+        for m, r in zip(abias.msgs, expected):
+            assert (m.vector.y, m.vector.z) == r.accel_bias and m.vector.x == 0.0
+        assert expected[-1].P.shape == (4, 4) and expected[-1].nis_dof == 2
+        st = rig.diag_status('balancin_kf: tilt filter', lambda s: int(values(s)['nis_samples']) > 0)
+        v = values(st)
+        assert v['filter_type'] == 'bias_kalman' and v['nis_expected'] == '2'
+        lo, hi = map(float, v['nis_band'].split())
+        assert lo < 2.0 < hi and lo <= float(v['mean_nis']) <= hi, v
+    finally:
+        rig.close()
+
+
+def test_consider_parameter_reaches_the_estimator():
+    vals = {s.name: s.default for s in SPECS}
+    est, noise, _ = build_estimator(vals)
+    assert est.consider and noise.accel_bias is not None and not noise.accel_bias.is_zero()
+    vals['consider'] = False
+    assert not build_estimator(vals)[0].consider
+    vals.update(filter_type='bias_kalman', imu_offset=0.1, imu_output='instantaneous')
+    est = build_estimator(vals)[0]
+    assert est.kind == 'bias_kalman' and est.imu_offset == 0.1 and not est.midpoint
