@@ -93,6 +93,7 @@ def main(argv=None):
         gyro, force, _, abias = corrupt(truth, profile, seed)
         for kind in a.kinds:
             kw = dict(extra)
+            kw.setdefault("imu_output", a.imu_output)   # the filter assumes the data's convention
             name = kind
             if kind == "kalman_noconsider":
                 name, kw["consider"] = "kalman", False
