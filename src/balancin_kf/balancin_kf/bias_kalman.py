@@ -92,12 +92,16 @@ class BiasAwareTiltFilter:
         self._cache = (None, None)
         self.reset()
 
+    # Internally x and P (4x4 list of lists) are Python floats and the
+    # sparse F and H are written out (~10x faster than numpy at this size);
+    # test_bias_kalman.py checks the result against a dense generic EKF.
     def reset(self) -> None:
         """Forget the state; ``initialize`` must be called again."""
-        self._x = np.zeros(4)
-        self._P = np.eye(4)
+        self._x = [0.0, 0.0, 0.0, 0.0]
+        self._P = [[float(i == j) for j in range(4)] for i in range(4)]
         self._half_rate = 0.0      # (u - b_g) dt / 2 of the last prediction [rad]
         self._half_dt = 0.0
+        self.nis = 0.0             # NIS of the last update (2 dof)
         self.initialized = False
 
     def initialize(self, theta0: float, bias0: float, P0, accel_bias0=(0.0, 0.0)) -> None:
@@ -109,7 +113,8 @@ class BiasAwareTiltFilter:
         if not np.allclose(P0, P0.T, rtol=0, atol=1e-15 * max(1.0, np.abs(P0).max())):
             raise ValueError("P0 must be symmetric")
         np.linalg.cholesky(P0)   # LinAlgError if not positive definite
-        self._x, self._P = x0, 0.5 * (P0 + P0.T)
+        self._x = [float(v) for v in x0]
+        self._P = (0.5 * (P0 + P0.T)).tolist()
         self._half_rate = self._half_dt = 0.0
         self.initialized = True
 
@@ -117,41 +122,39 @@ class BiasAwareTiltFilter:
     @property
     def x(self) -> np.ndarray:
         """State copy [theta, b_g, b_ay, b_az]."""
-        return self._x.copy()
+        return np.array(self._x)
 
     @property
     def P(self) -> np.ndarray:
         """Covariance copy (4x4)."""
-        return self._P.copy()
+        return np.array(self._P)
 
     @property
     def theta(self) -> float:
         """Tilt estimate [rad]."""
-        return float(self._x[0])
+        return self._x[0]
 
     @property
     def bias(self) -> float:
         """Gyro bias estimate [rad/s]."""
-        return float(self._x[1])
+        return self._x[1]
 
     @property
     def accel_bias(self) -> np.ndarray:
         """Accelerometer bias estimate (b_ay, b_az) [m/s^2]."""
-        return self._x[2:].copy()
+        return np.array(self._x[2:])
 
     def rate_estimate(self, u: float) -> float:
         """Bias-corrected rate u - b_g [rad/s]."""
-        return float(u) - float(self._x[1])
+        return float(u) - self._x[1]
 
     # ------------------------------------------------------------------- steps
     def _matrices(self, dt: float):
+        """(q00, q01, q11, q_ay dt, q_az dt) for dt, cached."""
         if self._cache[0] != dt:
-            F = np.eye(4)
-            F[0, 1] = -dt
-            Q = np.zeros((4, 4))
-            Q[:2, :2] = process_noise(self.sigma_v, self.sigma_u, dt, self.q_form)
-            Q[2, 2], Q[3, 3] = self._qa * dt
-            self._cache = (dt, (F, Q))
+            Q = process_noise(self.sigma_v, self.sigma_u, dt, self.q_form)
+            self._cache = (dt, (float(Q[0, 0]), float(Q[0, 1]), float(Q[1, 1]),
+                                float(self._qa[0] * dt), float(self._qa[1] * dt)))
         return self._cache[1]
 
     def predict(self, u: float, dt: float) -> None:
@@ -161,54 +164,87 @@ class BiasAwareTiltFilter:
             raise ValueError(f"dt must be finite and > 0, got {dt!r}")
         if not math.isfinite(u):
             raise ValueError(f"u must be finite, got {u!r}")
-        F, Q = self._matrices(dt)
-        rate = u - self._x[1]
-        self._x[0] += dt * rate
-        self._P = F @ self._P @ F.T + Q
+        q00, q01, q11, qy, qz = self._matrices(dt)
+        x = self._x
+        rate = u - x[1]
+        x[0] += dt * rate
+        P = self._P
+        r0, r1 = P[0], P[1]
+        for j in range(4):                    # F P: row 0 -= dt row 1
+            r0[j] -= dt * r1[j]
+        for row in P:                         # (F P) F^T: col 0 -= dt col 1
+            row[0] -= dt * row[1]
+        r0[0] += q00
+        r0[1] += q01
+        r1[0] += q01
+        r1[1] += q11
+        P[2][2] += qy
+        P[3][3] += qz
         if self.midpoint:
             self._half_rate, self._half_dt = 0.5 * dt * rate, 0.5 * dt
 
     def predicted_measurement(self) -> tuple[np.ndarray, np.ndarray]:
         """(h(x-) (2,) [m/s^2], H (2x4)) at the current state."""
-        g = self.g
-        th_m = self._x[0] - self._half_rate
+        h, H = self._h_and_H()
+        return np.array(h), np.array(H)
+
+    def _h_and_H(self):
+        g, x = self.g, self._x
+        th_m = x[0] - self._half_rate
         s, c = math.sin(th_m), math.cos(th_m)
         hd = self._half_dt
-        h = np.array([g * s + self._x[2], g * c + self._x[3]])
-        H = np.array([[g * c, g * c * hd, 1.0, 0.0],
-                      [-g * s, -g * s * hd, 0.0, 1.0]])
-        return h, H
+        return ((g * s + x[2], g * c + x[3]),
+                ((g * c, g * c * hd, 1.0, 0.0), (-g * s, -g * s * hd, 0.0, 1.0)))
 
     def update(self, f_y: float, f_z: float, var_y: float, var_z: float):
         """EKF update with specific force (f_y, f_z) [m/s^2], variances [m^2/s^4].
 
-        Returns (nu (2,) [m/s^2], S (2x2)); NIS = nu^T S^-1 nu (2 dof).
+        Returns (nu (2,) [m/s^2], S (2x2)); ``self.nis`` = nu^T S^-1 nu (2 dof).
+        Covariance: P+ = P- - K M^T - M K^T + K S K^T with M = P- H^T (the
+        Joseph form expanded; valid for any gain K).
         """
         self._check_ready()
         if not (math.isfinite(f_y) and math.isfinite(f_z)):
             raise ValueError("f_y, f_z must be finite")
         if not (var_y > 0.0 and var_z > 0.0 and math.isfinite(var_y + var_z)):
             raise ValueError(f"var_y, var_z must be finite and > 0, got {var_y!r}, {var_z!r}")
-        h, H = self.predicted_measurement()
-        nu = np.array([f_y, f_z]) - h
+        (h1, h2), (H1, H2) = self._h_and_H()
         P = self._P
-        PHt = P @ H.T
-        S = H @ PHt
-        S[0, 0] += var_y
-        S[1, 1] += var_z
-        K = np.linalg.solve(S, PHt.T).T          # P H^T S^-1 (S symmetric)
-        self._x += K @ nu
-        IKH = np.eye(4) - K @ H
-        P = IKH @ P @ IKH.T + (K * np.array([var_y, var_z])) @ K.T
-        self._P = 0.5 * (P + P.T)
-        if not (self._P[0, 0] > 0.0 and np.all(np.diag(self._P) >= 0.0)):
-            raise np.linalg.LinAlgError(f"P lost positive definiteness: {self._P!r}")
-        return nu, S
+        # M = P H^T, columns m1 = P H1, m2 = P H2 (H1 has entries 0, 1, 2; H2 0, 1, 3)
+        m1 = [r[0] * H1[0] + r[1] * H1[1] + r[2] for r in P]
+        m2 = [r[0] * H2[0] + r[1] * H2[1] + r[3] for r in P]
+        s11 = H1[0] * m1[0] + H1[1] * m1[1] + m1[2] + var_y
+        s12 = H1[0] * m2[0] + H1[1] * m2[1] + m2[2]
+        s22 = H2[0] * m2[0] + H2[1] * m2[1] + m2[3] + var_z
+        det = s11 * s22 - s12 * s12
+        if not det > 0.0:
+            raise np.linalg.LinAlgError(f"innovation covariance not positive definite: det {det!r}")
+        i11, i12, i22 = s22 / det, -s12 / det, s11 / det
+        k1 = [a * i11 + b * i12 for a, b in zip(m1, m2)]       # K = M S^-1
+        k2 = [a * i12 + b * i22 for a, b in zip(m1, m2)]
+        n1, n2 = float(f_y) - h1, float(f_z) - h2
+        x = self._x
+        for i in range(4):
+            x[i] += k1[i] * n1 + k2[i] * n2
+        for i in range(4):
+            row = P[i]
+            a1, a2, b1, b2 = k1[i], k2[i], m1[i], m2[i]
+            # (K S)_i = (a1 s11 + a2 s12, a1 s12 + a2 s22)
+            c1, c2 = a1 * s11 + a2 * s12, a1 * s12 + a2 * s22
+            for j in range(i, 4):
+                v = row[j] - (a1 * m1[j] + a2 * m2[j]) - (b1 * k1[j] + b2 * k2[j]) \
+                    + (c1 * k1[j] + c2 * k2[j])
+                row[j] = v
+                P[j][i] = v
+        self.nis = n1 * (i11 * n1 + i12 * n2) + n2 * (i12 * n1 + i22 * n2)
+        if not (P[0][0] > 0.0 and P[1][1] >= 0.0 and P[2][2] >= 0.0 and P[3][3] >= 0.0):
+            raise np.linalg.LinAlgError(f"P lost positive definiteness: {self.P!r}")
+        return np.array([n1, n2]), np.array([[s11, s12], [s12, s22]])
 
     def is_spd(self) -> bool:
         """True if P is positive definite (Cholesky)."""
         try:
-            np.linalg.cholesky(self._P)
+            np.linalg.cholesky(np.array(self._P))
         except np.linalg.LinAlgError:
             return False
         return True

@@ -101,10 +101,13 @@ class ConsiderTiltFilter:
         self._cache = (None, None, None)          # dt -> (Phi_a, Q_a)
         self.reset()
 
+    # Internally P_a is a 6x6 list of lists of Python floats and the sparse
+    # structure of Phi_a and H_a is written out: on 6x6 matrices this is ~10x
+    # faster than numpy.  test_consider.py checks it against dense matrices.
     def reset(self) -> None:
         """Forget the state; ``initialize`` must be called again."""
-        self._x = np.zeros(2)
-        self._Pa = np.eye(6)
+        self._theta = self._b = 0.0
+        self._Pa = [[float(i == j) for j in range(6)] for i in range(6)]
         self.initialized = False
 
     def initialize(self, theta0: float, bias0: float, P0, hc0=None) -> None:
@@ -130,48 +133,49 @@ class ConsiderTiltFilter:
             row = self._Ppp0 @ hp
             Pa[0, 2:] = Pa[2:, 0] = -row
             Pa[0, 0] += hp @ row
-        self._x = np.array([float(theta0), float(bias0)])
-        self._Pa = Pa
+        self._theta, self._b = float(theta0), float(bias0)
+        self._Pa = Pa.tolist()
         self.initialized = True
 
     @property
     def x(self) -> np.ndarray:
         """State copy [theta rad, bias rad/s]."""
-        return self._x.copy()
+        return np.array([self._theta, self._b])
 
     @property
     def P(self) -> np.ndarray:
         """Pxx (2x2) including the considered accelerometer-bias error."""
-        return self._Pa[:2, :2].copy()
+        P = self._Pa
+        return np.array([[P[0][0], P[0][1]], [P[1][0], P[1][1]]])
 
     @property
     def P_aug(self) -> np.ndarray:
         """Augmented covariance of [theta, b, s_y, s_z, m_y, m_z] (6x6)."""
-        return self._Pa.copy()
+        return np.array(self._Pa)
 
     @property
     def theta(self) -> float:
         """Tilt estimate [rad]."""
-        return float(self._x[0])
+        return self._theta
 
     @property
     def bias(self) -> float:
         """Gyro bias estimate [rad/s]."""
-        return float(self._x[1])
+        return self._b
 
     def rate_estimate(self, u: float) -> float:
         """Bias-corrected rate u - b_hat [rad/s]."""
-        return float(u) - float(self._x[1])
+        return float(u) - self._b
 
     def _matrices(self, dt: float):
+        """(q00, q01, q11, a_y, a_z, q_my, q_mz) for dt, cached."""
         if self._cache[0] != dt:
-            Phi = np.zeros((6, 6))
-            Q = np.zeros((6, 6))
-            Phi[:2, :2] = transition(dt)
-            Q[:2, :2] = process_noise(self.sigma_v, self.sigma_u, dt, self.q_form)
-            Phi[2:, 2:], Q[2:, 2:] = consider_transition(self.bias_model, dt)
-            self._cache = (dt, Phi, Q)
-        return self._cache[1], self._cache[2]
+            Q = process_noise(self.sigma_v, self.sigma_u, dt, self.q_form)
+            Phi_p, Q_p = consider_transition(self.bias_model, dt)
+            self._cache = (dt, (float(Q[0, 0]), float(Q[0, 1]), float(Q[1, 1]),
+                                float(Phi_p[2, 2]), float(Phi_p[3, 3]),
+                                float(Q_p[2, 2]), float(Q_p[3, 3])), None)
+        return self._cache[1]
 
     def predict(self, u: float, dt: float) -> None:
         """x- = F x + G u;  Pa- = Phi_a Pa Phi_a^T + Q_a  (u [rad/s], dt [s])."""
@@ -180,9 +184,27 @@ class ConsiderTiltFilter:
             raise ValueError(f"dt must be finite and > 0, got {dt!r}")
         if not math.isfinite(u):
             raise ValueError(f"u must be finite, got {u!r}")
-        Phi, Q = self._matrices(dt)
-        self._x[0] += dt * (u - self._x[1])
-        self._Pa = Phi @ self._Pa @ Phi.T + Q
+        q00, q01, q11, ay, az, qy, qz = self._matrices(dt)
+        self._theta += dt * (u - self._b)
+        P = self._Pa
+        r0, r1 = P[0], P[1]
+        for j in range(6):                    # Phi_a P: row 0 -= dt row 1
+            r0[j] -= dt * r1[j]
+        for row in P:                         # (Phi_a P) Phi_a^T: col 0 -= dt col 1
+            row[0] -= dt * row[1]
+        r4, r5 = P[4], P[5]
+        for j in range(6):                    # Gauss-Markov rows/cols scaled by a
+            r4[j] *= ay
+            r5[j] *= az
+        for row in P:
+            row[4] *= ay
+            row[5] *= az
+        r0[0] += q00
+        r0[1] += q01
+        r1[0] += q01
+        r1[1] += q11
+        r4[4] += qy
+        r5[5] += qz
 
     def update(self, z: float, R: float, hc=None) -> tuple[float, float]:
         """Schmidt update with tilt z [rad], variance R [rad^2].
@@ -196,21 +218,27 @@ class ConsiderTiltFilter:
         if not (math.isfinite(R) and R > 0.0):
             raise ValueError(f"R must be finite and > 0, got {R!r}")
         if hc is None:
-            hc = level_sensitivity(self._x[0], self.g)
-        h = np.zeros(6)
-        h[0] = 1.0
-        h[2:4] = hc
-        h[4:6] = hc
-        Pa = self._Pa
-        M = Pa @ h                               # Pa- H_a^T
-        S = float(h @ M) + R
-        K = np.zeros(6)
-        K[:2] = M[:2] / S                        # K_p = 0 (Schmidt)
-        nu = float(z) - float(self._x[0])
-        self._x += K[:2] * nu
-        KM = np.outer(K, M)
-        Pa = Pa - KM - KM.T + S * np.outer(K, K)
-        self._Pa = 0.5 * (Pa + Pa.T)
+            hc = level_sensitivity(self._theta, self.g)
+        hy, hz = float(hc[0]), float(hc[1])
+        P = self._Pa
+        # M = Pa- H_a^T with H_a = [1, 0, hy, hz, hy, hz]
+        M = [r[0] + hy * (r[2] + r[4]) + hz * (r[3] + r[5]) for r in P]
+        S = M[0] + hy * (M[2] + M[4]) + hz * (M[3] + M[5]) + R
+        k0, k1 = M[0] / S, M[1] / S                  # K_p = 0 (Schmidt)
+        nu = float(z) - self._theta
+        self._theta += k0 * nu
+        self._b += k1 * nu
+        # Pa+ = Pa- - K M^T - M K^T + S K K^T: only rows/cols 0, 1 change
+        K = (k0, k1)
+        for i in (0, 1):
+            ki = K[i]
+            row = P[i]
+            for j in range(6):
+                kj = K[j] if j < 2 else 0.0
+                row[j] -= ki * M[j] + M[i] * kj - S * ki * kj
+        for j in range(2, 6):                        # mirror the changed rows
+            P[j][0], P[j][1] = P[0][j], P[1][j]
+        P[1][0] = P[0][1] = 0.5 * (P[0][1] + P[1][0])
         if not self.is_spd():
             raise np.linalg.LinAlgError(f"Pxx lost positive definiteness: {self.P!r}")
         return nu, S
@@ -218,7 +246,7 @@ class ConsiderTiltFilter:
     def is_spd(self) -> bool:
         """True if Pxx is symmetric positive definite (Sylvester)."""
         P = self._Pa
-        return bool(P[0, 0] > 0.0 and P[0, 0] * P[1, 1] - P[0, 1] ** 2 > 0.0)
+        return bool(P[0][0] > 0.0 and P[0][0] * P[1][1] - P[0][1] ** 2 > 0.0)
 
     def _check_ready(self) -> None:
         if not self.initialized:

@@ -322,10 +322,10 @@ class TiltEstimator:
             ab = f.accel_bias
             accel_bias, dof = (float(ab[0]), float(ab[1])), 2
             if updated:
-                nis = float(nu @ np.linalg.solve(S, nu))
-                check = nis + float(nu.sum() + S.sum()) + ab.sum()
+                nis = f.nis
+                check = nis + float(nu[0] + nu[1] + S[0, 0] + S[1, 1] + ab[0] + ab[1])
             else:
-                nis, check = 0.0, float(ab.sum())
+                nis, check = 0.0, float(ab[0] + ab[1])
         else:
             nis = nu * nu / S if updated else 0.0    # Python floats: overflow -> inf, no warning
             check = nu + S + nis
