@@ -38,6 +38,12 @@ Process noise Q (``q_form``):
 
 Measurement noise R = sigma_theta^2 [rad^2] is given per update because the
 accelerometer tilt variance depends on the measured specific force.
+
+This is the course filter as posed.  Its z = theta_M also carries the
+accelerometer-bias term (cos th b_y - sin th b_z)/g, which x cannot
+represent: consider.py keeps these equations and adds that term to P as a
+Schmidt consider state (the TiltEstimator default); bias_kalman.py estimates
+it.  See docs/estimation.md.
 """
 from __future__ import annotations
 

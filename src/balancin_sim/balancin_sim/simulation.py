@@ -42,9 +42,10 @@ class Sample:
     t [s]; theta [rad]; omega [rad/s]; alpha [rad/s^2] (mean over the last
     physics step); effort [N m] = rotor torque l (T1 - T2) of the last
     step (excludes damping, gravity and disturbance); reference [rad] at t;
-    thrust1, thrust2 [N] actual thrusts; imu_quaternion (x, y, z, w);
+    thrust1, thrust2 [N] actual thrusts; imu_quaternion (x, y, z, w) at t;
     imu_gyro (3,) [rad/s] body frame; imu_specific_force (3,) [m/s^2] body
-    frame, at the IMU mount point.
+    frame, at the IMU mount point -- both the mean over (t - T, t] by
+    default (``imu_output``, module docstring).
     """
 
     t: float
