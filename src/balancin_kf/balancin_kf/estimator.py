@@ -223,15 +223,15 @@ class TiltEstimator:
                 return self._restart(stamp_s, gyro_x, f_y, f_z, saturated)
         return self._step(stamp_s, dt, gyro_x, f_y, f_z, saturated)
 
-    def _force(self, f_y, f_z, rate, dt):
-        """Specific force with the lever arm removed and its variances."""
+    def _force(self, f_y, f_z, rate, rate_prev, dt):
+        """Specific force with the lever arm removed and its variances (leverarm.py)."""
         n = self.noise
         if self.imu_offset == 0.0 or dt is None:
             v = n.sigma_a * n.sigma_a
             return f_y, f_z, v, v
         rate_var = n.sigma_v * n.sigma_v / dt
         bias_var = float(self.filter.P[1, 1]) if self.kind != "complementary" else 0.0
-        return remove_lever_arm(f_y, f_z, rate, self._prev_rate, dt, self.imu_offset,
+        return remove_lever_arm(f_y, f_z, rate, rate_prev, dt, self.imu_offset,
                                 n.sigma_a, rate_var, bias_var)
 
     def _sensitivity(self, theta):
@@ -255,7 +255,7 @@ class TiltEstimator:
         if saturated:
             return self._reject(stamp_s, "saturated", "cannot initialise from a saturated sample")
         rate0 = gyro_x - self.bias0
-        fy, fz, vy, vz = self._force(f_y, f_z, rate0, None)
+        fy, fz, vy, vz = self._force(f_y, f_z, rate0, rate0, None)
         meas = self._tilt(fy, fz)
         if meas.flags & TiltFlag.LOW_NORM:
             return self._reject(stamp_s, "low_norm", "cannot initialise in free fall")
@@ -288,9 +288,7 @@ class TiltEstimator:
             self.counters["saturated"] += 1
             return self._result(stamp_s, gyro_x, 0.0, 0.0, False, "predict")
         if self.imu_offset != 0.0:
-            self._prev_rate = prev
-            fy, fz, vy, vz = self._force(f_y, f_z, rate, dt)
-            self._prev_rate = rate
+            fy, fz, vy, vz = self._force(f_y, f_z, rate, prev, dt)
         else:
             fy, fz, vy, vz = f_y, f_z, None, None
         meas = self._tilt(fy, fz, vy, vz)

@@ -5,19 +5,25 @@ import numpy as np
 import pytest
 
 from balancin_kf.estimator import Rejection, Result, TiltEstimator
-from balancin_kf.noise import FilterNoise
+from balancin_kf.noise import AccelBiasModel, FilterNoise
 from balancin_kf.tilt import STANDARD_GRAVITY as G, TiltFlag
 
 NOISE = FilterNoise(sigma_v=1.02e-3, sigma_u=4.9e-5, sigma_a=0.0667, dt=0.01)
+#: with the 3DM-GX1 accelerometer bias model: consider (kalman) and bias_kalman use it
+NOISE_B = FilterNoise(sigma_v=1.02e-3, sigma_u=4.9e-5, sigma_a=0.0667, dt=0.01,
+                      accel_bias=AccelBiasModel(static=(0.098, 0.098), instability=(2e-3, 2e-3),
+                                                corr_time=(100.0, 100.0)))
 
 
 def f_of(theta):
     return G * math.sin(theta), G * math.cos(theta)
 
 
-@pytest.fixture(params=["kalman", "complementary"])
+@pytest.fixture(params=["kalman", "complementary", "kalman_consider", "bias_kalman"])
 def est(request):
-    return TiltEstimator(kind=request.param, noise=NOISE, max_gap=0.1)
+    kind = request.param.replace("_consider", "")
+    noise = NOISE if request.param in ("kalman", "complementary") else NOISE_B
+    return TiltEstimator(kind=kind, noise=noise, max_gap=0.1)
 
 
 def feed(est, n, t0=0.0, theta=0.1, gyro=0.0, dt=0.01):
@@ -34,8 +40,12 @@ def test_init_then_updates(est):
     assert out[-1].theta == pytest.approx(0.1, abs=1e-3)
     assert est.counters["accepted"] == 50 and est.counters["updates"] == 49
     r = out[-1]
-    assert r.nis == pytest.approx(r.innovation**2 / r.S)
-    assert r.P.shape == (2, 2)
+    if r.nis_dof == 1:
+        assert r.nis == pytest.approx(r.innovation**2 / r.S)
+        assert r.P.shape == (2, 2) and r.accel_bias is None
+    else:                                   # bias_kalman: innovation (f_y, f_z), S 2x2
+        assert r.nis == pytest.approx(r.innovation @ np.linalg.solve(r.S, r.innovation))
+        assert r.P.shape == (4, 4) and len(r.accel_bias) == 2
 
 
 def test_every_rejection_reason_counted(est):
@@ -108,7 +118,8 @@ def test_no_nan_out_for_random_garbage(est):
         stamp = math.nan if rng.random() < 0.02 else t
         r = est.process(stamp, *vals, saturated=bool(rng.random() < 0.05))
         if isinstance(r, Result):
-            fields = [r.theta, r.omega, r.bias, r.innovation, r.S, r.nis, *r.P.ravel()]
+            fields = [r.theta, r.omega, r.bias, r.nis, *np.ravel(r.innovation), *np.ravel(r.S),
+                      *r.P.ravel(), *(r.accel_bias or ())]
             assert all(math.isfinite(v) for v in fields)
         else:
             assert r.reason in est.counters
