@@ -133,9 +133,10 @@ def hold_then_steps():
 def test_accel_bias_does_not_move_while_theta_is_held(hold_then_steps):
     """At constant theta the combination c = cos th b_y - sin th b_z (the tilt
     error direction) is unobservable: its sigma stays at the prior sigma and its
-    estimate near the prior mean 0 (it only wanders with the gyro's angle random
-    walk along (1, -g cos th, g sin th), ~ g sigma_v sqrt(t) = 0.04 m/s^2 at 20 s),
-    never reaching the truth (|c| ~ prior); the orthogonal combination is learned."""
+    estimate near the prior mean 0 (it only wanders along (1, -g cos th, g sin th)
+    with the gyro's angle random walk, bounded by about g sigma_v sqrt(t) = 0.045
+    m/s^2 at 20 s; seeds 0-4 give at most 0.015), never reaching the truth
+    (|c| ~ prior); the orthogonal combination is learned."""
     truth, abias, res, est = hold_then_steps
     th0 = 0.2
     u = np.array([math.cos(th0), -math.sin(th0)])       # unobservable bias direction
