@@ -18,6 +18,7 @@ imu/accel_bias_true            geometry_msgs/Vector3Stamped balancin_imu
 imu/data                       sensor_msgs/Imu              balancin_kf
 balancin/estimate              sensor_msgs/JointState       balancin_kf
 imu/gyro_bias                  geometry_msgs/Vector3Stamped balancin_kf
+imu/accel_bias                 geometry_msgs/Vector3Stamped balancin_kf (bias_kalman)
 complementary/<filter output>  (as above)                   balancin_cf
 /diagnostics                   diagnostic_msgs/DiagnosticArray  every node
 /balancin/ready                std_msgs/String (latched)    every launched node
@@ -69,7 +70,9 @@ ACCEL_BIAS_TRUE = Topic('imu/accel_bias_true', Vector3Stamped)
 IMU_FILTERED = Topic('imu/data', Imu)
 ESTIMATE = Topic('balancin/estimate', JointState)
 GYRO_BIAS = Topic('imu/gyro_bias', Vector3Stamped)
-FILTER_OUTPUTS = (IMU_FILTERED, ESTIMATE, GYRO_BIAS)
+#: the bias-aware filter's accelerometer-bias estimate (y, z) [m/s^2]
+ACCEL_BIAS = Topic('imu/accel_bias', Vector3Stamped)
+FILTER_OUTPUTS = (IMU_FILTERED, ESTIMATE, GYRO_BIAS, ACCEL_BIAS)
 # --- every node -------------------------------------------------------------------
 DIAGNOSTICS = Topic('/diagnostics', DiagnosticArray)
 #: start-up handshake of a launched graph (balancin_common.readiness)
@@ -88,6 +91,7 @@ TOPICS = (
     IMU_FILTERED,
     ESTIMATE,
     GYRO_BIAS,
+    ACCEL_BIAS,
     DIAGNOSTICS,
     READY,
     LOCKSTEP,

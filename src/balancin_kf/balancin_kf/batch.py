@@ -229,6 +229,7 @@ def _kf_span(
     qv,
     qu,
     exact_q,
+    mid,
     o_theta,
     o_b,
     o_p00,
@@ -239,7 +240,9 @@ def _kf_span(
 ):
     """TiltKalmanFilter.predict(u_k, dt_k) + update(z_k, R_k) for every k,
     same scalar expansion as kalman.py (so the same results to rounding).
-    Returns the number of steps done (stops early if P stops being SPD)."""
+    ``mid`` = 0.5 moves the interval-mean tilt to the stamp (tilt.midpoint_to_stamp:
+    z + (u - b) dt / 2), 0 leaves it.  Returns the number of steps done (stops
+    early if P stops being SPD)."""
     n = u.shape[0]
     for k in range(n):
         h = dt[k]
@@ -255,7 +258,7 @@ def _kf_span(
         a01 = p01 - h * p11 + q01
         a11 = p11 + q11
         r = R[k]
-        nu = z[k] - theta
+        nu = z[k] + mid * h * (u[k] - b) - theta
         S = a00 + r
         k0 = a00 / S
         k1 = a01 / S
@@ -404,6 +407,7 @@ def kalman_batch(kf: TiltKalmanFilter, u, z, R, dt, x0, P0) -> dict:
         kf.sigma_v**2,
         kf.sigma_u**2,
         kf.q_form == 'exact',
+        0.0,  # z is the tilt at the stamp already
         *out,
     )
     if done < N:
@@ -533,6 +537,13 @@ def estimator_batch(
     accepted = np.zeros(N, dtype=bool)
     updated = np.zeros(N, dtype=bool)
     kalman = est.kind == 'kalman'
+    # the kernels hold the plain course filter and the complementary filter; the
+    # state-dependent ones (consider sensitivity at the estimate, the bias-aware
+    # EKF, lever-arm removal) run the streaming path for every sample
+    stream_only = est.consider or est.kind == 'bias_kalman' or est.imu_offset != 0.0
+    if stream_only:
+        cand = np.zeros_like(cand)
+        breaks = np.arange(N)
     k = 0
     while k < N:
         f = est.filter
@@ -595,6 +606,7 @@ def _batch_span(est, s, e, t, u, zm, Rm, clip, out, kalman) -> int:
             f.sigma_v**2,
             f.sigma_u**2,
             f.q_form == 'exact',
+            0.5 if est.midpoint else 0.0,
             *(out[name][sl] for name in ('theta', 'bias', 'p00', 'p01', 'p11', 'innovation', 'S')),
         )
         if done == 0:
@@ -610,14 +622,15 @@ def _batch_span(est, s, e, t, u, zm, Rm, clip, out, kalman) -> int:
     else:
         done, d = n, sl
         th, nu = out['theta'][sl], out['innovation'][sl]
+        z = zm[sl] + 0.5 * dt * (u[sl] - f.bias) if est.midpoint else zm[sl]
         if (
             np.max(np.abs(dt - dt[0])) <= 1e-9 * dt[0]
         ):  # constant dt (stamp rounding aside): one lfilter
-            th[:] = cf_batch(f.tau, f.bias, u[sl], zm[sl], dt[0], f.theta)
-            nu[0] = zm[s] - (f.theta + (u[s] - f.bias) * dt[0])
-            nu[1:] = zm[s + 1 : e] - (th[:-1] + (u[s + 1 : e] - f.bias) * dt[1:])
+            th[:] = cf_batch(f.tau, f.bias, u[sl], z, dt[0], f.theta)
+            nu[0] = z[0] - (f.theta + (u[s] - f.bias) * dt[0])
+            nu[1:] = z[1:] - (th[:-1] + (u[s + 1 : e] - f.bias) * dt[1:])
         else:
-            _cf_span(f.theta, f.bias, f.tau, u[sl], zm[sl], dt, th, nu)
+            _cf_span(f.theta, f.bias, f.tau, u[sl], z, dt, th, nu)
         out['bias'][sl] = f.bias
         np.subtract(u[sl], f.bias, out=out['omega'][sl])
         out['p00'][sl] = f.var_plus

@@ -23,6 +23,9 @@ the data path):
 * ``balancin/estimate`` (sensor_msgs/JointState ``seesaw_joint``: theta_hat,
   omega_hat), directly comparable with ``balancin/ground_truth``.
 * ``imu/gyro_bias`` (geometry_msgs/Vector3Stamped: x = b_hat [rad/s]).
+* ``imu/accel_bias`` (geometry_msgs/Vector3Stamped: y, z = accelerometer bias
+  estimate [m/s^2]; ``filter_type`` bias_kalman only).  With bias_kalman
+  the NIS has 2 degrees of freedom (innovation f_y, f_z).
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), 1 Hz steady (wall) timer,
   status ``<node name>: tilt filter``.
 
@@ -56,7 +59,7 @@ from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
 from balancin_common.stamps import to_seconds
 from balancin_imu.catalog import as_axes, load_profile, profile_names
-from balancin_kf.estimator import REASONS, Rejection, TiltEstimator
+from balancin_kf.estimator import KINDS, REASONS, Rejection, TiltEstimator
 from balancin_kf.noise import FilterNoise, filter_noise
 
 JOINT = graph.JOINT
@@ -80,9 +83,30 @@ SPECS = [
     Spec(
         'filter_type',
         'kalman',
-        'estimator: Kalman (tilt + gyro bias) or complementary (tilt only)',
-        choices=('kalman', 'complementary'),
+        'estimator: kalman (course filter, tilt + gyro bias), bias_kalman '
+        '(+ accelerometer biases, EKF) or complementary (tilt only)',
+        choices=KINDS,
         read_only=True,
+    ),
+    Spec(
+        'consider',
+        True,
+        'kalman: consider the accelerometer bias of the profile in P '
+        '(Schmidt-Kalman; off = the plain course filter)',
+    ),
+    Spec(
+        'imu_output',
+        'mean',
+        'input sample convention: interval mean (integrating IMU, the simulator) or instantaneous',
+        choices=('mean', 'instantaneous'),
+    ),
+    Spec(
+        'imu_offset',
+        0.0,
+        'IMU distance from the pivot along the bar; the lever-arm terms are removed',
+        'm',
+        -100.0,
+        100.0,
     ),
     Spec(
         'profile',
@@ -219,6 +243,7 @@ def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
         sigma_u=base.sigma_u if v['sigma_u'] == UNSET else v['sigma_u'],
         sigma_a=base.sigma_a if v['sigma_a'] == UNSET else v['sigma_a'],
         dt=base.dt,
+        accel_bias=base.accel_bias,
     )
     if not noise.sigma_a > 0.0:
         raise ValueError(
@@ -241,6 +266,9 @@ def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
         g=v['gravity'],
         q_form=v['q_form'],
         tau=None if v['cf_tau'] == UNSET else v['cf_tau'],
+        consider=v['consider'],
+        imu_output=v['imu_output'],
+        imu_offset=v['imu_offset'],
     )
     return est, noise, profile
 
@@ -254,9 +282,10 @@ def cross_check(v: dict) -> str | None:
     return None
 
 
-def nis_band(n: int, alpha: float = NIS_ALPHA) -> tuple[float, float]:
-    """Two-sided (1 - alpha) band of the mean of n chi2(1) NIS values (expected 1)."""
-    return (float(chi2.ppf(alpha / 2.0, n)) / n, float(chi2.ppf(1.0 - alpha / 2.0, n)) / n)
+def nis_band(n: int, alpha: float = NIS_ALPHA, dof: int = 1) -> tuple[float, float]:
+    """Two-sided (1 - alpha) band of the mean of n chi2(dof) NIS values (expected dof)."""
+    m = n * dof
+    return (float(chi2.ppf(alpha / 2.0, m)) / n, float(chi2.ppf(1.0 - alpha / 2.0, m)) / n)
 
 
 def quaternion_x(theta: float) -> tuple[float, float, float, float]:
@@ -280,6 +309,8 @@ class KalmanFilterNode(GraphNode):
         self.pub_imu = self.create_publisher(Imu, graph.IMU_FILTERED.name, SENSOR_QOS)
         self.pub_est = self.create_publisher(JointState, graph.ESTIMATE.name, SENSOR_QOS)
         self.pub_bias = self.create_publisher(Vector3Stamped, graph.GYRO_BIAS.name, SENSOR_QOS)
+        self.pub_abias = self.create_publisher(Vector3Stamped, graph.ACCEL_BIAS.name, SENSOR_QOS)
+        self.abias_published = 0
         self.pub_diag = self.create_publisher(
             DiagnosticArray, graph.DIAGNOSTICS.name, QoSProfile(depth=10)
         )
@@ -304,7 +335,9 @@ class KalmanFilterNode(GraphNode):
         v = self.params.values
         try:
             outputs = wanted_outputs(
-                self, (self.pub_imu, self.pub_est, self.pub_bias), v['wait_for_readers']
+                self,
+                (self.pub_imu, self.pub_est, self.pub_bias, self.pub_abias),
+                v['wait_for_readers'],
             )
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
@@ -450,6 +483,12 @@ class KalmanFilterNode(GraphNode):
         b.header = msg.header
         b.vector.x = r.bias
         self.pub_bias.publish(b)
+        if r.accel_bias is not None:
+            ab = Vector3Stamped()
+            ab.header = msg.header
+            ab.vector.y, ab.vector.z = r.accel_bias
+            self.pub_abias.publish(ab)
+            self.abias_published += 1
         self.published += 1
 
     # -- diagnostics --------------------------------------------------------
@@ -480,7 +519,8 @@ class KalmanFilterNode(GraphNode):
         problems = []
         n = win['nis_n']
         mean_nis = win['nis_sum'] / n if n else float('nan')
-        lo, hi = nis_band(n) if n else (0.0, math.inf)
+        dof = 2 if v['filter_type'] == 'bias_kalman' else 1
+        lo, hi = nis_band(n, dof=dof) if n else (0.0, math.inf)
         if n and not (lo <= mean_nis <= hi):
             problems.append(f'mean NIS {mean_nis:.3g} outside [{lo:.3g}, {hi:.3g}]')
         bad = {k: d for k, d in delta.items() if d and k not in ('accepted', 'updates')}
@@ -518,8 +558,9 @@ class KalmanFilterNode(GraphNode):
                 (f'published.{p.topic_name}', str(self.published))
                 for p in (self.pub_imu, self.pub_est, self.pub_bias)
             ),
+            (f'published.{self.pub_abias.topic_name}', str(self.abias_published)),
             ('mean_nis', 'nan' if not n else f'{mean_nis:.6g}'),
-            ('nis_expected', '1'),
+            ('nis_expected', str(dof)),
             ('nis_band', f'{lo:.6g} {hi:.6g}'),
             ('nis_samples', str(n)),
             ('sigma_theta_rad', f'{s_th:.6g}'),

@@ -164,7 +164,8 @@ def stream_est(est, t, gyro, fy, fz, sat):
 @pytest.mark.parametrize('kind', ['kalman', 'complementary'])
 @pytest.mark.parametrize('measurement,gap_policy', [('atan2', 'predict'), ('asin', 'reset')])
 @pytest.mark.parametrize('dirty', [False, True])
-def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty):
+@pytest.mark.parametrize('imu_output', ['mean', 'instantaneous'])
+def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty, imu_output):
     n = 8000
     t, gyro, fy, fz, _ = data(n, seed=7)
     sat = np.zeros(n, dtype=bool)
@@ -172,7 +173,13 @@ def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty):
         t, gyro, fy, fz, sat = corrupt(t, gyro, fy, fz)
     if measurement == 'asin':
         fy[6000:6003] = 1.05 * G  # asin CLIPPED: used with its maximum R
-    kw = dict(kind=kind, noise=NOISE, measurement=measurement, gap_policy=gap_policy)
+    kw = dict(
+        kind=kind,
+        noise=NOISE,
+        measurement=measurement,
+        gap_policy=gap_policy,
+        imu_output=imu_output,
+    )
     e_s, e_b = TiltEstimator(**kw), TiltEstimator(**kw)
     s = stream_est(e_s, t, gyro, fy, fz, sat)
     b = batch.estimator_batch(e_b, t, gyro, fy, fz, sat)

@@ -29,7 +29,7 @@ import numpy as np
 
 from balancin_common.validate import check_range
 
-from .kinematics import imu_reading
+from .kinematics import ImuReading, imu_reading
 from .reference import Hold, Square, Step
 from .simulation import SAMPLE_FIELDS, Simulation
 
@@ -95,8 +95,17 @@ def _loop(
     o_tau,
     o_t1,
     o_t2,
+    o_th0,
+    o_om0,
+    o_sin,
+    o_cos,
+    o_w2,
 ):
     """Physics steps k = 0..len(ref)-1; every ``dec`` steps write one output.
+
+    Besides the state at each output, the interval (t_{k-1}, t_k] gives its
+    start (o_th0, o_om0) and the trapezoid means over its sub-steps of sin(theta),
+    cos(theta) and omega^2 (kinematics.interval_mean_reading's terms).
 
     st = [theta, omega, alpha, thrust1, thrust2, tau, integral, derivative,
     prev_theta, has_prev, proportional, u, u_unsat, tau_d] is updated in place.
@@ -106,7 +115,14 @@ def _loop(
     integ, deriv, prev, has_prev = st[6], st[7], st[8], st[9]
     prop, u, v, tau_d = st[10], st[11], st[12], st[13]
     j = 0
+    a_sin = a_cos = a_w2 = 0.0
     for k in range(ref.shape[0]):
+        if k % dec == 0:  # an output interval starts: its first end point, half weight
+            o_th0[j] = theta
+            o_om0[j] = omega
+            a_sin = 0.5 * math.sin(theta)
+            a_cos = 0.5 * math.cos(theta)
+            a_w2 = 0.5 * omega * omega
         # ---- PidController.update(theta, ref[k])
         error = ref[k] - theta
         prop = kp * error
@@ -142,7 +158,15 @@ def _loop(
         w = e * w + phi1 * acc
         omega = w - kick * math.sin(theta)
         alpha = (omega - omega_old) / h
-        if (k + 1) % dec == 0:
+        last = (k + 1) % dec == 0
+        wgt = 0.5 if last else 1.0
+        a_sin += wgt * math.sin(theta)
+        a_cos += wgt * math.cos(theta)
+        a_w2 += wgt * omega * omega
+        if last:
+            o_sin[j] = a_sin / dec
+            o_cos[j] = a_cos / dec
+            o_w2[j] = a_w2 / dec
             o_th[j] = theta
             o_om[j] = omega
             o_al[j] = alpha
@@ -228,6 +252,8 @@ def run_batch(
             ('thrust2', pl.thrust2),
         ):
             res[name][0] = v
+    acc = {name: np.empty(n) for name in ('th0', 'om0', 'sin', 'cos', 'w2')}
+    first = sim.sample() if include_initial else None  # the streaming row 0, as is
     st = _state(sim)
     g = c.gains
     _loop(
@@ -254,22 +280,32 @@ def run_batch(
         pl._phi2,
         pl._h,
         *(res[name][off:] for name in ('theta', 'omega', 'alpha', 'effort', 'thrust1', 'thrust2')),
+        *(acc[name] for name in ('th0', 'om0', 'sin', 'cos', 'w2')),
     )
     _restore(sim, st, steps)
     idx = dec * np.arange(1 - off, n + 1)  # output step offsets from k0
     res['t'] = (k0 + idx) / p.physics_rate
     res['reference'] = ref_all[idx]
     th, om, al = res['theta'], res['omega'], res['alpha']
+    r, T = sim.imu_offset, dec / p.physics_rate
     if 'imu_quaternion' in fields:
-        res['imu_quaternion'] = imu_reading(th, om, al, sim.imu_offset, p.g).orientation
-    if 'imu_gyro' in fields:
-        w = np.zeros((m, 3))
+        res['imu_quaternion'] = imu_reading(th, om, al, r, p.g).orientation
+    w = np.zeros((m, 3))
+    f = np.zeros((m, 3))
+    if sim.imu_output == 'instantaneous':  # kinematics.imu_reading, same expressions
         w[:, 0] = om
-        res['imu_gyro'] = w
-    if 'imu_specific_force' in fields:  # kinematics.imu_reading, same expressions
-        f = np.zeros((m, 3))
-        r = sim.imu_offset
         f[:, 1] = p.g * np.sin(th) - r * om * om
         f[:, 2] = p.g * np.cos(th) + r * al
-        res['imu_specific_force'] = f
+    else:  # kinematics.interval_mean_reading over each interval's sub-steps
+        w[off:, 0] = (th[off:] - acc['th0']) / T
+        f[off:, 1] = p.g * acc['sin'] - r * acc['w2']
+        f[off:, 2] = p.g * acc['cos'] + r * (om[off:] - acc['om0']) / T
+        if n:  # what sim.sample() returns from now on: the last interval's mean
+            q = res.get('imu_quaternion')
+            quat = q[-1] if q is not None else imu_reading(th[-1], om[-1], al[-1], r, p.g)[0]
+            sim._mean_imu = (pl.step_count, ImuReading(np.array(quat), w[-1].copy(), f[-1].copy()))
+    if first is not None:
+        w[0] = first.imu_gyro
+        f[0] = first.imu_specific_force
+    res['imu_gyro'], res['imu_specific_force'] = w, f
     return {name: res[name] for name in fields}

@@ -5,6 +5,21 @@ This is the only module the ROS node needs.  Each physics step (rate
 reference at the current time, commands thrusts, and the plant advances one
 step.  Every ``decimation = physics_rate / output_rate`` steps a frozen
 ``Sample`` is produced.  Time is exact: ``t = step_count / physics_rate``.
+
+IMU output convention (``imu_output``):
+
+* ``"mean"`` (default): the perfect IMU sample stamped t_k is the mean over
+  the output interval (t_{k-1}, t_k] -- delta-angle / T and delta-velocity
+  / T, as integrating MEMS IMUs define their output -- computed from the
+  ``decimation`` physics sub-steps (kinematics.interval_mean_reading).
+  This is the convention the filters of balancin_kf integrate.
+* ``"instantaneous"``: the value at t_k (kinematics.imu_reading).  During a
+  step (large alpha) its gyro differs from the interval mean by about
+  alpha T / 2, i.e. the integrated angle by alpha T^2 / 2 per sample.
+
+Ground truth (theta, omega, alpha, quaternion) is always the instant t_k.
+A sample taken before any output interval (the initial sample, or after
+external ``step()`` calls) falls back to the instantaneous reading.
 """
 
 from __future__ import annotations
@@ -17,7 +32,7 @@ import numpy as np
 from balancin_common.validate import check_range
 
 from .controller import PidController, PidGains
-from .kinematics import imu_reading
+from .kinematics import imu_reading, interval_mean_reading
 from .reference import default_reference
 from .seesaw import Seesaw, SeesawParams
 
@@ -29,9 +44,10 @@ class Sample:
     t [s]; theta [rad]; omega [rad/s]; alpha [rad/s^2] (mean over the last
     physics step); effort [N m] = rotor torque l (T1 - T2) of the last
     step (excludes damping, gravity and disturbance); reference [rad] at t;
-    thrust1, thrust2 [N] actual thrusts; imu_quaternion (x, y, z, w);
+    thrust1, thrust2 [N] actual thrusts; imu_quaternion (x, y, z, w) at t;
     imu_gyro (3,) [rad/s] body frame; imu_specific_force (3,) [m/s^2] body
-    frame, at the IMU mount point.
+    frame, at the IMU mount point -- both the mean over (t - T, t] by
+    default (``imu_output``, module docstring).
     """
 
     t: float
@@ -48,6 +64,8 @@ class Sample:
 
 
 SAMPLE_FIELDS = tuple(f.name for f in fields(Sample))
+
+IMU_OUTPUTS = ('mean', 'instantaneous')
 
 
 def decimation_for(physics_rate: float, output_rate: float) -> int:
@@ -78,6 +96,8 @@ class Simulation:
         imu_offset: IMU mount distance r along body +y from the pivot [m].
         output_rate: sample rate [Hz]; must be physics_rate / n.
         theta0, omega0: initial state [rad], [rad/s].
+        imu_output: "mean" (interval mean, default) or "instantaneous"
+            (module docstring).
     """
 
     def __init__(
@@ -89,7 +109,12 @@ class Simulation:
         output_rate: float = 100.0,
         theta0: float = 0.0,
         omega0: float = 0.0,
+        imu_output: str = 'mean',
     ):
+        if imu_output not in IMU_OUTPUTS:
+            raise ValueError(f'imu_output must be one of {IMU_OUTPUTS}, got {imu_output!r}')
+        self.imu_output = imu_output
+        self._mean_imu = None  # (step_count, ImuReading) of the last interval
         self.params = params if params is not None else SeesawParams()
         self.decimation = decimation_for(self.params.physics_rate, output_rate)
         self.output_rate = self.params.physics_rate / self.decimation
@@ -141,7 +166,11 @@ class Simulation:
     def sample(self) -> Sample:
         """Sample of the current state without advancing."""
         s = self.plant
-        q, w, f = imu_reading(s.theta, s.omega, s.alpha, self.imu_offset, self.params.g)
+        mean = self._mean_imu
+        if mean is not None and mean[0] == s.step_count:
+            q, w, f = mean[1]
+        else:
+            q, w, f = imu_reading(s.theta, s.omega, s.alpha, self.imu_offset, self.params.g)
         return Sample(
             t=s.t,
             theta=s.theta,
@@ -158,8 +187,20 @@ class Simulation:
 
     def advance_to_next_output(self) -> Sample:
         """Run ``decimation`` physics steps and return the new Sample."""
+        if self.imu_output == 'instantaneous':
+            for _ in range(self.decimation):
+                self.step()
+            return self.sample()
+        p = self.plant
+        th, om = [p.theta], [p.omega]
         for _ in range(self.decimation):
             self.step()
+            th.append(p.theta)
+            om.append(p.omega)
+        self._mean_imu = (
+            p.step_count,
+            interval_mean_reading(th, om, self.params.dt, self.imu_offset, self.params.g),
+        )
         return self.sample()
 
     def run(self, duration: float, include_initial: bool = True) -> dict:
