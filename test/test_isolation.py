@@ -18,6 +18,8 @@ import time
 
 import pytest
 
+from balancin_bringup.launcher import build_graph, parse_args
+
 pytestmark = pytest.mark.ros
 
 
@@ -67,16 +69,10 @@ def _bound(inodes):
 
 
 def test_every_graph_socket_is_on_loopback(tmp_path):
+    args = ['--duration', '0', '--record', str(tmp_path / 'bag')]
+    n_nodes = len(build_graph(parse_args(args)))
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            '-m',
-            'balancin_bringup.launcher',
-            '--duration',
-            '0',
-            '--record',
-            str(tmp_path / 'bag'),
-        ],
+        [sys.executable, '-m', 'balancin_bringup.launcher', *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -84,11 +80,11 @@ def test_every_graph_socket_is_on_loopback(tmp_path):
     )
     try:
         deadline = time.monotonic() + 30
-        while len(_children(proc.pid)) < 5 and time.monotonic() < deadline:
+        while len(_children(proc.pid)) < n_nodes and time.monotonic() < deadline:
             time.sleep(0.2)
         time.sleep(3.0)  # discovery done: every transport has opened its sockets
         pids = _children(proc.pid)
-        assert len(pids) == 5, 'launcher did not start the five nodes'
+        assert len(pids) == n_nodes, f'launcher started {len(pids)} of {n_nodes} nodes'
         per_process = {p: _bound(_inodes(p)) for p in pids}
         assert all(per_process.values()), per_process  # every participant has sockets
         bound = [b for socks in per_process.values() for b in socks]

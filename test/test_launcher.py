@@ -299,14 +299,22 @@ def _shm_in_use():
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
-def test_stop_signal_leaves_no_process_open_bag_or_shared_memory(tmp_path, sig):
+def test_stop_signal_leaves_no_process_open_bag_or_shared_memory(ros, executor, tmp_path, sig):
     """The whole graph with the recorder: gone within 5 s, bag closed, no SHM file left."""
+    from rosgraph_msgs.msg import Clock
+
     before = set(os.listdir('/dev/shm'))
     bag = tmp_path / 'bag'
+    probe = ros.create_node('stop_probe')
+    clock = Collector(probe, Clock, '/clock')
+    executor.add_node(probe)
     proc = _launch('--real-time-factor', '1', '--record', str(bag))
     try:
         kids = _wait_children(proc, 5)
-        time.sleep(4.0)  # running: the clock has started, the bag is being written
+        # running: every node is up (the clock starts only once all are ready)
+        assert spin_until(executor, lambda: len(clock) >= 100, 60.0), 'the clock never started'
+        executor.remove_node(probe)
+        probe.destroy_node()
         proc.send_signal(sig)
         t0 = time.monotonic()
         out, _ = proc.communicate(timeout=20)

@@ -25,6 +25,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from balancin_bringup import report
+from balancin_common import graph
 from balancin_imu.catalog import profile_names
 
 
@@ -47,6 +48,23 @@ def _versions() -> dict:
         pass
     out['ros_distro'] = os.environ.get('ROS_DISTRO', 'jazzy')
     return out
+
+
+def headline(ch: dict) -> str:
+    """One line: every estimator's RMS after the cut, most accurate first."""
+    deg = 57.29577951308232
+    rms = {
+        k: ch[k]['rms_error_rad']
+        for k in ch['filters']
+        if ch.get(k) and ch[k].get('rms_error_rad') is not None
+    }
+    rms['accelerometer only'] = ch['accel_only']['rms_error_rad']
+    ranked = sorted((v, k) for k, v in rms.items() if v is not None)
+    return (
+        'tilt RMS '
+        + ', '.join(f'{k} {v * deg:.3f} deg' for v, k in ranked)
+        + (f' -> {ranked[0][1]} ahead' if ranked else '')
+    )
 
 
 def parse_args(argv=None):
@@ -96,6 +114,7 @@ def main(argv=None) -> int:
         'seed': a.seed,
         'profile': a.profile,
         'chains': {'/': a.profile},
+        'filters': list(graph.DEFAULT_FILTERS),
         'bag': 'bag',
         'versions': _versions(),
     }
@@ -145,12 +164,15 @@ def main(argv=None) -> int:
     deg = 57.29577951308232
     print(f'[balancin_demo] graph {t_graph:.1f} s, report {t_rep:.1f} s (wall)')
     for p, ch in m['chains'].items():
-        for label in ('kalman', 'complementary'):
+        print(f'[balancin_demo] chain {p}: {headline(ch)}')
+        for label in ch['filters']:
             e = ch.get(label)
             if e and e.get('rms_error_rad') is not None:
+                within = e.get('fraction_within_3sigma')
                 print(
-                    f'[balancin_demo] chain {p} {label}: RMS {e["rms_error_rad"] * deg:.3f} deg '
-                    f'(Farrenkopf sigma {ch["farrenkopf_sigma_rad"] * deg:.3f} deg)'
+                    f'[balancin_demo]   {label}: RMS {e["rms_error_rad"] * deg:.3f} deg, '
+                    f'{100 * within if within is not None else float("nan"):.1f} % within its '
+                    f'+/-3 sigma (Farrenkopf sigma {ch["farrenkopf_sigma_rad"] * deg:.3f} deg)'
                 )
     print(f'[balancin_demo] bag complete: {"yes" if m["complete"] else "no"}')
     if m['warning']:

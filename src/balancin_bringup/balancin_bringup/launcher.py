@@ -146,10 +146,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     p.add_argument(
         '--filters',
-        default='kalman,complementary',
+        default=','.join(graph.DEFAULT_FILTERS),
         metavar='LIST',
-        help='filters per chain, comma list of kalman, complementary '
-        '(complementary outputs go to complementary/...)',
+        help='filters per chain, comma list of bias_kalman, kalman (the course filter), '
+        f'complementary; the first is node {graph.KF_NODE} on {graph.IMU_FILTERED.name}, the '
+        'others publish under '
+        + ', '.join(prefix for _, prefix in graph.FILTER_PLACES.values())
+        + ' (default: %(default)s)',
     )
     p.add_argument(
         '--chain',
@@ -197,6 +200,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     bad = [f for f in filters if f not in FILTERS]
     if bad or not filters:
         p.error(f'--filters: unknown {bad}; valid: ' + ', '.join(FILTERS))
+    if len(set(filters)) != len(filters):
+        p.error('--filters: each filter at most once')
     a.filters = filters
     chains = []
     for c in a.chain:
@@ -228,11 +233,7 @@ def _installed(module: str) -> bool:
         return False
 
 
-# filter type -> (node name, remapped output prefix)
-FILTERS = {
-    'kalman': (graph.KF_NODE, ''),
-    'complementary': (graph.CF_NODE, graph.COMPLEMENTARY_PREFIX),
-}
+FILTERS = tuple(graph.FILTER_PLACES)
 FILTER_OUTPUTS = tuple(t.name for t in graph.FILTER_OUTPUTS)
 RECORDER = (graph.RECORDER_NODE, 'balancin_bringup.recorder', 'RecorderNode')
 
@@ -257,13 +258,13 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
     truth_imu = (root or '') + '/' + graph.GROUND_TRUTH_IMU.name
     rec = 1 if a.record else 0  # the recorder reads every topic
     specs, recorded = [], []  # recorded: absolute names of every published topic
+    silent = []  # of those, the ones whose publisher sends nothing (not one per sample)
     for chain_ns, profile in a.chains:
         ns = root + _ns(chain_ns)
         n_filters = len(a.filters) if 'kf' in wanted else 0
         if 'kf' in wanted:
             _, mod, cls = KNOWN['kf']
-            for f in a.filters:
-                name, prefix = FILTERS[f]
+            for f, name, prefix in graph.filter_places(a.filters):
                 remaps = {t: prefix + t for t in FILTER_OUTPUTS} if prefix else {}
                 params = {
                     'profile': profile,
@@ -276,6 +277,8 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
                     params['rate'] = float(a.rate)
                 specs.append(NodeSpec(name, mod, cls, params, remaps, ns))
                 recorded += [_absolute(ns, prefix + t) for t in FILTER_OUTPUTS]
+                if f != 'bias_kalman':  # publishes no accelerometer-bias estimate
+                    silent.append(_absolute(ns, prefix + graph.ACCEL_BIAS.name))
         if 'imu' in wanted:
             name, mod, cls = KNOWN['imu']
             remaps = {graph.GROUND_TRUTH_IMU.name: truth_imu} if chain_ns else {}
@@ -312,6 +315,8 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         extra += ['--ready-topics', *recorded]
         if a.lockstep:  # reliable readers: a best-effort transport drops under load
             extra += ['--lockstep', '--reliability', 'reliable']
+            if silent:
+                extra += ['--lockstep-ignore', *silent]
         specs.append(NodeSpec(name, mod, cls, namespace=root, extra_args=extra))
     name, mod, cls = KNOWN['sim']
     # the clock starts when every other node matched all its peers (readiness)

@@ -74,6 +74,7 @@ class RecorderNode(GraphNode):
         chains=(),
         ready_topics=None,
         lockstep=False,
+        lockstep_ignore=(),
         **kwargs,
     ):
         super().__init__(graph.RECORDER_NODE, **kwargs)
@@ -122,7 +123,8 @@ class RecorderNode(GraphNode):
             subs = [self.subs[self.resolve_topic_name(t)] for t in ready_topics]
             self.ready = ReadyReporter(self, subs)
             if lockstep:
-                per_sample = {s.topic_name for s in subs} - {graph.DIAGNOSTICS.name}
+                ignored = {self.resolve_topic_name(t) for t in lockstep_ignore}
+                per_sample = {s.topic_name for s in subs} - {graph.DIAGNOSTICS.name} - ignored
                 self._taken = dict.fromkeys(per_sample, 0)
                 self.acker = LockstepAcker(self)
 
@@ -278,6 +280,13 @@ def parse_args(argv=None):
         help=f'report the samples taken on {graph.LOCKSTEP.name} (with --ready-topics: a '
         'sample is taken once every topic but /diagnostics delivered it)',
     )
+    p.add_argument(
+        '--lockstep-ignore',
+        nargs='*',
+        default=[],
+        metavar='TOPIC',
+        help='ready topics that do not carry one message per sample (lockstep skips them)',
+    )
     a = p.parse_args(argv)
     if a.flush_period <= 0 or a.scan_period <= 0:
         p.error('--flush-period and --scan-period must be > 0')
@@ -302,6 +311,7 @@ def main(argv=None) -> int:
             chains=a.chains,
             ready_topics=a.ready_topics,
             lockstep=a.lockstep,
+            lockstep_ignore=a.lockstep_ignore,
         ),
         full,
         refused=(bagio.BagError,),

@@ -102,6 +102,22 @@ def chain_prefixes(topics) -> list[str]:
     return sorted(t[: -len(RAW)] for t in topics if t.endswith('/' + RAW) and CF not in t)
 
 
+#: the filters of a bag whose run.json does not say (bags before the bias-aware filter)
+LEGACY_FILTERS = ('kalman', 'complementary')
+COLORS = {'bias_kalman': 'tab:purple', 'kalman': 'tab:blue', 'complementary': 'tab:green'}
+
+
+def filter_prefixes(run: dict, chain: str) -> list[tuple[str, str]]:
+    """(filter_type, topic prefix) of every filter of a chain, the main one first."""
+    filters = run.get('filters') or LEGACY_FILTERS
+    return [(kind, chain + prefix) for kind, _, prefix in graph.filter_places(filters)]
+
+
+def _labels(s: dict) -> list[str]:
+    """The filter labels present in a chain's plot series, main filter first."""
+    return [k for k in s.get('filters', ()) if k in s]
+
+
 def final_counts(diagnostics) -> dict[str, int]:
     """topic -> messages its publisher says it sent (``published.<topic>`` keys).
 
@@ -222,6 +238,7 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
         t_cut = t0 + cut
         profile = chain_profile(p, run)
         ch = {
+            'filters': [k for k, _ in filter_prefixes(run, p)],
             'profile': profile,
             'truth_topic': truth_topic,
             'dt_s': dt,
@@ -238,6 +255,7 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
             ch['farrenkopf_error'] = str(exc)
         ch['farrenkopf_sigma_rad'] = bound
         s = {
+            'filters': [k for k, _ in filter_prefixes(run, p)],
             't_raw': tr,
             'theta_true_raw': theta_true_r,
             'theta_m': theta_m,
@@ -249,7 +267,7 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
         late = tr >= t_cut
         ch['accel_only'] = {'rms_error_rad': _rms((theta_m - theta_true_r)[late])}
         ch['gyro_integration'] = {'final_error_rad': float(gyro_int[-1] - theta_true_r[-1])}
-        for label, prefix in (('kalman', p), ('complementary', p + CF)):
+        for label, prefix in filter_prefixes(run, p):
             est_topic, imu_topic, bias_topic = (
                 prefix + t.name for t in (graph.ESTIMATE, graph.IMU_FILTERED, graph.GYRO_BIAS)
             )
@@ -353,7 +371,8 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
         label='accelerometer atan2(f_y, f_z)',
     )
     ax.plot(s['t_raw'], s['gyro_int'] * deg, color='tab:orange', lw=1, label='gyro integration')
-    for label, c in (('kalman', 'tab:blue'), ('complementary', 'tab:green')):
+    for label in _labels(s):
+        c = COLORS[label]
         if label in s:
             ax.plot(s[label]['t'], s[label]['theta'] * deg, color=c, lw=1, label=label)
     ax.set(xlabel='simulation time [s]', ylabel='tilt theta [deg]', title=f'tilt, chain {p0}')
@@ -362,18 +381,20 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
     save(fig, 'theta.png')
 
     fig, ax = plt.subplots(figsize=(10, 4))
-    for label, c in (('kalman', 'tab:blue'), ('complementary', 'tab:green')):
+    for label in _labels(s):
+        c = COLORS[label]
         if label in s:
             ax.plot(s[label]['t'], s[label]['err'] * deg, color=c, lw=0.8, label=f'{label} error')
-    if 'kalman' in s and 'sigma' in s['kalman']:
-        k = s['kalman']
+    main = _labels(s)[0] if _labels(s) else None
+    if main is not None and 'sigma' in s[main]:
+        k = s[main]
         ax.fill_between(
             k['t'],
             -3 * k['sigma'] * deg,
             3 * k['sigma'] * deg,
-            color='tab:blue',
+            color=COLORS[main],
             alpha=0.15,
-            label='Kalman +/-3 sigma (published P)',
+            label=f'{main} +/-3 sigma (published P)',
         )
     ax.axvline(s['t_cut'], color='k', ls='--', lw=0.8, label='convergence cut')
     sig = metrics['chains'][p0].get('farrenkopf_sigma_rad', float('nan'))
@@ -387,7 +408,7 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
     )
     errs = [
         np.abs(s[lb]['err'][s[lb]['t'] >= s['t_cut']])
-        for lb in ('kalman', 'complementary')
+        for lb in _labels(s)
         if lb in s and np.any(s[lb]['t'] >= s['t_cut'])
     ]
     if errs:
@@ -408,7 +429,8 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
     fig, ax = plt.subplots(figsize=(10, 4))
     if 'bt' in s:
         ax.plot(s['tbt'], s['bt'] * deg, 'k', lw=2, label='true gyro bias (x)')
-    for label, c in (('kalman', 'tab:blue'), ('complementary', 'tab:green')):
+    for label in _labels(s):
+        c = COLORS[label]
         if label in s and 'b' in s[label]:
             ax.plot(s[label]['tb'], s[label]['b'] * deg, color=c, lw=1, label=f'{label} b_hat')
     ax.set(xlabel='simulation time [s]', ylabel='gyro bias [deg/s]', title=f'gyro bias, chain {p0}')
@@ -439,7 +461,7 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
     names, rms, bounds = [], [], []
     for p in sorted(series):
         ch, sp = metrics['chains'][p], series[p]
-        for label in ('kalman', 'complementary'):
+        for label in _labels(sp):
             if label in sp:
                 a1.plot(sp[label]['t'], sp[label]['err'] * deg, lw=0.6, label=f'{p} {label}')
                 names.append(f'{p}\n{label}')
@@ -482,7 +504,7 @@ def _markdown(metrics: dict, files: list[str]) -> str:
         '|---|---|---|---|---|---|---|---|---|---|',
     ]
     for p, ch in metrics['chains'].items():
-        for label in ('kalman', 'complementary'):
+        for label in ch.get('filters', LEGACY_FILTERS):
             e = ch.get(label)
             if not e:
                 continue
@@ -594,11 +616,14 @@ def main(argv=None) -> int:
         return 1
     if m['warning']:
         print(f'balancin_report: warning: {m["warning"]}', file=sys.stderr)
+    deg = 180 / math.pi
     for pfx, ch in m['chains'].items():
-        k = ch.get('kalman', {})
+        rms = ', '.join(
+            f'{k} {_fmt(ch[k]["rms_error_rad"], deg)} deg' for k in ch['filters'] if k in ch
+        )
         print(
-            f'chain {pfx} ({ch["profile"]}): kalman RMS {_fmt(k.get("rms_error_rad"), 180 / math.pi)} deg, '
-            f'Farrenkopf sigma {_fmt(ch["farrenkopf_sigma_rad"], 180 / math.pi)} deg'
+            f'chain {pfx} ({ch["profile"]}): RMS {rms}; '
+            f'Farrenkopf sigma {_fmt(ch["farrenkopf_sigma_rad"], deg)} deg'
         )
     print(f'report: {Path(a.out) / "report.md"}')
     return 0

@@ -103,6 +103,28 @@ CONTROL = (READY, LOCKSTEP)
 #: where the complementary filter's outputs go (a remap prefix of the filter node)
 COMPLEMENTARY_PREFIX = 'complementary/'
 
+#: filter_type -> (node name, remap prefix of its outputs) when the filter runs
+#: beside the graph's main filter; the main one (the first of balancin_launch
+#: --filters) is node balancin_kf and publishes imu/data itself.
+FILTER_PLACES = {
+    'bias_kalman': ('balancin_bkf', 'bias_kalman/'),
+    'kalman': ('balancin_course', 'course/'),
+    'complementary': ('balancin_cf', COMPLEMENTARY_PREFIX),
+}
+#: the graph's default filters, main first: the bias-aware filter is the most
+#: accurate with an honest covariance on the real sensor (docs/estimation.md)
+DEFAULT_FILTERS = ('bias_kalman', 'kalman', 'complementary')
+
+
+def filter_places(filters) -> list[tuple[str, str, str]]:
+    """(filter_type, node name, output prefix) of each filter, the first the main one."""
+    out = []
+    for i, kind in enumerate(filters):
+        name, prefix = FILTER_PLACES[kind]
+        out.append((kind, KF_NODE, '') if i == 0 else (kind, name, prefix))
+    return out
+
+
 # --- node names ---------------------------------------------------------------------
 SIM_NODE = 'balancin_sim'
 IMU_NODE = 'balancin_imu'
@@ -121,5 +143,6 @@ IMU_FRAME = 'imu_link'
 def recorded_topics() -> dict[str, str]:
     """Relative or absolute name -> type name of every topic a recorder takes."""
     names = {t.name: t.type_name for t in TOPICS if t not in CONTROL}
-    names.update({t.under(COMPLEMENTARY_PREFIX): t.type_name for t in FILTER_OUTPUTS})
+    for _, prefix in FILTER_PLACES.values():
+        names.update({t.under(prefix): t.type_name for t in FILTER_OUTPUTS})
     return names

@@ -83,6 +83,11 @@ class LockstepGate:
         self._on_ack = on_ack
         node.create_subscription(KeyValue, graph.LOCKSTEP.name, node.guarded(self._ack), ACK_QOS)
 
+    def start(self) -> None:
+        """The clock starts now: silence is measured from here, not from construction."""
+        now = time.monotonic()
+        self.heard = dict.fromkeys(self.taken, now)
+
     def _ack(self, msg: KeyValue) -> None:
         if msg.key in self.taken:
             self.taken[msg.key] = max(self.taken[msg.key], int(msg.value))

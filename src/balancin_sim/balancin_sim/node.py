@@ -482,11 +482,11 @@ class SimulatorNode(GraphNode):
     def _due(self) -> float:
         """Number of output samples that should have been published by now."""
         rtf = self.params['real_time_factor']
+        now = time.monotonic()
+        if self._wall0 is None:  # the clock starts now
+            self._wall0 = now - self._tick
         if rtf == 0.0:
             return math.inf
-        now = time.monotonic()
-        if self._wall0 is None:
-            self._wall0 = now - self._tick
         return (self._sim0 + rtf * (now - self._wall0)) * self.params['output_rate']
 
     def _on_ack(self) -> None:
@@ -529,8 +529,11 @@ class SimulatorNode(GraphNode):
         return self._start_at is not None and now >= self._start_at
 
     def _on_tick(self) -> None:
-        if self._wall0 is None and not self._ready():
-            return
+        if self._wall0 is None:
+            if not self._ready():
+                return
+            if self.gate is not None:
+                self.gate.start()
         due = min(self._due(), self._n_end, self.published + MAX_BURST)
         if self.gate is not None:
             due = min(due, self.gate.allowed(self.published))
