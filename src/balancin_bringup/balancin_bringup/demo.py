@@ -1,14 +1,17 @@
 """balancin_demo (``make demo``): run the graph with recording, then the report.
 
 Steps: ``balancin_launch --duration D --real-time-factor X --seed S --profile P
---record RUN/bag`` (simulator, IMU, Kalman and complementary filters, recorder;
-the simulator waits for the IMU and the recorder), ``run.json`` (options,
-profile, seed, versions), ``balancin_report RUN/bag --out RUN``, then the
-``<out-root>/latest`` symlink.  RUN = ``<out-root>/<UTC timestamp>``.
+--lockstep --record RUN/bag`` (simulator, IMU, the bias-aware, course and
+complementary filters, recorder; the clock starts when every node has matched
+its peers), ``run.json`` (options, profile, seed, versions),
+``balancin_report RUN/bag --out RUN``, then the ``<out-root>/latest`` symlink.
+RUN = ``<out-root>/<UTC timestamp>``.
 
-Defaults: 120 simulated s at real_time_factor 3 (about 40 s of graph on a
-2-core machine; the filters in Python keep up to ~3x, above that they fall
-behind and the stop loses their backlog) — under 2 minutes in total.
+Defaults: 120 simulated s in lockstep with no real-time bound: the graph runs as
+fast as its slowest consumer and the bag is complete at any CPU load (about 40 s
+on a 2-core machine, 45 s with two CPU hogs beside it).  ``--no-lockstep`` runs
+paced by ``--real-time-factor`` instead, where an overloaded machine loses
+samples (counted, and named by the report).
 """
 
 from __future__ import annotations
@@ -73,8 +76,14 @@ def parse_args(argv=None):
     p.add_argument(
         '--real-time-factor',
         type=float,
-        default=3.0,
-        help='simulated seconds per wall second (default 3)',
+        default=0.0,
+        help='simulated seconds per wall second, an upper bound in lockstep (default 0: no bound)',
+    )
+    p.add_argument(
+        '--no-lockstep',
+        dest='lockstep',
+        action='store_false',
+        help='real-time mode: pace by --real-time-factor, lose what the CPU cannot keep up with',
     )
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--profile', default='3dm_gx1', help='IMU catalog profile (default 3dm_gx1)')
@@ -84,8 +93,10 @@ def parse_args(argv=None):
     a = p.parse_args(argv)
     if not a.duration > 0:
         p.error('--duration must be > 0')
-    if not a.real_time_factor > 0:
-        p.error('--real-time-factor must be > 0')
+    if not a.real_time_factor >= 0:
+        p.error('--real-time-factor must be >= 0 (0 = as fast as possible)')
+    if not a.lockstep and a.real_time_factor == 0:
+        p.error('--no-lockstep needs a --real-time-factor > 0 (unpaced real time loses data)')
     return a
 
 
@@ -111,6 +122,7 @@ def main(argv=None) -> int:
         'created_utc': stamp,
         'duration_s': a.duration,
         'real_time_factor': a.real_time_factor,
+        'lockstep': a.lockstep,
         'seed': a.seed,
         'profile': a.profile,
         'chains': {'/': a.profile},
@@ -134,7 +146,7 @@ def main(argv=None) -> int:
         a.profile,
         '--record',
         str(bag),
-    ]
+    ] + (['--lockstep'] if a.lockstep else [])
     print('[balancin_demo] ' + ' '.join(cmd[2:]), flush=True)
     t0 = time.monotonic()
     rc = subprocess.call(cmd)
