@@ -15,13 +15,15 @@ ARGS   ?=
 DEMO_ARGS ?=
 PYTEST_ARGS ?=
 
-.PHONY: help setup build demo test lint pytest colcon-test launch bench lock clean
+.PHONY: help setup build demo test test-under-load soak lint pytest colcon-test launch bench lock clean
 
 help:
 	@echo "make demo    set up (.venv, pinned packages, colcon build) and run the main job"
 	@echo "make test    set up, lint (ruff, import layers) and run every test (src/*/test, test/)"
 	@echo "make launch ARGS='--duration 10'   run balancin_launch with options"
 	@echo "make colcon-test   the same package tests through colcon test + test-result"
+	@echo "make test-under-load   make test 3 times with two CPU hogs running"
+	@echo "make soak    10 min at 1 kHz through the whole graph: zero loss, flat memory"
 	@echo "make bench   print benchmark figures"
 
 $(STAMP): requirements.txt
@@ -58,6 +60,21 @@ pytest: build
 	$(RUN) python -m pytest $(PYTEST_ARGS)
 
 test: lint pytest
+
+# 10 minutes at 1 kHz through the whole graph with the recorder (make test runs 30 s)
+soak: build
+	BALANCIN_SOAK_S=600 $(RUN) python -m pytest test/test_soak.py $(PYTEST_ARGS)
+
+# The suite three times in a row while two CPU hogs compete for the two cores,
+# as on a user's busy machine; the hogs are started and stopped here.
+LOAD_RUNS ?= 3
+test-under-load: build
+	@hogs=(); for i in 1 2; do python3 -c 'while True: pass' & hogs+=($$!); done; \
+	trap 'kill $${hogs[@]} 2>/dev/null' EXIT; \
+	for run in $$(seq $(LOAD_RUNS)); do \
+	  echo "== make test under load: run $$run of $(LOAD_RUNS)"; \
+	  $(MAKE) --no-print-directory test || exit 1; \
+	done
 
 colcon-test: build
 	$(RUN) colcon --log-base log test --base-paths src --event-handlers console_direct+

@@ -17,8 +17,10 @@ import sys
 import time
 
 import pytest
+from rosgraph_msgs.msg import Clock
 
 from balancin_bringup.launcher import build_graph, parse_args
+from balancin_common.testing import Collector, spin_until
 
 pytestmark = pytest.mark.ros
 
@@ -68,7 +70,7 @@ def _bound(inodes):
     return out
 
 
-def test_every_graph_socket_is_on_loopback(tmp_path):
+def test_every_graph_socket_is_on_loopback(ros, executor, tmp_path):
     args = ['--duration', '0', '--record', str(tmp_path / 'bag')]
     n_nodes = len(build_graph(parse_args(args)))
     proc = subprocess.Popen(
@@ -82,7 +84,15 @@ def test_every_graph_socket_is_on_loopback(tmp_path):
         deadline = time.monotonic() + 30
         while len(_children(proc.pid)) < n_nodes and time.monotonic() < deadline:
             time.sleep(0.2)
-        time.sleep(3.0)  # discovery done: every transport has opened its sockets
+        # the clock starts only once every node has matched its peers: all sockets exist
+        probe = ros.create_node('isolation_probe')
+        clock = Collector(probe, Clock, '/clock')
+        executor.add_node(probe)
+        try:
+            assert spin_until(executor, lambda: len(clock) >= 50, 60.0), 'graph never started'
+        finally:
+            executor.remove_node(probe)
+            probe.destroy_node()
         pids = _children(proc.pid)
         assert len(pids) == n_nodes, f'launcher started {len(pids)} of {n_nodes} nodes'
         per_process = {p: _bound(_inodes(p)) for p in pids}

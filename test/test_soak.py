@@ -1,0 +1,98 @@
+"""Soak: the whole graph at 1 kHz with the recorder, in lockstep; zero loss, flat memory.
+
+``make test`` runs BALANCIN_SOAK_S = 30 simulated seconds; ``make soak`` runs 600.
+Checks: every message every publisher sent is in the bag (report's delivery
+table), the bag is complete, the resident set of each node grows by less than
+5 MB between the first and the last quarter of the run, and the launcher stops
+cleanly (exit 0, no child left).
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from balancin_bringup.launcher import build_graph, parse_args
+
+pytestmark = pytest.mark.ros
+SOAK_S = float(os.environ.get('BALANCIN_SOAK_S', '30'))
+RSS_GROWTH_LIMIT_KB = 5 * 1024
+
+
+def _children(pid):
+    out = []
+    for d in os.listdir('/proc'):
+        if d.isdigit():
+            try:
+                with open(f'/proc/{d}/stat') as f:
+                    if int(f.read().rsplit(')', 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _rss_kb(pid):
+    try:
+        with open(f'/proc/{pid}/status') as f:
+            for line in f:
+                if line.startswith('VmRSS:'):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def test_soak_at_1khz_loses_nothing_and_keeps_memory_flat(tmp_path):
+    bag = tmp_path / 'bag'
+    args = [
+        '--rate',
+        '1000',
+        '--duration',
+        str(SOAK_S),
+        '--real-time-factor',
+        '0',
+        '--lockstep',
+        '--record',
+        str(bag),
+    ]
+    n_nodes = len(build_graph(parse_args(args)))
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'balancin_bringup.launcher', *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ),
+    )
+    samples = {}  # pid -> [(t, rss kB)]
+    out = ''
+    try:
+        t0 = time.monotonic()
+        while proc.poll() is None and time.monotonic() - t0 < 60 * SOAK_S + 300:
+            for pid in _children(proc.pid):
+                rss = _rss_kb(pid)
+                if rss is not None:
+                    samples.setdefault(pid, []).append((time.monotonic(), rss))
+            time.sleep(0.5)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            proc.communicate(timeout=30)
+    assert proc.returncode == 0, out[-3000:]
+    assert not _children(proc.pid)
+    assert len(samples) == n_nodes, samples.keys()
+    delivery = json.loads((bag / 'run.json').read_text())['delivery']
+    assert delivery['sent'] and not delivery['shortfall'], delivery['shortfall']
+    sent = {t: d['sent'] for t, d in delivery['sent'].items()}
+    n = int(SOAK_S * 1000)
+    assert sent['/imu/data_raw'] == sent['/imu/data'] == sent['/balancin/ground_truth'] == n
+    for pid, series in samples.items():
+        k = max(1, len(series) // 4)
+        first = max(r for _, r in series[:k])  # after start-up
+        last = max(r for _, r in series[-k:])
+        assert last - first < RSS_GROWTH_LIMIT_KB, (pid, first, last)
