@@ -20,22 +20,9 @@ import pytest
 from rosgraph_msgs.msg import Clock
 
 from balancin_bringup.launcher import build_graph, parse_args
-from balancin_common.testing import Collector, spin_until
+from balancin_common.testing import Collector, child_pids, spin_until
 
 pytestmark = pytest.mark.ros
-
-
-def _children(pid):
-    out = []
-    for d in os.listdir('/proc'):
-        if d.isdigit():
-            try:
-                with open(f'/proc/{d}/stat') as f:
-                    if int(f.read().rsplit(')', 1)[1].split()[1]) == pid:
-                        out.append(int(d))
-            except (OSError, IndexError, ValueError):
-                pass
-    return out
 
 
 def _inodes(pid):
@@ -82,7 +69,7 @@ def test_every_graph_socket_is_on_loopback(ros, executor, tmp_path):
     )
     try:
         deadline = time.monotonic() + 30
-        while len(_children(proc.pid)) < n_nodes and time.monotonic() < deadline:
+        while len(child_pids(proc.pid)) < n_nodes and time.monotonic() < deadline:
             time.sleep(0.2)
         # the clock starts only once every node has matched its peers: all sockets exist
         probe = ros.create_node('isolation_probe')
@@ -93,7 +80,7 @@ def test_every_graph_socket_is_on_loopback(ros, executor, tmp_path):
         finally:
             executor.remove_node(probe)
             probe.destroy_node()
-        pids = _children(proc.pid)
+        pids = child_pids(proc.pid)
         assert len(pids) == n_nodes, f'launcher started {len(pids)} of {n_nodes} nodes'
         per_process = {p: _bound(_inodes(p)) for p in pids}
         assert all(per_process.values()), per_process  # every participant has sockets

@@ -9,29 +9,7 @@ import time
 import pytest
 from sensor_msgs.msg import JointState
 
-from balancin_common.testing import Collector, spin_until
-
-
-def _children(pid):
-    """PIDs whose parent is ``pid`` (from /proc)."""
-    out = []
-    for d in os.listdir('/proc'):
-        if d.isdigit():
-            try:
-                with open(f'/proc/{d}/stat') as f:
-                    if int(f.read().rsplit(')', 1)[1].split()[1]) == pid:
-                        out.append(int(d))
-            except (OSError, IndexError, ValueError):
-                pass
-    return out
-
-
-def _alive(pid):
-    try:
-        with open(f'/proc/{pid}/stat') as f:
-            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
-    except OSError:
-        return False
+from balancin_common.testing import Collector, child_pids, process_alive, spin_until
 
 
 def _launch(*args):
@@ -47,11 +25,11 @@ def _launch(*args):
 def _wait_children(proc, n, timeout=15.0):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        kids = _children(proc.pid)
+        kids = child_pids(proc.pid)
         if len(kids) >= n:
             return kids
         time.sleep(0.05)
-    raise AssertionError(f'launcher started {len(_children(proc.pid))} of {n} children')
+    raise AssertionError(f'launcher started {len(child_pids(proc.pid))} of {n} children')
 
 
 def test_other_process_receives_ground_truth_and_sigint_stops_everything(ros, executor):
@@ -67,7 +45,7 @@ def test_other_process_receives_ground_truth_and_sigint_stops_everything(ros, ex
         out, _ = proc.communicate(timeout=10)
         assert time.monotonic() - t0 < 5.0
         assert proc.returncode == 0, out
-        assert not [k for k in kids if _alive(k)], 'a child outlived the launcher'
+        assert not [k for k in kids if process_alive(k)], 'a child outlived the launcher'
         assert '[/balancin_sim]' in out  # child output prefixed with its node name
     finally:
         if proc.poll() is None:
@@ -131,13 +109,13 @@ def test_child_dying_makes_the_launcher_fail_and_leave_nothing():
     rc, out, kids = _signal_running_graph(lambda proc, kids: os.kill(kids[0], signal.SIGKILL))
     assert rc != 0
     assert 'exited with code' in out or 'died unexpectedly' in out
-    assert not [k for k in kids if _alive(k)]
+    assert not [k for k in kids if process_alive(k)]
 
 
 def test_sigterm_is_forwarded_too():
     rc, out, kids = _signal_running_graph(lambda proc, kids: proc.send_signal(signal.SIGTERM))
     assert rc == 0, out
-    assert not [k for k in kids if _alive(k)]
+    assert not [k for k in kids if process_alive(k)]
 
 
 def test_bad_parameter_fails_with_its_name(tmp_path):
@@ -320,7 +298,7 @@ def test_stop_signal_leaves_no_process_open_bag_or_shared_memory(ros, executor, 
         out, _ = proc.communicate(timeout=20)
         assert time.monotonic() - t0 < 5.0, out[-3000:]
         assert proc.returncode == 0, out[-3000:]
-        assert not [k for k in kids if _alive(k)], 'a child outlived the launcher'
+        assert not [k for k in kids if process_alive(k)], 'a child outlived the launcher'
     finally:
         if proc.poll() is None:
             proc.kill()

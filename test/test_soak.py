@@ -17,23 +17,11 @@ import time
 import pytest
 
 from balancin_bringup.launcher import build_graph, parse_args
+from balancin_common.testing import child_pids
 
 pytestmark = pytest.mark.ros
 SOAK_S = float(os.environ.get('BALANCIN_SOAK_S', '30'))
 RSS_GROWTH_LIMIT_KB = 5 * 1024
-
-
-def _children(pid):
-    out = []
-    for d in os.listdir('/proc'):
-        if d.isdigit():
-            try:
-                with open(f'/proc/{d}/stat') as f:
-                    if int(f.read().rsplit(')', 1)[1].split()[1]) == pid:
-                        out.append(int(d))
-            except (OSError, IndexError, ValueError):
-                pass
-    return out
 
 
 def _rss_kb(pid):
@@ -73,7 +61,7 @@ def test_soak_at_1khz_loses_nothing_and_keeps_memory_flat(tmp_path):
     try:
         t0 = time.monotonic()
         while proc.poll() is None and time.monotonic() - t0 < 60 * SOAK_S + 300:
-            for pid in _children(proc.pid):
+            for pid in child_pids(proc.pid):
                 rss = _rss_kb(pid)
                 if rss is not None:
                     samples.setdefault(pid, []).append((time.monotonic(), rss))
@@ -84,7 +72,7 @@ def test_soak_at_1khz_loses_nothing_and_keeps_memory_flat(tmp_path):
             proc.send_signal(signal.SIGINT)
             proc.communicate(timeout=30)
     assert proc.returncode == 0, out[-3000:]
-    assert not _children(proc.pid)
+    assert not child_pids(proc.pid)
     assert len(samples) == n_nodes, samples.keys()
     delivery = json.loads((bag / 'run.json').read_text())['delivery']
     assert delivery['sent'] and not delivery['shortfall'], delivery['shortfall']

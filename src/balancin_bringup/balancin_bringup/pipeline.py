@@ -36,9 +36,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from balancin_common.constants import STANDARD_GRAVITY
+from balancin_common.jit import jit
 from balancin_imu.catalog import as_axes, load_profile
 from balancin_imu.error_model import ImuErrorModel
-from balancin_kf.batch import estimator_batch, jit, prepare
+from balancin_kf.batch import estimator_batch, prepare
 from balancin_kf.estimator import TiltEstimator
 from balancin_kf.farrenkopf import steady_state
 from balancin_kf.noise import FilterNoise, filter_noise

@@ -139,3 +139,26 @@ class Collector:
 
 #: header.stamp of a message in seconds (kept under this name for existing tests)
 stamp_s = header_seconds
+
+
+def child_pids(pid: int) -> list[int]:
+    """PIDs whose parent is ``pid`` (from /proc): the nodes a launcher started."""
+    out = []
+    for d in os.listdir('/proc'):
+        if d.isdigit():
+            try:
+                with open(f'/proc/{d}/stat') as f:
+                    if int(f.read().rsplit(')', 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def process_alive(pid: int) -> bool:
+    """True while ``pid`` exists and is not a zombie."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except OSError:
+        return False

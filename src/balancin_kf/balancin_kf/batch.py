@@ -47,31 +47,15 @@ rounding); without numba they run as Python loops (about 1 us/sample).
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import lfilter
 
 from balancin_common.constants import STANDARD_GRAVITY
+from balancin_common.jit import jit
 
 from .kalman import TiltKalmanFilter, input_matrix, transition
-
-try:  # optional accelerator for the sequential loops
-    if os.environ.get('BALANCIN_NO_JIT'):
-        raise ImportError
-    from numba import njit as _njit
-
-    def jit(fn):
-        return _njit(cache=True, nogil=True)(fn)
-
-    HAVE_JIT = True
-except ImportError:  # pragma: no cover - depends on the environment
-
-    def jit(fn):
-        return fn
-
-    HAVE_JIT = False
 
 
 # ---------------------------------------------------------------- generic

@@ -23,31 +23,15 @@ in the loop is done on arrays first:
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
+from balancin_common.jit import jit
 from balancin_common.validate import check_range
 
 from .kinematics import ImuReading, imu_reading
 from .reference import Hold, Square, Step
 from .simulation import SAMPLE_FIELDS, Simulation
-
-try:  # optional accelerator for the sequential loop
-    if os.environ.get('BALANCIN_NO_JIT'):
-        raise ImportError
-    from numba import njit as _njit
-
-    def jit(fn):
-        return _njit(cache=True, nogil=True)(fn)
-
-    HAVE_JIT = True
-except ImportError:  # pragma: no cover - depends on the environment
-
-    def jit(fn):
-        return fn
-
-    HAVE_JIT = False
 
 _AW = {'back_calculation': 0, 'conditional': 1, 'none': 2}
 

@@ -1,0 +1,26 @@
+"""``jit``: compile a numeric loop with numba when it is available (no rclpy).
+
+The batch kernels (balancin_kf.batch, balancin_sim.batch) are plain Python
+loops over floats and arrays; numba compiles them (cached on disk, GIL
+released) to native code.  Without numba, or with ``BALANCIN_NO_JIT=1``, the
+same source runs as Python and gives the same results to rounding.
+"""
+
+from __future__ import annotations
+
+import os
+
+try:
+    if os.environ.get('BALANCIN_NO_JIT'):
+        raise ImportError
+    from numba import njit as _njit
+
+    HAVE_JIT = True
+except ImportError:  # pragma: no cover - depends on the environment
+    _njit = None
+    HAVE_JIT = False
+
+
+def jit(fn):
+    """``fn`` compiled by numba (cache, nogil) when HAVE_JIT, else ``fn`` itself."""
+    return _njit(cache=True, nogil=True)(fn) if HAVE_JIT else fn
