@@ -12,13 +12,18 @@ Order of checks for a sample at stamp t_k (previous accepted stamp t_{k-1}):
                                          saturated first sample -> Rejection
                                          "saturated" (no tilt to start from)
 3. dt = t_k - t_{k-1} == 0            -> Rejection "duplicate_stamp"
-4. dt < 0                             -> count "time_backwards", reset, and
-                                         re-initialise on this sample
-                                         (Result event "reset")
-5. dt > max_gap                       -> count "gap"; gap_policy "reset":
-                                         re-initialise (event "reset");
-                                         "predict": predict over the whole gap
-                                         (P grows with dt) and go on
+4. dt < 0 or dt > max_gap, the first  -> Rejection "stamp_jump": one stray
+   sample of such a jump                 stamp (0, 1e5 s, a glitch) must not
+                                         throw the filter state away, so the
+                                         jump is held as *pending* and the
+                                         state kept
+5. the next sample lies within max_gap of the pending one (the jump is
+   confirmed by consecutive samples) -> dt < 0: count "time_backwards",
+   reset and re-initialise on it (event "reset"); dt > max_gap: count "gap",
+   gap_policy "reset" re-initialises, "predict" predicts over the whole gap
+   (P grows with dt).  A sample back on the old time line instead clears the
+   pending jump (it was an isolated outlier).  ``clock_reset()`` (a /clock that
+   went backwards, a bag that loops) confirms a jump at once.
 6. predict(u = gyro_x of *this* sample, dt)
 7. saturated (accelerometer)          -> count "saturated", skip the update
    LOW_NORM tilt (free fall)          -> count "low_norm", skip the update
@@ -71,6 +76,7 @@ REASONS = (
     'duplicate_stamp',
     'time_backwards',
     'gap',
+    'stamp_jump',
     'saturated',
     'low_norm',
     'clipped',
@@ -185,6 +191,7 @@ class TiltEstimator:
         self.counters = {reason: 0 for reason in REASONS}
         self.counters.update(accepted=0, updates=0, resets=0)
         self._last_stamp: Optional[float] = None
+        self._pending: Optional[float] = None  # stamp of a jump not yet confirmed
 
     def _make_filter(self, kind, noise, q_form, tau):
         if kind == 'kalman' and self.consider:
@@ -210,6 +217,7 @@ class TiltEstimator:
         """Forget the state (counters are kept)."""
         self.filter.reset()
         self._last_stamp = None
+        self._pending = None  # stamp of a jump not yet confirmed
 
     def process(
         self, stamp_s: float, gyro_x: float, f_y: float, f_z: float, saturated: bool = False
@@ -237,14 +245,27 @@ class TiltEstimator:
         dt = stamp_s - self._last_stamp
         if dt == 0.0:
             return self._reject(stamp_s, 'duplicate_stamp')
+        if 0.0 < dt <= self.max_gap:
+            self._pending = None  # back on the time line: any pending jump was an outlier
+            return self._step(stamp_s, dt, gyro_x, f_y, f_z, saturated)
+        pending, self._pending = self._pending, stamp_s
+        if pending is None or not 0.0 < stamp_s - pending <= self.max_gap:
+            return self._reject(
+                stamp_s, 'stamp_jump', f'{dt:+.6g} s from the last sample; held until confirmed'
+            )
+        self._pending = None  # two consecutive samples on the new time line: a real jump
         if dt < 0.0:
             self.counters['time_backwards'] += 1
             return self._restart(stamp_s, gyro_x, f_y, f_z, saturated)
-        if dt > self.max_gap:
-            self.counters['gap'] += 1
-            if self.gap_policy == 'reset':
-                return self._restart(stamp_s, gyro_x, f_y, f_z, saturated)
+        self.counters['gap'] += 1
+        if self.gap_policy == 'reset':
+            return self._restart(stamp_s, gyro_x, f_y, f_z, saturated)
         return self._step(stamp_s, dt, gyro_x, f_y, f_z, saturated)
+
+    def clock_reset(self) -> None:
+        """The time base itself went backwards (/clock, a looping bag): start over."""
+        self.counters['time_backwards'] += 1
+        self.reset()
 
     def _force(self, f_y, f_z, rate, rate_prev, dt):
         """Specific force with the lever arm removed and its variances (leverarm.py)."""

@@ -43,7 +43,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 # at import, not inside the 1 Hz diagnostics callback: a first ``import
 # scipy.stats`` there takes 1-4 s of CPU and stalls the subscription meanwhile
@@ -57,7 +58,7 @@ from balancin_common.lockstep import ACK_SPEC, LockstepAcker
 from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
-from balancin_common.stamps import to_seconds
+from balancin_common.stamps import to_ns, to_seconds
 from balancin_imu.catalog import as_axes, load_profile, profile_names
 from balancin_kf.estimator import KINDS, REASONS, Rejection, TiltEstimator
 from balancin_kf.noise import FilterNoise, filter_noise
@@ -323,6 +324,15 @@ class KalmanFilterNode(GraphNode):
             INPUT_QOS,
             event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost),
         )
+        # /clock going backwards (a looping bag, a restarted simulator) confirms a time
+        # jump at once; a stray input stamp alone does not (estimator.py)
+        self._last_clock_ns = None
+        self.clock_sub = self.create_subscription(
+            ClockMsg,
+            graph.CLOCK.name,
+            self.guarded(self._on_clock),
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT),
+        )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.diag_timer = self.create_timer(
             DIAG_PERIOD, self.guarded(self.publish_diagnostics), clock=steady
@@ -374,6 +384,15 @@ class KalmanFilterNode(GraphNode):
         self._on_imu(msg)
         if self.acker is not None:
             self.acker.taken(self.received)
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        t_ns = to_ns(msg.clock)
+        last, self._last_clock_ns = self._last_clock_ns, t_ns
+        if last is not None and t_ns < last:
+            self.est.clock_reset()
+            self.get_logger().info(
+                f'{graph.CLOCK.name} went back {(last - t_ns) * 1e-9:.3f} s: filter restarted'
+            )
 
     def _input_age(self) -> float:
         """Wall seconds since the last input sample (inf before the first)."""

@@ -127,7 +127,8 @@ def corrupt(t, gyro, fy, fz):
     fy[900:905] = np.nan
     t[1500] = t[1499]  # duplicate stamp
     t[2000:] += 0.5  # gap > max_gap
-    t[3000] = t[2999] - 0.05  # backwards -> reset
+    t[3000:] -= 1.05  # the time line jumps back (confirmed by the next sample) -> reset
+    t[3500] = 0.0  # one stray stamp: an outlier, counted, the state kept
     sat[4000:4050] = True  # saturated: predict only
     fy[5000], fz[5000] = 0.1, 0.1  # free fall: LOW_NORM, predict only
     fz[5500] = np.inf
@@ -195,4 +196,5 @@ def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty, 
     np.testing.assert_allclose(b['nis'], s['nis'], rtol=1e-9, atol=1e-9)
     if dirty:
         assert e_s.counters['resets'] >= 1 and e_s.counters['gap'] >= 1
+        assert e_s.counters['stamp_jump'] == 3  # gap, jump back, stray stamp: first sample each
         assert e_s.counters['nonfinite'] == 7 and e_s.counters['saturated'] == 50

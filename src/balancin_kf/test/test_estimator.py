@@ -67,9 +67,12 @@ def test_every_rejection_reason_counted(est):
     assert isinstance(r, Result) and not r.updated and r.event == 'predict'
     r = est.process(0.06, 0.0, 0.0, 0.0)  # free fall
     assert isinstance(r, Result) and not r.updated and r.flags & TiltFlag.LOW_NORM
-    r = est.process(1.0, 0.0, *f_of(0.1))  # gap 0.94 s > 0.1 s, policy predict
+    r = est.process(1.0, 0.0, *f_of(0.1))  # gap 0.94 s > 0.1 s: held until confirmed
+    assert isinstance(r, Rejection) and r.reason == 'stamp_jump'
+    r = est.process(1.01, 0.0, *f_of(0.1))  # confirmed; policy predict
     assert isinstance(r, Result) and r.updated
-    r = est.process(0.5, 0.0, *f_of(-0.2))  # backwards
+    assert est.process(0.5, 0.0, *f_of(-0.2)).reason == 'stamp_jump'  # backwards
+    r = est.process(0.51, 0.0, *f_of(-0.2))  # confirmed
     assert isinstance(r, Result) and r.event == 'reset' and r.theta == pytest.approx(-0.2)
     c = est.counters
     assert (
@@ -77,27 +80,54 @@ def test_every_rejection_reason_counted(est):
         c['duplicate_stamp'],
         c['saturated'],
         c['low_norm'],
+        c['stamp_jump'],
         c['gap'],
         c['time_backwards'],
         c['resets'],
-    ) == (3, 1, 1, 1, 1, 1, 1)
+    ) == (3, 1, 1, 1, 2, 1, 1, 1)
 
 
 def test_backwards_time_resets_cleanly():
     est = TiltEstimator(noise=NOISE)
     feed(est, 200, gyro=0.05, theta=0.3)  # gyro bias 0.05 learned a bit
     assert est.filter.bias != 0.0
-    r = est.process(0.5, 0.05, *f_of(-0.4))
+    assert est.process(0.5, 0.05, *f_of(-0.4)).reason == 'stamp_jump'
+    r = est.process(0.51, 0.05, *f_of(-0.4))  # a second sample on the new time line
     assert r.event == 'reset' and r.theta == pytest.approx(-0.4) and r.bias == 0.0
     # and continues normally from the new time base
-    r = est.process(0.51, 0.05, *f_of(-0.4))
-    assert r.updated and r.stamp == 0.51
+    r = est.process(0.52, 0.05, *f_of(-0.4))
+    assert r.updated and r.stamp == 0.52
+
+
+@pytest.mark.parametrize('stray', [0.0, 1e5, 1.0])
+def test_one_stray_stamp_keeps_the_state(stray):
+    """A single valid-looking sample stamped 0, 1e5 s or a second early is an outlier:
+    counted, the filter state (and its learned gyro bias) kept."""
+    est = TiltEstimator(noise=NOISE)
+    out = feed(est, 200, gyro=0.05, theta=0.3)  # stamps 0 .. 1.99 s
+    bias, P = est.filter.bias, est.filter.P.copy()
+    assert bias != 0.0
+    r = est.process(stray, 0.05, *f_of(0.3))
+    assert isinstance(r, Rejection) and r.reason == 'stamp_jump'
+    assert est.filter.bias == bias and np.array_equal(est.filter.P, P)
+    r = est.process(out[-1].stamp + 0.01, 0.05, *f_of(0.3))  # back on the time line
+    assert isinstance(r, Result) and r.event == 'update' and r.updated
+    assert est.counters['resets'] == 0 and est.counters['stamp_jump'] == 1
+
+
+def test_clock_reset_starts_over():
+    est = TiltEstimator(noise=NOISE)
+    feed(est, 50)
+    est.clock_reset()
+    assert not est.filter.initialized and est.counters['time_backwards'] == 1
+    assert est.process(0.0, 0.0, *f_of(0.2)).event == 'init'
 
 
 def test_gap_policy_reset():
     est = TiltEstimator(noise=NOISE, max_gap=0.1, gap_policy='reset')
     feed(est, 10)
-    r = est.process(5.0, 0.0, *f_of(0.7))
+    assert est.process(5.0, 0.0, *f_of(0.7)).reason == 'stamp_jump'
+    r = est.process(5.01, 0.0, *f_of(0.7))
     assert r.event == 'reset' and r.theta == pytest.approx(0.7)
     assert est.counters['gap'] == 1
 
@@ -106,7 +136,8 @@ def test_gap_policy_predict_grows_covariance():
     est = TiltEstimator(noise=NOISE, max_gap=0.1)
     out = feed(est, 100)
     P_before = out[-1].P[0, 0]
-    est.process(0.99 + 5.0, 0.0, *f_of(0.1), saturated=True)
+    est.process(0.99 + 5.0, 0.0, *f_of(0.1), saturated=True)  # held until confirmed
+    est.process(1.0 + 5.0, 0.0, *f_of(0.1), saturated=True)
     assert est.filter.P[0, 0] > P_before
 
 

@@ -544,3 +544,24 @@ def test_consider_parameter_reaches_the_estimator():
     vals.update(filter_type='bias_kalman', imu_offset=0.1, imu_output='instantaneous')
     est = build_estimator(vals)[0]
     assert est.kind == 'bias_kalman' and est.imu_offset == 0.1 and not est.midpoint
+
+
+def test_clock_going_back_restarts_the_filter(executor, ros):
+    """A /clock that jumps back (a looping bag) confirms the time jump at once."""
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    node = KalmanFilterNode(parameter_overrides=[Parameter('stale_after', value=60.0)])
+    rig = Rig(executor, [node])
+    clock = rig.test.create_publisher(Clock, '/clock', 10)
+    try:
+        rig.send([make_imu(*s) for s in static_samples(50, seed=5)], 50)
+        assert node.est.filter.initialized
+        assert spin_until(executor, lambda: clock.get_subscription_count() > 0, 10.0)
+        for sec in (10, 11, 5):
+            clock.publish(Clock(clock=Time(sec=sec)))
+            spin_until(executor, lambda: False, 0.2)
+        assert spin_until(executor, lambda: node.est.counters['time_backwards'] == 1, 5.0)
+        assert not node.est.filter.initialized  # restarts on the next sample
+    finally:
+        rig.close()
