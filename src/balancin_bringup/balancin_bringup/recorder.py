@@ -249,8 +249,9 @@ def parse_args(argv=None):
         '--reliability',
         choices=('best_effort', 'reliable'),
         default='best_effort',
-        help='subscription reliability (default best_effort: see docs/tools.md, '
-        'reliable readers were seen to stall for good in the multi-process graph)',
+        help='subscription reliability (default best_effort: a recorder that falls behind '
+        'loses samples instead of slowing reliable writers; what it lost is counted against '
+        'the publishers in the report; --lockstep records reliably, see docs/tools.md)',
     )
     p.add_argument(
         '--flush-period',
