@@ -162,7 +162,8 @@ class RecorderNode(GraphNode):
             history=HistoryPolicy.KEEP_LAST,
             depth=DEPTH,
             reliability=ReliabilityPolicy.RELIABLE
-            if reliable and self.reliable
+            # /diagnostics always reliably: it is slow, and it carries the final counts
+            if reliable and (self.reliable or name == graph.DIAGNOSTICS.name)
             else ReliabilityPolicy.BEST_EFFORT,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
         )

@@ -118,34 +118,55 @@ def _labels(s: dict) -> list[str]:
     return [k for k in s.get('filters', ()) if k in s]
 
 
-def final_counts(diagnostics) -> dict[str, int]:
-    """topic -> messages its publisher says it sent (``published.<topic>`` keys).
-
-    Each node's last status wins (the final report it publishes when it stops).
-    """
+def _last_status(diagnostics) -> dict[str, dict]:
+    """status name -> its last key/values (the final report a node publishes when it stops)."""
     last: dict[str, dict] = {}
     for _, arr in diagnostics:
         for st in arr.status:
             last[st.name] = {k.key: k.value for k in st.values}
+    return last
+
+
+def final_counts(diagnostics, kind: str = 'published') -> dict[str, int]:
+    """topic -> messages its publisher says it sent (``published.<topic>`` keys)."""
     sent: dict[str, int] = {}
-    for kv in last.values():
+    for kv in _last_status(diagnostics).values():
         for key, value in kv.items():
-            if key.startswith('published.'):
-                topic = key[len('published.') :]
+            if key.startswith(kind + '.'):
+                topic = key[len(kind) + 1 :]
                 sent[topic] = max(sent.get(topic, 0), int(value))
     return sent
 
 
+def reader_counts(diagnostics) -> dict[str, tuple[str, int]]:
+    """'<status> <- <topic>' -> (topic, messages that node's reader says it received)."""
+    out = {}
+    for name, kv in _last_status(diagnostics).items():
+        for key, value in kv.items():
+            if key.startswith('received.'):
+                topic = key[len('received.') :]
+                out[f'{name.split(":")[0]} <- {topic}'] = (topic, int(value))
+    return out
+
+
 def delivery_check(rd, data) -> dict:
     """Sent (final /diagnostics counts) against recorded, per topic; the shortfalls."""
-    sent = final_counts(data.get(graph.DIAGNOSTICS.name, []))
+    diagnostics = data.get(graph.DIAGNOSTICS.name, [])
+    sent = final_counts(diagnostics)
     per_topic, shortfall = {}, {}
     for topic, n in sorted(sent.items()):
         got = len(data.get(topic, []))
         per_topic[topic] = {'sent': n, 'recorded': got, 'lost': n - got}
         if got < n:
             shortfall[topic] = per_topic[topic]
-    return {'sent': per_topic, 'shortfall': shortfall}
+    # the graph's own readers: what each filter / IMU node took of its input
+    readers = {}
+    for label, (topic, got) in sorted(reader_counts(diagnostics).items()):
+        if topic in sent:
+            readers[label] = {'sent': sent[topic], 'received': got, 'lost': sent[topic] - got}
+            if got < sent[topic]:
+                shortfall[label] = {'sent': sent[topic], 'recorded': got, 'lost': sent[topic] - got}
+    return {'sent': per_topic, 'readers': readers, 'shortfall': shortfall}
 
 
 def chain_profile(prefix: str, run: dict) -> str:
@@ -193,10 +214,12 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
     metrics['delivery'] = delivery
     if delivery['shortfall']:
         metrics['complete'] = False
-        short = ', '.join(
-            f'{t} {d["recorded"]} of {d["sent"]}' for t, d in delivery['shortfall'].items()
+        short = '; '.join(
+            f'{t}: {d["recorded"]} of {d["sent"]} '
+            + ('received by that node' if ' <- ' in t else 'in the bag')
+            for t, d in delivery['shortfall'].items()
         )
-        text = f'messages sent but not in the bag: {short}'
+        text = f'messages lost: {short}'
         metrics['warning'] = f'{metrics["warning"]}; {text}' if metrics['warning'] else text
     elif not delivery['sent']:
         metrics['complete'] = False

@@ -357,6 +357,7 @@ class ImuNode(GraphNode):
     def counters(self) -> dict:
         """published, rejected.<reason>, stamp_interval_mismatch, saturated.<sensor>.<axis>."""
         c = {'received': self.received, 'published': self.published}
+        c[f'received.{self.sub.topic_name}'] = self.received
         c.update({f'published.{t}': n for t, n in self.sent.items()})
         c.update({f'rejected.{r}': n for r, n in self.rejected.items()})
         c['stamp_interval_mismatch'] = self.stamp_mismatches

@@ -569,6 +569,7 @@ class KalmanFilterNode(GraphNode):
             ('profile', v['profile']),
             ('input_rate_hz', f'{win["received"] / elapsed:.6g}'),
             ('received', str(self.received)),
+            (f'received.{self.sub.topic_name}', str(self.received)),
             ('input_age_s', f'{self._input_age():.3f}'),
             ('stale', str(self.stale).lower()),
             ('published', str(self.published)),
