@@ -70,12 +70,14 @@ def test_topics_types_names_frames_and_stamps(ros, executor):
     assert clocks and clocks[-1] == pytest.approx(5.0, abs=1e-9)
 
 
-def test_output_rate_within_one_percent_of_wall_time(ros, executor):
-    # real_time_factor 1: 5 s of simulated time is 5 s of wall time at 100 Hz
+def test_real_time_factor_one_never_runs_ahead_of_wall_time(ros, executor):
+    """real_time_factor 1 paces simulated time by the wall clock: 5 s of it cannot arrive
+    in less than 5 s (minus one 10 ms tick).  A loaded machine may make it slower, which
+    is a speed figure for bench/, not a correctness claim."""
     sim, got = _run(executor, ros, 5.0, real_time_factor=1.0)
-    recv = got['truth'].recv
-    rate = (len(recv) - 1) / (recv[-1] - recv[0])
-    assert rate == pytest.approx(100.0, rel=0.01)
+    assert len(got['truth']) == 500
+    # measured at the publisher (sim._wall0: its wall-clock origin): load can only delay
+    assert time.monotonic() - sim._wall0 >= 5.0 - 0.02
 
 
 def test_perfect_imu_consistent_with_joint_state(ros, executor):
