@@ -395,9 +395,7 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
     )
     ax.plot(s['t_raw'], s['gyro_int'] * deg, color='tab:orange', lw=1, label='gyro integration')
     for label in _labels(s):
-        c = COLORS[label]
-        if label in s:
-            ax.plot(s[label]['t'], s[label]['theta'] * deg, color=c, lw=1, label=label)
+        ax.plot(s[label]['t'], s[label]['theta'] * deg, color=COLORS[label], lw=1, label=label)
     ax.set(xlabel='simulation time [s]', ylabel='tilt theta [deg]', title=f'tilt, chain {p0}')
     ax.legend(loc='upper right', fontsize=8)
     ax.grid(alpha=0.3)
@@ -405,9 +403,13 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
 
     fig, ax = plt.subplots(figsize=(10, 4))
     for label in _labels(s):
-        c = COLORS[label]
-        if label in s:
-            ax.plot(s[label]['t'], s[label]['err'] * deg, color=c, lw=0.8, label=f'{label} error')
+        ax.plot(
+            s[label]['t'],
+            s[label]['err'] * deg,
+            color=COLORS[label],
+            lw=0.8,
+            label=f'{label} error',
+        )
     main = _labels(s)[0] if _labels(s) else None
     if main is not None and 'sigma' in s[main]:
         k = s[main]
@@ -453,9 +455,14 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
     if 'bt' in s:
         ax.plot(s['tbt'], s['bt'] * deg, 'k', lw=2, label='true gyro bias (x)')
     for label in _labels(s):
-        c = COLORS[label]
-        if label in s and 'b' in s[label]:
-            ax.plot(s[label]['tb'], s[label]['b'] * deg, color=c, lw=1, label=f'{label} b_hat')
+        if 'b' in s[label]:
+            ax.plot(
+                s[label]['tb'],
+                s[label]['b'] * deg,
+                color=COLORS[label],
+                lw=1,
+                label=f'{label} b_hat',
+            )
     ax.set(xlabel='simulation time [s]', ylabel='gyro bias [deg/s]', title=f'gyro bias, chain {p0}')
     ax.legend(loc='upper right', fontsize=8)
     ax.grid(alpha=0.3)

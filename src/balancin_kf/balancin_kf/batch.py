@@ -526,8 +526,7 @@ def estimator_batch(
     # EKF, lever-arm removal) run the streaming path for every sample
     stream_only = est.consider or est.kind == 'bias_kalman' or est.imu_offset != 0.0
     if stream_only:
-        cand = np.zeros_like(cand)
-        breaks = np.arange(N)
+        cand = np.zeros_like(cand)  # no regular run: every sample goes through est.process
     k = 0
     while k < N:
         f = est.filter
