@@ -506,7 +506,9 @@ def estimator_batch(
     again on the next chunk continues the stream).
 
     Returns arrays (N,) of FIELDS plus ``accepted`` (a Result was returned),
-    ``updated``; rejected samples hold NaN.  est.counters end as after the
+    ``updated``; rejected samples hold NaN.  For "bias_kalman" also
+    ``accel_bias`` (N, 2) [m/s^2] and ``P_full`` (N, 4, 4); its innovation
+    and S are vectors, so those two fields hold NaN and ``nis`` has 2 dof.  est.counters end as after the
     streaming run.  A sample is *regular* when it and its predecessor are
     finite, its predecessor was accepted and updated, 0 < dt <= max_gap, it is
     not saturated and its tilt is usable; maximal runs of regular samples go
@@ -518,6 +520,9 @@ def estimator_batch(
     N = len(t)
     breaks = np.flatnonzero(~cand)  # the samples that end a regular run
     out = {k: np.empty(N) for k in FIELDS}  # every sample is written below
+    if est.kind == 'bias_kalman':
+        out['accel_bias'] = np.full((N, 2), math.nan)
+        out['P_full'] = np.full((N, 4, 4), math.nan)
     accepted = np.zeros(N, dtype=bool)
     updated = np.zeros(N, dtype=bool)
     kalman = est.kind == 'kalman'
@@ -564,9 +569,13 @@ def _stream_one(est, k, t, u, fy, fz, sat, out, accepted, updated):
         return
     accepted[k] = True
     updated[k] = r.updated
-    vals = (r.theta, r.omega, r.bias, r.P[0, 0], r.P[0, 1], r.P[1, 1], r.innovation, r.S, r.nis)
+    nu, S = (r.innovation, r.S) if r.nis_dof == 1 else (math.nan, math.nan)
+    vals = (r.theta, r.omega, r.bias, r.P[0, 0], r.P[0, 1], r.P[1, 1], nu, S, r.nis)
     for name, v in zip(FIELDS, vals):
         out[name][k] = v
+    if r.accel_bias is not None:
+        out['accel_bias'][k] = r.accel_bias
+        out['P_full'][k] = r.P
 
 
 def _batch_span(est, s, e, t, u, zm, Rm, clip, out, kalman) -> int:
@@ -616,11 +625,14 @@ def _batch_span(est, s, e, t, u, zm, Rm, clip, out, kalman) -> int:
             _cf_span(f.theta, f.bias, f.tau, u[sl], z, dt, th, nu)
         out['bias'][sl] = f.bias
         np.subtract(u[sl], f.bias, out=out['omega'][sl])
-        out['p00'][sl] = f.var_plus
+        # elapsed time after each predict, summed in the streaming order
+        elapsed = np.cumsum(np.concatenate(([f._elapsed], dt)))[1:]
+        out['p00'][sl] = f.tilt_var(th, elapsed)
         out['p01'][sl] = 0.0
-        out['p11'][sl] = f._var_b
-        np.add(Rm[sl], f.var_minus, out=out['S'][sl])
+        out['p11'][sl] = f.gyro_offset_var(elapsed) if f.offsets is not None else f._var_b
+        out['S'][sl] = f.innovation_var(Rm[sl], dt, elapsed)
         f._theta = float(th[-1])  # dt_acc stays 0: every step updated
+        f._elapsed = float(elapsed[-1])
     nu = out['innovation'][d]
     np.divide(nu * nu, out['S'][d], out=out['nis'][d])
     est._last_stamp = float(t[s + done - 1])

@@ -45,7 +45,9 @@ Kinds: "kalman" = the course filter x = [theta, b] (with ``consider`` on,
 default, the accelerometer bias is a Schmidt consider state, consider.py:
 P includes the error it cannot remove); "bias_kalman" = the EKF with the
 accelerometer biases in the state (bias_kalman.py, P 4x4, ``accel_bias``
-in the Result, NIS with 2 dof); "complementary".
+in the Result, NIS with 2 dof); "complementary" (with ``consider`` on,
+default, its P includes the b tau and accelerometer-bias offsets it never
+removes, complementary.BiasOffsets).
 
 ``imu_offset`` r != 0: the lever-arm terms r omega^2, r alpha are removed
 with the bias-corrected gyro and their noise added to R (leverarm.py).
@@ -64,7 +66,7 @@ from typing import Optional, Union
 import numpy as np
 
 from .bias_kalman import BiasAwareTiltFilter, initial_covariance
-from .complementary import ComplementaryFilter
+from .complementary import BiasOffsets, ComplementaryFilter
 from .consider import ConsiderTiltFilter
 from .kalman import TiltKalmanFilter
 from .leverarm import remove_lever_arm
@@ -160,8 +162,11 @@ class TiltEstimator:
         g: gravity [m/s^2] for asin and the CF's level tilt std.
         q_form: KF process noise form ("exact" | "first_order").
         tau: CF time constant [s]; None -> crossover_tau at noise.dt.
-        consider: kalman only: consider the accelerometer bias of
-            noise.accel_bias (no effect when it is None or zero).
+        consider: kalman: consider the accelerometer bias of
+            noise.accel_bias (no effect when it is None or zero);
+            complementary: publish P with the gyro and accelerometer biases
+            it never removes (complementary.BiasOffsets); no effect on the
+            other kinds and on any estimate.
         imu_output: "mean" or "instantaneous" sample convention.
         imu_offset: IMU distance from the pivot along the bar [m].
         """
@@ -186,6 +191,7 @@ class TiltEstimator:
         self.midpoint = imu_output == 'mean'
         self.imu_offset = float(imu_offset)
         self.consider = bool(consider) and kind == 'kalman' and _has_bias(noise)
+        self._cf_consider = bool(consider) and kind == 'complementary'
         self.filter = self._make_filter(kind, noise, q_form, tau)
         self._prev_rate = 0.0
         self.counters = {reason: 0 for reason in REASONS}
@@ -209,7 +215,24 @@ class TiltEstimator:
             raise ValueError('complementary filter needs tau or noise.dt')
         dt = noise.dt if noise.dt is not None else 0.01
         return ComplementaryFilter.from_noise(
-            noise.sigma_v, noise.sigma_u, noise.sigma_theta_level(self.g), dt, tau
+            noise.sigma_v,
+            noise.sigma_u,
+            noise.sigma_theta_level(self.g),
+            dt,
+            tau,
+            offsets=self._cf_offsets(noise) if self._cf_consider else None,
+        )
+
+    def _cf_offsets(self, noise):
+        """The CF's considered biases: the catalog's, unless P0 sets the gyro's."""
+        ab = noise.accel_bias if noise.accel_bias is not None else AccelBiasModel()
+        return BiasOffsets(
+            gyro_var=None if self.P0 is not None else noise.gyro_bias_var,
+            gyro_walk=noise.gyro_bias_walk,
+            accel_var=(ab.prior_var(0), ab.prior_var(1)),
+            accel_walk=(ab.walk_rate(0), ab.walk_rate(1)),
+            measurement=self.measurement,
+            g=self.g,
         )
 
     # ----------------------------------------------------------------- public

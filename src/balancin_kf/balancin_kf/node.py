@@ -36,6 +36,7 @@ warned (throttled) and never produce a non-finite output.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -93,7 +94,8 @@ SPECS = [
         'consider',
         True,
         'kalman: consider the accelerometer bias of the profile in P '
-        '(Schmidt-Kalman; off = the plain course filter)',
+        '(Schmidt-Kalman; off = the plain course filter); complementary: P includes the '
+        'gyro and accelerometer bias offsets it never removes (off = white noise only)',
     ),
     Spec(
         'imu_output',
@@ -239,12 +241,11 @@ def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
     """(estimator, noise, profile) from validated parameter values (raises ValueError)."""
     profile = load_profile(v['profile'])
     base = filter_noise(profile, 1.0 / v['rate'])
-    noise = FilterNoise(
+    noise = dataclasses.replace(
+        base,
         sigma_v=base.sigma_v if v['sigma_v'] == UNSET else v['sigma_v'],
         sigma_u=base.sigma_u if v['sigma_u'] == UNSET else v['sigma_u'],
         sigma_a=base.sigma_a if v['sigma_a'] == UNSET else v['sigma_a'],
-        dt=base.dt,
-        accel_bias=base.accel_bias,
     )
     if not noise.sigma_a > 0.0:
         raise ValueError(

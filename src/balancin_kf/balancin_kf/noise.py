@@ -74,6 +74,10 @@ class AccelBiasModel:
         """Random-walk density of the in-run bias, axis i [m/s^2/sqrt(s)]."""
         return bias_walk_density(self.random_walk[i], self.instability[i], self.corr_time[i])
 
+    def walk_rate(self, i: int) -> float:
+        """Growth rate of the unbounded part of the bias variance, axis i [m^2/s^5]."""
+        return random_walk_rate(self.random_walk[i], self.instability[i], self.corr_time[i])
+
     def is_zero(self) -> bool:
         """True if the model has no bias at all (nothing to consider)."""
         return not any(self.static + self.instability + self.random_walk)
@@ -88,6 +92,13 @@ class FilterNoise:
     sigma_a: per-sample accelerometer noise std on each of y, z [m/s^2].
     dt: nominal sample period sigma_a was computed for [s] (None if unknown).
     accel_bias: AccelBiasModel of the y, z accelerometer axes (None = no bias).
+    gyro_bias_var: variance of the gyro bias at turn-on, B^2 + sigma_b^2
+        (Gauss-Markov part stationary) [rad^2/s^2]; None = unknown.
+    gyro_bias_walk: growth rate of the unbounded (random-walk) part of the
+        gyro bias variance, K^2 (+ sigma_b^2 when tau = inf) [rad^2/s^3].
+
+    The last two feed the complementary filter's honest covariance: it never
+    estimates the bias, so its tilt error carries b tau (complementary.py).
     """
 
     sigma_v: float
@@ -95,6 +106,8 @@ class FilterNoise:
     sigma_a: float
     dt: Optional[float] = None
     accel_bias: Optional[AccelBiasModel] = None
+    gyro_bias_var: Optional[float] = None
+    gyro_bias_walk: float = 0.0
 
     def sigma_theta_level(self, g: float = STANDARD_GRAVITY) -> float:
         """Tilt std sigma_a / g at small tilt and no acceleration [rad]."""
@@ -123,6 +136,18 @@ def bias_walk_density(random_walk: float, bias_instability: float, corr_time: fl
     return math.sqrt(random_walk**2 + gm_psd)
 
 
+def random_walk_rate(random_walk: float, bias_instability: float, corr_time: float) -> float:
+    """d Var[b] / dt of the unbounded part of a catalog bias: K^2, plus sigma_b^2
+    when tau = inf (the catalog's random-walk bias instability).  The
+    Gauss-Markov part is bounded (its variance is in the turn-on prior)."""
+    return random_walk**2 + (bias_instability**2 if math.isinf(corr_time) else 0.0)
+
+
+def gyro_bias_prior(static_bias: float, bias_instability: float, corr_time: float) -> float:
+    """Turn-on gyro bias variance B^2 + sigma_b^2 (GM part stationary) [rad^2/s^2]."""
+    return static_bias**2 + (bias_instability**2 if math.isfinite(corr_time) else 0.0)
+
+
 def filter_noise(profile, dt: float, axis: int = 0) -> FilterNoise:
     """Filter noise for the seesaw from a catalog ``SensorProfile``.
 
@@ -135,11 +160,10 @@ def filter_noise(profile, dt: float, axis: int = 0) -> FilterNoise:
         raise ValueError(f'dt must be finite and > 0, got {dt!r}')
     gyro, accel = profile.gyro, profile.accel
     sigma_v = _axis_value(gyro, 'noise_density', axis)
-    sigma_u = bias_walk_density(
-        _axis_value(gyro, 'random_walk', axis),
-        _axis_value(gyro, 'bias_instability', axis),
-        _axis_value(gyro, 'corr_time', axis),
+    k_g, sb_g, tau_g = (
+        _axis_value(gyro, name, axis) for name in ('random_walk', 'bias_instability', 'corr_time')
     )
+    sigma_u = bias_walk_density(k_g, sb_g, tau_g)
     n_a = 0.5 * (_axis_value(accel, 'noise_density', 1) + _axis_value(accel, 'noise_density', 2))
     sigma_a = n_a / math.sqrt(dt)
     for name, val in (('sigma_v', sigma_v), ('sigma_u', sigma_u), ('sigma_a', sigma_a)):
@@ -151,6 +175,8 @@ def filter_noise(profile, dt: float, axis: int = 0) -> FilterNoise:
         sigma_a=sigma_a,
         dt=float(dt),
         accel_bias=accel_bias_model(accel),
+        gyro_bias_var=gyro_bias_prior(_axis_value(gyro, 'static_bias', axis), sb_g, tau_g),
+        gyro_bias_walk=random_walk_rate(k_g, sb_g, tau_g),
     )
 
 

@@ -5,7 +5,8 @@
 balancin_kf:
   ros__parameters:
     filter_type: kalman        # kalman | bias_kalman | complementary (read-only)
-    consider: true             # kalman: accelerometer bias as a consider state in P
+    consider: true             # kalman: accelerometer bias as a consider state in P;
+                               # complementary: bias offsets b*tau, h.b_a in its P
     imu_output: mean           # mean | instantaneous  (input sample convention)
     imu_offset: 0.0            # m     IMU distance from the pivot along the bar
     profile: 3dm_gx1           # balancin_imu catalog key: Q and R defaults (read-only)

@@ -1,5 +1,6 @@
 """Batch paths (batch.py) equal the streaming filters to 1e-9 rad over whole seeded runs."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,11 +11,18 @@ from balancin_kf.complementary import ComplementaryFilter
 from balancin_kf.estimator import Result, TiltEstimator
 from balancin_kf.farrenkopf import steady_state
 from balancin_kf.kalman import TiltKalmanFilter
-from balancin_kf.noise import FilterNoise
+from balancin_kf.noise import AccelBiasModel, FilterNoise
 from balancin_kf.tilt import STANDARD_GRAVITY as G
 
 DT = 0.01
 NOISE = FilterNoise(sigma_v=1.02e-3, sigma_u=4.9e-5, sigma_a=0.0667, dt=DT)
+#: with every bias the CF considers (turn-on and random-walk parts): its P and S vary
+BIASED = dataclasses.replace(
+    NOISE,
+    accel_bias=AccelBiasModel(static=(0.1, 0.08), random_walk=(2e-3, 1e-3)),
+    gyro_bias_var=1.5e-4,
+    gyro_bias_walk=1e-8,
+)
 TOL = 1e-9  # rad, the issue's requirement
 
 
@@ -166,7 +174,8 @@ def stream_est(est, t, gyro, fy, fz, sat):
 @pytest.mark.parametrize('measurement,gap_policy', [('atan2', 'predict'), ('asin', 'reset')])
 @pytest.mark.parametrize('dirty', [False, True])
 @pytest.mark.parametrize('imu_output', ['mean', 'instantaneous'])
-def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty, imu_output):
+@pytest.mark.parametrize('noise', [NOISE, BIASED], ids=['white', 'biased'])
+def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty, imu_output, noise):
     n = 8000
     t, gyro, fy, fz, _ = data(n, seed=7)
     sat = np.zeros(n, dtype=bool)
@@ -176,7 +185,7 @@ def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty, 
         fy[6000:6003] = 1.05 * G  # asin CLIPPED: used with its maximum R
     kw = dict(
         kind=kind,
-        noise=NOISE,
+        noise=noise,
         measurement=measurement,
         gap_policy=gap_policy,
         imu_output=imu_output,

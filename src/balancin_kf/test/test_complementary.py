@@ -4,8 +4,15 @@ import math
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
-from balancin_kf.complementary import ComplementaryFilter, crossover_tau, steady_variance
+from balancin_kf import batch
+from balancin_kf.complementary import (
+    BiasOffsets,
+    ComplementaryFilter,
+    crossover_tau,
+    steady_variance,
+)
 
 DT = 0.01
 
@@ -119,3 +126,51 @@ def test_api_guards():
         cf.update(math.nan, 1e-4)
     cf.reset()
     assert not cf.initialized
+
+
+@pytest.mark.parametrize('measurement', ['atan2', 'asin'])
+def test_considered_offsets_make_the_published_sigma_honest(measurement):
+    """M runs at a fixed tilt, each with its own gyro offset db ~ N(0, V_g) and
+    accelerometer bias b_a ~ N(0, V_a): the end error e = db tau + h_c . b_a +
+    white must match the published P_thth, so sum(e^2 / P) ~ chi2(M)."""
+    M, n, theta0, g = 2000, 400, 0.3, 9.80665
+    sv, sn = 1.0e-3, 6.8e-3
+    tau = 0.5
+    off = BiasOffsets(gyro_var=0.012**2, accel_var=(0.1**2, 0.08**2), measurement=measurement, g=g)
+    cf = ComplementaryFilter.from_noise(sv, 0.0, sn, DT, tau, offsets=off)
+    cf.initialize(theta0, 0.0, np.eye(2))
+    rng = np.random.default_rng(11)
+    db = rng.normal(0.0, 0.012, M)
+    ba = rng.normal(0.0, [0.1, 0.08], (M, 2))
+    e = np.empty(M)
+    for m in range(M):
+        u = db[m] + rng.normal(0.0, sv / math.sqrt(DT), n)
+        fy = g * math.sin(theta0) + ba[m, 0] + rng.normal(0.0, sn * g, n)
+        fz = g * math.cos(theta0) + ba[m, 1] + rng.normal(0.0, sn * g, n)
+        z = np.arctan2(fy, fz) if measurement == 'atan2' else np.arcsin(np.clip(fy / g, -1, 1))
+        e[m] = batch.cf_batch(tau, 0.0, u, z, DT, theta0)[-1] - theta0
+    P = cf.tilt_var(theta0, n * DT)
+    assert P == pytest.approx(
+        cf.var_plus + tau**2 * 0.012**2 + float(off.accel_tilt_var(theta0, 0.0)), rel=1e-12
+    )
+    # 99.9 % two-sided band of the chi2(M) mean, 1 +- 0.10: fails if P is 15 % off
+    lo, hi = chi2.ppf([0.0005, 0.9995], M) / M
+    assert lo < np.mean(e * e / P) < hi
+    assert np.mean(np.abs(e) <= 3.0 * math.sqrt(P)) > 0.99
+
+
+def test_offsets_grow_with_the_random_walk_and_enter_s():
+    off = BiasOffsets(gyro_var=1e-4, gyro_walk=1e-6, accel_var=(0.0, 0.0), accel_walk=(1e-4, 0.0))
+    cf = ComplementaryFilter(0.5, 1e-6, 2e-6, offsets=off)
+    cf.initialize(0.0, 0.0, np.eye(2))
+    for _ in range(1000):
+        cf.predict(0.0, DT)
+    nu, S = cf.update(0.0, 1e-4)
+    t = 1000 * DT
+    vg = 1e-4 + 1e-6 * t
+    assert cf.P[1, 1] == pytest.approx(vg, rel=1e-12)
+    assert cf.P[0, 0] == pytest.approx(1e-6 + 0.25 * vg + 1e-4 * t / 9.80665**2, rel=1e-9)
+    assert S == pytest.approx(2e-6 + 1e-4 + (0.5 + t) ** 2 * vg, rel=1e-12)
+    plain = ComplementaryFilter(0.5, 1e-6, 2e-6)
+    plain.initialize(0.0, 0.0, np.diag([0.0, 3e-4]))
+    assert plain.P[0, 0] == 1e-6 and plain.P[1, 1] == 3e-4

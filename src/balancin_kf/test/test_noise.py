@@ -15,6 +15,7 @@ class FakeAxis:
     bias_instability: object = 0.0
     corr_time: object = math.inf
     random_walk: object = 0.0
+    static_bias: object = 0.0
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,19 @@ def test_scalar_fields_broadcast_and_random_walk_meaning():
     n = filter_noise(FakeProfile(FakeAxis(1e-3, 5e-5, math.inf, 0.0), FakeAxis(0.02)), 0.005)
     assert n.sigma_u == pytest.approx(5e-5)
     assert n.sigma_a == pytest.approx(0.02 / math.sqrt(0.005))
+
+
+def test_gyro_bias_prior_and_walk_rate_split_bounded_from_unbounded():
+    # GM: stationary variance B^2 + sigma_b^2 at turn-on, only K grows without bound
+    gm = FakeAxis(static_bias=0.01, bias_instability=3e-4, corr_time=100.0, random_walk=2e-5)
+    n = filter_noise(FakeProfile(gm, FakeAxis(0.02)), 0.01)
+    assert n.gyro_bias_var == pytest.approx(0.01**2 + 3e-4**2, rel=1e-12)
+    assert n.gyro_bias_walk == pytest.approx(2e-5**2, rel=1e-12)
+    # tau = inf: the instability is a random-walk intensity, nothing of it at turn-on
+    rw = FakeAxis(static_bias=0.01, bias_instability=3e-4, corr_time=math.inf, random_walk=2e-5)
+    n = filter_noise(FakeProfile(rw, FakeAxis(0.02)), 0.01)
+    assert n.gyro_bias_var == pytest.approx(0.01**2, rel=1e-12)
+    assert n.gyro_bias_walk == pytest.approx(2e-5**2 + 3e-4**2, rel=1e-12)
 
 
 def test_gm_psd_gives_short_term_growth():
