@@ -1,8 +1,10 @@
-"""Monte Carlo throughput: 20 seeds x 120 s at 100 Hz (the issue's target) and a
-scaling sweep over N = 1, 2, 4, 8 seeds of 120 s at 1 kHz (heavier seeds, so
-the pool start-up does not hide the scaling), in this process (1 worker) and
-on one worker per core (prints figures, asserts nothing).  Wall times include
-the process pool start-up.
+"""Monte Carlo throughput: 20 seeds x 120 s at 100 Hz with every filter of the
+graph (the issue's target; the consider and bias-aware filters run the
+streaming path) and a scaling sweep over N = 1, 2, 4, 8 seeds of 120 s at
+1 kHz with the batch-kernel filters (plain course filter and complementary:
+heavier seeds, so the pool start-up does not hide the scaling), in this
+process (1 worker) and on one worker per core (prints figures, asserts
+nothing).  Wall times include the process pool start-up.
 
 Run: PYTHONPATH=src/balancin_sim:src/balancin_imu:src/balancin_kf:src/balancin_bringup \
      python bench/bench_montecarlo.py
@@ -18,6 +20,8 @@ from _report import emit  # noqa: E402
 
 from balancin_bringup import montecarlo as MC  # noqa: E402
 from balancin_bringup.pipeline import Scenario  # noqa: E402
+
+BATCH_FILTERS = ('kalman_plain', 'complementary')
 
 
 def timed(seeds, workers, scenario):
@@ -42,7 +46,7 @@ def main():
         f'({summ["wall_per_seed_s"]:.3f} s per seed inside a worker)'
     )
     sweep = []
-    sc = Scenario(duration=120.0, rate=1000.0).to_dict()
+    sc = Scenario(duration=120.0, rate=1000.0, filters=BATCH_FILTERS).to_dict()
     MC.run_seed(0, dict(sc, duration=1.0))
     for n in (1, 2, 4, 8):
         for workers in sorted({1, min(n, cores)}):

@@ -2,8 +2,11 @@
 simulator's batch against its streaming loop (prints figures, asserts nothing).
 
 Stages (balancin_bringup.pipeline): closed-loop simulator (balancin_sim.batch),
-IMU error model batch (6 axes), the Kalman and complementary estimators
-(balancin_kf.batch, every validation kept), metrics.  The JIT compile (or
+IMU error model batch (6 axes), the plain course Kalman filter (consider off)
+and the complementary estimator (balancin_kf.batch, every validation kept),
+metrics.  The consider and bias-aware filters have state-dependent gains and
+run the streaming path, so they are not in this 3 s budget
+(docs/performance.md).  The JIT compile (or
 cache load) is done by a 1 s warm-up run and quoted separately.  Serial and
 two-thread overlapped runs give the same numbers (tested); both are timed.
 
@@ -20,8 +23,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import emit  # noqa: E402
 
 from balancin_bringup import pipeline as P  # noqa: E402
-from balancin_kf import batch as kf_batch  # noqa: E402
+from balancin_common.jit import HAVE_JIT  # noqa: E402
 from balancin_sim.batch import run_batch  # noqa: E402
+
+#: the filters with batch kernels (pipeline.FILTER_SPECS)
+FILTERS = ('kalman_plain', 'complementary')
 from balancin_sim.simulation import Simulation  # noqa: E402
 
 
@@ -31,11 +37,11 @@ def main(argv=None):
     ap.add_argument('--rate', type=float, default=1000.0)
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
-    P.run(P.Scenario(duration=1.0, rate=a.rate))
+    P.run(P.Scenario(duration=1.0, rate=a.rate, filters=FILTERS))
     warm = time.perf_counter() - t0
-    sc = P.Scenario(duration=a.duration, rate=a.rate)
+    sc = P.Scenario(duration=a.duration, rate=a.rate, filters=FILTERS)
     n = int(round(a.duration * a.rate))
-    fig = dict(samples=n, warmup_s=warm, jit=kf_batch.HAVE_JIT)
+    fig = dict(samples=n, warmup_s=warm, jit=HAVE_JIT)
     for overlap in (False, True):
         t0 = time.perf_counter()
         res = P.run(sc, overlap=overlap)
@@ -47,9 +53,9 @@ def main(argv=None):
             f'pipeline {key:7s}: {n} samples ({a.duration:g} s at {a.rate:g} Hz) in {total:.2f} s '
             f'= {total / n * 1e9:.0f} ns/sample, {a.duration / total:.0f}x real time  [{st}]'
         )
-    kf = res['filters']['kalman']
+    kf = res['filters']['kalman_plain']
     print(
-        f'  (warm-up incl. JIT compile/cache load: {warm:.2f} s; numba {"on" if kf_batch.HAVE_JIT else "OFF"}; '
+        f'  (warm-up incl. JIT compile/cache load: {warm:.2f} s; numba {"on" if HAVE_JIT else "OFF"}; '
         f'Kalman RMS {kf["rms"] * 57.29578:.3f} deg)'
     )
     m = int(min(20.0, a.duration) * a.rate)

@@ -15,14 +15,19 @@ Reported per filter (after the convergence cut; M seeds, K samples each):
 
 * RMS tilt error per seed, its mean, std, min and max [deg], and the
   Farrenkopf steady-state sigma it should approach on a matched model;
-* time-averaged NEES (dof n = 2 Kalman [theta, b], 1 complementary) and NIS
-  (dof 1) against the chi2 95 % band of a mean of M K values,
-  chi2.ppf({0.025, 0.975}, n M K) / (M K).  This band assumes independent
-  samples: right for the NIS of a consistent filter (white innovations),
-  too narrow for the NEES (its samples are correlated over the filter's
-  memory), so the NEES also gets the ensemble test of Bar-Shalom: at each
-  time the mean over the M seeds against chi2.ppf(., n M) / M, and the
-  fraction of times inside (about 95 % if consistent);
+* time-averaged NEES (dof n: 2 course filters [theta, b], 4 bias-aware
+  [theta, b, b_ay, b_az], 1 complementary) against the chi2 95 % band of a
+  mean of N_eff independent values, chi2.ppf({0.025, 0.975}, n N_eff) / N_eff.
+  NEES samples are correlated over the filter's memory (the bias error
+  decorrelates over tens of seconds), so N_eff = M K / tau_int, with tau_int
+  the integrated autocorrelation time of the NEES series (Sokal's automatic
+  window, the ensemble mean removed so a per-seed offset counts as
+  correlation).  The band for independent samples (tau_int = 1) is also
+  given, and the ensemble test of Bar-Shalom: at each time the mean over the
+  M seeds against chi2.ppf(., n M) / M, and the fraction of times inside
+  (about 95 % if consistent);
+* time-averaged NIS (dof 1; 2 bias-aware) against chi2.ppf(., d Kn) / Kn
+  (the innovations of a consistent filter are white);
 * the fraction of samples within +-3 sigma of the published P_thth
   (99.7 % if consistent and Gaussian).
 """
@@ -42,7 +47,10 @@ import numpy as np
 from scipy.stats import chi2
 
 from . import pipeline
-from .pipeline import MATCHED, Scenario
+from .pipeline import FILTER_SPECS, MATCHED, Scenario, random_walk_biases
+
+#: every filter, and the course filter without its consider state for comparison
+FILTERS = ('kalman', 'kalman_plain', 'bias_kalman', 'complementary')
 
 DEG = 180.0 / math.pi
 #: the ensemble NEES traces are kept every TRACE_POINTS-th of the run at most
@@ -70,6 +78,26 @@ def _band(dof_total: float, count: float) -> list:
     return [float(chi2.ppf(0.025, dof_total) / count), float(chi2.ppf(0.975, dof_total) / count)]
 
 
+def integrated_autocorr_time(series: np.ndarray, c: float = 5.0) -> float:
+    """tau_int = 1 + 2 sum_{k=1}^{W} rho_k [samples] of the rows of ``series``
+    (M, K), one realisation per row.  rho is the autocorrelation averaged over
+    the rows after removing the ensemble mean; W is the smallest window with
+    W >= c tau_int(W) (Sokal).  Non-finite values are not allowed."""
+    x = np.asarray(series, dtype=float)
+    x = x - x.mean()
+    M, K = x.shape
+    n = 1 << (2 * K - 1).bit_length()
+    f = np.fft.rfft(x, n=n, axis=1)
+    acov = np.fft.irfft(f * np.conj(f), n=n, axis=1)[:, :K].sum(axis=0)
+    acov /= M * np.arange(K, 0, -1)  # unbiased lag estimate
+    if not acov[0] > 0.0:
+        return 1.0
+    rho = acov / acov[0]
+    taus = 1.0 + 2.0 * np.cumsum(rho[1:])
+    w = np.flatnonzero(np.arange(1, K) >= c * taus)
+    return float(max(1.0, taus[w[0]] if len(w) else taus[-1]))
+
+
 def summarise(results: list, scenario: dict) -> dict:
     """Aggregate ``run_seed`` outputs (any order) into the report dict."""
     results = sorted(results, key=lambda r: r['scenario']['seed'])
@@ -91,9 +119,14 @@ def summarise(results: list, scenario: dict) -> dict:
         Kn = sum(x['nis_samples'] for x in f)
         nees = sum(x['nees'] * x['samples'] for x in f) / K
         nis = sum(x['nis'] * x['nis_samples'] for x in f) / max(Kn, 1)
-        ens = np.nanmean(np.array([r['nees_trace'][k] for r in results]), axis=0)[after]
+        tr = np.array([r['nees_trace'][k] for r in results])[:, after]
+        ens = np.nanmean(tr, axis=0)
         band_ens = _band(dof * M, M)
         inside = float(np.mean((ens >= band_ens[0]) & (ens <= band_ens[1])))
+        tr = tr[:, np.all(np.isfinite(tr), axis=0)]
+        tau = integrated_autocorr_time(tr) * K / tr.size  # in samples of the run
+        n_eff = max(K / tau, 1.0)
+        nis_dof = f[0].get('nis_dof', 1)
         out['filters'][k] = dict(
             rms_deg=rms.tolist(),
             rms_mean_deg=float(rms.mean()),
@@ -103,11 +136,15 @@ def summarise(results: list, scenario: dict) -> dict:
             rms_over_farrenkopf=float(rms.mean() / out['farrenkopf_sigma_deg']),
             nees_mean=nees,
             nees_dof=dof,
+            nees_band=_band(dof * n_eff, n_eff),
+            nees_tau_int_s=tau / results[0]['scenario']['rate'],
+            nees_n_eff=n_eff,
             nees_band_independent=_band(dof * K, K),
             nees_ensemble_band=band_ens,
             nees_ensemble_fraction_inside=inside,
             nis_mean=nis,
-            nis_band=_band(Kn, Kn),
+            nis_dof=nis_dof,
+            nis_band=_band(nis_dof * Kn, Kn),
             in3sigma=float(np.mean([x['in3sigma'] for x in f])),
             in3sigma_min=float(np.min([x['in3sigma'] for x in f])),
             rejected=int(sum(x['rejected'] for x in f)),
@@ -206,14 +243,38 @@ def parse_args(argv=None):
         action='store_true',
         help='profile without accel static bias, scale factor, nonlinearity, quantisation',
     )
-    p.add_argument('--cut', type=float, default=10.0, help='convergence cut [s] (default 10)')
+    p.add_argument(
+        '--random-walk-bias',
+        action='store_true',
+        help='with --matched: bias instability as the random walk the filters model '
+        '(pipeline.random_walk_biases)',
+    )
+    p.add_argument('--cut', type=float, default=20.0, help='convergence cut [s] (default 20)')
+    p.add_argument(
+        '--filters',
+        default=','.join(FILTERS),
+        help=f'comma-separated, of {", ".join(FILTER_SPECS)} (default {",".join(FILTERS)})',
+    )
     p.add_argument('--workers', type=int, default=None, help='processes (default: every core)')
     p.add_argument('--out', default='montecarlo', help='output directory')
     p.add_argument('--no-plots', action='store_true')
     a = p.parse_args(argv)
     if a.seeds < 1 or not a.duration > a.cut:
         p.error('need --seeds >= 1 and --duration > --cut')
+    if a.random_walk_bias and not a.matched:
+        p.error('--random-walk-bias needs --matched')
+    a.filters = tuple(f for f in a.filters.split(',') if f)
+    bad = [f for f in a.filters if f not in FILTER_SPECS]
+    if bad or not a.filters:
+        p.error(f'--filters: unknown {bad}; valid: {", ".join(FILTER_SPECS)}')
     return a
+
+
+def overrides(a) -> dict:
+    """Catalog overrides of the parsed options (--matched, --random-walk-bias)."""
+    if not a.matched:
+        return {}
+    return {**MATCHED, **(random_walk_biases(a.profile) if a.random_walk_bias else {})}
 
 
 def main(argv=None) -> int:
@@ -223,7 +284,8 @@ def main(argv=None) -> int:
         rate=a.rate,
         profile=a.profile,
         cut=a.cut,
-        overrides=MATCHED if a.matched else {},
+        overrides=overrides(a),
+        filters=a.filters,
     ).to_dict()
     scenario.pop('seed')
     t0 = time.perf_counter()
@@ -238,18 +300,22 @@ def main(argv=None) -> int:
         plot(summary, results, out)
     print(
         f'{a.seeds} seeds x {a.duration:g} s at {a.rate:g} Hz, {a.profile}'
-        f'{" (matched)" if a.matched else ""}, cut {a.cut:g} s: '
+        f'{" (matched)" if a.matched else ""}{" (random-walk biases)" if a.random_walk_bias else ""}'
+        f', cut {a.cut:g} s: '
         f'{summary["wall_total_s"]:.1f} s wall on {summary["workers"]} workers'
     )
     print(f'Farrenkopf sigma {summary["farrenkopf_sigma_deg"]:.4f} deg')
     for k, f in summary['filters'].items():
         lo, hi = f['nis_band']
+        elo, ehi = f['nees_band']
         print(
             f'{k:14s} RMS {f["rms_mean_deg"]:.4f} +- {f["rms_std_deg"]:.4f} deg '
-            f'[{f["rms_min_deg"]:.4f}, {f["rms_max_deg"]:.4f}]  '
-            f'NEES {f["nees_mean"]:.3g} (dof {f["nees_dof"]}, ensemble in band '
+            f'[{f["rms_min_deg"]:.4f}, {f["rms_max_deg"]:.4f}]  within 3 sigma '
+            f'{100 * f["in3sigma"]:.1f} %\n{"":14s} NEES {f["nees_mean"]:.3g} (dof {f["nees_dof"]}, '
+            f'95 % band [{elo:.2f}, {ehi:.2f}] for N_eff {f["nees_n_eff"]:.0f}, tau_int '
+            f'{f["nees_tau_int_s"]:.2f} s; ensemble in band '
             f'{100 * f["nees_ensemble_fraction_inside"]:.0f} %)  NIS {f["nis_mean"]:.3f} '
-            f'[{lo:.3f}, {hi:.3f}]  within 3 sigma {100 * f["in3sigma"]:.1f} %'
+            f'(dof {f["nis_dof"]}, [{lo:.3f}, {hi:.3f}])'
         )
     print(f'wrote {out / "montecarlo.json"}')
     return 0

@@ -10,19 +10,29 @@ so memory stays flat for hours of data at 1 kHz:
    TiltEstimator.process), with the Kalman node's saturation rule;
 4. running sums of the metrics below, after the convergence cut t >= ``cut``.
 
+Filters (``Scenario.filters``, names of FILTER_SPECS): "kalman" = the course
+filter with the accelerometer bias considered (the node's default),
+"kalman_plain" = the same without consider (the course's answer as given),
+"bias_kalman" = the EKF with the accelerometer biases in its state,
+"complementary" (its P with the bias offsets it never removes).  The plain
+filter and the complementary filter run the batch kernels; the consider and
+bias-aware filters the streaming path (their gains depend on the estimate).
+
 Metrics per filter (e = theta_hat - theta_true [rad], P the published
 covariance; samples where the estimator returned a Result)::
 
     RMS      = sqrt(mean e^2)
-    NEES     = e^T P^-1 e with e = [e_theta, b_hat - b_true] (Kalman, 2 dof)
-               or e_theta^2 / P_thth (complementary: its bias is a constant
-               that it does not estimate, 1 dof)
-    NIS      = nu^2 / S on updated samples (1 dof)
+    NEES     = e^T P^-1 e over the estimated states: [theta, b] (2 dof, course
+               filters), [theta, b, b_ay, b_az] (4 dof, bias_kalman), theta
+               alone (1 dof, complementary: its bias is a constant it does
+               not estimate)
+    NIS      = nu^T S^-1 nu on updated samples (1 dof; 2 for bias_kalman)
     in3sigma = fraction with |e_theta| <= 3 sqrt(P_thth)
 
-b_true is the error model's total additive gyro-x bias (static + instability
-+ rate random walk); scale factor, nonlinearity and quantisation are errors
-the filters do not model, and the NEES shows them.
+b_true and b_a,true are the error model's total additive gyro-x and
+accelerometer y, z biases (static + instability + random walk); scale
+factor, nonlinearity and quantisation are errors the filters do not model,
+and the NEES shows them.
 """
 
 from __future__ import annotations
@@ -47,7 +57,17 @@ from balancin_sim.batch import run_batch
 from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import Simulation
 
-FILTERS = ('kalman', 'complementary')
+#: filter name -> TiltEstimator options (module docstring)
+FILTER_SPECS = {
+    'kalman': dict(kind='kalman', consider=True),
+    'kalman_plain': dict(kind='kalman', consider=False),
+    'bias_kalman': dict(kind='bias_kalman'),
+    'complementary': dict(kind='complementary', consider=True),
+}
+FILTERS = ('kalman', 'bias_kalman', 'complementary')
+#: degrees of freedom of the NEES and the NIS per filter kind
+NEES_DOF = {'kalman': 2, 'bias_kalman': 4, 'complementary': 1}
+NIS_DOF = {'kalman': 1, 'bias_kalman': 2, 'complementary': 1}
 #: the Kalman node's rule: a reading at or above this fraction of full scale is saturated
 SATURATION_FRACTION = 1.0 - 1e-9
 #: catalog overrides of a profile whose errors the 2-state filter models exactly
@@ -61,6 +81,28 @@ MATCHED = {
     'gyro.bits': 0,
     'accel.bits': 0,
 }
+
+
+def random_walk_biases(profile_name: str) -> dict:
+    """Overrides replacing every Gauss-Markov bias instability (sigma_b, tau) of
+    the profile by the random walk the filters model: tau = inf with the same
+    short-term PSD 2 sigma_b^2 / tau (noise.py), sigma_rw = sigma_b sqrt(2 / tau).
+
+    With MATCHED this makes the data follow the filters' process model exactly
+    (docs/estimation.md, "Matched model"): the GM's mean reversion over the
+    filters' bias memory (~50 s against tau = 100 s on the 3DM-GX1) is the one
+    difference left by MATCHED alone.
+    """
+    profile = load_profile(profile_name)
+    out = {}
+    for sensor in ('gyro', 'accel'):
+        errors = getattr(profile, sensor)
+        sig, tau = as_axes(errors.bias_instability), as_axes(errors.corr_time)
+        with np.errstate(divide='ignore'):
+            rw = np.where(np.isfinite(tau), sig * np.sqrt(2.0 / tau), sig)
+        out[f'{sensor}.bias_instability'] = [float(v) for v in rw]
+        out[f'{sensor}.corr_time'] = [math.inf] * 3
+    return out
 
 
 @dataclass(frozen=True)
@@ -89,6 +131,11 @@ class Scenario:
     trace_every: int = 0
     chunk: int = 1 << 16
 
+    def __post_init__(self):
+        bad = [f for f in self.filters if f not in FILTER_SPECS]
+        if bad:
+            raise ValueError(f'filters: unknown {bad}; valid: {sorted(FILTER_SPECS)}')
+
     @classmethod
     def from_dict(cls, d: dict) -> 'Scenario':
         d = dict(d)
@@ -105,12 +152,17 @@ def filter_noise_for(sc: Scenario, profile) -> FilterNoise:
     """FilterNoise of the profile at sc.rate, scaled by sc.noise_scale."""
     base = filter_noise(profile, 1.0 / sc.rate)
     sq, sr = sc.noise_scale
-    return FilterNoise(
+    return dataclasses.replace(
+        base,
         sigma_v=base.sigma_v * math.sqrt(sq),
         sigma_u=base.sigma_u * math.sqrt(sq),
         sigma_a=base.sigma_a * math.sqrt(sr),
-        dt=base.dt,
     )
+
+
+def make_estimator(name: str, noise: FilterNoise) -> TiltEstimator:
+    """A fresh TiltEstimator for filter ``name`` of FILTER_SPECS."""
+    return TiltEstimator(noise=noise, **FILTER_SPECS[name])
 
 
 def farrenkopf_sigma(noise: FilterNoise, g: float = STANDARD_GRAVITY) -> float:
@@ -121,9 +173,7 @@ def farrenkopf_sigma(noise: FilterNoise, g: float = STANDARD_GRAVITY) -> float:
 
 
 @jit
-def _sums_kernel(
-    acc, kalman, accepted, updated, t, cut, theta, bias, p00, p01, p11, nis, theta_true, bias_true
-):
+def _sums_kernel(acc, accepted, updated, t, cut, theta, p00, nis, theta_true, nees):
     """One pass over a chunk; acc = [n, sum e^2, max|e|, sum e, sum NEES,
     n within 3 sigma, sum NIS, n NIS, n rejected] is updated in place."""
     for k in range(theta.shape[0]):
@@ -133,17 +183,11 @@ def _sums_kernel(
         if t[k] < cut:
             continue
         e = theta[k] - theta_true[k]
-        if kalman:
-            eb = bias[k] - bias_true[k]
-            det = p00[k] * p11[k] - p01[k] * p01[k]
-            nees = (p11[k] * e * e - 2.0 * p01[k] * e * eb + p00[k] * eb * eb) / det
-        else:
-            nees = e * e / p00[k]
         acc[0] += 1.0
         acc[1] += e * e
         acc[2] = max(acc[2], abs(e))
         acc[3] += e
-        acc[4] += nees
+        acc[4] += nees[k]
         if e * e <= 9.0 * p00[k]:
             acc[5] += 1.0
         if updated[k]:
@@ -151,17 +195,27 @@ def _sums_kernel(
             acc[7] += 1.0
 
 
-def _nees(kind, r, theta_true, bias_true):
-    """Per-sample NEES (module docstring); NaN where the sample was rejected."""
+def nees_of(kind: str, r: dict, theta_true, bias_true, accel_true) -> np.ndarray:
+    """Per-sample NEES (module docstring); NaN where the sample was rejected.
+
+    r: estimator_batch output; theta_true [rad], bias_true [rad/s] (N,),
+    accel_true (N, 2) [m/s^2] (y, z)."""
     e = r['theta'] - theta_true
-    if kind != 'kalman':
+    if kind == 'complementary':
         return e * e / r['p00']
     eb = r['bias'] - bias_true
-    p00, p01, p11 = r['p00'], r['p01'], r['p11']
-    return (p11 * e * e - 2.0 * p01 * e * eb + p00 * eb * eb) / (p00 * p11 - p01 * p01)
+    if kind == 'kalman':
+        p00, p01, p11 = r['p00'], r['p01'], r['p11']
+        return (p11 * e * e - 2.0 * p01 * e * eb + p00 * eb * eb) / (p00 * p11 - p01 * p01)
+    err = np.column_stack([e, eb, r['accel_bias'] - accel_true])
+    out = np.full(len(e), np.nan)
+    ok = r['accepted']
+    x = np.linalg.solve(r['P_full'][ok], err[ok][:, :, None])[:, :, 0]
+    out[ok] = np.einsum('ij,ij->i', err[ok], x)
+    return out
 
 
-def _sums_result(acc, dof: int) -> dict:
+def _sums_result(acc, nees_dof: int, nis_dof: int) -> dict:
     n = max(acc[0], 1.0)
     return dict(
         samples=int(acc[0]),
@@ -169,9 +223,10 @@ def _sums_result(acc, dof: int) -> dict:
         mean_error=acc[3] / n,
         max_abs_error=float(acc[2]),
         nees=acc[4] / n,
-        nees_dof=dof,
+        nees_dof=nees_dof,
         in3sigma=acc[5] / n,
         nis=acc[6] / max(acc[7], 1.0),
+        nis_dof=nis_dof,
         nis_samples=int(acc[7]),
         rejected=int(acc[8]),
     )
@@ -189,7 +244,7 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
     dt = 1.0 / sc.rate
     imu = ImuErrorModel(profile, dt, seed=sc.seed)
     noise = filter_noise_for(sc, profile)
-    ests = {k: TiltEstimator(kind=k, noise=noise) for k in sc.filters}
+    ests = {k: make_estimator(k, noise) for k in sc.filters}
     sums = {k: np.zeros(9) for k in sc.filters}
     arange = as_axes(profile.accel.range) * SATURATION_FRACTION
     timing = dict(simulator=0.0, imu=0.0, **{k: 0.0 for k in sc.filters}, metrics=0.0)
@@ -209,10 +264,10 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
             fields=('t', 'theta', 'imu_gyro', 'imu_specific_force'),
         )
         c1 = time.perf_counter()
-        w, f, bg, _ = imu.generate_with_bias(s['imu_gyro'], s['imu_specific_force'])
-        return s, w, f, bg, c1 - c0, time.perf_counter() - c1
+        w, f, bg, ba = imu.generate_with_bias(s['imu_gyro'], s['imu_specific_force'])
+        return s, w, f, bg, ba, c1 - c0, time.perf_counter() - c1
 
-    def consume(s, w, f, bg):
+    def consume(s, w, f, bg, ba):
         t, th = s['t'], s['theta']
         sat = (np.abs(f[:, 1]) >= arange[1]) | (np.abs(f[:, 2]) >= arange[2])
         prep = None  # same noise and measurement: shared
@@ -223,36 +278,25 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
             r = estimator_batch(est, prep=prep)
             c4 = time.perf_counter()
             timing[k] += c4 - c3
+            nees = nees_of(est.kind, r, th, bias_true, ba[:, 1:3])
             _sums_kernel(
-                sums[k],
-                k == 'kalman',
-                r['accepted'],
-                r['updated'],
-                t,
-                sc.cut,
-                r['theta'],
-                r['bias'],
-                r['p00'],
-                r['p01'],
-                r['p11'],
-                r['nis'],
-                th,
-                bias_true,
-            )
+                sums[k], r['accepted'], r['updated'], t, sc.cut, r['theta'], r['p00'],
+                r['nis'], th, nees,
+            )  # fmt: skip
             if sc.trace_every:
                 sl = slice(0, None, sc.trace_every)
                 traces[k].append(r['theta'][sl] - th[sl])
                 traces[k + '_sigma'].append(np.sqrt(r['p00'][sl]))
-                traces[k + '_nees'].append(_nees(k, r, th, bias_true)[sl])
+                traces[k + '_nees'].append(nees[sl])
             timing['metrics'] += time.perf_counter() - c4
         if sc.trace_every:
             traces['t'].append(t[:: sc.trace_every])
             traces['theta'].append(th[:: sc.trace_every])
 
     def account(item):
-        timing['simulator'] += item[4]
-        timing['imu'] += item[5]
-        return item[:4]
+        timing['simulator'] += item[5]
+        timing['imu'] += item[6]
+        return item[:5]
 
     if overlap and len(sizes) > 1:
         # two stages on two threads: chunk i+1 is simulated and corrupted while
@@ -274,8 +318,8 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
         timing=timing,
         farrenkopf_sigma=farrenkopf_sigma(noise),
         filters={
-            k: _sums_result(sums[k], 2 if k == 'kalman' else 1)
-            | {'counters': dict(ests[k].counters)}
+            k: _sums_result(sums[k], NEES_DOF[ests[k].kind], NIS_DOF[ests[k].kind])
+            | {'counters': dict(ests[k].counters), 'kind': ests[k].kind}
             for k in sc.filters
         },
     )

@@ -26,12 +26,15 @@ from .pipeline import MATCHED, Scenario
 
 DEG = 180.0 / math.pi
 SCALES = tuple(2.0**k for k in range(-4, 5))
+#: the course filter as the students write it (x = [theta, b], no consider state):
+#: its Q and R are what the assignment asks them to determine
+FILTER = 'kalman_plain'
 
 
 def qr_point(sq: float, sr: float, scenario: dict) -> dict:
     """Kalman metrics at noise scale (sq, sr): a plain top-level task."""
-    sc = Scenario.from_dict({**scenario, 'noise_scale': (sq, sr), 'filters': ('kalman',)})
-    f = pipeline.run(sc)['filters']['kalman']
+    sc = Scenario.from_dict({**scenario, 'noise_scale': (sq, sr), 'filters': (FILTER,)})
+    f = pipeline.run(sc)['filters'][FILTER]
     return dict(sq=sq, sr=sr, rms_deg=f['rms'] * DEG, nees=f['nees'], in3sigma=f['in3sigma'])
 
 

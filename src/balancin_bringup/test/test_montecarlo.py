@@ -42,5 +42,30 @@ def test_processes_equal_in_process_and_summary_definitions():
             [chi2.ppf(0.025, dof * M) / M, chi2.ppf(0.975, dof * M) / M]
         )
         lo, hi = f['nis_band']
-        assert lo < 1.0 < hi
+        assert lo < f['nis_dof'] < hi
+        n_eff = f['nees_n_eff']
+        assert f['nees_band'] == pytest.approx(
+            [chi2.ppf(0.025, dof * n_eff) / n_eff, chi2.ppf(0.975, dof * n_eff) / n_eff]
+        )
         assert 0.0 <= f['in3sigma'] <= 1.0
+    assert {k: f['nees_dof'] for k, f in sa['filters'].items()} == {
+        'kalman': 2,
+        'bias_kalman': 4,
+        'complementary': 1,
+    }
+    assert sa['filters']['bias_kalman']['nis_dof'] == 2
+
+
+@pytest.mark.parametrize('phi', [0.0, 0.5, 0.9])
+def test_integrated_autocorr_time_of_ar1(phi):
+    """AR(1) x_k = phi x_{k-1} + w_k: tau_int = (1 + phi) / (1 - phi) exactly.
+    40 rows of 20000 samples: the estimate's relative std is about
+    sqrt(2 (2W + 1) / N) < 4 % here, so 15 % fails a wrong estimator."""
+    rng = np.random.default_rng(5)
+    w = rng.standard_normal((40, 20_000))
+    x = np.empty_like(w)
+    x[:, 0] = w[:, 0] / math.sqrt(1.0 - phi * phi)
+    for k in range(1, w.shape[1]):
+        x[:, k] = phi * x[:, k - 1] + w[:, k]
+    tau = MC.integrated_autocorr_time(x)
+    assert tau == pytest.approx((1.0 + phi) / (1.0 - phi), rel=0.15)

@@ -9,7 +9,7 @@ import pytest
 from balancin_bringup import pipeline as P
 from balancin_imu.catalog import as_axes, load_profile
 from balancin_imu.error_model import ImuErrorModel
-from balancin_kf.estimator import Result, TiltEstimator
+from balancin_kf.estimator import Result
 from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import Simulation
 
@@ -25,7 +25,7 @@ def streaming(sc):
     out = {}
     for kind in sc.filters:
         out[kind] = dict(err=[], sig=[], nis=[])
-    ests = {k: TiltEstimator(kind=k, noise=noise) for k in sc.filters}
+    ests = {k: P.make_estimator(k, noise) for k in sc.filters}
     imu_out = [imu.step(s['imu_gyro'][i], s['imu_specific_force'][i]) for i in range(len(s['t']))]
     for kind, est in ests.items():
         for i, (w, f) in enumerate(imu_out):
