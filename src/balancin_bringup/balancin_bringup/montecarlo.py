@@ -44,9 +44,9 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import chi2
 
 from . import pipeline
+from .consistency import chi2_band, nees_band
 from .pipeline import FILTER_SPECS, MATCHED, Scenario, random_walk_biases
 
 #: every filter, and the course filter without its consider state for comparison
@@ -74,30 +74,6 @@ def run_seed(seed: int, scenario: dict) -> dict:
     return res
 
 
-def _band(dof_total: float, count: float) -> list:
-    return [float(chi2.ppf(0.025, dof_total) / count), float(chi2.ppf(0.975, dof_total) / count)]
-
-
-def integrated_autocorr_time(series: np.ndarray, c: float = 5.0) -> float:
-    """tau_int = 1 + 2 sum_{k=1}^{W} rho_k [samples] of the rows of ``series``
-    (M, K), one realisation per row.  rho is the autocorrelation averaged over
-    the rows after removing the ensemble mean; W is the smallest window with
-    W >= c tau_int(W) (Sokal).  Non-finite values are not allowed."""
-    x = np.asarray(series, dtype=float)
-    x = x - x.mean()
-    M, K = x.shape
-    n = 1 << (2 * K - 1).bit_length()
-    f = np.fft.rfft(x, n=n, axis=1)
-    acov = np.fft.irfft(f * np.conj(f), n=n, axis=1)[:, :K].sum(axis=0)
-    acov /= M * np.arange(K, 0, -1)  # unbiased lag estimate
-    if not acov[0] > 0.0:
-        return 1.0
-    rho = acov / acov[0]
-    taus = 1.0 + 2.0 * np.cumsum(rho[1:])
-    w = np.flatnonzero(np.arange(1, K) >= c * taus)
-    return float(max(1.0, taus[w[0]] if len(w) else taus[-1]))
-
-
 def summarise(results: list, scenario: dict) -> dict:
     """Aggregate ``run_seed`` outputs (any order) into the report dict."""
     results = sorted(results, key=lambda r: r['scenario']['seed'])
@@ -121,11 +97,12 @@ def summarise(results: list, scenario: dict) -> dict:
         nis = sum(x['nis'] * x['nis_samples'] for x in f) / max(Kn, 1)
         tr = np.array([r['nees_trace'][k] for r in results])[:, after]
         ens = np.nanmean(tr, axis=0)
-        band_ens = _band(dof * M, M)
+        band_ens = chi2_band(dof * M, M)
         inside = float(np.mean((ens >= band_ens[0]) & (ens <= band_ens[1])))
-        tr = tr[:, np.all(np.isfinite(tr), axis=0)]
-        tau = integrated_autocorr_time(tr) * K / tr.size  # in samples of the run
-        n_eff = max(K / tau, 1.0)
+        # N_eff does not depend on the decimation of the traces (while it is
+        # finer than tau_int); tau_int in samples of the run is then K / N_eff
+        n_eff = nees_band(tr, dof)['n_eff']
+        tau = K / n_eff
         nis_dof = f[0].get('nis_dof', 1)
         out['filters'][k] = dict(
             rms_deg=rms.tolist(),
@@ -136,19 +113,22 @@ def summarise(results: list, scenario: dict) -> dict:
             rms_over_farrenkopf=float(rms.mean() / out['farrenkopf_sigma_deg']),
             nees_mean=nees,
             nees_dof=dof,
-            nees_band=_band(dof * n_eff, n_eff),
+            nees_band=chi2_band(dof * n_eff, n_eff),
             nees_tau_int_s=tau / results[0]['scenario']['rate'],
             nees_n_eff=n_eff,
-            nees_band_independent=_band(dof * K, K),
+            nees_band_independent=chi2_band(dof * K, K),
             nees_ensemble_band=band_ens,
             nees_ensemble_fraction_inside=inside,
             nis_mean=nis,
             nis_dof=nis_dof,
-            nis_band=_band(nis_dof * Kn, Kn),
+            nis_band=chi2_band(nis_dof * Kn, Kn),
             in3sigma=float(np.mean([x['in3sigma'] for x in f])),
             in3sigma_min=float(np.min([x['in3sigma'] for x in f])),
             rejected=int(sum(x['rejected'] for x in f)),
         )
+    rms = {k: np.array(f['rms_deg']) for k, f in out['filters'].items()}
+    for k, f in out['filters'].items():
+        f['better_than'] = {o: int(np.sum(rms[k] < rms[o])) for o in rms if o != k}
     out['wall_per_seed_s'] = float(np.mean([r['wall'] for r in results]))
     return out
 
@@ -317,6 +297,11 @@ def main(argv=None) -> int:
             f'{100 * f["nees_ensemble_fraction_inside"]:.0f} %)  NIS {f["nis_mean"]:.3f} '
             f'(dof {f["nis_dof"]}, [{lo:.3f}, {hi:.3f}])'
         )
+    best = min(summary['filters'], key=lambda k: summary['filters'][k]['rms_mean_deg'])
+    wins = ', '.join(
+        f'{o} on {n}/{a.seeds}' for o, n in summary['filters'][best]['better_than'].items()
+    )
+    print(f'lowest mean RMS: {best}; better per seed than {wins}')
     print(f'wrote {out / "montecarlo.json"}')
     return 0
 

@@ -10,6 +10,7 @@ import pytest
 from scipy.stats import chi2
 
 from balancin_bringup import montecarlo as MC
+from balancin_bringup.consistency import integrated_autocorr_time
 from balancin_bringup.pipeline import Scenario
 
 SCEN = Scenario(duration=15.0, rate=100.0, cut=2.0).to_dict()
@@ -54,6 +55,10 @@ def test_processes_equal_in_process_and_summary_definitions():
         'complementary': 1,
     }
     assert sa['filters']['bias_kalman']['nis_dof'] == 2
+    r = {k: np.array(f['rms_deg']) for k, f in sa['filters'].items()}
+    for k, f in sa['filters'].items():
+        for o, n in f['better_than'].items():
+            assert n == np.sum(r[k] < r[o]) and n + sa['filters'][o]['better_than'][k] <= M
 
 
 @pytest.mark.parametrize('phi', [0.0, 0.5, 0.9])
@@ -67,5 +72,5 @@ def test_integrated_autocorr_time_of_ar1(phi):
     x[:, 0] = w[:, 0] / math.sqrt(1.0 - phi * phi)
     for k in range(1, w.shape[1]):
         x[:, k] = phi * x[:, k - 1] + w[:, k]
-    tau = MC.integrated_autocorr_time(x)
+    tau = integrated_autocorr_time(x)
     assert tau == pytest.approx((1.0 + phi) / (1.0 - phi), rel=0.15)
