@@ -177,3 +177,102 @@ def test_bad_input_is_a_clear_error_and_writes_nothing(tmp_path, report_run):
     # an existing report is not overwritten without --force
     r = run_report(report_run / 'bag', '--out', report_run / 'out')
     assert r.returncode == 1 and '--force' in r.stderr
+
+
+def write_bias_bag(path, shift_mg=0.0, seconds=40.0):
+    """A bias-aware chain made by the real cores (simulator, error model, the
+    bias_kalman estimator): raw IMU, truth, accelerometer-bias truth and the
+    filter's outputs.  Returns the reference arrays the test computes itself."""
+    from balancin_imu.catalog import load_profile
+    from balancin_imu.error_model import ImuErrorModel
+    from balancin_kf.estimator import Result, TiltEstimator
+    from balancin_kf.noise import filter_noise
+    from balancin_sim.simulation import Simulation
+
+    prof = load_profile('3dm_gx1')
+    s = Simulation(output_rate=RATE).run(seconds)
+    gyro, force, _, abias = ImuErrorModel(prof, 1.0 / RATE, seed=2).generate_with_bias(
+        s['imu_gyro'], s['imu_specific_force']
+    )
+    est = TiltEstimator(kind='bias_kalman', noise=filter_noise(prof, 1.0 / RATE))
+    w = bagio.BagWriter(path)
+    for topic, ty in (
+        ('/balancin/ground_truth', 'sensor_msgs/msg/JointState'),
+        ('/imu/data_raw', 'sensor_msgs/msg/Imu'),
+        ('/imu/data', 'sensor_msgs/msg/Imu'),
+        ('/balancin/estimate', 'sensor_msgs/msg/JointState'),
+        ('/imu/accel_bias', 'geometry_msgs/msg/Vector3Stamped'),
+        ('/imu/accel_bias_true', 'geometry_msgs/msg/Vector3Stamped'),
+    ):
+        w.add_topic(topic, ty)
+    ref = dict(t=[], e=[], p00=[], eb=[], sb=[])
+    for i in range(len(s['t'])):
+        raw = Imu()
+        stamp(raw, i)
+        t = raw.header.stamp.sec + raw.header.stamp.nanosec * 1e-9  # what the report reads
+        raw.angular_velocity.x = gyro[i, 0]
+        raw.linear_acceleration.y, raw.linear_acceleration.z = force[i, 1], force[i, 2]
+        w.write('/imu/data_raw', serialize_message(raw))
+        js = JointState(name=['seesaw_joint'], position=[s['theta'][i]], velocity=[s['omega'][i]])
+        stamp(js, i)
+        w.write('/balancin/ground_truth', serialize_message(js))
+        bt = Vector3Stamped()
+        stamp(bt, i)
+        bt.vector.y, bt.vector.z = abias[i, 1], abias[i, 2]
+        w.write('/imu/accel_bias_true', serialize_message(bt))
+        r = est.process(t, gyro[i, 0], force[i, 1], force[i, 2])
+        assert isinstance(r, Result)
+        out = Imu()
+        stamp(out, i)
+        out.orientation_covariance[0] = r.P[0, 0]
+        w.write('/imu/data', serialize_message(out))
+        e = JointState(name=['seesaw_joint'], position=[r.theta], velocity=[r.omega])
+        stamp(e, i)
+        w.write('/balancin/estimate', serialize_message(e))
+        ab = Vector3Stamped()
+        stamp(ab, i)
+        ab.vector.y = r.accel_bias[0] + shift_mg * G / 1e3
+        ab.vector.z = r.accel_bias[1]
+        w.write('/imu/accel_bias', serialize_message(ab))
+        ref['t'].append(t)
+        ref['e'].append(r.theta - s['theta'][i])
+        ref['p00'].append(r.P[0, 0])
+        ref['eb'].append(np.array(r.accel_bias) - abias[i, 1:3] + [shift_mg * G / 1e3, 0.0])
+        ref['sb'].append(np.sqrt(np.diag(r.P)[2:4]))
+    w.close()
+    return {k: np.array(v) for k, v in ref.items()}
+
+
+@pytest.mark.parametrize('shift_mg', [0.0, 5.0])
+def test_accel_bias_panel_and_tilt_nees_follow_the_filter(tmp_path, shift_mg):
+    """The bias panel's sigma comes from a replay of the raw IMU through the
+    core: it must reproduce the filter (here run by the test itself), and the
+    fractions within 3 sigma and the tilt NEES must equal the direct ones.  An
+    estimate shifted by 5 mg (15 sigma) must be reported and explained."""
+    ref = write_bias_bag(tmp_path / 'bag', shift_mg)
+    (tmp_path / 'run.json').write_text(
+        json.dumps({'profile': '3dm_gx1', 'filters': ['bias_kalman']})
+    )
+    r = run_report(tmp_path / 'bag', '--out', tmp_path / 'out')
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / 'out' / 'accel_bias.png').stat().st_size > 500
+    m = json.loads((tmp_path / 'out' / 'metrics.json').read_text())
+    e = m['chains']['/']['bias_kalman']
+    ab = e['accel_bias']
+    assert ab['replay_max_theta_diff_rad'] < 1e-9
+    late = ref['t'] >= 10.0
+    want = np.mean(np.abs(ref['eb'][late]) <= 3 * ref['sb'][late], axis=0)
+    assert ab['fraction_within_3sigma'] == pytest.approx(want.tolist(), abs=1e-12)
+    mg = 1e3 / G
+    rms = np.sqrt(np.mean(ref['eb'][late] ** 2, axis=0)) * mg
+    assert ab['rms_error_mg'] == pytest.approx(rms.tolist(), rel=1e-9)
+    nees = np.mean(ref['e'][late] ** 2 / ref['p00'][late])
+    assert e['nees_theta']['mean'] == pytest.approx(nees, rel=1e-9)
+    lo, hi = e['nees_theta']['band']
+    assert lo < 1.0 < hi
+    md = (tmp_path / 'out' / 'report.md').read_text()
+    assert '![accel_bias.png](accel_bias.png)' in md
+    flagged = 'accelerometer-bias error within +-3 sigma' in md
+    assert flagged == bool(min(want) < 0.97)
+    if shift_mg:
+        assert want[0] < 0.5 and flagged  # the shifted axis is caught

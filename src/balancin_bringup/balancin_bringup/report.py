@@ -42,7 +42,10 @@ from pathlib import Path
 import numpy as np
 
 from balancin_bringup import bagio
+from balancin_bringup.consistency import nees_band
+from balancin_bringup.replay import replay
 from balancin_common import graph
+from balancin_common.constants import STANDARD_GRAVITY
 from balancin_common.stamps import header_seconds
 from balancin_imu.catalog import load_profile, profile_names
 from balancin_kf.farrenkopf import steady_state
@@ -62,6 +65,12 @@ OUTPUTS = (
     'innovation.png',
     'chains.png',
 )
+#: written when the chain has a bias-aware filter and the accelerometer-bias truth
+ACCEL_BIAS_PNG = 'accel_bias.png'
+#: largest |theta_replay - theta_published| [rad] for the replayed covariance to be used
+REPLAY_TOLERANCE = 1e-6
+#: a filter whose fraction within +-3 sigma is below this gets an explanation
+IN3SIGMA_FLOOR = 0.97
 
 
 class ReportError(Exception):
@@ -178,6 +187,55 @@ def chain_profile(prefix: str, run: dict) -> str:
     if ns in profile_names():
         return ns
     return run.get('profile') or DEFAULT_PROFILE
+
+
+def accel_bias_check(data, chain, prefix, raw, est, profile, t_cut):
+    """(metrics, plot series) of a bias-aware filter's accelerometer-bias
+    estimate against ``imu/accel_bias_true``, or None if either is missing.
+
+    Error e = b_hat - b_true per axis (y, z) after the cut [m/s^2]; sigma from
+    a replay of the raw IMU (replay.py), used only if its tilt matches the
+    published one within REPLAY_TOLERANCE."""
+    est_msgs = data.get(prefix + graph.ACCEL_BIAS.name, [])
+    true_msgs = data.get(chain + graph.ACCEL_BIAS_TRUE.name, [])
+    if not est_msgs or not true_msgs:
+        return None
+    tb, by = _series(est_msgs, lambda m: m.vector.y)
+    _, bz = _series(est_msgs, lambda m: m.vector.z)
+    tt, ty = _series(true_msgs, lambda m: m.vector.y)
+    _, tz = _series(true_msgs, lambda m: m.vector.z)
+    b_hat = np.column_stack([by, bz])
+    b_true = np.column_stack([np.interp(tb, tt, ty), np.interp(tb, tt, tz)])
+    err = b_hat - b_true
+    late = tb >= t_cut
+    mg = 1e3 / STANDARD_GRAVITY
+    out = {
+        'rms_error_mg': [_rms(err[late, i]) * mg for i in (0, 1)],
+        'final_error_mg': [float(err[-1, i]) * mg for i in (0, 1)],
+        'true_mean_mg': [float(np.mean(b_true[late, i])) * mg for i in (0, 1)]
+        if late.any()
+        else None,
+    }
+    series = {'t': tb, 'b': b_hat, 'true': b_true, 't_cut': t_cut}
+    tr, wx, fy, fz = raw
+    try:
+        r = replay('bias_kalman', profile, tr, wx, fy, fz)
+    except Exception as exc:  # noqa: BLE001 - unknown profile, degenerate data: no sigma
+        out['replay_error'] = str(exc)
+        return out, series
+    te, the = est
+    ok = r['accepted']
+    diff = np.interp(te, tr[ok], r['theta'][ok]) - the
+    out['replay_max_theta_diff_rad'] = float(np.max(np.abs(diff))) if len(diff) else float('nan')
+    if not out['replay_max_theta_diff_rad'] <= REPLAY_TOLERANCE:
+        return out, series
+    var = np.diagonal(r['P_full'], axis1=1, axis2=2)[:, 2:4]
+    sigma = np.column_stack([np.interp(tb, tr[ok], np.sqrt(var[ok, i])) for i in (0, 1)])
+    series['sigma'] = sigma
+    inside = np.abs(err[late]) <= 3.0 * sigma[late]
+    out['fraction_within_3sigma'] = [float(np.mean(inside[:, i])) for i in (0, 1)]
+    out['final_sigma_mg'] = [float(sigma[-1, i]) * mg for i in (0, 1)]
+    return out, series
 
 
 def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> tuple[dict, dict]:
@@ -314,6 +372,9 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
                 s[label]['sigma'] = np.interp(te, ti, np.sqrt(np.maximum(var, 0.0)))
                 inside = np.abs(err[m]) <= 3 * s[label]['sigma'][m]
                 e['fraction_within_3sigma'] = float(np.mean(inside)) if m.any() else float('nan')
+                with np.errstate(divide='ignore', invalid='ignore'):
+                    z2 = err[m] ** 2 / s[label]['sigma'][m] ** 2
+                e['nees_theta'] = nees_band(z2[np.isfinite(z2)], 1)
             bias = data.get(bias_topic, [])
             btrue = data.get(p + graph.GYRO_BIAS_TRUE.name, [])
             if bias:
@@ -326,6 +387,10 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
                     mb = tb >= t_cut
                     e['bias_rms_error_rad_s'] = _rms(berr[mb])
                     e['bias_final_error_rad_s'] = float(berr[-1])
+            if label == 'bias_kalman':
+                ab = accel_bias_check(data, p, prefix, (tr, wx, fy, fz), (te, the), profile, t_cut)
+                if ab:
+                    e['accel_bias'], s['accel_bias'] = ab
             # innovations: theta_M - (previous estimate + (gyro - bias) dt)
             if label == 'kalman' and bias and noise is not None:
                 th_i = np.interp(tr, te, the)
@@ -468,6 +533,9 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
     ax.grid(alpha=0.3)
     save(fig, 'bias.png')
 
+    if 'accel_bias' in s:
+        _accel_bias_plot(s['accel_bias'], p0, save)
+
     if 'innov' in s:
         inn = s['innov']
         fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
@@ -514,6 +582,111 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
     return files
 
 
+def _accel_bias_plot(ab: dict, chain: str, save) -> None:
+    """Estimate vs truth per axis with the +-3 sigma band, and sigma over time
+    (log scale: it falls at each tilt change, where the bias is observable)."""
+    import matplotlib.pyplot as plt
+
+    mg = 1e3 / STANDARD_GRAVITY
+    rows = 3 if 'sigma' in ab else 2
+    fig, axes = plt.subplots(rows, 1, figsize=(10, 2.6 * rows), sharex=True)
+    for i, (ax, name) in enumerate(zip(axes, ('y', 'z'))):
+        ax.plot(ab['t'], ab['true'][:, i] * mg, 'k', lw=2, label=f'true b_a{name}')
+        ax.plot(ab['t'], ab['b'][:, i] * mg, color=COLORS['bias_kalman'], lw=1, label='estimate')
+        if 'sigma' in ab:
+            ax.fill_between(
+                ab['t'],
+                (ab['b'][:, i] - 3 * ab['sigma'][:, i]) * mg,
+                (ab['b'][:, i] + 3 * ab['sigma'][:, i]) * mg,
+                color=COLORS['bias_kalman'],
+                alpha=0.15,
+                label='+/-3 sigma',
+            )
+        ax.axvline(ab['t_cut'], color='k', ls='--', lw=0.8)
+        ax.set(ylabel=f'b_a{name} [mg]')
+        ax.legend(loc='upper right', fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(f'accelerometer bias (bias_kalman), chain {chain}')
+    if 'sigma' in ab:
+        for i, name in enumerate(('y', 'z')):
+            axes[2].semilogy(ab['t'], ab['sigma'][:, i] * mg, lw=1, label=f'sigma b_a{name}')
+        axes[2].set(ylabel='sigma [mg]')
+        axes[2].legend(loc='upper right', fontsize=8)
+        axes[2].grid(alpha=0.3, which='both')
+    axes[-1].set_xlabel('simulation time [s]')
+    save(fig, ACCEL_BIAS_PNG)
+
+
+def _accel_terms(profile: str) -> str:
+    """The profile's accelerometer nonlinearity and scale factor, as text."""
+    try:
+        a = load_profile(profile).accel
+    except ValueError:
+        return f'unknown for profile {profile!r}'
+    nl, sf = np.max(np.abs(a.nonlinearity)), np.max(np.abs(a.scale_factor))
+    return (
+        f'{profile}: nonlinearity {100 * nl:.3g} % of full scale, scale factor {1e6 * sf:.3g} ppm'
+    )
+
+
+def explanations(metrics: dict) -> list[str]:
+    """One sentence per non-complete or inconsistent figure (report.md)."""
+    out = []
+    for p, ch in metrics['chains'].items():
+        for label in ch.get('filters', LEGACY_FILTERS):
+            e = ch.get(label) or {}
+            frac = e.get('fraction_within_3sigma')
+            if frac is not None and math.isfinite(frac) and frac < IN3SIGMA_FLOOR:
+                out.append(
+                    f'`{p}` {label}: only {100 * frac:.1f} % of its errors lie within its '
+                    'own +-3 sigma, so its published covariance leaves out an error it makes '
+                    '(for the course filter with `consider:=false`, the accelerometer bias: '
+                    'docs/estimation.md section 1).'
+                )
+            nt = e.get('nees_theta') or {}
+            lo, hi = nt.get('band', (None, None))
+            m = nt.get('mean')
+            if m is not None and lo is not None and math.isfinite(m) and not lo <= m <= hi:
+                if m > hi:
+                    side = 'above its band: the error is larger than P says'
+                elif label == 'complementary':
+                    side = (
+                        'below its band: its P holds the spread of the offsets b tau and '
+                        'h_c b_a over every sensor of the model, and on one sensor they are '
+                        'two fixed numbers that may cancel; one run cannot test that part '
+                        'of P, the Monte Carlo over seeds does (docs/estimation.md)'
+                    )
+                else:
+                    side = (
+                        'below its band: P is larger than the error (conservative), as '
+                        'when a random-walk bias model stands for a Gauss-Markov bias'
+                    )
+                out.append(
+                    f'`{p}` {label}: tilt NEES {m:.3g} is {side} '
+                    f'(95 % band [{lo:.3g}, {hi:.3g}] for {nt["n_eff"]:.0f} effective samples).'
+                )
+            ab = e.get('accel_bias') or {}
+            fr = ab.get('fraction_within_3sigma')
+            if fr and min(fr) < IN3SIGMA_FLOOR:
+                out.append(
+                    f'`{p}` {label}: accelerometer-bias error within +-3 sigma '
+                    f'{100 * fr[0]:.1f} % (y), {100 * fr[1]:.1f} % (z).  The truth topic carries '
+                    'the additive bias only; the bias states also absorb what acts like a bias '
+                    'but is not one: the nonlinearity (k f^2 on f_z ~ g) and scale factor, '
+                    f'here {_accel_terms(ch["profile"])}.'
+                )
+            if ab and 'fraction_within_3sigma' not in ab:
+                out.append(
+                    f'`{p}` {label}: no accelerometer-bias sigma (the replay of the raw IMU '
+                    f'did not reproduce the published tilt: '
+                    f'{ab.get("replay_error") or ab.get("replay_max_theta_diff_rad")}), '
+                    'e.g. the node ran with non-default parameters or lost input.'
+                )
+    if not metrics['complete']:
+        out.append(f'The bag is not complete: {metrics["warning"]}.')
+    return out
+
+
 def _fmt(x, scale=1.0, nd=4):
     try:
         return f'{float(x) * scale:.{nd}g}'
@@ -530,8 +703,9 @@ def _markdown(metrics: dict, files: list[str]) -> str:
         '## Estimation (after the convergence cut)',
         '',
         '| chain | profile | filter | RMS [deg] | max [deg] | Farrenkopf sigma [deg] | '
-        'RMS/sigma | within 3 sigma | bias RMS [deg/s] | latency p50/p95 [ms] |',
-        '|---|---|---|---|---|---|---|---|---|---|',
+        'RMS/sigma | within 3 sigma | tilt NEES [95 % band] | bias RMS [deg/s] | '
+        'latency p50/p95 [ms] |',
+        '|---|---|---|---|---|---|---|---|---|---|---|',
     ]
     for p, ch in metrics['chains'].items():
         for label in ch.get('filters', LEGACY_FILTERS):
@@ -539,17 +713,37 @@ def _markdown(metrics: dict, files: list[str]) -> str:
             if not e:
                 continue
             lat = e.get('latency_ms', {})
+            nt = e.get('nees_theta') or {}
+            band = nt.get('band') or [float('nan')] * 2
+            nees = f'{_fmt(nt.get("mean"), 1, 3)} [{_fmt(band[0], 1, 3)}, {_fmt(band[1], 1, 3)}]'
             lines.append(
                 f'| `{p}` | {ch["profile"]} | {label} | {_fmt(e["rms_error_rad"], deg)} | '
                 f'{_fmt(e["max_abs_error_rad"], deg)} | {_fmt(ch["farrenkopf_sigma_rad"], deg)} | '
                 f'{_fmt(e["rms_over_farrenkopf"])} | {_fmt(e.get("fraction_within_3sigma"))} | '
-                f'{_fmt(e.get("bias_rms_error_rad_s"), deg)} | '
+                f'{nees} | {_fmt(e.get("bias_rms_error_rad_s"), deg)} | '
                 f'{_fmt(lat.get("p50"), 1, 3)}/{_fmt(lat.get("p95"), 1, 3)} |'
             )
         lines.append(
             f'| `{p}` | {ch["profile"]} | accelerometer only | '
-            f'{_fmt(ch["accel_only"]["rms_error_rad"], deg)} | | | | | | |'
+            f'{_fmt(ch["accel_only"]["rms_error_rad"], deg)} | | | | | | | |'
         )
+    for p, ch in metrics['chains'].items():
+        for label in ch.get('filters', LEGACY_FILTERS):
+            ab = (ch.get(label) or {}).get('accel_bias')
+            if not ab:
+                continue
+            fr = ab.get('fraction_within_3sigma') or [float('nan')] * 2
+            sg = ab.get('final_sigma_mg') or [float('nan')] * 2
+            lines.append(
+                f'\nAccelerometer bias (`{p}` {label}): RMS error y {_fmt(ab["rms_error_mg"][0], 1, 3)}'
+                f' mg, z {_fmt(ab["rms_error_mg"][1], 1, 3)} mg; final sigma y {_fmt(sg[0], 1, 3)} mg,'
+                f' z {_fmt(sg[1], 1, 3)} mg; within +-3 sigma y {_fmt(fr[0], 1, 3)}, z '
+                f'{_fmt(fr[1], 1, 3)} (sigma from a replay of the raw IMU through the same core).'
+            )
+    notes = explanations(metrics)
+    if notes:
+        lines += ['', '**Why some figures are not what a consistent filter gives:**', '']
+        lines += [f'- {n}' for n in notes]
     cut = [ch['convergence_cut_s'] for ch in metrics['chains'].values()]
     lines += [
         '',
@@ -603,7 +797,7 @@ def write_report(bag, out, settle=10.0, chains=None, force=False, run=None) -> d
                     raise ReportError(f'{f} is not valid JSON: {exc}') from None
                 break
     if not force and out.is_dir():
-        clash = [f for f in OUTPUTS if (out / f).exists()]
+        clash = [f for f in (*OUTPUTS, ACCEL_BIAS_PNG) if (out / f).exists()]
         if clash:
             raise ReportError(
                 f'{out} already has report files {clash}; use --force to replace them'
