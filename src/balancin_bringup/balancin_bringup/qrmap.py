@@ -66,7 +66,7 @@ def plot(m: dict, path: Path, title: str) -> None:
 
     lg = np.log2(m['scales'])
     rms = np.array(m['rms_deg'])
-    fig, ax = plt.subplots(figsize=(5.6, 4.6))
+    fig, ax = plt.subplots(figsize=(5.6, 5.6))
     im = ax.imshow(
         rms,
         origin='lower',
@@ -84,10 +84,11 @@ def plot(m: dict, path: Path, title: str) -> None:
         ms=12,
         label=f'grid minimum: {m["best"]["rms_deg"]:.3f} deg',
     )
+    ax.plot(lg, lg, 'w--', lw=0.8, label='same Q/R ratio as derived (same gains)')
     ax.set_xlabel('log2 s_R (R = s_R sigma_a^2/|f|^2)')
     ax.set_ylabel('log2 s_Q (Q scaled)')
     ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7, loc='upper left')
+    ax.legend(fontsize=7, loc='upper center', bbox_to_anchor=(0.5, -0.14), ncol=1)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
