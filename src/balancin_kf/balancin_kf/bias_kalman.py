@@ -1,24 +1,36 @@
-"""Bias-aware tilt EKF: x = [theta, b_g, b_ay, b_az], u = omega_M, z = (f_y, f_z).
+"""Bias-aware tilt EKF: theta, the gyro bias and the accelerometer biases, z = (f_y, f_z).
 
-Process (the course model plus two accelerometer-bias states)::
+Every catalog bias is b = s + m: a turn-on part s, constant over the run
+(prior B^2, plus the rate random walk K), and a Gauss-Markov part m
+(sigma_b, tau; noise.py).  With ``gauss_markov`` on (default) each GM part
+with a finite tau is a state of its own, so the filter's process model is the
+error model's exactly; off, or with tau = inf, the bias is one random-walk
+state (the GM as the walk of the same short-term PSD 2 sigma_b^2 / tau, the
+course filter's treatment, which overstates the drift over the filter's
+~50 s bias memory).  State (n = 4 + number of GM states)::
 
-    theta_dot = omega_M - b_g - eta_omega             (kalman.py)
-    b_g_dot   = eta_alpha                              sigma_u (noise.py)
-    b_a_dot   = eta_a,   E[eta_a eta_a'] = q_a delta   q_a = walk_density^2 (noise.py)
+    x = [theta, s_g, s_ay, s_az, m_g, m_ay, m_az]    (GM states only where present)
+    published: [theta, b_g, b_ay, b_az] = T x,  P = T P_x T^T   (b = s + m)
 
-Discrete over dt: F = blkdiag([[1, -dt], [0, 1]], I_2), G = [dt, 0, 0, 0]^T,
-Q = blkdiag(Q_course(dt), q_ay dt, q_az dt).  The in-run Gauss-Markov bias is
-modelled as the random walk of the same short-term PSD 2 sigma_ba^2 / tau
-(noise.py, as for the gyro); the turn-on bias is the prior,
-P0(b_a) = B^2 + sigma_ba^2.
+Continuous model, u = omega_M the mean gyro rate over the step::
+
+    theta' = u - s_g - m_g - eta_omega              eta_omega ~ sigma_v^2
+    s'     = eta_s                                  q_s = K^2 (+ sigma_b^2, tau = inf)
+    m'     = -m / tau + eta_m                       q_m = 2 sigma_b^2 / tau
+
+Discrete over dt (Van Loan, exact for the model; cached per dt)::
+
+    F = expm(A dt),  Q = integral_0^dt e^{A s} Qc e^{A^T s} ds,  x- = F x + [u dt, 0, ...]
+    (F_mm = exp(-dt/tau), F_theta,m = -tau (1 - exp(-dt/tau)))
 
 Measurement: the interval-mean specific force (simulation.py convention)
 corresponds to the tilt at the interval midpoint, to O(alpha dt^2 / 12)::
 
     theta_m = theta - (u - b_g) dt / 2
     h(x)    = [g sin theta_m + b_ay,  g cos theta_m + b_az]
-    H       = dh/dx = [[ g cos theta_m,  g cos theta_m dt/2, 1, 0],
-                       [-g sin theta_m, -g sin theta_m dt/2, 0, 1]]
+    H       = dh/dx: d/dtheta = (g cos theta_m, -g sin theta_m),
+              d/ds_g = d/dm_g = (g cos theta_m, -g sin theta_m) dt / 2,
+              d/ds_ay = d/dm_ay = (1, 0),  d/ds_az = d/dm_az = (0, 1)
     R       = diag(var_y, var_z)                        [m^2/s^4]
 
 (``midpoint=False``: theta_m = theta, for instantaneous samples.)  EKF update,
@@ -27,6 +39,10 @@ Joseph form::
     nu = z - h(x-),  S = H P- H^T + R,  K = P- H^T S^-1
     x+ = x- + K nu,  P+ = (I - K H) P- (I - K H)^T + K R K^T,  NIS = nu^T S^-1 nu ~ chi2(2)
 
+The prior is given in the published coordinates (``initial_covariance``):
+each bias with a GM state is split as Var(m) = sigma_b^2 (stationary),
+Var(s) = the rest, and its covariance with theta in the same proportion.
+
 Why the linearisation is benign: h is linear in the biases and the theta
 prior is far tighter (< 1 deg) than the curvature scale of sin/cos (1 rad).
 
@@ -34,7 +50,8 @@ Observability (docs/estimation.md): at constant theta the two measurements
 fix only g sin th + b_ay and g cos th + b_az, so the direction
 d = (1, -g cos th, g sin th) of (theta, b_ay, b_az) is unobservable; a tilt
 change to th' rotates d, and only the component of the bias along the change
-(0, g sin th, g cos th) dth becomes observable.
+(0, g sin th, g cos th) dth becomes observable.  s and m of one bias are told
+apart only by m's decay, so their sum is what the data fix.
 """
 
 from __future__ import annotations
@@ -42,9 +59,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg import expm
 
-from .kalman import Q_FORMS, process_noise
-from .noise import STANDARD_GRAVITY, AccelBiasModel
+from .kalman import Q_FORMS
+from .noise import STANDARD_GRAVITY, AccelBiasModel, random_walk_rate
+
+#: a step within this relative difference of the cached one reuses its F and Q
+DT_REUSE = 1e-9
 
 #: smallest accelerometer-bias prior variance [m^2/s^4] (keeps P0 definite
 #: for a bias-free profile; (1 micro-g)^2 is far below any sensor's bias)
@@ -75,7 +96,8 @@ class BiasAwareTiltFilter:
     """EKF for [theta rad, b_g rad/s, b_ay m/s^2, b_az m/s^2] (module docstring).
 
     Public API as TiltKalmanFilter except ``update(f_y, f_z, var_y, var_z)``;
-    ``P`` is 4x4 (P[0, 0] tilt, P[1, 1] gyro bias), ``accel_bias`` = x[2:].
+    ``x``, ``P`` are in the published coordinates (4, 4x4: P[0, 0] tilt,
+    P[1, 1] gyro bias), ``accel_bias`` = x[2:].
     """
 
     def __init__(
@@ -86,9 +108,15 @@ class BiasAwareTiltFilter:
         q_form: str = 'exact',
         g: float = STANDARD_GRAVITY,
         midpoint: bool = True,
+        gyro_gm: tuple | None = None,
+        gauss_markov: bool = True,
     ):
-        """Args: sigma_v [rad/s/sqrt(Hz)], sigma_u [rad/s^2/sqrt(Hz)], accelerometer
-        AccelBiasModel, q_form (kalman.py), g [m/s^2], midpoint (see module)."""
+        """Args: sigma_v [rad/s/sqrt(Hz)]; sigma_u [rad/s^2/sqrt(Hz)], the gyro
+        bias walk when it has no GM state; accelerometer AccelBiasModel;
+        q_form ("exact": Van Loan, "first_order": Qc dt); g [m/s^2]; midpoint
+        (see module); gyro_gm: (sigma_b [rad/s], tau [s], K^2 [rad^2/s^3]) of
+        the gyro bias, None = no GM state for it; gauss_markov: GM parts as
+        states (off: every bias a single random walk)."""
         for name, val in (('sigma_v', sigma_v), ('sigma_u', sigma_u)):
             if not (math.isfinite(val) and val >= 0.0):
                 raise ValueError(f'{name} must be finite and >= 0, got {val!r}')
@@ -96,24 +124,56 @@ class BiasAwareTiltFilter:
             raise ValueError(f'q_form must be one of {Q_FORMS}, got {q_form!r}')
         self.sigma_v, self.sigma_u, self.q_form = float(sigma_v), float(sigma_u), q_form
         self.bias_model, self.g, self.midpoint = bias_model, float(g), bool(midpoint)
-        self._qa = np.array([bias_model.walk_density(0) ** 2, bias_model.walk_density(1) ** 2])
-        self._cache = (None, None)
+        self._layout(gyro_gm if gauss_markov else None, bool(gauss_markov))
+        self._cache = (None, None, None)
         self.reset()
 
-    # Internally x and P (4x4 list of lists) are Python floats and the
-    # sparse F and H are written out (~10x faster than numpy at this size);
-    # test_bias_kalman.py checks the result against a dense generic EKF.
+    def _layout(self, gyro_gm, gauss_markov):
+        """GM states, the maps T (published <- internal) and the continuous A, Qc."""
+        qc = [self.sigma_v**2, self.sigma_u**2, 0.0, 0.0]
+        gm = []  # (published index 1..3, sigma_b, tau)
+        if gyro_gm is not None and math.isfinite(gyro_gm[1]) and gyro_gm[0] > 0.0:
+            gm.append((1, float(gyro_gm[0]), float(gyro_gm[1])))
+            qc[1] = float(gyro_gm[2])
+        m = self.bias_model
+        for i in (0, 1):
+            tau, sb, k = m.corr_time[i], m.instability[i], m.random_walk[i]
+            if gauss_markov and math.isfinite(tau) and sb > 0.0:
+                gm.append((2 + i, sb, tau))
+                qc[2 + i] = k * k
+            elif gauss_markov:
+                qc[2 + i] = random_walk_rate(k, sb, tau)
+            else:
+                qc[2 + i] = m.walk_density(i) ** 2
+        self.gm = tuple(gm)
+        n = 4 + len(gm)
+        self.n = n
+        T = np.zeros((4, n))
+        T[:, :4] = np.eye(4)
+        A = np.zeros((n, n))
+        A[0, 1] = -1.0
+        for j, (i, sb, tau) in enumerate(gm):
+            T[i, 4 + j] = 1.0
+            A[4 + j, 4 + j] = -1.0 / tau
+            qc.append(2.0 * sb * sb / tau)
+            if i == 1:
+                A[0, 4 + j] = -1.0
+        self.T, self.A, self.Qc = T, A, np.diag(qc)
+        # where b_g = x[1] (+ x[j]) lives, for the cheap scalar path of predict
+        self._gyro = [1] + [4 + j for j, (i, _, _) in enumerate(gm) if i == 1]
+
     def reset(self) -> None:
         """Forget the state; ``initialize`` must be called again."""
-        self._x = [0.0, 0.0, 0.0, 0.0]
-        self._P = [[float(i == j) for j in range(4)] for i in range(4)]
+        self._x = np.zeros(self.n)
+        self._P = np.eye(self.n)
         self._half_rate = 0.0  # (u - b_g) dt / 2 of the last prediction [rad]
         self._half_dt = 0.0
         self.nis = 0.0  # NIS of the last update (2 dof)
         self.initialized = False
 
     def initialize(self, theta0: float, bias0: float, P0, accel_bias0=(0.0, 0.0)) -> None:
-        """x = [theta0, bias0, *accel_bias0], P = P0 (4x4 SPD, e.g. initial_covariance)."""
+        """x = [theta0, bias0, *accel_bias0], P = P0 (4x4 SPD, e.g. initial_covariance),
+        in the published coordinates; each GM part starts at 0 (module docstring)."""
         P0 = np.array(P0, dtype=float).reshape(4, 4)
         x0 = np.array([theta0, bias0, *accel_bias0], dtype=float)
         if not np.all(np.isfinite(x0)) or not np.all(np.isfinite(P0)):
@@ -121,152 +181,142 @@ class BiasAwareTiltFilter:
         if not np.allclose(P0, P0.T, rtol=0, atol=1e-15 * max(1.0, np.abs(P0).max())):
             raise ValueError('P0 must be symmetric')
         np.linalg.cholesky(P0)  # LinAlgError if not positive definite
-        self._x = [float(v) for v in x0]
-        self._P = (0.5 * (P0 + P0.T)).tolist()
+        P0 = 0.5 * (P0 + P0.T)
+        # internal = D published, with rows of D splitting each GM'd bias into s, m
+        D = np.zeros((self.n, 4))
+        D[:4, :4] = np.eye(4)
+        frac = [min(sb * sb / P0[i, i], 0.999) for i, sb, _ in self.gm]  # share of the GM part
+        for j, (i, _, _) in enumerate(self.gm):
+            D[i, i], D[4 + j, i] = 1.0 - frac[j], frac[j]
+        P = D @ P0 @ D.T
+        # s and m are independent: replace the perfect correlation the split made
+        # (adds f (1 - f) v [[1, -1], [-1, 1]], PSD, and keeps T P T^T = P0)
+        for j, (i, _, _) in enumerate(self.gm):
+            k, v = 4 + j, P0[i, i]
+            P[i, i], P[k, k] = (1.0 - frac[j]) * v, frac[j] * v
+            P[i, k] = P[k, i] = 0.0
+        self._x = np.concatenate([x0, np.zeros(self.n - 4)])
+        self._P = P
         self._half_rate = self._half_dt = 0.0
         self.initialized = True
 
     # ------------------------------------------------------------------ state
     @property
     def x(self) -> np.ndarray:
-        """State copy [theta, b_g, b_ay, b_az]."""
-        return np.array(self._x)
+        """State [theta, b_g, b_ay, b_az] (b = s + m)."""
+        return self.T @ self._x
 
     @property
     def P(self) -> np.ndarray:
-        """Covariance copy (4x4)."""
-        return np.array(self._P)
+        """Covariance (4x4) of the published state."""
+        return self.T @ self._P @ self.T.T
 
     @property
     def theta(self) -> float:
         """Tilt estimate [rad]."""
-        return self._x[0]
+        return float(self._x[0])
 
     @property
     def bias(self) -> float:
         """Gyro bias estimate [rad/s]."""
-        return self._x[1]
+        x = self._x
+        return float(sum(x[j] for j in self._gyro))
 
     @property
     def accel_bias(self) -> np.ndarray:
         """Accelerometer bias estimate (b_ay, b_az) [m/s^2]."""
-        return np.array(self._x[2:])
+        return self.T[2:] @ self._x
 
     def rate_estimate(self, u: float) -> float:
         """Bias-corrected rate u - b_g [rad/s]."""
-        return float(u) - self._x[1]
+        return float(u) - self.bias
 
     # ------------------------------------------------------------------- steps
     def _matrices(self, dt: float):
-        """(q00, q01, q11, q_ay dt, q_az dt) for dt, cached."""
-        if self._cache[0] != dt:
-            Q = process_noise(self.sigma_v, self.sigma_u, dt, self.q_form)
-            self._cache = (
-                dt,
-                (
-                    float(Q[0, 0]),
-                    float(Q[0, 1]),
-                    float(Q[1, 1]),
-                    float(self._qa[0] * dt),
-                    float(self._qa[1] * dt),
-                ),
-            )
-        return self._cache[1]
+        """(F, Q) over dt (module docstring), cached."""
+        cdt, F, Q = self._cache
+        if cdt is not None and abs(dt - cdt) <= DT_REUSE * cdt:
+            return F, Q
+        n = self.n
+        if self.q_form == 'exact':
+            M = np.zeros((2 * n, 2 * n))
+            M[:n, :n], M[:n, n:], M[n:, n:] = -self.A, self.Qc, self.A.T
+            E = expm(M * dt)
+            F = E[n:, n:].T
+            Q = F @ E[:n, n:]
+            Q = 0.5 * (Q + Q.T)
+        else:  # first_order
+            F = expm(self.A * dt)
+            Q = self.Qc * dt
+        self._cache = (dt, F, Q)
+        return F, Q
 
     def predict(self, u: float, dt: float) -> None:
-        """x- = F x + G u, P- = F P F^T + Q (u [rad/s] mean over dt [s])."""
+        """x- = F x + [u dt, 0, ...], P- = F P F^T + Q (u [rad/s] mean over dt [s])."""
         self._check_ready()
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f'dt must be finite and > 0, got {dt!r}')
         if not math.isfinite(u):
             raise ValueError(f'u must be finite, got {u!r}')
-        q00, q01, q11, qy, qz = self._matrices(dt)
-        x = self._x
-        rate = u - x[1]
-        x[0] += dt * rate
-        P = self._P
-        r0, r1 = P[0], P[1]
-        for j in range(4):  # F P: row 0 -= dt row 1
-            r0[j] -= dt * r1[j]
-        for row in P:  # (F P) F^T: col 0 -= dt col 1
-            row[0] -= dt * row[1]
-        r0[0] += q00
-        r0[1] += q01
-        r1[0] += q01
-        r1[1] += q11
-        P[2][2] += qy
-        P[3][3] += qz
+        F, Q = self._matrices(dt)
+        rate = u - self.bias
+        x = F @ self._x
+        x[0] += u * dt
+        self._x = x
+        self._P = F @ self._P @ F.T + Q
         if self.midpoint:
             self._half_rate, self._half_dt = 0.5 * dt * rate, 0.5 * dt
 
     def predicted_measurement(self) -> tuple[np.ndarray, np.ndarray]:
-        """(h(x-) (2,) [m/s^2], H (2x4)) at the current state."""
+        """(h(x-) (2,) [m/s^2], H (2x4) in the published coordinates)."""
         h, H = self._h_and_H()
-        return np.array(h), np.array(H)
+        return h, H @ self.T.T
 
     def _h_and_H(self):
-        g, x = self.g, self._x
-        th_m = x[0] - self._half_rate
+        g, b = self.g, self.T @ self._x
+        th_m = b[0] - self._half_rate
         s, c = math.sin(th_m), math.cos(th_m)
         hd = self._half_dt
-        return (
-            (g * s + x[2], g * c + x[3]),
-            ((g * c, g * c * hd, 1.0, 0.0), (-g * s, -g * s * hd, 0.0, 1.0)),
-        )
+        H4 = np.array([[g * c, g * c * hd, 1.0, 0.0], [-g * s, -g * s * hd, 0.0, 1.0]])
+        return np.array([g * s + b[2], g * c + b[3]]), H4 @ self.T
 
     def update(self, f_y: float, f_z: float, var_y: float, var_z: float):
         """EKF update with specific force (f_y, f_z) [m/s^2], variances [m^2/s^4].
 
         Returns (nu (2,) [m/s^2], S (2x2)); ``self.nis`` = nu^T S^-1 nu (2 dof).
-        Covariance: P+ = P- - K M^T - M K^T + K S K^T with M = P- H^T (the
-        Joseph form expanded; valid for any gain K).
         """
         self._check_ready()
         if not (math.isfinite(f_y) and math.isfinite(f_z)):
             raise ValueError('f_y, f_z must be finite')
         if not (var_y > 0.0 and var_z > 0.0 and math.isfinite(var_y + var_z)):
             raise ValueError(f'var_y, var_z must be finite and > 0, got {var_y!r}, {var_z!r}')
-        (h1, h2), (H1, H2) = self._h_and_H()
+        h, H = self._h_and_H()
         P = self._P
-        # M = P H^T, columns m1 = P H1, m2 = P H2 (H1 has entries 0, 1, 2; H2 0, 1, 3)
-        m1 = [r[0] * H1[0] + r[1] * H1[1] + r[2] for r in P]
-        m2 = [r[0] * H2[0] + r[1] * H2[1] + r[3] for r in P]
-        s11 = H1[0] * m1[0] + H1[1] * m1[1] + m1[2] + var_y
-        s12 = H1[0] * m2[0] + H1[1] * m2[1] + m2[2]
-        s22 = H2[0] * m2[0] + H2[1] * m2[1] + m2[3] + var_z
-        det = s11 * s22 - s12 * s12
+        M = P @ H.T
+        S = H @ M
+        S[0, 0] += var_y
+        S[1, 1] += var_z
+        S[0, 1] = S[1, 0] = 0.5 * (S[0, 1] + S[1, 0])
+        det = S[0, 0] * S[1, 1] - S[0, 1] * S[0, 1]
         if not det > 0.0:
             raise np.linalg.LinAlgError(f'innovation covariance not positive definite: det {det!r}')
-        i11, i12, i22 = s22 / det, -s12 / det, s11 / det
-        k1 = [a * i11 + b * i12 for a, b in zip(m1, m2)]  # K = M S^-1
-        k2 = [a * i12 + b * i22 for a, b in zip(m1, m2)]
-        n1, n2 = float(f_y) - h1, float(f_z) - h2
-        x = self._x
-        for i in range(4):
-            x[i] += k1[i] * n1 + k2[i] * n2
-        for i in range(4):
-            row = P[i]
-            a1, a2, b1, b2 = k1[i], k2[i], m1[i], m2[i]
-            # (K S)_i = (a1 s11 + a2 s12, a1 s12 + a2 s22)
-            c1, c2 = a1 * s11 + a2 * s12, a1 * s12 + a2 * s22
-            for j in range(i, 4):
-                v = (
-                    row[j]
-                    - (a1 * m1[j] + a2 * m2[j])
-                    - (b1 * k1[j] + b2 * k2[j])
-                    + (c1 * k1[j] + c2 * k2[j])
-                )
-                row[j] = v
-                P[j][i] = v
-        self.nis = n1 * (i11 * n1 + i12 * n2) + n2 * (i12 * n1 + i22 * n2)
-        if not (P[0][0] > 0.0 and P[1][1] >= 0.0 and P[2][2] >= 0.0 and P[3][3] >= 0.0):
+        Si = np.array([[S[1, 1], -S[0, 1]], [-S[0, 1], S[0, 0]]]) / det
+        K = M @ Si
+        nu = np.array([float(f_y) - h[0], float(f_z) - h[1]])
+        self._x = self._x + K @ nu
+        # Joseph form (I - K H) P (I - K H)^T + K R K^T, expanded: valid for any K
+        KMt = K @ M.T
+        P = P - KMt - KMt.T + (K @ S) @ K.T
+        self._P = 0.5 * (P + P.T)
+        self.nis = float(nu @ Si @ nu)
+        if not np.all(np.diagonal(self._P) > 0.0):
             raise np.linalg.LinAlgError(f'P lost positive definiteness: {self.P!r}')
-        return np.array([n1, n2]), np.array([[s11, s12], [s12, s22]])
+        return nu, S
 
     def is_spd(self) -> bool:
         """True if P is positive definite (Cholesky)."""
         try:
-            np.linalg.cholesky(np.array(self._P))
+            np.linalg.cholesky(self._P)
         except np.linalg.LinAlgError:
             return False
         return True

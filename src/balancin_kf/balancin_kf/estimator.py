@@ -208,8 +208,16 @@ class TiltEstimator:
             return TiltKalmanFilter(noise.sigma_v, noise.sigma_u, q_form=q_form)
         if kind == 'bias_kalman':
             model = noise.accel_bias if noise.accel_bias is not None else AccelBiasModel()
+            sb, tau = noise.gyro_gm
+            gm = (sb, tau, noise.gyro_bias_walk) if math.isfinite(tau) and sb > 0.0 else None
             return BiasAwareTiltFilter(
-                noise.sigma_v, noise.sigma_u, model, q_form=q_form, g=self.g, midpoint=self.midpoint
+                noise.sigma_v,
+                noise.sigma_u,
+                model,
+                q_form=q_form,
+                g=self.g,
+                midpoint=self.midpoint,
+                gyro_gm=gm,
             )
         if tau is None and noise.dt is None:
             raise ValueError('complementary filter needs tau or noise.dt')

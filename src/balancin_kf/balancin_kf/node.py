@@ -247,6 +247,8 @@ def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
         sigma_u=base.sigma_u if v['sigma_u'] == UNSET else v['sigma_u'],
         sigma_a=base.sigma_a if v['sigma_a'] == UNSET else v['sigma_a'],
     )
+    if v['sigma_u'] != UNSET:  # the user's walk replaces the catalog's Gauss-Markov model
+        noise = dataclasses.replace(noise, gyro_gm=(0.0, math.inf))
     if not noise.sigma_a > 0.0:
         raise ValueError(
             f'sigma_a must be > 0 (profile {v["profile"]!r} gives {noise.sigma_a!r}): '

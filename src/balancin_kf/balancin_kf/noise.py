@@ -97,8 +97,13 @@ class FilterNoise:
     gyro_bias_walk: growth rate of the unbounded (random-walk) part of the
         gyro bias variance, K^2 (+ sigma_b^2 when tau = inf) [rad^2/s^3].
 
-    The last two feed the complementary filter's honest covariance: it never
-    estimates the bias, so its tilt error carries b tau (complementary.py).
+    gyro_gm: the Gauss-Markov part of the gyro bias, (sigma_b [rad/s], tau [s]);
+        tau = inf: none (the instability is then in gyro_bias_walk).
+
+    gyro_bias_var and gyro_bias_walk feed the complementary filter's honest
+    covariance (it never estimates the bias, so its error carries b tau,
+    complementary.py); gyro_gm and gyro_bias_walk the bias-aware filter's
+    exact Gauss-Markov states (bias_kalman.py).
     """
 
     sigma_v: float
@@ -108,6 +113,7 @@ class FilterNoise:
     accel_bias: Optional[AccelBiasModel] = None
     gyro_bias_var: Optional[float] = None
     gyro_bias_walk: float = 0.0
+    gyro_gm: tuple = (0.0, math.inf)
 
     def sigma_theta_level(self, g: float = STANDARD_GRAVITY) -> float:
         """Tilt std sigma_a / g at small tilt and no acceleration [rad]."""
@@ -177,6 +183,7 @@ def filter_noise(profile, dt: float, axis: int = 0) -> FilterNoise:
         accel_bias=accel_bias_model(accel),
         gyro_bias_var=gyro_bias_prior(_axis_value(gyro, 'static_bias', axis), sb_g, tau_g),
         gyro_bias_walk=random_walk_rate(k_g, sb_g, tau_g),
+        gyro_gm=(sb_g, tau_g) if math.isfinite(tau_g) else (0.0, math.inf),
     )
 
 

@@ -21,66 +21,122 @@ MODEL = AccelBiasModel(static=(0.098, 0.098), instability=(2e-3, 2e-3), corr_tim
 
 # --------------------------------------------------------- brute-force reference
 class BruteEKF:
-    """Generic EKF: Van Loan discretisation, central-difference Jacobian of h."""
+    """Generic EKF: Van Loan discretisation, central-difference Jacobian of h.
 
-    def __init__(self, x0, P0, qa):
+    State [theta, b_g, b_ay, b_az] plus, with ``gm`` = [(sigma, tau) of the
+    gyro, y, z parts], the Gauss-Markov parts m_g, m_ay, m_az: b = s + m."""
+
+    def __init__(self, x0, P0, qc, gm=()):
+        n = 4 + len(gm)
+        self.n = n
         self.x, self.P = np.array(x0, float), np.array(P0, float)
-        A = np.zeros((4, 4))
+        A = np.zeros((n, n))
         A[0, 1] = -1.0
-        self.A = A
-        self.Qc = np.diag([SV**2, SU**2, qa, qa])
+        T = np.zeros((4, n))
+        T[:, :4] = np.eye(4)
+        for j, (sig, tau) in enumerate(gm):
+            A[4 + j, 4 + j] = -1.0 / tau
+            T[1 + j, 4 + j] = 1.0
+        if gm:
+            A[0, 4] = -1.0
+        self.A, self.T = A, T
+        self.Qc = np.diag(list(qc) + [2 * sig**2 / tau for sig, tau in gm])
         self.u = self.dt = 0.0
 
     def predict(self, u, dt):
-        n = 4
-        M = np.zeros((8, 8))
+        n = self.n
+        M = np.zeros((2 * n, 2 * n))
         M[:n, :n], M[:n, n:], M[n:, n:] = -self.A, self.Qc, self.A.T
         E = expm(M * dt)
         Phi = E[n:, n:].T
-        self.x = Phi @ self.x + np.array([dt * u, 0, 0, 0])
+        self.x = Phi @ self.x + np.eye(n)[0] * dt * u
         self.P = Phi @ self.P @ Phi.T + Phi @ E[:n, n:]
         self.u, self.dt = u, dt
 
     def h(self, x):
-        th_mid = x[0] - 0.5 * self.dt * (self.u - x[1])  # tilt at the interval midpoint
-        return np.array([G * math.sin(th_mid) + x[2], G * math.cos(th_mid) + x[3]])
+        b = self.T @ x
+        th_mid = b[0] - 0.5 * self.dt * (self.u - b[1])  # tilt at the interval midpoint
+        return np.array([G * math.sin(th_mid) + b[2], G * math.cos(th_mid) + b[3]])
 
     def update(self, z, Rdiag):
         eps = 1e-7
         H = np.column_stack(
-            [(self.h(self.x + eps * e) - self.h(self.x - eps * e)) / (2 * eps) for e in np.eye(4)]
+            [
+                (self.h(self.x + eps * e) - self.h(self.x - eps * e)) / (2 * eps)
+                for e in np.eye(self.n)
+            ]
         )
         S = H @ self.P @ H.T + np.diag(Rdiag)
         K = self.P @ H.T @ np.linalg.inv(S)
         self.x = self.x + K @ (z - self.h(self.x))
-        IKH = np.eye(4) - K @ H
+        IKH = np.eye(self.n) - K @ H
         self.P = IKH @ self.P @ IKH.T + K @ np.diag(Rdiag) @ K.T
 
 
-def test_matches_brute_force_ekf():
-    """Random rates, steps and forces: x, P agree with the generic EKF.
-
-    The random-walk bias has Qd = q dt exactly; the (theta, b_g) block is the
-    exact Van Loan Q of kalman.py, so the agreement is to rounding/Jacobian error.
-    """
-    rng = np.random.default_rng(5)
-    qa = MODEL.walk_density(0) ** 2
-    hc = np.array([math.cos(0.1), -math.sin(0.1)]) / G
-    P0 = initial_covariance(4.6e-5, 1e-4, MODEL, hc)
-    f = BiasAwareTiltFilter(SV, SU, MODEL)
-    f.initialize(0.1, 0.0, P0)
-    ref = BruteEKF([0.1, 0.0, 0.0, 0.0], P0, qa)
+def drive(f, ref, seed=5, steps=400):
+    """Random rates, steps and forces through both filters."""
+    rng = np.random.default_rng(seed)
     th = 0.1
-    for _ in range(400):
+    for _ in range(steps):
         dt, u = rng.uniform(0.005, 0.02), rng.normal(0.0, 1.0)
         th += dt * u
         f.predict(u, dt)
         ref.predict(u, dt)
         z = np.array([G * math.sin(th) + 0.05, G * math.cos(th) - 0.08]) + rng.normal(0, 0.07, 2)
-        nu, S = f.update(z[0], z[1], 0.0045, 0.005)
+        f.update(z[0], z[1], 0.0045, 0.005)
         ref.update(z, [0.0045, 0.005])
+
+
+def test_random_walk_form_matches_brute_force_ekf():
+    """gauss_markov off: every bias one random walk of the short-term PSD.
+    The agreement with the generic EKF is to rounding/Jacobian error."""
+    qa = MODEL.walk_density(0) ** 2
+    hc = np.array([math.cos(0.1), -math.sin(0.1)]) / G
+    P0 = initial_covariance(4.6e-5, 1e-4, MODEL, hc)
+    f = BiasAwareTiltFilter(SV, SU, MODEL, gauss_markov=False)
+    f.initialize(0.1, 0.0, P0)
+    ref = BruteEKF([0.1, 0.0, 0.0, 0.0], P0, [SV**2, SU**2, qa, qa])
+    drive(f, ref)
     np.testing.assert_allclose(f.x, ref.x, rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(f.P, ref.P, rtol=1e-5, atol=1e-14)
+
+
+def test_gauss_markov_states_match_brute_force_ekf():
+    """Gyro and accelerometer biases = static + Gauss-Markov, each part a state:
+    the published x = T x and P = T P T^T agree with a 7-state generic EKF
+    whose prior splits each bias as Var(m) = sigma^2, Var(s) = the rest."""
+    sg, tg, kg = 3.5e-4, 100.0, 1e-12  # gyro GM sigma [rad/s], tau [s], K^2
+    hc = np.array([math.cos(0.1), -math.sin(0.1)]) / G
+    P0 = initial_covariance(4.6e-5, 1e-4, MODEL, hc)
+    f = BiasAwareTiltFilter(SV, SU, MODEL, gyro_gm=(sg, tg, kg))
+    f.initialize(0.1, 0.0, P0)
+    assert f.n == 7
+    gm = [(sg, tg), (MODEL.instability[0], 100.0), (MODEL.instability[1], 100.0)]
+    # the reference prior, split the way the module docstring says
+    Pi = np.zeros((7, 7))
+    Pi[:4, :4] = P0
+    for j, (sig, _) in enumerate(gm):
+        i, k = 1 + j, 4 + j
+        frac = sig**2 / P0[i, i]
+        Pi[k, :4] = Pi[:4, k] = frac * P0[i, :4]
+        Pi[i, :4] *= 1 - frac
+        Pi[:4, i] *= 1 - frac
+    for j, (sig, _) in enumerate(gm):  # s, m independent; cross terms between biases kept
+        i, k = 1 + j, 4 + j
+        Pi[i, i], Pi[k, k], Pi[i, k], Pi[k, i] = P0[i, i] - sig**2, sig**2, 0.0, 0.0
+        for jj in range(3):
+            if jj != j:
+                i2, k2 = 1 + jj, 4 + jj
+                f1, f2 = sig**2 / P0[i, i], gm[jj][0] ** 2 / P0[i2, i2]
+                Pi[i, i2] = (1 - f1) * (1 - f2) * P0[i, i2]
+                Pi[k, k2] = f1 * f2 * P0[i, i2]
+                Pi[i, k2] = (1 - f1) * f2 * P0[i, i2]
+                Pi[k, i2] = f1 * (1 - f2) * P0[i, i2]
+    ref = BruteEKF([0.1] + [0.0] * 6, Pi, [SV**2, kg, 0.0, 0.0], gm)
+    np.testing.assert_allclose(ref.T @ Pi @ ref.T.T, P0, rtol=1e-12, atol=1e-18)
+    drive(f, ref)
+    np.testing.assert_allclose(f.x, ref.T @ ref.x, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(f.P, ref.T @ ref.P @ ref.T.T, rtol=1e-5, atol=1e-14)
 
 
 def test_initial_covariance_is_that_of_the_accelerometer_tilt():
