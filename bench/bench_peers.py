@@ -15,8 +15,13 @@ taken from the quaternion; its sign is fixed by agreement with the
 accelerometer tilt (never with the truth).
 
 Ours: TiltKalmanFilter.predict+update (R at the level value, the filterpy
-model), TiltEstimator.process (validations, R from |f|), and their batch
-paths (balancin_kf.batch), plus the batch path on 1 h at 1 kHz.
+model), TiltEstimator.process (validations, R from |f|) of every kind, and
+the batch paths (balancin_kf.batch), plus the batch path on 1 h at 1 kHz.
+"kalman" is the course filter as the node runs it (consider on: same
+estimate, larger P, streaming path); "kalman plain" is consider off (batch
+kernels).  The RMS ratio against the best ahrs filter is given for the
+graph's default estimator (bias_kalman on imu/data) and for the course
+filter.
 
 Run: PYTHONPATH=src/balancin_sim:src/balancin_imu:src/balancin_kf:src/balancin_bringup \
      python bench/bench_peers.py
@@ -80,16 +85,17 @@ def ours_kf_batch(u, z, R, dt, P0):
     return np.concatenate([[z[0]], th])
 
 
-def estimator(kind, t, u, fy, fz):
-    est = TiltEstimator(kind=kind, noise=NOISE)
+def estimator(kind, t, u, fy, fz, **kw):
+    est = TiltEstimator(kind=kind, noise=NOISE, **kw)
     out = np.empty(len(t))
     for k in range(len(t)):
         out[k] = est.process(t[k], u[k], fy[k], fz[k]).theta
     return out
 
 
-def estimator_batch(kind, t, u, fy, fz):
-    return batch.estimator_batch(TiltEstimator(kind=kind, noise=NOISE), t, u, fy, fz)['theta']
+def estimator_batch(kind, t, u, fy, fz, **kw):
+    est = TiltEstimator(kind=kind, noise=NOISE, **kw)
+    return batch.estimator_batch(est, t, u, fy, fz)['theta']
 
 
 def filterpy_kf(u, z, R, dt, P0):
@@ -142,7 +148,7 @@ def main():
     z = np.arctan2(fy, fz)
     R = (NOISE.sigma_a / G) ** 2
     P0 = np.diag([R, math.radians(1.0) ** 2])
-    batch.estimator_batch(TiltEstimator(noise=NOISE), t[:50], u[:50], fy[:50], fz[:50])  # compile
+    estimator_batch('kalman', t[:50], u[:50], fy[:50], fz[:50], consider=False)  # compile
     ours_kf_batch(u[:50], z[:50], R, dt, P0)
     rows = []
 
@@ -160,8 +166,18 @@ def main():
     )
     add('TiltEstimator.process kalman', *best_of(lambda: estimator('kalman', t, u, fy, fz)), 'ours')
     add(
-        'TiltEstimator batch kalman',
-        *best_of(lambda: estimator_batch('kalman', t, u, fy, fz)),
+        'TiltEstimator.process kalman plain',
+        *best_of(lambda: estimator('kalman', t, u, fy, fz, consider=False)),
+        'ours',
+    )
+    add(
+        'TiltEstimator batch kalman plain',
+        *best_of(lambda: estimator_batch('kalman', t, u, fy, fz, consider=False)),
+        'ours',
+    )
+    add(
+        'TiltEstimator.process bias_kalman',
+        *best_of(lambda: estimator('bias_kalman', t, u, fy, fz)),
         'ours',
     )
     add(
@@ -194,7 +210,10 @@ def main():
         lambda: batch.kalman_batch(kf, ul[1:], zl[1:], Rl, 1e-3, (zl[0], 0.0), P0l), 2
     )
     s_est, _ = best_of(
-        lambda: batch.estimator_batch(TiltEstimator(noise=noise_l), tl, ul, fl[:, 1], fl[:, 2]), 1
+        lambda: batch.estimator_batch(
+            TiltEstimator(noise=noise_l, consider=False), tl, ul, fl[:, 1], fl[:, 2]
+        ),
+        1,
     )
     nl = len(tl)
 
@@ -206,7 +225,7 @@ def main():
     for r in rows:
         print(f'{r["name"]:42s} {r["us"]:10.3f} {r["rms_deg"]:10.4f}')
     print(f'{"kalman_batch, 1 h at 1 kHz (R level)":42s} {s_long / nl * 1e6:10.4f}')
-    print(f'{"estimator_batch kalman, 1 h at 1 kHz":42s} {s_est / nl * 1e6:10.4f}')
+    print(f'{"estimator_batch kalman plain, 1 h at 1 kHz":42s} {s_est / nl * 1e6:10.4f}')
     by = {r['name']: r for r in rows}
     fig = dict(
         rows=rows,
@@ -236,11 +255,22 @@ def main():
     ah = [r for r in rows if r['group'] == 'ahrs']
     if ah:
         best = min(ah, key=lambda r: r['rms_deg'])
+        d = by['TiltEstimator.process bias_kalman']
         k = by['TiltEstimator.process kalman']
-        fig['rms_vs_best_ahrs'] = k['rms_deg'] / best['rms_deg']
-        print(f'our Kalman RMS / best ahrs ({best["name"]}) = {fig["rms_vs_best_ahrs"]:.2f}')
-        parts.append(f'RMS {fig["rms_vs_best_ahrs"]:.2f}x best ahrs ({best["name"]})')
-    parts.append(f'TiltEstimator.process {by["TiltEstimator.process kalman"]["us"]:.1f} us')
+        fig['rms_vs_best_ahrs'] = d['rms_deg'] / best['rms_deg']
+        fig['course_rms_vs_best_ahrs'] = k['rms_deg'] / best['rms_deg']
+        print(
+            f'RMS / best ahrs ({best["name"]}): graph default bias_kalman '
+            f'{fig["rms_vs_best_ahrs"]:.2f}, course filter {fig["course_rms_vs_best_ahrs"]:.2f}'
+        )
+        parts.append(
+            f'RMS {fig["rms_vs_best_ahrs"]:.2f}x best ahrs ({best["name"]}), course filter '
+            f'{fig["course_rms_vs_best_ahrs"]:.2f}x'
+        )
+    parts.append(
+        f'TiltEstimator.process {by["TiltEstimator.process kalman plain"]["us"]:.1f} us (plain), '
+        f'{by["TiltEstimator.process kalman"]["us"]:.1f} us (consider)'
+    )
     emit('peers', fig, '; '.join(parts))
 
 
