@@ -3,7 +3,7 @@
 Times process() per sample on seeded data, then the pieces one call of it is
 made of, each on its own in a loop of the same length: the filter's
 predict + update, the tilt measurement, the covariance copy ``filter.P``, the
-frozen ``Result`` dataclass, and the deterministic cProfile table.  The
+``Result`` NamedTuple, and the deterministic cProfile table.  The
 pieces do not add up exactly (call overhead, the checks in between), but
 they show which ones a faster process() must cut.
 

@@ -60,8 +60,7 @@ definiteness, the estimator resets and returns Rejection "numerical".
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Optional, Union
+from typing import NamedTuple, Optional, Union
 
 import numpy as np
 
@@ -94,9 +93,9 @@ def _has_bias(noise: FilterNoise) -> bool:
     return noise.accel_bias is not None and not noise.accel_bias.is_zero()
 
 
-@dataclass(frozen=True)
-class Result:
-    """Estimate after one accepted sample.
+class Result(NamedTuple):
+    """Estimate after one accepted sample (immutable; a NamedTuple because it is
+    built once per sample and a frozen dataclass costs ~2 us more to build).
 
     stamp [s], theta [rad], omega = bias-corrected rate [rad/s], bias [rad/s],
     P 2x2 [[rad^2, rad^2/s], [rad^2/s, rad^2/s^2]], innovation [rad],
@@ -122,8 +121,7 @@ class Result:
     nis_dof: int = 1
 
 
-@dataclass(frozen=True)
-class Rejection:
+class Rejection(NamedTuple):
     """Sample not used: stamp [s] (may be NaN), reason in REASONS, detail text."""
 
     stamp: float
