@@ -66,6 +66,8 @@ NODE_CLOCK_TYPES = frozenset({'diagnostic_msgs/msg/DiagnosticArray'})
 
 #: MCAP message record: opcode, length, channel id, sequence, log time, publish time
 _MSG_HEAD = struct.Struct('<BQHIQQ')
+#: a leading builtin_interfaces/Time after the CDR encapsulation header
+_STAMP_LE, _STAMP_BE = struct.Struct('<iI'), struct.Struct('>iI')
 CHUNK_BYTES = 1 << 20
 #: stamps further than this from the bag clock are on another time base [ns]
 STAMP_WINDOW = 60 * NS_PER_S
@@ -312,6 +314,67 @@ class BagWriter:
         if recv_ns is not None:
             self._recv.write(f'{topic},{t_ns},{recv_ns}\n')
         return t_ns
+
+    def write_batch(self, topic: str, datas: list, recv_ns: list | None = None) -> None:
+        """Append serialized messages of one topic, in order; what :meth:`write` does for each.
+
+        The recorder's path: the per-topic lookups, the bag-time bookkeeping and
+        the chunk statistics are done once per batch, not once per message
+        (about 4x cheaper per message than :meth:`write` for MCAP).
+        """
+        if self._fast is None or not datas:
+            for i, data in enumerate(datas):
+                self.write(topic, data, recv_ns=None if recv_ns is None else recv_ns[i])
+            return
+        cid = self.conns[topic].id
+        times = self._bag_times(topic, datas)
+        st, w = self._fast, self._w
+        chunk = st.chunk
+        lo, hi = min(times), max(times)
+        chunk.message_start_time = min(chunk.message_start_time, lo)
+        chunk.message_end_time = max(chunk.message_end_time, hi)
+        st.message_start_time = min(st.message_start_time, lo)
+        st.message_end_time = max(st.message_end_time, hi)
+        w.min_timestamp = min(w.min_timestamp, lo)
+        w.max_timestamp = max(w.max_timestamp, hi)
+        n = len(datas)
+        st.channel_stats[cid] += n
+        w.counts[cid] += n
+        self.counts[topic] += n
+        bio, index, pack = chunk.bio, chunk.msgs[cid], _MSG_HEAD.pack
+        pos = bio.tell()
+        parts = []
+        for t, data in zip(times, datas):
+            index.append((t, pos))
+            head = pack(0x05, 22 + len(data), cid, 0, t, t)
+            parts += (head, data)
+            pos += 31 + len(data)  # opcode, length, then the 22-byte message header
+        bio.write(b''.join(parts))
+        if recv_ns is not None:
+            self._recv.write(''.join(f'{topic},{t},{r}\n' for t, r in zip(times, recv_ns)))
+        if pos > CHUNK_BYTES:
+            st.close_chunk()
+
+    def _bag_times(self, topic: str, datas: list) -> list[int]:
+        """:meth:`bag_time` of each message of ``datas`` (one topic), in order."""
+        last, seen = self.last_stamp, self._seen
+        if not self._kind.get(topic):
+            return [last] * len(datas)
+        times = []
+        unpack_le, unpack_be = _STAMP_LE.unpack_from, _STAMP_BE.unpack_from
+        for data in datas:
+            if len(data) >= 12:
+                sec, nsec = (unpack_le if data[1] == 1 else unpack_be)(data, 4)
+                t = sec * NS_PER_S + nsec
+                if t >= 0 and (not seen or abs(t - last) <= STAMP_WINDOW):
+                    seen = True
+                    if t > last:
+                        last = t
+                    times.append(t)
+                    continue
+            times.append(last)
+        self.last_stamp, self._seen = last, seen
+        return times
 
     def flush(self) -> None:
         """Make everything written so far survive a killed process."""

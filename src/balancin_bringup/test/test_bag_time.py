@@ -45,22 +45,34 @@ def _diag(ts, t_ns):
     return bagio.serialize(msg, 'diagnostic_msgs/msg/DiagnosticArray')
 
 
-@pytest.fixture
-def bag(tmp_path):
+@pytest.fixture(params=['write', 'write_batch'])
+def bag(tmp_path, request):
+    """The same bag through BagWriter.write or through write_batch (the recorder's path)."""
     ts = bagio.typestore()
     path = tmp_path / 'bag'
     w = bagio.BagWriter(path)
     w.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
     w.add_topic('/imu/data_raw', 'sensor_msgs/msg/Imu')
+    seq = []
     # the nodes report before the simulator's clock starts ...
     for k in range(3):
-        w.write('/diagnostics', _diag(ts, WALL_NS + k * 10**9))
+        seq.append(('/diagnostics', _diag(ts, WALL_NS + k * 10**9)))
     # ... then 2 s of simulated data at 100 Hz, with 1 Hz wall-stamped diagnostics
     stamps = [(k + 1) * 10_000_000 for k in range(200)]
     for k, t in enumerate(stamps):
-        w.write('/imu/data_raw', _imu(ts, t))
+        seq.append(('/imu/data_raw', _imu(ts, t)))
         if k % 100 == 99:
-            w.write('/diagnostics', _diag(ts, WALL_NS + (4 + k // 100) * 10**9))
+            seq.append(('/diagnostics', _diag(ts, WALL_NS + (4 + k // 100) * 10**9)))
+    if request.param == 'write':
+        for topic, data in seq:
+            w.write(topic, data)
+    else:  # consecutive messages of one topic in one batch, as the recorder takes them
+        run = []
+        for i, (topic, data) in enumerate(seq):
+            run.append(data)
+            if i + 1 == len(seq) or seq[i + 1][0] != topic:
+                w.write_batch(topic, run)
+                run = []
     w.close()
     return path, stamps
 
