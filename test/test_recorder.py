@@ -134,7 +134,8 @@ def check_bag(path, sent, complete=True):
     rd = bagio.open_bag(path)
     assert rd.complete is complete, rd.warning
     assert NOT_RECORDED not in rd.topics
-    assert set(rd.topics) == set(TOPICS), rd.topics
+    # besides the topics published here: the recorder's own report on /diagnostics
+    assert set(rd.topics) - {'/diagnostics'} == set(TOPICS), rd.topics
     for topic, want in sent.items():
         got = [(t, d) for _, _, t, d in rd.messages([topic])]
         assert len(got) == len(want), (topic, len(got), len(want))

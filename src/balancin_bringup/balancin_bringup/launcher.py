@@ -169,6 +169,13 @@ def parse_args(argv=None) -> argparse.Namespace:
         help='record every balancin topic into the rosbag2 (MCAP) bag DIR',
     )
     p.add_argument(
+        '--record-reliability',
+        choices=('reliable', 'best_effort'),
+        default=None,
+        help="the recorder's readers toward reliable publishers (default: the recorder's, "
+        'reliable; --lockstep always records reliably)',
+    )
+    p.add_argument(
         '--drain',
         type=float,
         default=2.0,
@@ -317,6 +324,8 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
             extra += ['--lockstep', '--reliability', 'reliable']
             if silent:
                 extra += ['--lockstep-ignore', *silent]
+        elif a.record_reliability:
+            extra += ['--reliability', a.record_reliability]
         specs.append(NodeSpec(name, mod, cls, namespace=root, extra_args=extra))
     name, mod, cls = KNOWN['sim']
     # the clock starts when every other node matched all its peers (readiness)
@@ -558,6 +567,20 @@ def main(argv=None) -> int:
     raise SystemExit(code)
 
 
+def recorder_losses(data: dict) -> dict[str, int]:
+    """topic -> messages the recorder lost before taking them (``lost.<topic>`` of its last
+    /diagnostics: gaps in the writer's sequence numbers, whatever the cause)."""
+    lost: dict[str, int] = {}
+    for _, arr in data.get(graph.DIAGNOSTICS.name, []):
+        for st in arr.status:
+            if st.name.split(':')[0] != graph.RECORDER_NODE:
+                continue
+            for kv in st.values:
+                if kv.key.startswith('lost.'):
+                    lost[kv.key[len('lost.') :]] = int(kv.value)  # the last report wins
+    return lost
+
+
 def write_run_description(a: argparse.Namespace) -> None:
     """``run.json`` beside the bag's files: which profile each chain ran (the report reads
     it) and, per topic, what its publisher sent (final /diagnostics) against the bag."""
@@ -569,6 +592,12 @@ def write_run_description(a: argparse.Namespace) -> None:
     try:
         rd, data = bagio.read_typed(a.record)
         delivery = report.delivery_check(rd, data)
+        # where the recorder's shortfall went: lost before its take (sequence gaps)
+        lost = recorder_losses(data)
+        for topic, row in delivery['sent'].items():
+            if topic in lost:
+                row['lost_before_take'] = lost[topic]
+        delivery['recorder_lost'] = lost
     except bagio.BagError as exc:
         delivery = {'error': str(exc)}
     with open(path, 'w') as f:

@@ -33,21 +33,43 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import time
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from rclpy.utilities import remove_ros_args
 
 from balancin_bringup import bagio
 from balancin_common import graph
 from balancin_common.lockstep import LockstepAcker
 from balancin_common.readiness import ReadyReporter
-from balancin_common.runtime import EXIT_OK, GraphNode, make_executor, spin_until_done, start_node
+from balancin_common.runtime import (
+    EXIT_OK,
+    INPUT_QOS,
+    GraphNode,
+    make_executor,
+    spin_until_done,
+    start_node,
+)
+from balancin_common.seqgap import SeqGaps
 
 #: the graph contract: relative topic -> type (subscribed before publishers appear)
 KNOWN_TOPICS = graph.recorded_topics()
 IGNORED = ('/rosout', '/parameter_events', *(t.name for t in graph.CONTROL))
-DEPTH = 1000
+#: reader history: what the graph's own readers keep (5 s at 1 kHz), so a recorder
+#: starved of CPU for a while catches up instead of losing the oldest samples
+DEPTH = INPUT_QOS.depth
+#: the keep_last depth written as the publishers' offered QoS (what they use)
+OFFERED_DEPTH = 1000
+DEFAULT_RELIABILITY = 'best_effort'
+#: wall seconds between two batches of takes
+TAKE_PERIOD = 0.01
+DIAGNOSTICS_PERIOD = 1.0  # s
+DIAGNOSTICS_QOS = 10
+DIAG_NAME = f'{graph.RECORDER_NODE}: recorder'
+#: the node that owns the subscriptions (hidden: its name starts with '_')
+TAKE_NODE = f'_{graph.RECORDER_NODE}_take'
 
 
 def balancin_topic(name: str) -> bool:
@@ -57,8 +79,19 @@ def balancin_topic(name: str) -> bool:
     )
 
 
+class _Stream:
+    """One recorded topic: its raw subscription and its loss count."""
+
+    __slots__ = ('name', 'type', 'sub', 'cls', 'gaps', 'single')
+
+    def __init__(self, name, msgtype, sub, cls):
+        self.name, self.type, self.sub, self.cls = name, msgtype, sub, cls
+        self.gaps = SeqGaps()
+        self.single = True  # never seen with more than one writer: gaps are losses
+
+
 class RecorderNode(GraphNode):
-    """Raw subscriptions -> BagWriter (see the module docstring)."""
+    """Raw subscriptions, taken in batches -> BagWriter (see the module docstring)."""
 
     def __init__(
         self,
@@ -70,15 +103,18 @@ class RecorderNode(GraphNode):
         flush_period=0.5,
         scan_period=0.2,
         log=print,
-        reliability='best_effort',
+        reliability=DEFAULT_RELIABILITY,
         chains=(),
         ready_topics=None,
         lockstep=False,
         lockstep_ignore=(),
+        take_period=TAKE_PERIOD,
+        depth=DEPTH,
         **kwargs,
     ):
         super().__init__(graph.RECORDER_NODE, **kwargs)
         self.reliable = reliability == 'reliable'
+        self.depth = int(depth)
         self.log = log
         self.writer = bagio.BagWriter(
             output,
@@ -88,7 +124,16 @@ class RecorderNode(GraphNode):
                 'bag_time': 'header.stamp (simulation time); recv_times.csv: wall receive time',
             },
         )
-        self.subs: dict[str, object] = {}
+        # the subscriptions live on a node no executor spins: the take timer empties
+        # them in batches, with the message info (sequence numbers) of every sample
+        self.take_node = rclpy.create_node(
+            TAKE_NODE,
+            namespace=self.get_namespace(),
+            context=self.context,
+            enable_rosout=False,
+            start_parameter_services=False,
+        )
+        self.streams: dict[str, _Stream] = {}
         self.explicit = [self.resolve_topic_name(t) for t in (topics or [])]
         self.discover = not self.explicit or all_balancin or record_all
         self.record_all = record_all
@@ -107,9 +152,17 @@ class RecorderNode(GraphNode):
         for name in sorted(wanted):
             if name in known:
                 self._subscribe(name, known[name])
-        self.scan_timer = self.create_timer(scan_period, self.guarded(self._scan))
-        self.flush_timer = self.create_timer(flush_period, self.guarded(self.writer.flush))
         self._closed = False
+        self._final = False  # the final report is in the bag: /diagnostics is no longer taken
+        self.pub_diag = self.create_publisher(
+            DiagnosticArray, graph.DIAGNOSTICS.name, DIAGNOSTICS_QOS
+        )
+        self.scan_timer = self.create_timer(scan_period, self.guarded(self._scan))
+        self.take_timer = self.create_timer(take_period, self.guarded(self.take_all))
+        self.flush_timer = self.create_timer(flush_period, self.guarded(self.writer.flush))
+        self.diag_timer = self.create_timer(
+            DIAGNOSTICS_PERIOD, self.guarded(self.publish_diagnostics)
+        )
         self._scan()
         # lockstep: a sample is taken once every per-sample topic delivered it
         self._taken = None
@@ -118,15 +171,20 @@ class RecorderNode(GraphNode):
         self.ready = None
         if ready_topics is not None:
             for name in map(self.resolve_topic_name, ready_topics):
-                if name not in self.subs:
+                if name not in self.streams:
                     raise bagio.BagError(f'--ready-topics: {name} is not a known graph topic')
-            subs = [self.subs[self.resolve_topic_name(t)] for t in ready_topics]
+            subs = [self.streams[self.resolve_topic_name(t)].sub for t in ready_topics]
             self.ready = ReadyReporter(self, subs)
             if lockstep:
                 ignored = {self.resolve_topic_name(t) for t in lockstep_ignore}
                 per_sample = {s.topic_name for s in subs} - {graph.DIAGNOSTICS.name} - ignored
                 self._taken = dict.fromkeys(per_sample, 0)
                 self.acker = LockstepAcker(self)
+
+    @property
+    def subs(self) -> dict:
+        """topic -> its subscription."""
+        return {n: s.sub for n, s in self.streams.items()}
 
     def _wants(self, name: str) -> bool:
         if name in self.explicit:
@@ -136,8 +194,11 @@ class RecorderNode(GraphNode):
         return self.record_all or balancin_topic(name)
 
     def _scan(self) -> None:
+        for s in self.streams.values():
+            if s.single and s.sub.get_publisher_count() > 1:
+                s.single = False  # interleaved sequence numbers: no loss count
         for name, types in self.get_topic_names_and_types():
-            if name in self.subs or not self._wants(name):
+            if name in self.streams or not self._wants(name):
                 continue
             if len(types) > 1:
                 self.warn_throttled(
@@ -160,25 +221,50 @@ class RecorderNode(GraphNode):
         )
         qos = QoSProfile(
             history=HistoryPolicy.KEEP_LAST,
-            depth=DEPTH,
+            depth=self.depth,
             reliability=ReliabilityPolicy.RELIABLE
             # /diagnostics always reliably: it is slow, and it carries the final counts
             if reliable and (self.reliable or name == graph.DIAGNOSTICS.name)
             else ReliabilityPolicy.BEST_EFFORT,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
         )
-        writer = self.writer
+        # never called: take_node is not spun, take_all() takes the samples
+        sub = self.take_node.create_subscription(cls, name, _never_called, qos, raw=True)
+        self.streams[name] = _Stream(name, msgtype, sub, cls)
 
-        def on_msg(data, _name=name, _type=msgtype):
-            if _name not in writer.conns:  # first message: the topic enters the bag
-                self._add_topic(_name, _type)
-            writer.write(_name, data, recv_ns=time.time_ns())
-            if self._taken is not None and _name in self._taken:
-                self._taken[_name] += 1
-                self.acker.taken(min(self._taken.values()))
+    def take_all(self) -> int:
+        """Take every queued sample of every topic into the bag; return how many."""
+        total = 0
+        for s in self.streams.values():
+            if self._final and s.name == graph.DIAGNOSTICS.name:
+                continue
+            n = self._take(s)
+            if n and self._taken is not None and s.name in self._taken:
+                self._taken[s.name] += n
+            total += n
+        if total and self._taken is not None:
+            self.acker.taken(min(self._taken.values()))
+        return total
 
-        on_msg.__name__ = f'record {name}'
-        self.subs[name] = self.create_subscription(cls, name, self.guarded(on_msg), qos, raw=True)
+    def _take(self, s: _Stream) -> int:
+        """Take up to one history's worth of ``s`` into the bag (the per-message path)."""
+        handle = s.sub.handle
+        take, cls, limit = handle.take_message, s.cls, self.depth
+        datas, recv, update = [], [], s.gaps.update
+        with handle:
+            while len(datas) < limit:
+                got = take(cls, True)
+                if got is None:
+                    break
+                data, info = got
+                datas.append(data)
+                recv.append(info['received_timestamp'])
+                update(info['publication_sequence_number'])
+        if datas:
+            if s.name not in self.writer.conns:  # first message: the topic enters the bag
+                self._add_topic(s.name, s.type)
+            self.writer.write_batch(s.name, datas, recv)
+        return len(datas)
 
     def _add_topic(self, name: str, msgtype: str) -> None:
         """Register ``name`` in the bag with the offered QoS of its publishers."""
@@ -187,34 +273,94 @@ class RecorderNode(GraphNode):
             bagio.offered_qos(
                 p.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
                 p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL,
-                DEPTH,
+                OFFERED_DEPTH,
             )
             for p in pubs
-        ] or [bagio.offered_qos(True, False, DEPTH)]
+        ] or [bagio.offered_qos(True, False, OFFERED_DEPTH)]
         rihs = next(
             (str(p.topic_type_hash) for p in pubs if str(p.topic_type_hash).startswith('RIHS01_')),
             None,
         )
         self.writer.add_topic(name, msgtype, offered, rihs)
 
+    def losses(self) -> dict[str, int]:
+        """topic -> messages lost before the take (sequence gaps), single-writer topics."""
+        return {n: s.gaps.lost for n, s in self.streams.items() if s.single and s.gaps.taken}
+
+    def diagnostics(self) -> DiagnosticArray:
+        """recorded.<topic> (messages in the bag) and lost.<topic> (sequence gaps)."""
+        lost = self.losses()
+        counts = self.writer.counts
+        st = DiagnosticStatus(name=DIAG_NAME, hardware_id=str(self.writer.path))
+        st.values = [KeyValue(key=f'recorded.{t}', value=str(n)) for t, n in counts.items()]
+        st.values += [KeyValue(key=f'lost.{t}', value=str(n)) for t, n in lost.items()]
+        total = sum(lost.values())
+        st.level = DiagnosticStatus.WARN if total else DiagnosticStatus.OK
+        st.message = (
+            f'{total} messages lost before the recorder took them'
+            if total
+            else f'{sum(counts.values())} messages recorded'
+        )
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        return arr
+
+    def publish_diagnostics(self) -> None:
+        self.pub_diag.publish(self.diagnostics())
+
+    def final_report(self) -> None:
+        """Take what is queued, then put the final counts into the bag and on /diagnostics.
+
+        The recorder stops last, so no reader would record its final report: it
+        writes it into the bag itself and stops taking /diagnostics (its own
+        copy would come back through DDS).
+        """
+        if self._closed or self._final:
+            return
+        try:
+            self.take_all()
+            arr = self.diagnostics()
+            self._final = True
+            if graph.DIAGNOSTICS.name not in self.writer.conns:  # nobody else reported
+                self._add_topic(graph.DIAGNOSTICS.name, graph.DIAGNOSTICS.type_name)
+            self.writer.write(graph.DIAGNOSTICS.name, serialize_message(arr))
+            if rclpy.ok():
+                self.pub_diag.publish(arr)
+        except Exception as exc:  # noqa: BLE001 - shutting down: report, never raise
+            self.log(f'[balancin_recorder] final report failed: {exc}')
+
     def close(self) -> None:
-        """Close the bag (idempotent) and print the per-topic counts."""
+        """Take what is left, close the bag (idempotent) and print the per-topic counts."""
         if self._closed:
             return
+        try:
+            self.take_all()
+        except Exception:  # noqa: BLE001 - the context may be gone already
+            pass
         self._closed = True
         self.writer.close()
         counts = self.writer.counts
+        lost = self.losses()
         total = sum(counts.values())
         lines = [
             f'[balancin_recorder] bag closed: {self.writer.path} '
-            f'({total} messages, {len(counts)} topics)'
+            f'({total} messages, {len(counts)} topics, '
+            f'{sum(lost.values())} lost before the take)'
         ]
-        lines += [f'  {n:45s} {counts[n]:8d}' for n in sorted(counts)]
+        lines += [
+            f'  {n:45s} {counts[n]:8d}' + (f'  lost {lost[n]}' if lost.get(n) else '')
+            for n in sorted(counts)
+        ]
         self.log('\n'.join(lines))
 
     def destroy_node(self):
         self.close()
+        self.take_node.destroy_node()
         return super().destroy_node()
+
+
+def _never_called(_msg) -> None:
+    raise AssertionError('the recorder takes its samples in take_all()')
 
 
 def parse_args(argv=None):
@@ -249,10 +395,23 @@ def parse_args(argv=None):
     p.add_argument(
         '--reliability',
         choices=('best_effort', 'reliable'),
-        default='best_effort',
-        help='subscription reliability (default best_effort: a recorder that falls behind '
-        'loses samples instead of slowing reliable writers; what it lost is counted against '
-        'the publishers in the report; --lockstep records reliably, see docs/tools.md)',
+        default=DEFAULT_RELIABILITY,
+        help=f'subscription reliability toward reliable publishers (default {DEFAULT_RELIABILITY}; '
+        'see docs/tools.md)',
+    )
+    p.add_argument(
+        '--depth',
+        type=int,
+        default=DEPTH,
+        metavar='N',
+        help=f'keep_last depth of every reader history (default {DEPTH})',
+    )
+    p.add_argument(
+        '--take-period',
+        type=float,
+        default=TAKE_PERIOD,
+        metavar='S',
+        help=f'wall seconds between two batches of takes (default {TAKE_PERIOD})',
     )
     p.add_argument(
         '--flush-period',
@@ -290,8 +449,8 @@ def parse_args(argv=None):
         help='ready topics that do not carry one message per sample (lockstep skips them)',
     )
     a = p.parse_args(argv)
-    if a.flush_period <= 0 or a.scan_period <= 0:
-        p.error('--flush-period and --scan-period must be > 0')
+    if min(a.flush_period, a.scan_period, a.take_period) <= 0 or a.depth < 1:
+        p.error('--flush-period, --scan-period, --take-period and --depth must be > 0')
     return a
 
 
@@ -314,6 +473,8 @@ def main(argv=None) -> int:
             ready_topics=a.ready_topics,
             lockstep=a.lockstep,
             lockstep_ignore=a.lockstep_ignore,
+            take_period=a.take_period,
+            depth=a.depth,
         ),
         full,
         refused=(bagio.BagError,),
@@ -321,7 +482,7 @@ def main(argv=None) -> int:
     )
     print(
         f'[balancin_recorder] recording to {a.output} '
-        f'({len(node.subs)} topics subscribed, discovery '
+        f'({len(node.streams)} topics subscribed, discovery '
         f'{"on" if node.discover else "off"})',
         flush=True,
     )

@@ -1,0 +1,114 @@
+"""The recorder counts what it lost before the take, from the writers' sequence numbers.
+
+A RecorderNode runs in this process over real DDS; the test calls its
+``take_all`` itself instead of spinning it, so "the recorder fell behind" is
+made exact: a reader history of ``DEPTH`` samples and more than that
+published between two takes.  KEEP_LAST then evicts the oldest samples with no
+DDS status at all, the loss only the sequence numbers show.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from rclpy.duration import Duration
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import Imu
+
+from balancin_bringup import bagio
+from balancin_bringup.launcher import recorder_losses
+from balancin_bringup.recorder import DIAG_NAME, RecorderNode
+from balancin_common.runtime import SENSOR_QOS
+from balancin_common.testing import spin_until
+
+pytestmark = pytest.mark.ros
+
+DEPTH = 10
+TOPIC = '/losstest/imu/data_raw'
+
+
+def _imu(i):
+    m = Imu()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(i * 1_000_000, 1_000_000_000)
+    return serialize_message(m)
+
+
+def _matched(pub, rec, executor):
+    """Spin until the recorder's scan found the topic and both sides matched."""
+
+    def matched():
+        rec._scan()  # the recorder is not spun here: scan by hand
+        s = rec.streams.get(TOPIC)
+        return s is not None and s.sub.get_publisher_count() and pub.get_subscription_count()
+
+    assert spin_until(executor, matched, 10.0), 'recorder never matched the publisher'
+
+
+def _publish(pub, first, n):
+    for i in range(first, first + n):
+        pub.publish(_imu(i))
+    assert pub.wait_for_all_acked(Duration(seconds=5))
+
+
+@pytest.fixture
+def recorder(ros, executor, tmp_path):
+    pub_node = ros.create_node('loss_test_pub')
+    executor.add_node(pub_node)
+    pub = pub_node.create_publisher(Imu, TOPIC, SENSOR_QOS)
+    rec = RecorderNode(tmp_path / 'bag', topics=[TOPIC], depth=DEPTH, take_period=3600.0)
+    _matched(pub, rec, executor)
+    yield rec, pub
+    rec.destroy_node()
+    pub_node.destroy_node()
+
+
+def test_history_overflow_is_counted_exactly(recorder, tmp_path):
+    rec, pub = recorder
+    _publish(pub, 0, 5)
+    assert rec.take_all() == 5
+    _publish(pub, 5, 50)  # 50 between two takes, the history keeps the last DEPTH
+    assert rec.take_all() == DEPTH
+    assert rec.losses() == {TOPIC: 50 - DEPTH}
+    # the final report is in the bag, with the counts the launcher's table uses
+    rec.final_report()
+    rec.close()
+    rd, data = bagio.read_typed(tmp_path / 'bag')
+    assert rd.topics[TOPIC].count == 5 + DEPTH
+    status = [st for _, arr in data['/diagnostics'] for st in arr.status if st.name == DIAG_NAME]
+    values = {kv.key: kv.value for kv in status[-1].values}
+    assert values[f'lost.{TOPIC}'] == str(50 - DEPTH)
+    assert values[f'recorded.{TOPIC}'] == str(5 + DEPTH)
+    assert recorder_losses(data) == {TOPIC: 50 - DEPTH}
+    # what survived is the newest DEPTH samples, with their header stamps as bag time
+    times = [t for t, _ in data[TOPIC]]
+    assert times[5:] == [i * 1_000_000 for i in range(55 - DEPTH, 55)]
+
+
+def test_no_loss_counts_zero_and_receive_times_are_dds_reception(recorder, tmp_path):
+    rec, pub = recorder
+    t0 = time.time_ns()
+    for k in range(3):
+        _publish(pub, k * DEPTH, DEPTH)  # never more than the history between takes
+        assert rec.take_all() == DEPTH
+    t1 = time.time_ns()
+    assert rec.losses() == {TOPIC: 0}
+    rec.close()
+    recv = bagio.open_bag(tmp_path / 'bag').recv_times()[TOPIC]
+    assert len(recv) == 3 * DEPTH
+    assert all(t0 <= r <= t1 for r in recv.values())
+
+
+def test_a_second_writer_takes_the_topic_out_of_the_loss_count(recorder, ros, executor):
+    rec, pub = recorder
+    other = ros.create_node('loss_test_pub2')
+    pub2 = other.create_publisher(Imu, TOPIC, SENSOR_QOS)
+    try:
+        assert spin_until(executor, lambda: rec.streams[TOPIC].sub.get_publisher_count() == 2, 10)
+        _publish(pub, 0, 3)
+        _publish(pub2, 100, 3)  # interleaved numbers 1, 2, 3 and 1, 2, 3: no loss to report
+        rec._scan()
+        rec.take_all()
+        assert TOPIC not in rec.losses()
+    finally:
+        other.destroy_node()
