@@ -12,15 +12,30 @@ picked up.  The known topics of the balancin graph in the recorder's own
 namespace are subscribed at start-up, before their publishers exist, so
 nothing published after the "recording" line is missed.
 
-QoS: keep_last 1000, best effort by default (``--reliability reliable`` for
-reliable readers): in the multi-process graph reliable readers of the
-recorder were seen to stop receiving a topic for good in mid-run (and with it
-other readers of that writer), best-effort readers never; on loopback a
-best-effort reader that keeps up loses nothing (tested at 1 kHz).  The
-offered QoS of the publishers is what the bag records.
+Taking: the subscriptions belong to a hidden node that no executor spins;
+every ``--take-period`` (10 ms) the recorder takes each reader's queue in one
+batch (``take_message`` with its message info) and hands it to
+``BagWriter.write_batch``.  That costs about half of what one executor
+callback per message did, and it gives each sample's writer sequence number.
+
+QoS: keep_last ``--depth`` (5000, the graph readers' INPUT_QOS), best effort
+by default in real time (``--reliability reliable`` for reliable readers;
+/diagnostics, which carries the final counts, and ``--lockstep`` runs are
+always reliable).  Reliable readers no longer stall, but at 1 kHz on 19
+topics they cost the recorder about 20 % more CPU per message and, on a
+saturated machine, lost more than best effort (docs/dds-delivery.md, "The
+recorder").  The offered QoS of the publishers is what the bag records.
+
+Losses: per topic with a single writer, gaps in the writer's sequence numbers
+count every sample lost before the take, whatever the cause (DDS SAMPLE_LOST,
+a best-effort drop, a reader history overflow; balancin_common.seqgap).  The
+recorder publishes ``recorded.<topic>`` and ``lost.<topic>`` on /diagnostics
+every second, and writes its final report into the bag itself (it stops last,
+so no other reader would record it).
 
 Bag time = the message's header stamp (simulation time; see bagio).  The wall
-receive time of every message goes to ``recv_times.csv`` in the bag.
+receive time of every message (its DDS reception timestamp, ns since the
+epoch, not the later take) goes to ``recv_times.csv`` in the bag.
 
 Stopping: SIGINT or SIGTERM closes the bag (metadata.yaml, MCAP summary) and
 prints the per-topic counts.  Every ``--flush-period`` s the pending chunk is

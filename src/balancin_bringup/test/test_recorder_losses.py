@@ -13,12 +13,13 @@ import time
 
 import pytest
 from rclpy.duration import Duration
+from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 
 from balancin_bringup import bagio
 from balancin_bringup.launcher import recorder_losses
-from balancin_bringup.recorder import DIAG_NAME, RecorderNode
+from balancin_bringup.recorder import DIAG_NAME, RecorderNode, parse_args
 from balancin_common.runtime import SENSOR_QOS
 from balancin_common.testing import spin_until
 
@@ -112,3 +113,30 @@ def test_a_second_writer_takes_the_topic_out_of_the_loss_count(recorder, ros, ex
         assert TOPIC not in rec.losses()
     finally:
         other.destroy_node()
+
+
+@pytest.mark.parametrize('reliability', ['best_effort', 'reliable'])
+def test_reader_qos_follows_the_option_and_diagnostics_stay_reliable(ros, tmp_path, reliability):
+    rec = RecorderNode(
+        tmp_path / 'bag', topics=[TOPIC, '/diagnostics'], reliability=reliability, depth=DEPTH
+    )
+    try:
+        want = (
+            ReliabilityPolicy.RELIABLE
+            if reliability == 'reliable'
+            else ReliabilityPolicy.BEST_EFFORT
+        )
+        # the known topic /diagnostics is subscribed at once; TOPIC once a scan finds it
+        diag = rec.streams['/diagnostics'].sub.qos_profile
+        assert diag.reliability == ReliabilityPolicy.RELIABLE and diag.depth == DEPTH
+        node = ros.create_node('loss_test_qos')
+        node.create_publisher(Imu, TOPIC, SENSOR_QOS)
+        deadline = time.monotonic() + 10.0
+        while TOPIC not in rec.streams and time.monotonic() < deadline:
+            rec._scan()
+            time.sleep(0.05)
+        assert rec.streams[TOPIC].sub.qos_profile.reliability == want
+        node.destroy_node()
+    finally:
+        rec.destroy_node()
+    assert parse_args(['--output', 'x']).reliability == 'best_effort'  # real-time default
