@@ -149,6 +149,7 @@ class RecorderNode(GraphNode):
             start_parameter_services=False,
         )
         self.streams: dict[str, _Stream] = {}
+        self.max_batch = 0  # the most samples one take found queued on one topic
         self.explicit = [self.resolve_topic_name(t) for t in (topics or [])]
         self.discover = not self.explicit or all_balancin or record_all
         self.record_all = record_all
@@ -275,6 +276,8 @@ class RecorderNode(GraphNode):
                 datas.append(data)
                 recv.append(info['received_timestamp'])
                 update(info['publication_sequence_number'])
+        if len(datas) > self.max_batch:
+            self.max_batch = len(datas)  # near depth: the history was about to overflow
         if datas:
             if s.name not in self.writer.conns:  # first message: the topic enters the bag
                 self._add_topic(s.name, s.type)
@@ -309,6 +312,7 @@ class RecorderNode(GraphNode):
         st = DiagnosticStatus(name=DIAG_NAME, hardware_id=str(self.writer.path))
         st.values = [KeyValue(key=f'recorded.{t}', value=str(n)) for t, n in counts.items()]
         st.values += [KeyValue(key=f'lost.{t}', value=str(n)) for t, n in lost.items()]
+        st.values.append(KeyValue(key='max_batch', value=str(self.max_batch)))
         total = sum(lost.values())
         st.level = DiagnosticStatus.WARN if total else DiagnosticStatus.OK
         st.message = (
@@ -360,7 +364,8 @@ class RecorderNode(GraphNode):
         lines = [
             f'[balancin_recorder] bag closed: {self.writer.path} '
             f'({total} messages, {len(counts)} topics, '
-            f'{sum(lost.values())} lost before the take)'
+            f'{sum(lost.values())} lost before the take, at most {self.max_batch} '
+            f'of {self.depth} queued on a topic)'
         ]
         lines += [
             f'  {n:45s} {counts[n]:8d}' + (f'  lost {lost[n]}' if lost.get(n) else '')

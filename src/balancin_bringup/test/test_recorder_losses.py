@@ -71,6 +71,7 @@ def test_history_overflow_is_counted_exactly(recorder, tmp_path):
     _publish(pub, 5, 50)  # 50 between two takes, the history keeps the last DEPTH
     assert rec.take_all() == DEPTH
     assert rec.losses() == {TOPIC: 50 - DEPTH}
+    assert rec.max_batch == DEPTH  # the sign that the history was full at the take
     # the final report is in the bag, with the counts the launcher's table uses
     rec.final_report()
     rec.close()
@@ -80,6 +81,7 @@ def test_history_overflow_is_counted_exactly(recorder, tmp_path):
     values = {kv.key: kv.value for kv in status[-1].values}
     assert values[f'lost.{TOPIC}'] == str(50 - DEPTH)
     assert values[f'recorded.{TOPIC}'] == str(5 + DEPTH)
+    assert values['max_batch'] == str(DEPTH)
     assert recorder_losses(data) == {TOPIC: 50 - DEPTH}
     # what survived is the newest DEPTH samples, with their header stamps as bag time
     times = [t for t, _ in data[TOPIC]]
