@@ -172,8 +172,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         '--record-reliability',
         choices=('reliable', 'best_effort'),
         default=None,
-        help="the recorder's readers toward reliable publishers (default: the recorder's, "
-        'reliable; --lockstep always records reliably)',
+        help="the recorder's readers toward reliable publishers in real time (default: the "
+        "recorder's, best_effort; --lockstep always records reliably)",
     )
     p.add_argument(
         '--drain',
