@@ -561,7 +561,7 @@ class SimulatorNode(GraphNode):
 
     # -- diagnostics ---------------------------------------------------------
     def publish_diagnostics(self) -> None:
-        """Samples published so far (each one message on every output topic), state."""
+        """Samples published so far (each one message on every output topic), the pacing."""
         v = self.params.values
         st = DiagnosticStatus(name=f'{self.get_name()}: simulator', hardware_id='seesaw')
         st.level = DiagnosticStatus.OK
@@ -576,6 +576,11 @@ class SimulatorNode(GraphNode):
             ('output_rate_hz', v['output_rate']),
             ('real_time_factor', v['real_time_factor']),
         ]
+        rtf = v['real_time_factor']
+        if self._wall0 is not None and rtf > 0.0:
+            # CLOCK_MONOTONIC [s] at which simulation time 0 falls under the current
+            # pacing: sample t is due at this + t / rtf (latency probes compare with it)
+            pairs.append(('wall_origin_monotonic_s', f'{self._wall0 - self._sim0 / rtf:.9f}'))
         pairs += [
             (f'published.{p.topic_name}', self.published)
             for p in (self.pub_truth, self.pub_imu, self.pub_ref, self.pub_clock)
