@@ -1,0 +1,165 @@
+"""Real-time whole-graph sweep (issue 11 item 4): losses, latency and CPU per IMU rate.
+
+    ./env.sh python bench/graph_sweep.py [--rates 100,500,1000,2000,4000] [--duration 60]
+        [--recorder on,off] [--profile balancin_kf@2000] [--lock /tmp/balancin-cpu.lock]
+
+For each rate R [Hz] and recorder setting, one ``balancin_launch --rate R
+--duration D --real-time-factor 1 [--record DIR]`` run, every node in its own
+process (simulator, IMU, three filters, recorder), plus a probe subscriber in
+another process (bench/_graph.py, which says how each figure is measured):
+
+* lost messages per topic: the launcher's ``run.json`` delivery table (each
+  publisher's final count against the bag and against every graph reader's
+  received count); without the recorder the same reader table from the
+  probe's /diagnostics; and the probe's own /imu/data (unique stamps against
+  R * D);
+* latency from the truth stamp to the probe's receipt of /imu/data: receipt
+  (CLOCK_MONOTONIC) - (the simulator's wall origin + stamp / rtf): p50, p99, max;
+* CPU per node: utime + stime of each process over the simulated interval, % of one core.
+
+``--profile NODE@RATE`` adds a run at RATE during which py-spy samples the
+process of NODE (``py-spy record --nonblocking``, raw stacks): the functions
+with the largest self and inclusive shares are printed.  ``--lock FILE`` takes
+that flock around each graph run (not around the whole sweep).  Nothing is
+asserted; one SUMMARY line; figures to $BENCH_JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import fcntl
+import os
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+import _graph  # noqa: E402
+from _report import emit, machine  # noqa: E402
+
+RATES = (100, 500, 1000, 2000, 4000)
+
+
+@contextmanager
+def cpu_lock(path):
+    """Hold flock ``path`` (exclusive) for the block; no-op when path is None."""
+    if not path:
+        yield
+        return
+    with open(path, 'a') as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def one(rate, duration, record, a, workdir, profile=None):
+    """One graph run at ``rate``; its figures (see _graph.summarise)."""
+    with cpu_lock(a.lock):
+        load0 = [round(x, 2) for x in os.getloadavg()]
+        args = ['--rate', str(rate), '--drain', str(a.drain)]
+        res = _graph.run_graph(args, duration, 1.0, workdir, record=record, profile=profile)
+    s = _graph.summarise(res, rate, duration, 1.0)
+    s.update(recorder=record, load_start=load0)
+    if profile:
+        s['profile_top'] = _graph.profile_top(res.get('profile', {}).get('raw'))
+    return s
+
+
+def worst(d):
+    """'name lost' of the largest entry of {name: lost}, or '-'."""
+    if not d:
+        return '-'
+    k = max(d, key=d.get)
+    return f'{d[k]} ({k})' if d[k] else '0'
+
+
+def row(s):
+    lat = s.get('latency_ms', {})
+    cpu = ' '.join(
+        f'{k.replace("balancin_", "")}={v:g}' for k, v in sorted(s.get('cpu_pct', {}).items())
+    )
+    bag = (
+        '-'
+        if s.get('bag_lost') is None
+        else f'{s["bag_lost_total"]} (worst {worst(s["bag_lost"])})'
+    )
+    return (
+        f'{s["rate_hz"]:6g} {"on" if s["recorder"] else "off":>4} {s["sim_published"]:7d}/{s["expected"]:<7d}'
+        f' readers {worst(s["readers_lost"]):<28} probe miss {s["probe_imu_data"]["missing"]:<6d}'
+        f' bag {bag:<40} lat p50/p99/max {lat.get("p50", float("nan")):.2f}/'
+        f'{lat.get("p99", float("nan")):.2f}/{lat.get("max", float("nan")):.2f} ms'
+        f' load {s["load_start"][0]:.2f}->{s["load_end"][0]:.2f} rc={s["rc"]}\n         cpu% {cpu}'
+    )
+
+
+def print_profile(s):
+    top = s.get('profile_top') or {}
+    print(
+        f'--- py-spy of {s["profile"]["node"]} at {s["rate_hz"]:g} Hz: {top.get("samples", 0)} samples'
+    )
+    for kind in ('self', 'inclusive'):
+        print(f'  {kind}:')
+        for f, share in top.get(kind, []):
+            print(f'    {share:6.1%}  {f}')
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--rates', default=','.join(map(str, RATES)))
+    ap.add_argument('--duration', type=float, default=60.0, help='simulated (= wall) s per run')
+    ap.add_argument('--recorder', default='on,off', help='comma list of on/off')
+    ap.add_argument('--drain', type=float, default=3.0, help='launcher --drain [s]')
+    ap.add_argument('--profile', action='append', default=[], metavar='NODE@RATE[:S]')
+    ap.add_argument('--lock', help='flock file taken around each graph run')
+    ap.add_argument('--keep', help='directory for the runs (default: a temporary one)')
+    a = ap.parse_args(argv)
+    _graph.domain_env()
+    rates = [float(r) for r in a.rates.split(',')]
+    recs = [r.strip() == 'on' for r in a.recorder.split(',')]
+    root = Path(a.keep or _graph.tempdir('graph_sweep_'))
+    m0 = machine()
+    print(
+        f'graph sweep: nproc {m0["nproc"]}, load {m0["loadavg"]}, {a.duration:g} s per run, '
+        f'domain {os.environ["ROS_DOMAIN_ID"]}, runs in {root}'
+    )
+    print('  rate  rec  sim published   losses: graph readers (worst) / probe /imu/data / bag')
+    runs = []
+    for rec in recs:
+        for r in rates:
+            s = one(r, a.duration, rec, a, root / f'{r:g}_{"rec" if rec else "norec"}')
+            runs.append(s)
+            print(row(s), flush=True)
+    profiles = []
+    for p in a.profile:
+        node, _, rest = p.partition('@')
+        rate, _, secs = rest.partition(':')
+        secs = float(secs or min(15.0, a.duration * 0.6))
+        s = one(float(rate), a.duration, recs[0], a, root / f'profile_{node}_{rate}', (node, secs))
+        profiles.append(s)
+        print(row(s))
+        print_profile(s)
+    figures = dict(machine_start=m0, duration_s=a.duration, runs=runs, profiles=profiles)
+    emit('graph_sweep', figures, summary_line(runs))
+
+
+def summary_line(runs):
+    parts = []
+    for rec in (False, True):
+        rs = [s for s in runs if s['recorder'] == rec]
+        if not rs:
+            continue
+        ok = [s['rate_hz'] for s in rs if s['zero_loss']]
+        k = next((s for s in rs if s['rate_hz'] == 1000), None)
+        txt = f'recorder {"on" if rec else "off"}: highest zero-loss {max(ok) if ok else "none"} Hz'
+        if k:
+            lat = k.get('latency_ms', {})
+            txt += f', 1 kHz lost {k["graph_lost"] + (k.get("bag_lost_total") or 0)} p99 {lat.get("p99", float("nan")):.2f} ms'
+        parts.append(txt)
+    return '; '.join(parts)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
