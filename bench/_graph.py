@@ -130,11 +130,11 @@ def node_label(pid: int) -> str:
 class CpuSampler(threading.Thread):
     """Every SAMPLE_PERIOD s: CPU ticks of every child of ``root`` (and ``root`` itself)."""
 
-    def __init__(self, root: int, extra=()):
+    def __init__(self, root: int, extra=None):
         super().__init__(daemon=True)
-        self.root, self.extra = root, list(extra)
+        self.root, self.extra = root, list(extra or {})
         self.samples = []  # (monotonic s, {pid: ticks})
-        self.labels = {}
+        self.labels = dict(extra or {})  # pid -> name
         self.halt = threading.Event()
 
     def pids(self):
@@ -223,7 +223,7 @@ def run_graph(launch_args, duration, rtf, workdir, record=True, profile=None, wa
     launch = subprocess.Popen(
         cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
     )
-    cpu = CpuSampler(launch.pid, extra=[probe.pid])
+    cpu = CpuSampler(launch.pid, extra={probe.pid: 'probe'})
     cpu.start()
     spy = None
     limit = wall_limit or (duration / rtf if rtf > 0 else duration) * 4 + 90

@@ -17,6 +17,9 @@ another process (bench/_graph.py, which says how each figure is measured):
   (CLOCK_MONOTONIC) - (the simulator's wall origin + stamp / rtf): p50, p99, max;
 * CPU per node: utime + stime of each process over the simulated interval, % of one core.
 
+The simulator integrates at its default 1 kHz physics rate, or at the output
+rate above 1 kHz (an output rate must divide the physics rate).
+
 ``--profile NODE@RATE`` adds a run at RATE during which py-spy samples the
 process of NODE (``py-spy record --nonblocking``, raw stacks): the functions
 with the largest self and inclusive shares are printed.  ``--lock FILE`` takes
@@ -39,6 +42,7 @@ import _graph  # noqa: E402
 from _report import emit, machine  # noqa: E402
 
 RATES = (100, 500, 1000, 2000, 4000)
+PHYSICS_RATE = 1000.0  # Hz: the simulator's default; raised to the output rate above it
 
 
 @contextmanager
@@ -60,9 +64,20 @@ def one(rate, duration, record, a, workdir, profile=None):
     with cpu_lock(a.lock):
         load0 = [round(x, 2) for x in os.getloadavg()]
         args = ['--rate', str(rate), '--drain', str(a.drain)]
+        if a.filters:
+            args += ['--filters', a.filters]
+        if rate > PHYSICS_RATE:  # the output rate must divide the physics rate
+            workdir.mkdir(parents=True, exist_ok=True)
+            yaml = workdir / 'physics.yaml'
+            yaml.write_text(f'balancin_sim:\n  ros__parameters:\n    physics_rate: {rate:g}\n')
+            args += ['--params', str(yaml)]
         res = _graph.run_graph(args, duration, 1.0, workdir, record=record, profile=profile)
     s = _graph.summarise(res, rate, duration, 1.0)
     s.update(recorder=record, load_start=load0)
+    nodes = {k: v for k, v in s.get('cpu_pct', {}).items() if k != 'launcher'}
+    if nodes:  # every node and the probe: what one sample costs the machine
+        s['cpu_total_pct'] = round(sum(nodes.values()), 1)
+        s['cpu_ms_per_sample'] = round(10.0 * s['cpu_total_pct'] / rate, 3)
     if profile:
         s['profile_top'] = _graph.profile_top(res.get('profile', {}).get('raw'))
     return s
@@ -92,6 +107,8 @@ def row(s):
         f' bag {bag:<40} lat p50/p99/max {lat.get("p50", float("nan")):.2f}/'
         f'{lat.get("p99", float("nan")):.2f}/{lat.get("max", float("nan")):.2f} ms'
         f' load {s["load_start"][0]:.2f}->{s["load_end"][0]:.2f} rc={s["rc"]}\n         cpu% {cpu}'
+        f' | graph {s.get("cpu_total_pct", float("nan")):.0f} % = '
+        f'{s.get("cpu_ms_per_sample", float("nan")):.2f} ms of CPU per sample'
     )
 
 
@@ -113,6 +130,7 @@ def main(argv=None):
     ap.add_argument('--recorder', default='on,off', help='comma list of on/off')
     ap.add_argument('--drain', type=float, default=3.0, help='launcher --drain [s]')
     ap.add_argument('--profile', action='append', default=[], metavar='NODE@RATE[:S]')
+    ap.add_argument('--filters', help="launcher --filters (default: the launcher's, three filters)")
     ap.add_argument('--lock', help='flock file taken around each graph run')
     ap.add_argument('--keep', help='directory for the runs (default: a temporary one)')
     a = ap.parse_args(argv)
@@ -141,7 +159,9 @@ def main(argv=None):
         profiles.append(s)
         print(row(s))
         print_profile(s)
-    figures = dict(machine_start=m0, duration_s=a.duration, runs=runs, profiles=profiles)
+    figures = dict(
+        machine_start=m0, duration_s=a.duration, filters=a.filters, runs=runs, profiles=profiles
+    )
     emit('graph_sweep', figures, summary_line(runs))
 
 
