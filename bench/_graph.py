@@ -272,6 +272,8 @@ def _start_py_spy(cpu, profile, workdir):
     raw = workdir / f'pyspy_{profile[0]}.txt'
     cmd = [exe, 'record', '--pid', str(pid), '--duration', str(int(profile[1]))]
     cmd += ['--rate', '100', '--nonblocking', '--format', 'raw', '-o', str(raw)]
+    if len(profile) > 2 and profile[2]:  # native frames too (C/C++ below rclpy)
+        cmd.append('--native')
     return (
         subprocess.Popen(
             cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True

@@ -21,8 +21,9 @@ The simulator integrates at its default 1 kHz physics rate, or at the output
 rate above 1 kHz (an output rate must divide the physics rate).
 
 ``--profile NODE@RATE`` adds a run at RATE during which py-spy samples the
-process of NODE (``py-spy record --nonblocking``, raw stacks): the functions
-with the largest self and inclusive shares are printed.  ``--lock FILE`` takes
+process of NODE (``py-spy record --nonblocking``, raw stacks; ``--native`` for
+the C/C++ frames below rclpy): the functions with the largest self and
+inclusive shares are printed.  ``--rates ''`` runs the profiles only.  ``--lock FILE`` takes
 that flock around each graph run (not around the whole sweep).  Nothing is
 asserted; one SUMMARY line; figures to $BENCH_JSON.
 """
@@ -131,11 +132,12 @@ def main(argv=None):
     ap.add_argument('--drain', type=float, default=3.0, help='launcher --drain [s]')
     ap.add_argument('--profile', action='append', default=[], metavar='NODE@RATE[:S]')
     ap.add_argument('--filters', help="launcher --filters (default: the launcher's, three filters)")
+    ap.add_argument('--native', action='store_true', help='py-spy --native (C/C++ frames too)')
     ap.add_argument('--lock', help='flock file taken around each graph run')
     ap.add_argument('--keep', help='directory for the runs (default: a temporary one)')
     a = ap.parse_args(argv)
     _graph.domain_env()
-    rates = [float(r) for r in a.rates.split(',')]
+    rates = [float(r) for r in a.rates.split(',') if r.strip()]
     recs = [r.strip() == 'on' for r in a.recorder.split(',')]
     root = Path(a.keep or _graph.tempdir('graph_sweep_'))
     m0 = machine()
@@ -155,7 +157,8 @@ def main(argv=None):
         node, _, rest = p.partition('@')
         rate, _, secs = rest.partition(':')
         secs = float(secs or min(15.0, a.duration * 0.6))
-        s = one(float(rate), a.duration, recs[0], a, root / f'profile_{node}_{rate}', (node, secs))
+        prof = (node, secs, a.native)
+        s = one(float(rate), a.duration, recs[0], a, root / f'profile_{node}_{rate}', prof)
         profiles.append(s)
         print(row(s))
         print_profile(s)

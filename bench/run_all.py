@@ -7,7 +7,8 @@ Each script prints its figures and one ``SUMMARY`` line; with BENCH_JSON set it
 also writes its figures, which are gathered here with the machine's nproc and
 load.  Use the bench environment (project requirements + bench/requirements.txt)
 for the peers and the JIT; NAVEGO_DIR=<NaveGo checkout> and octave on PATH add
-the paired NaveGo timing.
+the paired NaveGo timing.  graph_sweep and realtime_factor start ROS graphs: run
+this inside ./env.sh (``make bench`` does), under the CPU lock.
 """
 
 import argparse
@@ -28,6 +29,8 @@ SCRIPTS = [
     'bench_imu_generation.py',
     'bench_montecarlo.py',
     'bench_kf_update.py',
+    'graph_sweep.py',  # ROS graph runs: about 25 min (two sweeps of five 60 s runs)
+    'realtime_factor.py',  # ROS graph runs: a few minutes
 ]
 SRC = ['balancin_sim', 'balancin_imu', 'balancin_kf', 'balancin_bringup', 'balancin_common']
 
