@@ -40,6 +40,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from balancin_common.testing import child_pids
+
 HERE = Path(__file__).resolve().parent
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 SAMPLE_PERIOD = 0.5  # s between CPU samples
@@ -104,7 +106,7 @@ def listen(out_path: str) -> None:
 # /proc: the launcher's children and their CPU time
 # --------------------------------------------------------------------------
 def _stat(pid: int):
-    """(ppid, utime + stime [ticks]) of a process, or None if it is gone."""
+    """(ppid, utime + stime [ticks]) of a process (/proc/<pid>/stat), or None if it is gone."""
     try:
         text = Path(f'/proc/{pid}/stat').read_text()
     except OSError:
@@ -137,20 +139,11 @@ class CpuSampler(threading.Thread):
         self.labels = dict(extra or {})  # pid -> name
         self.halt = threading.Event()
 
-    def pids(self):
-        kids = []
-        for d in os.listdir('/proc'):
-            if d.isdigit():
-                st = _stat(int(d))
-                if st and st[0] == self.root:
-                    kids.append(int(d))
-        return kids
-
     def run(self):
         while not self.halt.is_set():
             t = time.monotonic()
             ticks = {}
-            for pid in self.pids() + [self.root] + self.extra:
+            for pid in child_pids(self.root) + [self.root] + self.extra:
                 st = _stat(pid)
                 if st:
                     ticks[pid] = st[1]
@@ -271,9 +264,9 @@ def _start_py_spy(cpu, profile, workdir):
         return (subprocess.Popen(['true']), None)
     raw = workdir / f'pyspy_{profile[0]}.txt'
     cmd = [exe, 'record', '--pid', str(pid), '--duration', str(int(profile[1]))]
-    cmd += ['--rate', '100', '--nonblocking', '--format', 'raw', '-o', str(raw)]
-    if len(profile) > 2 and profile[2]:  # native frames too (C/C++ below rclpy)
-        cmd.append('--native')
+    cmd += ['--rate', '100', '--format', 'raw', '-o', str(raw)]
+    # native frames (C/C++ below rclpy) need the process paused at each sample
+    cmd.append('--native' if len(profile) > 2 and profile[2] else '--nonblocking')
     return (
         subprocess.Popen(
             cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True

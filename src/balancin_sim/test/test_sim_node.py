@@ -4,6 +4,7 @@ import math
 import time
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
@@ -29,6 +30,7 @@ def _run(executor, ros, duration, **overrides):
         'imu': Collector(probe, Imu, 'balancin/ground_truth/imu'),
         'ref': Collector(probe, JointState, 'balancin/reference'),
         'clock': Collector(probe, Clock, '/clock', CLOCK_QOS),
+        'diag': Collector(probe, DiagnosticArray, '/diagnostics'),
     }
     executor.add_node(probe)
     # wait for discovery (same process: fast) before the simulator starts publishing
@@ -78,6 +80,28 @@ def test_real_time_factor_one_never_runs_ahead_of_wall_time(ros, executor):
     assert len(got['truth']) == 500
     # measured at the publisher (sim._wall0: its wall-clock origin): load can only delay
     assert time.monotonic() - sim._wall0 >= 5.0 - 0.02
+
+
+def test_wall_origin_in_diagnostics_matches_the_pacing(ros, executor):
+    """``wall_origin_monotonic_s`` (for latency probes in other processes): sample t is due
+    at origin + t / rtf and leaves at most one output period before that, so no receipt
+    may precede origin + t / rtf - 1 / (rate rtf); load can only delay receipts.  The
+    origin itself lies after the node was created (same CLOCK_MONOTONIC)."""
+    rtf, rate = 2.0, 100.0
+    before = time.monotonic()
+    sim, got = _run(executor, ros, 2.0, real_time_factor=rtf)
+    values = [
+        {kv.key: kv.value for kv in st.values}
+        for arr in got['diag'].msgs
+        for st in arr.status
+        if st.name.endswith(': simulator')
+    ]
+    origins = {v['wall_origin_monotonic_s'] for v in values if 'wall_origin_monotonic_s' in v}
+    assert len(origins) == 1  # one pacing anchor for the whole run
+    origin = float(origins.pop())
+    assert before <= origin <= got['truth'].recv[0]
+    for msg, recv in zip(got['truth'].msgs, got['truth'].recv):
+        assert recv >= origin + stamp_s(msg) / rtf - 1.0 / (rate * rtf) - 1e-6
 
 
 def test_perfect_imu_consistent_with_joint_state(ros, executor):
