@@ -20,11 +20,12 @@ another process (bench/_graph.py, which says how each figure is measured):
 The simulator integrates at its default 1 kHz physics rate, or at the output
 rate above 1 kHz (an output rate must divide the physics rate).
 
-``--profile NODE@RATE`` adds a run at RATE during which py-spy samples the
-process of NODE (``py-spy record --nonblocking``, raw stacks; ``--native`` for
-the C/C++ frames below rclpy): the functions with the largest self and
-inclusive shares are printed.  ``--rates ''`` runs the profiles only.  ``--lock FILE`` takes
-that flock around each graph run (not around the whole sweep).  Nothing is
+``--profile NODE@RATE[:S]`` adds a run at RATE during which py-spy samples
+the process of NODE for S seconds (``py-spy record --nonblocking``, raw
+stacks; ``--native`` adds the C/C++ frames below rclpy and pauses the process
+at each sample): the functions with the largest self and inclusive shares are
+printed.  ``--rates ''`` runs the profiles only.  ``--lock FILE`` takes that
+flock around each graph run (not around the whole sweep).  Nothing is
 asserted; one SUMMARY line; figures to $BENCH_JSON.
 """
 
