@@ -315,12 +315,14 @@ def latency(probe: dict, rtf: float):
 
 
 def stamp_losses(stamps_ns, rate, n_expected):
-    """(unique stamps, missing, largest gap [s]) of a received stream of nominal rate."""
+    """(unique stamps, missing, largest gap [s], missing after the last received: the tail)
+    of a received stream whose sample k (1..n_expected) is stamped k / rate."""
     s = np.unique(np.asarray(stamps_ns, np.int64))
     if len(s) == 0:
-        return 0, n_expected, float('nan')
+        return 0, n_expected, float('nan'), n_expected
     gap = float(np.max(np.diff(s))) * 1e-9 if len(s) > 1 else 0.0
-    return len(s), n_expected - len(s), gap
+    tail = n_expected - int(round(s[-1] * 1e-9 * rate))
+    return len(s), n_expected - len(s), gap, max(tail, 0)
 
 
 def achieved_ratio(probe: dict) -> float:
@@ -346,7 +348,7 @@ def summarise(res: dict, rate: float, duration: float, rtf: float) -> dict:
         bag_lost = None
         readers = dl['readers']
         source = 'probe /diagnostics'
-    uniq, missing, gap = stamp_losses(probe.get('stamps_ns', []), rate, n)
+    uniq, missing, gap, tail = stamp_losses(probe.get('stamps_ns', []), rate, n)
     sim = sim_status(last)
     out = dict(
         rate_hz=rate,
@@ -365,6 +367,7 @@ def summarise(res: dict, rate: float, duration: float, rtf: float) -> dict:
             unique=uniq,
             missing=missing,
             max_stamp_gap_s=gap,
+            missing_tail=tail,
         ),
         achieved_ratio=achieved_ratio(probe),
     )

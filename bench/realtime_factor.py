@@ -70,7 +70,8 @@ def row(s):
     return (
         f'{s["mode"]:>11} {s["rtf"]:6g} achieved {s["achieved_ratio"]:6.1f}x'
         f' sim {s["sim_published"]:6d}/{s["expected"]:<6d} readers {worst(s["readers_lost"]):<30}'
-        f' probe miss {s["probe_imu_data"]["missing"]:<5d} bag {bag:<36}'
+        f' probe miss {s["probe_imu_data"]["missing"]:<5d}'
+        f' (tail {s["probe_imu_data"]["missing_tail"]:<4d}) bag {bag:<36}'
         f' {"ZERO LOSS" if s["zero_loss"] else "lossy":9} wall {s["wall_s"]:5.1f} s'
         f' load {s["load_start"][0]:.2f}->{s["load_end"][0]:.2f} rc={s["rc"]}'
     )
