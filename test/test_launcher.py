@@ -311,3 +311,41 @@ def test_stop_signal_leaves_no_process_open_bag_or_shared_memory(ros, executor, 
         if f.startswith('fastrtps') and f'/dev/shm/{f}' not in in_use
     )
     assert not left, f'Fast DDS shared memory left behind: {left}'
+
+
+def test_single_process_drains_every_reader_before_it_stops(ros, executor):
+    """--single-process: when the simulator reaches its duration, the other nodes
+    keep being spun for --drain, so every reader's final received count equals
+    what its publisher says it sent (before, the last sample of every run was
+    lost: the executor stopped with it still queued)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from balancin_bringup.report import final_counts, reader_counts
+    from balancin_common import graph
+
+    probe = ros.create_node('single_probe')
+    diag = Collector(probe, DiagnosticArray, graph.DIAGNOSTICS.name)
+    executor.add_node(probe)
+    proc = _launch(
+        '--single-process',
+        '--filters',
+        'kalman,complementary',
+        '--duration',
+        '4',
+        '--real-time-factor',
+        '5',
+    )
+    try:
+        assert spin_until(executor, lambda: proc.poll() is not None, 90.0), 'launcher hung'
+        spin_until(executor, lambda: False, 1.0)  # the last reports in flight
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        out = proc.communicate()[0]
+    assert proc.returncode == 0, out
+    msgs = [(0, m) for m in diag.msgs]
+    sent, readers = final_counts(msgs), reader_counts(msgs)
+    assert sent.get(graph.IMU_RAW.name, sent.get('/' + graph.IMU_RAW.name)) == 400, sent
+    assert len(readers) >= 3, readers  # the IMU node and both filters
+    for reader, (topic, got) in readers.items():
+        assert got == sent[topic], (reader, got, sent[topic])

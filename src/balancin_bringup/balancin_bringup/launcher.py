@@ -517,8 +517,8 @@ class Launcher:
         return code
 
 
-def run_single_process(specs, params_file) -> int:
-    """All nodes in this process, one EventsExecutor."""
+def run_single_process(specs, params_file, drain: float = 0.0) -> int:
+    """All nodes in this process, one EventsExecutor; ``drain`` [s] as for processes."""
     dds.apply_defaults()
     init(['--ros-args', '--params-file', params_file] if params_file else None)
     nodes = []
@@ -534,7 +534,7 @@ def run_single_process(specs, params_file) -> int:
             n.destroy_node()
         rclpy.try_shutdown()
         return EXIT_BAD_PARAMETER
-    return spin_until_done(make_executor(), nodes)
+    return spin_until_done(make_executor(), nodes, drain=drain)
 
 
 def main(argv=None) -> int:
@@ -548,7 +548,7 @@ def main(argv=None) -> int:
         flush=True,
     )
     if a.single_process:
-        raise SystemExit(run_single_process(specs, a.params))
+        raise SystemExit(run_single_process(specs, a.params, a.drain))
     launcher = Launcher(
         specs,
         a.params,

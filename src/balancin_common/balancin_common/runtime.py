@@ -10,6 +10,7 @@ executor then returns and the process exits non-zero.
 from __future__ import annotations
 
 import functools
+import math
 import os
 import signal
 import sys
@@ -123,26 +124,35 @@ def make_executor():
     return EventsExecutor()
 
 
-def spin_until_done(executor, nodes) -> int:
-    """Spin ``nodes`` until one finishes or shutdown is requested; return the exit code."""
-    # One future for all: chaining futures through done-callbacks does not
-    # wake EventsExecutor.spin_until_future_complete (seen: it spun forever).
-    done = nodes[0].done
+def spin_until_done(executor, nodes, drain: float = 0.0) -> int:
+    """Spin ``nodes`` until one finishes or shutdown is requested; return the exit code.
+
+    ``drain`` [s, wall]: when a node finishes cleanly (the simulator at its
+    duration), the others keep being spun that long, so what they still have
+    queued is taken and published (as the launcher's drain does for separate
+    processes).  A signal or a failing node stops at once.
+    """
+    # One stop future for signals, each node's own ``done`` polled between bounded
+    # waits: chaining futures through done-callbacks does not wake
+    # EventsExecutor.spin_until_future_complete (seen: it spun forever), and a
+    # future completed inside a callback is not always noticed by an unbounded
+    # wait (seen: 1 run in 2 hung).
+    stop = Future()
     for n in nodes:
-        n.done = done
         executor.add_node(n)
     # SIGINT/SIGTERM only complete the future: rclpy's own handler would raise
     # KeyboardInterrupt inside whatever callback is running (logged as FATAL).
-    stop = lambda signum, frame: done.done() or done.set_result(EXIT_OK)
-    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    on_signal = lambda signum, frame: stop.done() or stop.set_result(EXIT_OK)
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     code = EXIT_OK
     try:
-        # bounded waits: a future completed inside a callback is not always
-        # noticed by an unbounded EventsExecutor wait (seen: 1 run in 2 hung)
-        while not done.done() and rclpy.ok():
-            executor.spin_until_future_complete(done, timeout_sec=0.1)
-        if done.done():
-            code = done.result()
+        finished = _spin(executor, nodes, stop, math.inf)
+        if finished is not None:
+            code = finished.done.result()
+            if code == EXIT_OK and drain > 0.0:
+                others = [n for n in nodes if n is not finished]
+                _spin(executor, others, stop, drain)
+                code = next((n.done.result() for n in others if n.done.done()), EXIT_OK)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_OK
     finally:
@@ -154,6 +164,18 @@ def spin_until_done(executor, nodes) -> int:
             n.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _spin(executor, nodes, stop, seconds):
+    """Spin until a node of ``nodes`` is done (returned), ``stop`` is done or
+    ``seconds`` [wall] have passed (None)."""
+    end = time.monotonic() + seconds
+    while rclpy.ok() and not stop.done() and time.monotonic() < end:
+        finished = next((n for n in nodes if n.done.done()), None)
+        if finished is not None:
+            return finished
+        executor.spin_until_future_complete(stop, timeout_sec=0.1)
+    return next((n for n in nodes if n.done.done()), None)
 
 
 def init(args=None) -> None:
