@@ -40,7 +40,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from balancin_common.testing import child_pids
+from balancin_common.testing import child_pids, kill_group
 
 HERE = Path(__file__).resolve().parent
 CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -172,19 +172,6 @@ class CpuSampler(threading.Thread):
 # --------------------------------------------------------------------------
 # one run
 # --------------------------------------------------------------------------
-def _kill(proc, sig=signal.SIGINT, wait=10.0):
-    if proc.poll() is not None:
-        return
-    try:
-        os.killpg(proc.pid, sig)
-        proc.wait(timeout=wait)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-    except ProcessLookupError:
-        pass
-
-
 def py_spy() -> str | None:
     """The py-spy executable: $PY_SPY, PATH, or the bench venv."""
     for c in (os.environ.get('PY_SPY'), shutil.which('py-spy'), '/work/venv-bench/bin/py-spy'):
@@ -223,7 +210,7 @@ def run_graph(launch_args, duration, rtf, workdir, record=True, profile=None, wa
     try:
         while launch.poll() is None:
             if time.monotonic() - t_start > limit:
-                _kill(launch)
+                kill_group(launch)
                 break
             if profile and spy is None and os.path.exists(probe_out + '.first'):
                 spy = _start_py_spy(cpu, profile, workdir)
@@ -231,12 +218,12 @@ def run_graph(launch_args, duration, rtf, workdir, record=True, profile=None, wa
     finally:
         cpu.halt.set()
         cpu.join()
-        _kill(launch)
+        kill_group(launch)
         log.close()
         time.sleep(0.5)
-        _kill(probe)
+        kill_group(probe)
         if spy is not None:
-            _kill(spy[0], signal.SIGINT, 20)
+            kill_group(spy[0], signal.SIGINT, 20)
     rc = launch.returncode
     wall = time.monotonic() - t_start
     data = json.loads(Path(probe_out).read_text()) if os.path.exists(probe_out) else {}

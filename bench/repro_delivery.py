@@ -74,6 +74,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from balancin_common.testing import kill_group
+
 HERE = Path(__file__).resolve().parent
 PROFILES = {
     'shipped': HERE.parent / 'src' / 'balancin_common' / 'config' / 'fastdds_localhost.xml',
@@ -289,20 +291,6 @@ def rcvbuf_errors() -> int:
 # --------------------------------------------------------------------------
 # one configuration
 # --------------------------------------------------------------------------
-def kill_group(proc, sig=signal.SIGINT, wait=8.0):
-    """Signal the process group of ``proc``; escalate to SIGKILL after ``wait`` s."""
-    if proc.poll() is not None:
-        return
-    try:
-        os.killpg(proc.pid, sig)
-        proc.wait(timeout=wait)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-    except ProcessLookupError:
-        pass
-
-
 def run_config(cfg, args, workdir):
     """Hogs, listeners, graph; returns the result dict of one configuration."""
     env = dict(os.environ)

@@ -18,6 +18,29 @@ from balancin_bringup import bagio
 
 RATE, N, G = 100.0, 3000, 9.80665
 LOST = (1200, 1201, 1202, 2500)  # truth samples left out of the bag
+CHAIN_TOPICS = (
+    '/balancin/ground_truth',
+    '/imu/data_raw',
+    '/imu/data',
+    '/balancin/estimate',
+    '/imu/gyro_bias',
+    '/imu/gyro_bias_true',
+)
+TYPES = {
+    '/balancin/ground_truth': 'sensor_msgs/msg/JointState',
+    '/balancin/estimate': 'sensor_msgs/msg/JointState',
+    '/imu/data_raw': 'sensor_msgs/msg/Imu',
+    '/imu/data': 'sensor_msgs/msg/Imu',
+    **{
+        t: 'geometry_msgs/msg/Vector3Stamped'
+        for t in (
+            '/imu/gyro_bias',
+            '/imu/gyro_bias_true',
+            '/imu/accel_bias',
+            '/imu/accel_bias_true',
+        )
+    },
+}
 
 
 def stamp(m, i):
@@ -37,16 +60,9 @@ def est_error(i):
 def write_bag(path, with_imu=True):
     rng = np.random.default_rng(1)
     w = bagio.BagWriter(path)
-    for topic, ty in (
-        ('/balancin/ground_truth', 'sensor_msgs/msg/JointState'),
-        ('/imu/data_raw', 'sensor_msgs/msg/Imu'),
-        ('/imu/data', 'sensor_msgs/msg/Imu'),
-        ('/balancin/estimate', 'sensor_msgs/msg/JointState'),
-        ('/imu/gyro_bias', 'geometry_msgs/msg/Vector3Stamped'),
-        ('/imu/gyro_bias_true', 'geometry_msgs/msg/Vector3Stamped'),
-    ):
+    for topic in CHAIN_TOPICS:
         if with_imu or 'imu' not in topic:
-            w.add_topic(topic, ty)
+            w.add_topic(topic, TYPES[topic])
     for i in range(N):
         th, om = truth(i)
         if i not in LOST:
@@ -196,15 +212,8 @@ def write_bias_bag(path, shift_mg=0.0, seconds=40.0):
     )
     est = TiltEstimator(kind='bias_kalman', noise=filter_noise(prof, 1.0 / RATE))
     w = bagio.BagWriter(path)
-    for topic, ty in (
-        ('/balancin/ground_truth', 'sensor_msgs/msg/JointState'),
-        ('/imu/data_raw', 'sensor_msgs/msg/Imu'),
-        ('/imu/data', 'sensor_msgs/msg/Imu'),
-        ('/balancin/estimate', 'sensor_msgs/msg/JointState'),
-        ('/imu/accel_bias', 'geometry_msgs/msg/Vector3Stamped'),
-        ('/imu/accel_bias_true', 'geometry_msgs/msg/Vector3Stamped'),
-    ):
-        w.add_topic(topic, ty)
+    for topic in (*CHAIN_TOPICS[:4], '/imu/accel_bias', '/imu/accel_bias_true'):
+        w.add_topic(topic, TYPES[topic])
     ref = dict(t=[], e=[], p00=[], eb=[], sb=[])
     for i in range(len(s['t'])):
         raw = Imu()

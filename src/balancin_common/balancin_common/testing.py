@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import fcntl
 import os
+import signal
+import subprocess
 import tempfile
 import time
 
@@ -139,6 +141,21 @@ class Collector:
 
 #: header.stamp of a message in seconds (kept under this name for existing tests)
 stamp_s = header_seconds
+
+
+def kill_group(proc, sig=signal.SIGINT, wait: float = 10.0) -> None:
+    """Signal the process group of Popen ``proc`` (started with
+    ``start_new_session=True``); SIGKILL after ``wait`` s if it is still there."""
+    if proc.poll() is not None:
+        return
+    try:
+        os.killpg(proc.pid, sig)
+        proc.wait(timeout=wait)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    except ProcessLookupError:
+        pass
 
 
 def child_pids(pid: int) -> list[int]:
