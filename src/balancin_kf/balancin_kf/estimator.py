@@ -365,7 +365,10 @@ class TiltEstimator:
             fy, fz, vy, vz = self._force(f_y, f_z, rate, prev, dt)
         else:
             fy, fz, vy, vz = f_y, f_z, None, None
-        meas = self._tilt(fy, fz, vy, vz)
+        if vy is None:  # the common case, one call less
+            meas = measure_tilt(self.measurement, fy, fz, self.noise.sigma_a, self.g)
+        else:
+            meas = self._tilt(fy, fz, vy, vz)
         if meas.flags:  # fast path: flags == OK (0)
             if meas.flags & TiltFlag.LOW_NORM:
                 self.counters['low_norm'] += 1
@@ -407,20 +410,9 @@ class TiltEstimator:
         if not math.isfinite(theta + bias + omega + check + P[0, 0] + P[0, 1] + P[1, 1]):
             self.reset()
             return self._reject(stamp_s, 'numerical', 'non-finite filter output')
+        # positional: a NamedTuple built from keywords costs ~0.3 us more per sample
         return Result(
-            stamp=stamp_s,
-            theta=theta,
-            omega=omega,
-            bias=bias,
-            P=P,
-            innovation=nu,
-            S=S,
-            nis=nis,
-            updated=updated,
-            event=event,
-            flags=flags,
-            accel_bias=accel_bias,
-            nis_dof=dof,
+            stamp_s, theta, omega, bias, P, nu, S, nis, updated, event, flags, accel_bias, dof
         )
 
     def _reject(self, stamp_s, reason, detail=''):
