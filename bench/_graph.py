@@ -173,8 +173,10 @@ class CpuSampler(threading.Thread):
 # one run
 # --------------------------------------------------------------------------
 def py_spy() -> str | None:
-    """The py-spy executable: $PY_SPY, PATH, or the bench venv."""
-    for c in (os.environ.get('PY_SPY'), shutil.which('py-spy'), '/work/venv-bench/bin/py-spy'):
+    """The py-spy executable: $PY_SPY, PATH, or next to this Python (the venv
+    ``make bench`` installs bench/requirements.txt into)."""
+    here = str(Path(sys.executable).parent / 'py-spy')
+    for c in (os.environ.get('PY_SPY'), shutil.which('py-spy'), here):
         if c and os.path.exists(c):
             return c
     return None
