@@ -50,7 +50,7 @@ from balancin_common.jit import jit
 from balancin_imu.catalog import as_axes, load_profile
 from balancin_imu.error_model import ImuErrorModel
 from balancin_kf.batch import estimator_batch, prepare
-from balancin_kf.estimator import TiltEstimator
+from balancin_kf.estimator import SATURATION_FRACTION, TiltEstimator
 from balancin_kf.farrenkopf import steady_state
 from balancin_kf.noise import FilterNoise, filter_noise
 from balancin_sim.batch import run_batch
@@ -68,8 +68,6 @@ FILTERS = ('kalman', 'bias_kalman', 'complementary')
 #: degrees of freedom of the NEES and the NIS per filter kind
 NEES_DOF = {'kalman': 2, 'bias_kalman': 4, 'complementary': 1}
 NIS_DOF = {'kalman': 1, 'bias_kalman': 2, 'complementary': 1}
-#: the Kalman node's rule: a reading at or above this fraction of full scale is saturated
-SATURATION_FRACTION = 1.0 - 1e-9
 #: catalog overrides of a profile whose errors the 2-state filter models exactly
 #: (no accelerometer static bias, scale factor, nonlinearity or quantisation)
 MATCHED = {

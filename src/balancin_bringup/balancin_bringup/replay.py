@@ -16,11 +16,8 @@ import numpy as np
 
 from balancin_imu.catalog import as_axes, load_profile
 from balancin_kf.batch import estimator_batch
-from balancin_kf.estimator import TiltEstimator
+from balancin_kf.estimator import SATURATION_FRACTION, TiltEstimator
 from balancin_kf.noise import filter_noise
-
-#: the Kalman node's rule: a reading at or above this fraction of full scale is saturated
-SATURATION_FRACTION = 1.0 - 1e-9
 
 
 def replay(kind: str, profile: str, t, gyro_x, f_y, f_z, **options) -> dict:

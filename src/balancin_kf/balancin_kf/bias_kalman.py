@@ -62,7 +62,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .kalman import Q_FORMS
-from .noise import STANDARD_GRAVITY, AccelBiasModel, random_walk_rate
+from .noise import STANDARD_GRAVITY, AccelBiasModel
 
 #: a step within this relative difference of the cached one reuses its F and Q
 DT_REUSE = 1e-9
@@ -137,14 +137,11 @@ class BiasAwareTiltFilter:
             qc[1] = float(gyro_gm[2])
         m = self.bias_model
         for i in (0, 1):
-            tau, sb, k = m.corr_time[i], m.instability[i], m.random_walk[i]
+            # the unbounded part walks on s; a finite-tau GM part is a state of its own
+            qc[2 + i] = m.walk_rate(i) if gauss_markov else m.walk_density(i) ** 2
+            tau, sb = m.corr_time[i], m.instability[i]
             if gauss_markov and math.isfinite(tau) and sb > 0.0:
                 gm.append((2 + i, sb, tau))
-                qc[2 + i] = k * k
-            elif gauss_markov:
-                qc[2 + i] = random_walk_rate(k, sb, tau)
-            else:
-                qc[2 + i] = m.walk_density(i) ** 2
         self.gm = tuple(gm)
         n = 4 + len(gm)
         self.n = n

@@ -87,6 +87,9 @@ REASONS = (
 DEFAULT_BIAS_SIGMA0 = math.radians(1.0)  # rad/s, prior bias std if P0 is None
 
 KINDS = ('kalman', 'bias_kalman', 'complementary')
+#: the saturation rule of every caller (node, offline pipeline, report replay): a
+#: reading at or above this fraction of the sensor's full scale counts as saturated
+SATURATION_FRACTION = 1.0 - 1e-9
 
 
 def _has_bias(noise: FilterNoise) -> bool:

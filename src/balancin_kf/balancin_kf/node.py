@@ -61,7 +61,7 @@ from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
 from balancin_common.stamps import to_ns, to_seconds
 from balancin_imu.catalog import as_axes, load_profile, profile_names
-from balancin_kf.estimator import KINDS, REASONS, Rejection, TiltEstimator
+from balancin_kf.estimator import KINDS, REASONS, SATURATION_FRACTION, Rejection, TiltEstimator
 from balancin_kf.noise import FilterNoise, filter_noise
 
 JOINT = graph.JOINT
@@ -69,8 +69,6 @@ JOINT = graph.JOINT
 UNSET = -1.0
 #: orientation variance of the axes the filter does not estimate (pitch, yaw) [rad^2]
 UNOBSERVED_VARIANCE = 1.0e6
-#: fraction of full scale at which a reading counts as saturated
-SATURATION_FRACTION = 1.0 - 1e-9
 #: probability mass outside the NIS acceptance band (two-sided)
 NIS_ALPHA = 1e-3
 DIAG_PERIOD = 1.0  # s, steady clock

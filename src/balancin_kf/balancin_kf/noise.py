@@ -67,8 +67,7 @@ class AccelBiasModel:
 
     def prior_var(self, i: int) -> float:
         """Variance of the bias at turn-on, axis i (0 = y, 1 = z) [m^2/s^4]."""
-        gm = self.instability[i] ** 2 if math.isfinite(self.corr_time[i]) else 0.0
-        return self.static[i] ** 2 + gm
+        return bias_prior(self.static[i], self.instability[i], self.corr_time[i])
 
     def walk_density(self, i: int) -> float:
         """Random-walk density of the in-run bias, axis i [m/s^2/sqrt(s)]."""
@@ -149,8 +148,9 @@ def random_walk_rate(random_walk: float, bias_instability: float, corr_time: flo
     return random_walk**2 + (bias_instability**2 if math.isinf(corr_time) else 0.0)
 
 
-def gyro_bias_prior(static_bias: float, bias_instability: float, corr_time: float) -> float:
-    """Turn-on gyro bias variance B^2 + sigma_b^2 (GM part stationary) [rad^2/s^2]."""
+def bias_prior(static_bias: float, bias_instability: float, corr_time: float) -> float:
+    """Turn-on variance B^2 + sigma_b^2 of a catalog bias (its GM part stationary;
+    nothing of it when tau = inf, a random walk that starts at 0)."""
     return static_bias**2 + (bias_instability**2 if math.isfinite(corr_time) else 0.0)
 
 
@@ -181,7 +181,7 @@ def filter_noise(profile, dt: float, axis: int = 0) -> FilterNoise:
         sigma_a=sigma_a,
         dt=float(dt),
         accel_bias=accel_bias_model(accel),
-        gyro_bias_var=gyro_bias_prior(_axis_value(gyro, 'static_bias', axis), sb_g, tau_g),
+        gyro_bias_var=bias_prior(_axis_value(gyro, 'static_bias', axis), sb_g, tau_g),
         gyro_bias_walk=random_walk_rate(k_g, sb_g, tau_g),
         gyro_gm=(sb_g, tau_g) if math.isfinite(tau_g) else (0.0, math.inf),
     )
