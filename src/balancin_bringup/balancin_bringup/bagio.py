@@ -129,8 +129,7 @@ def cdr_stamp_ns(data: bytes) -> int | None:
     """
     if len(data) < 12:
         return None
-    fmt = '<iI' if data[1] == 1 else '>iI'
-    sec, nsec = struct.unpack_from(fmt, data, 4)
+    sec, nsec = (_STAMP_LE if data[1] == 1 else _STAMP_BE).unpack_from(data, 4)
     return sec * NS_PER_S + nsec
 
 
@@ -255,28 +254,31 @@ class BagWriter:
         self._kind[topic] = None if msgtype in NODE_CLOCK_TYPES else stamp_kind(msgtype)
         return conn
 
-    def _fast_write(self, cid: int, t: int, data: bytes) -> None:
+    def _fast_append(self, cid: int, times: list, datas: list) -> None:
+        """MCAP fast path: messages of one channel into the open chunk, with the
+        chunk, file and writer statistics; closes the chunk past CHUNK_BYTES
+        (checked once per call, so a batch can overshoot it by its own size)."""
         st, w = self._fast, self._w
         chunk = st.chunk
-        if t < chunk.message_start_time:
-            chunk.message_start_time = t
-        if t > chunk.message_end_time:
-            chunk.message_end_time = t
-        if t < st.message_start_time:
-            st.message_start_time = t
-        if t > st.message_end_time:
-            st.message_end_time = t
-        if t < w.min_timestamp:
-            w.min_timestamp = t
-        if t > w.max_timestamp:
-            w.max_timestamp = t
-        st.channel_stats[cid] += 1
-        w.counts[cid] += 1
-        bio = chunk.bio
-        chunk.msgs[cid].append((t, bio.tell()))
-        bio.write(_MSG_HEAD.pack(0x05, 22 + len(data), cid, 0, t, t))
-        bio.write(data)
-        if bio.tell() > CHUNK_BYTES:
+        lo, hi = min(times), max(times)
+        chunk.message_start_time = min(chunk.message_start_time, lo)
+        chunk.message_end_time = max(chunk.message_end_time, hi)
+        st.message_start_time = min(st.message_start_time, lo)
+        st.message_end_time = max(st.message_end_time, hi)
+        w.min_timestamp = min(w.min_timestamp, lo)
+        w.max_timestamp = max(w.max_timestamp, hi)
+        n = len(datas)
+        st.channel_stats[cid] += n
+        w.counts[cid] += n
+        bio, index, pack = chunk.bio, chunk.msgs[cid], _MSG_HEAD.pack
+        pos = bio.tell()
+        parts = []
+        for t, data in zip(times, datas):
+            index.append((t, pos))
+            parts += (pack(0x05, 22 + len(data), cid, 0, t, t), data)
+            pos += 31 + len(data)  # opcode, length, then the 22-byte message header
+        bio.write(b''.join(parts))
+        if pos > CHUNK_BYTES:
             st.close_chunk()
 
     def bag_time(self, topic: str, data: bytes) -> int:
@@ -286,18 +288,7 @@ class BagWriter:
         another time base (e.g. /diagnostics stamped with wall time in a
         simulated-time graph) and gets the latest stamp instead.
         """
-        if self._kind.get(topic):
-            t = cdr_stamp_ns(data)
-            if (
-                t is not None
-                and t >= 0
-                and (self._seen is False or abs(t - self.last_stamp) <= STAMP_WINDOW)
-            ):
-                self._seen = True
-                if t > self.last_stamp:
-                    self.last_stamp = t
-                return t
-        return self.last_stamp
+        return self._bag_times(topic, [data])[0]
 
     def write(
         self, topic: str, data: bytes, t_ns: int | None = None, recv_ns: int | None = None
@@ -307,7 +298,7 @@ class BagWriter:
             t_ns = self.bag_time(topic, data)
         conn = self.conns[topic]
         if self._fast is not None:
-            self._fast_write(conn.id, int(t_ns), data)
+            self._fast_append(conn.id, [int(t_ns)], [data])
         else:
             self._w.write(conn, int(t_ns), data)
         self.counts[topic] += 1
@@ -328,32 +319,10 @@ class BagWriter:
             return
         cid = self.conns[topic].id
         times = self._bag_times(topic, datas)
-        st, w = self._fast, self._w
-        chunk = st.chunk
-        lo, hi = min(times), max(times)
-        chunk.message_start_time = min(chunk.message_start_time, lo)
-        chunk.message_end_time = max(chunk.message_end_time, hi)
-        st.message_start_time = min(st.message_start_time, lo)
-        st.message_end_time = max(st.message_end_time, hi)
-        w.min_timestamp = min(w.min_timestamp, lo)
-        w.max_timestamp = max(w.max_timestamp, hi)
-        n = len(datas)
-        st.channel_stats[cid] += n
-        w.counts[cid] += n
-        self.counts[topic] += n
-        bio, index, pack = chunk.bio, chunk.msgs[cid], _MSG_HEAD.pack
-        pos = bio.tell()
-        parts = []
-        for t, data in zip(times, datas):
-            index.append((t, pos))
-            head = pack(0x05, 22 + len(data), cid, 0, t, t)
-            parts += (head, data)
-            pos += 31 + len(data)  # opcode, length, then the 22-byte message header
-        bio.write(b''.join(parts))
+        self._fast_append(cid, times, datas)
+        self.counts[topic] += len(datas)
         if recv_ns is not None:
             self._recv.write(''.join(f'{topic},{t},{r}\n' for t, r in zip(times, recv_ns)))
-        if pos > CHUNK_BYTES:
-            st.close_chunk()
 
     def _bag_times(self, topic: str, datas: list) -> list[int]:
         """:meth:`bag_time` of each message of ``datas`` (one topic), in order."""

@@ -569,16 +569,9 @@ def main(argv=None) -> int:
 
 def recorder_losses(data: dict) -> dict[str, int]:
     """topic -> messages the recorder lost before taking them (``lost.<topic>`` of its last
-    /diagnostics: gaps in the writer's sequence numbers, whatever the cause)."""
-    lost: dict[str, int] = {}
-    for _, arr in data.get(graph.DIAGNOSTICS.name, []):
-        for st in arr.status:
-            if st.name.split(':')[0] != graph.RECORDER_NODE:
-                continue
-            for kv in st.values:
-                if kv.key.startswith('lost.'):
-                    lost[kv.key[len('lost.') :]] = int(kv.value)  # the last report wins
-    return lost
+    /diagnostics, the only node that reports them: gaps in the writer's sequence numbers,
+    whatever the cause)."""
+    return report.final_counts(data.get(graph.DIAGNOSTICS.name, []), 'lost')
 
 
 def write_run_description(a: argparse.Namespace) -> None:

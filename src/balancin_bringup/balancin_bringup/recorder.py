@@ -197,11 +197,6 @@ class RecorderNode(GraphNode):
                 self._taken = dict.fromkeys(per_sample, 0)
                 self.acker = LockstepAcker(self)
 
-    @property
-    def subs(self) -> dict:
-        """topic -> its subscription."""
-        return {n: s.sub for n, s in self.streams.items()}
-
     def _wants(self, name: str) -> bool:
         if name in self.explicit:
             return True

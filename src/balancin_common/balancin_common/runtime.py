@@ -10,7 +10,6 @@ executor then returns and the process exits non-zero.
 from __future__ import annotations
 
 import functools
-import math
 import os
 import signal
 import sys
@@ -146,13 +145,12 @@ def spin_until_done(executor, nodes, drain: float = 0.0) -> int:
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     code = EXIT_OK
     try:
-        finished = _spin(executor, nodes, stop, math.inf)
+        finished = _spin(executor, nodes, stop)
         if finished is not None:
             code = finished.done.result()
             if code == EXIT_OK and drain > 0.0:
-                others = [n for n in nodes if n is not finished]
-                _spin(executor, others, stop, drain)
-                code = next((n.done.result() for n in others if n.done.done()), EXIT_OK)
+                late = _spin(executor, [n for n in nodes if n is not finished], stop, drain)
+                code = late.done.result() if late is not None else EXIT_OK
     except (KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_OK
     finally:
@@ -166,16 +164,17 @@ def spin_until_done(executor, nodes, drain: float = 0.0) -> int:
     return code
 
 
-def _spin(executor, nodes, stop, seconds):
+def _spin(executor, nodes, stop, seconds=None):
     """Spin until a node of ``nodes`` is done (returned), ``stop`` is done or
-    ``seconds`` [wall] have passed (None)."""
-    end = time.monotonic() + seconds
-    while rclpy.ok() and not stop.done() and time.monotonic() < end:
+    ``seconds`` [wall] have passed (None: no limit; then None is returned)."""
+    end = None if seconds is None else time.monotonic() + seconds
+    while True:
         finished = next((n for n in nodes if n.done.done()), None)
-        if finished is not None:
+        if finished is not None or stop.done() or not rclpy.ok():
             return finished
+        if end is not None and time.monotonic() >= end:
+            return None
         executor.spin_until_future_complete(stop, timeout_sec=0.1)
-    return next((n for n in nodes if n.done.done()), None)
 
 
 def init(args=None) -> None:
