@@ -412,10 +412,23 @@ class Launcher:
         self.log = log or (lambda text: self.out.write_line(text + '\n'))
         self.duration, self.rate = duration, rate
         self.respawn, self.restarts = respawn, {}
-        self.stop_requested = threading.Event()
+        self.stop_requested = False
 
     def request_stop(self, signum=None, frame=None):
-        self.stop_requested.set()
+        """The SIGINT/SIGTERM handler.  A plain flag: a handler that set a
+        threading.Event could deadlock, because it runs in the main thread,
+        which may hold that Event's (non-reentrant) lock inside wait()."""
+        self.stop_requested = True
+
+    def _stop_within(self, seconds: float) -> bool:
+        """Sleep up to ``seconds`` [s], in 50 ms steps; True once a stop is requested."""
+        end = time.monotonic() + seconds
+        while not self.stop_requested:
+            left = end - time.monotonic()
+            if left <= 0.0:
+                return False
+            time.sleep(min(0.05, left))
+        return True
 
     def run(self, wall_limit=None) -> int:
         env = dict(os.environ)
@@ -425,7 +438,7 @@ class Launcher:
         watcher = ClockWatcher(self.rate, sim.spec.namespace) if self.out.enabled else None
         code, t0 = 0, time.monotonic()
         try:
-            while not self.stop_requested.wait(0.05):
+            while not self._stop_within(0.05):
                 if watcher is not None:
                     self.out.status(watcher.text(self.duration))
                 if sim.proc.poll() is not None:
@@ -433,7 +446,7 @@ class Launcher:
                     if code == 0:
                         self.log('[balancin_launch] simulation finished; stopping the graph')
                         # let the chains and the recorder work off their queues
-                        self.stop_requested.wait(self.drain)
+                        self._stop_within(self.drain)
                     else:
                         self.log(f'[balancin_launch] {sim.spec.label} exited with code {code}')
                     break

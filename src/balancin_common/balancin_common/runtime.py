@@ -131,17 +131,19 @@ def spin_until_done(executor, nodes, drain: float = 0.0) -> int:
     queued is taken and published (as the launcher's drain does for separate
     processes).  A signal or a failing node stops at once.
     """
-    # One stop future for signals, each node's own ``done`` polled between bounded
+    # A stop flag for signals, each node's own ``done`` polled between bounded
     # waits: chaining futures through done-callbacks does not wake
     # EventsExecutor.spin_until_future_complete (seen: it spun forever), and a
     # future completed inside a callback is not always noticed by an unbounded
     # wait (seen: 1 run in 2 hung).
-    stop = Future()
+    stop = _StopFlag()
     for n in nodes:
         executor.add_node(n)
-    # SIGINT/SIGTERM only complete the future: rclpy's own handler would raise
-    # KeyboardInterrupt inside whatever callback is running (logged as FATAL).
-    on_signal = lambda signum, frame: stop.done() or stop.set_result(EXIT_OK)
+    # SIGINT/SIGTERM only set a flag: rclpy's own handler would raise
+    # KeyboardInterrupt inside whatever callback is running (logged as FATAL), and
+    # completing a Future here could deadlock on the Future's lock, which the main
+    # thread (where the handler runs) may hold inside the executor's wait.
+    on_signal = lambda signum, frame: stop.set()
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     code = EXIT_OK
     try:
@@ -164,6 +166,21 @@ def spin_until_done(executor, nodes, drain: float = 0.0) -> int:
     return code
 
 
+class _StopFlag:
+    """Set by the signal handler, polled by ``_spin``; ``wake`` is a Future that is
+    never completed, for the executor's bounded waits."""
+
+    def __init__(self):
+        self.requested = False
+        self.wake = Future()
+
+    def set(self) -> None:
+        self.requested = True
+
+    def done(self) -> bool:
+        return self.requested
+
+
 def _spin(executor, nodes, stop, seconds=None):
     """Spin until a node of ``nodes`` is done (returned), ``stop`` is done or
     ``seconds`` [wall] have passed (None: no limit; then None is returned)."""
@@ -174,7 +191,7 @@ def _spin(executor, nodes, stop, seconds=None):
             return finished
         if end is not None and time.monotonic() >= end:
             return None
-        executor.spin_until_future_complete(stop, timeout_sec=0.1)
+        executor.spin_until_future_complete(stop.wake, timeout_sec=0.1)
 
 
 def init(args=None) -> None:
