@@ -11,7 +11,7 @@ from scipy.stats import chi2
 
 from balancin_bringup import montecarlo as MC
 from balancin_bringup.consistency import integrated_autocorr_time
-from balancin_bringup.pipeline import Scenario
+from balancin_bringup.pipeline import MATCHED, Scenario
 
 SCEN = Scenario(duration=15.0, rate=100.0, cut=2.0).to_dict()
 
@@ -59,6 +59,24 @@ def test_processes_equal_in_process_and_summary_definitions():
     for k, f in sa['filters'].items():
         for o, n in f['better_than'].items():
             assert n == np.sum(r[k] < r[o]) and n + sa['filters'][o]['better_than'][k] <= M
+
+
+@pytest.mark.slow
+def test_matched_model_every_kalman_filter_inside_its_nees_band():
+    """The estimation issue's consistency target, seeds 0-19 of the demo scenario
+    (3DM-GX1, 120 s, 100 Hz) on the matched model, cut 20 s.  The band comes
+    from the N_eff of the NEES series itself (consistency.py); the course filter
+    runs the equivalent walk of the Gauss-Markov gyro bias (equivalent_walk.py),
+    without which it falls below its band (1.77 against [1.78, 2.23])."""
+    sc = Scenario(
+        overrides=dict(MATCHED), cut=20.0, filters=('kalman', 'kalman_plain', 'bias_kalman')
+    )
+    sc = sc.to_dict()
+    s = MC.summarise(MC.run_many(range(20), sc, progress=False), sc)
+    for name, f in s['filters'].items():
+        lo, hi = f['nees_band']
+        assert lo < f['nees_mean'] < hi, (name, f['nees_mean'], f['nees_band'])
+        assert f['in3sigma'] >= 0.97, name
 
 
 @pytest.mark.parametrize('phi', [0.0, 0.5, 0.9])

@@ -8,21 +8,24 @@ values (x = pivot axis, y = along the bar, z = up).
 Mapping (gyro on ``axis``, default x = 0; accelerometer on y and z)::
 
     sigma_v   = N_g                                   [rad/s/sqrt(Hz)]
-    sigma_u^2 = K^2 + 2 sigma_b^2 / tau     (tau finite)
+    sigma_u^2 = q*, E[NEES] = 2 at q*; q* < q0 = K^2 + 2 sigma_b^2 / tau  (tau finite)
     sigma_u^2 = K^2 + sigma_b^2             (tau = inf)   [rad^2/s^3]
     sigma_a   = mean(N_a,y, N_a,z) / sqrt(dt)         [m/s^2]
 
 Why the Gauss-Markov term: the catalog bias b' = -b/tau + w has a driving
 white noise w of PSD q = 2 sigma_b^2 / tau (that is what makes the stationary
 variance sigma_b^2).  Over times t << tau the -b/tau term is negligible and b
-grows like a random walk of that same PSD: Var[b(t) - b(0)] ~ q t.  The filter
-models the bias as a pure random walk, so it keeps exactly this short-term
-growth; over t >> tau it overstates the drift (a walk is unbounded, the GM
-process saturates at sigma_b), which is the conservative side for a filter
-that runs for minutes with tau ~ 100 s.  With tau = inf the catalog defines
+grows like a random walk of that same PSD: Var[b(t) - b(0)] ~ q t
+(bias_walk_density, the short-term match q0).  The two-state filter models the
+bias as a pure random walk; over its bias memory the walk of PSD q0
+overstates the drift (a walk is unbounded, the GM process saturates at
+sigma_b), so its P is conservative.  sigma_u is therefore the *equivalent*
+walk (equivalent_walk.py): the density at which the filter's steady-state P
+equals its true error covariance on the catalog model, E[NEES] = 2; 0.81 q0
+on the 3DM-GX1 at 100 Hz.  With tau = inf the catalog defines
 bias_instability as a random-walk intensity (bias std grows as sigma_b
-sqrt(t)), so it adds sigma_b^2 directly.  K (rate random walk) is already a
-random-walk density and adds in quadrature.
+sqrt(t)), so it adds sigma_b^2 directly and the walk is exact.  K (rate
+random walk) is already a random-walk density and adds in quadrature.
 
 sigma_a converts the accelerometer noise density to a per-sample std,
 assuming the sensor's noise bandwidth equals the sample rate's Nyquist band
@@ -49,6 +52,8 @@ from typing import Optional
 import numpy as np
 
 from balancin_common.constants import STANDARD_GRAVITY
+
+from .equivalent_walk import equivalent_walk_density
 
 
 @dataclass(frozen=True)
@@ -87,7 +92,8 @@ class FilterNoise:
     """Noise parameters of the tilt filter.
 
     sigma_v: gyro white-noise density [rad/s/sqrt(Hz)].
-    sigma_u: gyro bias random-walk density [rad/s^2/sqrt(Hz)].
+    sigma_u: gyro bias random-walk density the two-state filters run with
+        [rad/s^2/sqrt(Hz)]: the equivalent walk of a Gauss-Markov bias.
     sigma_a: per-sample accelerometer noise std on each of y, z [m/s^2].
     dt: nominal sample period sigma_a was computed for [s] (None if unknown).
     accel_bias: AccelBiasModel of the y, z accelerometer axes (None = no bias).
@@ -172,6 +178,8 @@ def filter_noise(profile, dt: float, axis: int = 0) -> FilterNoise:
     sigma_u = bias_walk_density(k_g, sb_g, tau_g)
     n_a = 0.5 * (_axis_value(accel, 'noise_density', 1) + _axis_value(accel, 'noise_density', 2))
     sigma_a = n_a / math.sqrt(dt)
+    if sb_g > 0.0 and math.isfinite(tau_g) and sigma_a > 0.0:
+        sigma_u = equivalent_walk_density(sigma_v, sigma_a / STANDARD_GRAVITY, dt, sb_g, tau_g, k_g)
     for name, val in (('sigma_v', sigma_v), ('sigma_u', sigma_u), ('sigma_a', sigma_a)):
         if not (math.isfinite(val) and val >= 0.0):
             raise ValueError(f'{name} from the profile is not a finite >= 0 value: {val!r}')

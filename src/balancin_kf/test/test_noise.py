@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import pytest
 
-from balancin_kf.noise import FilterNoise, bias_walk_density, filter_noise
+from balancin_kf.equivalent_walk import equivalent_walk_density, expected_nees
+from balancin_kf.noise import STANDARD_GRAVITY, FilterNoise, bias_walk_density, filter_noise
 
 
 @dataclass(frozen=True)
@@ -34,11 +35,15 @@ def test_gauss_markov_mapping_per_axis():
     accel = FakeAxis(noise_density=(9.0, 6e-3, 8e-3))
     n = filter_noise(FakeProfile(gyro, accel), dt=0.01)
     assert n.sigma_v == 1e-3
-    assert n.sigma_u == pytest.approx(math.sqrt(2e-5**2 + 2 * 3e-4**2 / 100.0), rel=1e-12)
     assert n.sigma_a == pytest.approx(7e-3 / math.sqrt(0.01), rel=1e-12)  # y, z only
     assert n.dt == 0.01
+    # a Gauss-Markov bias: the equivalent walk of the axis's own K, sigma_b, tau
+    sn = n.sigma_a / STANDARD_GRAVITY
+    assert n.sigma_u == equivalent_walk_density(1e-3, sn, 0.01, 3e-4, 100.0, 2e-5)
+    assert n.sigma_u < math.sqrt(2e-5**2 + 2 * 3e-4**2 / 100.0)
     n1 = filter_noise(FakeProfile(gyro, accel), dt=0.01, axis=1)
-    assert n1.sigma_v == 2e-3 and n1.sigma_u == pytest.approx(math.sqrt(2.0))
+    assert n1.sigma_v == 2e-3
+    assert n1.sigma_u == equivalent_walk_density(2e-3, sn, 0.01, 1.0, 1.0)
 
 
 def test_scalar_fields_broadcast_and_random_walk_meaning():
@@ -91,7 +96,13 @@ def test_real_3dm_gx1_profile():
     assert isinstance(n, FilterNoise)
     # 3.5 deg/sqrt(h) = 3.5 (pi/180) / 60 rad/s/sqrt(Hz)
     assert n.sigma_v == pytest.approx(math.radians(3.5) / 60.0, rel=1e-9)
-    # bias instability 0.02 deg/s with tau = 100 s, no rate random walk
-    assert n.sigma_u == pytest.approx(math.sqrt(2 * math.radians(0.02) ** 2 / 100.0), rel=1e-9)
+    # bias instability 0.02 deg/s with tau = 100 s, no rate random walk: the
+    # equivalent walk is honest in steady state and below the short-term PSD
+    q0 = 2 * math.radians(0.02) ** 2 / 100.0
+    sn = n.sigma_a / STANDARD_GRAVITY
+    assert expected_nees(n.sigma_u, n.sigma_v, sn, 0.01, math.radians(0.02), 100.0) == (
+        pytest.approx(2.0, abs=1e-8)
+    )
+    assert 0.5 * q0 < n.sigma_u**2 < q0
     # accel 0.4 m/s/sqrt(h) = 0.4/60 m/s^2/sqrt(Hz), per sample at 100 Hz
     assert n.sigma_a == pytest.approx(0.4 / 60.0 / math.sqrt(0.01), rel=1e-9)

@@ -1,0 +1,118 @@
+"""The random walk that makes the two-state filter honest on a Gauss-Markov gyro bias.
+
+The course filter (kalman.py) models the gyro bias as a random walk b' = eta,
+PSD q.  The catalog's bias is b = s + m: s a walk of PSD K^2 and m Gauss-Markov,
+m' = -m/tau + w, PSD of w 2 sigma_b^2/tau.  The short-term match
+q0 = K^2 + 2 sigma_b^2/tau (noise.bias_walk_density) is right for lags << tau,
+but over the filter's bias memory the walk overstates the drift, so the
+filter's P is larger than the error it has: conservative, NEES < dof.
+
+Covariance analysis of the mismatched filter (Gelb 1974, sec. 7.2; Maybeck
+1979, ch. 6).  The filter runs its steady-state gain K(q) (farrenkopf.py).  Its
+true error e = [theta - theta_hat, b - b_hat, m] follows the *catalog* model::
+
+    e_theta' = -e_b - eta_omega                 (PSD sigma_v^2)
+    e_b'     = -m/tau + w + eta_K               (PSD 2 sigma_b^2/tau, K^2)
+    m'       = -m/tau + w
+    Phi, Q_d = Van Loan of (A, L Q_c L^T) over dt
+    e+_k+1   = (I - K H)(Phi e+_k + w_d) - K v,   H = [1, 0, 0],  Var v = sigma_n^2
+
+so P_true solves the discrete Lyapunov equation
+P = A_c P A_c^T + B, A_c = (I - K H) Phi, B = (I - K H) Q_d (I - K H)^T + K sigma_n^2 K^T.
+The steady-state expected NEES of the filter is
+
+    ENEES(q) = E[NEES] at walk q = tr(P_f(q)^-1 P_true(q)[:2, :2])   (2 when honest)
+
+The equivalent walk q* solves ENEES(q*) = 2 (Brent on (0, q0]).  On the
+3DM-GX1 at 100 Hz q* = 0.81 q0, and there P_true = P_f on both diagonal terms
+to 1e-4, not just in the trace.  docs/estimation.md sec. 1 shows the figures.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from .farrenkopf import steady_state
+
+
+def truth_error_model(
+    sigma_v: float, bias_instability: float, corr_time: float, random_walk: float, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(Phi, Q_d) of the error e = [e_theta, e_b, m] over dt (module docstring).
+
+    sigma_v [rad/s/sqrt(Hz)], bias_instability sigma_b [rad/s], corr_time tau [s]
+    (finite), random_walk K [rad/s^2/sqrt(Hz)], dt [s].
+    """
+    inv = 1.0 / corr_time
+    A = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -inv], [0.0, 0.0, -inv]])
+    L = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
+    Qc = L @ np.diag([sigma_v**2, random_walk**2, 2.0 * bias_instability**2 * inv]) @ L.T
+    # Van Loan: expm([[-A, Qc], [0, A^T]] dt) = [[., Phi^-1 Q_d], [0, Phi^T]]
+    M = np.zeros((6, 6))
+    M[:3, :3], M[:3, 3:], M[3:, 3:] = -A, Qc, A.T
+    E = scipy.linalg.expm(M * dt)
+    Phi = E[3:, 3:].T
+    Qd = Phi @ E[:3, 3:]
+    return Phi, 0.5 * (Qd + Qd.T)
+
+
+def true_error_covariance(
+    sigma_u: float,
+    sigma_v: float,
+    sigma_n: float,
+    dt: float,
+    bias_instability: float,
+    corr_time: float,
+    random_walk: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(P_true 3x3, P_f 2x2): steady updated error covariance of the filter with
+    walk density sigma_u [rad/s^2/sqrt(Hz)] on catalog-model data, and the P+
+    it publishes.  sigma_n: tilt measurement std per sample [rad]."""
+    ss = steady_state(sigma_v, sigma_u, sigma_n, dt)
+    Phi, Qd = truth_error_model(sigma_v, bias_instability, corr_time, random_walk, dt)
+    K = np.array([[ss.gain[0]], [ss.gain[1]], [0.0]])
+    IKH = np.eye(3) - K @ np.array([[1.0, 0.0, 0.0]])
+    B = IKH @ Qd @ IKH.T + (sigma_n**2) * (K @ K.T)
+    P = scipy.linalg.solve_discrete_lyapunov(IKH @ Phi, B)
+    return 0.5 * (P + P.T), np.array(ss.P_plus)
+
+
+def expected_nees(sigma_u: float, *args, **kwargs) -> float:
+    """tr(P_f^-1 P_true[:2, :2]) in steady state (arguments of true_error_covariance)."""
+    P_true, P_f = true_error_covariance(sigma_u, *args, **kwargs)
+    return float(np.trace(np.linalg.solve(P_f, P_true[:2, :2])))
+
+
+def equivalent_walk_density(
+    sigma_v: float,
+    sigma_n: float,
+    dt: float,
+    bias_instability: float,
+    corr_time: float,
+    random_walk: float = 0.0,
+) -> float:
+    """q*^(1/2) [rad/s^2/sqrt(Hz)]: the walk density with E[NEES] = 2 on a bias
+    K-walk + Gauss-Markov (sigma_b > 0, finite tau > 0).  Returns the short-term
+    sqrt(q0) when q0 is not conservative (nothing to correct)."""
+    if not (bias_instability > 0.0 and 0.0 < corr_time < math.inf):
+        raise ValueError(
+            f'needs bias_instability > 0 and 0 < corr_time < inf, got '
+            f'{bias_instability!r}, {corr_time!r} (a pure walk is exact: no equivalent needed)'
+        )
+    q0 = random_walk**2 + 2.0 * bias_instability**2 / corr_time
+    args = (sigma_v, sigma_n, dt, bias_instability, corr_time, random_walk)
+
+    def excess(ratio: float) -> float:
+        return expected_nees(math.sqrt(ratio * q0), *args) - 2.0
+
+    if excess(1.0) >= 0.0:
+        return math.sqrt(q0)
+    lo = 1e-6
+    if excess(lo) <= 0.0:  # never overconfident: the walk cannot be made honest
+        return math.sqrt(q0)
+    ratio = scipy.optimize.brentq(excess, lo, 1.0, xtol=1e-10, rtol=1e-10)
+    return math.sqrt(ratio * q0)
