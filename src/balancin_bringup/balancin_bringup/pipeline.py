@@ -14,9 +14,8 @@ Filters (``Scenario.filters``, names of FILTER_SPECS): "kalman" = the course
 filter with the accelerometer bias considered (the node's default),
 "kalman_plain" = the same without consider (the course's answer as given),
 "bias_kalman" = the EKF with the accelerometer biases in its state,
-"complementary" (its P with the bias offsets it never removes).  The plain
-filter and the complementary filter run the batch kernels; the consider and
-bias-aware filters the streaming path (their gains depend on the estimate).
+"complementary" (its P with the bias offsets it never removes).  Each runs
+its compiled kernel on regular samples (balancin_kf.batch).
 
 Metrics per filter (e = theta_hat - theta_true [rad], P the published
 covariance; samples where the estimator returned a Result)::
@@ -39,6 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -230,11 +230,31 @@ def _sums_result(acc, nees_dof: int, nis_dof: int) -> dict:
     )
 
 
-def run(sc: Scenario, overlap: bool = False) -> dict:
+def _drive(produce, consume, account, n_chunks: int, overlap: bool) -> None:
+    """Produce and consume every chunk in order; with ``overlap`` chunk i+1 is
+    simulated and corrupted on a second thread while chunk i is filtered (the
+    compiled kernels and numpy release the GIL).  Each stage still runs its
+    chunks in order, so results are unchanged."""
+    if overlap and n_chunks > 1:
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            fut = pool.submit(produce, 0)
+            for i in range(n_chunks):
+                item = account(fut.result())
+                if i + 1 < n_chunks:
+                    fut = pool.submit(produce, i + 1)
+                consume(*item)
+    else:
+        for i in range(n_chunks):
+            consume(*account(produce(i)))
+
+
+def run(sc: Scenario, overlap: bool = False, threads: int = 1) -> dict:
     """Run the pipeline; returns metrics per filter, timings per stage [s],
     counters, the Farrenkopf bound and (if trace_every) decimated traces.
 
-    ``overlap``: produce the next chunk on a second thread (same results).
+    ``overlap``: produce the next chunk on a second thread; ``threads`` > 1:
+    run the filters of a chunk on that many threads.  Both give the same
+    results bit for bit (each filter and each stage keeps its chunk order).
     """
     profile = load_profile(sc.profile, sc.overrides or None)
     params = SeesawParams(disturbance_std=sc.disturbance_std, disturbance_seed=sc.seed)
@@ -265,28 +285,38 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
         w, f, bg, ba = imu.generate_with_bias(s['imu_gyro'], s['imu_specific_force'])
         return s, w, f, bg, ba, c1 - c0, time.perf_counter() - c1
 
+    def filter_one(k, est, prep, th, bias_true, ba):
+        """One filter over one chunk, and its running sums."""
+        c3 = time.perf_counter()
+        r = estimator_batch(est, prep=prep)
+        c4 = time.perf_counter()
+        nees = nees_of(est.kind, r, th, bias_true, ba[:, 1:3])
+        _sums_kernel(
+            sums[k], r['accepted'], r['updated'], prep[0], sc.cut, r['theta'], r['p00'],
+            r['nis'], th, nees,
+        )  # fmt: skip
+        if sc.trace_every:
+            sl = slice(0, None, sc.trace_every)
+            traces[k].append(r['theta'][sl] - th[sl])
+            traces[k + '_sigma'].append(np.sqrt(r['p00'][sl]))
+            traces[k + '_nees'].append(nees[sl])
+        with timing_lock:
+            timing[k] += c4 - c3
+            timing['metrics'] += time.perf_counter() - c4
+
     def consume(s, w, f, bg, ba):
         t, th = s['t'], s['theta']
         sat = (np.abs(f[:, 1]) >= arange[1]) | (np.abs(f[:, 2]) >= arange[2])
-        prep = None  # same noise and measurement: shared
+        first = next(iter(ests.values()))  # same noise and measurement: one prep for all
+        prep = prepare(first, t, w[:, 0], f[:, 1], f[:, 2], sat)
         bias_true = np.ascontiguousarray(bg[:, 0])
-        for k, est in ests.items():
-            c3 = time.perf_counter()
-            prep = prepare(est, t, w[:, 0], f[:, 1], f[:, 2], sat) if prep is None else prep
-            r = estimator_batch(est, prep=prep)
-            c4 = time.perf_counter()
-            timing[k] += c4 - c3
-            nees = nees_of(est.kind, r, th, bias_true, ba[:, 1:3])
-            _sums_kernel(
-                sums[k], r['accepted'], r['updated'], t, sc.cut, r['theta'], r['p00'],
-                r['nis'], th, nees,
-            )  # fmt: skip
-            if sc.trace_every:
-                sl = slice(0, None, sc.trace_every)
-                traces[k].append(r['theta'][sl] - th[sl])
-                traces[k + '_sigma'].append(np.sqrt(r['p00'][sl]))
-                traces[k + '_nees'].append(nees[sl])
-            timing['metrics'] += time.perf_counter() - c4
+        jobs = [(k, est, prep, th, bias_true, ba) for k, est in ests.items()]
+        if filter_pool is None:
+            for job in jobs:
+                filter_one(*job)
+        else:  # every filter of this chunk at once; each keeps its chunk order
+            for fut in [filter_pool.submit(filter_one, *job) for job in jobs]:
+                fut.result()
         if sc.trace_every:
             traces['t'].append(t[:: sc.trace_every])
             traces['theta'].append(th[:: sc.trace_every])
@@ -296,20 +326,13 @@ def run(sc: Scenario, overlap: bool = False) -> dict:
         timing['imu'] += item[6]
         return item[:5]
 
-    if overlap and len(sizes) > 1:
-        # two stages on two threads: chunk i+1 is simulated and corrupted while
-        # chunk i is filtered (the compiled kernels and numpy release the GIL);
-        # each stage still runs its chunks in order, so results are unchanged.
-        with ThreadPoolExecutor(max_workers=1) as pool:
-            fut = pool.submit(produce, 0)
-            for i in range(len(sizes)):
-                item = account(fut.result())
-                if i + 1 < len(sizes):
-                    fut = pool.submit(produce, i + 1)
-                consume(*item)
-    else:
-        for i in range(len(sizes)):
-            consume(*account(produce(i)))
+    filter_pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 else None
+    timing_lock = threading.Lock()
+    try:
+        _drive(produce, consume, account, len(sizes), overlap)
+    finally:
+        if filter_pool is not None:
+            filter_pool.shutdown()
     out = dict(
         scenario=sc.to_dict(),
         samples=n_total + 1,

@@ -55,9 +55,9 @@ def streaming(sc):
     ],
     ids=['demo', 'matched_offset_disturbed'],
 )
-@pytest.mark.parametrize('overlap', [False, True])
-def test_pipeline_equals_streaming_chain(sc, overlap):
-    res = P.run(sc, overlap=overlap)
+@pytest.mark.parametrize('overlap,threads', [(False, 1), (True, 1), (True, 2)])
+def test_pipeline_equals_streaming_chain(sc, overlap, threads):
+    res = P.run(sc, overlap=overlap, threads=threads)
     s, ref = streaming(sc)
     tr = res['traces']
     np.testing.assert_allclose(tr['theta'], s['theta'], rtol=0, atol=1e-12)

@@ -55,6 +55,7 @@ from scipy.signal import lfilter
 from balancin_common.constants import STANDARD_GRAVITY
 from balancin_common.jit import jit
 
+from .consider_batch import consider_span
 from .kalman import TiltKalmanFilter, input_matrix, transition
 
 
@@ -526,10 +527,10 @@ def estimator_batch(
     accepted = np.zeros(N, dtype=bool)
     updated = np.zeros(N, dtype=bool)
     kalman = est.kind == 'kalman'
-    # the kernels hold the plain course filter and the complementary filter; the
-    # state-dependent ones (consider sensitivity at the estimate, the bias-aware
-    # EKF, lever-arm removal) run the streaming path for every sample
-    stream_only = est.consider or est.kind == 'bias_kalman' or est.imu_offset != 0.0
+    # the kernels hold the course filter (plain and consider) and the complementary
+    # filter; the bias-aware EKF and lever-arm removal (R from the estimated rate)
+    # run the streaming path for every sample
+    stream_only = est.kind == 'bias_kalman' or est.imu_offset != 0.0
     if stream_only:
         cand = np.zeros_like(cand)  # no regular run: every sample goes through est.process
     k = 0
@@ -586,7 +587,27 @@ def _batch_span(est, s, e, t, u, zm, Rm, clip, out, kalman) -> int:
     sl = slice(s, e)
     n = e - s
     dt = t[s:e] - t[s - 1 : e - 1]  # the streaming dt: stamp differences
-    if kalman:
+    if kalman and est.consider:
+        r = consider_span(
+            f,
+            u[sl],
+            zm[sl],
+            Rm[sl],
+            dt,
+            0.5 if est.midpoint else 0.0,
+            est.measurement == 'asin',
+            est.g,
+        )
+        done = r['done']
+        if done == 0:
+            return 0
+        d = slice(s, s + done)
+        for name, key in (('theta', 'theta'), ('bias', 'bias'), ('innovation', 'nu'), ('S', 'S')):
+            out[name][d] = r[key][:done]
+        for name in ('p00', 'p01', 'p11'):
+            out[name][d] = r[name][:done]
+        np.subtract(u[d], out['bias'][d], out=out['omega'][d])
+    elif kalman:
         done = _kf_span(
             f.theta,
             f.bias,

@@ -23,6 +23,16 @@ BIASED = dataclasses.replace(
     gyro_bias_var=1.5e-4,
     gyro_bias_walk=1e-8,
 )
+#: the consider filter's Gauss-Markov states: finite tau on y, a random walk on z
+BIASED_GM = dataclasses.replace(
+    BIASED,
+    accel_bias=AccelBiasModel(
+        static=(0.1, 0.08),
+        instability=(5e-3, 4e-3),
+        corr_time=(50.0, math.inf),
+        random_walk=(2e-3, 1e-3),
+    ),
+)
 TOL = 1e-9  # rad, the requirement
 
 
@@ -174,7 +184,7 @@ def stream_est(est, t, gyro, fy, fz, sat):
 @pytest.mark.parametrize('measurement,gap_policy', [('atan2', 'predict'), ('asin', 'reset')])
 @pytest.mark.parametrize('dirty', [False, True])
 @pytest.mark.parametrize('imu_output', ['mean', 'instantaneous'])
-@pytest.mark.parametrize('noise', [NOISE, BIASED], ids=['white', 'biased'])
+@pytest.mark.parametrize('noise', [NOISE, BIASED, BIASED_GM], ids=['white', 'biased', 'biased-gm'])
 def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty, imu_output, noise):
     n = 8000
     t, gyro, fy, fz, _ = data(n, seed=7)
@@ -191,8 +201,13 @@ def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty, 
         imu_output=imu_output,
     )
     e_s, e_b = TiltEstimator(**kw), TiltEstimator(**kw)
+    assert e_b.consider == (kind == 'kalman' and noise is not NOISE)
     s = stream_est(e_s, t, gyro, fy, fz, sat)
+    calls = []
+    process = e_b.process
+    e_b.process = lambda *a: calls.append(a) or process(*a)
     b = batch.estimator_batch(e_b, t, gyro, fy, fz, sat)
+    assert len(calls) < n // 50  # the kernels did the regular samples, not process()
     np.testing.assert_array_equal(b['accepted'], s['accepted'])
     np.testing.assert_array_equal(b['updated'], s['updated'])
     assert e_b.counters == e_s.counters
