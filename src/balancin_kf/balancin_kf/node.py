@@ -238,12 +238,14 @@ SPECS = [
 def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
     """(estimator, noise, profile) from validated parameter values (raises ValueError)."""
     profile = load_profile(v['profile'])
-    base = filter_noise(profile, 1.0 / v['rate'])
+    # an overridden sigma_a also sets the equivalent walk of the gyro bias (noise.py)
+    base = filter_noise(
+        profile, 1.0 / v['rate'], sigma_a=None if v['sigma_a'] == UNSET else v['sigma_a']
+    )
     noise = dataclasses.replace(
         base,
         sigma_v=base.sigma_v if v['sigma_v'] == UNSET else v['sigma_v'],
         sigma_u=base.sigma_u if v['sigma_u'] == UNSET else v['sigma_u'],
-        sigma_a=base.sigma_a if v['sigma_a'] == UNSET else v['sigma_a'],
     )
     if v['sigma_u'] != UNSET:  # the user's walk replaces the catalog's Gauss-Markov model
         noise = dataclasses.replace(noise, gyro_gm=(0.0, math.inf))

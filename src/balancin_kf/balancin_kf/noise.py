@@ -160,13 +160,15 @@ def bias_prior(static_bias: float, bias_instability: float, corr_time: float) ->
     return static_bias**2 + (bias_instability**2 if math.isfinite(corr_time) else 0.0)
 
 
-def filter_noise(profile, dt: float, axis: int = 0) -> FilterNoise:
+def filter_noise(profile, dt: float, axis: int = 0, sigma_a: Optional[float] = None) -> FilterNoise:
     """Filter noise for the seesaw from a catalog ``SensorProfile``.
 
     Args:
         profile: object with ``.gyro`` and ``.accel`` AxisErrors-like members.
         dt: sample period [s] (> 0), used for the per-sample accel sigma.
         axis: gyro axis index measuring the seesaw rate (0 = x, pivot axis).
+        sigma_a: per-sample accelerometer std [m/s^2] replacing the profile's
+            (a user override); the equivalent walk is computed with it.
     """
     if not (math.isfinite(dt) and dt > 0.0):
         raise ValueError(f'dt must be finite and > 0, got {dt!r}')
@@ -177,7 +179,7 @@ def filter_noise(profile, dt: float, axis: int = 0) -> FilterNoise:
     )
     sigma_u = bias_walk_density(k_g, sb_g, tau_g)
     n_a = 0.5 * (_axis_value(accel, 'noise_density', 1) + _axis_value(accel, 'noise_density', 2))
-    sigma_a = n_a / math.sqrt(dt)
+    sigma_a = n_a / math.sqrt(dt) if sigma_a is None else float(sigma_a)
     if sb_g > 0.0 and math.isfinite(tau_g) and sigma_a > 0.0:
         sigma_u = equivalent_walk_density(sigma_v, sigma_a / STANDARD_GRAVITY, dt, sb_g, tau_g, k_g)
     for name, val in (('sigma_v', sigma_v), ('sigma_u', sigma_u), ('sigma_a', sigma_a)):

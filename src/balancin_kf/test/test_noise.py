@@ -106,3 +106,12 @@ def test_real_3dm_gx1_profile():
     assert 0.5 * q0 < n.sigma_u**2 < q0
     # accel 0.4 m/s/sqrt(h) = 0.4/60 m/s^2/sqrt(Hz), per sample at 100 Hz
     assert n.sigma_a == pytest.approx(0.4 / 60.0 / math.sqrt(0.01), rel=1e-9)
+
+
+def test_sigma_a_override_sets_the_equivalent_walk():
+    gm = FakeAxis(noise_density=1e-3, bias_instability=3e-4, corr_time=100.0)
+    prof = FakeProfile(gm, FakeAxis(0.02))
+    n = filter_noise(prof, 0.01, sigma_a=0.5)
+    assert n.sigma_a == 0.5
+    assert n.sigma_u == equivalent_walk_density(1e-3, 0.5 / STANDARD_GRAVITY, 0.01, 3e-4, 100.0)
+    assert n.sigma_u != filter_noise(prof, 0.01).sigma_u  # R moves the filter's memory
