@@ -51,6 +51,7 @@ from balancin_common.lockstep import ACK_SPEC, LockstepAcker
 from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
+from balancin_common.serialized import STAMP, CdrTemplate, fields_of
 from balancin_common.stamps import NS_PER_S, split_ns
 from balancin_imu import catalog
 from balancin_imu.error_model import STATIC_BIAS_MODES, ErrorOptions, ImuErrorModel
@@ -231,6 +232,11 @@ class ImuNode(GraphNode):
         self._gbias = Vector3Stamped()
         self._abias = Vector3Stamped()
         self._gbias.header.frame_id = self._abias.header.frame_id = v['frame_id']
+        # their bytes, with the stamp and the numbers patched per sample (serialized.py)
+        self._imu_cdr = CdrTemplate(
+            self._imu, STAMP + fields_of('angular_velocity') + fields_of('linear_acceleration')
+        )
+        self._bias_cdr = CdrTemplate(self._gbias, STAMP + fields_of('vector'))
 
         self.pub_imu = self.create_publisher(Imu, graph.IMU_RAW.name, SENSOR_QOS)
         self.pub_gbias = self.create_publisher(
@@ -330,25 +336,15 @@ class ImuNode(GraphNode):
             return
         out = t_ns + self._latency_ns
         sec, nsec = split_ns(out)
-        imu = self._imu
-        imu.header.stamp.sec = sec
-        imu.header.stamp.nanosec = nsec
-        av, la = imu.angular_velocity, imu.linear_acceleration
-        av.x, av.y, av.z = g0, g1, g2
-        la.x, la.y, la.z = a0, a1, a2
-        self.pub_imu.publish(imu)
-        # the truth-bias topics are serialised only when someone listens (they cost
-        # as much as data_raw); a subscriber matched later gets them from then on
-        for pub, m, b in (
-            (self.pub_gbias, self._gbias, self.model.gyro_bias),
-            (self.pub_abias, self._abias, self.model.accel_bias),
+        self.pub_imu.publish(self._imu_cdr.pack(sec, nsec, g0, g1, g2, a0, a1, a2))
+        # the truth-bias topics are sent only when someone listens; a subscriber
+        # matched later gets them from then on
+        for pub, b in (
+            (self.pub_gbias, self.model.gyro_bias),
+            (self.pub_abias, self.model.accel_bias),
         ):
             if pub.get_subscription_count():
-                m.header.stamp.sec = sec
-                m.header.stamp.nanosec = nsec
-                v = m.vector
-                v.x, v.y, v.z = b().tolist()
-                pub.publish(m)
+                pub.publish(self._bias_cdr.pack(sec, nsec, *b().tolist()))
                 self.sent[pub.topic_name] += 1
         self.published += 1
         self.sent[self.pub_imu.topic_name] += 1

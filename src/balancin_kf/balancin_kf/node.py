@@ -59,6 +59,7 @@ from balancin_common.lockstep import ACK_SPEC, LockstepAcker
 from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
+from balancin_common.serialized import STAMP, CdrTemplate, TemplateCache, fields_of
 from balancin_common.stamps import to_ns, to_seconds
 from balancin_imu.catalog import as_axes, load_profile, profile_names
 from balancin_kf.estimator import KINDS, REASONS, SATURATION_FRACTION, Rejection, TiltEstimator
@@ -298,6 +299,26 @@ def quaternion_x(theta: float) -> tuple[float, float, float, float]:
     return math.sin(h), 0.0, 0.0, math.cos(h)
 
 
+#: every numeric field of sensor_msgs/Imu, in serialised order
+IMU_NUMBERS = (
+    STAMP
+    + fields_of('orientation', ('x', 'y', 'z', 'w'))
+    + ('orientation_covariance',)
+    + fields_of('angular_velocity')
+    + ('angular_velocity_covariance',)
+    + fields_of('linear_acceleration')
+    + ('linear_acceleration_covariance',)
+)
+
+
+def output_templates(frame_id: str) -> tuple:
+    """CdrTemplates of /imu/data (every number patched) and of the bias
+    Vector3Stamped topics, both stamped in ``frame_id``."""
+    imu, vec = Imu(), Vector3Stamped()
+    imu.header.frame_id = vec.header.frame_id = frame_id
+    return CdrTemplate(imu, IMU_NUMBERS), CdrTemplate(vec, STAMP + fields_of('vector'))
+
+
 class KalmanFilterNode(GraphNode):
     """Tilt filter node (see the module docstring)."""
 
@@ -315,6 +336,11 @@ class KalmanFilterNode(GraphNode):
         self.pub_bias = self.create_publisher(Vector3Stamped, graph.GYRO_BIAS.name, SENSOR_QOS)
         self.pub_abias = self.create_publisher(Vector3Stamped, graph.ACCEL_BIAS.name, SENSOR_QOS)
         self.abias_published = 0
+        self._cdr = TemplateCache(output_templates)  # frame_id -> (Imu, Vector3Stamped)
+        self._est_cdr = CdrTemplate(
+            JointState(name=[JOINT], position=[0.0], velocity=[0.0]),
+            STAMP + ('position', 'velocity'),
+        )
         self.pub_diag = self.create_publisher(
             DiagnosticArray, graph.DIAGNOSTICS.name, QoSProfile(depth=10)
         )
@@ -472,44 +498,37 @@ class KalmanFilterNode(GraphNode):
         self._publish(msg, r)
 
     def _publish(self, msg: Imu, r) -> None:
+        """/imu/data, the estimate and the bias topics, as CDR bytes patched from
+        templates of the input's frame_id (serialized.py)."""
         P = r.P
-        out = Imu()
-        out.header = msg.header
-        qx, qy, qz, qw = quaternion_x(r.theta)
-        o = out.orientation
-        o.x, o.y, o.z, o.w = qx, qy, qz, qw
-        oc = [0.0] * 9
-        oc[0] = float(P[0, 0])
-        oc[4] = oc[8] = UNOBSERVED_VARIANCE
-        out.orientation_covariance = oc
-        w = msg.angular_velocity
-        out.angular_velocity.x = r.omega
-        out.angular_velocity.y = w.y
-        out.angular_velocity.z = w.z
+        h = msg.header
+        sec, nsec = h.stamp.sec, h.stamp.nanosec
+        imu, vec = self._cdr.get(h.frame_id)
+        w, a = msg.angular_velocity, msg.linear_acceleration
         wc = list(msg.angular_velocity_covariance)
         base = wc[0] if any(wc) else self.model_rate_var
         wc[0] = base + float(P[1, 1])
-        out.angular_velocity_covariance = wc
-        out.linear_acceleration = msg.linear_acceleration
-        out.linear_acceleration_covariance = msg.linear_acceleration_covariance
-        self.pub_imu.publish(out)
-
-        js = JointState()
-        js.header.stamp = msg.header.stamp
-        js.name = [JOINT]
-        js.position = [r.theta]
-        js.velocity = [r.omega]
-        self.pub_est.publish(js)
-
-        b = Vector3Stamped()
-        b.header = msg.header
-        b.vector.x = r.bias
-        self.pub_bias.publish(b)
+        oc = (
+            float(P[0, 0]),
+            0.0,
+            0.0,
+            0.0,
+            UNOBSERVED_VARIANCE,
+            0.0,
+            0.0,
+            0.0,
+            UNOBSERVED_VARIANCE,
+        )
+        self.pub_imu.publish(
+            imu.pack(
+                sec, nsec, *quaternion_x(r.theta), *oc, r.omega, w.y, w.z, *wc,
+                a.x, a.y, a.z, *msg.linear_acceleration_covariance,
+            )
+        )  # fmt: skip
+        self.pub_est.publish(self._est_cdr.pack(sec, nsec, r.theta, r.omega))
+        self.pub_bias.publish(vec.pack(sec, nsec, r.bias, 0.0, 0.0))
         if r.accel_bias is not None:
-            ab = Vector3Stamped()
-            ab.header = msg.header
-            ab.vector.y, ab.vector.z = r.accel_bias
-            self.pub_abias.publish(ab)
+            self.pub_abias.publish(vec.pack(sec, nsec, 0.0, *r.accel_bias))
             self.abias_published += 1
         self.published += 1
 

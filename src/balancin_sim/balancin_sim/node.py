@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 import time
 
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
@@ -44,6 +43,7 @@ from balancin_common.readiness import (
     wanted_outputs,
 )
 from balancin_common.runtime import CLOCK_QOS, EXIT_OK, SENSOR_QOS, GraphNode, run_node
+from balancin_common.serialized import STAMP, CdrTemplate, fields_of
 from balancin_common.stamps import split_seconds
 from balancin_sim import reference as refmod
 from balancin_sim.controller import ANTI_WINDUP_MODES, PidGains
@@ -385,12 +385,6 @@ def cross_check(v: dict) -> str | None:
     return None
 
 
-def stamp(t: float) -> Time:
-    """builtin_interfaces/Time of a simulation time t >= 0 [s]."""
-    sec, nsec = split_seconds(t)
-    return Time(sec=sec, nanosec=nsec)
-
-
 class SimulatorNode(GraphNode):
     """Seesaw ground-truth publisher (see the module docstring)."""
 
@@ -414,6 +408,7 @@ class SimulatorNode(GraphNode):
             if v['publish_clock']
             else None
         )
+        self._cdr = message_templates(v['frame_id'])
         self.published = 0
         self._n_end = math.inf if v['duration'] <= 0 else round(v['duration'] * v['output_rate'])
         self._wall0 = None
@@ -593,31 +588,36 @@ class SimulatorNode(GraphNode):
 
     # -- messages -----------------------------------------------------------
     def _publish(self, s) -> None:
-        st = stamp(s.t)
-        truth = JointState()
-        truth.header.stamp = st
-        truth.name = [JOINT]
-        truth.position, truth.velocity, truth.effort = [s.theta], [s.omega], [s.effort]
-        ref = JointState()
-        ref.header.stamp = st
-        ref.name = [JOINT]
-        ref.position = [s.reference]
-        imu = Imu()
-        imu.header.stamp = st
-        imu.header.frame_id = self.params['frame_id']
-        q = s.imu_quaternion
-        imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = map(float, q)
-        w, f = s.imu_gyro, s.imu_specific_force
-        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = map(float, w)
-        imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = map(
-            float, f
-        )
-        # covariances stay all zero: a perfect sensor, every field known exactly
+        sec, nsec = split_seconds(s.t)
+        truth, imu, ref, clock = self._cdr
+        # the perfect IMU's covariances stay all zero: every field known exactly
         if self.pub_clock is not None:
-            self.pub_clock.publish(Clock(clock=st))
-        self.pub_truth.publish(truth)
-        self.pub_imu.publish(imu)
-        self.pub_ref.publish(ref)
+            self.pub_clock.publish(clock.pack(sec, nsec))
+        self.pub_truth.publish(truth.pack(sec, nsec, s.theta, s.omega, s.effort))
+        q, w, f = s.imu_quaternion, s.imu_gyro, s.imu_specific_force
+        self.pub_imu.publish(imu.pack(sec, nsec, *map(float, q), *map(float, w), *map(float, f)))
+        self.pub_ref.publish(ref.pack(sec, nsec, s.reference))
+
+
+def message_templates(frame_id: str) -> tuple:
+    """CdrTemplates (serialized.py) of the truth JointState, the perfect IMU,
+    the reference JointState and /clock: only stamps and numbers change."""
+    truth = JointState(name=[JOINT], position=[0.0], velocity=[0.0], effort=[0.0])
+    imu = Imu()
+    imu.header.frame_id = frame_id
+    ref = JointState(name=[JOINT], position=[0.0])
+    return (
+        CdrTemplate(truth, STAMP + ('position', 'velocity', 'effort')),
+        CdrTemplate(
+            imu,
+            STAMP
+            + fields_of('orientation', ('x', 'y', 'z', 'w'))
+            + fields_of('angular_velocity')
+            + fields_of('linear_acceleration'),
+        ),
+        CdrTemplate(ref, STAMP + ('position',)),
+        CdrTemplate(Clock(), ('clock.sec', 'clock.nanosec')),
+    )
 
 
 def main(args=None) -> int:

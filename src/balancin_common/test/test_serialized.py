@@ -1,0 +1,124 @@
+"""CdrTemplate: the bytes it packs deserialise (with rclpy's own serializer) to
+the same message, field for field.  Bytes are not compared: the middleware
+leaves its alignment padding uninitialised, so two serialisations of one
+message may differ there."""
+
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+
+from balancin_common.serialized import CdrTemplate, TemplateCache, expand
+
+IMU_FIELDS = (
+    'header.stamp.sec',
+    'header.stamp.nanosec',
+    'orientation.x',
+    'orientation.y',
+    'orientation.z',
+    'orientation.w',
+    'orientation_covariance',
+    'angular_velocity.x',
+    'angular_velocity.y',
+    'angular_velocity.z',
+    'angular_velocity_covariance',
+    'linear_acceleration.x',
+    'linear_acceleration.y',
+    'linear_acceleration.z',
+    'linear_acceleration_covariance',
+)
+
+
+def _set_all(msg, paths, values):
+    for p, v in zip(paths, values):
+        obj = msg
+        parts = p.split('.')
+        for part in parts[:-1]:
+            obj = getattr(obj, part)
+        last = parts[-1]
+        if last.endswith(']'):
+            name, i = last[:-1].split('[')
+            getattr(obj, name)[int(i)] = v
+        else:
+            setattr(obj, last, v)
+
+
+def _values(paths, rng):
+    out = []
+    for p in paths:
+        if p.endswith('.sec'):
+            out.append(int(rng.integers(-(2**31), 2**31)))
+        elif p.endswith('.nanosec'):
+            out.append(int(rng.integers(0, 10**9)))
+        else:
+            out.append(float(rng.normal() * 10.0 ** rng.integers(-300, 300)))
+    return out
+
+
+@pytest.mark.parametrize('frame_id', ['', 'imu_link', 'x' * 13, 'ü' * 7, 'long' * 5000])
+def test_imu_bytes_equal_serialized_message(frame_id):
+    proto = Imu()
+    proto.header.frame_id = frame_id
+    tpl = CdrTemplate(proto, IMU_FIELDS)
+    assert len(tpl.paths) == 2 + 4 + 9 + 3 + 9 + 3 + 9
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        vals = _values(tpl.paths, rng)
+        ref = Imu()
+        ref.header.frame_id = frame_id
+        _set_all(ref, tpl.paths, vals)
+        data = tpl.pack(*vals)
+        assert len(data) == len(serialize_message(ref))
+        back = deserialize_message(data, Imu)
+        assert back == ref
+        assert back.header.frame_id == frame_id
+        assert back.orientation_covariance[8] == vals[14]
+
+
+def test_sequences_and_fixed_strings():
+    proto = JointState()
+    proto.name = ['seesaw_joint']
+    proto.position, proto.velocity, proto.effort = [0.0], [0.0], [0.0]
+    fields = ('header.stamp.sec', 'header.stamp.nanosec', 'position', 'velocity', 'effort')
+    tpl = CdrTemplate(proto, fields)
+    assert tpl.paths == expand(proto, fields)
+    assert tpl.paths[2:] == ['position[0]', 'velocity[0]', 'effort[0]']
+    data = tpl.pack(7, 8, 0.5, -math.inf, math.nan)
+    back = deserialize_message(data, JointState)
+    assert back.name == ['seesaw_joint'] and back.header.stamp.nanosec == 8
+    assert back.position[0] == 0.5 and back.velocity[0] == -math.inf and math.isnan(back.effort[0])
+    clock = CdrTemplate(Clock(), ('clock.sec', 'clock.nanosec'))
+    assert deserialize_message(clock.pack(5, 6), Clock).clock.nanosec == 6
+
+
+def test_refuses_what_it_cannot_patch():
+    proto = Vector3Stamped()
+    with pytest.raises(TypeError, match='header.frame_id'):
+        CdrTemplate(proto, ('header.frame_id',))
+    assert CdrTemplate(proto, ('vector.y', 'vector.x')).fallback_reason  # out of order
+
+
+def test_fallback_is_still_exact():
+    import struct
+
+    proto = Vector3Stamped()
+    # a frame_id holding the first probe's bytes: offsets ambiguous -> serialise
+    proto.header.frame_id = struct.pack('<i', 0x5A5A5A5A - 64).decode('ascii')
+    tpl = CdrTemplate(proto, ('header.stamp.sec', 'header.stamp.nanosec', 'vector.x'))
+    assert 'header.stamp.sec' in tpl.fallback_reason
+    ref = Vector3Stamped()
+    ref.header.frame_id = proto.header.frame_id
+    ref.header.stamp.sec, ref.header.stamp.nanosec, ref.vector.x = 3, 4, 2.5
+    assert deserialize_message(tpl.pack(3, 4, 2.5), Vector3Stamped) == ref
+
+
+def test_cache_is_bounded():
+    made = []
+    cache = TemplateCache(lambda key: made.append(key) or key, size=2)
+    for key in ('a', 'b', 'a', 'c', 'b', 'a'):
+        cache.get(key)
+    assert made == ['a', 'b', 'c', 'b', 'a']  # 'a' kept by its reuse, then evicted
