@@ -9,7 +9,8 @@ stamped with the simulation time:
   IMU at ``imu_offset`` along the bar: true orientation, body rate and specific
   force (gravity and lever-arm terms), covariances zero (exact);
 * ``balancin/reference`` (sensor_msgs/JointState ``seesaw_joint``, position = setpoint);
-* ``/clock`` (rosgraph_msgs/Clock) when ``publish_clock`` is true.
+* ``/clock`` (rosgraph_msgs/Clock) when ``publish_clock`` is true, at most
+  ``clock_rate`` times per simulated second (and with the last output).
 
 Timing: a wall timer ticks every ``tick_period``; each tick advances the
 simulation until simulated time catches up with ``real_time_factor`` x the
@@ -161,6 +162,18 @@ SPECS = [
     ),
     Spec('frame_id', graph.IMU_FRAME, 'frame of the perfect IMU', read_only=True),
     Spec('publish_clock', True, 'publish /clock with the simulation time', read_only=True),
+    Spec(
+        'clock_rate',
+        100.0,
+        'most /clock messages per simulated second: /clock goes with every k-th output, '
+        'k = ceil(output_rate / clock_rate), and with the last one (each /clock costs every '
+        'sim-time node a callback; docs/performance.md)',
+        'Hz',
+        0.0,
+        1e6,
+        low_open=True,
+        read_only=True,
+    ),
     Spec(
         'real_time_factor',
         1.0,
@@ -409,6 +422,8 @@ class SimulatorNode(GraphNode):
             else None
         )
         self._cdr = message_templates(v['frame_id'])
+        self._clock_every = max(1, math.ceil(v['output_rate'] / v['clock_rate'] - 1e-9))
+        self.clock_sent = 0
         self.published = 0
         self._n_end = math.inf if v['duration'] <= 0 else round(v['duration'] * v['output_rate'])
         self._wall0 = None
@@ -578,9 +593,10 @@ class SimulatorNode(GraphNode):
             pairs.append(('wall_origin_monotonic_s', f'{self._wall0 - self._sim0 / rtf:.9f}'))
         pairs += [
             (f'published.{p.topic_name}', self.published)
-            for p in (self.pub_truth, self.pub_imu, self.pub_ref, self.pub_clock)
-            if p
+            for p in (self.pub_truth, self.pub_imu, self.pub_ref)
         ]
+        if self.pub_clock is not None:
+            pairs.append((f'published.{self.pub_clock.topic_name}', self.clock_sent))
         st.values = [KeyValue(key=k, value=str(x)) for k, x in pairs]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
@@ -591,8 +607,10 @@ class SimulatorNode(GraphNode):
         sec, nsec = split_seconds(s.t)
         truth, imu, ref, clock = self._cdr
         # the perfect IMU's covariances stay all zero: every field known exactly
-        if self.pub_clock is not None:
+        n = self.published  # this output's index
+        if self.pub_clock is not None and (n % self._clock_every == 0 or n + 1 >= self._n_end):
             self.pub_clock.publish(clock.pack(sec, nsec))
+            self.clock_sent += 1
         self.pub_truth.publish(truth.pack(sec, nsec, s.theta, s.omega, s.effort))
         q, w, f = s.imu_quaternion, s.imu_gyro, s.imu_specific_force
         self.pub_imu.publish(imu.pack(sec, nsec, *map(float, q), *map(float, w), *map(float, f)))

@@ -19,6 +19,7 @@
     imu_offset: 0.0  # IMU mount distance from the pivot along +y (the bar) [m]
     frame_id: 'imu_link'  # frame of the perfect IMU
     publish_clock: true  # publish /clock with the simulation time
+    clock_rate: 100.0  # most /clock messages per simulated second: every k-th output, k = ceil(output_rate / clock_rate), and the last [Hz]
     real_time_factor: 1.0  # simulated seconds per wall second (large = as fast as the CPU allows)
     duration: 0.0  # simulated seconds to run, then exit 0 (0 = until stopped) [s]
     wait_for_subscribers: 0  # start the clock only once the perfect-IMU (or JointState) ground-truth topic has this many subscribers (the launcher sets it so no chain misses the first samples)

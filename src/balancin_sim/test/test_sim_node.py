@@ -72,6 +72,28 @@ def test_topics_types_names_frames_and_stamps(ros, executor):
     assert clocks and clocks[-1] == pytest.approx(5.0, abs=1e-9)
 
 
+@pytest.mark.parametrize('output_rate,clock_rate,every', [(1000.0, 100.0, 10), (500.0, 300.0, 2)])
+def test_clock_at_most_clock_rate_and_with_the_last_output(
+    ros, executor, output_rate, clock_rate, every
+):
+    sim, got = _run(
+        executor, ros, 0.5, real_time_factor=20.0, output_rate=output_rate, clock_rate=clock_rate
+    )
+    n = round(0.5 * output_rate)
+    assert len(got['imu']) == n
+    clocks = [
+        round((c.clock.sec + 1e-9 * c.clock.nanosec) * output_rate) for c in got['clock'].msgs
+    ]
+    want = sorted({k + 1 for k in range(0, n, every)} | {n})  # output k is stamped (k + 1) / rate
+    assert clocks == want
+    final = {}
+    for arr in got['diag'].msgs:
+        for st in arr.status:
+            final.update({kv.key: kv.value for kv in st.values})
+    assert int(final['published./clock']) == len(want) == sim.clock_sent
+    assert int(final['published./balancin/ground_truth/imu']) == n
+
+
 def test_real_time_factor_one_never_runs_ahead_of_wall_time(ros, executor):
     """real_time_factor 1 paces simulated time by the wall clock: 5 s of it cannot arrive
     in less than 5 s (minus one 10 ms tick).  A loaded machine may make it slower, which
