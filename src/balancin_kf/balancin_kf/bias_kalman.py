@@ -61,6 +61,8 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
+from balancin_common.jit import jit
+
 from .kalman import Q_FORMS
 from .noise import STANDARD_GRAVITY, AccelBiasModel
 
@@ -90,6 +92,117 @@ def initial_covariance(
     P[2, 2], P[3, 3] = pa
     P[0, 2:] = P[2:, 0] = -hc * pa
     return P
+
+
+# The steps below are the numpy expressions of the class written as loops and
+# compiled (balancin_common.jit): on 4..7 states numpy's per-call overhead was
+# most of the ~35 us of a predict + update; compiled they take about 1 us.
+# Sums run in the order numpy's matmul uses, so results agree to rounding.
+@jit
+def _predict_step(x, P, F, Q, u, dt, W, xn):
+    """x = F x + [u dt, 0, ...];  P = (F P) F^T + Q, in place (W, xn scratch)."""
+    n = x.shape[0]
+    for i in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += F[i, k] * x[k]
+        xn[i] = acc
+    for i in range(n):
+        x[i] = xn[i]
+    x[0] += u * dt
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += F[i, k] * P[k, j]
+            W[i, j] = acc
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += W[i, k] * F[j, k]
+            P[i, j] = acc + Q[i, j]
+
+
+@jit
+def _update_step(x, P, T, g, half_rate, half_dt, fy, fz, vy, vz, H, M, K, W):
+    """EKF update (module docstring) in place.  Returns (code, nu_y, nu_z, S00,
+    S01, S11, nis); code 0 = done, 1 = S not positive definite (nothing
+    changed), 2 = a diagonal of P+ not > 0 (x, P updated, as numpy did)."""
+    n = x.shape[0]
+    b = np.zeros(4)
+    for r in range(4):
+        for k in range(n):
+            b[r] += T[r, k] * x[k]
+    th_m = b[0] - half_rate
+    sn, cs = math.sin(th_m), math.cos(th_m)
+    h0, h1 = g * sn + b[2], g * cs + b[3]
+    H4 = np.array([[g * cs, g * cs * half_dt, 1.0, 0.0], [-g * sn, -g * sn * half_dt, 0.0, 1.0]])
+    for r in range(2):
+        for k in range(n):
+            acc = 0.0
+            for j in range(4):
+                acc += H4[r, j] * T[j, k]
+            H[r, k] = acc
+    for i in range(n):
+        for r in range(2):
+            acc = 0.0
+            for k in range(n):
+                acc += P[i, k] * H[r, k]
+            M[i, r] = acc
+    S = np.zeros((2, 2))
+    for r in range(2):
+        for q in range(2):
+            acc = 0.0
+            for i in range(n):
+                acc += H[r, i] * M[i, q]
+            S[r, q] = acc
+    S[0, 0] += vy
+    S[1, 1] += vz
+    s01 = 0.5 * (S[0, 1] + S[1, 0])
+    S[0, 1] = S[1, 0] = s01
+    det = S[0, 0] * S[1, 1] - s01 * s01
+    if not det > 0.0:
+        return 1, 0.0, 0.0, S[0, 0], s01, S[1, 1], 0.0
+    i00, i01, i11 = S[1, 1] / det, -s01 / det, S[0, 0] / det
+    nu0, nu1 = fy - h0, fz - h1
+    for i in range(n):
+        K[i, 0] = M[i, 0] * i00 + M[i, 1] * i01
+        K[i, 1] = M[i, 0] * i01 + M[i, 1] * i11
+    for i in range(n):
+        x[i] += K[i, 0] * nu0 + K[i, 1] * nu1
+    for i in range(n):  # W = P - K M^T - M K^T + (K S) K^T
+        ks0 = K[i, 0] * S[0, 0] + K[i, 1] * S[1, 0]
+        ks1 = K[i, 0] * S[0, 1] + K[i, 1] * S[1, 1]
+        for j in range(n):
+            kmt = K[i, 0] * M[j, 0] + K[i, 1] * M[j, 1]
+            mkt = M[i, 0] * K[j, 0] + M[i, 1] * K[j, 1]
+            W[i, j] = P[i, j] - kmt - mkt + (ks0 * K[j, 0] + ks1 * K[j, 1])
+    ok = True
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = 0.5 * (W[i, j] + W[j, i])
+        ok = ok and P[i, i] > 0.0
+    nis = nu0 * (i00 * nu0 + i01 * nu1) + nu1 * (i01 * nu0 + i11 * nu1)
+    return (0 if ok else 2), nu0, nu1, S[0, 0], s01, S[1, 1], nis
+
+
+@jit
+def _published_cov(T, P, W, out):
+    """out = T P T^T (4x4); W (4, n) scratch."""
+    n = P.shape[0]
+    for r in range(4):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += T[r, k] * P[k, j]
+            W[r, j] = acc
+    for r in range(4):
+        for q in range(4):
+            acc = 0.0
+            for k in range(n):
+                acc += W[r, k] * T[q, k]
+            out[r, q] = acc
 
 
 class BiasAwareTiltFilter:
@@ -156,6 +269,8 @@ class BiasAwareTiltFilter:
             if i == 1:
                 A[0, 4 + j] = -1.0
         self.T, self.A, self.Qc = T, A, np.diag(qc)
+        self._scratch = (np.empty((n, n)), np.empty(n), np.empty((2, n)), np.empty((n, 2)))
+        self._Kbuf, self._TW = np.empty((n, 2)), np.empty((4, n))
         # where b_g = x[1] (+ x[j]) lives, for the cheap scalar path of predict
         self._gyro = [1] + [4 + j for j, (i, _, _) in enumerate(gm) if i == 1]
 
@@ -205,8 +320,10 @@ class BiasAwareTiltFilter:
 
     @property
     def P(self) -> np.ndarray:
-        """Covariance (4x4) of the published state."""
-        return self.T @ self._P @ self.T.T
+        """Covariance (4x4) of the published state (a new array)."""
+        out = np.empty((4, 4))
+        _published_cov(self.T, self._P, self._TW, out)
+        return out
 
     @property
     def theta(self) -> float:
@@ -257,10 +374,8 @@ class BiasAwareTiltFilter:
             raise ValueError(f'u must be finite, got {u!r}')
         F, Q = self._matrices(dt)
         rate = u - self.bias
-        x = F @ self._x
-        x[0] += u * dt
-        self._x = x
-        self._P = F @ self._P @ F.T + Q
+        W, xn = self._scratch[0], self._scratch[1]
+        _predict_step(self._x, self._P, F, Q, float(u), float(dt), W, xn)
         if self.midpoint:
             self._half_rate, self._half_dt = 0.5 * dt * rate, 0.5 * dt
 
@@ -287,27 +402,19 @@ class BiasAwareTiltFilter:
             raise ValueError('f_y, f_z must be finite')
         if not (var_y > 0.0 and var_z > 0.0 and math.isfinite(var_y + var_z)):
             raise ValueError(f'var_y, var_z must be finite and > 0, got {var_y!r}, {var_z!r}')
-        h, H = self._h_and_H()
-        P = self._P
-        M = P @ H.T
-        S = H @ M
-        S[0, 0] += var_y
-        S[1, 1] += var_z
-        S[0, 1] = S[1, 0] = 0.5 * (S[0, 1] + S[1, 0])
-        det = S[0, 0] * S[1, 1] - S[0, 1] * S[0, 1]
-        if not det > 0.0:
+        W, _, H, M = self._scratch
+        code, nu0, nu1, s00, s01, s11, nis = _update_step(
+            self._x, self._P, self.T, self.g, self._half_rate, self._half_dt,
+            float(f_y), float(f_z), float(var_y), float(var_z), H, M, self._Kbuf, W,
+        )  # fmt: skip
+        S = np.array([[s00, s01], [s01, s11]])
+        if code == 1:
+            det = s00 * s11 - s01 * s01
             raise np.linalg.LinAlgError(f'innovation covariance not positive definite: det {det!r}')
-        Si = np.array([[S[1, 1], -S[0, 1]], [-S[0, 1], S[0, 0]]]) / det
-        K = M @ Si
-        nu = np.array([float(f_y) - h[0], float(f_z) - h[1]])
-        self._x = self._x + K @ nu
-        # Joseph form (I - K H) P (I - K H)^T + K R K^T, expanded: valid for any K
-        KMt = K @ M.T
-        P = P - KMt - KMt.T + (K @ S) @ K.T
-        self._P = 0.5 * (P + P.T)
-        self.nis = float(nu @ Si @ nu)
-        if not np.all(np.diagonal(self._P) > 0.0):
+        self.nis = nis
+        if code == 2:
             raise np.linalg.LinAlgError(f'P lost positive definiteness: {self.P!r}')
+        nu = np.array([nu0, nu1])
         return nu, S
 
     def is_spd(self) -> bool:
