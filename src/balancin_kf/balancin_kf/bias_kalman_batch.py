@@ -113,8 +113,9 @@ def _span(
     M1 = np.empty(N_PAD)
     K0 = np.empty(N_PAD)
     K1 = np.empty(N_PAD)
-    KS0 = np.empty(N_PAD)
-    KS1 = np.empty(N_PAD)
+    G0 = np.empty(N_PAD)
+    G1 = np.empty(N_PAD)
+    A = np.empty((N_PAD, N_PAD))
     swapped = False
     code = DONE
     k = k0
@@ -192,20 +193,17 @@ def _span(
             a1 = M0[i] * i01 + M1[i] * i11
             K0[i] = a0
             K1[i] = a1
-            KS0[i] = a0 * s00 + a1 * s01
-            KS1[i] = a0 * s01 + a1 * s11
-        # ---- Joseph form in place on Pw: P- - K M^T - M K^T + K S K^T
+            # G = M - (K S) / 2, so that -K M^T - M K^T + K S K^T = -(K G^T + G K^T)
+            G0[i] = M0[i] - 0.5 * (a0 * s00 + a1 * s01)
+            G1[i] = M1[i] - 0.5 * (a0 * s01 + a1 * s11)
+        # ---- Joseph form in place on Pw: P- - (K G^T + G K^T)
+        for i in range(N_PAD):
+            for j in range(N_PAD):
+                A[i, j] = K0[i] * G0[j] + K1[i] * G1[j]
         ok = True
         for i in range(N_PAD):
-            for j in range(i, N_PAD):
-                v = (
-                    Pw[i, j]
-                    - (K0[i] * M0[j] + K1[i] * M1[j])
-                    - (K0[j] * M0[i] + K1[j] * M1[i])
-                    + 0.5 * ((KS0[i] * K0[j] + KS1[i] * K1[j]) + (KS0[j] * K0[i] + KS1[j] * K1[i]))
-                )
-                Pw[i, j] = v
-                Pw[j, i] = v
+            for j in range(N_PAD):
+                Pw[i, j] -= A[i, j] + A[j, i]
             if active[i] and not Pw[i, i] > 0.0:
                 ok = False
         if not ok:
