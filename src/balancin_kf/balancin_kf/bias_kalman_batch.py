@@ -242,18 +242,23 @@ def _span(
 
 @jit
 def _publish(P, o_P, k):
-    """o_P[k] = T P T^T for the groups {0}, {1, 4}, {2, 5}, {3, 6}."""
-    for a in range(4):
-        for b in range(a, 4):
-            v = P[a, b]
-            if a > 0:
-                v += P[a + 3, b]
-            if b > 0:
-                v += P[a, b + 3]
-                if a > 0:
-                    v += P[a + 3, b + 3]
-            o_P[k, a, b] = v
-            o_P[k, b, a] = v
+    """o_P[k] = T P T^T: sums over the groups {0}, {1, 4}, {2, 5}, {3, 6}."""
+    p01 = P[0, 1] + P[0, 4]
+    p02 = P[0, 2] + P[0, 5]
+    p03 = P[0, 3] + P[0, 6]
+    p12 = (P[1, 2] + P[4, 2]) + (P[1, 5] + P[4, 5])
+    p13 = (P[1, 3] + P[4, 3]) + (P[1, 6] + P[4, 6])
+    p23 = (P[2, 3] + P[5, 3]) + (P[2, 6] + P[5, 6])
+    o_P[k, 0, 0] = P[0, 0]
+    o_P[k, 1, 1] = (P[1, 1] + P[4, 1]) + (P[1, 4] + P[4, 4])
+    o_P[k, 2, 2] = (P[2, 2] + P[5, 2]) + (P[2, 5] + P[5, 5])
+    o_P[k, 3, 3] = (P[3, 3] + P[6, 3]) + (P[3, 6] + P[6, 6])
+    o_P[k, 0, 1] = o_P[k, 1, 0] = p01
+    o_P[k, 0, 2] = o_P[k, 2, 0] = p02
+    o_P[k, 0, 3] = o_P[k, 3, 0] = p03
+    o_P[k, 1, 2] = o_P[k, 2, 1] = p12
+    o_P[k, 1, 3] = o_P[k, 3, 1] = p13
+    o_P[k, 2, 3] = o_P[k, 3, 2] = p23
 
 
 def _slots(f: BiasAwareTiltFilter) -> np.ndarray:
@@ -277,7 +282,7 @@ def _padded_matrices(f, slots):
     return np.ascontiguousarray(Fp[0]), np.diagonal(Fp).copy(), Qp, float(cdt)
 
 
-def bias_span(f, u, fy, fz, dt, var_y, var_z) -> dict:
+def bias_span(f, u, fy, fz, dt, var_y, var_z, out=None) -> dict:
     """Advance BiasAwareTiltFilter f (initialized) by predict(u[k], dt[k]) + update(fy[k], fz[k], var_y, var_z)
     for k = 0..n-1, exactly as the streaming calls would (same results to rounding, |d theta| <= 1e-9 rad over 3.6 M samples).
 
@@ -287,6 +292,9 @@ def bias_span(f, u, fy, fz, dt, var_y, var_z) -> dict:
     exactly as the streaming calls for those ``done`` samples would.  done < n only when the streaming calls would have
     raised at sample ``done`` (bad input: dt not finite > 0, u/fy/fz/var not finite or var <= 0; S not PD; a diagonal
     of P not > 0): that sample is left undone so the caller can run it through the streaming path.
+
+    ``out`` (optional): dict of float64 arrays theta (n,), bias (n,), accel_bias (n, 2), P (n, 4, 4), nis (n,)
+    (e.g. slices of the caller's result arrays) written in place instead of fresh ones; returned in the dict.
     """
     if not f.initialized:
         raise RuntimeError('BiasAwareTiltFilter.initialize() must be called first')
@@ -294,14 +302,18 @@ def bias_span(f, u, fy, fz, dt, var_y, var_z) -> dict:
     n = len(u)
     if not (len(fy) == len(fz) == len(dt) == n):
         raise ValueError('u, fy, fz, dt must have the same length')
-    out = dict(
-        done=0,
-        theta=np.empty(n),
-        bias=np.empty(n),
-        accel_bias=np.empty((n, 2)),
-        P=np.empty((n, 4, 4)),
-        nis=np.empty(n),
-    )
+    shapes = dict(theta=(n,), bias=(n,), accel_bias=(n, 2), P=(n, 4, 4), nis=(n,))
+    if out is None:
+        out = {name: np.empty(shape) for name, shape in shapes.items()}
+    else:
+        out = {name: out[name] for name in shapes}
+        for name, shape in shapes.items():
+            a = out[name]
+            if a.shape != shape or a.dtype != np.float64:
+                raise ValueError(
+                    f'out[{name!r}] must be float64 of shape {shape}, got {a.dtype} {a.shape}'
+                )
+    out['done'] = 0
     var_y, var_z = float(var_y), float(var_z)
     if n == 0 or not (var_y > 0.0 and var_z > 0.0 and math.isfinite(var_y + var_z)):
         return out  # the streaming update raises at sample 0 (or nothing to do)

@@ -304,3 +304,27 @@ def test_python_kernel_matches_compiled(monkeypatch):
             got_py[name], got_jit[name], rtol=1e-12, atol=1e-15, err_msg=name
         )
     assert_same_state(fj, fp)
+
+
+def test_out_arrays_written_in_place():
+    """``out``: slices of the caller's arrays get exactly the fresh-array
+    results; the rest of those arrays is untouched."""
+    f = ready(estimator_filter())
+    n = 3_000
+    u, fy, fz = motion(n, seed=12)
+    dt = np.full(n, DT)
+    fresh = bkb.bias_span(copy.deepcopy(f), u, fy, fz, dt, VAR, VAR)
+    big = dict(
+        theta=np.full(n + 20, np.nan),
+        bias=np.full(n + 20, np.nan),
+        accel_bias=np.full((n + 20, 2), np.nan),
+        P=np.full((n + 20, 4, 4), np.nan),
+        nis=np.full(n + 20, np.nan),
+    )
+    got = bkb.bias_span(f, u, fy, fz, dt, VAR, VAR, out={k: v[10 : 10 + n] for k, v in big.items()})
+    assert got['done'] == n
+    for name, arr in big.items():
+        assert np.array_equal(arr[10 : 10 + n], fresh[name]), name
+        assert np.all(np.isnan(arr[:10])) and np.all(np.isnan(arr[10 + n :])), name
+    with pytest.raises(ValueError, match='shape'):
+        bkb.bias_span(f, u, fy, fz, dt, VAR, VAR, out={**big})
