@@ -2,8 +2,12 @@
 
 ``bias_span(f, u, fy, fz, dt, var_y, var_z)`` runs, for k = 0..n-1, what the
 streaming calls ``f.predict(u[k], dt[k]); f.update(fy[k], fz[k], var_y, var_z)``
-do (bias_kalman.py), in one numba kernel (``_span``), about 0.1-0.2 us per
-sample instead of ~40 us.
+do (bias_kalman.py), in one numba kernel (``_span``): about 0.15-0.2 us per
+sample instead of ~30-40 us (bench/bench_bias_kalman_batch.py), so 1 h at
+1 kHz (3.6 M samples) in under a second.  About a third of that is writing
+the outputs (P alone is 128 B per sample); ``out=`` lets a chunked caller
+write straight into its own result arrays.  With BALANCIN_NO_JIT=1 the same
+source runs as Python (slower than the streaming path: use it for checking).
 
 Padded state
 ------------
@@ -36,11 +40,13 @@ Update (midpoint tilt theta_m = theta - (u - b_g) dt / 2, c, s = cos, sin of it)
     H row 1 = (-g s, -g s dt/2, 0, 1, -g s dt/2, 0, 1)
     M = P- H^T (7x2),  S = H M + diag(var_y, var_z) (symmetrised),  K = M S^-1
     nu = (f_y - g s - b_ay, f_z - g c - b_az),  x+ = x- + K nu,  NIS = nu^T S^-1 nu
-    P+ = P- - K M^T - M K^T + K S K^T   (Joseph form, expanded; symmetric)
+    P+ = P- - K M^T - M K^T + K S K^T   (Joseph form, expanded)
+       = P- - (K G^T + G K^T),  G = M - K S / 2   (the same for any K; exactly symmetric)
 
 The floating-point operations are the streaming ones up to the order of a
-few sums (no BLAS), so the results agree to rounding (tests: |d theta| <=
-1e-9 rad, P to 1e-9 of sqrt(P_ii P_jj), over 10^5+ samples).
+few sums (no BLAS) and the Joseph regrouping, so the results agree to
+rounding (tests: |d theta| <= 1e-9 rad, P to 1e-9 of sqrt(P_ii P_jj), over
+10^5 samples).
 
 Control flow: the kernel stops at sample k when the DT_REUSE rule says F, Q
 must be recomputed (the wrapper calls ``f._matrices(dt[k])``, bit-identical
