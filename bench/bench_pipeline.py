@@ -2,13 +2,14 @@
 simulator's batch against its streaming loop (prints figures, asserts nothing).
 
 Stages (balancin_bringup.pipeline): closed-loop simulator (balancin_sim.batch),
-IMU error model batch (6 axes), the plain course Kalman filter (consider off)
-and the complementary estimator (balancin_kf.batch, every validation kept),
-metrics.  The consider and bias-aware filters have state-dependent gains and
-run the streaming path, so they are not in this 3 s budget
-(docs/performance.md).  The JIT compile (or
-cache load) is done by a 1 s warm-up run and quoted separately.  Serial and
-two-thread overlapped runs give the same numbers (tested); both are timed.
+IMU error model batch (6 axes), every filter of pipeline.FILTER_SPECS on its
+compiled kernel (balancin_kf.batch, every validation kept): the course filter
+with consider (the node's default) and without, the bias-aware EKF and the
+complementary filter; then the metrics.  The JIT compile (or cache load) is
+done by a 1 s warm-up run and quoted separately.  Serial, overlapped (the next
+chunk produced on a second thread) and overlapped with the filters on two
+threads give the same numbers (tested); all three are timed, and the two
+kernel-only filters of the earlier table once more for comparison.
 
 Run: PYTHONPATH=src/balancin_sim:src/balancin_imu:src/balancin_kf:src/balancin_bringup \
      python bench/bench_pipeline.py [--duration 3600] [--rate 1000]
@@ -26,8 +27,9 @@ from balancin_bringup import pipeline as P  # noqa: E402
 from balancin_common.jit import HAVE_JIT  # noqa: E402
 from balancin_sim.batch import run_batch  # noqa: E402
 
-#: the filters with batch kernels (pipeline.FILTER_SPECS)
-FILTERS = ('kalman_plain', 'complementary')
+#: every filter (pipeline.FILTER_SPECS), and the two of the earlier table
+FILTERS = tuple(P.FILTER_SPECS)
+LINEAR = ('kalman_plain', 'complementary')
 from balancin_sim.simulation import Simulation  # noqa: E402
 
 
@@ -39,14 +41,15 @@ def main(argv=None):
     t0 = time.perf_counter()
     P.run(P.Scenario(duration=1.0, rate=a.rate, filters=FILTERS))
     warm = time.perf_counter() - t0
-    sc = P.Scenario(duration=a.duration, rate=a.rate, filters=FILTERS)
     n = int(round(a.duration * a.rate))
     fig = dict(samples=n, warmup_s=warm, jit=HAVE_JIT)
-    for overlap in (False, True):
+    runs = [('serial', FILTERS, False, 1), ('overlap', FILTERS, True, 1)]
+    runs += [('threads', FILTERS, True, 2), ('linear', LINEAR, False, 1)]
+    for key, filters, overlap, threads in runs:
+        sc = P.Scenario(duration=a.duration, rate=a.rate, filters=filters)
         t0 = time.perf_counter()
-        res = P.run(sc, overlap=overlap)
+        res = P.run(sc, overlap=overlap, threads=threads)
         total = time.perf_counter() - t0
-        key = 'overlap' if overlap else 'serial'
         fig[key] = dict(res['timing'], total=total)
         st = ', '.join(f'{k} {v:.2f}' for k, v in res['timing'].items())
         print(
@@ -72,13 +75,14 @@ def main(argv=None):
         f'simulator: Simulation.run {stream * 1e6:.1f} us/output (on {m} outputs), run_batch '
         f'{bat * 1e6:.3f} us/output (all fields) -> {stream / bat:.0f}x'
     )
-    best = min(fig['serial']['total'], fig['overlap']['total'])
+    best = min(fig[k]['total'] for k in ('serial', 'overlap', 'threads'))
     emit(
         'pipeline',
         fig,
-        f'{n} samples sim->IMU->2 filters in {best:.2f} s '
-        f'(serial {fig["serial"]["total"]:.2f}, overlap {fig["overlap"]["total"]:.2f}; IMU '
-        f'{fig["serial"]["imu"]:.2f} s of it); simulator batch {stream / bat:.0f}x streaming',
+        f'{n} samples sim->IMU->{len(FILTERS)} filters in {best:.2f} s '
+        f'(serial {fig["serial"]["total"]:.2f}, overlap {fig["overlap"]["total"]:.2f}, '
+        f'threads {fig["threads"]["total"]:.2f}; IMU {fig["serial"]["imu"]:.2f} s of it; '
+        f'2 linear filters {fig["linear"]["total"]:.2f} s); simulator batch {stream / bat:.0f}x',
     )
 
 

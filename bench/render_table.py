@@ -33,13 +33,22 @@ def render(res: dict) -> str:
 
     p = b.get('bench_pipeline', {})
     if p:
-        for key in ('serial', 'overlap'):
-            t = p[key]
+        labels = {
+            'serial': 'every filter, serial',
+            'overlap': 'every filter, next chunk produced on a second thread',
+            'threads': 'every filter, overlapped and the filters on two threads',
+            'linear': 'course (consider off) + complementary only, serial',
+        }
+        skip = ('total', 'simulator', 'imu', 'metrics')
+        for key, label in labels.items():
+            t = p.get(key)
+            if not t:
+                continue
+            stages = ' + '.join(f'{k} {v:.2f}' for k, v in t.items() if k not in skip)
             row(
-                f'Pipeline, 1 h at 1 kHz ({p["samples"]:,} samples), {key}',
+                f'Pipeline, 1 h at 1 kHz ({p["samples"]:,} samples), {label}',
                 f'**{t["total"]:.2f} s** = simulator {t["simulator"]:.2f} + IMU {t["imu"]:.2f} + '
-                f'Kalman {t["kalman"]:.2f} + complementary {t["complementary"]:.2f} + metrics '
-                f'{t["metrics"]:.2f} s',
+                f'{stages} + metrics {t["metrics"]:.2f} s (stage times overlap when threaded)',
             )
         row('Pipeline warm-up (JIT compile or cache load)', f'{p["warmup_s"]:.2f} s')
         row(

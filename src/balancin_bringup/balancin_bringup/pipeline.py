@@ -207,10 +207,46 @@ def nees_of(kind: str, r: dict, theta_true, bias_true, accel_true) -> np.ndarray
         return (p11 * e * e - 2.0 * p01 * e * eb + p00 * eb * eb) / (p00 * p11 - p01 * p01)
     err = np.column_stack([e, eb, r['accel_bias'] - accel_true])
     out = np.full(len(e), np.nan)
-    ok = r['accepted']
-    x = np.linalg.solve(r['P_full'][ok], err[ok][:, :, None])[:, :, 0]
-    out[ok] = np.einsum('ij,ij->i', err[ok], x)
+    _nees_chol(r['P_full'], err, r['accepted'], out)
     return out
+
+
+@jit
+def _nees_chol(P, err, ok, out):
+    """out[k] = err_k^T P_k^-1 err_k = |L_k^-1 err_k|^2 (P_k = L_k L_k^T, Cholesky)
+    where ok[k]; NaN where P_k is not positive definite."""
+    n = err.shape[1]
+    L = np.empty((n, n))
+    y = np.empty(n)
+    for k in range(err.shape[0]):
+        if not ok[k]:
+            continue
+        good = True
+        for i in range(n):
+            for j in range(i + 1):
+                acc = P[k, i, j]
+                for m in range(j):
+                    acc -= L[i, m] * L[j, m]
+                if i == j:
+                    if not acc > 0.0:
+                        good = False
+                        break
+                    L[i, i] = math.sqrt(acc)
+                else:
+                    L[i, j] = acc / L[j, j]
+            if not good:
+                break
+        if not good:
+            out[k] = math.nan
+            continue
+        q = 0.0
+        for i in range(n):
+            acc = err[k, i]
+            for m in range(i):
+                acc -= L[i, m] * y[m]
+            y[i] = acc / L[i, i]
+            q += y[i] * y[i]
+        out[k] = q
 
 
 def _sums_result(acc, nees_dof: int, nis_dof: int) -> dict:

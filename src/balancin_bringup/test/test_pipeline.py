@@ -70,3 +70,22 @@ def test_pipeline_equals_streaming_chain(sc, overlap, threads):
         assert res['filters'][kind]['rms'] == pytest.approx(rms, rel=1e-9)
         in3 = np.mean(np.abs(err[keep]) <= 3 * np.array(ref[kind]['sig'])[keep])
         assert res['filters'][kind]['in3sigma'] == pytest.approx(in3, abs=2.0 / keep.sum())
+
+
+def test_nees_of_bias_kalman_equals_the_linear_solve():
+    rng = np.random.default_rng(11)
+    n = 500
+    A = rng.normal(size=(n, 4, 4))
+    Pk = A @ A.transpose(0, 2, 1) + 1e-3 * np.eye(4)
+    Pk[7] = -np.eye(4)  # not positive definite: NaN, not a number
+    e = rng.normal(size=(n, 4))
+    ok = np.ones(n, dtype=bool)
+    ok[3] = False
+    r = dict(theta=e[:, 0], bias=e[:, 1], accel_bias=e[:, 2:], P_full=Pk, accepted=ok)
+    z = np.zeros(n)
+    out = P.nees_of('bias_kalman', r, z, z, np.zeros((n, 2)))
+    want = np.einsum('ij,ij->i', e, np.linalg.solve(Pk, e[:, :, None])[:, :, 0])
+    good = ok.copy()
+    good[7] = False
+    np.testing.assert_allclose(out[good], want[good], rtol=1e-10)
+    assert np.isnan(out[3]) and np.isnan(out[7])

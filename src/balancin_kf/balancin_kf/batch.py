@@ -53,8 +53,9 @@ import numpy as np
 from scipy.signal import lfilter
 
 from balancin_common.constants import STANDARD_GRAVITY
-from balancin_common.jit import jit
+from balancin_common.jit import HAVE_JIT, jit
 
+from .bias_kalman_batch import bias_span
 from .consider_batch import consider_span
 from .kalman import TiltKalmanFilter, input_matrix, transition
 
@@ -527,10 +528,12 @@ def estimator_batch(
     accepted = np.zeros(N, dtype=bool)
     updated = np.zeros(N, dtype=bool)
     kalman = est.kind == 'kalman'
-    # the kernels hold the course filter (plain and consider) and the complementary
-    # filter; the bias-aware EKF and lever-arm removal (R from the estimated rate)
-    # run the streaming path for every sample
-    stream_only = est.kind == 'bias_kalman' or est.imu_offset != 0.0
+    # every filter has a kernel; lever-arm removal (R from the estimated rate) runs
+    # the streaming path, and so do the state-dependent kernels without numba (as
+    # Python loops they are slower than the streaming classes)
+    stream_only = est.imu_offset != 0.0 or (
+        not HAVE_JIT and (est.consider or est.kind == 'bias_kalman')
+    )
     if stream_only:
         cand = np.zeros_like(cand)  # no regular run: every sample goes through est.process
     k = 0
@@ -546,7 +549,7 @@ def estimator_batch(
         if cand[k] and last_ok:
             j = np.searchsorted(breaks, k + 1)
             e = int(breaks[j]) if j < len(breaks) else N
-            done = _batch_span(est, k, e, t, u, zm, Rm, clip, out, kalman)
+            done = _batch_span(est, k, e, t, u, fy, fz, zm, Rm, clip, out, kalman)
             accepted[k : k + done] = True
             updated[k : k + done] = True
             k += done
@@ -579,7 +582,7 @@ def _stream_one(est, k, t, u, fy, fz, sat, out, accepted, updated):
         out['P_full'][k] = r.P
 
 
-def _batch_span(est, s, e, t, u, zm, Rm, clip, out, kalman) -> int:
+def _batch_span(est, s, e, t, u, fy, fz, zm, Rm, clip, out, kalman) -> int:
     """Samples s..e-1 (all regular) in one kernel call, written straight into
     ``out``; returns how many were done and leaves est (filter state, last
     stamp, counters) as streaming would."""
@@ -587,6 +590,25 @@ def _batch_span(est, s, e, t, u, zm, Rm, clip, out, kalman) -> int:
     sl = slice(s, e)
     n = e - s
     dt = t[s:e] - t[s - 1 : e - 1]  # the streaming dt: stamp differences
+    if est.kind == 'bias_kalman':
+        var = est.noise.sigma_a * est.noise.sigma_a
+        spans = dict(
+            theta=out['theta'][sl],
+            bias=out['bias'][sl],
+            accel_bias=out['accel_bias'][sl],
+            P=out['P_full'][sl],
+            nis=out['nis'][sl],
+        )
+        done = bias_span(f, u[sl], fy[sl], fz[sl], dt, var, var, out=spans)['done']
+        if done == 0:
+            return 0
+        d = slice(s, s + done)
+        P = out['P_full'][d]
+        out['p00'][d], out['p01'][d], out['p11'][d] = P[:, 0, 0], P[:, 0, 1], P[:, 1, 1]
+        out['innovation'][d] = out['S'][d] = math.nan  # vectors: not in these fields
+        np.subtract(u[d], out['bias'][d], out=out['omega'][d])
+        _count(est, t, s, done, clip)
+        return done
     if kalman and est.consider:
         r = consider_span(
             f,
@@ -656,11 +678,16 @@ def _batch_span(est, s, e, t, u, zm, Rm, clip, out, kalman) -> int:
         f._elapsed = float(elapsed[-1])
     nu = out['innovation'][d]
     np.divide(nu * nu, out['S'][d], out=out['nis'][d])
+    _count(est, t, s, done, clip)
+    return done
+
+
+def _count(est, t, s, done, clip) -> None:
+    """Last stamp and counters after samples s .. s + done - 1, as streaming leaves them."""
     est._last_stamp = float(t[s + done - 1])
     est.counters['accepted'] += done
     est.counters['updates'] += done
-    est.counters['clipped'] += int(np.count_nonzero(clip[d]))
-    return done
+    est.counters['clipped'] += int(np.count_nonzero(clip[s : s + done]))
 
 
 def _p_of(f):

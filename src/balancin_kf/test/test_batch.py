@@ -170,17 +170,20 @@ def stream_est(est, t, gyro, fy, fz, sat):
                     r.P[0, 0],
                     r.P[0, 1],
                     r.P[1, 1],
-                    r.innovation,
-                    r.S,
+                    r.innovation if r.nis_dof == 1 else math.nan,
+                    r.S if r.nis_dof == 1 else math.nan,
                     r.nis,
                 ),
             ):
                 out[name][k] = v
+            if r.accel_bias is not None:
+                out.setdefault('accel_bias', np.full((len(t), 2), np.nan))[k] = r.accel_bias
+                out.setdefault('P_full', np.full((len(t), 4, 4), np.nan))[k] = r.P
     out['accepted'], out['updated'] = acc, upd
     return out
 
 
-@pytest.mark.parametrize('kind', ['kalman', 'complementary'])
+@pytest.mark.parametrize('kind', ['kalman', 'bias_kalman', 'complementary'])
 @pytest.mark.parametrize('measurement,gap_policy', [('atan2', 'predict'), ('asin', 'reset')])
 @pytest.mark.parametrize('dirty', [False, True])
 @pytest.mark.parametrize('imu_output', ['mean', 'instantaneous'])
@@ -202,6 +205,7 @@ def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty, 
     )
     e_s, e_b = TiltEstimator(**kw), TiltEstimator(**kw)
     assert e_b.consider == (kind == 'kalman' and noise is not NOISE)
+    # the vector innovation of bias_kalman is in none of these fields: NaN on both paths
     s = stream_est(e_s, t, gyro, fy, fz, sat)
     calls = []
     process = e_b.process
@@ -211,11 +215,14 @@ def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty, 
     np.testing.assert_array_equal(b['accepted'], s['accepted'])
     np.testing.assert_array_equal(b['updated'], s['updated'])
     assert e_b.counters == e_s.counters
-    for name in ('theta', 'bias', 'omega', 'innovation'):
+    for name in ('theta', 'bias', 'omega') + (('innovation',) if kind != 'bias_kalman' else ()):
         np.testing.assert_array_equal(np.isnan(b[name]), np.isnan(s[name]))
         assert np.nanmax(np.abs(b[name] - s[name])) < TOL, name
     for name in ('p00', 'p01', 'p11', 'S'):
         np.testing.assert_allclose(b[name], s[name], rtol=1e-9, atol=1e-18, err_msg=name)
+    if kind == 'bias_kalman':
+        assert np.nanmax(np.abs(b['accel_bias'] - s['accel_bias'])) < TOL
+        np.testing.assert_allclose(b['P_full'], s['P_full'], rtol=1e-9, atol=1e-18)
     # NIS = nu^2/S: an innovation equal to 1e-9 rad gives NIS equal to ~1e-9 absolute
     np.testing.assert_allclose(b['nis'], s['nis'], rtol=1e-9, atol=1e-9)
     if dirty:
