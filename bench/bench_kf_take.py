@@ -17,8 +17,11 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rclpy
+from _report import emit  # noqa: E402
 from sensor_msgs.msg import Imu
 
 ap = argparse.ArgumentParser()
@@ -76,5 +79,9 @@ us = dt / 18000 * 1e6
 print(
     f'filter node ({node.est.kind}) _take: {us:.2f} us of CPU per message, published {node.published}'
 )
-print(f'SUMMARY kf_take: {us:.1f} us CPU per input message ({node.est.kind}, 4 outputs matched)')
+emit(
+    'kf_take',
+    dict(us=us, kind=node.est.kind),
+    f'{us:.1f} us CPU per input message ({node.est.kind}, outputs matched)',
+)
 sub.kill()

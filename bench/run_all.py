@@ -30,6 +30,7 @@ SCRIPTS = [
     'bench_montecarlo.py',
     'bench_kf_update.py',
     'bench_kf_take.py',
+    'bench_publish_take.py',
     'graph_sweep.py',  # ROS graph runs: about 25 min (two sweeps of five 60 s runs)
     'realtime_factor.py',  # ROS graph runs: a few minutes
 ]
