@@ -240,6 +240,20 @@ class BiasAwareTiltFilter:
         self._layout(gyro_gm if gauss_markov else None, bool(gauss_markov))
         self._cache = (None, None, None)
         self.reset()
+        self._warm_up()
+
+    def _warm_up(self, dt: float = 0.01) -> None:
+        """Run the compiled steps once on scratch data, so that numba compiles them
+        (or loads them from its cache) now, not at the first sample: that costs
+        seconds on a fresh machine, and a node would fall behind by as much."""
+        cache = self._cache
+        F, Q = self._matrices(dt)
+        self._cache = cache
+        x, P = np.zeros(self.n), np.eye(self.n)
+        W, xn, H, M = self._scratch
+        _predict_step(x, P, F, Q, 0.0, dt, W, xn)
+        _update_step(x, P, self.T, self.g, 0.0, 0.0, 0.0, self.g, 1.0, 1.0, H, M, self._Kbuf, W)
+        _published_cov(self.T, P, self._TW, np.empty((4, 4)))
 
     def _layout(self, gyro_gm, gauss_markov):
         """GM states, the maps T (published <- internal) and the continuous A, Qc."""
