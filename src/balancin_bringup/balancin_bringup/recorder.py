@@ -193,7 +193,9 @@ class RecorderNode(GraphNode):
             self.ready = ReadyReporter(self, subs)
             if lockstep:
                 ignored = {self.resolve_topic_name(t) for t in lockstep_ignore}
-                per_sample = {s.topic_name for s in subs} - {graph.DIAGNOSTICS.name} - ignored
+                # /clock is not one message per sample either (clock_rate)
+                not_per_sample = {graph.DIAGNOSTICS.name, graph.CLOCK.name} | ignored
+                per_sample = {s.topic_name for s in subs} - not_per_sample
                 self._taken = dict.fromkeys(per_sample, 0)
                 self.acker = LockstepAcker(self)
 
