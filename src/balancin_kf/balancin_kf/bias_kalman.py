@@ -393,19 +393,6 @@ class BiasAwareTiltFilter:
         if self.midpoint:
             self._half_rate, self._half_dt = 0.5 * dt * rate, 0.5 * dt
 
-    def predicted_measurement(self) -> tuple[np.ndarray, np.ndarray]:
-        """(h(x-) (2,) [m/s^2], H (2x4) in the published coordinates)."""
-        h, H = self._h_and_H()
-        return h, H @ self.T.T
-
-    def _h_and_H(self):
-        g, b = self.g, self.T @ self._x
-        th_m = b[0] - self._half_rate
-        s, c = math.sin(th_m), math.cos(th_m)
-        hd = self._half_dt
-        H4 = np.array([[g * c, g * c * hd, 1.0, 0.0], [-g * s, -g * s * hd, 0.0, 1.0]])
-        return np.array([g * s + b[2], g * c + b[3]]), H4 @ self.T
-
     def update(self, f_y: float, f_z: float, var_y: float, var_z: float):
         """EKF update with specific force (f_y, f_z) [m/s^2], variances [m^2/s^4].
 

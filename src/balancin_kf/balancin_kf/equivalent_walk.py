@@ -30,6 +30,7 @@ to 1e-4, not just in the trace.  docs/estimation.md sec. 1 shows the figures.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -87,6 +88,7 @@ def expected_nees(sigma_u: float, *args, **kwargs) -> float:
     return float(np.trace(np.linalg.solve(P_f, P_true[:2, :2])))
 
 
+@functools.lru_cache(maxsize=64)  # a pure function of floats, asked again for every run
 def equivalent_walk_density(
     sigma_v: float,
     sigma_n: float,
