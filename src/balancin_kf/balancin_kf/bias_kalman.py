@@ -130,41 +130,37 @@ def _update_step(x, P, T, g, half_rate, half_dt, fy, fz, vy, vz, H, M, K, W):
     S01, S11, nis); code 0 = done, 1 = S not positive definite (nothing
     changed), 2 = a diagonal of P+ not > 0 (x, P updated, as numpy did)."""
     n = x.shape[0]
-    b = np.zeros(4)
-    for r in range(4):
-        for k in range(n):
-            b[r] += T[r, k] * x[k]
-    th_m = b[0] - half_rate
+    b0 = b2 = b3 = 0.0  # the published theta, b_ay, b_az: rows 0, 2, 3 of T x
+    for k in range(n):
+        b0 += T[0, k] * x[k]
+        b2 += T[2, k] * x[k]
+        b3 += T[3, k] * x[k]
+    th_m = b0 - half_rate
     sn, cs = math.sin(th_m), math.cos(th_m)
-    h0, h1 = g * sn + b[2], g * cs + b[3]
-    H4 = np.array([[g * cs, g * cs * half_dt, 1.0, 0.0], [-g * sn, -g * sn * half_dt, 0.0, 1.0]])
-    for r in range(2):
-        for k in range(n):
-            acc = 0.0
-            for j in range(4):
-                acc += H4[r, j] * T[j, k]
-            H[r, k] = acc
+    h0, h1 = g * sn + b2, g * cs + b3
+    # H = H4 T, H4 = [[g c, g c dt/2, 1, 0], [-g s, -g s dt/2, 0, 1]]
+    for k in range(n):
+        H[0, k] = g * cs * T[0, k] + g * cs * half_dt * T[1, k] + T[2, k]
+        H[1, k] = -g * sn * T[0, k] - g * sn * half_dt * T[1, k] + T[3, k]
     for i in range(n):
         for r in range(2):
             acc = 0.0
             for k in range(n):
                 acc += P[i, k] * H[r, k]
             M[i, r] = acc
-    S = np.zeros((2, 2))
-    for r in range(2):
-        for q in range(2):
-            acc = 0.0
-            for i in range(n):
-                acc += H[r, i] * M[i, q]
-            S[r, q] = acc
-    S[0, 0] += vy
-    S[1, 1] += vz
-    s01 = 0.5 * (S[0, 1] + S[1, 0])
-    S[0, 1] = S[1, 0] = s01
-    det = S[0, 0] * S[1, 1] - s01 * s01
+    s00 = s01 = s10 = s11 = 0.0  # S = H M + R
+    for i in range(n):
+        s00 += H[0, i] * M[i, 0]
+        s01 += H[0, i] * M[i, 1]
+        s10 += H[1, i] * M[i, 0]
+        s11 += H[1, i] * M[i, 1]
+    s00 += vy
+    s11 += vz
+    s01 = 0.5 * (s01 + s10)
+    det = s00 * s11 - s01 * s01
     if not det > 0.0:
-        return 1, 0.0, 0.0, S[0, 0], s01, S[1, 1], 0.0
-    i00, i01, i11 = S[1, 1] / det, -s01 / det, S[0, 0] / det
+        return 1, 0.0, 0.0, s00, s01, s11, 0.0
+    i00, i01, i11 = s11 / det, -s01 / det, s00 / det
     nu0, nu1 = fy - h0, fz - h1
     for i in range(n):
         K[i, 0] = M[i, 0] * i00 + M[i, 1] * i01
@@ -172,8 +168,8 @@ def _update_step(x, P, T, g, half_rate, half_dt, fy, fz, vy, vz, H, M, K, W):
     for i in range(n):
         x[i] += K[i, 0] * nu0 + K[i, 1] * nu1
     for i in range(n):  # W = P - K M^T - M K^T + (K S) K^T
-        ks0 = K[i, 0] * S[0, 0] + K[i, 1] * S[1, 0]
-        ks1 = K[i, 0] * S[0, 1] + K[i, 1] * S[1, 1]
+        ks0 = K[i, 0] * s00 + K[i, 1] * s01
+        ks1 = K[i, 0] * s01 + K[i, 1] * s11
         for j in range(n):
             kmt = K[i, 0] * M[j, 0] + K[i, 1] * M[j, 1]
             mkt = M[i, 0] * K[j, 0] + M[i, 1] * K[j, 1]
@@ -184,7 +180,7 @@ def _update_step(x, P, T, g, half_rate, half_dt, fy, fz, vy, vz, H, M, K, W):
             P[i, j] = 0.5 * (W[i, j] + W[j, i])
         ok = ok and P[i, i] > 0.0
     nis = nu0 * (i00 * nu0 + i01 * nu1) + nu1 * (i01 * nu0 + i11 * nu1)
-    return (0 if ok else 2), nu0, nu1, S[0, 0], s01, S[1, 1], nis
+    return (0 if ok else 2), nu0, nu1, s00, s01, s11, nis
 
 
 @jit
