@@ -12,19 +12,26 @@ picked up.  The known topics of the balancin graph in the recorder's own
 namespace are subscribed at start-up, before their publishers exist, so
 nothing published after the "recording" line is missed.
 
-Taking: the subscriptions belong to a hidden node that no executor spins;
+Taking: the subscriptions belong to hidden nodes that no executor spins;
 every ``--take-period`` (10 ms) the recorder takes each reader's queue in one
 batch (``take_message`` with its message info) and hands it to
 ``BagWriter.write_batch``.  That costs about half of what one executor
 callback per message did, and it gives each sample's writer sequence number.
 
-QoS: keep_last ``--depth`` (5000, the graph readers' INPUT_QOS), best effort
-by default in real time (``--reliability reliable`` for reliable readers;
-/diagnostics, which carries the final counts, and ``--lockstep`` runs are
-always reliable).  Reliable readers no longer stall, but at 1 kHz on 19
-topics they cost the recorder about 20 % more CPU per message and, on a
-saturated machine, lost more than best effort (docs/dds-delivery.md, "The
-recorder").  The offered QoS of the publishers is what the bag records.
+Reader participants: the topics are spread round-robin over
+``--participants`` (4) hidden nodes, each in its own rclpy context, i.e. its
+own DDS participant with its own UDP receive socket, socket buffer and receive
+thread.  At 1 kHz about 19 000 datagrams/s arrive; one socket's buffer holds a
+few tenths of a second of them, and when the receive thread waited that long
+for a CPU the kernel dropped the rest (docs/dds-delivery.md, "The recorder").
+
+QoS: keep_last ``--depth`` (5000, the graph readers' INPUT_QOS), reliable
+toward reliable publishers, as ``ros2 bag record`` does (``--reliability
+best_effort`` for best-effort readers in real time; /diagnostics, which carries
+the final counts, and ``--lockstep`` runs are always reliable).  With the
+readers spread over several participants, reliable recorded everything in every
+1 kHz run measured (docs/dds-delivery.md, "Reader participants").  The offered
+QoS of the publishers is what the bag records.
 
 Losses: per topic with a single writer, gaps in the writer's sequence numbers
 count every sample lost before the take, whatever the cause (DDS SAMPLE_LOST,
@@ -77,14 +84,18 @@ IGNORED = ('/rosout', '/parameter_events', *(t.name for t in graph.CONTROL))
 DEPTH = INPUT_QOS.depth
 #: the keep_last depth written as the publishers' offered QoS (what they use)
 OFFERED_DEPTH = 1000
-DEFAULT_RELIABILITY = 'best_effort'
+DEFAULT_RELIABILITY = 'reliable'
 #: wall seconds between two batches of takes
 TAKE_PERIOD = 0.01
 DIAGNOSTICS_PERIOD = 1.0  # s
 DIAGNOSTICS_QOS = 10
 DIAG_NAME = f'{graph.RECORDER_NODE}: recorder'
-#: the node that owns the subscriptions (hidden: its name starts with '_')
+#: the nodes that own the subscriptions (hidden: the name starts with '_'), one per
+#: reader participant: _balancin_recorder_take0, _take1, ...
 TAKE_NODE = f'_{graph.RECORDER_NODE}_take'
+#: DDS participants (rclpy contexts) the readers are spread over: each brings its own
+#: receive socket (buffer) and receive thread
+PARTICIPANTS = 4
 
 
 def balancin_topic(name: str) -> bool:
@@ -125,6 +136,7 @@ class RecorderNode(GraphNode):
         lockstep_ignore=(),
         take_period=TAKE_PERIOD,
         depth=DEPTH,
+        participants=PARTICIPANTS,
         **kwargs,
     ):
         super().__init__(graph.RECORDER_NODE, **kwargs)
@@ -139,15 +151,9 @@ class RecorderNode(GraphNode):
                 'bag_time': 'header.stamp (simulation time); recv_times.csv: wall receive time',
             },
         )
-        # the subscriptions live on a node no executor spins: the take timer empties
+        # the subscriptions live on nodes no executor spins: the take timer empties
         # them in batches, with the message info (sequence numbers) of every sample
-        self.take_node = rclpy.create_node(
-            TAKE_NODE,
-            namespace=self.get_namespace(),
-            context=self.context,
-            enable_rosout=False,
-            start_parameter_services=False,
-        )
+        self.take_contexts, self.take_nodes = _take_nodes(self, int(participants))
         self.streams: dict[str, _Stream] = {}
         self.max_batch = 0  # the most samples one take found queued on one topic
         self.explicit = [self.resolve_topic_name(t) for t in (topics or [])]
@@ -241,8 +247,9 @@ class RecorderNode(GraphNode):
             else ReliabilityPolicy.BEST_EFFORT,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
         )
-        # never called: take_node is not spun, take_all() takes the samples
-        sub = self.take_node.create_subscription(cls, name, _never_called, qos, raw=True)
+        # never called: the take nodes are not spun, take_all() takes the samples
+        owner = self.take_nodes[len(self.streams) % len(self.take_nodes)]
+        sub = owner.create_subscription(cls, name, _never_called, qos, raw=True)
         self.streams[name] = _Stream(name, msgtype, sub, cls)
 
     def take_all(self) -> int:
@@ -372,8 +379,34 @@ class RecorderNode(GraphNode):
 
     def destroy_node(self):
         self.close()
-        self.take_node.destroy_node()
+        for n in self.take_nodes:
+            n.destroy_node()
+        for c in self.take_contexts:
+            c.try_shutdown()
         return super().destroy_node()
+
+
+def _take_nodes(node, participants: int):
+    """``participants`` hidden take nodes: the first in ``node``'s context, each other
+    one in a context of its own (a DDS participant, same domain and profile)."""
+    if participants < 1:
+        raise bagio.BagError(f'participants must be >= 1 (got {participants})')
+    contexts = []
+    for _ in range(participants - 1):
+        ctx = rclpy.Context()
+        ctx.init(initialize_logging=False, domain_id=node.context.get_domain_id())
+        contexts.append(ctx)
+    nodes = [
+        rclpy.create_node(
+            f'{TAKE_NODE}{i}',
+            namespace=node.get_namespace(),
+            context=ctx,
+            enable_rosout=False,
+            start_parameter_services=False,
+        )
+        for i, ctx in enumerate([node.context, *contexts])
+    ]
+    return contexts, nodes
 
 
 def _never_called(_msg) -> None:
@@ -465,9 +498,19 @@ def parse_args(argv=None):
         metavar='TOPIC',
         help='ready topics that do not carry one message per sample (lockstep skips them)',
     )
+    p.add_argument(
+        '--participants',
+        type=int,
+        default=PARTICIPANTS,
+        metavar='N',
+        help=f'DDS participants the readers are spread over, each with its own receive '
+        f'socket and thread (default {PARTICIPANTS}, range 1-16)',
+    )
     a = p.parse_args(argv)
     if min(a.flush_period, a.scan_period, a.take_period) <= 0 or a.depth < 1:
         p.error('--flush-period, --scan-period, --take-period and --depth must be > 0')
+    if not 1 <= a.participants <= 16:
+        p.error(f'--participants must be in 1..16 (got {a.participants})')
     return a
 
 
@@ -492,6 +535,7 @@ def main(argv=None) -> int:
             lockstep_ignore=a.lockstep_ignore,
             take_period=a.take_period,
             depth=a.depth,
+            participants=a.participants,
         ),
         full,
         refused=(bagio.BagError,),

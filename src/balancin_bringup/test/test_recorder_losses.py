@@ -141,4 +141,46 @@ def test_reader_qos_follows_the_option_and_diagnostics_stay_reliable(ros, tmp_pa
         node.destroy_node()
     finally:
         rec.destroy_node()
-    assert parse_args(['--output', 'x']).reliability == 'best_effort'  # real-time default
+    assert parse_args(['--output', 'x']).reliability == 'reliable'  # the default, as ros2 bag
+
+
+def test_readers_are_spread_over_participants_and_every_topic_is_recorded(ros, executor, tmp_path):
+    """Each take node is a DDS participant of its own: the topics alternate between
+    them, and what is published on each is recorded whole."""
+    topics = [f'/losstest/p{i}/imu/data_raw' for i in range(3)]
+    pub_node = ros.create_node('loss_test_multi')
+    executor.add_node(pub_node)
+    pubs = [pub_node.create_publisher(Imu, t, SENSOR_QOS) for t in topics]
+    rec = RecorderNode(tmp_path / 'bag', topics=topics, participants=2, take_period=3600.0)
+    try:
+        assert len(rec.take_nodes) == 2 and len(rec.take_contexts) == 1
+        assert rec.take_nodes[1].context is not rec.take_nodes[0].context
+
+        def matched():
+            rec._scan()
+            return all(
+                t in rec.streams and rec.streams[t].sub.get_publisher_count() for t in topics
+            ) and all(p.get_subscription_count() for p in pubs)
+
+        assert spin_until(executor, matched, 10.0), 'recorder never matched every publisher'
+        # round robin, in the order the scans found the topics: 2 and 1
+        owners = [
+            n for t in topics for n in rec.take_nodes if rec.streams[t].sub in n.subscriptions
+        ]
+        assert len(owners) == 3
+        assert sorted(owners.count(n) for n in rec.take_nodes) == [1, 2]
+        for pub in pubs:
+            _publish(pub, 0, DEPTH)
+        assert rec.take_all() == 3 * DEPTH
+        assert rec.losses() == dict.fromkeys(topics, 0)
+    finally:
+        rec.destroy_node()
+        pub_node.destroy_node()
+    assert all(not c.ok() for c in rec.take_contexts)  # their participants are gone
+
+
+@pytest.mark.parametrize('bad', ['0', '17'])
+def test_participants_out_of_range_is_refused_naming_the_option(bad, capsys):
+    with pytest.raises(SystemExit):
+        parse_args(['--output', 'x', '--participants', bad])
+    assert '--participants must be in 1..16' in capsys.readouterr().err
