@@ -112,6 +112,36 @@ def render(res: dict) -> str:
                 f'Monte Carlo sweep N = {s["seeds"]} ({what}), {s["workers"]} worker(s)',
                 f'{s["wall_s"]:.2f} s, {s["seeds_per_s"]:.2f} seeds/s, {s["seeds_per_s_per_core"]:.2f} per core',
             )
+    kt, pt = b.get('bench_kf_take', {}), b.get('bench_publish_take', {})
+    if kt:
+        row(f'Filter node input callback ({kt["kind"]})', f'{kt["us"]:.1f} µs of CPU per message')
+    if pt:
+        row(
+            'Publish one Imu: message vs pre-serialised bytes',
+            f'{pt["publish_msg_us"]:.1f} vs {pt["pack_publish_us"]:.1f} µs',
+        )
+        row(
+            'Take one message (process CPU): Imu object, raw Imu, Clock',
+            f'{pt["take_obj_us"]:.0f}, {pt["take_raw_us"]:.0f}, {pt["take_clock_us"]:.0f} µs',
+        )
+    for r in _get(b, 'graph_sweep', 'runs', default=[]):
+        lat = r.get('latency_ms') or {}
+        lost = r.get('graph_lost', 0) + (r.get('bag_lost_total') or 0)
+        row(
+            f'Graph in real time, {r["rate_hz"]:g} Hz, {r["duration_s"]:g} s, recorder '
+            f'{"on" if r.get("recorder") else "off"}',
+            f'{"**zero loss**" if r.get("zero_loss") else f"lost {lost:,}"}; latency p50 / p99 / '
+            f'max {lat.get("p50", float("nan")):.1f} / {lat.get("p99", float("nan")):.1f} / '
+            f'{lat.get("max", float("nan")):.1f} ms; graph CPU {r.get("cpu_total_pct", 0):.0f} % '
+            f'of a core; load {r["load_start"][0]:.1f} → {r["load_end"][0]:.1f}',
+        )
+    for r in _get(b, 'realtime_factor', 'runs', default=[]):
+        lost = r.get('graph_lost', 0) + (r.get('bag_lost_total') or 0)
+        row(
+            f'Faster than real time at {r["rate_hz"]:g} Hz, {r["mode"]}, {r["rtf"]:g}× requested',
+            f'{r["achieved_ratio"]:.1f}× achieved, '
+            f'{"**zero loss**" if r.get("zero_loss") else f"lost {lost:,}"}',
+        )
     return '\n'.join(lines)
 
 

@@ -30,6 +30,13 @@ the IMU node, so a loss on ``/imu/data`` can be split into inputs the filter
 never took (kf received < data_raw published) and outputs that never arrived
 (kf published > listener received).
 
+With ``--record`` the launcher also runs the recorder (``--record DIR``) and
+the configuration gets a ``bag`` entry: from ``run.json``, every topic's
+``sent`` against ``recorded``, the ``shortfall`` and ``recorder_lost``; from
+the bag itself, per topic that carries one message per sample, the stamps
+(bag time = header stamp) missing from 1/R .. D.  ``--lockstep`` runs the
+graph in lockstep (``--lockstep``; the listeners here are outside it).
+
 Variants (each a comma list; every combination is one configuration):
 
 * ``--rates``  output rate of the simulator / IMU [Hz];
@@ -74,6 +81,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from balancin_bringup import bagio
 from balancin_common.testing import kill_group
 
 HERE = Path(__file__).resolve().parent
@@ -303,6 +311,7 @@ def run_config(cfg, args, workdir):
     env['BALANCIN_EXECUTOR'] = cfg['executor']
     env.pop('BALANCIN_DDS_PROFILE', None)
     tag = '%(rate)g_%(hogs)d_%(transport)s_%(executor)s_%(sub)s' % cfg
+    bag = workdir / f'{tag}_bag' if args.record else None
     wall_limit = args.duration * 3 + 60
     hogs = [
         subprocess.Popen(
@@ -346,6 +355,8 @@ def run_config(cfg, args, workdir):
             '--drain',
             str(args.drain),
         ]
+        cmd += ['--record', str(bag)] if bag else []
+        cmd += ['--lockstep'] if args.lockstep else []
         t0 = time.monotonic()
         ports = domain_ports(int(os.environ['ROS_DOMAIN_ID']))
         drops, rcv0 = {}, rcvbuf_errors()
@@ -399,7 +410,33 @@ def run_config(cfg, args, workdir):
             result['topics'][t] = r
         result['diagnostics'].update(data['diagnostics'])
     result['counts'] = node_counts(result['diagnostics'])
+    if bag is not None:
+        result['bag'] = bag_summary(bag, cfg['rate'], args.duration)
     return result
+
+
+def bag_summary(bag: Path, rate: float, duration: float) -> dict:
+    """What the recorder got: run.json's delivery table, and the stamps missing in the bag
+    of every topic that carries one message per sample (stamps k / rate, k = 1 .. N)."""
+    if not (bag / 'run.json').exists():
+        return {'error': 'no run.json (the launcher did not finish)'}
+    delivery = json.loads((bag / 'run.json').read_text())['delivery']
+    sent = {t: d['sent'] for t, d in delivery['sent'].items()}
+    n = int(round(rate * duration))
+    per_sample = [t for t, c in sent.items() if c >= n]
+    stamps = {t: set() for t in per_sample}
+    with bagio.open_bag(bag) as rd:
+        for topic, _, t_ns, _ in rd.messages(per_sample):
+            stamps[topic].add(round(t_ns * rate * 1e-9))
+    want = set(range(1, n + 1))
+    return dict(
+        sent=sum(sent.values()),
+        recorded=sum(d['recorded'] for d in delivery['sent'].values()),
+        shortfall=delivery['shortfall'],
+        recorder_lost=sum(delivery.get('recorder_lost', {}).values()),
+        per_sample_topics=len(per_sample),
+        stamps_missing={t: len(want - s) for t, s in stamps.items() if want - s},
+    )
 
 
 def node_counts(diag):
@@ -414,6 +451,7 @@ def node_counts(diag):
 def summary(r):
     """One line per configuration."""
     head = 'rate=%(rate)g hogs=%(hogs)d tr=%(transport)s ex=%(executor)s sub=%(sub)s' % r
+    head += ' record' * bool(r.get('record')) + ' lockstep' * bool(r.get('lockstep'))
     parts = []
     for t, d in r['topics'].items():
         gap = d['gaps'][0]['gap_s'] if d.get('gaps') else 0.0
@@ -427,11 +465,19 @@ def summary(r):
         f'{n.split(":")[0]} ' + ' '.join(f'{k}={v}' for k, v in c.items())
         for n, c in sorted(r['counts'].items())
     )
-    return (
+    line = (
         f'{head} | ' + ' | '.join(parts) + f' || {cnt} || rc={r["launcher_rc"]}'
         f' load={r["loadavg_1min_end"]} udp_drops={r["udp_socket_drops"]}'
         f' (machine {r["udp_rcvbuf_errors_machine"]})'
     )
+    if 'bag' in r:
+        b = r['bag']
+        line += (
+            f' || bag {b.get("recorded")}/{b.get("sent")} shortfall {b.get("shortfall")}'
+            f' recorder_lost {b.get("recorder_lost")} stamps missing {b.get("stamps_missing")}'
+            f' ({b.get("per_sample_topics")} per-sample topics) {b.get("error", "")}'
+        )
+    return line
 
 
 def main(argv=None):
@@ -452,6 +498,8 @@ def main(argv=None):
         action='store_true',
         help='one listener process for every topic (default: one per topic)',
     )
+    p.add_argument('--record', action='store_true', help='launcher --record (a bag per run)')
+    p.add_argument('--lockstep', action='store_true', help='launcher --lockstep')
     p.add_argument('--out', help='JSON output file (default: stdout)')
     p.add_argument('--listen', help=argparse.SUPPRESS)
     p.add_argument('--diagnostics', action='store_true', help=argparse.SUPPRESS)
@@ -480,6 +528,8 @@ def main(argv=None):
                 'listener_depth': a.depth,
                 'duration': a.duration,
                 'domain': os.environ['ROS_DOMAIN_ID'],
+                'record': a.record,
+                'lockstep': a.lockstep,
             }
             r = run_config(cfg, a, Path(tmp))
             results.append(r)
