@@ -357,6 +357,7 @@ def run_config(cfg, args, workdir):
         ]
         cmd += ['--record', str(bag)] if bag else []
         cmd += ['--lockstep'] if args.lockstep else []
+        cmd += ['--record-reliability', args.record_reliability] if bag else []
         t0 = time.monotonic()
         ports = domain_ports(int(os.environ['ROS_DOMAIN_ID']))
         drops, rcv0 = {}, rcvbuf_errors()
@@ -451,7 +452,8 @@ def node_counts(diag):
 def summary(r):
     """One line per configuration."""
     head = 'rate=%(rate)g hogs=%(hogs)d tr=%(transport)s ex=%(executor)s sub=%(sub)s' % r
-    head += ' record' * bool(r.get('record')) + ' lockstep' * bool(r.get('lockstep'))
+    head += f' record({r.get("record_reliability")})' * bool(r.get('record'))
+    head += ' lockstep' * bool(r.get('lockstep'))
     parts = []
     for t, d in r['topics'].items():
         gap = d['gaps'][0]['gap_s'] if d.get('gaps') else 0.0
@@ -500,6 +502,12 @@ def main(argv=None):
     )
     p.add_argument('--record', action='store_true', help='launcher --record (a bag per run)')
     p.add_argument('--lockstep', action='store_true', help='launcher --lockstep')
+    p.add_argument(
+        '--record-reliability',
+        choices=('reliable', 'best_effort'),
+        default='reliable',
+        help="launcher --record-reliability (the recorder's default: reliable)",
+    )
     p.add_argument('--out', help='JSON output file (default: stdout)')
     p.add_argument('--listen', help=argparse.SUPPRESS)
     p.add_argument('--diagnostics', action='store_true', help=argparse.SUPPRESS)
@@ -529,6 +537,7 @@ def main(argv=None):
                 'duration': a.duration,
                 'domain': os.environ['ROS_DOMAIN_ID'],
                 'record': a.record,
+                'record_reliability': a.record_reliability if a.record else None,
                 'lockstep': a.lockstep,
             }
             r = run_config(cfg, a, Path(tmp))

@@ -173,7 +173,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         choices=('reliable', 'best_effort'),
         default=None,
         help="the recorder's readers toward reliable publishers in real time (default: the "
-        "recorder's, reliable; --lockstep always records reliably)",
+        "recorder's, best_effort; --lockstep always records reliably)",
     )
     p.add_argument(
         '--drain',

@@ -25,13 +25,14 @@ thread.  At 1 kHz about 19 000 datagrams/s arrive; one socket's buffer holds a
 few tenths of a second of them, and when the receive thread waited that long
 for a CPU the kernel dropped the rest (docs/dds-delivery.md, "The recorder").
 
-QoS: keep_last ``--depth`` (5000, the graph readers' INPUT_QOS), reliable
-toward reliable publishers, as ``ros2 bag record`` does (``--reliability
-best_effort`` for best-effort readers in real time; /diagnostics, which carries
-the final counts, and ``--lockstep`` runs are always reliable).  With the
-readers spread over several participants, reliable recorded everything in every
-1 kHz run measured (docs/dds-delivery.md, "Reader participants").  The offered
-QoS of the publishers is what the bag records.
+QoS: keep_last ``--depth`` (5000, the graph readers' INPUT_QOS), best effort
+by default in real time (``--reliability reliable`` for reliable readers;
+/diagnostics, which carries the final counts, and ``--lockstep`` runs are
+always reliable).  Reliable readers no longer stall, but on an overloaded
+machine their repairs add datagrams to sockets that already overflow: in the
+1 kHz reproducer the bag kept 27-39 % of the messages with reliable readers
+against 63-75 % with best effort (docs/dds-delivery.md, "Reader participants").
+The offered QoS of the publishers is what the bag records.
 
 Losses: per topic with a single writer, gaps in the writer's sequence numbers
 count every sample lost before the take, whatever the cause (DDS SAMPLE_LOST,
@@ -84,7 +85,7 @@ IGNORED = ('/rosout', '/parameter_events', *(t.name for t in graph.CONTROL))
 DEPTH = INPUT_QOS.depth
 #: the keep_last depth written as the publishers' offered QoS (what they use)
 OFFERED_DEPTH = 1000
-DEFAULT_RELIABILITY = 'reliable'
+DEFAULT_RELIABILITY = 'best_effort'
 #: wall seconds between two batches of takes
 TAKE_PERIOD = 0.01
 DIAGNOSTICS_PERIOD = 1.0  # s

@@ -141,7 +141,7 @@ def test_reader_qos_follows_the_option_and_diagnostics_stay_reliable(ros, tmp_pa
         node.destroy_node()
     finally:
         rec.destroy_node()
-    assert parse_args(['--output', 'x']).reliability == 'reliable'  # the default, as ros2 bag
+    assert parse_args(['--output', 'x']).reliability == 'best_effort'  # real-time default
 
 
 def test_readers_are_spread_over_participants_and_every_topic_is_recorded(ros, executor, tmp_path):
