@@ -37,6 +37,8 @@ def render(res: dict) -> str:
             'serial': 'every filter, serial',
             'overlap': 'every filter, next chunk produced on a second thread',
             'threads': 'every filter, overlapped and the filters on two threads',
+            'process': 'every filter, next chunk produced in a child process',
+            'process_threads': 'every filter, child-process producer and two filter threads',
             'linear': 'course (consider off) + complementary only, serial',
         }
         skip = ('total', 'simulator', 'imu', 'metrics')

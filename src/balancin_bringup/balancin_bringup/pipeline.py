@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from balancin_bringup import chunk_process
 from balancin_common.constants import STANDARD_GRAVITY
 from balancin_common.jit import jit
 from balancin_imu.catalog import as_axes, load_profile
@@ -266,12 +267,27 @@ def _sums_result(acc, nees_dof: int, nis_dof: int) -> dict:
     )
 
 
-def _drive(produce, consume, account, n_chunks: int, overlap: bool) -> None:
-    """Produce and consume every chunk in order; with ``overlap`` chunk i+1 is
-    simulated and corrupted on a second thread while chunk i is filtered (the
-    compiled kernels and numpy release the GIL).  Each stage still runs its
-    chunks in order, so results are unchanged."""
-    if overlap and n_chunks > 1:
+def overlap_mode(overlap) -> str:
+    """'serial', 'thread' or 'process' for run()'s ``overlap`` (False, True, 'thread',
+    'process'); 'process' falls back to 'thread' where no child can be forked."""
+    if overlap in (False, None, 'serial'):
+        return 'serial'
+    if overlap in (True, 'thread'):
+        return 'thread'
+    if overlap == 'process':
+        return 'process' if chunk_process.available() else 'thread'
+    raise ValueError(f"overlap must be False, True, 'thread' or 'process' (got {overlap!r})")
+
+
+def _drive(produce, consume, account, n_chunks: int, mode: str, chunk: int) -> None:
+    """Produce and consume every chunk in order.  'thread': chunk i+1 is simulated
+    and corrupted on a second thread while chunk i is filtered; 'process': in a
+    forked child (chunk_process), so the two share no GIL.  Each stage still runs
+    its chunks in order, so results are unchanged."""
+    if mode == 'process' and n_chunks > 1:
+        for item in chunk_process.produced(produce, n_chunks, chunk):
+            consume(*account(item))
+    elif mode == 'thread' and n_chunks > 1:
         with ThreadPoolExecutor(max_workers=1) as pool:
             fut = pool.submit(produce, 0)
             for i in range(n_chunks):
@@ -288,10 +304,12 @@ def run(sc: Scenario, overlap: bool = False, threads: int = 1) -> dict:
     """Run the pipeline; returns metrics per filter, timings per stage [s],
     counters, the Farrenkopf bound and (if trace_every) decimated traces.
 
-    ``overlap``: produce the next chunk on a second thread; ``threads`` > 1:
-    run the filters of a chunk on that many threads.  Both give the same
-    results bit for bit (each filter and each stage keeps its chunk order).
+    ``overlap``: produce the next chunk on a second thread (True or 'thread') or in
+    a child process ('process'); ``threads`` > 1: run the filters of a chunk on
+    that many threads.  All give the same results bit for bit (each filter and
+    each stage keeps its chunk order).
     """
+    mode = overlap_mode(overlap)
     profile = load_profile(sc.profile, sc.overrides or None)
     params = SeesawParams(disturbance_std=sc.disturbance_std, disturbance_seed=sc.seed)
     sim = Simulation(params=params, output_rate=sc.rate, imu_offset=sc.imu_offset)
@@ -365,7 +383,7 @@ def run(sc: Scenario, overlap: bool = False, threads: int = 1) -> dict:
     filter_pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 else None
     timing_lock = threading.Lock()
     try:
-        _drive(produce, consume, account, len(sizes), overlap)
+        _drive(produce, consume, account, len(sizes), mode, sc.chunk)
     finally:
         if filter_pool is not None:
             filter_pool.shutdown()
@@ -398,7 +416,10 @@ def main(argv=None) -> int:
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--matched', action='store_true', help='profile overrides MATCHED')
     ap.add_argument(
-        '--overlap', action='store_true', help='simulate/corrupt the next chunk on a second thread'
+        '--overlap',
+        choices=('serial', 'thread', 'process'),
+        default='serial',
+        help='simulate/corrupt the next chunk on a second thread or in a child process',
     )
     a = ap.parse_args(argv)
     sc = Scenario(
