@@ -23,7 +23,8 @@ Reader participants: the topics are spread round-robin over
 own DDS participant with its own UDP receive socket, socket buffer and receive
 thread.  At 1 kHz about 19 000 datagrams/s arrive; one socket's buffer holds a
 few tenths of a second of them, and when the receive thread waited that long
-for a CPU the kernel dropped the rest (docs/dds-delivery.md, "The recorder").
+for a CPU the kernel dropped the rest (docs/dds-delivery.md, "Reader
+participants").
 
 QoS: keep_last ``--depth`` (5000, the graph readers' INPUT_QOS), best effort
 by default in real time (``--reliability reliable`` for reliable readers;
