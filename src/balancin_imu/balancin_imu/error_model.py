@@ -47,7 +47,10 @@ from typing import Mapping
 import numpy as np
 from scipy.signal import lfilter
 
+from balancin_common.jit import HAVE_JIT
+
 from .catalog import SensorProfile, load_profile, validate
+from .error_kernel import apply_rows
 
 STATIC_BIAS_MODES = ('random_sign', 'gaussian', 'navego')
 
@@ -217,6 +220,10 @@ class ImuErrorModel:
         self._n = 0  # samples produced
         self._last_bias = None
         self._drive = np.empty((6, B))  # scratch for the GM / RRW driving noise
+        # the compiled batch pass (error_kernel): per-axis quantisation limits
+        self._qlo6, self._qhi6 = np.zeros(6), np.zeros(6)
+        self._qlo6[qcols], self._qhi6[qcols] = self._qlo, self._qhi
+        self._no_white = np.zeros((1, 6))
 
     # ------------------------------------------------------------------
     # random error stream (input independent), in fixed absolute blocks
@@ -293,10 +300,14 @@ class ImuErrorModel:
     def _run(self, w: np.ndarray, f: np.ndarray, want_bias: bool):
         """Batch over (N, 3) inputs a block at a time: inputs are gathered into a
         cache-sized (B, 6) buffer instead of stacking an (N, 6) copy, and results go
-        straight to the (N, 3) outputs (fresh memory is what costs here)."""
+        straight to the (N, 3) outputs (fresh memory is what costs here).  With the
+        JIT, each block is one compiled pass instead (error_kernel.apply_rows)."""
         n = w.shape[0]
         wo, fo = np.empty_like(w), np.empty_like(f)
         bias_out = (np.empty_like(w), np.empty_like(f)) if want_bias else None
+        if HAVE_JIT:
+            self._run_compiled(w, f, wo, fo, bias_out)
+            return wo, fo, bias_out
         xb = np.empty((self.block_size, 6))
         pos = 0
         while pos < n:
@@ -319,6 +330,31 @@ class ImuErrorModel:
             pos += m
         self._n += n
         return wo, fo, bias_out
+
+    def _run_compiled(self, w, f, wo, fo, bias_out) -> None:
+        """_run's loop over blocks, each block through apply_rows (same bits)."""
+        n = w.shape[0]
+        flags = np.array(
+            [self._use_mis, self._use_sf, self._use_nl, self._use_white, self._use_sat,
+             self._use_q, bias_out is not None],
+        )  # fmt: skip
+        bg, ba = bias_out if bias_out is not None else (wo, fo)  # unused without bias
+        E0, E1, E2 = self._Ecol
+        pos = 0
+        while pos < n:
+            if self._off >= self.block_size:
+                self._next_block()
+            m = min(self.block_size - self._off, n - pos)
+            white = self._no_white if self._blk_white is None else self._blk_white
+            apply_rows(
+                w, f, pos, m, self._blk_bias, white, self._off, flags, E0, E1, E2,
+                self._gain, self._nl, self._range, self._lsb, self._qlo6, self._qhi6,
+                wo, fo, bg, ba, self._sat_counts,
+            )  # fmt: skip
+            self._last_bias = self._blk_bias[self._off + m - 1]
+            self._off += m
+            pos += m
+        self._n += n
 
     @staticmethod
     def _check(w_true, f_true):

@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from balancin_imu import error_model
 from balancin_imu.catalog import load_profile
 from balancin_imu.error_model import ErrorOptions, ImuErrorModel
 
@@ -319,3 +320,38 @@ def test_input_validation():
         ImuErrorModel('ideal', 0.01).generate(np.zeros((5, 2)), np.zeros((5, 2)))
     with pytest.raises(ValueError, match='unknown IMU profile'):
         ImuErrorModel('nope', 0.01)
+
+
+@pytest.mark.parametrize(
+    'overrides,options',
+    [
+        ({}, None),
+        ({'gyro.bits': [16, 0, 12], 'accel.bits': 0, 'gyro.nonlinearity': 1e-3}, None),
+        ({}, {'white': False, 'misalignment': False, 'saturation': False}),
+        ({'accel.bits': [0, 14, 0]}, {'quantisation': True, 'scale_factor': False}),
+    ],
+    ids=['catalog', 'partial_quantisation', 'terms_off', 'one_quantised_axis'],
+)
+def test_compiled_batch_pass_equals_the_numpy_pass_bit_for_bit(monkeypatch, overrides, options):
+    """error_kernel.apply_rows against ImuErrorModel._apply on the same blocks, with
+    saturated, huge, infinite and NaN inputs (both give the same bits, NaN where NaN)."""
+    if not error_model.HAVE_JIT:
+        pytest.skip('numba not installed: only the numpy pass exists')
+    p = load_profile('3dm_gx1', overrides) if overrides else _full_profile()
+    w, f = _inputs(5000, seed=8)
+    w[10], f[11] = [math.nan, 1e308, -math.inf], [math.inf, math.nan, -1e308]
+    w[4000:4010] *= 1e3  # deep saturation
+    compiled = ImuErrorModel(p, 0.001, seed=4, options=options, block_size=1024)
+    numpy_pass = ImuErrorModel(p, 0.001, seed=4, options=options, block_size=1024)
+    a = compiled.generate_with_bias(w[:3000], f[:3000]) + compiled.generate_with_bias(
+        w[3000:], f[3000:]
+    )
+    monkeypatch.setattr(error_model, 'HAVE_JIT', False)
+    b = numpy_pass.generate_with_bias(w[:3000], f[:3000]) + numpy_pass.generate_with_bias(
+        w[3000:], f[3000:]
+    )
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)  # NaN == NaN here, every other bit equal
+    for x, y in zip(compiled.saturation_counts(), numpy_pass.saturation_counts()):
+        assert np.array_equal(x, y)
+    assert np.array_equal(compiled.gyro_bias(), numpy_pass.gyro_bias())
