@@ -202,14 +202,25 @@ def nees_of(kind: str, r: dict, theta_true, bias_true, accel_true) -> np.ndarray
     e = r['theta'] - theta_true
     if kind == 'complementary':
         return e * e / r['p00']
-    eb = r['bias'] - bias_true
+    out = np.empty(len(e))
     if kind == 'kalman':
-        p00, p01, p11 = r['p00'], r['p01'], r['p11']
-        return (p11 * e * e - 2.0 * p01 * e * eb + p00 * eb * eb) / (p00 * p11 - p01 * p01)
-    err = np.column_stack([e, eb, r['accel_bias'] - accel_true])
-    out = np.full(len(e), np.nan)
+        _nees2(e, r['bias'], bias_true, r['p00'], r['p01'], r['p11'], out)
+        return out
+    err = np.column_stack([e, r['bias'] - bias_true, r['accel_bias'] - accel_true])
+    out[:] = np.nan
     _nees_chol(r['P_full'], err, r['accepted'], out)
     return out
+
+
+@jit
+def _nees2(e, bias, bias_true, p00, p01, p11, out):
+    """out[k] = [e, eb] P^-1 [e, eb]^T for the 2x2 P = [[p00, p01], [p01, p11]], in
+    closed form: (p11 e^2 - 2 p01 e eb + p00 eb^2) / (p00 p11 - p01^2)."""
+    for k in range(e.shape[0]):
+        eb = bias[k] - bias_true[k]
+        out[k] = (p11[k] * e[k] * e[k] - 2.0 * p01[k] * e[k] * eb + p00[k] * eb * eb) / (
+            p00[k] * p11[k] - p01[k] * p01[k]
+        )
 
 
 @jit

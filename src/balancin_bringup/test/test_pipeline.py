@@ -132,3 +132,19 @@ def test_nees_of_bias_kalman_equals_the_linear_solve():
     good[7] = False
     np.testing.assert_allclose(out[good], want[good], rtol=1e-10)
     assert np.isnan(out[3]) and np.isnan(out[7])
+
+
+def test_nees_of_kalman_equals_the_linear_solve():
+    rng = np.random.default_rng(12)
+    n = 400
+    A = rng.normal(size=(n, 2, 2))
+    Pk = A @ A.transpose(0, 2, 1) + 1e-3 * np.eye(2)
+    e = rng.normal(size=(n, 2))
+    e[5] = np.nan  # a rejected sample stays NaN
+    r = dict(theta=e[:, 0], bias=e[:, 1], p00=Pk[:, 0, 0], p01=Pk[:, 0, 1], p11=Pk[:, 1, 1])
+    z = np.zeros(n)
+    out = P.nees_of('kalman', r, z, z, np.zeros((n, 2)))
+    want = np.einsum('ij,ij->i', e, np.linalg.solve(Pk, e[:, :, None])[:, :, 0])
+    ok = np.arange(n) != 5
+    np.testing.assert_allclose(out[ok], want[ok], rtol=1e-9)
+    assert np.isnan(out[5])
