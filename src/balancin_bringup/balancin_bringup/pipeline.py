@@ -428,9 +428,12 @@ def main(argv=None) -> int:
     ap.add_argument('--matched', action='store_true', help='profile overrides MATCHED')
     ap.add_argument(
         '--overlap',
+        nargs='?',
+        const='thread',
         choices=('serial', 'thread', 'process'),
         default='serial',
-        help='simulate/corrupt the next chunk on a second thread or in a child process',
+        help='simulate/corrupt the next chunk on a second thread (--overlap, as before, or '
+        '--overlap thread) or in a child process (--overlap process)',
     )
     a = ap.parse_args(argv)
     sc = Scenario(
