@@ -298,22 +298,33 @@ class ImuErrorModel:
         return u
 
     def _run(self, w: np.ndarray, f: np.ndarray, want_bias: bool):
-        """Batch over (N, 3) inputs a block at a time: inputs are gathered into a
-        cache-sized (B, 6) buffer instead of stacking an (N, 6) copy, and results go
-        straight to the (N, 3) outputs (fresh memory is what costs here).  With the
-        JIT, each block is one compiled pass instead (error_kernel.apply_rows)."""
+        """Batch over (N, 3) inputs a block at a time; results go straight to the
+        (N, 3) outputs (fresh memory is what costs here).  Each block segment goes
+        through the compiled pass (error_kernel.apply_rows) with the JIT, else
+        through the numpy pass ``_apply`` (the same bits)."""
         n = w.shape[0]
         wo, fo = np.empty_like(w), np.empty_like(f)
         bias_out = (np.empty_like(w), np.empty_like(f)) if want_bias else None
-        if HAVE_JIT:
-            self._run_compiled(w, f, wo, fo, bias_out)
-            return wo, fo, bias_out
-        xb = np.empty((self.block_size, 6))
+        segment = self._compiled_segment if HAVE_JIT else self._numpy_segment
+        seg = segment(w, f, wo, fo, bias_out)
         pos = 0
         while pos < n:
             if self._off >= self.block_size:
                 self._next_block()
             m = min(self.block_size - self._off, n - pos)
+            seg(pos, m)
+            self._last_bias = self._blk_bias[self._off + m - 1]
+            self._off += m
+            pos += m
+        self._n += n
+        return wo, fo, bias_out
+
+    def _numpy_segment(self, w, f, wo, fo, bias_out):
+        """seg(pos, m): rows pos..pos+m-1 through ``_apply``; the inputs are gathered
+        into a cache-sized (B, 6) buffer instead of stacking an (N, 6) copy."""
+        xb = np.empty((self.block_size, 6))
+
+        def seg(pos, m):
             sl, rows = slice(self._off, self._off + m), slice(pos, pos + m)
             xb[:m, :3] = w[rows]
             xb[:m, 3:] = f[rows]
@@ -322,39 +333,30 @@ class ImuErrorModel:
             u = self._apply(xb[:m], b, wh)
             wo[rows] = u[:, :3]
             fo[rows] = u[:, 3:]
-            if want_bias:
+            if bias_out is not None:
                 bias_out[0][rows] = b[:, :3]
                 bias_out[1][rows] = b[:, 3:]
-            self._last_bias = self._blk_bias[self._off + m - 1]
-            self._off += m
-            pos += m
-        self._n += n
-        return wo, fo, bias_out
 
-    def _run_compiled(self, w, f, wo, fo, bias_out) -> None:
-        """_run's loop over blocks, each block through apply_rows (same bits)."""
-        n = w.shape[0]
+        return seg
+
+    def _compiled_segment(self, w, f, wo, fo, bias_out):
+        """seg(pos, m): rows pos..pos+m-1 through error_kernel.apply_rows."""
         flags = np.array(
             [self._use_mis, self._use_sf, self._use_nl, self._use_white, self._use_sat,
              self._use_q, bias_out is not None],
         )  # fmt: skip
         bg, ba = bias_out if bias_out is not None else (wo, fo)  # unused without bias
         E0, E1, E2 = self._Ecol
-        pos = 0
-        while pos < n:
-            if self._off >= self.block_size:
-                self._next_block()
-            m = min(self.block_size - self._off, n - pos)
+
+        def seg(pos, m):
             white = self._no_white if self._blk_white is None else self._blk_white
             apply_rows(
                 w, f, pos, m, self._blk_bias, white, self._off, flags, E0, E1, E2,
                 self._gain, self._nl, self._range, self._lsb, self._qlo6, self._qhi6,
                 wo, fo, bg, ba, self._sat_counts,
             )  # fmt: skip
-            self._last_bias = self._blk_bias[self._off + m - 1]
-            self._off += m
-            pos += m
-        self._n += n
+
+        return seg
 
     @staticmethod
     def _check(w_true, f_true):
