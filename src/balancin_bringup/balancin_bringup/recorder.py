@@ -98,6 +98,7 @@ TAKE_NODE = f'_{graph.RECORDER_NODE}_take'
 #: DDS participants (rclpy contexts) the readers are spread over: each brings its own
 #: receive socket (buffer) and receive thread
 PARTICIPANTS = 4
+MAX_PARTICIPANTS = 16
 
 
 def balancin_topic(name: str) -> bool:
@@ -156,56 +157,60 @@ class RecorderNode(GraphNode):
         # the subscriptions live on nodes no executor spins: the take timer empties
         # them in batches, with the message info (sequence numbers) of every sample
         self.take_contexts, self.take_nodes = _take_nodes(self, int(participants))
-        self.streams: dict[str, _Stream] = {}
-        self.max_batch = 0  # the most samples one take found queued on one topic
-        self.explicit = [self.resolve_topic_name(t) for t in (topics or [])]
-        self.discover = not self.explicit or all_balancin or record_all
-        self.record_all = record_all
-        wanted = set(self.explicit)
-        if self.discover:
-            wanted |= {self.resolve_topic_name(t) for t in KNOWN_TOPICS}
-        known = {self.resolve_topic_name(t): ty for t, ty in KNOWN_TOPICS.items()}
-        # chain namespaces (launcher --chain): their topics are known too, so they are
-        # subscribed from the start instead of after discovery (which missed seconds)
-        for ns in chains:
-            for t, ty in KNOWN_TOPICS.items():
-                if not t.startswith('/'):
-                    known[self.resolve_topic_name(f'/{ns.strip("/")}/{t}')] = ty
-        if self.discover:
-            wanted |= set(known)
-        for name in sorted(wanted):
-            if name in known:
-                self._subscribe(name, known[name])
-        self._closed = False
-        self._final = False  # the final report is in the bag: /diagnostics is no longer taken
-        self.pub_diag = self.create_publisher(
-            DiagnosticArray, graph.DIAGNOSTICS.name, DIAGNOSTICS_QOS
-        )
-        self.scan_timer = self.create_timer(scan_period, self.guarded(self._scan))
-        self.take_timer = self.create_timer(take_period, self.guarded(self.take_all))
-        self.flush_timer = self.create_timer(flush_period, self.guarded(self.writer.flush))
-        self.diag_timer = self.create_timer(
-            DIAGNOSTICS_PERIOD, self.guarded(self.publish_diagnostics)
-        )
-        self._scan()
-        # lockstep: a sample is taken once every per-sample topic delivered it
-        self._taken = None
-        self.acker = None
-        # launched graphs: ready once every expected publisher has matched
-        self.ready = None
-        if ready_topics is not None:
-            for name in map(self.resolve_topic_name, ready_topics):
-                if name not in self.streams:
-                    raise bagio.BagError(f'--ready-topics: {name} is not a known graph topic')
-            subs = [self.streams[self.resolve_topic_name(t)].sub for t in ready_topics]
-            self.ready = ReadyReporter(self, subs)
-            if lockstep:
-                ignored = {self.resolve_topic_name(t) for t in lockstep_ignore}
-                # /clock is not one message per sample either (clock_rate)
-                not_per_sample = {graph.DIAGNOSTICS.name, graph.CLOCK.name} | ignored
-                per_sample = {s.topic_name for s in subs} - not_per_sample
-                self._taken = dict.fromkeys(per_sample, 0)
-                self.acker = LockstepAcker(self)
+        try:
+            self.streams: dict[str, _Stream] = {}
+            self.max_batch = 0  # the most samples one take found queued on one topic
+            self.explicit = [self.resolve_topic_name(t) for t in (topics or [])]
+            self.discover = not self.explicit or all_balancin or record_all
+            self.record_all = record_all
+            wanted = set(self.explicit)
+            if self.discover:
+                wanted |= {self.resolve_topic_name(t) for t in KNOWN_TOPICS}
+            known = {self.resolve_topic_name(t): ty for t, ty in KNOWN_TOPICS.items()}
+            # chain namespaces (launcher --chain): their topics are known too, so they are
+            # subscribed from the start instead of after discovery (which missed seconds)
+            for ns in chains:
+                for t, ty in KNOWN_TOPICS.items():
+                    if not t.startswith('/'):
+                        known[self.resolve_topic_name(f'/{ns.strip("/")}/{t}')] = ty
+            if self.discover:
+                wanted |= set(known)
+            for name in sorted(wanted):
+                if name in known:
+                    self._subscribe(name, known[name])
+            self._closed = False
+            self._final = False  # the final report is in the bag: /diagnostics is no longer taken
+            self.pub_diag = self.create_publisher(
+                DiagnosticArray, graph.DIAGNOSTICS.name, DIAGNOSTICS_QOS
+            )
+            self.scan_timer = self.create_timer(scan_period, self.guarded(self._scan))
+            self.take_timer = self.create_timer(take_period, self.guarded(self.take_all))
+            self.flush_timer = self.create_timer(flush_period, self.guarded(self.writer.flush))
+            self.diag_timer = self.create_timer(
+                DIAGNOSTICS_PERIOD, self.guarded(self.publish_diagnostics)
+            )
+            self._scan()
+            # lockstep: a sample is taken once every per-sample topic delivered it
+            self._taken = None
+            self.acker = None
+            # launched graphs: ready once every expected publisher has matched
+            self.ready = None
+            if ready_topics is not None:
+                for name in map(self.resolve_topic_name, ready_topics):
+                    if name not in self.streams:
+                        raise bagio.BagError(f'--ready-topics: {name} is not a known graph topic')
+                subs = [self.streams[self.resolve_topic_name(t)].sub for t in ready_topics]
+                self.ready = ReadyReporter(self, subs)
+                if lockstep:
+                    ignored = {self.resolve_topic_name(t) for t in lockstep_ignore}
+                    # /clock is not one message per sample either (clock_rate)
+                    not_per_sample = {graph.DIAGNOSTICS.name, graph.CLOCK.name} | ignored
+                    per_sample = {s.topic_name for s in subs} - not_per_sample
+                    self._taken = dict.fromkeys(per_sample, 0)
+                    self.acker = LockstepAcker(self)
+        except BaseException:  # a refused option: no participant may outlive the node
+            self._release_take_nodes()
+            raise
 
     def _wants(self, name: str) -> bool:
         if name in self.explicit:
@@ -381,18 +386,23 @@ class RecorderNode(GraphNode):
 
     def destroy_node(self):
         self.close()
+        self._release_take_nodes()
+        return super().destroy_node()
+
+    def _release_take_nodes(self) -> None:
         for n in self.take_nodes:
             n.destroy_node()
         for c in self.take_contexts:
             c.try_shutdown()
-        return super().destroy_node()
 
 
 def _take_nodes(node, participants: int):
     """``participants`` hidden take nodes: the first in ``node``'s context, each other
     one in a context of its own (a DDS participant, same domain and profile)."""
-    if participants < 1:
-        raise bagio.BagError(f'participants must be >= 1 (got {participants})')
+    if not 1 <= participants <= MAX_PARTICIPANTS:
+        raise bagio.BagError(
+            f'--participants must be in 1..{MAX_PARTICIPANTS} (got {participants})'
+        )
     contexts = []
     for _ in range(participants - 1):
         ctx = rclpy.Context()
@@ -506,13 +516,13 @@ def parse_args(argv=None):
         default=PARTICIPANTS,
         metavar='N',
         help=f'DDS participants the readers are spread over, each with its own receive '
-        f'socket and thread (default {PARTICIPANTS}, range 1-16)',
+        f'socket and thread (default {PARTICIPANTS}, range 1-{MAX_PARTICIPANTS})',
     )
     a = p.parse_args(argv)
     if min(a.flush_period, a.scan_period, a.take_period) <= 0 or a.depth < 1:
         p.error('--flush-period, --scan-period, --take-period and --depth must be > 0')
-    if not 1 <= a.participants <= 16:
-        p.error(f'--participants must be in 1..16 (got {a.participants})')
+    if not 1 <= a.participants <= MAX_PARTICIPANTS:
+        p.error(f'--participants must be in 1..{MAX_PARTICIPANTS} (got {a.participants})')
     return a
 
 
