@@ -16,6 +16,13 @@ def _get(d, *keys, default=None):
     return d
 
 
+def _losses(run: dict) -> str:
+    """'**zero loss**', or the messages lost by graph readers and the bag together."""
+    if run.get('zero_loss'):
+        return '**zero loss**'
+    return f'lost {run.get("graph_lost", 0) + (run.get("bag_lost_total") or 0):,}'
+
+
 def render(res: dict) -> str:
     b = {k: v.get('figures', {}) for k, v in res['benches'].items()}
     m0, m1 = res['machine_start'], res.get('machine_end', {})
@@ -128,21 +135,18 @@ def render(res: dict) -> str:
         )
     for r in _get(b, 'graph_sweep', 'runs', default=[]):
         lat = r.get('latency_ms') or {}
-        lost = r.get('graph_lost', 0) + (r.get('bag_lost_total') or 0)
         row(
             f'Graph in real time, {r["rate_hz"]:g} Hz, {r["duration_s"]:g} s, recorder '
             f'{"on" if r.get("recorder") else "off"}',
-            f'{"**zero loss**" if r.get("zero_loss") else f"lost {lost:,}"}; latency p50 / p99 / '
+            f'{_losses(r)}; latency p50 / p99 / '
             f'max {lat.get("p50", float("nan")):.1f} / {lat.get("p99", float("nan")):.1f} / '
             f'{lat.get("max", float("nan")):.1f} ms; graph CPU {r.get("cpu_total_pct", 0):.0f} % '
             f'of a core; load {r["load_start"][0]:.1f} → {r["load_end"][0]:.1f}',
         )
     for r in _get(b, 'realtime_factor', 'runs', default=[]):
-        lost = r.get('graph_lost', 0) + (r.get('bag_lost_total') or 0)
         row(
             f'Faster than real time at {r["rate_hz"]:g} Hz, {r["mode"]}, {r["rtf"]:g}× requested',
-            f'{r["achieved_ratio"]:.1f}× achieved, '
-            f'{"**zero loss**" if r.get("zero_loss") else f"lost {lost:,}"}',
+            f'{r["achieved_ratio"]:.1f}× achieved, {_losses(r)}',
         )
     return '\n'.join(lines)
 

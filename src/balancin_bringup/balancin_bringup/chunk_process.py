@@ -27,6 +27,8 @@ import numpy as np
 
 #: rows of a slot: t, theta, w(3), f(3), bias_gyro(3), bias_accel(3)
 COLUMNS = 14
+#: first row of each (n, 3) array in a slot: w, f, bias_gyro, bias_accel
+_TRIADS = (2, 5, 8, 11)
 SLOTS = 2
 #: wall seconds between two checks that the child is still alive
 POLL_S = 1.0
@@ -41,7 +43,7 @@ def _pack(slot: np.ndarray, s: dict, w, f, bg, ba) -> int:
     n = len(s['t'])
     slot[0, :n] = s['t']
     slot[1, :n] = s['theta']
-    for row, a in ((2, w), (5, f), (8, bg), (11, ba)):
+    for row, a in zip(_TRIADS, (w, f, bg, ba)):
         slot[row : row + 3, :n] = a.T
     return n
 
@@ -49,7 +51,7 @@ def _pack(slot: np.ndarray, s: dict, w, f, bg, ba) -> int:
 def _unpack(slot: np.ndarray, n: int):
     """Fresh C-contiguous arrays with the values the producer returned."""
     s = {'t': slot[0, :n].copy(), 'theta': slot[1, :n].copy()}
-    w, f, bg, ba = (np.ascontiguousarray(slot[r : r + 3, :n].T) for r in (2, 5, 8, 11))
+    w, f, bg, ba = (np.ascontiguousarray(slot[r : r + 3, :n].T) for r in _TRIADS)
     return s, w, f, bg, ba
 
 

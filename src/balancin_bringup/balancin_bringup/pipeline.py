@@ -202,12 +202,12 @@ def nees_of(kind: str, r: dict, theta_true, bias_true, accel_true) -> np.ndarray
     e = r['theta'] - theta_true
     if kind == 'complementary':
         return e * e / r['p00']
-    out = np.empty(len(e))
     if kind == 'kalman':
+        out = np.empty(len(e))
         _nees2(e, r['bias'], bias_true, r['p00'], r['p01'], r['p11'], out)
         return out
     err = np.column_stack([e, r['bias'] - bias_true, r['accel_bias'] - accel_true])
-    out[:] = np.nan
+    out = np.full(len(e), np.nan)
     _nees_chol(r['P_full'], err, r['accepted'], out)
     return out
 
