@@ -25,7 +25,7 @@ import struct
 from collections import OrderedDict
 from typing import Sequence
 
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 #: the stamp of a std_msgs/Header, the first patched fields of most messages
 STAMP = ('header.stamp.sec', 'header.stamp.nanosec')
@@ -81,6 +81,65 @@ def expand(prototype, fields: Sequence[str]) -> list:
     return out
 
 
+def locate(prototype, paths: Sequence[str], base: bytes) -> list:
+    """[(offset, struct code)] of every path in ``base`` (the serialised
+    ``prototype``): each field is set to its own probe value, the message
+    serialised once, and every probe's bytes must be found exactly once, at an
+    offset aligned to its size; a second set of probes must give the same
+    offsets.  ValueError when the layout cannot be pinned down that way."""
+    if base[1] != 1:  # encapsulation: CDR_LE
+        raise ValueError('only little-endian CDR is supported')
+    original = [_get(prototype, p) for p in paths]
+    codes = [_INT_CODES.get(p.rsplit('.', 1)[-1], 'd') for p in paths]
+    for p, v, c in zip(paths, original, codes):
+        if c == 'd' and not isinstance(v, float):
+            raise TypeError(f'{p}: not a float64 or a stamp field')
+    found = []
+    for trial in (1, 2):
+        probes = [
+            (0x5A5A5A5A - 64 * trial - i) if c != 'd' else _PROBES[trial - 1] * (1 + i)
+            for i, c in enumerate(codes)
+        ]
+        try:
+            for p, v in zip(paths, probes):
+                _set(prototype, p, v)
+            data = serialize_message(prototype)
+        finally:
+            for p, v in zip(paths, original):
+                _set(prototype, p, v)
+        if len(data) != len(base):
+            raise ValueError('the numeric fields change the layout')
+        offsets = []
+        for p, v, c in zip(paths, probes, codes):
+            pattern = struct.pack('<' + c, v)
+            off = data.find(pattern)
+            if off < 0 or data.find(pattern, off + 1) >= 0 or (off - 4) % len(pattern):
+                raise ValueError(f'{p}: its bytes were not found at one aligned place')
+            offsets.append(off)
+        found.append(offsets)
+    if found[0] != found[1]:
+        raise ValueError('the two probes disagree on the offsets')
+    return list(zip(found[0], codes))
+
+
+def group_runs(slots) -> list:
+    """Runs of adjacent slots: [(offset, Struct, first index, end index)]."""
+    if [o for o, _ in slots] != sorted(o for o, _ in slots):
+        raise ValueError('fields must be listed in their serialised order')
+    runs = []
+    start = 0
+    for i in range(1, len(slots) + 1):
+        if i < len(slots):
+            off, code = slots[i]
+            prev_off, prev_code = slots[i - 1]
+            if off == prev_off + struct.calcsize(prev_code):
+                continue
+        fmt = '<' + ''.join(code for _, code in slots[start:i])
+        runs.append((slots[start][0], struct.Struct(fmt), start, i))
+        start = i
+    return runs
+
+
 class CdrTemplate:
     """CDR bytes of ``prototype`` with the numeric ``fields`` rewritten by pack()."""
 
@@ -89,69 +148,12 @@ class CdrTemplate:
         self._proto = prototype  # probed in place and restored; kept for the fallback
         self._base = serialize_message(prototype)
         try:
-            self._runs = self._group(self._locate(prototype))
+            self._runs = group_runs(locate(prototype, self.paths, self._base))
         except ValueError as exc:
             self._runs = None  # serialise each message instead (always correct)
             self.fallback_reason = str(exc)
         else:
             self.fallback_reason = ''
-
-    def _locate(self, prototype):
-        """[(offset, struct code)] of every path: each field is set to its own
-        probe value, the message serialised once, and every probe's bytes must be
-        found exactly once, at an offset aligned to its size; a second set of
-        probes must give the same offsets."""
-        if self._base[1] != 1:  # encapsulation: CDR_LE
-            raise ValueError('only little-endian CDR is supported')
-        original = [_get(prototype, p) for p in self.paths]
-        codes = [_INT_CODES.get(p.rsplit('.', 1)[-1], 'd') for p in self.paths]
-        for p, v, c in zip(self.paths, original, codes):
-            if c == 'd' and not isinstance(v, float):
-                raise TypeError(f'{p}: not a float64 or a stamp field')
-        found = []
-        for trial in (1, 2):
-            probes = [
-                (0x5A5A5A5A - 64 * trial - i) if c != 'd' else _PROBES[trial - 1] * (1 + i)
-                for i, c in enumerate(codes)
-            ]
-            try:
-                for p, v in zip(self.paths, probes):
-                    _set(prototype, p, v)
-                data = serialize_message(prototype)
-            finally:
-                for p, v in zip(self.paths, original):
-                    _set(prototype, p, v)
-            if len(data) != len(self._base):
-                raise ValueError('the numeric fields change the layout')
-            offsets = []
-            for p, v, c in zip(self.paths, probes, codes):
-                pattern = struct.pack('<' + c, v)
-                off = data.find(pattern)
-                if off < 0 or data.find(pattern, off + 1) >= 0 or (off - 4) % len(pattern):
-                    raise ValueError(f'{p}: its bytes were not found at one aligned place')
-                offsets.append(off)
-            found.append(offsets)
-        if found[0] != found[1]:
-            raise ValueError('the two probes disagree on the offsets')
-        return list(zip(found[0], codes))
-
-    @staticmethod
-    def _group(slots):
-        """Runs of adjacent slots: [(offset, Struct, first index, end index)]."""
-        if [o for o, _ in slots] != sorted(o for o, _ in slots):
-            raise ValueError('fields must be listed in their serialised order')
-        runs = []
-        start = 0
-        for i in range(1, len(slots) + 1):
-            if i < len(slots):
-                off, code = slots[i]
-                prev_off, prev_code = slots[i - 1]
-                if off == prev_off + struct.calcsize(prev_code):
-                    continue
-            fmt = '<' + ''.join(code for _, code in slots[start:i])
-            runs.append((slots[start][0], struct.Struct(fmt), start, i))
-            start = i
-        return runs
 
     def pack(self, *values) -> bytes:
         """The serialised message with ``values`` (in ``paths`` order) written in."""
@@ -183,3 +185,82 @@ class TemplateCache:
         else:
             self._cache.move_to_end(key)
         return tpl
+
+
+def _string_length_offset(msg_type) -> int:
+    """Byte offset of header.frame_id's CDR length field in serialised ``msg_type``."""
+    short, long_ = msg_type(), msg_type()
+    short.header.frame_id, long_.header.frame_id = '', 'abc'
+    a, b = serialize_message(short), serialize_message(long_)
+    at = next(i for i, (x, y) in enumerate(zip(a, b)) if x != y)
+    if (
+        int.from_bytes(a[at : at + 4], 'little') != 1
+        or int.from_bytes(b[at : at + 4], 'little') != 4
+    ):
+        raise ValueError(f'{msg_type.__name__}: header.frame_id length not found')
+    return at
+
+
+class CdrReader:
+    """The numeric ``fields`` of serialised ``msg_type`` messages, read in place.
+
+    The inverse of :class:`CdrTemplate`, for a raw subscription
+    (``create_subscription(..., raw=True)``): taking bytes and unpacking a few
+    numbers costs far less than rclpy building the Python message
+    (docs/performance.md).  The message's only variable-length part must be
+    ``header.frame_id`` (sensor_msgs/Imu, geometry_msgs/Vector3Stamped): its
+    length fixes every other offset, so one layout is found per frame_id
+    length, by the same probes as CdrTemplate's, and kept (at most ``size``
+    lengths, least recently used dropped).  Anything the layout does not fit
+    exactly (another length, big-endian CDR, a missing terminator, a frame_id
+    that is not UTF-8) is read by ``deserialize_message`` instead: slower,
+    never wrong.  Bytes that do not deserialise raise rclpy's RMWError (a
+    RuntimeError)."""
+
+    def __init__(self, msg_type, fields: Sequence[str], size: int = 4):
+        self._type = msg_type
+        self.paths = expand(msg_type(), fields)
+        self._len_at = _string_length_offset(msg_type)
+        self._size = size
+        self._layouts: OrderedDict = OrderedDict()  # frame_id CDR length -> (size, runs) | None
+
+    def _layout(self, n: int):
+        """(message size, runs) for a frame_id of CDR length ``n`` (with its NUL)."""
+        lay = self._layouts.get(n, False)
+        if lay is False:
+            proto = self._type()
+            proto.header.frame_id = 'x' * (n - 1)
+            base = serialize_message(proto)
+            try:
+                lay = (len(base), group_runs(locate(proto, self.paths, base)))
+            except ValueError:
+                lay = None  # this length always takes the slow path
+            self._layouts[n] = lay
+            if len(self._layouts) > self._size:
+                self._layouts.popitem(last=False)
+        else:
+            self._layouts.move_to_end(n)
+        return lay
+
+    def read(self, data: bytes) -> tuple:
+        """(frame_id, values in ``paths`` order) of one serialised message."""
+        at = self._len_at
+        if len(data) >= at + 5 and data[1] == 1:
+            n = int.from_bytes(data[at : at + 4], 'little')
+            end = at + 3 + n  # index of the string's NUL
+            lay = self._layout(n) if 0 < n and end < len(data) and data[end] == 0 else None
+            if lay is not None and lay[0] == len(data):
+                try:
+                    frame = data[at + 4 : end].decode()
+                except UnicodeDecodeError:
+                    pass
+                else:
+                    values = ()
+                    for off, st, _, _ in lay[1]:
+                        values += st.unpack_from(data, off)
+                    return frame, values
+        return self._deserialize(data)
+
+    def _deserialize(self, data: bytes) -> tuple:
+        msg = deserialize_message(data, self._type)
+        return msg.header.frame_id, tuple(_get(msg, p) for p in self.paths)

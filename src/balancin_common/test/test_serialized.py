@@ -1,5 +1,6 @@
 """CdrTemplate: the bytes it packs deserialise (with rclpy's own serializer) to
-the same message, field for field.  Bytes are not compared: the middleware
+the same message, field for field.  CdrReader: what it reads from rclpy's bytes
+equals the fields of rclpy's own deserialisation.  Bytes are not compared: the middleware
 leaves its alignment padding uninitialised, so two serialisations of one
 message may differ there."""
 
@@ -12,7 +13,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
-from balancin_common.serialized import CdrTemplate, TemplateCache, expand
+from balancin_common.serialized import CdrReader, CdrTemplate, TemplateCache, expand
 
 IMU_FIELDS = (
     'header.stamp.sec',
@@ -122,3 +123,48 @@ def test_cache_is_bounded():
     for key in ('a', 'b', 'a', 'c', 'b', 'a'):
         cache.get(key)
     assert made == ['a', 'b', 'c', 'b', 'a']  # 'a' kept by its reuse, then evicted
+
+
+READ_FIELDS = ('header.stamp.sec', 'header.stamp.nanosec') + IMU_FIELDS[7:]
+
+
+@pytest.mark.parametrize('frame_id', ['', 'imu_link', 'x' * 13, 'ü' * 7, 'long' * 5000])
+def test_reader_equals_rclpy_deserialisation(frame_id):
+    reader = CdrReader(Imu, READ_FIELDS)
+    assert len(reader.paths) == 2 + 3 + 9 + 3 + 9
+    rng = np.random.default_rng(5)
+    paths = expand(Imu(), IMU_FIELDS)
+    for _ in range(20):
+        msg = Imu()
+        msg.header.frame_id = frame_id
+        vals = _values(paths, rng)
+        vals[10] = math.nan  # angular_velocity_covariance[0]
+        vals[20] = -math.inf  # linear_acceleration.x
+        _set_all(msg, paths, vals)
+        data = serialize_message(msg)
+        frame, got = reader.read(data)
+        want = deserialize_message(data, Imu)
+        assert frame == want.header.frame_id == frame_id
+        expected = [vals[paths.index(p)] for p in reader.paths]
+        assert len(got) == len(expected)
+        for g, e in zip(got, expected):
+            assert g == e or (math.isnan(g) and math.isnan(e)), (g, e)
+    assert reader._layouts  # the fast path was taken, not only the fallback
+
+
+def test_reader_falls_back_and_refuses_garbage():
+    reader = CdrReader(Imu, READ_FIELDS, size=2)
+    msg = Imu()
+    msg.header.frame_id = 'imu_link'
+    msg.header.stamp.sec, msg.angular_velocity.x = 7, 0.25
+    data = serialize_message(msg)
+    # trailing bytes: the layout's size does not fit, rclpy reads it (and ignores them)
+    frame, vals = reader.read(data + b'\x00\x00')
+    assert frame == 'imu_link' and vals[0] == 7 and vals[2] == 0.25
+    for bad in (b'', data[:4], data[:-5], b'\x00\x01\x00\x00' + b'\xff' * 400):
+        with pytest.raises(RuntimeError):
+            reader.read(bad)
+    for n in range(1, 6):  # ever new frame_id lengths: at most ``size`` layouts kept
+        msg.header.frame_id = 'f' * n
+        assert reader.read(serialize_message(msg))[0] == 'f' * n
+    assert len(reader._layouts) <= 2

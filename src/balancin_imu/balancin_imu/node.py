@@ -51,7 +51,7 @@ from balancin_common.lockstep import ACK_SPEC, LockstepAcker
 from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
-from balancin_common.serialized import STAMP, CdrTemplate, fields_of
+from balancin_common.serialized import STAMP, CdrReader, CdrTemplate, fields_of
 from balancin_common.stamps import NS_PER_S, split_ns
 from balancin_imu import catalog
 from balancin_imu.error_model import STATIC_BIAS_MODES, ErrorOptions, ImuErrorModel
@@ -70,7 +70,7 @@ TERMS = (
     'saturation',
     'quantisation',
 )
-REJECT_REASONS = ('nonfinite', 'time_backwards', 'duplicate_stamp', 'nonfinite_output')
+REJECT_REASONS = ('malformed', 'nonfinite', 'time_backwards', 'duplicate_stamp', 'nonfinite_output')
 AXES = ('x', 'y', 'z')
 
 SPECS = [
@@ -247,12 +247,17 @@ class ImuNode(GraphNode):
         )
         self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, 10)
         self.sent = {p.topic_name: 0 for p in (self.pub_imu, self.pub_gbias, self.pub_abias)}
+        # taken as bytes, only the stamp, rate and specific force unpacked (serialized.py)
+        self._reader = CdrReader(
+            Imu, STAMP + fields_of('angular_velocity') + fields_of('linear_acceleration')
+        )
         self.sub = self.create_subscription(
             Imu,
             TRUTH_TOPIC,
             self.guarded(self._take),
             INPUT_QOS,
             event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost),
+            raw=True,
         )
         try:
             outputs = wanted_outputs(
@@ -276,10 +281,11 @@ class ImuNode(GraphNode):
         )
 
     # -- input ----------------------------------------------------------------
-    def _take(self, msg: Imu) -> None:
-        """One ground-truth sample, accepted or not; lockstep hears that it was taken."""
+    def _take(self, data: bytes) -> None:
+        """One serialised ground-truth sample, accepted or not; lockstep hears that it
+        was taken."""
         self.received += 1
-        self._on_truth(msg)
+        self._on_truth(data)
         if self.acker is not None:
             self.acker.taken(self.received)
 
@@ -294,11 +300,13 @@ class ImuNode(GraphNode):
             f'dropped ground-truth IMU sample ({reason}): {detail}; {self.rejected[reason]} so far',
         )
 
-    def _on_truth(self, msg: Imu) -> None:
-        st = msg.header.stamp
-        t_ns = st.sec * NS_PER_S + st.nanosec
-        w, a = msg.angular_velocity, msg.linear_acceleration
-        wx, wy, wz, fx, fy, fz = w.x, w.y, w.z, a.x, a.y, a.z
+    def _on_truth(self, data: bytes) -> None:
+        try:
+            sec, nsec, wx, wy, wz, fx, fy, fz = self._reader.read(data)[1]
+        except RuntimeError as exc:  # rclpy's RMWError: not a sensor_msgs/Imu
+            self._reject('malformed', str(exc))
+            return
+        t_ns = sec * NS_PER_S + nsec
         if not math.isfinite(wx + wy + wz + fx + fy + fz) and not all(
             math.isfinite(x) for x in (wx, wy, wz, fx, fy, fz)
         ):

@@ -1,10 +1,14 @@
 """Hostile ground truth into the IMU node, property-based (hypothesis): never a crash,
-never a non-finite imu/data_raw, and received = published + rejected-by-reason."""
+never a non-finite imu/data_raw, and received = published + rejected-by-reason.
+
+The node takes its input as bytes, so the examples are fed as the bytes rclpy
+serialises, some of them cut short (not a sensor_msgs/Imu: ``malformed``)."""
 
 import math
 
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 
 from balancin_common.testing import Collector, spin_until
@@ -14,6 +18,8 @@ HOSTILE = [math.nan, math.inf, -math.inf, 1e308, -1e308, 0.0]
 value = st.one_of(st.sampled_from(HOSTILE), st.floats(-50.0, 50.0))
 stamp = st.one_of(st.just(None), st.sampled_from([0, 5, 2**31 * 10**9 - 1]))
 frame = st.one_of(st.just('imu_link'), st.just(''), st.text(min_size=200, max_size=300))
+#: None: the whole message; n: its first n bytes only
+cut = st.one_of(st.none(), st.none(), st.integers(0, 200))
 
 
 def _truth(t_ns, w, f, fr):
@@ -34,7 +40,9 @@ def _truth(t_ns, w, f, fr):
 )
 @given(
     msgs=st.lists(
-        st.tuples(stamp, st.tuples(value, value, value), st.tuples(value, value, value), frame),
+        st.tuples(
+            stamp, st.tuples(value, value, value), st.tuples(value, value, value), frame, cut
+        ),
         min_size=3,
         max_size=30,
     )
@@ -48,11 +56,13 @@ def test_imu_node_counts_every_rejection_and_publishes_finite(ros, executor, msg
     try:
         assert spin_until(executor, lambda: node.pub_imu.get_subscription_count() > 0, 10.0)
         t = 10**12
-        for forced, w, f, fr in msgs:
+        for forced, w, f, fr, n in msgs:
             t += 10_000_000
-            node._take(_truth(forced if forced is not None else t, w, f, fr))
+            data = serialize_message(_truth(forced if forced is not None else t, w, f, fr))
+            node._take(data if n is None else data[:n])
         assert not node.done.done(), 'a callback failed'
         assert node.received == len(msgs) == node.published + sum(node.rejected.values())
+        assert node.rejected['malformed'] == sum(n is not None for *_, n in msgs)
         assert spin_until(executor, lambda: len(out) == node.published, 10.0)
         for m in out.msgs:
             vals = [

@@ -249,6 +249,7 @@ def test_bad_input_counted_warned_dropped_and_never_nan(ros, executor):
     node = rig.node
     assert node.published == len(rig.out) == len(good) == 6
     assert node.rejected == {
+        'malformed': 0,
         'nonfinite': 3,
         'time_backwards': 1,
         'duplicate_stamp': 1,

@@ -7,8 +7,9 @@ are relative, so ``-r __ns:=/x`` namespaces the node
 and ``-r imu/data:=complementary/imu/data`` moves an output; only
 ``/diagnostics`` is absolute (the ROS convention for the aggregator).
 
-Subscribes ``imu/data_raw`` (sensor_msgs/Imu): angular_velocity.x (pivot axis)
-and linear_acceleration.y/.z are used; the other fields pass through.
+Subscribes ``imu/data_raw`` (sensor_msgs/Imu, taken as bytes and read in place):
+angular_velocity.x (pivot axis) and linear_acceleration.y/.z are used; the other
+fields pass through; bytes that do not deserialise are counted as ``malformed``.
 
 Publishes, stamped with the *input* stamp (the node never reads a clock for
 the data path):
@@ -59,8 +60,8 @@ from balancin_common.lockstep import ACK_SPEC, LockstepAcker
 from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
-from balancin_common.serialized import STAMP, CdrTemplate, TemplateCache, fields_of
-from balancin_common.stamps import to_ns, to_seconds
+from balancin_common.serialized import STAMP, CdrReader, CdrTemplate, TemplateCache, fields_of
+from balancin_common.stamps import to_ns
 from balancin_imu.catalog import as_axes, load_profile, profile_names
 from balancin_kf.estimator import KINDS, REASONS, SATURATION_FRACTION, Rejection, TiltEstimator
 from balancin_kf.noise import FilterNoise, filter_noise
@@ -75,8 +76,16 @@ NIS_ALPHA = 1e-3
 DIAG_PERIOD = 1.0  # s, steady clock
 STALE_CHECK = 0.1  # s, steady clock
 
-# reasons that drop the sample (nothing is published for it)
-DROPPED = ('nonfinite', 'duplicate_stamp', 'numerical')
+#: what the node reads of each imu/data_raw message, in this order: the raw bytes
+#: are taken and only these numbers unpacked (serialized.CdrReader), cheaper than
+#: rclpy building the Python message (docs/performance.md)
+INPUT_FIELDS = (
+    STAMP
+    + fields_of('angular_velocity')
+    + ('angular_velocity_covariance',)
+    + fields_of('linear_acceleration')
+    + ('linear_acceleration_covariance',)
+)
 
 _PROFILES = tuple(profile_names())
 
@@ -326,7 +335,7 @@ class KalmanFilterNode(GraphNode):
         super().__init__(name, **kwargs)
         self.params = ParameterTable(self, SPECS, cross_check, self._on_change)
         self._build()
-        self.node_counts = {'nonfinite': 0, 'saturated_gyro': 0}
+        self.node_counts = {'nonfinite': 0, 'saturated_gyro': 0, 'malformed': 0}
         self.received = 0
         self.published = 0
         self._win = self._window_start()
@@ -346,12 +355,14 @@ class KalmanFilterNode(GraphNode):
         )
         # input_lost: DDS SAMPLE_LOST, samples the writer dropped before this reader had them
         self.input_lost = 0
+        self._reader = CdrReader(Imu, INPUT_FIELDS)
         self.sub = self.create_subscription(
             Imu,
             graph.IMU_RAW.name,
             self.guarded(self._take),
             INPUT_QOS,
             event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost),
+            raw=True,
         )
         # /clock going backwards (a looping bag, a restarted simulator) confirms a time
         # jump at once; a stray input stamp alone does not (estimator.py)
@@ -408,9 +419,9 @@ class KalmanFilterNode(GraphNode):
         self.get_logger().info(f'parameters {sorted(names)} changed: filter restarted')
 
     # -- data path ----------------------------------------------------------
-    def _take(self, msg: Imu) -> None:
-        """One input sample, accepted or not; lockstep hears that it was taken."""
-        self._on_imu(msg)
+    def _take(self, data: bytes) -> None:
+        """One serialised input sample, accepted or not; lockstep hears that it was taken."""
+        self._on_imu(data)
         if self.acker is not None:
             self.acker.taken(self.received)
 
@@ -446,27 +457,28 @@ class KalmanFilterNode(GraphNode):
         """DDS SAMPLE_LOST on the input: counted, reported in /diagnostics."""
         self.input_lost += status.total_count_change
 
-    def _on_imu(self, msg: Imu) -> None:
+    def _on_imu(self, data: bytes) -> None:
         self._last_input = time.monotonic()
         self.received += 1
         self._win['received'] += 1
-        w, a = msg.angular_velocity, msg.linear_acceleration
-        t = to_seconds(msg.header.stamp)
+        try:
+            frame, v = self._reader.read(data)
+        except RuntimeError as exc:  # rclpy's RMWError: not a sensor_msgs/Imu
+            self.node_counts['malformed'] += 1
+            self.warn_throttled('malformed', f'malformed {graph.IMU_RAW.name} message: {exc}')
+            return
+        sec, nsec, gx, wy, wz = v[:5]
+        fy, fz = v[15], v[16]
+        t = sec + 1e-9 * nsec
+        # Fields the filter does not use still reach the output: refuse them too
+        # (rate y, z, the covariances and accel x; the estimator checks its own three).
         isf = math.isfinite
-        # Fields the filter does not use still reach the output: refuse them too.
-        if not (
-            isf(w.y)
-            and isf(w.z)
-            and isf(a.x)
-            and all(map(isf, msg.angular_velocity_covariance))
-            and all(map(isf, msg.linear_acceleration_covariance))
-        ):
+        if not (isf(wy) and isf(wz) and isf(v[14]) and all(map(isf, v[5:14] + v[17:26]))):
             self.node_counts['nonfinite'] += 1
             self.warn_throttled(
                 'nonfinite', f'non-finite value in an IMU message at t={t:.6f} s: dropped'
             )
             return
-        gx, fy, fz = w.x, a.y, a.z
         if abs(gx) >= self.gyro_range:
             # clipped rate: the prediction uses it (lower bound of the truth); the
             # accelerometer updates pull the tilt back once it is in range again
@@ -495,17 +507,16 @@ class KalmanFilterNode(GraphNode):
             self._win['nis_sum'] += r.nis
             self._win['nis_n'] += 1
         self.last_result = r
-        self._publish(msg, r)
+        self._publish(frame, v, r)
 
-    def _publish(self, msg: Imu, r) -> None:
+    def _publish(self, frame: str, v: tuple, r) -> None:
         """/imu/data, the estimate and the bias topics, as CDR bytes patched from
-        templates of the input's frame_id (serialized.py)."""
+        templates of the input's frame_id (serialized.py); ``v`` is the input's
+        INPUT_FIELDS."""
         P = r.P
-        h = msg.header
-        sec, nsec = h.stamp.sec, h.stamp.nanosec
-        imu, vec = self._cdr.get(h.frame_id)
-        w, a = msg.angular_velocity, msg.linear_acceleration
-        wc = list(msg.angular_velocity_covariance)
+        sec, nsec = v[0], v[1]
+        imu, vec = self._cdr.get(frame)
+        wc = list(v[5:14])
         base = wc[0] if any(wc) else self.model_rate_var
         wc[0] = base + float(P[1, 1])
         oc = (
@@ -521,8 +532,7 @@ class KalmanFilterNode(GraphNode):
         )
         self.pub_imu.publish(
             imu.pack(
-                sec, nsec, *quaternion_x(r.theta), *oc, r.omega, w.y, w.z, *wc,
-                a.x, a.y, a.z, *msg.linear_acceleration_covariance,
+                sec, nsec, *quaternion_x(r.theta), *oc, r.omega, v[3], v[4], *wc, *v[14:26],
             )
         )  # fmt: skip
         self.pub_est.publish(self._est_cdr.pack(sec, nsec, r.theta, r.omega))
@@ -538,6 +548,7 @@ class KalmanFilterNode(GraphNode):
         c = dict(self.est.counters)
         c['nonfinite'] += self.node_counts['nonfinite']
         c['saturated_gyro'] = self.node_counts['saturated_gyro']
+        c['malformed'] = self.node_counts['malformed']
         return c
 
     def _window_start(self) -> dict:
@@ -610,7 +621,7 @@ class KalmanFilterNode(GraphNode):
             ('theta_rad', 'nan' if r is None else f'{r.theta:.6g}'),
             ('bias_rad_s', 'nan' if r is None else f'{r.bias:.6g}'),
         ]
-        for k in REASONS + ('saturated_gyro', 'resets', 'accepted', 'updates'):
+        for k in REASONS + ('saturated_gyro', 'malformed', 'resets', 'accepted', 'updates'):
             kv.append((f'count.{k}', str(counts[k])))
         st.values = [KeyValue(key=k, value=val) for k, val in kv]
         return st

@@ -11,6 +11,7 @@ import math
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 
 from balancin_common.testing import Collector, spin_until
@@ -72,10 +73,12 @@ def _imu(t_ns, gx, fy, fz, frame):
 
 stamp_ns = st.one_of(st.just(None), st.sampled_from([0, 2**31 * 10**9 - 1]))
 frame = st.one_of(st.just('imu_link'), st.just(''), st.text(min_size=200, max_size=300))
+#: None: the whole message; n: its first n bytes only (the node takes bytes)
+cut = st.one_of(st.none(), st.none(), st.integers(0, 200))
 
 
 @settings(max_examples=40, **SETTINGS)
-@given(msgs=st.lists(st.tuples(stamp_ns, value, value, value, frame), min_size=5, max_size=40))
+@given(msgs=st.lists(st.tuples(stamp_ns, value, value, value, frame, cut), min_size=5, max_size=40))
 def test_filter_node_publishes_only_finite_messages(ros, executor, msgs):
     node = KalmanFilterNode()
     probe = ros.create_node('hostile_probe')
@@ -85,9 +88,10 @@ def test_filter_node_publishes_only_finite_messages(ros, executor, msgs):
     try:
         assert spin_until(executor, lambda: node.pub_imu.get_subscription_count() > 0, 10.0)
         t = 10**12
-        for i, (forced, gx, fy, fz, fr) in enumerate(msgs):
+        for forced, gx, fy, fz, fr, n in msgs:
             t += 10_000_000
-            node._take(_imu(forced if forced is not None else t, gx, fy, fz, fr))
+            data = serialize_message(_imu(forced if forced is not None else t, gx, fy, fz, fr))
+            node._take(data if n is None else data[:n])
         assert not node.done.done(), 'a callback failed'
         assert node.received == len(msgs)
         assert spin_until(executor, lambda: len(out) == node.published, 10.0)
@@ -101,7 +105,9 @@ def test_filter_node_publishes_only_finite_messages(ros, executor, msgs):
             ]
             assert all(math.isfinite(v) for v in vals), vals
         dropped = node.received - node.published
+        assert node.node_counts['malformed'] == sum(n is not None for *_, n in msgs)
         counted = sum(node.est.counters[r] for r in REASONS) + node.node_counts['nonfinite']
+        counted += node.node_counts['malformed']
         assert counted >= dropped
     finally:
         for n in (node, probe):
