@@ -82,6 +82,7 @@ import time
 from pathlib import Path
 
 from balancin_bringup import bagio
+from balancin_common import graph
 from balancin_common.testing import kill_group
 
 HERE = Path(__file__).resolve().parent
@@ -418,13 +419,14 @@ def run_config(cfg, args, workdir):
 
 def bag_summary(bag: Path, rate: float, duration: float) -> dict:
     """What the recorder got: run.json's delivery table, and the stamps missing in the bag
-    of every topic that carries one message per sample (stamps k / rate, k = 1 .. N)."""
+    of every graph topic that carries one message per sample (graph.per_sample; stamps
+    k / rate, k = 1 .. N) and was published."""
     if not (bag / 'run.json').exists():
         return {'error': 'no run.json (the launcher did not finish)'}
     delivery = json.loads((bag / 'run.json').read_text())['delivery']
     sent = {t: d['sent'] for t, d in delivery['sent'].items()}
     n = int(round(rate * duration))
-    per_sample = [t for t, c in sent.items() if c >= n]
+    per_sample = [t for t, c in sent.items() if c and graph.per_sample(t)]
     stamps = {t: set() for t in per_sample}
     with bagio.open_bag(bag) as rd:
         for topic, _, t_ns, _ in rd.messages(per_sample):

@@ -203,10 +203,8 @@ class RecorderNode(GraphNode):
                 self.ready = ReadyReporter(self, subs)
                 if lockstep:
                     ignored = {self.resolve_topic_name(t) for t in lockstep_ignore}
-                    # /clock is not one message per sample either (clock_rate)
-                    not_per_sample = {graph.DIAGNOSTICS.name, graph.CLOCK.name} | ignored
-                    per_sample = {s.topic_name for s in subs} - not_per_sample
-                    self._taken = dict.fromkeys(per_sample, 0)
+                    per_sample = {s.topic_name for s in subs if graph.per_sample(s.topic_name)}
+                    self._taken = dict.fromkeys(per_sample - ignored, 0)
                     self.acker = LockstepAcker(self)
         except BaseException:  # a refused option: no participant may outlive the node
             self._release_take_nodes()
@@ -501,14 +499,14 @@ def parse_args(argv=None):
         '--lockstep',
         action='store_true',
         help=f'report the samples taken on {graph.LOCKSTEP.name} (with --ready-topics: a '
-        'sample is taken once every topic but /diagnostics delivered it)',
+        'sample is taken once every per-sample topic, not /clock nor /diagnostics, delivered it)',
     )
     p.add_argument(
         '--lockstep-ignore',
         nargs='*',
         default=[],
         metavar='TOPIC',
-        help='ready topics that do not carry one message per sample (lockstep skips them)',
+        help='per-sample ready topics that no node publishes in this graph (lockstep skips them)',
     )
     p.add_argument(
         '--participants',

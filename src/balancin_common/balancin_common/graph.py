@@ -39,10 +39,13 @@ from std_msgs.msg import String
 
 @dataclass(frozen=True)
 class Topic:
-    """A topic of the graph: its (relative or absolute) name and message class."""
+    """A topic of the graph: its (relative or absolute) name, its message class,
+    and whether it carries one message per simulation sample (False: /clock at
+    its own clock_rate, the 1 Hz /diagnostics, the control topics)."""
 
     name: str
     type: type
+    per_sample: bool = True
 
     @property
     def type_name(self) -> str:
@@ -61,7 +64,7 @@ class Topic:
 GROUND_TRUTH = Topic('balancin/ground_truth', JointState)
 GROUND_TRUTH_IMU = Topic('balancin/ground_truth/imu', Imu)
 REFERENCE = Topic('balancin/reference', JointState)
-CLOCK = Topic('/clock', Clock)
+CLOCK = Topic('/clock', Clock, per_sample=False)
 # --- IMU error model -----------------------------------------------------------
 IMU_RAW = Topic('imu/data_raw', Imu)
 GYRO_BIAS_TRUE = Topic('imu/gyro_bias_true', Vector3Stamped)
@@ -74,11 +77,11 @@ GYRO_BIAS = Topic('imu/gyro_bias', Vector3Stamped)
 ACCEL_BIAS = Topic('imu/accel_bias', Vector3Stamped)
 FILTER_OUTPUTS = (IMU_FILTERED, ESTIMATE, GYRO_BIAS, ACCEL_BIAS)
 # --- every node -------------------------------------------------------------------
-DIAGNOSTICS = Topic('/diagnostics', DiagnosticArray)
+DIAGNOSTICS = Topic('/diagnostics', DiagnosticArray, per_sample=False)
 #: start-up handshake of a launched graph (balancin_common.readiness)
-READY = Topic('/balancin/ready', String)
+READY = Topic('/balancin/ready', String, per_sample=False)
 #: samples taken per consumer in lockstep mode (balancin_common.lockstep)
-LOCKSTEP = Topic('/balancin/lockstep', KeyValue)
+LOCKSTEP = Topic('/balancin/lockstep', KeyValue, per_sample=False)
 
 TOPICS = (
     GROUND_TRUTH,
@@ -146,3 +149,11 @@ def recorded_topics() -> dict[str, str]:
     for _, prefix in FILTER_PLACES.values():
         names.update({t.under(prefix): t.type_name for t in FILTER_OUTPUTS})
     return names
+
+
+def per_sample(name: str) -> bool:
+    """True when the resolved topic ``name`` (under any namespace or remap prefix,
+    e.g. ``/gx1/complementary/imu/data``) is a graph topic that carries one
+    message per simulation sample; False for /clock, /diagnostics, the control
+    topics and any topic that is not the graph's."""
+    return any(t.per_sample and name.endswith('/' + t.name) for t in TOPICS)

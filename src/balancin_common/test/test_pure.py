@@ -63,3 +63,19 @@ def test_graph_names_are_unique_and_typed():
     assert rec['complementary/balancin/estimate'] == 'sensor_msgs/msg/JointState'
     assert set(names) - {t.name for t in graph.CONTROL} <= set(rec)
     assert not {t.name for t in graph.CONTROL} & set(rec)
+
+
+def test_per_sample_topics_under_any_namespace_or_prefix():
+    for t in graph.TOPICS:
+        for ns in ('/', '/gx1/', '/gx1/complementary/', '/a/b/course/'):
+            name = t.name if t.name.startswith('/') else ns + t.name
+            assert graph.per_sample(name) is t.per_sample, name
+    assert not graph.per_sample('/gx1/clock')  # a namespaced /clock is not the graph's
+    assert not graph.per_sample('/gx1/diagnostics')
+    assert not graph.per_sample('/imu/data_raw_extra') and not graph.per_sample('/other')
+    assert {t.name for t in graph.TOPICS if not t.per_sample} == {
+        '/clock',
+        '/diagnostics',
+        '/balancin/ready',
+        '/balancin/lockstep',
+    }
