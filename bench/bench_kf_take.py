@@ -1,8 +1,10 @@
 """CPU per message of the filter node's input callback, publishing included
 (prints figures, asserts nothing).
 
-KalmanFilterNode._take (validation, the estimator, the four output topics) is
-called in-process on 20,000 seeded messages at 1 kHz stamps, with every output
+KalmanFilterNode._take (reading the serialised input, validation, the
+estimator, the four output topics) is called in-process on 20,000 seeded
+messages at 1 kHz stamps, serialised beforehand as the subscription hands them
+over (raw bytes), with every output
 matched by a raw best-effort sink in another process (so each publish does its
 DDS write), and its process CPU time is divided by the message count.  This
 is the part of the node's cost that is ours; the executor's take of the input
@@ -22,6 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rclpy
 from _report import emit  # noqa: E402
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 
 ap = argparse.ArgumentParser()
@@ -68,7 +71,7 @@ for i in range(20000):
     m.linear_acceleration.z = 9.80665 * math.cos(th)
     m.angular_velocity_covariance[0] = 1e-6
     m.linear_acceleration_covariance[0] = 4e-3
-    msgs.append(m)
+    msgs.append(serialize_message(m))
 for m in msgs[:2000]:
     node._take(m)
 c0 = time.process_time()

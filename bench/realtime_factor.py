@@ -97,7 +97,7 @@ def main(argv=None):
         f'real-time factor at {RATE:g} Hz: nproc {m0["nproc"]}, load {m0["loadavg"]}, '
         f'{a.duration:g} simulated s per run, runs in {root}'
     )
-    runs, best = [], {}
+    runs, best, achieved = [], {}, {}  # per mode: requested and achieved zero-loss factors
     for mode in a.modes.split(','):
         factors = [0.0] if mode == 'lockstep' else [float(f) for f in a.factors.split(',')]
         fails = 0
@@ -107,6 +107,7 @@ def main(argv=None):
             print(row(s), flush=True)
             if s['zero_loss']:
                 best[mode] = max(best.get(mode, 0.0), f if f > 0 else s['achieved_ratio'])
+                achieved[mode] = max(achieved.get(mode, 0.0), s['achieved_ratio'])
                 fails = 0
             else:
                 fails += 1
@@ -121,7 +122,7 @@ def main(argv=None):
         print_profile(s)
     lock = next((s for s in runs if s['mode'] == 'lockstep'), None)
     parts = [
-        f'{m} {best[m]:g}x' if m in best else f'{m} none'
+        f'{m} {achieved[m]:.1f}x achieved ({best[m]:g}x requested)' if m in best else f'{m} none'
         for m in a.modes.split(',')
         if m != 'lockstep'
     ]
@@ -136,6 +137,7 @@ def main(argv=None):
         duration_s=a.duration,
         runs=runs,
         best=best,
+        best_achieved=achieved,
         profiles=profiles,
     )
     emit('realtime_factor', figures, 'highest zero-loss factor at 100 Hz: ' + ', '.join(parts))
