@@ -82,6 +82,7 @@ import time
 from pathlib import Path
 
 from balancin_bringup import bagio
+from balancin_bringup.recorder import DEFAULT_RELIABILITY
 from balancin_common import graph
 from balancin_common.testing import kill_group
 
@@ -507,8 +508,8 @@ def main(argv=None):
     p.add_argument(
         '--record-reliability',
         choices=('reliable', 'best_effort'),
-        default='reliable',
-        help="launcher --record-reliability (the recorder's default: reliable)",
+        default=DEFAULT_RELIABILITY,
+        help=f"launcher --record-reliability (default: the recorder's, {DEFAULT_RELIABILITY})",
     )
     p.add_argument('--out', help='JSON output file (default: stdout)')
     p.add_argument('--listen', help=argparse.SUPPRESS)
