@@ -467,13 +467,15 @@ class KalmanFilterNode(GraphNode):
             self.node_counts['malformed'] += 1
             self.warn_throttled('malformed', f'malformed {graph.IMU_RAW.name} message: {exc}')
             return
+        # INPUT_FIELDS: stamp, rate x y z, its covariance (9), accel x y z, its covariance (9)
         sec, nsec, gx, wy, wz = v[:5]
-        fy, fz = v[15], v[16]
+        rate_cov, accel = v[5:14], v[14:26]  # accel: x, y, z and the covariance
+        ax, fy, fz = accel[:3]
         t = sec + 1e-9 * nsec
         # Fields the filter does not use still reach the output: refuse them too
         # (rate y, z, the covariances and accel x; the estimator checks its own three).
         isf = math.isfinite
-        if not (isf(wy) and isf(wz) and isf(v[14]) and all(map(isf, v[5:14] + v[17:26]))):
+        if not (isf(wy) and isf(wz) and isf(ax) and all(map(isf, rate_cov + accel[3:]))):
             self.node_counts['nonfinite'] += 1
             self.warn_throttled(
                 'nonfinite', f'non-finite value in an IMU message at t={t:.6f} s: dropped'
@@ -507,16 +509,17 @@ class KalmanFilterNode(GraphNode):
             self._win['nis_sum'] += r.nis
             self._win['nis_n'] += 1
         self.last_result = r
-        self._publish(frame, v, r)
+        self._publish(frame, (sec, nsec), (wy, wz), rate_cov, accel, r)
 
-    def _publish(self, frame: str, v: tuple, r) -> None:
+    def _publish(self, frame: str, stamp, rate_yz, rate_cov, accel, r) -> None:
         """/imu/data, the estimate and the bias topics, as CDR bytes patched from
-        templates of the input's frame_id (serialized.py); ``v`` is the input's
-        INPUT_FIELDS."""
+        templates of the input's frame_id (serialized.py).  From the input: its
+        stamp (sec, nanosec), angular rate y and z, rate covariance (9), and
+        linear acceleration with its covariance (3 + 9), passed through."""
         P = r.P
-        sec, nsec = v[0], v[1]
+        sec, nsec = stamp
         imu, vec = self._cdr.get(frame)
-        wc = list(v[5:14])
+        wc = list(rate_cov)
         base = wc[0] if any(wc) else self.model_rate_var
         wc[0] = base + float(P[1, 1])
         oc = (
@@ -532,7 +535,7 @@ class KalmanFilterNode(GraphNode):
         )
         self.pub_imu.publish(
             imu.pack(
-                sec, nsec, *quaternion_x(r.theta), *oc, r.omega, v[3], v[4], *wc, *v[14:26],
+                sec, nsec, *quaternion_x(r.theta), *oc, r.omega, *rate_yz, *wc, *accel,
             )
         )  # fmt: skip
         self.pub_est.publish(self._est_cdr.pack(sec, nsec, r.theta, r.omega))
