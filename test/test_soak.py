@@ -35,6 +35,17 @@ def _rss_kb(pid):
     return None
 
 
+def _name(pid):
+    """The node a graph process runs (its __node remap), or its command."""
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as f:
+            argv = f.read().decode(errors='replace').split('\0')
+    except OSError:
+        return str(pid)
+    node = next((a.split(':=', 1)[1] for a in argv if a.startswith('__node:=')), None)
+    return node or ' '.join(argv[:3])
+
+
 def test_soak_at_1khz_loses_nothing_and_keeps_memory_flat(tmp_path):
     bag = tmp_path / 'bag'
     args = [
@@ -57,6 +68,7 @@ def test_soak_at_1khz_loses_nothing_and_keeps_memory_flat(tmp_path):
         env=dict(os.environ),
     )
     samples = {}  # pid -> [(t, rss kB)]
+    names = {}
     out = ''
     try:
         t0 = time.monotonic()
@@ -65,8 +77,10 @@ def test_soak_at_1khz_loses_nothing_and_keeps_memory_flat(tmp_path):
                 rss = _rss_kb(pid)
                 if rss is not None:
                     samples.setdefault(pid, []).append((time.monotonic(), rss))
+                    names.setdefault(pid, _name(pid))
             time.sleep(0.5)
         out, _ = proc.communicate(timeout=60)
+        wall = time.monotonic() - t0
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
@@ -79,8 +93,10 @@ def test_soak_at_1khz_loses_nothing_and_keeps_memory_flat(tmp_path):
     sent = {t: d['sent'] for t, d in delivery['sent'].items()}
     n = int(SOAK_S * 1000)
     assert sent['/imu/data_raw'] == sent['/imu/data'] == sent['/balancin/ground_truth'] == n
+    print(f'soak: {SOAK_S:g} simulated s in {wall:.0f} s wall, {sum(sent.values())} messages sent')
     for pid, series in samples.items():
         k = max(1, len(series) // 4)
         first = max(r for _, r in series[:k])  # after start-up
         last = max(r for _, r in series[-k:])
+        print(f'soak: {names[pid]}: RSS {first} -> {last} kB ({last - first:+d} kB)')
         assert last - first < RSS_GROWTH_LIMIT_KB, (pid, first, last)
