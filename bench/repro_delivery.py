@@ -444,10 +444,11 @@ def bag_summary(bag: Path, rate: float, duration: float) -> dict:
 
 
 def node_counts(diag):
-    """received/published of the filters and published of the IMU node, from /diagnostics."""
+    """received/published, input_lost/input_missing of the filters and the IMU node, from
+    /diagnostics."""
     out = {}
     for name, kv in diag.items():
-        keys = ('received', 'published', 'input_lost', 'stamp_interval_mismatch')
+        keys = ('received', 'published', 'input_lost', 'input_missing', 'stamp_interval_mismatch')
         out[name] = {k: int(kv[k]) for k in keys if k in kv}
     return out
 

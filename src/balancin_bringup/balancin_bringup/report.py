@@ -158,6 +158,19 @@ def reader_counts(diagnostics) -> dict[str, tuple[str, int]]:
     return out
 
 
+def reader_missing(diagnostics) -> dict[str, int]:
+    """'<status> <- <topic>' -> input samples that node found missing from its input's
+    stamps (``input_missing``: stamp gaps at 1/rate, whatever lost them)."""
+    out = {}
+    for name, kv in _last_status(diagnostics).items():
+        if 'input_missing' not in kv:
+            continue
+        for key in kv:
+            if key.startswith('received.'):
+                out[f'{name.split(":")[0]} <- {key[len("received.") :]}'] = int(kv['input_missing'])
+    return out
+
+
 def delivery_check(rd, data) -> dict:
     """Sent (final /diagnostics counts) against recorded, per topic; the shortfalls."""
     diagnostics = data.get(graph.DIAGNOSTICS.name, [])
@@ -170,11 +183,16 @@ def delivery_check(rd, data) -> dict:
             shortfall[topic] = per_topic[topic]
     # the graph's own readers: what each filter / IMU node took of its input
     readers = {}
+    missing = reader_missing(diagnostics)
     for label, (topic, got) in sorted(reader_counts(diagnostics).items()):
         if topic in sent:
             readers[label] = {'sent': sent[topic], 'received': got, 'lost': sent[topic] - got}
+            if label in missing:  # the node's own count, from its input's stamps
+                readers[label]['missing'] = missing[label]
             if got < sent[topic]:
                 shortfall[label] = {'sent': sent[topic], 'recorded': got, 'lost': sent[topic] - got}
+                if label in missing:
+                    shortfall[label]['missing'] = missing[label]
     return {'sent': per_topic, 'readers': readers, 'shortfall': shortfall}
 
 
@@ -275,6 +293,7 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
         short = '; '.join(
             f'{t}: {d["recorded"]} of {d["sent"]} '
             + ('received by that node' if ' <- ' in t else 'in the bag')
+            + (f' ({d["missing"]} missing from its stamps)' if 'missing' in d else '')
             for t, d in delivery['shortfall'].items()
         )
         text = f'messages lost: {short}'

@@ -48,3 +48,17 @@ def test_losses_of_the_recorder_and_of_a_reader_are_both_named():
     out = delivery_check(None, _data(d, {'/imu/data': 275, '/imu/data_raw': 300}))
     assert out['shortfall']['/imu/data'] == {'sent': 280, 'recorded': 275, 'lost': 5}
     assert out['shortfall']['balancin_kf <- /imu/data_raw']['lost'] == 20
+
+
+def test_a_readers_own_missing_count_is_named_beside_its_shortfall():
+    d = [
+        _diag(
+            'balancin_kf: tilt filter',
+            **{'published__/imu/data': 280, 'received__/imu/data_raw': 280, 'input_missing': 20},
+        ),
+        _diag('balancin_imu: error model', **{'published__/imu/data_raw': 300}),
+    ]
+    out = delivery_check(None, _data(d, {'/imu/data': 280, '/imu/data_raw': 300}))
+    row = out['shortfall']['balancin_kf <- /imu/data_raw']
+    assert (row['lost'], row['missing']) == (20, 20)
+    assert out['readers']['balancin_kf <- /imu/data_raw']['missing'] == 20

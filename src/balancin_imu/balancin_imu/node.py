@@ -26,7 +26,9 @@ the same seed gives on the good samples alone.
 
 The model's dt is the nominal ``1 / rate``; stamps are not used for dt.  When
 consecutive accepted stamps are more than 1 % away from ``1 / rate`` the node
-warns (throttled) and counts ``stamp_interval_mismatch``.
+warns (throttled) and counts ``stamp_interval_mismatch``.  Truth samples
+missing from the input (stamp gaps at ``1 / rate``, whatever lost them) are
+counted as ``input_missing`` (balancin_common/stampgap.py).
 
 Every parameter is read-only (fixed at start-up: params file or ``-p``).
 Profile fields are overridden with ``<sensor>.<field>`` parameters in SI
@@ -52,6 +54,7 @@ from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
 from balancin_common.serialized import STAMP, CdrReader, CdrTemplate, fields_of
+from balancin_common.stampgap import StampGaps
 from balancin_common.stamps import NS_PER_S, split_ns
 from balancin_imu import catalog
 from balancin_imu.error_model import STATIC_BIAS_MODES, ErrorOptions, ImuErrorModel
@@ -72,6 +75,9 @@ TERMS = (
 )
 REJECT_REASONS = ('malformed', 'nonfinite', 'time_backwards', 'duplicate_stamp', 'nonfinite_output')
 AXES = ('x', 'y', 'z')
+#: a rejected sample counts as received, not missing, when stamped at most this far [s]
+#: after the latest one (stampgap.py; a stray stamp further off is not fed)
+ON_LINE_WINDOW = 0.25
 
 SPECS = [
     Spec(
@@ -218,7 +224,8 @@ class ImuNode(GraphNode):
         self.sent: dict[str, int] = {}  # per output topic (resolved name)
         self.rejected = {r: 0 for r in REJECT_REASONS}
         self.stamp_mismatches = 0
-        self.input_lost = 0
+        self.input_lost = 0  # DDS SAMPLE_LOST
+        self.gaps = StampGaps(v['rate'])  # every truth sample missing from the stamps
 
         # message templates: constant fields set once
         sg, sa = self.model.white_sigma()
@@ -310,6 +317,8 @@ class ImuNode(GraphNode):
         if not math.isfinite(wx + wy + wz + fx + fy + fz) and not all(
             math.isfinite(x) for x in (wx, wy, wz, fx, fy, fz)
         ):
+            if self.gaps.on_line(t_ns, ON_LINE_WINDOW * NS_PER_S):
+                self._count_missing(t_ns)  # received, counted as rejected: not missing
             self._reject(
                 'nonfinite', f'stamp {t_ns * 1e-9:.9f} s has NaN/Inf rate or specific force'
             )
@@ -333,6 +342,8 @@ class ImuNode(GraphNode):
                     f'({self.stamp_mismatches} such intervals)',
                 )
         self._last_ns = t_ns
+        if self.gaps.last_ns is None or t_ns > self.gaps.last_ns:
+            self._count_missing(t_ns)
         gm, fm = self.model.step((wx, wy, wz), (fx, fy, fz))
         g0, g1, g2 = gm.tolist()
         a0, a1, a2 = fm.tolist()
@@ -357,6 +368,16 @@ class ImuNode(GraphNode):
         self.published += 1
         self.sent[self.pub_imu.topic_name] += 1
 
+    def _count_missing(self, t_ns: int) -> None:
+        """Truth samples missing before this one (stamp gap at 1/rate, stampgap.py)."""
+        k = self.gaps.update(t_ns)
+        if k:
+            self.warn_throttled(
+                'missing',
+                f'{k} ground-truth samples missing before {t_ns * 1e-9:.9f} s '
+                f'(stamp gap at 1/rate); {self.gaps.missing} so far',
+            )
+
     # -- diagnostics ----------------------------------------------------------
     def counters(self) -> dict:
         """published, rejected.<reason>, stamp_interval_mismatch, saturated.<sensor>.<axis>."""
@@ -366,6 +387,7 @@ class ImuNode(GraphNode):
         c.update({f'rejected.{r}': n for r, n in self.rejected.items()})
         c['stamp_interval_mismatch'] = self.stamp_mismatches
         c['input_lost'] = self.input_lost
+        c['input_missing'] = self.gaps.missing
         for sensor, counts in zip(catalog.SENSORS, self.model.saturation_counts()):
             for ax, n in zip(AXES, counts):
                 c[f'saturated.{sensor}.{ax}'] = int(n)
@@ -380,6 +402,8 @@ class ImuNode(GraphNode):
         problems = []
         if dropped:
             problems.append(f'{dropped} input samples dropped')
+        if self.gaps.missing:
+            problems.append(f'{self.gaps.missing} input samples missing (stamp gaps)')
         if saturated:
             problems.append(f'{saturated} saturated axis-samples')
         st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK

@@ -289,8 +289,24 @@ def test_bad_input_counted_warned_dropped_and_never_nan(ros, executor):
     kv, st = latest()
     assert kv['rejected.nonfinite'] == '3' and kv['rejected.time_backwards'] == '1'
     assert kv['rejected.duplicate_stamp'] == '1' and kv['stamp_interval_mismatch'] == '1'
+    # the 60 ms sample never came; the rejected ones came and are not missing
+    assert kv['input_missing'] == '1'
     assert all(kv[f'saturated.{s}.{a}'] == '0' for s in ('gyro', 'accel') for a in 'xyz')
     assert st.level == st.WARN and '5 input samples dropped' in st.message
+    rig.close()
+
+
+def test_truth_samples_missing_from_the_stream_are_counted_exactly(ros, executor):
+    samples = _inputs(800, seed=4)
+    keep = np.random.default_rng(8).random(len(samples)) > 0.1
+    keep[[0, -1]] = True
+    keep[400:470] = False  # a 0.7 s hole, as a stalled reader leaves it
+    sent = [s for s, k in zip(samples, keep) if k]
+    rig = Rig(ros, executor, seed=3)
+    rig.feed(sent, len(sent))
+    n = rig.node
+    assert n.counters()['input_missing'] == int(np.count_nonzero(~keep))
+    assert n.received == n.published == len(sent)
     rig.close()
 
 

@@ -33,6 +33,9 @@ the data path):
 Bad input (docs/kalman-filter.md): non-finite fields, duplicate or backwards
 stamps, gaps beyond ``max_gap``, saturated readings are counted by reason,
 warned (throttled) and never produce a non-finite output.
+Input samples missing from the stream (stamp gaps at 1/``rate``, whatever
+lost them: DDS, a reader-history eviction, a rejection upstream) are counted
+as ``input_missing`` (balancin_common/stampgap.py).
 """
 
 from __future__ import annotations
@@ -61,7 +64,8 @@ from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
 from balancin_common.serialized import STAMP, CdrReader, CdrTemplate, TemplateCache, fields_of
-from balancin_common.stamps import to_ns
+from balancin_common.stampgap import StampGaps
+from balancin_common.stamps import NS_PER_S, to_ns
 from balancin_imu.catalog import as_axes, load_profile, profile_names
 from balancin_kf.estimator import KINDS, REASONS, SATURATION_FRACTION, Rejection, TiltEstimator
 from balancin_kf.noise import FilterNoise, filter_noise
@@ -353,7 +357,8 @@ class KalmanFilterNode(GraphNode):
         self.pub_diag = self.create_publisher(
             DiagnosticArray, graph.DIAGNOSTICS.name, QoSProfile(depth=10)
         )
-        # input_lost: DDS SAMPLE_LOST, samples the writer dropped before this reader had them
+        # input_lost: DDS SAMPLE_LOST, samples the writer dropped before this reader had them;
+        # self.gaps.missing (input_missing): every sample missing from the input's stamps
         self.input_lost = 0
         self._reader = CdrReader(Imu, INPUT_FIELDS)
         self.sub = self.create_subscription(
@@ -411,6 +416,12 @@ class KalmanFilterNode(GraphNode):
         self.accel_range_z = float(arange[2]) * SATURATION_FRACTION
         # angular-rate variance of one sample when the input gives none [rad^2/s^2]
         self.model_rate_var = self.noise.sigma_v**2 * self.params['rate']
+        # input samples missing from the stream at 1/rate; the count survives a rebuild
+        if getattr(self, 'gaps', None) is None:
+            self.gaps = StampGaps(self.params['rate'])
+            self._held_ns = None  # stamp of a sample held as a possible jump [ns]
+        else:
+            self.gaps.set_rate(self.params['rate'])
 
     def _on_change(self, names: set) -> None:
         # Every accepted change rebuilds the estimator: the filter restarts on
@@ -472,6 +483,7 @@ class KalmanFilterNode(GraphNode):
         rate_cov, accel = v[5:14], v[14:26]  # accel: x, y, z and the covariance
         ax, fy, fz = accel[:3]
         t = sec + 1e-9 * nsec
+        t_ns = sec * NS_PER_S + nsec
         # Fields the filter does not use still reach the output: refuse them too
         # (rate y, z, the covariances and accel x; the estimator checks its own three).
         isf = math.isfinite
@@ -480,6 +492,8 @@ class KalmanFilterNode(GraphNode):
             self.warn_throttled(
                 'nonfinite', f'non-finite value in an IMU message at t={t:.6f} s: dropped'
             )
+            if self.gaps.on_line(t_ns, self.est.max_gap * 1e9):
+                self._count_missing(t_ns)  # received, counted as rejected: not missing
             return
         if abs(gx) >= self.gyro_range:
             # clipped rate: the prediction uses it (lower bound of the truth); the
@@ -490,6 +504,7 @@ class KalmanFilterNode(GraphNode):
             )
         sat = abs(fy) >= self.accel_range_y or abs(fz) >= self.accel_range_z
         r = self.est.process(t, gx, fy, fz, sat)
+        self._count_stamp(t_ns, r)
         if isinstance(r, Rejection):
             self.warn_throttled(
                 r.reason,
@@ -510,6 +525,32 @@ class KalmanFilterNode(GraphNode):
             self._win['nis_n'] += 1
         self.last_result = r
         self._publish(frame, (sec, nsec), (wy, wz), rate_cov, accel, r)
+
+    def _count_stamp(self, t_ns: int, r) -> None:
+        """Feed the missing-sample count, in step with the estimator's outlier rule: a
+        stamp held as a possible jump (``stamp_jump``) is fed only once the next sample
+        confirms it, so an isolated stray stamp opens no hole; another rejected sample
+        only when its stamp lies on the time line (stampgap.py)."""
+        if isinstance(r, Rejection):
+            if r.reason == 'stamp_jump':
+                self._held_ns = t_ns
+            elif self.gaps.on_line(t_ns, self.est.max_gap * 1e9):
+                self._count_missing(t_ns)  # received, counted as rejected: not missing
+            return
+        held, self._held_ns = self._held_ns, None
+        if held is not None and 0 < t_ns - held <= self.est.max_gap * 1e9:
+            self._count_missing(held)  # the jump was real: the held sample is on the stream
+        self._count_missing(t_ns)
+
+    def _count_missing(self, t_ns: int) -> None:
+        """Input samples missing before this one (stamp gap at 1/rate, stampgap.py)."""
+        k = self.gaps.update(t_ns)
+        if k:
+            self.warn_throttled(
+                'missing',
+                f'{k} {graph.IMU_RAW.name} samples missing before t={t_ns * 1e-9:.6f} s '
+                f'(stamp gap at 1/rate); {self.gaps.missing} so far',
+            )
 
     def _publish(self, frame: str, stamp, rate_yz, rate_cov, accel, r) -> None:
         """/imu/data, the estimate and the bias topics, as CDR bytes patched from
@@ -558,6 +599,7 @@ class KalmanFilterNode(GraphNode):
         return {
             't0': time.monotonic(),
             'received': 0,
+            'missing': self.gaps.missing,
             'nis_sum': 0.0,
             'nis_n': 0,
             'counts': self.counts(),
@@ -583,6 +625,9 @@ class KalmanFilterNode(GraphNode):
             problems.append(
                 'inputs rejected/flagged: ' + ', '.join(f'{k} {d}' for k, d in sorted(bad.items()))
             )
+        missing = self.gaps.missing - win['missing']
+        if missing:
+            problems.append(f'{missing} input samples missing (stamp gaps at 1/rate)')
         if self.stale:
             problems.append(
                 f'stale input: no {graph.IMU_RAW.name} for {self._input_age():.2f} s (wall)'
@@ -610,6 +655,7 @@ class KalmanFilterNode(GraphNode):
             ('stale', str(self.stale).lower()),
             ('published', str(self.published)),
             ('input_lost', str(self.input_lost)),
+            ('input_missing', str(self.gaps.missing)),
             *(
                 (f'published.{p.topic_name}', str(self.published))
                 for p in (self.pub_imu, self.pub_est, self.pub_bias)

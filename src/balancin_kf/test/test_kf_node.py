@@ -565,3 +565,53 @@ def test_clock_going_back_restarts_the_filter(executor, ros):
         assert not node.est.filter.initialized  # restarts on the next sample
     finally:
         rig.close()
+
+
+# --------------------------------------------------------------------------- input accounting
+def test_missing_input_samples_are_counted_from_the_stamps(executor, kf_node):
+    """Samples removed from the stream (single holes, a 0.3 s run beyond max_gap) are
+    counted as input_missing, exactly; isolated stray stamps and rejected samples are
+    received, so they add nothing; the window that saw a hole is WARN and says so."""
+    good = static_samples(600, seed=5)
+    rng = np.random.default_rng(9)
+    keep = rng.random(len(good)) > 0.05
+    keep[[0, -1]] = True
+    keep[300:330] = False  # 0.3 s > max_gap: held, then confirmed as a gap
+    seq = [make_imu(*s) for s, k in zip(good, keep) if k]
+    removed = int(np.count_nonzero(~keep))
+    # strays, each alone between good samples: stamped 0, 1e5 s later, and a NaN sample
+    for pos, msg in ((50, make_imu(0.0, BIAS, 1.0, G)), (120, make_imu(1e5, BIAS, 1.0, G))):
+        seq.insert(pos, msg)
+    t_nan = stamp_s(seq[200]) + 0.5 / RATE
+    seq.insert(201, make_imu(t_nan, math.nan, 1.0, G))
+    rig = Rig(executor, [kf_node])
+    try:
+        for m in seq:
+            rig.pub.publish(m)
+        name = 'balancin_kf: tilt filter'
+        st = rig.diag_status(name, lambda s: values(s)['received'] == str(len(seq)), 10.0)
+        v = values(st)
+        assert int(v['input_missing']) == removed, (v['input_missing'], removed)
+        assert int(v['count.stamp_jump']) == 2 + 1  # the two strays + the sample after the run
+        assert int(v['count.gap']) == 1
+        warned = ' '.join(
+            x.message
+            for a in rig.diag.msgs
+            for x in a.status
+            if x.name == name and x.level == DiagnosticStatus.WARN
+        )
+        assert 'input samples missing' in warned, warned
+    finally:
+        rig.close()
+
+
+def test_a_complete_stream_reports_nothing_missing(executor, kf_node):
+    rig = Rig(executor, [kf_node])
+    try:
+        rig.send([make_imu(*s) for s in static_samples(300, seed=2)], 300)
+        st = rig.diag_status(
+            'balancin_kf: tilt filter', lambda s: values(s)['received'] == '300', 10.0
+        )
+        assert values(st)['input_missing'] == '0'
+    finally:
+        rig.close()
