@@ -93,6 +93,11 @@ def test_soak_at_1khz_loses_nothing_and_keeps_memory_flat(tmp_path):
     sent = {t: d['sent'] for t, d in delivery['sent'].items()}
     n = int(SOAK_S * 1000)
     assert sent['/imu/data_raw'] == sent['/imu/data'] == sent['/balancin/ground_truth'] == n
+    # every node inside the graph took its whole input: nothing missing from the stamps
+    readers = delivery['readers']
+    assert readers and all(r['lost'] == 0 and r.get('missing') == 0 for r in readers.values()), (
+        readers
+    )
     print(f'soak: {SOAK_S:g} simulated s in {wall:.0f} s wall, {sum(sent.values())} messages sent')
     for pid, series in samples.items():
         k = max(1, len(series) // 4)
