@@ -18,13 +18,16 @@ batch (``take_message`` with its message info) and hands it to
 ``BagWriter.write_batch``.  That costs about half of what one executor
 callback per message did, and it gives each sample's writer sequence number.
 
-Reader participants: the topics are spread round-robin over
-``--participants`` (4) hidden nodes, each in its own rclpy context, i.e. its
-own DDS participant with its own UDP receive socket, socket buffer and receive
-thread.  At 1 kHz about 19 000 datagrams/s arrive; one socket's buffer holds a
-few tenths of a second of them, and when the receive thread waited that long
-for a CPU the kernel dropped the rest (docs/dds-delivery.md, "Reader
-participants").
+Reader participants: the readers belong to ``--participants`` (5) hidden
+nodes, each in its own rclpy context, i.e. its own DDS participant with its own
+UDP receive socket, socket buffer and receive thread.  At 1 kHz about 19 000
+datagrams/s arrive; one socket's buffer holds a few tenths of a second of them,
+and when the receive thread waited that long for a CPU the kernel dropped the
+rest (docs/dds-delivery.md, "Reader participants").  /diagnostics has the
+first one to itself (with two or more): it carries the final counts, and
+beside the 1 kHz topics its datagrams were dropped with theirs, so that the
+last reports of an overloaded run missed the bag.  The other topics are dealt
+round-robin over the rest.
 
 QoS: keep_last ``--depth`` (5000, the graph readers' INPUT_QOS), best effort
 by default in real time (``--reliability reliable`` for reliable readers;
@@ -96,8 +99,8 @@ DIAG_NAME = f'{graph.RECORDER_NODE}: recorder'
 #: reader participant: _balancin_recorder_take0, _take1, ...
 TAKE_NODE = f'_{graph.RECORDER_NODE}_take'
 #: DDS participants (rclpy contexts) the readers are spread over: each brings its own
-#: receive socket (buffer) and receive thread
-PARTICIPANTS = 4
+#: receive socket (buffer) and receive thread; the first is /diagnostics' alone
+PARTICIPANTS = 5
 MAX_PARTICIPANTS = 16
 
 
@@ -253,9 +256,20 @@ class RecorderNode(GraphNode):
             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
         )
         # never called: the take nodes are not spun, take_all() takes the samples
-        owner = self.take_nodes[len(self.streams) % len(self.take_nodes)]
+        owner = self._owner(name)
         sub = owner.create_subscription(cls, name, _never_called, qos, raw=True)
         self.streams[name] = _Stream(name, msgtype, sub, cls)
+
+    def _owner(self, name: str):
+        """The take node of a new reader: /diagnostics on the first, alone (with two or
+        more), the other topics in turn on the rest."""
+        nodes = self.take_nodes
+        if len(nodes) == 1:
+            return nodes[0]
+        if name == graph.DIAGNOSTICS.name:
+            return nodes[0]
+        data = sum(1 for t in self.streams if t != graph.DIAGNOSTICS.name)
+        return nodes[1 + data % (len(nodes) - 1)]
 
     def take_all(self) -> int:
         """Take every queued sample of every topic into the bag; return how many."""

@@ -145,16 +145,22 @@ def test_reader_qos_follows_the_option_and_diagnostics_stay_reliable(ros, tmp_pa
 
 
 def test_readers_are_spread_over_participants_and_every_topic_is_recorded(ros, executor, tmp_path):
-    """Each take node is a DDS participant of its own: the topics alternate between
-    them, and what is published on each is recorded whole."""
+    """Each take node is a DDS participant of its own: /diagnostics has the first to
+    itself, the other topics alternate over the rest, and what is published on each
+    is recorded whole."""
     topics = [f'/losstest/p{i}/imu/data_raw' for i in range(3)]
     pub_node = ros.create_node('loss_test_multi')
     executor.add_node(pub_node)
     pubs = [pub_node.create_publisher(Imu, t, SENSOR_QOS) for t in topics]
-    rec = RecorderNode(tmp_path / 'bag', topics=topics, participants=2, take_period=3600.0)
+    rec = RecorderNode(
+        tmp_path / 'bag', topics=topics + ['/diagnostics'], participants=3, take_period=3600.0
+    )
     try:
-        assert len(rec.take_nodes) == 2 and len(rec.take_contexts) == 1
-        assert rec.take_nodes[1].context is not rec.take_nodes[0].context
+        assert len(rec.take_nodes) == 3 and len(rec.take_contexts) == 2
+        assert len({n.context for n in rec.take_nodes}) == 3
+        diag = rec.streams['/diagnostics'].sub
+        assert [diag in n.subscriptions for n in rec.take_nodes] == [True, False, False]
+        assert len(list(rec.take_nodes[0].subscriptions)) == 1  # no other topic on its socket
 
         def matched():
             rec._scan()
@@ -163,12 +169,12 @@ def test_readers_are_spread_over_participants_and_every_topic_is_recorded(ros, e
             ) and all(p.get_subscription_count() for p in pubs)
 
         assert spin_until(executor, matched, 10.0), 'recorder never matched every publisher'
-        # round robin, in the order the scans found the topics: 2 and 1
+        # round robin over the other two, in the order the scans found the topics: 2 and 1
         owners = [
             n for t in topics for n in rec.take_nodes if rec.streams[t].sub in n.subscriptions
         ]
         assert len(owners) == 3
-        assert sorted(owners.count(n) for n in rec.take_nodes) == [1, 2]
+        assert sorted(owners.count(n) for n in rec.take_nodes[1:]) == [1, 2]
         for pub in pubs:
             _publish(pub, 0, DEPTH)
         assert rec.take_all() == 3 * DEPTH
