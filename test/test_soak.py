@@ -90,6 +90,7 @@ def test_soak_at_1khz_loses_nothing_and_keeps_memory_flat(tmp_path):
     assert len(samples) == n_nodes, samples.keys()
     delivery = json.loads((bag / 'run.json').read_text())['delivery']
     assert delivery['sent'] and not delivery['shortfall'], delivery['shortfall']
+    assert delivery['not_final'] == []  # every node's final counts reached the bag
     sent = {t: d['sent'] for t, d in delivery['sent'].items()}
     n = int(SOAK_S * 1000)
     assert sent['/imu/data_raw'] == sent['/imu/data'] == sent['/balancin/ground_truth'] == n

@@ -171,8 +171,21 @@ def reader_missing(diagnostics) -> dict[str, int]:
     return out
 
 
+def not_final(diagnostics) -> list[str]:
+    """Nodes with counts whose last /diagnostics in the bag is not their final report
+    (no ``final: true``): the bag closed before they stopped, so their counts are a
+    lower bound."""
+    return sorted(
+        name.split(':')[0]
+        for name, kv in _last_status(diagnostics).items()
+        if any(k.startswith(('published.', 'received.')) for k in kv)
+        and kv.get(graph.FINAL_REPORT_KEY) != 'true'
+    )
+
+
 def delivery_check(rd, data) -> dict:
-    """Sent (final /diagnostics counts) against recorded, per topic; the shortfalls."""
+    """Sent (final /diagnostics counts) against recorded, per topic; the shortfalls;
+    the nodes whose final report is not in the bag."""
     diagnostics = data.get(graph.DIAGNOSTICS.name, [])
     sent = final_counts(diagnostics)
     per_topic, shortfall = {}, {}
@@ -193,7 +206,12 @@ def delivery_check(rd, data) -> dict:
                 shortfall[label] = {'sent': sent[topic], 'recorded': got, 'lost': sent[topic] - got}
                 if label in missing:
                     shortfall[label]['missing'] = missing[label]
-    return {'sent': per_topic, 'readers': readers, 'shortfall': shortfall}
+    return {
+        'sent': per_topic,
+        'readers': readers,
+        'shortfall': shortfall,
+        'not_final': not_final(diagnostics),
+    }
 
 
 def chain_profile(prefix: str, run: dict) -> str:
@@ -303,6 +321,13 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
         text = (
             'no final published counts in /diagnostics: delivery cannot be checked '
             '(the publishers were not stopped before the recorder?)'
+        )
+        metrics['warning'] = f'{metrics["warning"]}; {text}' if metrics['warning'] else text
+    if delivery['not_final']:
+        metrics['complete'] = False
+        text = (
+            f'final /diagnostics of {", ".join(delivery["not_final"])} not in the bag: '
+            'their counts, from an earlier report, are a lower bound'
         )
         metrics['warning'] = f'{metrics["warning"]}; {text}' if metrics['warning'] else text
     for topic, info in sorted(rd.topics.items()):

@@ -62,3 +62,15 @@ def test_a_readers_own_missing_count_is_named_beside_its_shortfall():
     row = out['shortfall']['balancin_kf <- /imu/data_raw']
     assert (row['lost'], row['missing']) == (20, 20)
     assert out['readers']['balancin_kf <- /imu/data_raw']['missing'] == 20
+
+
+def test_a_node_whose_final_report_missed_the_bag_is_named():
+    d = [
+        _diag(
+            'balancin_sim: simulator', **{'published__/balancin/ground_truth': 300, 'final': 'true'}
+        ),
+        _diag('balancin_kf: tilt filter', **{'published__/imu/data': 250, 'received__/x': 250}),
+        _diag('balancin_recorder: recorder', **{'recorded__/imu/data': 250}),
+    ]
+    out = delivery_check(None, _data(d, {'/balancin/ground_truth': 300, '/imu/data': 250}))
+    assert out['not_final'] == ['balancin_kf']  # the recorder has no sent counts: not named

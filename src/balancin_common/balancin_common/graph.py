@@ -78,6 +78,9 @@ ACCEL_BIAS = Topic('imu/accel_bias', Vector3Stamped)
 FILTER_OUTPUTS = (IMU_FILTERED, ESTIMATE, GYRO_BIAS, ACCEL_BIAS)
 # --- every node -------------------------------------------------------------------
 DIAGNOSTICS = Topic('/diagnostics', DiagnosticArray, per_sample=False)
+#: key/value ``final: true`` on a node's last /diagnostics (the counts are complete); a
+#: bag whose last report of a node lacks it closed before that node stopped
+FINAL_REPORT_KEY = 'final'
 #: start-up handshake of a launched graph (balancin_common.readiness)
 READY = Topic('/balancin/ready', String, per_sample=False)
 #: samples taken per consumer in lockstep mode (balancin_common.lockstep)

@@ -17,6 +17,7 @@ import time
 import traceback
 
 import rclpy
+from diagnostic_msgs.msg import KeyValue
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
@@ -25,7 +26,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from balancin_common import dds
+from balancin_common import dds, graph
 from balancin_common.params import ParameterError
 
 # Reliable (a best-effort publisher does not connect to reliable subscribers
@@ -64,6 +65,7 @@ class GraphNode(Node):
         super().__init__(name, **kwargs)
         self.done = Future()
         self._last_warn: dict[str, float] = {}
+        self._final_report = False  # set while the last /diagnostics is published
 
     def finish(self, code: int = EXIT_OK) -> None:
         """Ask ``run_node`` to stop spinning and exit with ``code``."""
@@ -92,17 +94,29 @@ class GraphNode(Node):
     def final_report(self) -> None:
         """Publish the node's last /diagnostics (final counts) before it goes away.
 
-        Nodes with counters override :meth:`publish_diagnostics`; the report waits
-        up to ``FINAL_REPORT_WAIT`` for reliable readers (a recorder) to acknowledge it.
+        Nodes with counters override :meth:`publish_diagnostics` and send through
+        :meth:`send_diagnostics`, which marks this report ``final: true``; the report
+        waits up to ``FINAL_REPORT_WAIT`` for reliable readers (a recorder) to
+        acknowledge it.
         """
         pub = getattr(self, 'pub_diag', None)
         if pub is None or not hasattr(self, 'publish_diagnostics') or not rclpy.ok():
             return
         try:
+            self._final_report = True
             self.publish_diagnostics()
             pub.wait_for_all_acked(Duration(seconds=FINAL_REPORT_WAIT))
         except Exception:  # noqa: BLE001 - shutting down: never block or raise here
             pass
+
+    def send_diagnostics(self, arr) -> None:
+        """Publish a DiagnosticArray on ``pub_diag``; the final report's statuses carry
+        ``final: true`` (graph.FINAL_REPORT_KEY), so a reader of the bag knows their
+        counts are complete."""
+        if self._final_report:
+            for st in arr.status:
+                st.values.append(KeyValue(key=graph.FINAL_REPORT_KEY, value='true'))
+        self.pub_diag.publish(arr)
 
     def warn_throttled(self, key: str, message: str, period: float = 2.0) -> None:
         """Log ``message`` at most once per ``period`` wall seconds per ``key``."""

@@ -413,7 +413,7 @@ class ImuNode(GraphNode):
         st.values.append(KeyValue(key='seed', value=str(self.params['seed'])))
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+        self.send_diagnostics(arr)
 
 
 def main(args=None) -> int:

@@ -679,7 +679,7 @@ class KalmanFilterNode(GraphNode):
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [self.diagnostic_status()]
-        self.pub_diag.publish(arr)
+        self.send_diagnostics(arr)
 
 
 def main(args=None) -> int:

@@ -615,3 +615,19 @@ def test_a_complete_stream_reports_nothing_missing(executor, kf_node):
         assert values(st)['input_missing'] == '0'
     finally:
         rig.close()
+
+
+def test_only_the_final_report_is_marked_final(executor, kf_node):
+    rig = Rig(executor, [kf_node])
+    try:
+        name = 'balancin_kf: tilt filter'
+        st = rig.diag_status(name, lambda s: True)
+        assert 'final' not in values(st)
+        start = len(rig.diag)
+        kf_node.final_report()
+        rig.diag_status(name, lambda s: values(s).get('final') == 'true')
+        marks = [values(x).get('final') for a in rig.diag.msgs[start:] for x in a.status]
+        assert marks.count('true') == 1, marks  # (a 1 Hz report may come in between)
+        assert all(m in (None, 'true') for m in marks), marks
+    finally:
+        rig.close()

@@ -600,7 +600,7 @@ class SimulatorNode(GraphNode):
         st.values = [KeyValue(key=k, value=str(x)) for k, x in pairs]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+        self.send_diagnostics(arr)
 
     # -- messages -----------------------------------------------------------
     def _publish(self, s) -> None:
