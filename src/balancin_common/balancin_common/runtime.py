@@ -118,6 +118,17 @@ class GraphNode(Node):
                 st.values.append(KeyValue(key=graph.FINAL_REPORT_KEY, value='true'))
         self.pub_diag.publish(arr)
 
+    def count_missing(self, gaps, t_ns: int, stream: str) -> None:
+        """Feed ``gaps`` (a stampgap.StampGaps) the stamp [ns] of a sample of ``stream``;
+        warn (throttled) when it shows samples missing before it."""
+        k = gaps.update(t_ns)
+        if k:
+            self.warn_throttled(
+                'missing',
+                f'{k} {stream} samples missing before t={t_ns * 1e-9:.6f} s '
+                f'(stamp gap at 1/rate); {gaps.missing} so far',
+            )
+
     def warn_throttled(self, key: str, message: str, period: float = 2.0) -> None:
         """Log ``message`` at most once per ``period`` wall seconds per ``key``."""
         now = time.monotonic()

@@ -370,13 +370,7 @@ class ImuNode(GraphNode):
 
     def _count_missing(self, t_ns: int) -> None:
         """Truth samples missing before this one (stamp gap at 1/rate, stampgap.py)."""
-        k = self.gaps.update(t_ns)
-        if k:
-            self.warn_throttled(
-                'missing',
-                f'{k} ground-truth samples missing before {t_ns * 1e-9:.9f} s '
-                f'(stamp gap at 1/rate); {self.gaps.missing} so far',
-            )
+        self.count_missing(self.gaps, t_ns, TRUTH_TOPIC)
 
     # -- diagnostics ----------------------------------------------------------
     def counters(self) -> dict:

@@ -544,13 +544,7 @@ class KalmanFilterNode(GraphNode):
 
     def _count_missing(self, t_ns: int) -> None:
         """Input samples missing before this one (stamp gap at 1/rate, stampgap.py)."""
-        k = self.gaps.update(t_ns)
-        if k:
-            self.warn_throttled(
-                'missing',
-                f'{k} {graph.IMU_RAW.name} samples missing before t={t_ns * 1e-9:.6f} s '
-                f'(stamp gap at 1/rate); {self.gaps.missing} so far',
-            )
+        self.count_missing(self.gaps, t_ns, graph.IMU_RAW.name)
 
     def _publish(self, frame: str, stamp, rate_yz, rate_cov, accel, r) -> None:
         """/imu/data, the estimate and the bias topics, as CDR bytes patched from
