@@ -8,7 +8,11 @@ empty).  So every node of a launched graph reports *ready* once
 * every subscription in its ``inputs`` has at least one matched publisher
   (the reader side of each match), and
 * every publisher in its ``outputs`` has at least its wanted number of matched
-  subscriptions (the writer side),
+  subscriptions (the writer side), and no fewer than the compatible readers of
+  its topic the graph knows of: a count alone is met by readers from outside
+  the graph (a ``ros2 topic echo``, a test's listener) while a filter's reader
+  is still unmatched on the writer's side, and that filter then missed its
+  first samples (seen: 200, and a lockstep run that never finished),
 
 by publishing its fully qualified name once on ``/balancin/ready`` (reliable,
 transient-local: a late subscriber still gets it).  The simulator, the only
@@ -93,6 +97,19 @@ def wanted_outputs(node, publishers, text: str) -> list[tuple]:
     return out
 
 
+def _matchable(writer, reader) -> bool:
+    """Whether a reader's QoS can match a writer's on the two policies our writers set.
+
+    (rclpy's qos_check_compatible refuses every discovered reader here: the graph
+    reports its infinite deadline and lease differently from a local profile.)"""
+    if reader.reliability == ReliabilityPolicy.RELIABLE:
+        if writer.reliability != ReliabilityPolicy.RELIABLE:
+            return False
+    if reader.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+        return writer.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    return True
+
+
 def _steady():
     return Clock(clock_type=ClockType.STEADY_TIME)
 
@@ -109,6 +126,13 @@ class ReadyReporter:
         self._pub = node.create_publisher(String, graph.READY.name, READY_QOS)
         self._timer = node.create_timer(CHECK_PERIOD, node.guarded(self._check), clock=_steady())
 
+    def needed(self, pub, wanted: int) -> int:
+        """Matched subscriptions ``pub`` needs: ``wanted``, or every compatible reader of
+        its topic in the graph if there are more (module docstring)."""
+        infos = self.node.get_subscriptions_info_by_topic(pub.topic_name)
+        known = sum(_matchable(pub.qos_profile, i.qos_profile) for i in infos)
+        return max(wanted, known)
+
     def pending(self) -> list[str]:
         """The matches still missing, in words."""
         out = [
@@ -116,11 +140,10 @@ class ReadyReporter:
             for s in self.inputs
             if s.get_publisher_count() < 1
         ]
-        out += [
-            f'{p.topic_name}: {p.get_subscription_count()} of {n} subscribers'
-            for p, n in self.outputs
-            if p.get_subscription_count() < n
-        ]
+        for p, n in self.outputs:
+            need = self.needed(p, n)
+            if p.get_subscription_count() < need:
+                out.append(f'{p.topic_name}: {p.get_subscription_count()} of {need} subscribers')
         return out
 
     def _check(self) -> None:

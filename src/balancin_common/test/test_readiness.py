@@ -1,11 +1,15 @@
 """Start-up readiness: reports only after both sides matched; the simulator waits for them."""
 
 import pytest
+from rclpy.qos import DurabilityPolicy as D
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy as R
 from sensor_msgs.msg import Imu
 
 from balancin_common.readiness import (
     ReadyReporter,
     ReadyWaiter,
+    _matchable,
     format_readers,
     parse_readers,
 )
@@ -21,6 +25,42 @@ def test_readers_text_round_trip_and_errors():
     for bad in ('imu/data_raw', 'imu/data_raw:x', ':3', 'a:-1'):
         with pytest.raises(ValueError, match="'wait_for_readers'"):
             parse_readers(bad)
+
+
+def test_only_readers_that_can_match_are_waited_for():
+    def q(rel, dur):
+        return QoSProfile(depth=10, reliability=rel, durability=dur)
+
+    w = q(R.RELIABLE, D.VOLATILE)  # what our writers offer
+    assert _matchable(w, q(R.RELIABLE, D.VOLATILE))
+    assert _matchable(w, q(R.BEST_EFFORT, D.VOLATILE))
+    assert not _matchable(w, q(R.RELIABLE, D.TRANSIENT_LOCAL))  # never matches: not awaited
+    assert not _matchable(q(R.BEST_EFFORT, D.VOLATILE), q(R.RELIABLE, D.VOLATILE))
+
+
+def test_every_known_reader_counts_beyond_the_wanted_number(ros, executor):
+    """A reader from outside the graph must not stand in for one of the graph's: the
+    writer side waits for every compatible reader the graph knows of."""
+    node = GraphNode('ready_probe_known')
+    out = node.create_publisher(Imu, 'ready_known/out', SENSOR_QOS)
+    rep = ReadyReporter(node, [], [(out, 1)])
+    other = ros.create_node('ready_known_readers')
+    subs = [
+        other.create_subscription(Imu, 'ready_known/out', lambda m: None, SENSOR_QOS)
+        for _ in range(3)
+    ]
+    for n in (node, other):
+        executor.add_node(n)
+    try:
+        assert spin_until(executor, lambda: rep.needed(out, 1) == 3, 10.0), rep.needed(out, 1)
+        assert rep.needed(out, 5) == 5
+        assert spin_until(executor, lambda: rep.ready, 10.0)
+        assert out.get_subscription_count() == 3  # ready only once all three matched
+        del subs
+    finally:
+        for n in (node, other):
+            executor.remove_node(n)
+            n.destroy_node()
 
 
 def test_reporter_waits_for_its_publisher_and_its_readers(ros, executor):
