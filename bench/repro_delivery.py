@@ -438,6 +438,7 @@ def bag_summary(bag: Path, rate: float, duration: float) -> dict:
         recorded=sum(d['recorded'] for d in delivery['sent'].values()),
         shortfall=delivery['shortfall'],
         recorder_lost=sum(delivery.get('recorder_lost', {}).values()),
+        not_final=delivery.get('not_final'),  # nodes whose final counts missed the bag
         per_sample_topics=len(per_sample),
         stamps_missing={t: len(want - s) for t, s in stamps.items() if want - s},
     )
@@ -480,7 +481,8 @@ def summary(r):
         b = r['bag']
         line += (
             f' || bag {b.get("recorded")}/{b.get("sent")} shortfall {b.get("shortfall")}'
-            f' recorder_lost {b.get("recorder_lost")} stamps missing {b.get("stamps_missing")}'
+            f' recorder_lost {b.get("recorder_lost")} not_final {b.get("not_final")}'
+            f' stamps missing {b.get("stamps_missing")}'
             f' ({b.get("per_sample_topics")} per-sample topics) {b.get("error", "")}'
         )
     return line
