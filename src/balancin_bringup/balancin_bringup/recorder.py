@@ -264,9 +264,7 @@ class RecorderNode(GraphNode):
         """The take node of a new reader: /diagnostics on the first, alone (with two or
         more), the other topics in turn on the rest."""
         nodes = self.take_nodes
-        if len(nodes) == 1:
-            return nodes[0]
-        if name == graph.DIAGNOSTICS.name:
+        if len(nodes) == 1 or name == graph.DIAGNOSTICS.name:
             return nodes[0]
         data = sum(1 for t in self.streams if t != graph.DIAGNOSTICS.name)
         return nodes[1 + data % (len(nodes) - 1)]

@@ -138,8 +138,12 @@ def _last_status(diagnostics) -> dict[str, dict]:
 
 def final_counts(diagnostics, kind: str = 'published') -> dict[str, int]:
     """topic -> messages its publisher says it sent (``published.<topic>`` keys)."""
+    return _counts(_last_status(diagnostics), kind)
+
+
+def _counts(last: dict[str, dict], kind: str) -> dict[str, int]:
     sent: dict[str, int] = {}
-    for kv in _last_status(diagnostics).values():
+    for kv in last.values():
         for key, value in kv.items():
             if key.startswith(kind + '.'):
                 topic = key[len(kind) + 1 :]
@@ -149,35 +153,29 @@ def final_counts(diagnostics, kind: str = 'published') -> dict[str, int]:
 
 def reader_counts(diagnostics) -> dict[str, tuple[str, int]]:
     """'<status> <- <topic>' -> (topic, messages that node's reader says it received)."""
-    out = {}
-    for name, kv in _last_status(diagnostics).items():
+    return {label: (t, got) for label, t, got, _ in _reader_rows(_last_status(diagnostics))}
+
+
+def _reader_rows(last: dict[str, dict]):
+    """(label '<status> <- <topic>', topic, received, missing) per graph reader; missing:
+    the input samples that node found missing from its input's stamps (``input_missing``,
+    whatever lost them), None if it does not say."""
+    for name, kv in last.items():
+        missing = kv.get('input_missing')
         for key, value in kv.items():
             if key.startswith('received.'):
                 topic = key[len('received.') :]
-                out[f'{name.split(":")[0]} <- {topic}'] = (topic, int(value))
-    return out
+                label = f'{name.split(":")[0]} <- {topic}'
+                yield label, topic, int(value), None if missing is None else int(missing)
 
 
-def reader_missing(diagnostics) -> dict[str, int]:
-    """'<status> <- <topic>' -> input samples that node found missing from its input's
-    stamps (``input_missing``: stamp gaps at 1/rate, whatever lost them)."""
-    out = {}
-    for name, kv in _last_status(diagnostics).items():
-        if 'input_missing' not in kv:
-            continue
-        for key in kv:
-            if key.startswith('received.'):
-                out[f'{name.split(":")[0]} <- {key[len("received.") :]}'] = int(kv['input_missing'])
-    return out
-
-
-def not_final(diagnostics) -> list[str]:
+def _not_final(last: dict[str, dict]) -> list[str]:
     """Nodes with counts whose last /diagnostics in the bag is not their final report
     (no ``final: true``): the bag closed before they stopped, so their counts are a
     lower bound."""
     return sorted(
         name.split(':')[0]
-        for name, kv in _last_status(diagnostics).items()
+        for name, kv in last.items()
         if any(k.startswith(('published.', 'received.')) for k in kv)
         and kv.get(graph.FINAL_REPORT_KEY) != 'true'
     )
@@ -186,8 +184,8 @@ def not_final(diagnostics) -> list[str]:
 def delivery_check(rd, data) -> dict:
     """Sent (final /diagnostics counts) against recorded, per topic; the shortfalls;
     the nodes whose final report is not in the bag."""
-    diagnostics = data.get(graph.DIAGNOSTICS.name, [])
-    sent = final_counts(diagnostics)
+    last = _last_status(data.get(graph.DIAGNOSTICS.name, []))
+    sent = _counts(last, 'published')
     per_topic, shortfall = {}, {}
     for topic, n in sorted(sent.items()):
         got = len(data.get(topic, []))
@@ -196,21 +194,19 @@ def delivery_check(rd, data) -> dict:
             shortfall[topic] = per_topic[topic]
     # the graph's own readers: what each filter / IMU node took of its input
     readers = {}
-    missing = reader_missing(diagnostics)
-    for label, (topic, got) in sorted(reader_counts(diagnostics).items()):
-        if topic in sent:
-            readers[label] = {'sent': sent[topic], 'received': got, 'lost': sent[topic] - got}
-            if label in missing:  # the node's own count, from its input's stamps
-                readers[label]['missing'] = missing[label]
-            if got < sent[topic]:
-                shortfall[label] = {'sent': sent[topic], 'recorded': got, 'lost': sent[topic] - got}
-                if label in missing:
-                    shortfall[label]['missing'] = missing[label]
+    for label, topic, got, missing in sorted(_reader_rows(last), key=lambda r: r[0]):
+        if topic not in sent:
+            continue
+        n = sent[topic]
+        extra = {} if missing is None else {'missing': missing}  # the node's own count
+        readers[label] = {'sent': n, 'received': got, 'lost': n - got, **extra}
+        if got < n:
+            shortfall[label] = {'sent': n, 'recorded': got, 'lost': n - got, **extra}
     return {
         'sent': per_topic,
         'readers': readers,
         'shortfall': shortfall,
-        'not_final': not_final(diagnostics),
+        'not_final': _not_final(last),
     }
 
 

@@ -422,6 +422,7 @@ class KalmanFilterNode(GraphNode):
             self._held_ns = None  # stamp of a sample held as a possible jump [ns]
         else:
             self.gaps.set_rate(self.params['rate'])
+        self._on_line_ns = self.est.max_gap * NS_PER_S  # the estimator's time line [ns]
 
     def _on_change(self, names: set) -> None:
         # Every accepted change rebuilds the estimator: the filter restarts on
@@ -492,8 +493,7 @@ class KalmanFilterNode(GraphNode):
             self.warn_throttled(
                 'nonfinite', f'non-finite value in an IMU message at t={t:.6f} s: dropped'
             )
-            if self.gaps.on_line(t_ns, self.est.max_gap * 1e9):
-                self._count_missing(t_ns)  # received, counted as rejected: not missing
+            self._count_rejected(t_ns)
             return
         if abs(gx) >= self.gyro_range:
             # clipped rate: the prediction uses it (lower bound of the truth); the
@@ -534,13 +534,18 @@ class KalmanFilterNode(GraphNode):
         if isinstance(r, Rejection):
             if r.reason == 'stamp_jump':
                 self._held_ns = t_ns
-            elif self.gaps.on_line(t_ns, self.est.max_gap * 1e9):
-                self._count_missing(t_ns)  # received, counted as rejected: not missing
+            else:
+                self._count_rejected(t_ns)
             return
         held, self._held_ns = self._held_ns, None
-        if held is not None and 0 < t_ns - held <= self.est.max_gap * 1e9:
+        if held is not None and 0 < t_ns - held <= self._on_line_ns:
             self._count_missing(held)  # the jump was real: the held sample is on the stream
         self._count_missing(t_ns)
+
+    def _count_rejected(self, t_ns: int) -> None:
+        """A sample received and rejected is not missing: fed when on the time line."""
+        if self.gaps.on_line(t_ns, self._on_line_ns):
+            self._count_missing(t_ns)
 
     def _count_missing(self, t_ns: int) -> None:
         """Input samples missing before this one (stamp gap at 1/rate, stampgap.py)."""
