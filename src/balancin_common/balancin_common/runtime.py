@@ -5,11 +5,20 @@ keeps spinning at 100 % CPU and ignores SIGTERM.  Every callback of a
 :class:`GraphNode` therefore runs through :meth:`GraphNode.guarded`, which logs
 the traceback and completes the node's ``done`` future with exit code 1; the
 executor then returns and the process exits non-zero.
+
+rclpy 7.1.6's EventsExecutor honours the timeout of a bounded spin only when
+its event queue is empty: with a backlog (a node behind its 1 kHz input), a
+``spin_until_future_complete(f, timeout_sec=0.1)`` runs until the backlog is
+gone, seconds later.  So :meth:`GraphNode.guarded` also wakes the spin (the
+future it waits on) once a stop was asked for, a node finished or the spin's
+timeout passed: a stop takes one callback, not the whole backlog
+(docs/dds-and-executors.md).
 """
 
 from __future__ import annotations
 
 import functools
+import math
 import os
 import signal
 import sys
@@ -55,6 +64,7 @@ CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1000
 )
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_PARAMETER = 0, 1, 2
+SPIN_SLICE = 0.1  # s, wall: one bounded spin between checks of the stop flag
 FINAL_REPORT_WAIT = 1.0  # s
 
 
@@ -66,11 +76,14 @@ class GraphNode(Node):
         self.done = Future()
         self._last_warn: dict[str, float] = {}
         self._final_report = False  # set while the last /diagnostics is published
+        self.spin_control: _StopFlag | None = None  # set by spin_until_done
 
     def finish(self, code: int = EXIT_OK) -> None:
         """Ask ``run_node`` to stop spinning and exit with ``code``."""
         if not self.done.done():
             self.done.set_result(code)
+        if self.spin_control is not None:
+            self.spin_control.wake_spin()
 
     def guarded(self, fn):
         """Wrap a callback: an exception is logged and ends the process (code 1)."""
@@ -88,6 +101,10 @@ class GraphNode(Node):
                 )
                 self.finish(EXIT_FAILURE)
                 return None
+            finally:
+                control = self.spin_control
+                if control is not None and control.due():
+                    control.wake_spin()  # stop asked for, or the spin's time is up
 
         return wrapper
 
@@ -163,6 +180,7 @@ def spin_until_done(executor, nodes, drain: float = 0.0) -> int:
     # wait (seen: 1 run in 2 hung).
     stop = _StopFlag()
     for n in nodes:
+        n.spin_control = stop
         executor.add_node(n)
     # SIGINT/SIGTERM only set a flag: rclpy's own handler would raise
     # KeyboardInterrupt inside whatever callback is running (logged as FATAL), and
@@ -185,6 +203,7 @@ def spin_until_done(executor, nodes, drain: float = 0.0) -> int:
             signal.signal(sig, handler)
         executor.shutdown()
         for n in nodes:
+            n.spin_control = None
             n.final_report()
             n.destroy_node()
         rclpy.try_shutdown()
@@ -192,18 +211,36 @@ def spin_until_done(executor, nodes, drain: float = 0.0) -> int:
 
 
 class _StopFlag:
-    """Set by the signal handler, polled by ``_spin``; ``wake`` is a Future that is
-    never completed, for the executor's bounded waits."""
+    """Set by the signal handler, polled by ``_spin``.  ``wake`` is the Future the
+    executor's bounded waits are on: a callback completes it (:meth:`wake_spin`)
+    when the spin must end although the executor still has events queued.  The
+    signal handler only sets the flag: completing a Future there could deadlock
+    on its lock, which the interrupted main thread may hold."""
 
     def __init__(self):
         self.requested = False
         self.wake = Future()
+        self.deadline = math.inf  # monotonic s at which the current spin must end
 
     def set(self) -> None:
         self.requested = True
 
     def done(self) -> bool:
         return self.requested
+
+    def due(self) -> bool:
+        """True once the current spin should end: a stop, or its deadline passed."""
+        return self.requested or time.monotonic() >= self.deadline
+
+    def wake_spin(self) -> None:
+        """End the current bounded spin (called in the executor's thread only)."""
+        if not self.wake.done():
+            self.wake.set_result(True)
+
+    def rearm(self) -> None:
+        """A fresh ``wake`` for the next bounded spin, once the last one fired."""
+        if self.wake.done():
+            self.wake = Future()
 
 
 def _spin(executor, nodes, stop, seconds=None):
@@ -216,12 +253,16 @@ def _spin(executor, nodes, stop, seconds=None):
             return finished
         if end is not None and time.monotonic() >= end:
             return None
-        executor.spin_until_future_complete(stop.wake, timeout_sec=0.1)
+        stop.rearm()
+        slice_end = time.monotonic() + SPIN_SLICE
+        stop.deadline = slice_end if end is None else min(slice_end, end)
+        executor.spin_until_future_complete(stop.wake, timeout_sec=SPIN_SLICE)
 
 
 def init(args=None) -> None:
     """rclpy.init without rclpy's signal handlers (see :func:`spin_until_done`)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
 
 
 def start_node(factory, args=None, refused=(ParameterError,), label='[ERROR] invalid parameter'):
