@@ -34,6 +34,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+from threadpoolctl import threadpool_limits
 
 from balancin_common import dds, graph
 from balancin_common.params import ParameterError
@@ -260,9 +261,22 @@ def _spin(executor, nodes, stop, seconds=None):
 
 
 def init(args=None) -> None:
-    """rclpy.init without rclpy's signal handlers (see :func:`spin_until_done`)."""
+    """rclpy.init without rclpy's signal handlers (see :func:`spin_until_done`), in a
+    process limited to one BLAS thread (:func:`limit_blas_threads`)."""
+    limit_blas_threads()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
 
+
+def limit_blas_threads() -> None:
+    """One BLAS thread in this process, whatever the environment says.
+
+    A node's linear algebra is on 2x2 to 4x4 matrices, one sample at a time.
+    NumPy's OpenBLAS starts a worker per core, and the workers busy-wait
+    after each call: in the bias-aware filter node they took a sixth of the
+    node's CPU, and the filter's own thread got less.  One thread halved the
+    CPU per sample of ``bias_kalman`` (docs/dds-and-executors.md, Executors).
+    """
+    threadpool_limits(limits=1, user_api='blas')
 
 
 def start_node(factory, args=None, refused=(ParameterError,), label='[ERROR] invalid parameter'):

@@ -30,7 +30,7 @@ import pytest
 import rclpy
 
 from balancin_common import dds
-from balancin_common.runtime import SENSOR_QOS, make_executor
+from balancin_common.runtime import SENSOR_QOS, limit_blas_threads, make_executor
 from balancin_common.stamps import header_seconds
 
 DOMAIN_IDS = range(1, 101)
@@ -92,7 +92,9 @@ def ros_domain():
 
 @pytest.fixture(scope='session')
 def ros(ros_domain):
-    """rclpy initialised once for the session on the session's domain."""
+    """rclpy initialised once for the session on the session's domain, one BLAS
+    thread, as in every node process (runtime.limit_blas_threads)."""
+    limit_blas_threads()
     if not rclpy.ok():
         rclpy.init(domain_id=ros_domain)
     yield rclpy
