@@ -12,7 +12,13 @@ Each listener reports, per topic:
 * ``first_stamp`` / ``last_stamp`` [s, simulation time];
 * the ``gaps``: the largest stamp steps [s] (a step of 1/R is no gap);
 * ``stopped``: the stream ended more than 1 s of simulated time before D
-  (``tail_missing_s`` = D - last_stamp), i.e. delivery stopped for good;
+  (``tail_missing_s`` = D - last_stamp) *and* went silent more than 1 s
+  before the graph was told to stop (``silent_before_stop_s``: the
+  simulator's end plus ``--drain``, seen in the launcher's log, minus the
+  wall time of the last receipt), i.e. delivery stopped for good;
+* ``behind_at_stop``: the tail is missing, but the stream flowed until the
+  graph was stopped: its publisher (a filter seconds behind its input under
+  overload) was stopped with a backlog, which its final counts show;
 * ``wall_silence_s``: wall time from its last message to the end of listening;
 * ``max_wall_gap_s``: the longest wall time between two consecutive receipts
   (a reliable reader holding samples back while it waits for a repair);
@@ -82,6 +88,7 @@ import time
 from pathlib import Path
 
 from balancin_bringup import bagio
+from balancin_bringup.launcher import SIM_FINISHED
 from balancin_bringup.recorder import DEFAULT_RELIABILITY
 from balancin_common import graph
 from balancin_common.testing import kill_group
@@ -218,6 +225,7 @@ def listen(topics, out_path, executor_kind, diagnostics, depth):
                 'message_lost': lost[t],
                 'max_wall_gap_s': wall_gap[t],
                 'wall_silence_s': (None if last_wall[t] is None else t_end - last_wall[t]),
+                'last_receipt_mono': last_wall[t],  # CLOCK_MONOTONIC: one per machine
             }
             for t in topics
         },
@@ -260,6 +268,20 @@ def analyse(stamps_ns, rate, duration, n_gaps=3):
     )
     res['stopped'] = res['tail_missing_s'] > 1.0
     return res
+
+
+def classify_tail(res: dict, last_receipt: float | None, stop_begins: float | None) -> None:
+    """Split a missing tail (``res['stopped']`` from :func:`analyse`) into delivery that
+    stopped for good and a publisher stopped while behind: ``stop_begins`` is the
+    monotonic time [s] the graph's nodes got SIGINT (None: not seen, the tail counts
+    as stopped)."""
+    silent = None
+    if last_receipt is not None and stop_begins is not None:
+        silent = round(stop_begins - last_receipt, 3)
+    res['silent_before_stop_s'] = silent
+    tail = res['stopped']
+    res['stopped'] = tail and (silent is None or silent > 1.0)
+    res['behind_at_stop'] = tail and not res['stopped']
 
 
 # --------------------------------------------------------------------------
@@ -367,10 +389,12 @@ def run_config(cfg, args, workdir):
             launch = subprocess.Popen(
                 cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
             )
-            rc = None
+            rc, sim_end = None, None
             while rc is None:
                 for k, v in udp_socket_drops(ports).items():
                     drops[k] = max(v, drops.get(k, 0))
+                if sim_end is None and SIM_FINISHED in log_path.read_text(errors='replace'):
+                    sim_end = time.monotonic()  # within the 0.25 s poll
                 try:
                     rc = launch.wait(timeout=0.25)
                 except subprocess.TimeoutExpired:
@@ -410,6 +434,8 @@ def run_config(cfg, args, workdir):
             r['wall_silence_s'] = (
                 None if d['wall_silence_s'] is None else round(d['wall_silence_s'], 2)
             )
+            stop_begins = None if sim_end is None else sim_end + args.drain
+            classify_tail(r, d.get('last_receipt_mono'), stop_begins)
             result['topics'][t] = r
         result['diagnostics'].update(data['diagnostics'])
     result['counts'] = node_counts(result['diagnostics'])
@@ -466,7 +492,9 @@ def summary(r):
         parts.append(
             f'{t} {d["unique"]}/{d["expected"]} first {d["first_stamp"] or 0:.2f}s '
             f'last {last:.2f}s maxgap {gap:.3f}s lost_ev {d.get("message_lost_events")} '
-            f'wallgap {d.get("max_wall_gap_s")}s' + (' STOPPED' if d['stopped'] else '')
+            f'wallgap {d.get("max_wall_gap_s")}s'
+            + (' STOPPED' if d['stopped'] else '')
+            + (' behind at the stop' if d.get('behind_at_stop') else '')
         )
     cnt = '; '.join(
         f'{n.split(":")[0]} ' + ' '.join(f'{k}={v}' for k, v in c.items())

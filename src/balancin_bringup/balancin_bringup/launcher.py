@@ -224,6 +224,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     return a
 
 
+#: the launcher's log line when the simulator reached its duration (a reader of
+#: the log, bench/repro_delivery.py, times the stop from it)
+SIM_FINISHED = 'simulation finished; stopping the graph'
+
 # the nodes the launcher knows, in start order (subscribers before the simulator)
 # (module, class) strings, not imports: a package that is not installed is skipped
 KNOWN = {
@@ -444,7 +448,7 @@ class Launcher:
                 if sim.proc.poll() is not None:
                     code = sim.proc.returncode
                     if code == 0:
-                        self.log('[balancin_launch] simulation finished; stopping the graph')
+                        self.log(f'[balancin_launch] {SIM_FINISHED}')
                         # let the chains and the recorder work off their queues
                         self._stop_within(self.drain)
                     else:
