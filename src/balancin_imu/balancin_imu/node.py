@@ -55,6 +55,7 @@ from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
 from balancin_common.serialized import STAMP, CdrReader, CdrTemplate, fields_of
 from balancin_common.stampgap import StampGaps
+from balancin_common.stampline import BACK, DUPLICATE, GAP, HELD, STEP, StampLine
 from balancin_common.stamps import NS_PER_S, split_ns
 from balancin_imu import catalog
 from balancin_imu.error_model import STATIC_BIAS_MODES, ErrorOptions, ImuErrorModel
@@ -73,11 +74,18 @@ TERMS = (
     'saturation',
     'quantisation',
 )
-REJECT_REASONS = ('malformed', 'nonfinite', 'time_backwards', 'duplicate_stamp', 'nonfinite_output')
+REJECT_REASONS = ('malformed', 'nonfinite', 'stamp_jump', 'duplicate_stamp', 'nonfinite_output')
+#: confirmed time-line jumps (stampline.py): backwards (the line restarts) or a forward gap
+JUMP_EVENTS = ('time_backwards', 'gap')
 AXES = ('x', 'y', 'z')
-#: a rejected sample counts as received, not missing, when stamped at most this far [s]
-#: after the latest one (stampgap.py; a stray stamp further off is not fed)
+#: the largest stamp step between consecutive truth samples [s]: a sample after a held
+#: jump confirms it when this close (stampline.py); a rejected sample counts as received,
+#: not missing, when stamped at most this far after the latest one (stampgap.py)
 ON_LINE_WINDOW = 0.25
+#: the largest hole [s] taken as the stream's own (a reader stalled that long, a
+#: sample history overflowed); a stamp further ahead, or any stamp back, is held
+#: until the next sample confirms the jump (stampline.py)
+MAX_HOLE = 10.0
 
 SPECS = [
     Spec(
@@ -218,7 +226,9 @@ class ImuNode(GraphNode):
         self.model = build_model(v, self.overrides)
         self._latency_ns = int(round(v['latency'] * 1e9))
         self._period_ns = 1e9 / v['rate']
-        self._last_ns = None
+        # the truth's time line [ns]
+        self.line = StampLine(int(ON_LINE_WINDOW * NS_PER_S), int(MAX_HOLE * NS_PER_S))
+        self.jumps = {e: 0 for e in JUMP_EVENTS}
         self.published = 0
         self.received = 0
         self.sent: dict[str, int] = {}  # per output topic (resolved name)
@@ -323,27 +333,8 @@ class ImuNode(GraphNode):
                 'nonfinite', f'stamp {t_ns * 1e-9:.9f} s has NaN/Inf rate or specific force'
             )
             return
-        last = self._last_ns
-        if last is not None:
-            if t_ns < last:
-                self._reject(
-                    'time_backwards', f'stamp {t_ns * 1e-9:.9f} s < last {last * 1e-9:.9f} s'
-                )
-                return
-            if t_ns == last:
-                self._reject('duplicate_stamp', f'stamp {t_ns * 1e-9:.9f} s repeated')
-                return
-            if abs((t_ns - last) - self._period_ns) > 0.01 * self._period_ns:
-                self.stamp_mismatches += 1
-                self.warn_throttled(
-                    'stamp_interval',
-                    f'stamp interval {(t_ns - last) * 1e-9:.6f} s differs from 1/rate = '
-                    f'{self._period_ns * 1e-9:.6f} s by more than 1 %; the model keeps dt = 1/rate '
-                    f'({self.stamp_mismatches} such intervals)',
-                )
-        self._last_ns = t_ns
-        if self.gaps.last_ns is None or t_ns > self.gaps.last_ns:
-            self._count_missing(t_ns)
+        if not self._on_line(t_ns):
+            return
         gm, fm = self.model.step((wx, wy, wz), (fx, fy, fz))
         g0, g1, g2 = gm.tolist()
         a0, a1, a2 = fm.tolist()
@@ -368,6 +359,47 @@ class ImuNode(GraphNode):
         self.published += 1
         self.sent[self.pub_imu.topic_name] += 1
 
+    def _on_line(self, t_ns: int) -> bool:
+        """Apply the stamp-jump rule (stampline.py); True when the sample is taken.
+
+        A duplicate is rejected; a jump (backwards, or more than MAX_HOLE ahead)
+        is held and rejected as ``stamp_jump`` until the next sample confirms it,
+        so one stray stamp leaves the time line alone.  The model
+        keeps dt = 1/rate whatever the stamps say."""
+        line = self.line
+        verdict = line.check(t_ns)
+        if verdict == DUPLICATE:
+            self._reject('duplicate_stamp', f'stamp {t_ns * 1e-9:.9f} s repeated')
+            return False
+        if verdict == HELD:
+            self._reject(
+                'stamp_jump',
+                f'stamp {t_ns * 1e-9:.9f} s is {(t_ns - line.last) * 1e-9:+.6f} s from the '
+                'last; held until the next sample confirms the jump',
+            )
+            return False
+        if verdict in (BACK, GAP):
+            event = 'time_backwards' if verdict == BACK else 'gap'
+            self.jumps[event] += 1
+            self.warn_throttled(
+                event,
+                f'ground-truth time line jumped {(t_ns - line.last) * 1e-9:+.6f} s '
+                f'(confirmed at {t_ns * 1e-9:.9f} s); following it',
+                0.0,
+            )
+            self._count_missing(line.released)  # received on the new line, not taken
+        elif verdict == STEP and abs((t_ns - line.last) - self._period_ns) > 0.01 * self._period_ns:
+            self.stamp_mismatches += 1
+            self.warn_throttled(
+                'stamp_interval',
+                f'stamp interval {(t_ns - line.last) * 1e-9:.6f} s differs from 1/rate = '
+                f'{self._period_ns * 1e-9:.6f} s by more than 1 %; the model keeps dt = 1/rate '
+                f'({self.stamp_mismatches} such intervals)',
+            )
+        line.accept(t_ns)
+        self._count_missing(t_ns)
+        return True
+
     def _count_missing(self, t_ns: int) -> None:
         """Truth samples missing before this one (stamp gap at 1/rate, stampgap.py)."""
         self.count_missing(self.gaps, t_ns, TRUTH_TOPIC)
@@ -380,6 +412,7 @@ class ImuNode(GraphNode):
         c.update({f'published.{t}': n for t, n in self.sent.items()})
         c.update({f'rejected.{r}': n for r, n in self.rejected.items()})
         c['stamp_interval_mismatch'] = self.stamp_mismatches
+        c.update(self.jumps)
         c['input_lost'] = self.input_lost
         c['input_missing'] = self.gaps.missing
         for sensor, counts in zip(catalog.SENSORS, self.model.saturation_counts()):

@@ -235,7 +235,7 @@ def test_bad_input_counted_warned_dropped_and_never_nan(ros, executor):
         (20 * ms, w, f, 'ok'),
         (30 * ms, (0.1, nan, 0.3), f, 'nonfinite'),
         (30 * ms, w, f, 'ok'),  # the NaN sample did not take the stamp
-        (25 * ms, w, f, 'time_backwards'),
+        (25 * ms, w, f, 'stamp_jump'),  # back: held; the next sample does not confirm it
         (30 * ms, w, f, 'duplicate_stamp'),
         (40 * ms, w, (0.0, 1.0, inf), 'nonfinite'),
         (40 * ms, w, f, 'ok'),
@@ -251,7 +251,7 @@ def test_bad_input_counted_warned_dropped_and_never_nan(ros, executor):
     assert node.rejected == {
         'malformed': 0,
         'nonfinite': 3,
-        'time_backwards': 1,
+        'stamp_jump': 1,
         'duplicate_stamp': 1,
         'nonfinite_output': 0,
     }
@@ -287,7 +287,7 @@ def test_bad_input_counted_warned_dropped_and_never_nan(ros, executor):
         executor, lambda: latest()[0] is not None and latest()[0].get('published') == '6', 5.0
     )
     kv, st = latest()
-    assert kv['rejected.nonfinite'] == '3' and kv['rejected.time_backwards'] == '1'
+    assert kv['rejected.nonfinite'] == '3' and kv['rejected.stamp_jump'] == '1'
     assert kv['rejected.duplicate_stamp'] == '1' and kv['stamp_interval_mismatch'] == '1'
     # the 60 ms sample never came; the rejected ones came and are not missing
     assert kv['input_missing'] == '1'
@@ -307,6 +307,50 @@ def test_truth_samples_missing_from_the_stream_are_counted_exactly(ros, executor
     n = rig.node
     assert n.counters()['input_missing'] == int(np.count_nonzero(~keep))
     assert n.received == n.published == len(sent)
+    rig.close()
+
+
+def test_one_stray_stamp_is_held_and_the_time_line_kept(ros, executor):
+    """A single stamp 1e5 s ahead (or 0) is rejected as a possible jump; every sample
+    after it, back on the line, is published (before: every one was time_backwards)."""
+    samples = _inputs(60, seed=5)
+    w, f = samples[0][1], samples[0][2]
+    fed = samples[:20] + [(100_000 * 10**9, w, f)] + samples[20:40] + [(0, w, f)] + samples[40:]
+    rig = Rig(ros, executor, seed=1)
+    rig.feed(fed, 60)
+    n = rig.node
+    assert n.published == 60 and n.rejected['stamp_jump'] == 2
+    assert n.jumps == {'time_backwards': 0, 'gap': 0}
+    assert [_ns(m) for m in rig.out.msgs] == [s[0] for s in samples]
+    assert n.counters()['input_missing'] == 0  # the strays opened no hole
+    rig.close()
+
+
+def test_a_confirmed_jump_back_restarts_the_time_line(ros, executor):
+    """A looping bag: stamps start again from the beginning.  The first sample of the
+    new line is held, the second confirms the jump, and the stream goes on."""
+    first, again = _inputs(50, seed=6), _inputs(50, seed=7)
+    rig = Rig(ros, executor, seed=1)
+    rig.feed(first + again, 99)
+    n = rig.node
+    assert n.published == 99 and n.rejected['stamp_jump'] == 1
+    assert n.jumps == {'time_backwards': 1, 'gap': 0}
+    assert [_ns(m) for m in rig.out.msgs] == [s[0] for s in first + again[1:]]
+    assert n.counters()['input_missing'] == 0  # the held sample came: not missing
+    rig.close()
+
+
+def test_a_hole_up_to_max_hole_is_the_streams_own_a_longer_one_is_confirmed(ros, executor):
+    """A 5 s hole (a stalled reader) is taken at once and counted as missing; a
+    20 s jump ahead is held until the next sample confirms it."""
+    samples = _inputs(3000, seed=8)  # 100 Hz, 30 s
+    sent = samples[:100] + samples[600:700] + samples[2700:]  # holes of 5 s and 20 s
+    rig = Rig(ros, executor, seed=1)
+    rig.feed(sent, len(sent) - 1)
+    n = rig.node
+    assert n.published == len(sent) - 1 and n.rejected['stamp_jump'] == 1
+    assert n.jumps == {'time_backwards': 0, 'gap': 1}
+    assert n.counters()['input_missing'] == 500 + 2000
     rig.close()
 
 
