@@ -21,7 +21,7 @@ A ``STEP`` clears a held stamp: it was an isolated outlier.  The caller
 accepts what it takes with :meth:`StampLine.accept` (the line then moves to
 t), so a sample refused for another reason leaves the line where it was.
 Units are the caller's: ns integers or s floats, max_step in the same unit.
-The filter's estimator applies the same rule (balancin_kf/estimator.py).
+Used by the filters' estimator (balancin_kf/estimator.py) and the IMU node.
 """
 
 from __future__ import annotations

@@ -64,6 +64,8 @@ from typing import NamedTuple, Optional, Union
 
 import numpy as np
 
+from balancin_common.stampline import BACK, DUPLICATE, HELD, STEP, StampLine
+
 from .bias_kalman import BiasAwareTiltFilter, initial_covariance
 from .complementary import BiasOffsets, ComplementaryFilter
 from .consider import ConsiderTiltFilter
@@ -197,8 +199,17 @@ class TiltEstimator:
         self._prev_rate = 0.0
         self.counters = {reason: 0 for reason in REASONS}
         self.counters.update(accepted=0, updates=0, resets=0)
-        self._last_stamp: Optional[float] = None
-        self._pending: Optional[float] = None  # stamp of a jump not yet confirmed
+        # the input's time line and its jump rule (steps 3-5 of the module docstring)
+        self._line = StampLine(self.max_gap)
+
+    @property
+    def _last_stamp(self) -> Optional[float]:
+        """Stamp [s] of the last accepted sample (None before the first)."""
+        return self._line.last
+
+    @_last_stamp.setter
+    def _last_stamp(self, stamp_s: Optional[float]) -> None:
+        self._line.last = stamp_s
 
     def _make_filter(self, kind, noise, q_form, tau):
         if kind == 'kalman' and self.consider:
@@ -248,8 +259,7 @@ class TiltEstimator:
     def reset(self) -> None:
         """Forget the state (counters are kept)."""
         self.filter.reset()
-        self._last_stamp = None
-        self._pending = None  # stamp of a jump not yet confirmed
+        self._line.reset()
 
     def process(
         self, stamp_s: float, gyro_x: float, f_y: float, f_z: float, saturated: bool = False
@@ -275,18 +285,16 @@ class TiltEstimator:
         if not self.filter.initialized:
             return self._initialise(stamp_s, gyro_x, f_y, f_z, saturated, 'init')
         dt = stamp_s - self._last_stamp
-        if dt == 0.0:
-            return self._reject(stamp_s, 'duplicate_stamp')
-        if 0.0 < dt <= self.max_gap:
-            self._pending = None  # back on the time line: any pending jump was an outlier
+        verdict = self._line.check(stamp_s)
+        if verdict == STEP:
             return self._step(stamp_s, dt, gyro_x, f_y, f_z, saturated)
-        pending, self._pending = self._pending, stamp_s
-        if pending is None or not 0.0 < stamp_s - pending <= self.max_gap:
+        if verdict == DUPLICATE:
+            return self._reject(stamp_s, 'duplicate_stamp')
+        if verdict == HELD:
             return self._reject(
                 stamp_s, 'stamp_jump', f'{dt:+.6g} s from the last sample; held until confirmed'
             )
-        self._pending = None  # two consecutive samples on the new time line: a real jump
-        if dt < 0.0:
+        if verdict == BACK:  # two consecutive samples on the new time line: a real jump
             self.counters['time_backwards'] += 1
             return self._restart(stamp_s, gyro_x, f_y, f_z, saturated)
         self.counters['gap'] += 1
