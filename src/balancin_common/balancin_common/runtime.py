@@ -272,9 +272,10 @@ def limit_blas_threads() -> None:
 
     A node's linear algebra is on 2x2 to 4x4 matrices, one sample at a time.
     NumPy's OpenBLAS starts a worker per core, and the workers busy-wait
-    after each call: in the bias-aware filter node they took a sixth of the
-    node's CPU, and the filter's own thread got less.  One thread halved the
-    CPU per sample of ``bias_kalman`` (docs/dds-and-executors.md, Executors).
+    after each call: in the bias-aware filter node under load they took a
+    quarter of the node's CPU, and the filter's own thread got less.  One
+    thread cut the CPU per sample of ``bias_kalman`` by a quarter to a half
+    (docs/dds-and-executors.md, Executors).
     """
     threadpool_limits(limits=1, user_api='blas')
 
