@@ -110,6 +110,8 @@ PROFILES = {
 # /balancin/reference, not /balancin/ground_truth(/imu), as the simulator's
 # control stream: the simulator starts once those two have a reader, and a
 # listener there would let it start before the IMU node subscribed.
+#: wall time per simulated second a --lockstep run may take before it is killed
+LOCKSTEP_SLOWDOWN = 10
 DEFAULT_TOPICS = ('/imu/data_raw', '/imu/data', '/complementary/imu/data', '/balancin/reference')
 TYPES = {
     '/balancin/ground_truth': 'JointState',
@@ -336,7 +338,9 @@ def run_config(cfg, args, workdir):
     env.pop('BALANCIN_DDS_PROFILE', None)
     tag = '%(rate)g_%(hogs)d_%(transport)s_%(executor)s_%(sub)s' % cfg
     bag = workdir / f'{tag}_bag' if args.record else None
-    wall_limit = args.duration * 3 + 60
+    # lockstep runs as fast as the slowest consumer: 60 s at 1 kHz with 2 hogs took
+    # 4 min on a slow afternoon, so it gets more wall time than real time does
+    wall_limit = args.wall_limit or args.duration * (LOCKSTEP_SLOWDOWN if args.lockstep else 3) + 60
     hogs = [
         subprocess.Popen(
             [sys.executable, '-c', HOG.format(limit=wall_limit)], start_new_session=True
@@ -536,6 +540,14 @@ def main(argv=None):
     )
     p.add_argument('--record', action='store_true', help='launcher --record (a bag per run)')
     p.add_argument('--lockstep', action='store_true', help='launcher --lockstep')
+    p.add_argument(
+        '--wall-limit',
+        type=float,
+        default=None,
+        metavar='S',
+        help='wall seconds before a configuration is killed (default: 3 D + 60 in real time, '
+        f'{LOCKSTEP_SLOWDOWN} D + 60 in lockstep)',
+    )
     p.add_argument(
         '--record-reliability',
         choices=('reliable', 'best_effort'),
