@@ -393,12 +393,17 @@ def run_config(cfg, args, workdir):
             launch = subprocess.Popen(
                 cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
             )
-            rc, sim_end = None, None
+            rc, sim_end, seen = None, None, 0
             while rc is None:
                 for k, v in udp_socket_drops(ports).items():
                     drops[k] = max(v, drops.get(k, 0))
-                if sim_end is None and SIM_FINISHED in log_path.read_text(errors='replace'):
-                    sim_end = time.monotonic()  # within the 0.25 s poll
+                if sim_end is None:  # the log's new bytes only (and a line's worth before)
+                    with open(log_path, 'rb') as f:
+                        f.seek(max(0, seen - len(SIM_FINISHED)))
+                        chunk = f.read()
+                        seen = f.tell()
+                    if SIM_FINISHED.encode() in chunk:
+                        sim_end = time.monotonic()  # within the 0.25 s poll
                 try:
                     rc = launch.wait(timeout=0.25)
                 except subprocess.TimeoutExpired:

@@ -147,6 +147,13 @@ class GraphNode(Node):
                 f'(stamp gap at 1/rate); {gaps.missing} so far',
             )
 
+    def count_rejected(self, gaps, t_ns: int, window_ns: float, stream: str) -> None:
+        """A sample of ``stream`` received and rejected is not missing: fed to ``gaps``
+        when its stamp [ns] lies on the time line (within ``window_ns`` after the latest;
+        a stray stamp further off opens no hole, stampgap.py)."""
+        if gaps.on_line(t_ns, window_ns):
+            self.count_missing(gaps, t_ns, stream)
+
     def warn_throttled(self, key: str, message: str, period: float = 2.0) -> None:
         """Log ``message`` at most once per ``period`` wall seconds per ``key``."""
         now = time.monotonic()

@@ -327,8 +327,7 @@ class ImuNode(GraphNode):
         if not math.isfinite(wx + wy + wz + fx + fy + fz) and not all(
             math.isfinite(x) for x in (wx, wy, wz, fx, fy, fz)
         ):
-            if self.gaps.on_line(t_ns, ON_LINE_WINDOW * NS_PER_S):
-                self._count_missing(t_ns)  # received, counted as rejected: not missing
+            self.count_rejected(self.gaps, t_ns, ON_LINE_WINDOW * NS_PER_S, TRUTH_TOPIC)
             self._reject(
                 'nonfinite', f'stamp {t_ns * 1e-9:.9f} s has NaN/Inf rate or specific force'
             )

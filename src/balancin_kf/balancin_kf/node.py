@@ -543,9 +543,8 @@ class KalmanFilterNode(GraphNode):
         self._count_missing(t_ns)
 
     def _count_rejected(self, t_ns: int) -> None:
-        """A sample received and rejected is not missing: fed when on the time line."""
-        if self.gaps.on_line(t_ns, self._on_line_ns):
-            self._count_missing(t_ns)
+        """A sample received and rejected is not missing (GraphNode.count_rejected)."""
+        self.count_rejected(self.gaps, t_ns, self._on_line_ns, graph.IMU_RAW.name)
 
     def _count_missing(self, t_ns: int) -> None:
         """Input samples missing before this one (stamp gap at 1/rate, stampgap.py)."""
