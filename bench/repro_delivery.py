@@ -5,6 +5,10 @@ at a rate R [Hz] for D simulated seconds at real_time_factor 1, while k CPU
 hogs (``python -c 'while True: pass'``, started and stopped here) compete for
 the CPU, and listens with reliable KEEP_LAST subscribers (``--depth``, default
 1000) in other processes (one per topic, or one for all: ``--one-listener``).
+The listeners take raw CDR bytes and read the header stamp in place
+(``bagio.cdr_stamp_ns``): building each Imu as a Python object cost twice the
+CPU (bench/bench_publish_take.py), and an instrument that eats a third of a
+core on a 2-core machine changes what it measures.
 Each listener reports, per topic:
 
 * ``received`` vs ``expected`` = R * D (samples 1..N, stamps k / R [s]),
@@ -28,7 +32,10 @@ Each listener reports, per topic:
 Per configuration also: ``udp_socket_drops``, datagrams the kernel dropped
 because a socket's receive buffer was full (``drops`` column of
 ``/proc/net/udp``, sampled every 0.25 s, sockets on the domain's ports only),
-and ``udp_rcvbuf_errors_machine`` (machine-wide RcvbufErrors delta).
+and ``udp_rcvbuf_errors_machine`` (machine-wide RcvbufErrors delta), and the
+CPU of every process over the simulated interval (``cpu_percent``, % of one
+core, from ``/proc/<pid>/stat`` as bench/graph_sweep.py measures it), summed as
+``graph_cpu_percent`` (the launched nodes) and ``listener_cpu_percent``.
 
 The listener of ``/imu/data_raw`` also reads ``/diagnostics``: the last
 ``received``/``published`` counts of both filter nodes and ``published`` of
@@ -94,6 +101,9 @@ from balancin_common import graph
 from balancin_common.testing import kill_group
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from _graph import CpuSampler  # noqa: E402
+
 PROFILES = {
     'shipped': HERE.parent / 'src' / 'balancin_common' / 'config' / 'fastdds_localhost.xml',
     'shm+udp': HERE / 'fastdds' / 'shm_udp_original.xml',
@@ -165,9 +175,10 @@ def listen(topics, out_path, executor_kind, diagnostics, depth):
     def on_msg(topic):
         lst = stamps[topic]
 
-        def cb(msg):
-            s = msg.header.stamp
-            lst.append(s.sec * 1_000_000_000 + s.nanosec)
+        def cb(data: bytes):  # raw CDR: the stamp read in place (bagio.cdr_stamp_ns)
+            ns = bagio.cdr_stamp_ns(data)
+            if ns is not None:
+                lst.append(ns)
             now = time.monotonic()
             if last_wall[topic] is not None and now - last_wall[topic] > wall_gap[topic]:
                 wall_gap[topic] = now - last_wall[topic]
@@ -190,6 +201,7 @@ def listen(topics, out_path, executor_kind, diagnostics, depth):
             on_msg(t),
             qos,
             event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost(t)),
+            raw=True,
         )
         for t in topics
     ]
@@ -393,6 +405,10 @@ def run_config(cfg, args, workdir):
             launch = subprocess.Popen(
                 cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
             )
+            cpu = CpuSampler(
+                launch.pid, extra={p.pid: f'listener{i}' for i, (p, _) in enumerate(listeners)}
+            )
+            cpu.start()
             rc, sim_end, seen = None, None, 0
             while rc is None:
                 for k, v in udp_socket_drops(ports).items():
@@ -412,6 +428,8 @@ def run_config(cfg, args, workdir):
                         rc = 'timeout'
         rcv1 = rcvbuf_errors()
         wall = time.monotonic() - t0
+        cpu.halt.set()
+        cpu.join()
         time.sleep(1.0)
     finally:
         for h in hogs:
@@ -448,9 +466,26 @@ def run_config(cfg, args, workdir):
             result['topics'][t] = r
         result['diagnostics'].update(data['diagnostics'])
     result['counts'] = node_counts(result['diagnostics'])
+    result.update(cpu_figures(cpu, sim_end, t0 if args.lockstep else None, args.duration))
     if bag is not None:
         result['bag'] = bag_summary(bag, cfg['rate'], args.duration)
     return result
+
+
+def cpu_figures(cpu, sim_end, t_begin, duration) -> dict:
+    """CPU [% of one core] of every process over the simulated interval: from
+    ``t_begin`` (lockstep: the launch) or ``sim_end - duration`` (real time, where
+    the simulated interval is that long) to the simulator's end line."""
+    if sim_end is None:
+        return {'cpu_percent': {}}
+    pct = cpu.percent(sim_end - duration if t_begin is None else t_begin, sim_end)
+    listeners = {k: v for k, v in pct.items() if k.startswith('listener')}
+    graph_nodes = {k: v for k, v in pct.items() if k not in listeners and k != 'launcher'}
+    return {
+        'cpu_percent': pct,
+        'graph_cpu_percent': round(sum(graph_nodes.values()), 1),
+        'listener_cpu_percent': round(sum(listeners.values()), 1),
+    }
 
 
 def bag_summary(bag: Path, rate: float, duration: float) -> dict:
@@ -513,6 +548,7 @@ def summary(r):
         f'{head} | ' + ' | '.join(parts) + f' || {cnt} || rc={r["launcher_rc"]}'
         f' load={r["loadavg_1min_end"]} udp_drops={r["udp_socket_drops"]}'
         f' (machine {r["udp_rcvbuf_errors_machine"]})'
+        f' cpu graph {r.get("graph_cpu_percent")} % listeners {r.get("listener_cpu_percent")} %'
     )
     if 'bag' in r:
         b = r['bag']
