@@ -55,7 +55,7 @@ JOINT = graph.JOINT
 MIN_TICK = 0.002  # s: shortest wall timer period
 MAX_BURST = 500  # samples per tick at most, so parameter and stop requests stay served
 _PID = PidGains()  # the core's tuned defaults (docs/model.md)
-END_ACK_TIMEOUT = 2.0  # wall s the simulator waits at the end for its readers' acks
+END_ACK_TIMEOUT = 2.0  # wall s the simulator waits at the end for its readers' acks, in all
 _PLANT = SeesawParams()
 
 SPECS = [
@@ -556,18 +556,28 @@ class SimulatorNode(GraphNode):
                 return  # lockstep: exit only once every consumer took the last sample
             self.get_logger().info(f'duration reached: {self.published} samples published')
             self.timer.cancel()
-            # the last samples may still be in flight or under repair: a writer that
-            # exits now takes them with it (seen: the last 1-7 samples lost)
-            for pub in (
-                p for p in (self.pub_truth, self.pub_imu, self.pub_ref, self.pub_clock) if p
-            ):
-                if not pub.wait_for_all_acked(Duration(seconds=END_ACK_TIMEOUT)):
-                    self.get_logger().warning(
-                        f'{pub.topic_name}: not every reliable reader acknowledged the last '
-                        f'samples within {END_ACK_TIMEOUT:g} s'
-                    )
+            self._wait_for_acks()
             self.publish_diagnostics()  # the final count, for recorders and the report
             self.finish(EXIT_OK)
+
+    def _wait_for_acks(self) -> None:
+        """Wait until every reliable reader acknowledged the last samples, at most
+        END_ACK_TIMEOUT wall seconds in all (one deadline shared by the writers).
+
+        The last samples may still be in flight or under repair: a writer that exits
+        now takes them with it (seen: the last 1-7 samples lost)."""
+        end = time.monotonic() + END_ACK_TIMEOUT
+        pubs = [p for p in (self.pub_truth, self.pub_imu, self.pub_ref, self.pub_clock) if p]
+        late = [
+            p.topic_name
+            for p in pubs
+            if not p.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
+        ]
+        if late:
+            self.get_logger().warning(
+                f'{", ".join(late)}: not every reliable reader acknowledged the last '
+                f'samples within {END_ACK_TIMEOUT:g} s'
+            )
 
     # -- diagnostics ---------------------------------------------------------
     def publish_diagnostics(self) -> None:
