@@ -27,7 +27,11 @@ Each listener reports, per topic:
 * ``max_wall_gap_s``: the longest wall time between two consecutive receipts
   (a reliable reader holding samples back while it waits for a repair);
 * ``message_lost_events``: DDS SAMPLE_LOST counted by the listener (samples the
-  writer removed from its history before this reader had them).
+  writer removed from its history before this reader had them);
+* ``max_lag_s`` (real time only): the most the listener's take lagged behind the
+  sample's due time (receipt - the simulator's wall origin - stamp), and
+  ``history_overflow`` when that exceeds ``--depth`` / R: the listener's own
+  KEEP_LAST history then dropped its oldest samples, which no DDS status reports.
 
 Per configuration also: ``udp_socket_drops``, datagrams the kernel dropped
 because a socket's receive buffer was full (``drops`` column of
@@ -168,18 +172,20 @@ def listen(topics, out_path, executor_kind, diagnostics, depth):
         durability=DurabilityPolicy.VOLATILE,
     )
     stamps = {t: [] for t in topics}
+    receipts = {t: [] for t in topics}  # CLOCK_MONOTONIC [s] of each take, beside its stamp
     last_wall = {t: None for t in topics}
     wall_gap = {t: 0.0 for t in topics}
     diag = {}
 
     def on_msg(topic):
-        lst = stamps[topic]
+        lst, rec = stamps[topic], receipts[topic]
 
         def cb(data: bytes):  # raw CDR: the stamp read in place (bagio.cdr_stamp_ns)
             ns = bagio.cdr_stamp_ns(data)
+            now = time.monotonic()
             if ns is not None:
                 lst.append(ns)
-            now = time.monotonic()
+                rec.append(now)
             if last_wall[topic] is not None and now - last_wall[topic] > wall_gap[topic]:
                 wall_gap[topic] = now - last_wall[topic]
             last_wall[topic] = now
@@ -236,6 +242,7 @@ def listen(topics, out_path, executor_kind, diagnostics, depth):
         'topics': {
             t: {
                 'stamps_ns': stamps[t],
+                'receipts_mono': receipts[t],
                 'message_lost': lost[t],
                 'max_wall_gap_s': wall_gap[t],
                 'wall_silence_s': (None if last_wall[t] is None else t_end - last_wall[t]),
@@ -282,6 +289,31 @@ def analyse(stamps_ns, rate, duration, n_gaps=3):
     )
     res['stopped'] = res['tail_missing_s'] > 1.0
     return res
+
+
+def lag(stamps_ns, receipts, origin, depth, rate) -> dict:
+    """How far behind real time the listener took its messages: lag = receipt -
+    (``origin`` + stamp) [s], ``origin`` the simulator's CLOCK_MONOTONIC of simulation
+    time 0 (its /diagnostics ``wall_origin_monotonic_s``).  A KEEP_LAST reader more
+    than ``depth`` / ``rate`` seconds behind drops its oldest samples without any DDS
+    status (``history_overflow`` then says so): a loss of the listener, not the graph."""
+    if origin is None or not receipts:
+        return {}
+    lags = [r - origin - ns * 1e-9 for ns, r in zip(stamps_ns, receipts)]
+    worst = max(range(len(lags)), key=lags.__getitem__)
+    return {
+        'max_lag_s': round(lags[worst], 3),
+        'max_lag_at_s': round(stamps_ns[worst] * 1e-9, 3),
+        'history_overflow': lags[worst] > depth / rate,
+    }
+
+
+def sim_origin(diag: dict):
+    """The simulator's ``wall_origin_monotonic_s`` from its last /diagnostics, or None."""
+    for name, kv in diag.items():
+        if name.endswith(': simulator') and 'wall_origin_monotonic_s' in kv:
+            return float(kv['wall_origin_monotonic_s'])
+    return None
 
 
 def classify_tail(res: dict, last_receipt: float | None, stop_begins: float | None) -> None:
@@ -450,12 +482,16 @@ def run_config(cfg, args, workdir):
     text = log_path.read_text(errors='replace')
     result['launcher_log_tail'] = text.splitlines()[-6:]
     result['imu_interval_warnings'] = text.count('differs from 1/rate')
-    for _, out in listeners:
-        if not os.path.exists(out):
-            continue
-        data = json.loads(Path(out).read_text())
+    datas = [json.loads(Path(o).read_text()) for _, o in listeners if os.path.exists(o)]
+    for data in datas:
+        result['diagnostics'].update(data['diagnostics'])
+    origin = None if args.lockstep else sim_origin(result['diagnostics'])
+    for data in datas:
         for t, d in data['topics'].items():
             r = analyse(d['stamps_ns'], cfg['rate'], args.duration)
+            r.update(
+                lag(d['stamps_ns'], d.get('receipts_mono', []), origin, args.depth, cfg['rate'])
+            )
             r['message_lost_events'] = d.get('message_lost')
             r['max_wall_gap_s'] = round(d.get('max_wall_gap_s', 0.0), 3)
             r['wall_silence_s'] = (
@@ -464,7 +500,6 @@ def run_config(cfg, args, workdir):
             stop_begins = None if sim_end is None else sim_end + args.drain
             classify_tail(r, d.get('last_receipt_mono'), stop_begins)
             result['topics'][t] = r
-        result['diagnostics'].update(data['diagnostics'])
     result['counts'] = node_counts(result['diagnostics'])
     result.update(cpu_figures(cpu, sim_end, t0 if args.lockstep else None, args.duration))
     if bag is not None:
@@ -539,6 +574,8 @@ def summary(r):
             f'wallgap {d.get("max_wall_gap_s")}s'
             + (' STOPPED' if d['stopped'] else '')
             + (' behind at the stop' if d.get('behind_at_stop') else '')
+            + (f' maxlag {d["max_lag_s"]}s' if 'max_lag_s' in d else '')
+            + (' HISTORY OVERFLOW' if d.get('history_overflow') else '')
         )
     cnt = '; '.join(
         f'{n.split(":")[0]} ' + ' '.join(f'{k}={v}' for k, v in c.items())
