@@ -29,9 +29,11 @@ Each listener reports, per topic:
 * ``message_lost_events``: DDS SAMPLE_LOST counted by the listener (samples the
   writer removed from its history before this reader had them);
 * ``max_lag_s`` (real time only): the most the listener's take lagged behind the
-  sample's due time (receipt - the simulator's wall origin - stamp), and
-  ``history_overflow`` when that exceeds ``--depth`` / R: the listener's own
-  KEEP_LAST history then dropped its oldest samples, which no DDS status reports.
+  sample's due time (receipt - the simulator's wall origin - stamp; the
+  simulator's own lateness included, as the /balancin/reference listener shows),
+  and ``lag_over_depth`` when that exceeds ``--depth`` / R: the listener's own
+  KEEP_LAST history may then have dropped its oldest samples, which no DDS
+  status reports.
 
 Per configuration also: ``udp_socket_drops``, datagrams the kernel dropped
 because a socket's receive buffer was full (``drops`` column of
@@ -294,9 +296,11 @@ def analyse(stamps_ns, rate, duration, n_gaps=3):
 def lag(stamps_ns, receipts, origin, depth, rate) -> dict:
     """How far behind real time the listener took its messages: lag = receipt -
     (``origin`` + stamp) [s], ``origin`` the simulator's CLOCK_MONOTONIC of simulation
-    time 0 (its /diagnostics ``wall_origin_monotonic_s``).  A KEEP_LAST reader more
-    than ``depth`` / ``rate`` seconds behind drops its oldest samples without any DDS
-    status (``history_overflow`` then says so): a loss of the listener, not the graph."""
+    time 0 (its /diagnostics ``wall_origin_monotonic_s``).  The lag includes the
+    simulator's own lateness (what the /balancin/reference listener shows), so it
+    bounds the listener's backlog from above.  A KEEP_LAST reader with more than
+    ``depth`` samples queued drops its oldest without any DDS status:
+    ``lag_over_depth`` (lag > depth / rate) says the listener may have done so."""
     if origin is None or not receipts:
         return {}
     lags = [r - origin - ns * 1e-9 for ns, r in zip(stamps_ns, receipts)]
@@ -304,7 +308,7 @@ def lag(stamps_ns, receipts, origin, depth, rate) -> dict:
     return {
         'max_lag_s': round(lags[worst], 3),
         'max_lag_at_s': round(stamps_ns[worst] * 1e-9, 3),
-        'history_overflow': lags[worst] > depth / rate,
+        'lag_over_depth': lags[worst] > depth / rate,
     }
 
 
@@ -575,7 +579,7 @@ def summary(r):
             + (' STOPPED' if d['stopped'] else '')
             + (' behind at the stop' if d.get('behind_at_stop') else '')
             + (f' maxlag {d["max_lag_s"]}s' if 'max_lag_s' in d else '')
-            + (' HISTORY OVERFLOW' if d.get('history_overflow') else '')
+            + (' (over its depth)' if d.get('lag_over_depth') else '')
         )
     cnt = '; '.join(
         f'{n.split(":")[0]} ' + ' '.join(f'{k}={v}' for k, v in c.items())
