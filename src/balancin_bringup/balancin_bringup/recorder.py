@@ -408,10 +408,11 @@ class RecorderNode(GraphNode):
 
         Fast DDS 2.14.5 can deadlock when one participant of a process is destroyed
         while another one of the same process delivers it a reader announcement: the
-        destroying thread waits for the participant's listener, whose callback waits for
-        a lock the destroying thread holds (seen once in make test, 2026-12-20; the
-        same family as eProsima/Fast-DDS#6193).  Removing every reader before any
-        participant goes keeps those announcements out of the destruction."""
+        destroying thread spins until the participant's listener is idle, and the
+        listener's callback, run in-process by the other participant, waits for a lock
+        for good (seen once in make test, 2026-12-20, docs/dds-delivery.md; the same
+        family as eProsima/Fast-DDS#6193).  Removing every reader before any
+        participant goes keeps our own announcements out of the destruction."""
         for n in self.take_nodes:
             for sub in list(n.subscriptions):
                 n.destroy_subscription(sub)
