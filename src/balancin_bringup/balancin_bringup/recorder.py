@@ -60,7 +60,6 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -103,8 +102,6 @@ TAKE_NODE = f'_{graph.RECORDER_NODE}_take'
 #: receive socket (buffer) and receive thread; the first is /diagnostics' alone
 PARTICIPANTS = 5
 MAX_PARTICIPANTS = 16
-#: wall s between removing the readers and destroying their participants (_release_take_nodes)
-READER_REMOVAL_SETTLE = 0.2
 
 
 def balancin_topic(name: str) -> bool:
@@ -403,21 +400,6 @@ class RecorderNode(GraphNode):
         return super().destroy_node()
 
     def _release_take_nodes(self) -> None:
-        """Destroy the readers first, let their removal reach the other participants,
-        then the participants.
-
-        Fast DDS 2.14.5 can deadlock when one participant of a process is destroyed
-        while another one of the same process delivers it a reader announcement: the
-        destroying thread spins until the participant's listener is idle, and the
-        listener's callback, run in-process by the other participant, waits for a lock
-        for good (seen once in make test, 2026-12-20, docs/dds-delivery.md; the same
-        family as eProsima/Fast-DDS#6193).  Removing every reader before any
-        participant goes keeps our own announcements out of the destruction."""
-        for n in self.take_nodes:
-            for sub in list(n.subscriptions):
-                n.destroy_subscription(sub)
-        if self.take_contexts:
-            time.sleep(READER_REMOVAL_SETTLE)
         for n in self.take_nodes:
             n.destroy_node()
         for c in self.take_contexts:
