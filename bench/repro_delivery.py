@@ -108,7 +108,7 @@ from balancin_common.testing import kill_group
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _graph import CpuSampler  # noqa: E402
+from _graph import ORIGIN_KEY, CpuSampler, sim_status  # noqa: E402
 
 PROFILES = {
     'shipped': HERE.parent / 'src' / 'balancin_common' / 'config' / 'fastdds_localhost.xml',
@@ -312,14 +312,6 @@ def lag(stamps_ns, receipts, origin, depth, rate) -> dict:
     }
 
 
-def sim_origin(diag: dict):
-    """The simulator's ``wall_origin_monotonic_s`` from its last /diagnostics, or None."""
-    for name, kv in diag.items():
-        if name.endswith(': simulator') and 'wall_origin_monotonic_s' in kv:
-            return float(kv['wall_origin_monotonic_s'])
-    return None
-
-
 def classify_tail(res: dict, last_receipt: float | None, stop_begins: float | None) -> None:
     """Split a missing tail (``res['stopped']`` from :func:`analyse`) into delivery that
     stopped for good and a publisher stopped while behind: ``stop_begins`` is the
@@ -489,7 +481,8 @@ def run_config(cfg, args, workdir):
     datas = [json.loads(Path(o).read_text()) for _, o in listeners if os.path.exists(o)]
     for data in datas:
         result['diagnostics'].update(data['diagnostics'])
-    origin = None if args.lockstep else sim_origin(result['diagnostics'])
+    origin = sim_status(result['diagnostics']).get(ORIGIN_KEY)
+    origin = None if args.lockstep or origin is None else float(origin)
     for data in datas:
         for t, d in data['topics'].items():
             r = analyse(d['stamps_ns'], cfg['rate'], args.duration)

@@ -429,13 +429,16 @@ class SimulatorNode(GraphNode):
         self._wall0 = None
         self._sim0 = 0.0
         self._created = time.monotonic()
-        pubs = [p for p in (self.pub_truth, self.pub_imu, self.pub_ref, self.pub_clock) if p]
+        #: every writer of the sample stream (the three outputs and /clock when published)
+        self._writers = [
+            p for p in (self.pub_truth, self.pub_imu, self.pub_ref, self.pub_clock) if p
+        ]
         try:
             wanted = parse_readers(v['wait_for_readers'])
             if self.pub_clock is None:  # publish_clock false: nobody can wait for /clock
                 clock = self.resolve_topic_name(graph.CLOCK.name)
                 wanted = [(t, n) for t, n in wanted if self.resolve_topic_name(t) != clock]
-            self._wanted = wanted_outputs(self, pubs, format_readers(wanted))
+            self._wanted = wanted_outputs(self, self._writers, format_readers(wanted))
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
         nodes = [n.strip() for n in v['wait_for_nodes'].split(',') if n.strip()]
@@ -567,10 +570,9 @@ class SimulatorNode(GraphNode):
         The last samples may still be in flight or under repair: a writer that exits
         now takes them with it (seen: the last 1-7 samples lost)."""
         end = time.monotonic() + END_ACK_TIMEOUT
-        pubs = [p for p in (self.pub_truth, self.pub_imu, self.pub_ref, self.pub_clock) if p]
         late = [
             p.topic_name
-            for p in pubs
+            for p in self._writers
             if not p.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
         ]
         if late:
