@@ -638,6 +638,9 @@ def main(argv=None):
         return 0
     if 'ROS_DOMAIN_ID' not in os.environ:
         p.error('export ROS_DOMAIN_ID (a domain of your own) first')
+    if not os.environ['ROS_DOMAIN_ID'].isdigit() or int(os.environ['ROS_DOMAIN_ID']) > 232:
+        # Fast DDS's default port mapping: above 232 the ports overflow, every node fails
+        p.error(f'ROS_DOMAIN_ID must be in 0..232 (got {os.environ["ROS_DOMAIN_ID"]!r})')
     results = []
     configs = itertools.product(
         [float(x) for x in a.rates.split(',')],
