@@ -63,7 +63,7 @@ test: lint pytest
 
 # 10 minutes at 1 kHz through the whole graph with the recorder (make test runs 30 s)
 soak: build
-	BALANCIN_SOAK_S=600 $(RUN) python -m pytest test/test_soak.py $(PYTEST_ARGS)
+	BALANCIN_SOAK_S=600 $(RUN) python -m pytest test/test_soak.py -o balancin_hang_limit=1800 $(PYTEST_ARGS)
 
 # The suite three times in a row while two CPU hogs compete for the two cores,
 # as on a user's busy machine; the hogs are started and stopped here.

@@ -11,7 +11,15 @@ Installing ``balancin_common`` registers this plugin; a test gets:
 * ``ros`` (session): rclpy initialised once on that domain;
 * ``executor``: a fresh EventsExecutor (the one the nodes spin), shut down after;
 * ``collector``: a factory ``collector(node, MsgType, topic, qos=None)`` of
-  :class:`Collector` subscriptions keeping every message with its receive time.
+  :class:`Collector` subscriptions keeping every message with its receive time;
+* a hang limit, off unless the ini option ``balancin_hang_limit`` [wall s] is set
+  (the workspace's pytest.ini sets it): a test whose setup, call and teardown take
+  longer makes the process print every thread's stack and exit 1.  A hang inside
+  rclpy or Fast DDS never returns to Python, where a signal handler (SIGALRM) would
+  run, and may hold the GIL that a timer thread needs (pytest-timeout's two methods);
+  faulthandler's watchdog is a C thread that needs neither.
+  It shares faulthandler's one timer with pytest's ``faulthandler_timeout``: set
+  one of the two, not both.
 
 Importing the plugin changes nothing: no environment variable, no lock, no
 rclpy context.  All of that happens when a test first asks for a fixture.
@@ -19,6 +27,7 @@ rclpy context.  All of that happens when a test first asks for a fixture.
 
 from __future__ import annotations
 
+import faulthandler
 import fcntl
 import os
 import signal
@@ -34,6 +43,8 @@ from balancin_common.runtime import SENSOR_QOS, limit_blas_threads, make_executo
 from balancin_common.stamps import header_seconds
 
 DOMAIN_IDS = range(1, 101)
+HANG_LIMIT_INI = 'balancin_hang_limit'
+_HANG_FILE = pytest.StashKey()
 FORCE_VARIABLE = 'BALANCIN_TEST_DOMAIN_ID'
 _ENV_KEYS = (
     'ROS_DOMAIN_ID',
@@ -72,6 +83,46 @@ class DomainLock:
         if self._file is not None:
             self._file.close()
             self._file = None
+
+
+def pytest_addoption(parser):
+    parser.addini(
+        HANG_LIMIT_INI,
+        'wall seconds one test (setup, call and teardown) may take before every '
+        "thread's stack is printed and the process exits 1 (0, the default: no limit)",
+        default='0',
+    )
+
+
+def pytest_configure(config):
+    limit = float(config.getini(HANG_LIMIT_INI))
+    if limit < 0:
+        raise pytest.UsageError(f'{HANG_LIMIT_INI} must be >= 0 s (0 = no limit), got {limit}')
+    if limit > 0:
+        # a copy of the real stderr: a test's own stderr is captured to a temporary
+        # file, whose content is lost when the process exits from the watchdog
+        config.stash[_HANG_FILE] = (limit, os.fdopen(os.dup(2), 'w'))
+
+
+def pytest_unconfigure(config):
+    limit_file = config.stash.get(_HANG_FILE, None)
+    if limit_file is not None:
+        limit_file[1].close()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    limit_file = item.config.stash.get(_HANG_FILE, None)
+    if limit_file is None:
+        yield
+        return
+    limit, out = limit_file
+    # the stack of the main thread names the test (its file, function and line)
+    faulthandler.dump_traceback_later(limit, exit=True, file=out)
+    try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
 
 
 @pytest.fixture(scope='session')

@@ -70,3 +70,44 @@ def test_collector_fixture_receives_in_process(ros, executor, collector):
     finally:
         executor.remove_node(node)
         node.destroy_node()
+
+
+def _sub_pytest(tmp_path, ini: str, tests: str, conftest: str = '', timeout: float = 120):
+    """pytest in a subprocess on one test file of its own, rootdir ``tmp_path``."""
+    (tmp_path / 'pytest.ini').write_text('[pytest]\n' + ini)
+    (tmp_path / 'test_sub.py').write_text(tests)
+    if conftest:
+        (tmp_path / 'conftest.py').write_text(conftest)
+    return subprocess.run(
+        [sys.executable, '-m', 'pytest', '-p', 'no:cacheprovider', 'test_sub.py'],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_hang_limit_ends_a_test_stuck_in_c_holding_the_gil(tmp_path):
+    # libc sleep() through ctypes.PyDLL keeps the GIL, as a Fast DDS deadlock inside
+    # rmw_destroy_node does: no Python-level timeout could run
+    tests = 'import ctypes\ndef test_stuck_in_c():\n    ctypes.PyDLL(None).sleep(90)\n'
+    r = _sub_pytest(tmp_path, 'balancin_hang_limit = 2\n', tests)
+    assert r.returncode == 1, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
+    out = r.stdout + r.stderr
+    assert 'Timeout (0:00:02)!' in out, out[-2000:]
+    assert 'test_sub.py", line 3 in test_stuck_in_c' in out, out[-2000:]
+
+
+def test_hang_limit_is_cancelled_after_each_test(tmp_path):
+    # the session's own wrap-up outlasts the limit: nothing may fire once the tests ran
+    conftest = 'import time\ndef pytest_sessionfinish(session):\n    time.sleep(3)\n'
+    tests = 'def test_quick():\n    assert True\n'
+    r = _sub_pytest(tmp_path, 'balancin_hang_limit = 1\n', tests, conftest)
+    assert r.returncode == 0 and '1 passed' in r.stdout, (r.stdout[-2000:], r.stderr[-2000:])
+    assert 'Timeout' not in r.stdout + r.stderr
+
+
+def test_hang_limit_refuses_a_negative_value(tmp_path):
+    r = _sub_pytest(tmp_path, 'balancin_hang_limit = -1\n', 'def test_x():\n    pass\n')
+    assert r.returncode != 0
+    assert 'balancin_hang_limit must be >= 0 s (0 = no limit), got -1.0' in r.stderr, r.stderr
