@@ -13,7 +13,7 @@ created, so :func:`apply_defaults` must run before ``rclpy.init``.  Policy:
   (rmw's own localhost mode; it still binds 0.0.0.0 sockets);
 * otherwise: the shipped loopback-only profile with
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`` so that rmw_fastrtps adds no
-  transports of its own (only 127.0.0.1 and shared memory are used).
+  transports of its own (only UDP on 127.0.0.1 is used).
 """
 
 import os

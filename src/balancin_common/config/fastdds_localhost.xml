@@ -16,6 +16,13 @@
   - Discovery is unicast to 127.0.0.1 (initial peers), no multicast.
   - Fast initial announcements make cross-process discovery take well under a
     second instead of waiting for the 3 s default announcement period.
+  - Intra-process delivery for user data only: discovery between participants
+    of one process (the recorder's reader participants, tests with several
+    contexts) goes through the transport like any other.  With the default
+    (FULL) a flow-controller thread delivered a discovery message straight into
+    another participant's discovery reader under its writer's lock, and a
+    participant destroyed at that moment deadlocked (Fast DDS 2.14.5, the family
+    of eProsima/Fast-DDS#6193; docs/dds-delivery.md, Loose ends).
 
   Used by default by balancin_launch and the tests together with
   ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT (so rmw_fastrtps adds no
@@ -24,6 +31,9 @@
   ROS_AUTOMATIC_DISCOVERY_RANGE yourself): see docs/dds-and-executors.md.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <library_settings>
+    <intraprocess_delivery>USER_DATA_ONLY</intraprocess_delivery>
+  </library_settings>
   <profiles>
     <transport_descriptors>
       <transport_descriptor>
