@@ -73,7 +73,8 @@ def test_collector_fixture_receives_in_process(ros, executor, collector):
 
 
 def _sub_pytest(tmp_path, ini: str, tests: str, conftest: str = '', timeout: float = 120):
-    """pytest in a subprocess on one test file of its own, rootdir ``tmp_path``."""
+    """pytest in a subprocess on one test file of its own, rootdir ``tmp_path``, without
+    the options of the run around it (colcon test passes its own in PYTEST_ADDOPTS)."""
     (tmp_path / 'pytest.ini').write_text('[pytest]\n' + ini)
     (tmp_path / 'test_sub.py').write_text(tests)
     if conftest:
@@ -81,6 +82,7 @@ def _sub_pytest(tmp_path, ini: str, tests: str, conftest: str = '', timeout: flo
     return subprocess.run(
         [sys.executable, '-m', 'pytest', '-p', 'no:cacheprovider', 'test_sub.py'],
         cwd=tmp_path,
+        env={k: v for k, v in os.environ.items() if k != 'PYTEST_ADDOPTS'},
         capture_output=True,
         text=True,
         timeout=timeout,
