@@ -418,6 +418,14 @@ def _short(frame: str) -> str:
     return f'{head} ({where.rsplit(":", 1)[0]})' if where else head
 
 
+def udp_counter(name: str) -> int:
+    """A machine-wide UDP counter of /proc/net/snmp (``InDatagrams``, ``RcvbufErrors``,
+    ...); every program of the machine counts in it."""
+    with open('/proc/net/snmp') as f:
+        head, values = [line.split() for line in f if line.startswith('Udp:')][:2]
+    return int(values[head.index(name)])
+
+
 _LOCKS = []
 
 

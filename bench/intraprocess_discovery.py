@@ -15,25 +15,25 @@ Figures only, nothing asserted; one SUMMARY line.
 
 import argparse
 import os
+import sys
 import time
+from pathlib import Path
+
+import rclpy
+from rclpy.context import Context
+from std_msgs.msg import Float64
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _graph import domain_env, udp_counter  # noqa: E402
 
 ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-ap.add_argument('--profile', help='Fast DDS profile file (default: the shipped one, via env.sh)')
+ap.add_argument('--profile', help='Fast DDS profile file (default: the shipped one)')
 ap.add_argument('-n', type=int, default=20, help='publishers and subscriptions (default 20)')
 args = ap.parse_args()
-if args.profile:  # Fast DDS reads it when the first participant is created
+if args.profile:  # read when the first participant is created; rmw adds no transports
     os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = os.path.abspath(args.profile)
-
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from std_msgs.msg import Float64  # noqa: E402
-
-
-def udp_datagrams_in() -> int:
-    with open('/proc/net/snmp') as f:
-        head, values = [line.split() for line in f if line.startswith('Udp:')][:2]
-    return int(values[head.index('InDatagrams')])
-
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
+domain_env()  # a private domain unless ROS_DOMAIN_ID is set; the shipped profile by default
 
 contexts = [Context(), Context()]
 for c in contexts:
@@ -41,7 +41,7 @@ for c in contexts:
 a = rclpy.create_node('discovery_probe_a', context=contexts[0])
 b = rclpy.create_node('discovery_probe_b', context=contexts[1])
 time.sleep(2.0)  # the participants have found each other
-before, t0 = udp_datagrams_in(), time.monotonic()
+before, t0 = udp_counter('InDatagrams'), time.monotonic()
 pubs = [a.create_publisher(Float64, f'probe_{i}', 10) for i in range(args.n)]
 subs = [b.create_subscription(Float64, f'probe_{i}', lambda m: None, 10) for i in range(args.n)]
 while time.monotonic() - t0 < 10.0 and sum(p.get_subscription_count() for p in pubs) < args.n:
@@ -51,7 +51,7 @@ time.sleep(1.0)  # the acknowledgements that follow
 matched = sum(p.get_subscription_count() for p in pubs)
 print(
     f'SUMMARY intraprocess_discovery: {matched}/{args.n} matched {took * 1e3:.1f} ms after the first create, '
-    f'{udp_datagrams_in() - before} UDP datagrams received '
+    f'{udp_counter("InDatagrams") - before} UDP datagrams received '
     f'(profile {os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE")})'
 )
 for node in (a, b):

@@ -108,7 +108,7 @@ from balancin_common.testing import kill_group
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _graph import ORIGIN_KEY, CpuSampler, sim_status  # noqa: E402
+from _graph import ORIGIN_KEY, CpuSampler, sim_status, udp_counter  # noqa: E402
 
 PROFILES = {
     'shipped': HERE.parent / 'src' / 'balancin_common' / 'config' / 'fastdds_localhost.xml',
@@ -352,16 +352,6 @@ def udp_socket_drops(ports) -> dict:
     return out
 
 
-def rcvbuf_errors() -> int:
-    """Machine-wide UDP RcvbufErrors (/proc/net/snmp; other programs count too)."""
-    rows = [
-        ln.split()
-        for ln in Path('/proc/net/snmp').read_text().splitlines()
-        if ln.startswith('Udp:')
-    ]
-    return int(rows[1][rows[0].index('RcvbufErrors')])
-
-
 # --------------------------------------------------------------------------
 # one configuration
 # --------------------------------------------------------------------------
@@ -428,7 +418,7 @@ def run_config(cfg, args, workdir):
         cmd += ['--record-reliability', args.record_reliability] if bag else []
         t0 = time.monotonic()
         ports = domain_ports(int(os.environ['ROS_DOMAIN_ID']))
-        drops, rcv0 = {}, rcvbuf_errors()
+        drops, rcv0 = {}, udp_counter('RcvbufErrors')
         with open(log_path, 'w') as log:
             launch = subprocess.Popen(
                 cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
@@ -454,7 +444,7 @@ def run_config(cfg, args, workdir):
                     if time.monotonic() - t0 > wall_limit:
                         kill_group(launch)
                         rc = 'timeout'
-        rcv1 = rcvbuf_errors()
+        rcv1 = udp_counter('RcvbufErrors')
         wall = time.monotonic() - t0
         cpu.halt.set()
         cpu.join()
