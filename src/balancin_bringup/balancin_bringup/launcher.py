@@ -1,7 +1,9 @@
 """balancin_launch: start the balancin graph (the ROS ``launch`` package is not available).
 
-Each node runs as its own process by default (``python -m <module> --ros-args ...``),
-or all in one process and one executor with ``--single-process``.  The launcher
+Each node runs as its own process by default (``python -m <module> --ros-args ...``);
+``--compose`` runs the simulator and the IMU nodes in one component container
+(:func:`compose`), and
+``--single-process`` runs all of them in the launcher's own process.  The launcher
 forwards SIGINT/SIGTERM to its children, waits ``--stop-timeout`` seconds, then
 escalates to SIGTERM and SIGKILL; children also get SIGKILL if the launcher
 itself dies (PR_SET_PDEATHSIG), so no process is left behind.  Each child's
@@ -14,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import importlib
 import importlib.util
 import json
 import os
@@ -25,14 +26,11 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-import rclpy
-
 from balancin_bringup import bagio, report
+from balancin_bringup.container import Member, command, run_nodes
 from balancin_bringup.progress import ClockWatcher, ProgressLine
 from balancin_common import dds, graph
-from balancin_common.params import ParameterError
 from balancin_common.readiness import format_readers
-from balancin_common.runtime import EXIT_BAD_PARAMETER, init, make_executor, spin_until_done
 
 
 @dataclass
@@ -64,6 +62,10 @@ class NodeSpec:
         for k, v in self.remaps.items():
             args += ['-r', f'{k}:={v}']
         return args
+
+    def member(self) -> Member:
+        """This node as a member of a component container (its own ROS arguments)."""
+        return Member(self.module, self.cls, tuple(self.ros_args(None)))
 
 
 def _ros_value(v) -> str:
@@ -131,6 +133,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         action='store_true',
         help='run every node in this process on one executor',
     )
+    p.add_argument(
+        '--compose',
+        action='store_true',
+        help='run the simulator and the IMU nodes in one process (a component container); '
+        'every other node keeps its own (docs/dds-delivery.md, Composition)',
+    )
     p.add_argument('--namespace', default='', metavar='NS', help='namespace of every node')
     p.add_argument(
         '--profile',
@@ -197,6 +205,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error('--respawn must be >= 0 restarts')
     if a.drain < 0:
         p.error('--drain must be >= 0 s')
+    if a.compose and a.single_process:
+        p.error('--compose and --single-process exclude each other (one process is one container)')
     if a.rate is not None and a.rate <= 0:
         p.error('--rate must be > 0 Hz')
     if a.real_time_factor is not None and a.real_time_factor < 0:
@@ -348,6 +358,23 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
     return specs
 
 
+def compose(specs: list[NodeSpec]) -> list[list[NodeSpec]]:
+    """The graph's nodes grouped into processes for ``--compose``.
+
+    The simulator and every IMU node share one process (the sensor side: the
+    IMU node consumes the simulator's samples one by one, so they never needed
+    two cores); every other node keeps its own.  The filters are not grouped:
+    three filters on one Python thread need more than one core at 1 kHz
+    (measured: 85 % of a core and 43 632 of 60 000 samples behind).  A group
+    starts where its last node would have started, so the simulator's process
+    still starts last."""
+    sensor = {KNOWN['sim'][1], KNOWN['imu'][1]}
+    keys = ['sensor' if s.module in sensor else f'alone {i}' for i, s in enumerate(specs)]
+    groups = {k: [s for s, k2 in zip(specs, keys) if k2 == k] for k in keys}
+    last = {k: i for i, k in enumerate(keys)}
+    return [groups[k] for k in sorted(groups, key=last.get)]
+
+
 def _absolute(ns: str, topic: str) -> str:
     """The absolute name of ``topic`` published in namespace ``ns`` ('' = root)."""
     return topic if topic.startswith('/') else f'{ns}/{topic}'
@@ -362,14 +389,24 @@ def _set_pdeathsig():
 
 
 class Child:
-    """One node process with its output pumped through a name prefix."""
+    """One process of the graph (one node, or a container of several) with its output
+    pumped through a name prefix.  ``spec`` is its simulator if it has one, else its
+    first node."""
 
-    def __init__(self, spec: NodeSpec, params_file, env, out: ProgressLine):
-        self.spec = spec
+    def __init__(self, specs: list[NodeSpec], params_file, env, out: ProgressLine, drain=0.0):
+        self.specs = specs
+        sim = [s for s in specs if s.module == KNOWN['sim'][1]]
+        self.spec = (sim or specs)[0]
+        self.label = '+'.join(s.label for s in specs)
+        self.drain = drain
         self.out = out
-        cmd = (
-            [sys.executable, '-u', '-m', spec.module] + spec.extra_args + spec.ros_args(params_file)
-        )
+        if len(specs) == 1:
+            cmd = [sys.executable, '-u', '-m', self.spec.module] + self.spec.extra_args
+            cmd += self.spec.ros_args(params_file)
+        else:
+            members = [s.member() for s in specs]
+            cmd = [sys.executable, '-u', '-m', 'balancin_bringup.container']
+            cmd += command(members, params_file, drain)
         self.proc = subprocess.Popen(
             cmd,
             env=env,
@@ -383,7 +420,7 @@ class Child:
         self.pump.start()
 
     def _pump(self):
-        prefix = f'[{self.spec.label}] '
+        prefix = f'[{self.label}] '
         for raw in iter(self.proc.stdout.readline, b''):
             self.out.write_line(prefix + raw.decode(errors='replace'))
 
@@ -400,7 +437,7 @@ class Launcher:
 
     def __init__(
         self,
-        specs,
+        processes,
         params_file,
         stop_timeout,
         log=None,
@@ -410,7 +447,9 @@ class Launcher:
         rate: float = DEFAULT_RATE,
         respawn: int = 0,
     ):
-        self.specs, self.params_file, self.stop_timeout = specs, params_file, stop_timeout
+        # processes: the nodes of each child process (one each unless --compose)
+        self.processes, self.params_file = processes, params_file
+        self.stop_timeout = stop_timeout
         self.drain = drain
         self.out = progress or ProgressLine(sys.stdout, enabled=False)
         self.log = log or (lambda text: self.out.write_line(text + '\n'))
@@ -437,7 +476,7 @@ class Launcher:
     def run(self, wall_limit=None) -> int:
         env = dict(os.environ)
         dds.apply_defaults(env)
-        children = [Child(s, self.params_file, env, self.out) for s in self.specs]
+        children = [Child(g, self.params_file, env, self.out, self.drain) for g in self.processes]
         sim = next(c for c in children if c.spec.module == KNOWN['sim'][1])
         watcher = ClockWatcher(self.rate, sim.spec.namespace) if self.out.enabled else None
         code, t0 = 0, time.monotonic()
@@ -450,9 +489,10 @@ class Launcher:
                     if code == 0:
                         self.log(f'[balancin_launch] {SIM_FINISHED}')
                         # let the chains and the recorder work off their queues
-                        self._stop_within(self.drain)
+                        # (a container with the simulator has drained already)
+                        self._stop_within(self.drain if len(sim.specs) == 1 else 0.0)
                     else:
-                        self.log(f'[balancin_launch] {sim.spec.label} exited with code {code}')
+                        self.log(f'[balancin_launch] {sim.label} exited with code {code}')
                     break
                 dead = [c for c in children if c.proc.poll() is not None]
                 for c in [c for c in dead if self._may_respawn(c, sim)]:
@@ -462,7 +502,7 @@ class Launcher:
                     c = dead[0]
                     code = c.proc.returncode or 1
                     self.log(
-                        f'[balancin_launch] {c.spec.label} died unexpectedly '
+                        f'[balancin_launch] {c.label} died unexpectedly '
                         f'(exit code {c.proc.returncode}); stopping the graph'
                     )
                     break
@@ -486,17 +526,17 @@ class Launcher:
 
     def _may_respawn(self, child, sim) -> bool:
         """A dead node other than the simulator (the clock) with restarts left."""
-        return child is not sim and self.restarts.get(child.spec.label, 0) < self.respawn
+        return child is not sim and self.restarts.get(child.label, 0) < self.respawn
 
     def _respawn(self, child, env):
-        label = child.spec.label
+        label = child.label
         self.restarts[label] = self.restarts.get(label, 0) + 1
         self.log(
             f'[balancin_launch] {label} died (exit code {child.proc.returncode}); respawning '
             f'({self.restarts[label]} of {self.respawn})'
         )
         child.pump.join(timeout=1.0)
-        return Child(child.spec, self.params_file, env, self.out)
+        return Child(child.specs, self.params_file, env, self.out, self.drain)
 
     def _stop(self, children, code) -> int:
         """SIGINT, wait, SIGTERM, wait, SIGKILL; fold children's codes into ``code``.
@@ -519,7 +559,7 @@ class Launcher:
             if sig != signal.SIGINT:
                 self.log(
                     f'[balancin_launch] escalating to {sig.name}: '
-                    + ', '.join(c.spec.label for c in alive)
+                    + ', '.join(c.label for c in alive)
                 )
             for c in alive:
                 c.signal(sig)
@@ -529,45 +569,34 @@ class Launcher:
             c.pump.join(timeout=2.0)
             rc = c.proc.returncode
             if code == 0 and rc not in (0, -signal.SIGINT, 130):
-                self.log(f'[balancin_launch] {c.spec.label} exited with code {rc} while stopping')
+                self.log(f'[balancin_launch] {c.label} exited with code {rc} while stopping')
                 code = rc if rc > 0 else 1
         return code
 
 
 def run_single_process(specs, params_file, drain: float = 0.0) -> int:
     """All nodes in this process, one EventsExecutor; ``drain`` [s] as for processes."""
-    dds.apply_defaults()
-    init(['--ros-args', '--params-file', params_file] if params_file else None)
-    nodes = []
-    try:
-        for s in specs:
-            cls = getattr(importlib.import_module(s.module), s.cls)
-            if s.extra_args:
-                raise SystemExit(f'balancin_launch: {s.label} cannot run in --single-process mode')
-            nodes.append(cls(cli_args=s.ros_args(None)))
-    except ParameterError as exc:
-        print(f'[ERROR] invalid parameter: {exc}', file=sys.stderr, flush=True)
-        for n in nodes:
-            n.destroy_node()
-        rclpy.try_shutdown()
-        return EXIT_BAD_PARAMETER
-    return spin_until_done(make_executor(), nodes, drain=drain)
+    for s in specs:
+        if s.extra_args:
+            raise SystemExit(f'balancin_launch: {s.label} cannot run in --single-process mode')
+    return run_nodes([s.member() for s in specs], params_file, drain)
 
 
 def main(argv=None) -> int:
     """Console script ``balancin_launch``."""
     a = parse_args(argv)
     specs = build_graph(a)
+    processes = compose(specs) if a.compose else [[s] for s in specs]
     print(
         '[balancin_launch] nodes: '
-        + ', '.join(s.label for s in specs)
+        + ', '.join('+'.join(s.label for s in g) for g in processes)
         + (' (single process)' if a.single_process else ''),
         flush=True,
     )
     if a.single_process:
         raise SystemExit(run_single_process(specs, a.params, a.drain))
     launcher = Launcher(
-        specs,
+        processes,
         a.params,
         a.stop_timeout,
         drain=a.drain,

@@ -1,0 +1,109 @@
+"""Several graph nodes in one process, on one executor: a component container.
+
+The launcher runs each node as its own process by default.  At 1 kHz that
+costs more than the nodes' own work: every message between two processes is
+a loopback ``sendto`` that runs the reader's kernel receive path, then wakes
+the reader's DDS receive thread and its executor thread, on a cold cache
+(docs/dds-delivery.md, "Composition").  Nodes in one process exchange user
+data in-process (the shipped Fast DDS profile keeps intra-process delivery
+for user data), and one executor thread runs a subscriber's callback right
+after the publisher's: no socket, no wake-up.  The nodes stay separate ROS
+nodes, with their own names, parameters, topics and ``/diagnostics``.
+
+    python -m balancin_bringup.container [--drain S] [--params-file FILE] \\
+        --node MODULE:CLASS [--ros-args ...] [--node MODULE:CLASS [--ros-args ...]] ...
+
+``--params-file`` is a global ROS argument (every node reads its own key);
+each ``--node`` is followed by that node's own ``--ros-args`` (name,
+namespace, ``-p``, ``-r``).  The process ends when one node finishes (the
+simulator at its duration: the others are spun ``--drain`` wall seconds more
+to work off their queues) or on SIGINT/SIGTERM; its exit code is the
+finishing node's (2 for an invalid parameter).  ``balancin_launch --compose``
+and ``--single-process`` run their nodes through :func:`run_nodes`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from dataclasses import dataclass
+
+import rclpy
+
+from balancin_common import dds
+from balancin_common.params import ParameterError
+from balancin_common.runtime import EXIT_BAD_PARAMETER, init, make_executor, spin_until_done
+
+
+@dataclass(frozen=True)
+class Member:
+    """One node of the container: where its class lives and its own ROS arguments."""
+
+    module: str
+    cls: str
+    ros_args: tuple[str, ...]
+
+
+def run_nodes(members, params_file: str | None, drain: float = 0.0) -> int:
+    """Build every member node in this process and spin them on one executor.
+
+    Returns the exit code of :func:`spin_until_done`, or 2 when a node refuses a
+    parameter (the message names it and its valid range)."""
+    dds.apply_defaults()
+    # explicit arguments: rclpy would otherwise parse this program's own argv
+    init(['--ros-args', '--params-file', params_file] if params_file else [])
+    nodes = []
+    try:
+        for m in members:
+            cls = getattr(importlib.import_module(m.module), m.cls)
+            nodes.append(cls(cli_args=list(m.ros_args)))
+    except ParameterError as exc:
+        print(f'[ERROR] invalid parameter: {exc}', file=sys.stderr, flush=True)
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown()
+        return EXIT_BAD_PARAMETER
+    return spin_until_done(make_executor(), nodes, drain=drain)
+
+
+def command(members, params_file: str | None, drain: float) -> list[str]:
+    """The argument list after ``python -m balancin_bringup.container``."""
+    args = ['--drain', repr(float(drain))]
+    if params_file:
+        args += ['--params-file', params_file]
+    for m in members:
+        args += ['--node', f'{m.module}:{m.cls}', *m.ros_args]
+    return args
+
+
+def parse(argv) -> tuple[list[Member], str | None, float]:
+    """Inverse of :func:`command`; SystemExit(2) with a message on a malformed line."""
+    p = argparse.ArgumentParser(prog='balancin_container', description=__doc__.split('\n\n')[0])
+    p.add_argument('--drain', type=float, default=0.0, metavar='S')
+    p.add_argument('--params-file', metavar='FILE')
+    if '--node' not in argv:
+        p.error('at least one --node MODULE:CLASS is required')
+    head = argv.index('--node')
+    a = p.parse_args(argv[:head])
+    if a.drain < 0:
+        p.error(f'--drain must be >= 0 s, got {a.drain}')
+    members, rest = [], argv[head:]
+    while rest:
+        nxt = rest.index('--node', 1) if '--node' in rest[1:] else len(rest)
+        if len(rest) < 2 or rest[1].count(':') != 1:
+            p.error('--node needs MODULE:CLASS')
+        module, cls = rest[1].split(':')
+        members.append(Member(module, cls, tuple(rest[2:nxt])))
+        rest = rest[nxt:]
+    return members, a.params_file, a.drain
+
+
+def main(argv=None) -> int:
+    """``python -m balancin_bringup.container``."""
+    members, params_file, drain = parse(sys.argv[1:] if argv is None else argv)
+    return run_nodes(members, params_file, drain)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
