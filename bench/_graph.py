@@ -116,14 +116,15 @@ def _stat(pid: int):
 
 
 def node_label(pid: int) -> str:
-    """The ROS node name of a child (``__node:=`` remap), else its module."""
+    """The ROS node name of a child (``__node:=`` remap; a container's joined by ``+``),
+    else its module."""
     try:
         argv = Path(f'/proc/{pid}/cmdline').read_bytes().decode(errors='replace').split('\0')
     except OSError:
         return f'pid{pid}'
-    for a in argv:
-        if a.startswith('__node:='):
-            return a.split('=', 1)[1]
+    names = [a.split('=', 1)[1] for a in argv if a.startswith('__node:=')]
+    if names:
+        return '+'.join(names)
     if '-m' in argv:
         return argv[argv.index('-m') + 1]
     return os.path.basename(argv[0]) if argv else f'pid{pid}'

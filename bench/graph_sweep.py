@@ -68,6 +68,8 @@ def one(rate, duration, record, a, workdir, profile=None):
         args = ['--rate', str(rate), '--drain', str(a.drain)]
         if a.filters:
             args += ['--filters', a.filters]
+        if a.compose:
+            args += ['--compose']
         if rate > PHYSICS_RATE:  # the output rate must divide the physics rate
             workdir.mkdir(parents=True, exist_ok=True)
             yaml = workdir / 'physics.yaml'
@@ -133,6 +135,7 @@ def main(argv=None):
     ap.add_argument('--drain', type=float, default=3.0, help='launcher --drain [s]')
     ap.add_argument('--profile', action='append', default=[], metavar='NODE@RATE[:S]')
     ap.add_argument('--filters', help="launcher --filters (default: the launcher's, three filters)")
+    ap.add_argument('--compose', action='store_true', help='launcher --compose (containers)')
     ap.add_argument('--native', action='store_true', help='py-spy --native (C/C++ frames too)')
     ap.add_argument('--lock', help='flock file taken around each graph run')
     ap.add_argument('--keep', help='directory for the runs (default: a temporary one)')

@@ -415,6 +415,7 @@ def run_config(cfg, args, workdir):
         ]
         cmd += ['--record', str(bag)] if bag else []
         cmd += ['--lockstep'] if args.lockstep else []
+        cmd += ['--compose'] if args.compose else []
         cmd += ['--record-reliability', args.record_reliability] if bag else []
         t0 = time.monotonic()
         ports = domain_ports(int(os.environ['ROS_DOMAIN_ID']))
@@ -605,6 +606,9 @@ def main(argv=None):
     )
     p.add_argument('--record', action='store_true', help='launcher --record (a bag per run)')
     p.add_argument('--lockstep', action='store_true', help='launcher --lockstep')
+    p.add_argument(
+        '--compose', action='store_true', help='launcher --compose (component containers)'
+    )
     p.add_argument(
         '--wall-limit',
         type=float,
