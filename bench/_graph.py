@@ -130,6 +130,12 @@ def node_label(pid: int) -> str:
     return os.path.basename(argv[0]) if argv else f'pid{pid}'
 
 
+def steal_ticks() -> int:
+    """Steal time of all CPUs so far [clock ticks] (/proc/stat, the 8th value of ``cpu``)."""
+    with open('/proc/stat') as f:
+        return int(f.readline().split()[8])
+
+
 class CpuSampler(threading.Thread):
     """Every SAMPLE_PERIOD s: CPU ticks of every child of ``root`` (and ``root`` itself)."""
 
@@ -137,6 +143,7 @@ class CpuSampler(threading.Thread):
         super().__init__(daemon=True)
         self.root, self.extra = root, list(extra or {})
         self.samples = []  # (monotonic s, {pid: ticks})
+        self.steal = []  # (monotonic s, ticks the hypervisor took from all CPUs)
         self.labels = dict(extra or {})  # pid -> name
         self.halt = threading.Event()
 
@@ -151,7 +158,23 @@ class CpuSampler(threading.Thread):
                     if pid not in self.labels:
                         self.labels[pid] = 'launcher' if pid == self.root else node_label(pid)
             self.samples.append((t, ticks))
+            self.steal.append((t, steal_ticks()))
             self.halt.wait(SAMPLE_PERIOD)
+
+    def stolen(self, t0: float, t1: float) -> dict:
+        """CPU time the hypervisor ran something else while this VM wanted to run, over
+        [t0, t1]: in all [s of one CPU], and the worst sampling interval [% of all CPUs]."""
+        ts = [(t, k) for t, k in self.steal if t0 <= t <= t1]
+        if len(ts) < 2:
+            return {}
+        worst = max(
+            (k1 - k0) / CLK_TCK / ((t1_ - t0_) * os.cpu_count())
+            for (t0_, k0), (t1_, k1) in zip(ts, ts[1:])
+        )
+        return {
+            'steal_cpu_s': round((ts[-1][1] - ts[0][1]) / CLK_TCK, 2),
+            'steal_worst_interval_pct': round(100.0 * worst, 1),
+        }
 
     def pid_of(self, label: str):
         return next((p for p, n in self.labels.items() if n == label), None)

@@ -41,7 +41,9 @@ because a socket's receive buffer was full (``drops`` column of
 and ``udp_rcvbuf_errors_machine`` (machine-wide RcvbufErrors delta), and the
 CPU of every process over the simulated interval (``cpu_percent``, % of one
 core, from ``/proc/<pid>/stat`` as bench/graph_sweep.py measures it), summed as
-``graph_cpu_percent`` (the launched nodes) and ``listener_cpu_percent``.
+``graph_cpu_percent`` (the launched nodes) and ``listener_cpu_percent``; and the
+hypervisor's steal time over the same interval (``steal_cpu_s``, and
+``steal_worst_interval_pct`` of all CPUs over the worst 0.5 s sample).
 
 The listener of ``/imu/data_raw`` also reads ``/diagnostics``: the last
 ``received``/``published`` counts of both filter nodes and ``published`` of
@@ -504,10 +506,12 @@ def cpu_figures(cpu, sim_end, t_begin, duration) -> dict:
     pct = cpu.percent(sim_end - duration if t_begin is None else t_begin, sim_end)
     listeners = {k: v for k, v in pct.items() if k.startswith('listener')}
     graph_nodes = {k: v for k, v in pct.items() if k not in listeners and k != 'launcher'}
+    t0 = sim_end - duration if t_begin is None else t_begin
     return {
         'cpu_percent': pct,
         'graph_cpu_percent': round(sum(graph_nodes.values()), 1),
         'listener_cpu_percent': round(sum(listeners.values()), 1),
+        **cpu.stolen(t0, sim_end),
     }
 
 
@@ -574,6 +578,7 @@ def summary(r):
         f' load={r["loadavg_1min_end"]} udp_drops={r["udp_socket_drops"]}'
         f' (machine {r["udp_rcvbuf_errors_machine"]})'
         f' cpu graph {r.get("graph_cpu_percent")} % listeners {r.get("listener_cpu_percent")} %'
+        f' steal {r.get("steal_cpu_s")} s (worst {r.get("steal_worst_interval_pct")} %)'
     )
     if 'bag' in r:
         b = r['bag']
