@@ -83,6 +83,7 @@ def parse(argv) -> tuple[list[Member], str | None, float]:
     p.add_argument('--drain', type=float, default=0.0, metavar='S')
     p.add_argument('--params-file', metavar='FILE')
     if '--node' not in argv:
+        p.parse_args(argv)  # --help, or an unknown option
         p.error('at least one --node MODULE:CLASS is required')
     head = argv.index('--node')
     a = p.parse_args(argv[:head])

@@ -2,8 +2,8 @@
 
 Each node runs as its own process by default (``python -m <module> --ros-args ...``);
 ``--compose`` runs the simulator and the IMU nodes in one component container
-(:func:`compose`), and
-``--single-process`` runs all of them in the launcher's own process.  The launcher
+(:func:`compose`), and ``--single-process`` runs every node in the launcher's own
+process.  The launcher
 forwards SIGINT/SIGTERM to its children, waits ``--stop-timeout`` seconds, then
 escalates to SIGTERM and SIGKILL; children also get SIGKILL if the launcher
 itself dies (PR_SET_PDEATHSIG), so no process is left behind.  Each child's
@@ -391,14 +391,14 @@ def _set_pdeathsig():
 class Child:
     """One process of the graph (one node, or a container of several) with its output
     pumped through a name prefix.  ``spec`` is its simulator if it has one, else its
-    first node."""
+    first node; ``drain`` [wall s] is what a container gives its other nodes after
+    the simulator finished."""
 
     def __init__(self, specs: list[NodeSpec], params_file, env, out: ProgressLine, drain=0.0):
         self.specs = specs
         sim = [s for s in specs if s.module == KNOWN['sim'][1]]
         self.spec = (sim or specs)[0]
         self.label = '+'.join(s.label for s in specs)
-        self.drain = drain
         self.out = out
         if len(specs) == 1:
             cmd = [sys.executable, '-u', '-m', self.spec.module] + self.spec.extra_args
