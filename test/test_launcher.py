@@ -1,5 +1,6 @@
 """balancin_launch as a user runs it: real processes, real DDS, signals, exit codes."""
 
+import json
 import os
 import signal
 import subprocess
@@ -9,6 +10,8 @@ import time
 import pytest
 from sensor_msgs.msg import JointState
 
+from balancin_bringup.launcher import build_graph, compose, parse_args
+from balancin_common import graph
 from balancin_common.testing import Collector, child_pids, process_alive, spin_until
 
 
@@ -276,9 +279,16 @@ def _shm_in_use():
     return used
 
 
-@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
-def test_stop_signal_leaves_no_process_open_bag_or_shared_memory(ros, executor, tmp_path, sig):
-    """The whole graph with the recorder: gone within 5 s, bag closed, no SHM file left."""
+@pytest.mark.parametrize(
+    'sig,layout',
+    [(signal.SIGINT, ()), (signal.SIGTERM, ()), (signal.SIGINT, ('--compose',))],
+    ids=['sigint', 'sigterm', 'sigint-compose'],
+)
+def test_stop_signal_leaves_no_process_open_bag_or_shared_memory(
+    ros, executor, tmp_path, sig, layout
+):
+    """The whole graph with the recorder: gone within 5 s, bag closed, no SHM file left;
+    six processes, or five with --compose (the simulator and the IMU node share one)."""
     from rosgraph_msgs.msg import Clock
 
     before = set(os.listdir('/dev/shm'))
@@ -286,9 +296,11 @@ def test_stop_signal_leaves_no_process_open_bag_or_shared_memory(ros, executor, 
     probe = ros.create_node('stop_probe')
     clock = Collector(probe, Clock, '/clock')
     executor.add_node(probe)
-    proc = _launch('--real-time-factor', '1', '--record', str(bag))
+    proc = _launch('--real-time-factor', '1', '--record', str(bag), *layout)
     try:
-        kids = _wait_children(proc, 5)
+        n = 5 if layout else 6
+        kids = _wait_children(proc, n)
+        assert len(kids) == n, kids
         # running: every node is up (the clock starts only once all are ready)
         assert spin_until(executor, lambda: len(clock) >= 100, 60.0), 'the clock never started'
         executor.remove_node(probe)
@@ -349,3 +361,86 @@ def test_single_process_drains_every_reader_before_it_stops(ros, executor):
     assert len(readers) >= 3, readers  # the IMU node and both filters
     for reader, (topic, got) in readers.items():
         assert got == sent[topic], (reader, got, sent[topic])
+
+
+# --compose: the simulator and the IMU nodes in one process, the same graph
+
+
+def _names(groups):
+    return [[s.label for s in g] for g in groups]
+
+
+def test_default_graph_puts_the_imu_node_beside_the_simulator(tmp_path):
+    specs = build_graph(parse_args(['--record', str(tmp_path / 'bag')]))
+    groups = compose(specs)
+    assert _names(groups) == [
+        ['/balancin_kf'],
+        ['/balancin_course'],
+        ['/balancin_cf'],
+        ['/balancin_recorder'],
+        ['/balancin_imu', '/balancin_sim'],
+    ]
+    # every node exactly once, and the simulator's process starts last
+    assert sorted(s.label for g in groups for s in g) == sorted(s.label for s in specs)
+    assert groups[-1][-1].name == graph.SIM_NODE
+
+
+def test_every_chain_imu_joins_the_simulator_and_each_filter_keeps_its_process():
+    args = ['--chain', 'gx1:3dm_gx1', '--chain', 'adis:adis16488', '--filters', 'kalman']
+    groups = compose(build_graph(parse_args(args)))
+    assert _names(groups) == [
+        ['/gx1/balancin_kf'],
+        ['/adis/balancin_kf'],
+        ['/gx1/balancin_imu', '/adis/balancin_imu', '/balancin_sim'],
+    ]
+
+
+def test_compose_and_single_process_exclude_each_other():
+    proc = _launch('--compose', '--single-process')
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 2
+    assert '--compose and --single-process exclude each other' in out
+
+
+def test_a_bad_parameter_in_a_container_names_it(tmp_path):
+    params = tmp_path / 'bad.yaml'
+    params.write_text('/**/balancin_imu:\n  ros__parameters:\n    rate: -5.0\n')
+    proc = _launch('--compose', '--nodes', 'sim,imu', '--params', str(params))
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    assert "invalid parameter: parameter 'rate' must be" in out, out[-2000:]
+
+
+def test_composed_lockstep_run_records_everything_in_five_processes(tmp_path):
+    """The sensor container, three filters and the recorder: five children, and a bag
+    in which every topic has every sample from the first one on, as without --compose."""
+    from rosbags.rosbag2 import Reader
+
+    bag = tmp_path / 'bag'
+    rate, duration = 200, 3
+    proc = _launch(
+        '--compose', '--lockstep', '--record', str(bag), '--rate', str(rate),
+        '--duration', str(duration), '--real-time-factor', '0',
+    )  # fmt: skip
+    most = 0
+    while proc.poll() is None:
+        most = max(most, len(child_pids(proc.pid)))
+        time.sleep(0.05)
+    out, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0, out[-3000:]
+    assert most == 5, f'{most} child processes'
+    n = rate * duration
+    with Reader(bag) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        first = {}
+        for c, t, _ in reader.messages():
+            first.setdefault(c.topic, t)
+    per_sample = [t for t in counts if t not in (graph.DIAGNOSTICS.name, graph.CLOCK.name)]
+    assert len(per_sample) == 16, counts
+    assert {t: counts[t] for t in per_sample} == {t: n for t in per_sample}
+    assert {t: first[t] for t in per_sample} == {t: 1_000_000_000 // rate for t in per_sample}
+    delivery = json.loads((bag / 'run.json').read_text())['delivery']
+    assert delivery['shortfall'] == {} and delivery['not_final'] == []
+    readers = delivery['readers']
+    assert len(readers) == 4, readers  # the IMU node and the three filters
+    assert all(r['received'] == r['sent'] == n for r in readers.values()), readers
