@@ -503,10 +503,10 @@ def cpu_figures(cpu, sim_end, t_begin, duration) -> dict:
     the simulated interval is that long) to the simulator's end line."""
     if sim_end is None:
         return {'cpu_percent': {}}
-    pct = cpu.percent(sim_end - duration if t_begin is None else t_begin, sim_end)
+    t0 = sim_end - duration if t_begin is None else t_begin
+    pct = cpu.percent(t0, sim_end)
     listeners = {k: v for k, v in pct.items() if k.startswith('listener')}
     graph_nodes = {k: v for k, v in pct.items() if k not in listeners and k != 'launcher'}
-    t0 = sim_end - duration if t_begin is None else t_begin
     return {
         'cpu_percent': pct,
         'graph_cpu_percent': round(sum(graph_nodes.values()), 1),

@@ -422,8 +422,8 @@ def test_composed_lockstep_run_records_everything_in_five_processes(tmp_path):
         '--compose', '--lockstep', '--record', str(bag), '--rate', str(rate),
         '--duration', str(duration), '--real-time-factor', '0',
     )  # fmt: skip
-    most = 0
-    while proc.poll() is None:
+    most, deadline = 0, time.monotonic() + 180
+    while proc.poll() is None and time.monotonic() < deadline:
         most = max(most, len(child_pids(proc.pid)))
         time.sleep(0.05)
     out, _ = proc.communicate(timeout=180)
@@ -435,7 +435,7 @@ def test_composed_lockstep_run_records_everything_in_five_processes(tmp_path):
         first = {}
         for c, t, _ in reader.messages():
             first.setdefault(c.topic, t)
-    per_sample = [t for t in counts if t not in (graph.DIAGNOSTICS.name, graph.CLOCK.name)]
+    per_sample = [t for t in counts if graph.per_sample(t)]
     assert len(per_sample) == 16, counts
     assert {t: counts[t] for t in per_sample} == {t: n for t in per_sample}
     assert {t: first[t] for t in per_sample} == {t: 1_000_000_000 // rate for t in per_sample}

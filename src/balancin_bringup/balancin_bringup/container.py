@@ -29,11 +29,7 @@ import importlib
 import sys
 from dataclasses import dataclass
 
-import rclpy
-
-from balancin_common import dds
-from balancin_common.params import ParameterError
-from balancin_common.runtime import EXIT_BAD_PARAMETER, init, make_executor, spin_until_done
+from balancin_common.runtime import make_executor, spin_until_done, start_node
 
 
 @dataclass(frozen=True)
@@ -49,21 +45,20 @@ def run_nodes(members, params_file: str | None, drain: float = 0.0) -> int:
     """Build every member node in this process and spin them on one executor.
 
     Returns the exit code of :func:`spin_until_done`, or 2 when a node refuses a
-    parameter (the message names it and its valid range)."""
-    dds.apply_defaults()
+    parameter (the message names it and its valid range), as ``run_node`` does
+    for one node."""
+
+    def build():
+        classes = [getattr(importlib.import_module(m.module), m.cls) for m in members]
+        return [cls(cli_args=list(m.ros_args)) for cls, m in zip(classes, members)]
+
     # explicit arguments: rclpy would otherwise parse this program's own argv
-    init(['--ros-args', '--params-file', params_file] if params_file else [])
-    nodes = []
     try:
-        for m in members:
-            cls = getattr(importlib.import_module(m.module), m.cls)
-            nodes.append(cls(cli_args=list(m.ros_args)))
-    except ParameterError as exc:
-        print(f'[ERROR] invalid parameter: {exc}', file=sys.stderr, flush=True)
-        for n in nodes:
-            n.destroy_node()
-        rclpy.try_shutdown()
-        return EXIT_BAD_PARAMETER
+        nodes = start_node(
+            build, ['--ros-args', '--params-file', params_file] if params_file else []
+        )
+    except SystemExit as exc:
+        return exc.code
     return spin_until_done(make_executor(), nodes, drain=drain)
 
 

@@ -369,9 +369,11 @@ def compose(specs: list[NodeSpec]) -> list[list[NodeSpec]]:
     starts where its last node would have started, so the simulator's process
     still starts last."""
     sensor = {KNOWN['sim'][1], KNOWN['imu'][1]}
-    keys = ['sensor' if s.module in sensor else f'alone {i}' for i, s in enumerate(specs)]
-    groups = {k: [s for s, k2 in zip(specs, keys) if k2 == k] for k in keys}
-    last = {k: i for i, k in enumerate(keys)}
+    groups, last = {}, {}  # key -> its nodes, and the start position of its last node
+    for i, s in enumerate(specs):
+        key = 'sensor' if s.module in sensor else i
+        groups.setdefault(key, []).append(s)
+        last[key] = i
     return [groups[k] for k in sorted(groups, key=last.get)]
 
 
