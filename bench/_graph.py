@@ -115,12 +115,19 @@ def _stat(pid: int):
     return int(f[1]), int(f[11]) + int(f[12])
 
 
+def _argv(pid: int) -> list[str] | None:
+    """The command line of a process (/proc/<pid>/cmdline), or None if it is gone."""
+    try:
+        return Path(f'/proc/{pid}/cmdline').read_bytes().decode(errors='replace').split('\0')
+    except OSError:
+        return None
+
+
 def node_label(pid: int) -> str:
     """The ROS node name of a child (``__node:=`` remap; a container's joined by ``+``),
     else its module."""
-    try:
-        argv = Path(f'/proc/{pid}/cmdline').read_bytes().decode(errors='replace').split('\0')
-    except OSError:
+    argv = _argv(pid)
+    if argv is None:
         return f'pid{pid}'
     names = [a.split('=', 1)[1] for a in argv if a.startswith('__node:=')]
     if names:
@@ -146,6 +153,9 @@ class CpuSampler(threading.Thread):
         self.steal = []  # (monotonic s, ticks the hypervisor took from all CPUs)
         self.labels = dict(extra or {})  # pid -> name
         self.halt = threading.Event()
+        # a child seen between fork and exec still shows the launcher's command line:
+        # it is labelled once it shows its own (seen: a filter counted as "python")
+        self._root_argv = _argv(root)
 
     def run(self):
         while not self.halt.is_set():
@@ -155,8 +165,10 @@ class CpuSampler(threading.Thread):
                 st = _stat(pid)
                 if st:
                     ticks[pid] = st[1]
-                    if pid not in self.labels:
-                        self.labels[pid] = 'launcher' if pid == self.root else node_label(pid)
+                    if pid == self.root:
+                        self.labels.setdefault(pid, 'launcher')
+                    elif pid not in self.labels and _argv(pid) != self._root_argv:
+                        self.labels[pid] = node_label(pid)
             self.samples.append((t, ticks))
             self.steal.append((t, steal_ticks()))
             self.halt.wait(SAMPLE_PERIOD)

@@ -26,8 +26,12 @@ Each listener reports, per topic:
 * ``wall_silence_s``: wall time from its last message to the end of listening;
 * ``max_wall_gap_s``: the longest wall time between two consecutive receipts
   (a reliable reader holding samples back while it waits for a repair);
-* ``message_lost_events``: DDS SAMPLE_LOST counted by the listener (samples the
-  writer removed from its history before this reader had them);
+* ``message_lost_events`` (``--message-lost-events`` only, else None): DDS
+  SAMPLE_LOST counted by the listener (samples the writer removed from its
+  history before this reader had them).  Off by default: with rmw_fastrtps 8.4
+  a MESSAGE_LOST handler can deadlock the listener at its first SAMPLE_LOST
+  under load (docs/dds-delivery.md, "A deadlock on SAMPLE_LOST"), which this
+  option reproduces: the listener then writes no report;
 * ``max_lag_s`` (real time only): the most the listener's take lagged behind the
   sample's due time (receipt - the simulator's wall origin - stamp; the
   simulator's own lateness included, as the /balancin/reference listener shows),
@@ -44,6 +48,9 @@ core, from ``/proc/<pid>/stat`` as bench/graph_sweep.py measures it), summed as
 ``graph_cpu_percent`` (the launched nodes) and ``listener_cpu_percent``; and the
 hypervisor's steal time over the same interval (``steal_cpu_s``, and
 ``steal_worst_interval_pct`` of all CPUs over the worst 0.5 s sample).
+
+A listener that wrote no report (still busy after its 10 s grace at the stop, or
+crashed) has its topics in ``listener_reports_missing``, and the summary line says so.
 
 The listener of ``/imu/data_raw`` also reads ``/diagnostics``: the last
 ``received``/``published`` counts of both filter nodes and ``published`` of
@@ -158,7 +165,7 @@ def make_executor(kind: str):
     return SingleThreadedExecutor()
 
 
-def listen(topics, out_path, executor_kind, diagnostics, depth):
+def listen(topics, out_path, executor_kind, diagnostics, depth, message_lost=False):
     """Subscribe ``topics`` reliably; on SIGINT/SIGTERM write the stamps summary to ``out_path``."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -196,7 +203,7 @@ def listen(topics, out_path, executor_kind, diagnostics, depth):
 
         return cb
 
-    lost = {t: 0 for t in topics}
+    lost = {t: (0 if message_lost else None) for t in topics}
 
     def on_lost(topic):
         def cb(status):  # DDS SAMPLE_LOST: samples the writer will never send
@@ -210,7 +217,9 @@ def listen(topics, out_path, executor_kind, diagnostics, depth):
             t,
             on_msg(t),
             qos,
-            event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost(t)),
+            event_callbacks=(
+                SubscriptionEventCallbacks(message_lost=on_lost(t)) if message_lost else None
+            ),
             raw=True,
         )
         for t in topics
@@ -395,7 +404,9 @@ def run_config(cfg, args, workdir):
                 str(args.depth),
                 '--topics',
                 *g,
-            ] + (['--diagnostics'] if i == 0 else [])
+            ]
+            cmd += ['--diagnostics'] if i == 0 else []
+            cmd += ['--message-lost-events'] if args.message_lost_events else []
             listeners.append((subprocess.Popen(cmd, env=env, start_new_session=True), out))
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline and not all(
@@ -472,6 +483,11 @@ def run_config(cfg, args, workdir):
     result['launcher_log_tail'] = text.splitlines()[-6:]
     result['imu_interval_warnings'] = text.count('differs from 1/rate')
     datas = [json.loads(Path(o).read_text()) for _, o in listeners if os.path.exists(o)]
+    # a listener that wrote no report (killed after its grace, or crashed) is named,
+    # so its topics never look like an empty result
+    result['listener_reports_missing'] = [
+        t for g, (_, o) in zip(groups, listeners) if not os.path.exists(o) for t in g
+    ]
     for data in datas:
         result['diagnostics'].update(data['diagnostics'])
     origin = sim_status(result['diagnostics']).get(ORIGIN_KEY)
@@ -542,11 +558,11 @@ def bag_summary(bag: Path, rate: float, duration: float) -> dict:
 
 
 def node_counts(diag):
-    """received/published, input_lost/input_missing of the filters and the IMU node, from
+    """received/published and input_missing of the filters and the IMU node, from
     /diagnostics."""
     out = {}
     for name, kv in diag.items():
-        keys = ('received', 'published', 'input_lost', 'input_missing', 'stamp_interval_mismatch')
+        keys = ('received', 'published', 'input_missing', 'stamp_interval_mismatch')
         out[name] = {k: int(kv[k]) for k in keys if k in kv}
     return out
 
@@ -580,6 +596,8 @@ def summary(r):
         f' cpu graph {r.get("graph_cpu_percent")} % listeners {r.get("listener_cpu_percent")} %'
         f' steal {r.get("steal_cpu_s")} s (worst {r.get("steal_worst_interval_pct")} %)'
     )
+    if r.get('listener_reports_missing'):
+        line += f' || NO LISTENER REPORT for {", ".join(r["listener_reports_missing"])}'
     if 'bag' in r:
         b = r['bag']
         line += (
@@ -609,6 +627,12 @@ def main(argv=None):
         action='store_true',
         help='one listener process for every topic (default: one per topic)',
     )
+    p.add_argument(
+        '--message-lost-events',
+        action='store_true',
+        help='count SAMPLE_LOST in the listeners (MESSAGE_LOST handlers; with rmw_fastrtps 8.4 '
+        'they can deadlock a listener under load: docs/dds-delivery.md)',
+    )
     p.add_argument('--record', action='store_true', help='launcher --record (a bag per run)')
     p.add_argument('--lockstep', action='store_true', help='launcher --lockstep')
     p.add_argument(
@@ -633,7 +657,7 @@ def main(argv=None):
     p.add_argument('--diagnostics', action='store_true', help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.listen:
-        listen(a.topics, a.listen, a.sub_executor, a.diagnostics, a.depth)
+        listen(a.topics, a.listen, a.sub_executor, a.diagnostics, a.depth, a.message_lost_events)
         return 0
     if 'ROS_DOMAIN_ID' not in os.environ:
         p.error('export ROS_DOMAIN_ID (a domain of your own) first')
