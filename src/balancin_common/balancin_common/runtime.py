@@ -52,6 +52,12 @@ SENSOR_QOS = QoSProfile(
 # reader process starved of CPU for a few seconds catches up instead of dropping
 # the oldest samples (a reader's history is the only buffer that survives
 # starvation: docs/dds-delivery.md).  Compatible with any writer depth.
+# Never subscribe with a MESSAGE_LOST event handler (message_lost=...): in
+# rmw_fastrtps 8.4 (Jazzy) taking that event and Fast DDS reporting a lost sample
+# lock the same two mutexes in opposite orders, and the first SAMPLE_LOST under
+# load can deadlock the reader for good (ros2/rmw_fastrtps#890, fixed upstream
+# in 2026; docs/dds-delivery.md#a-deadlock-on-sample_lost).  Stamp gaps count
+# every lost sample instead (stampgap.py).
 INPUT_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     history=HistoryPolicy.KEEP_LAST,

@@ -44,7 +44,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from sensor_msgs.msg import Imu
 
@@ -234,8 +233,9 @@ class ImuNode(GraphNode):
         self.sent: dict[str, int] = {}  # per output topic (resolved name)
         self.rejected = {r: 0 for r in REJECT_REASONS}
         self.stamp_mismatches = 0
-        self.input_lost = 0  # DDS SAMPLE_LOST
-        self.gaps = StampGaps(v['rate'])  # every truth sample missing from the stamps
+        # every truth sample missing from the stamps, whatever lost it; no MESSAGE_LOST
+        # event handler: rmw_fastrtps 8.4 deadlocks on it (runtime.INPUT_QOS)
+        self.gaps = StampGaps(v['rate'])
 
         # message templates: constant fields set once
         sg, sa = self.model.white_sigma()
@@ -273,7 +273,6 @@ class ImuNode(GraphNode):
             TRUTH_TOPIC,
             self.guarded(self._take),
             INPUT_QOS,
-            event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost),
             raw=True,
         )
         try:
@@ -305,10 +304,6 @@ class ImuNode(GraphNode):
         self._on_truth(data)
         if self.acker is not None:
             self.acker.taken(self.received)
-
-    def _on_lost(self, status) -> None:
-        """DDS SAMPLE_LOST: truth samples the writer dropped before this reader had them."""
-        self.input_lost += status.total_count_change
 
     def _reject(self, reason: str, detail: str) -> None:
         self.rejected[reason] += 1
@@ -412,7 +407,6 @@ class ImuNode(GraphNode):
         c.update({f'rejected.{r}': n for r, n in self.rejected.items()})
         c['stamp_interval_mismatch'] = self.stamp_mismatches
         c.update(self.jumps)
-        c['input_lost'] = self.input_lost
         c['input_missing'] = self.gaps.missing
         for sensor, counts in zip(catalog.SENSORS, self.model.saturation_counts()):
             for ax, n in zip(AXES, counts):

@@ -47,7 +47,6 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
@@ -357,16 +356,14 @@ class KalmanFilterNode(GraphNode):
         self.pub_diag = self.create_publisher(
             DiagnosticArray, graph.DIAGNOSTICS.name, QoSProfile(depth=10)
         )
-        # input_lost: DDS SAMPLE_LOST, samples the writer dropped before this reader had them;
-        # self.gaps.missing (input_missing): every sample missing from the input's stamps
-        self.input_lost = 0
+        # every sample missing from the input's stamps is counted (self.gaps, input_missing);
+        # no MESSAGE_LOST event handler: rmw_fastrtps 8.4 deadlocks on it (runtime.INPUT_QOS)
         self._reader = CdrReader(Imu, INPUT_FIELDS)
         self.sub = self.create_subscription(
             Imu,
             graph.IMU_RAW.name,
             self.guarded(self._take),
             INPUT_QOS,
-            event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost),
             raw=True,
         )
         # /clock going backwards (a looping bag, a restarted simulator) confirms a time
@@ -464,10 +461,6 @@ class KalmanFilterNode(GraphNode):
             else:
                 self.get_logger().info(f'{graph.IMU_RAW.name} back: input no longer stale')
             self.publish_diagnostics()
-
-    def _on_lost(self, status) -> None:
-        """DDS SAMPLE_LOST on the input: counted, reported in /diagnostics."""
-        self.input_lost += status.total_count_change
 
     def _on_imu(self, data: bytes) -> None:
         self._last_input = time.monotonic()
@@ -652,7 +645,6 @@ class KalmanFilterNode(GraphNode):
             ('input_age_s', f'{self._input_age():.3f}'),
             ('stale', str(self.stale).lower()),
             ('published', str(self.published)),
-            ('input_lost', str(self.input_lost)),
             ('input_missing', str(self.gaps.missing)),
             *(
                 (f'published.{p.topic_name}', str(self.published))
