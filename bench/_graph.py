@@ -123,18 +123,15 @@ def _argv(pid: int) -> list[str] | None:
         return None
 
 
-def node_label(pid: int) -> str:
-    """The ROS node name of a child (``__node:=`` remap; a container's joined by ``+``),
-    else its module."""
-    argv = _argv(pid)
-    if argv is None:
-        return f'pid{pid}'
+def node_label(argv: list[str]) -> str:
+    """The ROS node name in a child's command line (``__node:=`` remap; a container's
+    joined by ``+``), else its module."""
     names = [a.split('=', 1)[1] for a in argv if a.startswith('__node:=')]
     if names:
         return '+'.join(names)
     if '-m' in argv:
         return argv[argv.index('-m') + 1]
-    return os.path.basename(argv[0]) if argv else f'pid{pid}'
+    return os.path.basename(argv[0])
 
 
 def steal_ticks() -> int:
@@ -167,11 +164,19 @@ class CpuSampler(threading.Thread):
                     ticks[pid] = st[1]
                     if pid == self.root:
                         self.labels.setdefault(pid, 'launcher')
-                    elif pid not in self.labels and _argv(pid) != self._root_argv:
-                        self.labels[pid] = node_label(pid)
+                    elif pid not in self.labels:
+                        self._label(pid)
             self.samples.append((t, ticks))
             self.steal.append((t, steal_ticks()))
             self.halt.wait(SAMPLE_PERIOD)
+
+    def _label(self, pid: int) -> None:
+        """Name a child once it shows its own command line (it has exec'd)."""
+        argv = _argv(pid)
+        if argv is None:
+            self.labels[pid] = f'pid{pid}'
+        elif argv != self._root_argv:
+            self.labels[pid] = node_label(argv)
 
     def stolen(self, t0: float, t1: float) -> dict:
         """CPU time the hypervisor ran something else while this VM wanted to run, over

@@ -15,6 +15,15 @@ from balancin_common import graph
 from balancin_common.testing import Collector, child_pids, process_alive, spin_until
 
 
+def _counts_and_first_stamps(reader):
+    """{topic: messages} and {topic: log time [ns] of its first message} of an open
+    rosbags Reader."""
+    first = {}
+    for c, t, _ in reader.messages():
+        first.setdefault(c.topic, t)
+    return {c.topic: c.msgcount for c in reader.connections}, first
+
+
 def _launch(*args):
     return subprocess.Popen(
         [sys.executable, '-m', 'balancin_bringup.launcher', *args],
@@ -185,7 +194,7 @@ def test_two_chains_with_recording(tmp_path):
     typestore = get_typestore(Stores.ROS2_JAZZY)
     gyro = {}
     with Reader(bag) as reader:
-        counts = {c.topic: c.msgcount for c in reader.connections}
+        counts, first = _counts_and_first_stamps(reader)
         for ns in ('gx1', 'adis'):
             for topic in ('imu/data_raw', 'imu/data', 'balancin/estimate'):
                 assert 270 <= counts.get(f'/{ns}/{topic}', 0) <= 300, (ns, topic, counts)
@@ -197,9 +206,6 @@ def test_two_chains_with_recording(tmp_path):
         assert 270 <= counts.get('/balancin/ground_truth', 0) <= 300
         # nothing lost at start-up: the clock starts only when every reader matched
         # every writer (readiness), so each data topic begins with the first sample
-        first = {}
-        for c, t, _ in reader.messages():
-            first.setdefault(c.topic, t)
         data_topics = [t for t in counts if t not in ('/diagnostics',)]
         assert len(data_topics) >= 14, counts
         assert {t: first[t] for t in data_topics} == {t: 10_000_000 for t in data_topics}
@@ -431,10 +437,7 @@ def test_composed_lockstep_run_records_everything_in_five_processes(tmp_path):
     assert most == 5, f'{most} child processes'
     n = rate * duration
     with Reader(bag) as reader:
-        counts = {c.topic: c.msgcount for c in reader.connections}
-        first = {}
-        for c, t, _ in reader.messages():
-            first.setdefault(c.topic, t)
+        counts, first = _counts_and_first_stamps(reader)
     per_sample = [t for t in counts if graph.per_sample(t)]
     assert len(per_sample) == 16, counts
     assert {t: counts[t] for t in per_sample} == {t: n for t in per_sample}
