@@ -28,7 +28,9 @@ import argparse
 import importlib
 import sys
 from dataclasses import dataclass
+from typing import NoReturn
 
+from balancin_common import process_exit
 from balancin_common.runtime import make_executor, spin_until_done, start_node
 
 
@@ -46,7 +48,8 @@ def run_nodes(members, params_file: str | None, drain: float = 0.0) -> int:
 
     Returns the exit code of :func:`spin_until_done`, or 2 when a node refuses a
     parameter (the message names it and its valid range), as ``run_node`` does
-    for one node."""
+    for one node.  The teardown is bounded (``process_exit.TEARDOWN_LIMIT``): call
+    it only as the process's own main."""
 
     def build():
         classes = [getattr(importlib.import_module(m.module), m.cls) for m in members]
@@ -59,7 +62,9 @@ def run_nodes(members, params_file: str | None, drain: float = 0.0) -> int:
         )
     except SystemExit as exc:
         return exc.code
-    return spin_until_done(make_executor(), nodes, drain=drain)
+    return spin_until_done(
+        make_executor(), nodes, drain=drain, teardown_limit=process_exit.TEARDOWN_LIMIT
+    )
 
 
 def command(members, params_file: str | None, drain: float) -> list[str]:
@@ -95,11 +100,11 @@ def parse(argv) -> tuple[list[Member], str | None, float]:
     return members, a.params_file, a.drain
 
 
-def main(argv=None) -> int:
+def main(argv=None) -> NoReturn:
     """``python -m balancin_bringup.container``."""
     members, params_file, drain = parse(sys.argv[1:] if argv is None else argv)
-    return run_nodes(members, params_file, drain)
+    process_exit.exit_now(run_nodes(members, params_file, drain))
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    main()

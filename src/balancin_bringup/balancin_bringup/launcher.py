@@ -25,11 +25,12 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import NoReturn
 
 from balancin_bringup import bagio, report
 from balancin_bringup.container import Member, command, run_nodes
 from balancin_bringup.progress import ClockWatcher, ProgressLine
-from balancin_common import dds, graph
+from balancin_common import dds, graph, process_exit
 from balancin_common.readiness import format_readers
 
 
@@ -452,6 +453,7 @@ class Launcher:
         # processes: the nodes of each child process (one each unless --compose)
         self.processes, self.params_file = processes, params_file
         self.stop_timeout = stop_timeout
+        self._cut_short: set[str] = set()  # children whose teardown hit its limit (logged)
         self.drain = drain
         self.out = progress or ProgressLine(sys.stdout, enabled=False)
         self.log = log or (lambda text: self.out.write_line(text + '\n'))
@@ -487,7 +489,11 @@ class Launcher:
                 if watcher is not None:
                     self.out.status(watcher.text(self.duration))
                 if sim.proc.poll() is not None:
-                    code = sim.proc.returncode
+                    code = (
+                        0
+                        if self._stopped_cleanly(sim, sim.proc.returncode)
+                        else sim.proc.returncode
+                    )
                     if code == 0:
                         self.log(f'[balancin_launch] {SIM_FINISHED}')
                         # let the chains and the recorder work off their queues
@@ -514,9 +520,10 @@ class Launcher:
                     break
         finally:
             if watcher is not None:
-                watcher.close()
                 self.out.finish()
             code = self._stop(children, code)
+            if watcher is not None:  # after the children: its teardown must not delay theirs
+                watcher.close()
         return 1 if code < 0 else code
 
     @staticmethod
@@ -570,10 +577,22 @@ class Launcher:
             c.proc.wait()
             c.pump.join(timeout=2.0)
             rc = c.proc.returncode
-            if code == 0 and rc not in (0, -signal.SIGINT, 130):
+            if code == 0 and rc not in (-signal.SIGINT, 130) and not self._stopped_cleanly(c, rc):
                 self.log(f'[balancin_launch] {c.label} exited with code {rc} while stopping')
                 code = rc if rc > 0 else 1
         return code
+
+    def _stopped_cleanly(self, child, rc: int) -> bool:
+        """0, or ``process_exit.ENDED_BY_DEADLINE``: the child had stopped cleanly (final
+        report sent, outputs closed) and its DDS teardown hit the limit (logged)."""
+        if rc == process_exit.ENDED_BY_DEADLINE and child.label not in self._cut_short:
+            self._cut_short.add(child.label)
+            self.log(
+                f'[balancin_launch] {child.label}: its DDS teardown did not end within '
+                f'{process_exit.TEARDOWN_LIMIT:g} s, so it ended itself after a clean stop '
+                '(its stack is above; a Fast DDS deadlock, docs/dds-delivery.md#stopping-within-5-s)'
+            )
+        return rc in (0, process_exit.ENDED_BY_DEADLINE)
 
 
 def run_single_process(specs, params_file, drain: float = 0.0) -> int:
@@ -584,7 +603,7 @@ def run_single_process(specs, params_file, drain: float = 0.0) -> int:
     return run_nodes([s.member() for s in specs], params_file, drain)
 
 
-def main(argv=None) -> int:
+def main(argv=None) -> NoReturn:
     """Console script ``balancin_launch``."""
     a = parse_args(argv)
     specs = build_graph(a)
@@ -596,7 +615,7 @@ def main(argv=None) -> int:
         flush=True,
     )
     if a.single_process:
-        raise SystemExit(run_single_process(specs, a.params, a.drain))
+        process_exit.exit_now(run_single_process(specs, a.params, a.drain))
     launcher = Launcher(
         processes,
         a.params,
@@ -612,7 +631,7 @@ def main(argv=None) -> int:
     code = launcher.run()
     if a.record:
         write_run_description(a)
-    raise SystemExit(code)
+    process_exit.exit_now(code)  # every child is gone and run.json written
 
 
 def recorder_losses(data: dict) -> dict[str, int]:

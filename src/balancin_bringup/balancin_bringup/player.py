@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from typing import NoReturn
 
 from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
@@ -33,7 +34,7 @@ from rosbags.interfaces import QosDurability, QosReliability
 from rosgraph_msgs.msg import Clock
 
 from balancin_bringup import bagio
-from balancin_common import graph
+from balancin_common import graph, process_exit
 from balancin_common.runtime import (
     CLOCK_QOS,
     EXIT_OK,
@@ -233,7 +234,7 @@ def parse_args(argv=None):
     return a
 
 
-def main(argv=None) -> int:
+def main(argv=None) -> NoReturn:
     """Console script ``balancin_play``."""
     full = list(sys.argv if argv is None else ['balancin_play'] + list(argv))
     a = parse_args(remove_ros_args(full)[1:])
@@ -258,7 +259,9 @@ def main(argv=None) -> int:
         f'[balancin_player] playing {a.bag}: {len(node.msgs)} messages on {len(node.pubs)} topics',
         flush=True,
     )
-    raise SystemExit(spin_until_done(make_executor(), [node]))
+    process_exit.exit_now(
+        spin_until_done(make_executor(), [node], teardown_limit=process_exit.TEARDOWN_LIMIT)
+    )
 
 
 if __name__ == '__main__':

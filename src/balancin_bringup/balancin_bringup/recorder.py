@@ -60,6 +60,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+from typing import NoReturn
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -68,7 +69,7 @@ from rclpy.serialization import serialize_message
 from rclpy.utilities import remove_ros_args
 
 from balancin_bringup import bagio
-from balancin_common import graph
+from balancin_common import graph, process_exit
 from balancin_common.lockstep import LockstepAcker
 from balancin_common.readiness import ReadyReporter
 from balancin_common.runtime import (
@@ -394,6 +395,10 @@ class RecorderNode(GraphNode):
         ]
         self.log('\n'.join(lines))
 
+    def close_outputs(self) -> None:
+        """The bag is closed before the DDS teardown, which may be cut short."""
+        self.close()
+
     def destroy_node(self):
         self.close()
         self._release_take_nodes()
@@ -536,7 +541,7 @@ def parse_args(argv=None):
     return a
 
 
-def main(argv=None) -> int:
+def main(argv=None) -> NoReturn:
     """Console script ``balancin_record``."""
     full = list(sys.argv if argv is None else ['balancin_record'] + list(argv))
     a = parse_args(remove_ros_args(full)[1:])
@@ -570,19 +575,19 @@ def main(argv=None) -> int:
         flush=True,
     )
     # after the first SIGINT/SIGTERM a second one must not interrupt closing the bag
-    orig_destroy = node.destroy_node
+    close_bag = node.close_outputs
 
-    def destroy():
+    def close_outputs():
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, signal.SIG_IGN)
-        return orig_destroy()
+        close_bag()
 
-    node.destroy_node = destroy
+    node.close_outputs = close_outputs
     try:
-        code = spin_until_done(make_executor(), [node])
+        code = spin_until_done(make_executor(), [node], teardown_limit=process_exit.TEARDOWN_LIMIT)
     finally:
         node.close()
-    raise SystemExit(code if code is not None else EXIT_OK)
+    process_exit.exit_now(code if code is not None else EXIT_OK)
 
 
 if __name__ == '__main__':

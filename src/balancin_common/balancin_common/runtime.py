@@ -24,6 +24,7 @@ import signal
 import sys
 import time
 import traceback
+from typing import NoReturn
 
 import rclpy
 from diagnostic_msgs.msg import KeyValue
@@ -36,7 +37,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from threadpoolctl import threadpool_limits
 
-from balancin_common import dds, graph
+from balancin_common import dds, graph, process_exit
 from balancin_common.params import ParameterError
 
 # Reliable (a best-effort publisher does not connect to reliable subscribers
@@ -133,6 +134,10 @@ class GraphNode(Node):
         except Exception:  # noqa: BLE001 - shutting down: never block or raise here
             pass
 
+    def close_outputs(self) -> None:
+        """Close what this node writes outside DDS (the recorder: its bag), after its final
+        report and before the DDS teardown, which may be cut short (:func:`teardown`)."""
+
     def send_diagnostics(self, arr) -> None:
         """Publish a DiagnosticArray on ``pub_diag``; the final report's statuses carry
         ``final: true`` (graph.FINAL_REPORT_KEY), so a reader of the bag knows their
@@ -179,13 +184,16 @@ def make_executor():
     return EventsExecutor()
 
 
-def spin_until_done(executor, nodes, drain: float = 0.0) -> int:
+def spin_until_done(executor, nodes, drain: float = 0.0, teardown_limit=None) -> int:
     """Spin ``nodes`` until one finishes or shutdown is requested; return the exit code.
 
     ``drain`` [s, wall]: when a node finishes cleanly (the simulator at its
     duration), the others keep being spun that long, so what they still have
     queued is taken and published (as the launcher's drain does for separate
     processes).  A signal or a failing node stops at once.
+
+    Then :func:`teardown`; ``teardown_limit`` [s, wall] bounds its DDS part
+    (``process_exit.arm_deadline``), for a process's own ``main`` only.
     """
     # A stop flag for signals, each node's own ``done`` polled between bounded
     # waits: chaining futures through done-callbacks does not wake
@@ -215,13 +223,29 @@ def spin_until_done(executor, nodes, drain: float = 0.0) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        executor.shutdown()
-        for n in nodes:
-            n.spin_control = None
-            n.final_report()
-            n.destroy_node()
-        rclpy.try_shutdown()
+        teardown(executor, nodes, code, teardown_limit)
     return code
+
+
+def teardown(executor, nodes, code: int, limit=None) -> None:
+    """Stop ``executor``; each node's final report, then :meth:`GraphNode.close_outputs`;
+    then the DDS part: destroy the nodes and shut the context down.
+
+    ``limit`` [s, wall]: the process ends at the latest that long after the DDS part
+    starts, with ``code`` if it was a failure (``process_exit.arm_deadline``); None: no
+    limit (a process that goes on, such as a test's).
+    """
+    executor.shutdown()
+    for n in nodes:
+        n.spin_control = None
+        n.final_report()
+    for n in nodes:
+        n.close_outputs()
+    if limit is not None:
+        process_exit.arm_deadline(limit, code)
+    for n in nodes:
+        n.destroy_node()
+    rclpy.try_shutdown()
 
 
 class _StopFlag:
@@ -309,10 +333,14 @@ def start_node(factory, args=None, refused=(ParameterError,), label='[ERROR] inv
         raise SystemExit(EXIT_BAD_PARAMETER) from None
 
 
-def run_node(factory, args=None) -> int:
-    """Standard ``main``: :func:`start_node`, spin until done, exit code."""
+def run_node(factory, args=None) -> NoReturn:
+    """Standard ``main``: :func:`start_node`, spin until done, a teardown bounded by
+    ``process_exit.TEARDOWN_LIMIT``, then end the process with the exit code
+    (``process_exit.exit_now``)."""
     try:
         node = start_node(factory, args)
     except SystemExit as exc:
-        return exc.code
-    return spin_until_done(make_executor(), [node])
+        process_exit.exit_now(exc.code)
+    process_exit.exit_now(
+        spin_until_done(make_executor(), [node], teardown_limit=process_exit.TEARDOWN_LIMIT)
+    )

@@ -39,6 +39,7 @@ profile's value; a number = all three axes; a list of 3 = x, y, z.
 from __future__ import annotations
 
 import math
+from typing import NoReturn
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
@@ -436,9 +437,9 @@ class ImuNode(GraphNode):
         self.send_diagnostics(arr)
 
 
-def main(args=None) -> int:
+def main(args=None) -> NoReturn:
     """Console script ``balancin_imu_node``."""
-    raise SystemExit(run_node(ImuNode, args))
+    run_node(ImuNode, args)
 
 
 if __name__ == '__main__':

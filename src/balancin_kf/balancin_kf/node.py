@@ -43,6 +43,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from typing import NoReturn
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
@@ -672,9 +673,9 @@ class KalmanFilterNode(GraphNode):
         self.send_diagnostics(arr)
 
 
-def main(args=None) -> int:
+def main(args=None) -> NoReturn:
     """Console script ``balancin_kf_node`` (also ``python -m balancin_kf.node``)."""
-    raise SystemExit(run_node(KalmanFilterNode, args))
+    run_node(KalmanFilterNode, args)
 
 
 if __name__ == '__main__':

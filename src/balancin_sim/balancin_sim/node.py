@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NoReturn
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock as RosClock
@@ -650,9 +651,9 @@ def message_templates(frame_id: str) -> tuple:
     )
 
 
-def main(args=None) -> int:
+def main(args=None) -> NoReturn:
     """Console script ``balancin_sim_node``."""
-    raise SystemExit(run_node(SimulatorNode, args))
+    run_node(SimulatorNode, args)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,78 @@
+"""How a balancin process ends: a DDS teardown with a deadline, then an immediate exit.
+
+Two costs of ending a Python ROS 2 process were measured on a 2-core machine with two
+CPU hogs (docs/dds-delivery.md, "Stopping within 5 s"):
+
+- **Interpreter finalisation.** Once every node and the rcl context were gone, the
+  process still took 1.0-1.7 s (wall) to end, in ``Py_FinalizeEx``: module teardown
+  and a last full garbage collection over numpy, scipy and rclpy. Nothing in it is
+  needed. Files are closed, the rcl logging was flushed by the context's shutdown, and
+  stdout and stderr are flushed here. :func:`exit_now` skips it.
+- **DDS teardown.** Destroying a node or the context can deadlock inside Fast DDS 2.14
+  when another participant leaves at that moment (eProsima/Fast-DDS#6502, open). A CI
+  run saw the simulator stay alive for 5 s after SIGINT. Those rclpy calls hold the
+  GIL, so neither a Python signal handler nor a Python thread can end the process
+  then. :func:`arm_deadline` uses two mechanisms that need no GIL: faulthandler's
+  watchdog thread (written in C), which prints every thread's Python stack, and a
+  kernel timer (``setitimer``, SIGALRM at its default action), which ends the process.
+
+A process ended by its deadline after a clean stop has exit status ``-SIGALRM``
+(:data:`ENDED_BY_DEADLINE`; 142 in a shell). The launcher reads that as "stopped
+cleanly, DDS teardown cut short": by then the node has sent its final report and
+closed its outputs. A process that was already failing exits 1 instead.
+"""
+
+from __future__ import annotations
+
+import faulthandler
+import os
+import signal
+import sys
+from typing import NoReturn
+
+#: wall s from the start of a process's DDS teardown to its exit, at most (measured
+#: under load: 0.01-0.25 s for a node, the recorder's several participants included)
+TEARDOWN_LIMIT = 2.0
+#: wall s between faulthandler's stack dump and SIGALRM, so the dump is complete
+_DUMP_LEAD = 0.2
+#: the exit status (``Popen.returncode``) of a clean stop whose teardown hit the limit
+ENDED_BY_DEADLINE = -signal.SIGALRM
+
+
+def arm_deadline(seconds: float, code: int) -> None:
+    """End this process at the latest ``seconds`` [wall s] from now, whatever it is doing.
+
+    At ``seconds`` faulthandler prints every thread's stack on stderr. After a clean stop
+    (``code == 0``) the kernel then ends the process with SIGALRM (:data:`ENDED_BY_DEADLINE`);
+    otherwise faulthandler exits with code 1, so a failure stays a failure. SIGINT is
+    ignored from now on: the process is already stopping, and a second SIGINT would only
+    interrupt its teardown with a KeyboardInterrupt. SIGTERM keeps its default action.
+
+    Only for a process's own ``main``: never in a process that must outlive the call.
+    """
+    if seconds <= 0.0:
+        raise ValueError(f'seconds must be > 0, got {seconds}')
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    faulthandler.dump_traceback_later(seconds, exit=code != 0, file=sys.stderr)
+    if code == 0:
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+        signal.setitimer(signal.ITIMER_REAL, seconds + _DUMP_LEAD)
+
+
+def exit_now(code: int | str | None) -> NoReturn:
+    """Flush stdout and stderr and end the process with ``code``, skipping the interpreter's
+    finalisation (``os._exit``). As for SystemExit: None is 0, a text is printed on stderr
+    and exits 1.
+
+    Call it only once everything the process writes is closed: its DDS entities destroyed
+    and the rcl context shut down (which flushes the ROS log), its files closed.
+    """
+    if isinstance(code, str):
+        print(code, file=sys.stderr)
+        code = 1
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed or broken pipe: nothing left to save
+            pass
+    os._exit(0 if code is None else int(code))
