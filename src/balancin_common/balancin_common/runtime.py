@@ -210,14 +210,9 @@ def spin_until_done(executor, nodes, drain: float = 0.0, teardown_limit=None) ->
     # thread (where the handler runs) may hold inside the executor's wait.
     on_signal = lambda signum, frame: stop.set()
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    code = EXIT_OK
+    code = EXIT_FAILURE  # unless the spin ends without an exception
     try:
-        finished = _spin(executor, nodes, stop)
-        if finished is not None:
-            code = finished.done.result()
-            if code == EXIT_OK and drain > 0.0:
-                late = _spin(executor, [n for n in nodes if n is not finished], stop, drain)
-                code = late.done.result() if late is not None else EXIT_OK
+        code = _spin_and_drain(executor, nodes, stop, drain)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_OK
     finally:
@@ -227,13 +222,28 @@ def spin_until_done(executor, nodes, drain: float = 0.0, teardown_limit=None) ->
     return code
 
 
+def _spin_and_drain(executor, nodes, stop, drain: float) -> int:
+    """Spin until a node finishes or ``stop``; after a clean finish, ``drain`` [s] more for
+    the others.  The exit code: the finished node's, else the drained one's, else 0."""
+    finished = _spin(executor, nodes, stop)
+    if finished is None:
+        return EXIT_OK
+    code = finished.done.result()
+    if code == EXIT_OK and drain > 0.0:
+        late = _spin(executor, [n for n in nodes if n is not finished], stop, drain)
+        code = late.done.result() if late is not None else EXIT_OK
+    return code
+
+
 def teardown(executor, nodes, code: int, limit=None) -> None:
     """Stop ``executor``; each node's final report, then :meth:`GraphNode.close_outputs`;
     then the DDS part: destroy the nodes and shut the context down.
 
     ``limit`` [s, wall]: the process ends at the latest that long after the DDS part
-    starts, with ``code`` if it was a failure (``process_exit.arm_deadline``); None: no
-    limit (a process that goes on, such as a test's).
+    starts: by SIGALRM after a clean stop, with exit code 1 if ``code`` is a failure
+    (``process_exit.arm_deadline``).  None: no limit (a process that goes on, such as a
+    test's).  The final reports (the recorder's last take and write into its bag, each
+    report's acknowledgement wait of at most FINAL_REPORT_WAIT) come before the limit.
     """
     executor.shutdown()
     for n in nodes:
