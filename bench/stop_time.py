@@ -29,50 +29,33 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 import _graph  # noqa: E402
+import rclpy  # noqa: E402
 from _report import emit  # noqa: E402
 from graph_sweep import cpu_lock  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+
+from balancin_common import graph  # noqa: E402
+from balancin_common.runtime import CLOCK_QOS  # noqa: E402
+from balancin_common.testing import Collector, child_pids, process_alive, spin_until  # noqa: E402
 
 HOG = 'while True: pass'
 CLOCK_WAIT = 60.0  # wall s for the graph to come up (its clock starts once all are ready)
 
 
-def _children(pid: int) -> list[int]:
-    out = subprocess.run(['pgrep', '-P', str(pid)], capture_output=True, text=True).stdout
-    return [int(x) for x in out.split()]
-
-
-def _alive(pid: int) -> bool:
-    """Running (a zombie is gone: it only waits for its parent's wait())."""
-    try:
-        text = Path(f'/proc/{pid}/stat').read_text()
-    except OSError:
-        return False
-    return text[text.rindex(')') + 2] != 'Z'
-
-
 def _wait_for_clock(n: int, timeout: float) -> bool:
     """True once this process received ``n`` /clock messages (within ``timeout`` wall s)."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rosgraph_msgs.msg import Clock
-
-    from balancin_common.runtime import CLOCK_QOS
-
     rclpy.init()
     node = rclpy.create_node('stop_time_probe')
-    got = []
-    node.create_subscription(Clock, '/clock', got.append, CLOCK_QOS)
+    clock = Collector(node, Clock, graph.CLOCK.name, CLOCK_QOS)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
-    end = time.monotonic() + timeout
     try:
-        while len(got) < n and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.1)
+        return spin_until(ex, lambda: len(clock) >= n, timeout)
     finally:
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-    return len(got) >= n
 
 
 def one_run(a, workdir: str, i: int) -> dict:
@@ -84,12 +67,12 @@ def one_run(a, workdir: str, i: int) -> dict:
         if not _wait_for_clock(100, CLOCK_WAIT):
             return {'run': i, 'error': f'no /clock within {CLOCK_WAIT:g} s'}
         time.sleep(a.run_for)
-        kids = {k: _graph.node_label(_graph._argv(k) or ['?']) for k in _children(proc.pid)}
+        kids = {k: _graph.node_label(_graph._argv(k) or ['?']) for k in child_pids(proc.pid)}
         proc.send_signal(getattr(signal, 'SIG' + a.signal))
         t0, gone = time.monotonic(), {}
         while proc.poll() is None:
             for k, label in kids.items():
-                if label not in gone and not _alive(k):
+                if label not in gone and not process_alive(k):
                     gone[label] = time.monotonic() - t0
             time.sleep(0.01)
         total = time.monotonic() - t0

@@ -30,8 +30,7 @@ import sys
 from dataclasses import dataclass
 from typing import NoReturn
 
-from balancin_common import process_exit
-from balancin_common.runtime import make_executor, spin_until_done, start_node
+from balancin_common import runtime
 
 
 @dataclass(frozen=True)
@@ -43,27 +42,18 @@ class Member:
     ros_args: tuple[str, ...]
 
 
-def run_nodes(members, params_file: str | None, drain: float = 0.0) -> int:
-    """Build every member node in this process and spin them on one executor.
-
-    Returns the exit code of :func:`spin_until_done`, or 2 when a node refuses a
-    parameter (the message names it and its valid range), as ``run_node`` does
-    for one node.  The teardown is bounded (``process_exit.TEARDOWN_LIMIT``): call
-    it only as the process's own main."""
+def run_nodes(members, params_file: str | None, drain: float = 0.0) -> NoReturn:
+    """Build every member node in this process, spin them on one executor and end the
+    process (``runtime.run_nodes``): with the exit code of the spin, or 2 when a node
+    refuses a parameter (the message names it and its valid range)."""
 
     def build():
         classes = [getattr(importlib.import_module(m.module), m.cls) for m in members]
         return [cls(cli_args=list(m.ros_args)) for cls, m in zip(classes, members)]
 
     # explicit arguments: rclpy would otherwise parse this program's own argv
-    try:
-        nodes = start_node(
-            build, ['--ros-args', '--params-file', params_file] if params_file else []
-        )
-    except SystemExit as exc:
-        return exc.code
-    return spin_until_done(
-        make_executor(), nodes, drain=drain, teardown_limit=process_exit.TEARDOWN_LIMIT
+    runtime.run_nodes(
+        build, ['--ros-args', '--params-file', params_file] if params_file else [], drain
     )
 
 
@@ -103,7 +93,7 @@ def parse(argv) -> tuple[list[Member], str | None, float]:
 def main(argv=None) -> NoReturn:
     """``python -m balancin_bringup.container``."""
     members, params_file, drain = parse(sys.argv[1:] if argv is None else argv)
-    process_exit.exit_now(run_nodes(members, params_file, drain))
+    run_nodes(members, params_file, drain)
 
 
 if __name__ == '__main__':

@@ -489,12 +489,9 @@ class Launcher:
                 if watcher is not None:
                     self.out.status(watcher.text(self.duration))
                 if sim.proc.poll() is not None:
-                    code = (
-                        0
-                        if self._stopped_cleanly(sim, sim.proc.returncode)
-                        else sim.proc.returncode
-                    )
-                    if code == 0:
+                    code = sim.proc.returncode
+                    if self._stopped_cleanly(sim, code):
+                        code = 0
                         self.log(f'[balancin_launch] {SIM_FINISHED}')
                         # let the chains and the recorder work off their queues
                         # (a container with the simulator has drained already)
@@ -595,12 +592,13 @@ class Launcher:
         return rc in (0, process_exit.ENDED_BY_DEADLINE)
 
 
-def run_single_process(specs, params_file, drain: float = 0.0) -> int:
-    """All nodes in this process, one EventsExecutor; ``drain`` [s] as for processes."""
+def run_single_process(specs, params_file, drain: float = 0.0) -> NoReturn:
+    """All nodes in this process, one EventsExecutor, then the process ends;
+    ``drain`` [s] as for processes."""
     for s in specs:
         if s.extra_args:
             raise SystemExit(f'balancin_launch: {s.label} cannot run in --single-process mode')
-    return run_nodes([s.member() for s in specs], params_file, drain)
+    run_nodes([s.member() for s in specs], params_file, drain)
 
 
 def main(argv=None) -> NoReturn:
@@ -615,7 +613,7 @@ def main(argv=None) -> NoReturn:
         flush=True,
     )
     if a.single_process:
-        process_exit.exit_now(run_single_process(specs, a.params, a.drain))
+        run_single_process(specs, a.params, a.drain)
     launcher = Launcher(
         processes,
         a.params,

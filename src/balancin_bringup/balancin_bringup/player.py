@@ -34,13 +34,12 @@ from rosbags.interfaces import QosDurability, QosReliability
 from rosgraph_msgs.msg import Clock
 
 from balancin_bringup import bagio
-from balancin_common import graph, process_exit
+from balancin_common import graph
 from balancin_common.runtime import (
     CLOCK_QOS,
     EXIT_OK,
     GraphNode,
-    make_executor,
-    spin_until_done,
+    spin_process,
     start_node,
 )
 from balancin_common.stamps import split_ns
@@ -259,9 +258,7 @@ def main(argv=None) -> NoReturn:
         f'[balancin_player] playing {a.bag}: {len(node.msgs)} messages on {len(node.pubs)} topics',
         flush=True,
     )
-    process_exit.exit_now(
-        spin_until_done(make_executor(), [node], teardown_limit=process_exit.TEARDOWN_LIMIT)
-    )
+    spin_process([node])
 
 
 if __name__ == '__main__':

@@ -69,15 +69,13 @@ from rclpy.serialization import serialize_message
 from rclpy.utilities import remove_ros_args
 
 from balancin_bringup import bagio
-from balancin_common import graph, process_exit
+from balancin_common import graph
 from balancin_common.lockstep import LockstepAcker
 from balancin_common.readiness import ReadyReporter
 from balancin_common.runtime import (
-    EXIT_OK,
     INPUT_QOS,
     GraphNode,
-    make_executor,
-    spin_until_done,
+    spin_process,
     start_node,
 )
 from balancin_common.seqgap import SeqGaps
@@ -584,10 +582,9 @@ def main(argv=None) -> NoReturn:
 
     node.close_outputs = close_outputs
     try:
-        code = spin_until_done(make_executor(), [node], teardown_limit=process_exit.TEARDOWN_LIMIT)
+        spin_process([node])  # ends the process once the bag is closed
     finally:
-        node.close()
-    process_exit.exit_now(code if code is not None else EXIT_OK)
+        node.close()  # should the spin raise
 
 
 if __name__ == '__main__':

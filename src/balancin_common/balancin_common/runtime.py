@@ -344,13 +344,25 @@ def start_node(factory, args=None, refused=(ParameterError,), label='[ERROR] inv
 
 
 def run_node(factory, args=None) -> NoReturn:
-    """Standard ``main``: :func:`start_node`, spin until done, a teardown bounded by
-    ``process_exit.TEARDOWN_LIMIT``, then end the process with the exit code
-    (``process_exit.exit_now``)."""
+    """Standard ``main`` of one node: :func:`run_nodes` with ``factory``'s node."""
+    run_nodes(lambda: [factory()], args)
+
+
+def run_nodes(build, args=None, drain: float = 0.0) -> NoReturn:
+    """``main`` of the nodes ``build()`` returns: :func:`start_node`, then
+    :func:`spin_process`; a refused parameter ends the process with code 2."""
     try:
-        node = start_node(factory, args)
+        nodes = start_node(build, args)
     except SystemExit as exc:
         process_exit.exit_now(exc.code)
-    process_exit.exit_now(
-        spin_until_done(make_executor(), [node], teardown_limit=process_exit.TEARDOWN_LIMIT)
+    spin_process(nodes, drain)
+
+
+def spin_process(nodes, drain: float = 0.0) -> NoReturn:
+    """The end of a process's ``main``: :func:`spin_until_done` on :func:`make_executor`,
+    with the teardown bounded by ``process_exit.TEARDOWN_LIMIT``, then end the process
+    with the exit code (``process_exit.exit_now``)."""
+    code = spin_until_done(
+        make_executor(), nodes, drain, teardown_limit=process_exit.TEARDOWN_LIMIT
     )
+    process_exit.exit_now(code)
