@@ -28,7 +28,11 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 
 ap = argparse.ArgumentParser()
-ap.add_argument('--kind', default=None, help='filter kind parameter (default: the node default)')
+ap.add_argument(
+    '--kind',
+    default=None,
+    help='filter_type parameter: kalman, bias_kalman or complementary (default: the node default)',
+)
 a = ap.parse_args()
 os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 60))
 rclpy.init()
@@ -36,7 +40,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 
 from balancin_kf.node import KalmanFilterNode  # noqa: E402
 
-overrides = [Parameter('kind', value=a.kind)] if a.kind else []
+overrides = [Parameter('filter_type', value=a.kind)] if a.kind else []
 node = KalmanFilterNode(parameter_overrides=overrides)
 SINK = """
 import time
