@@ -4,7 +4,8 @@ Runs the whole graph through ``balancin_launch`` (every node its own process)
 at a rate R [Hz] for D simulated seconds at real_time_factor 1, while k CPU
 hogs (``python -c 'while True: pass'``, started and stopped here) compete for
 the CPU, and listens with reliable KEEP_LAST subscribers (``--depth``, default
-1000) in other processes (one per topic, or one for all: ``--one-listener``).
+5000, the graph's own readers' ``runtime.INPUT_QOS``; 1000 until 2026-12-21) in
+other processes (one per topic, or one for all: ``--one-listener``).
 The listeners take raw CDR bytes and read the header stamp in place
 (``bagio.cdr_stamp_ns``): building each Imu as a Python object cost twice the
 CPU (bench/bench_publish_take.py), and an instrument that eats a third of a
@@ -113,6 +114,7 @@ from balancin_bringup import bagio
 from balancin_bringup.launcher import SIM_FINISHED
 from balancin_bringup.recorder import DEFAULT_RELIABILITY
 from balancin_common import graph
+from balancin_common.runtime import INPUT_QOS
 from balancin_common.testing import kill_group
 
 HERE = Path(__file__).resolve().parent
@@ -620,7 +622,10 @@ def main(argv=None):
     p.add_argument('--drain', type=float, default=3.0, help='launcher --drain [s]')
     p.add_argument('--topics', nargs='+', default=list(DEFAULT_TOPICS))
     p.add_argument(
-        '--depth', type=int, default=1000, help='KEEP_LAST depth of the listeners (default 1000)'
+        '--depth',
+        type=int,
+        default=INPUT_QOS.depth,
+        help=f"KEEP_LAST depth of the listeners (default {INPUT_QOS.depth}, the graph readers')",
     )
     p.add_argument(
         '--one-listener',
