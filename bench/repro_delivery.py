@@ -43,7 +43,10 @@ Each listener reports, per topic:
 Per configuration also: ``udp_socket_drops``, datagrams the kernel dropped
 because a socket's receive buffer was full (``drops`` column of
 ``/proc/net/udp``, sampled every 0.25 s, sockets on the domain's ports only),
-and ``udp_rcvbuf_errors_machine`` (machine-wide RcvbufErrors delta), and the
+split by the process that holds each socket in ``udp_drops_by_owner`` (node or
+listener label, from ``/proc/<pid>/fd``; since 2026-12-21),
+and ``udp_rcvbuf_errors_machine`` (machine-wide RcvbufErrors delta), and
+``udp_sndbuf_errors_machine`` (SndbufErrors: sends the kernel refused), and the
 CPU of every process over the simulated interval (``cpu_percent``, % of one
 core, from ``/proc/<pid>/stat`` as bench/graph_sweep.py measures it), summed as
 ``graph_cpu_percent`` (the launched nodes) and ``listener_cpu_percent``; and the
@@ -115,7 +118,7 @@ from balancin_bringup.launcher import SIM_FINISHED
 from balancin_bringup.recorder import DEFAULT_RELIABILITY
 from balancin_common import graph
 from balancin_common.runtime import INPUT_QOS
-from balancin_common.testing import kill_group
+from balancin_common.testing import kill_group, socket_inodes
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -365,6 +368,26 @@ def udp_socket_drops(ports) -> dict:
     return out
 
 
+def name_owners(owners: dict, inodes: set, labels: dict) -> None:
+    """Add to ``owners`` (inode -> label) the sockets in ``inodes`` that a process of
+    ``labels`` (pid -> label: the graph's nodes and the listeners) holds open."""
+    pending = inodes - owners.keys()
+    for pid, label in list(labels.items()) if pending else ():
+        for inode in socket_inodes(pid) & pending:
+            owners[inode] = label
+
+
+def drops_by_owner(drops: dict, owners: dict) -> dict:
+    """{owner label: datagrams dropped} over the sockets that dropped any; a socket no
+    process of the run was seen holding is counted as ``unknown``."""
+    out = {}
+    for (_, inode), n in drops.items():
+        if n:
+            who = owners.get(inode, 'unknown')
+            out[who] = out.get(who, 0) + n
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
+
+
 # --------------------------------------------------------------------------
 # one configuration
 # --------------------------------------------------------------------------
@@ -434,7 +457,8 @@ def run_config(cfg, args, workdir):
         cmd += ['--record-reliability', args.record_reliability] if bag else []
         t0 = time.monotonic()
         ports = domain_ports(int(os.environ['ROS_DOMAIN_ID']))
-        drops, rcv0 = {}, udp_counter('RcvbufErrors')
+        drops, owners = {}, {}
+        rcv0, snd0 = udp_counter('RcvbufErrors'), udp_counter('SndbufErrors')
         with open(log_path, 'w') as log:
             launch = subprocess.Popen(
                 cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
@@ -447,6 +471,7 @@ def run_config(cfg, args, workdir):
             while rc is None:
                 for k, v in udp_socket_drops(ports).items():
                     drops[k] = max(v, drops.get(k, 0))
+                name_owners(owners, {i for _, i in drops}, cpu.labels)
                 if sim_end is None:  # the log's new bytes only (and a line's worth before)
                     with open(log_path, 'rb') as f:
                         f.seek(max(0, seen - len(SIM_FINISHED)))
@@ -460,7 +485,7 @@ def run_config(cfg, args, workdir):
                     if time.monotonic() - t0 > wall_limit:
                         kill_group(launch)
                         rc = 'timeout'
-        rcv1 = udp_counter('RcvbufErrors')
+        rcv1, snd1 = udp_counter('RcvbufErrors'), udp_counter('SndbufErrors')
         wall = time.monotonic() - t0
         cpu.halt.set()
         cpu.join()
@@ -479,7 +504,9 @@ def run_config(cfg, args, workdir):
         loadavg_1min_end=round(os.getloadavg()[0], 2),
         udp_socket_drops=sum(drops.values()),
         udp_sockets={f'{a} inode {i}': n for (a, i), n in drops.items()},
+        udp_drops_by_owner=drops_by_owner(drops, owners),
         udp_rcvbuf_errors_machine=rcv1 - rcv0,
+        udp_sndbuf_errors_machine=snd1 - snd0,
     )
     text = log_path.read_text(errors='replace')
     result['launcher_log_tail'] = text.splitlines()[-6:]
@@ -594,7 +621,8 @@ def summary(r):
     line = (
         f'{head} | ' + ' | '.join(parts) + f' || {cnt} || rc={r["launcher_rc"]}'
         f' load={r["loadavg_1min_end"]} udp_drops={r["udp_socket_drops"]}'
-        f' (machine {r["udp_rcvbuf_errors_machine"]})'
+        f' {r.get("udp_drops_by_owner") or ""}'
+        f' (machine {r["udp_rcvbuf_errors_machine"]}, send {r.get("udp_sndbuf_errors_machine")})'
         f' cpu graph {r.get("graph_cpu_percent")} % listeners {r.get("listener_cpu_percent")} %'
         f' steal {r.get("steal_cpu_s")} s (worst {r.get("steal_worst_interval_pct")} %)'
     )

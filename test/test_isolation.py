@@ -8,7 +8,6 @@ address that is not 127.0.0.0/8 or ::1 (0.0.0.0 would accept traffic from the LA
 
 import ipaddress
 import os
-import re
 import signal
 import socket
 import struct
@@ -20,21 +19,9 @@ import pytest
 from rosgraph_msgs.msg import Clock
 
 from balancin_bringup.launcher import build_graph, parse_args
-from balancin_common.testing import Collector, child_pids, spin_until
+from balancin_common.testing import Collector, child_pids, socket_inodes, spin_until
 
 pytestmark = pytest.mark.ros
-
-
-def _inodes(pid):
-    found = set()
-    for fd in os.listdir(f'/proc/{pid}/fd'):
-        try:
-            m = re.match(r'socket:\[(\d+)\]', os.readlink(f'/proc/{pid}/fd/{fd}'))
-        except OSError:
-            continue
-        if m:
-            found.add(m.group(1))
-    return found
 
 
 def _address(hex_addr: str) -> ipaddress._BaseAddress:
@@ -82,7 +69,7 @@ def test_every_graph_socket_is_on_loopback(ros, executor, tmp_path):
             probe.destroy_node()
         pids = child_pids(proc.pid)
         assert len(pids) == n_nodes, f'launcher started {len(pids)} of {n_nodes} nodes'
-        per_process = {p: _bound(_inodes(p)) for p in pids}
+        per_process = {p: _bound(socket_inodes(p)) for p in pids}
         assert all(per_process.values()), per_process  # every participant has sockets
         bound = [b for socks in per_process.values() for b in socks]
         outside = [(t, str(a)) for t, a in bound if not a.is_loopback]

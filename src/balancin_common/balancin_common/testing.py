@@ -225,6 +225,24 @@ def child_pids(pid: int) -> list[int]:
     return out
 
 
+def socket_inodes(pid: int) -> set[str]:
+    """Inodes of the sockets ``pid`` holds open (its /proc/<pid>/fd links ``socket:[N]``),
+    the keys of the kernel's socket tables (/proc/net/udp column 9); empty once it is gone."""
+    found = set()
+    try:
+        fds = os.listdir(f'/proc/{pid}/fd')
+    except OSError:
+        return found
+    for fd in fds:
+        try:
+            link = os.readlink(f'/proc/{pid}/fd/{fd}')
+        except OSError:
+            continue
+        if link.startswith('socket:['):
+            found.add(link[len('socket:[') : -1])
+    return found
+
+
 def process_alive(pid: int) -> bool:
     """True while ``pid`` exists and is not a zombie."""
     try:
