@@ -122,7 +122,14 @@ from balancin_common.testing import kill_group, socket_inodes
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _graph import ORIGIN_KEY, CpuSampler, sim_status, udp_counter  # noqa: E402
+from _graph import (  # noqa: E402
+    ORIGIN_KEY,
+    CpuSampler,
+    sim_status,
+    start_hogs,
+    stop_hogs,
+    udp_counter,
+)
 
 PROFILES = {
     'shipped': HERE.parent / 'src' / 'balancin_common' / 'config' / 'fastdds_localhost.xml',
@@ -149,11 +156,6 @@ TYPES = {
     '/balancin/estimate': 'JointState',
     '/complementary/balancin/estimate': 'JointState',
 }
-# a CPU hog that also ends by itself after {limit} s, should this script be killed
-HOG = (
-    'import time\nend = time.monotonic() + {limit}\nwhile True:\n'
-    '    if time.monotonic() > end: break\n'
-)
 
 
 # --------------------------------------------------------------------------
@@ -370,7 +372,8 @@ def udp_socket_drops(ports) -> dict:
 
 def name_owners(owners: dict, inodes: set, labels: dict) -> None:
     """Add to ``owners`` (inode -> label) the sockets in ``inodes`` that a process of
-    ``labels`` (pid -> label: the graph's nodes and the listeners) holds open."""
+    ``labels`` (pid -> label: the graph's nodes and the listeners) holds open.  The run
+    loop passes only sockets that have dropped a datagram, so /proc is read only then."""
     pending = inodes - owners.keys()
     for pid, label in list(labels.items()) if pending else ():
         for inode in socket_inodes(pid) & pending:
@@ -407,12 +410,7 @@ def run_config(cfg, args, workdir):
     # lockstep runs as fast as the slowest consumer: 60 s at 1 kHz with 2 hogs took
     # 4 min on a slow afternoon, so it gets more wall time than real time does
     wall_limit = args.wall_limit or args.duration * (LOCKSTEP_SLOWDOWN if args.lockstep else 3) + 60
-    hogs = [
-        subprocess.Popen(
-            [sys.executable, '-c', HOG.format(limit=wall_limit)], start_new_session=True
-        )
-        for _ in range(cfg['hogs'])
-    ]
+    hogs = start_hogs(cfg['hogs'], wall_limit)
     listeners = []
     try:
         groups = [list(args.topics)] if args.one_listener else [[t] for t in args.topics]
@@ -471,7 +469,7 @@ def run_config(cfg, args, workdir):
             while rc is None:
                 for k, v in udp_socket_drops(ports).items():
                     drops[k] = max(v, drops.get(k, 0))
-                name_owners(owners, {i for _, i in drops}, cpu.labels)
+                name_owners(owners, {i for (_, i), n in drops.items() if n}, cpu.labels)
                 if sim_end is None:  # the log's new bytes only (and a line's worth before)
                     with open(log_path, 'rb') as f:
                         f.seek(max(0, seen - len(SIM_FINISHED)))
@@ -491,8 +489,7 @@ def run_config(cfg, args, workdir):
         cpu.join()
         time.sleep(1.0)
     finally:
-        for h in hogs:
-            kill_group(h, signal.SIGKILL, 2)
+        stop_hogs(hogs)
         for p, _ in listeners:
             kill_group(p, signal.SIGINT, 10)
     result = dict(

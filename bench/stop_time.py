@@ -39,8 +39,8 @@ from balancin_common import graph  # noqa: E402
 from balancin_common.runtime import CLOCK_QOS  # noqa: E402
 from balancin_common.testing import Collector, child_pids, process_alive, spin_until  # noqa: E402
 
-HOG = 'while True: pass'
 CLOCK_WAIT = 60.0  # wall s for the graph to come up (its clock starts once all are ready)
+RUN_LIMIT = 120.0  # wall s a run may take, for the hogs' own end should this script die
 
 
 def _wait_for_clock(n: int, timeout: float) -> bool:
@@ -105,19 +105,14 @@ def main() -> None:
     workdir = tempfile.mkdtemp(prefix='stop_time_')
     rows = []
     with cpu_lock(a.lock):
-        hogs = [
-            subprocess.Popen([sys.executable, '-c', HOG], start_new_session=True)
-            for _ in range(a.hogs)
-        ]
+        hogs = _graph.start_hogs(a.hogs, limit=a.runs * RUN_LIMIT + 60)
         try:
             for i in range(a.runs):
                 r = one_run(a, workdir, i)
                 rows.append(r)
                 print(r, flush=True)
         finally:
-            for h in hogs:
-                h.kill()
-                h.wait()
+            _graph.stop_hogs(hogs)
     ok = [r for r in rows if 'error' not in r]
     if not ok:
         emit('stop_time', {'runs': rows}, 'no run came up')
