@@ -381,8 +381,8 @@ def test_default_graph_puts_the_imu_node_beside_the_simulator(tmp_path):
     groups = compose(specs)
     assert _names(groups) == [
         ['/balancin_kf'],
-        ['/balancin_course'],
-        ['/balancin_cf'],
+        ['/balancin_consider'],
+        ['/balancin_complementary'],
         ['/balancin_recorder'],
         ['/balancin_imu', '/balancin_sim'],
     ]

@@ -32,6 +32,7 @@ from balancin_bringup.container import Member, command, run_nodes
 from balancin_bringup.progress import ClockWatcher, ProgressLine
 from balancin_common import dds, graph, process_exit
 from balancin_common.readiness import format_readers
+from balancin_kf.kinds import KINDS
 
 
 @dataclass
@@ -157,11 +158,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         '--filters',
         default=','.join(graph.DEFAULT_FILTERS),
         metavar='LIST',
-        help='filters per chain, comma list of bias_kalman, kalman (the course filter), '
-        f'complementary; the first is node {graph.KF_NODE} on {graph.IMU_FILTERED.name}, the '
-        'others publish under '
-        + ', '.join(prefix for _, prefix in graph.FILTER_PLACES.values())
-        + ' (default: %(default)s)',
+        help=f'filters per chain, comma list of {", ".join(KINDS)}; the first is node '
+        f'{graph.KF_NODE} on {graph.IMU_FILTERED.name}, each other one of kind K is node '
+        f'{graph.filter_node("K")} publishing under {graph.filter_prefix("K")} '
+        '(default: %(default)s)',
     )
     p.add_argument(
         '--chain',
@@ -215,9 +215,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     if a.params and not os.path.isfile(a.params):
         p.error(f'--params: no such file: {a.params}')
     filters = [f.strip() for f in a.filters.split(',') if f.strip()]
-    bad = [f for f in filters if f not in FILTERS]
+    bad = [f for f in filters if f not in KINDS]
     if bad or not filters:
-        p.error(f'--filters: unknown {bad}; valid: ' + ', '.join(FILTERS))
+        p.error(f'--filters: unknown {bad}; valid: ' + ', '.join(KINDS))
     if len(set(filters)) != len(filters):
         p.error('--filters: each filter at most once')
     a.filters = filters
@@ -255,8 +255,12 @@ def _installed(module: str) -> bool:
         return False
 
 
-FILTERS = tuple(graph.FILTER_PLACES)
-FILTER_OUTPUTS = tuple(t.name for t in graph.FILTER_OUTPUTS)
+def kind_outputs(kind: str) -> tuple:
+    """The topics a filter of ``kind`` publishes (imu/accel_bias only if it estimates it)."""
+    skip = () if KINDS[kind].accel_bias else (graph.ACCEL_BIAS,)
+    return tuple(t.name for t in graph.FILTER_OUTPUTS if t not in skip)
+
+
 RECORDER = (graph.RECORDER_NODE, 'balancin_bringup.recorder', 'RecorderNode')
 
 
@@ -280,27 +284,25 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
     truth_imu = (root or '') + '/' + graph.GROUND_TRUTH_IMU.name
     rec = 1 if a.record else 0  # the recorder reads every topic
     specs, recorded = [], []  # recorded: absolute names of every published topic
-    silent = []  # of those, the ones whose publisher sends nothing (not one per sample)
     for chain_ns, profile in a.chains:
         ns = root + _ns(chain_ns)
         n_filters = len(a.filters) if 'kf' in wanted else 0
         if 'kf' in wanted:
             _, mod, cls = KNOWN['kf']
             for f, name, prefix in graph.filter_places(a.filters):
-                remaps = {t: prefix + t for t in FILTER_OUTPUTS} if prefix else {}
+                outputs = kind_outputs(f)
+                remaps = {t: prefix + t for t in outputs} if prefix else {}
                 params = {
                     'profile': profile,
                     'filter_type': f,
                     'lockstep': a.lockstep,
                     'report_ready': True,
-                    'wait_for_readers': format_readers((t, rec) for t in FILTER_OUTPUTS),
+                    'wait_for_readers': format_readers((t, rec) for t in outputs),
                 }
                 if a.rate is not None:
                     params['rate'] = float(a.rate)
                 specs.append(NodeSpec(name, mod, cls, params, remaps, ns))
-                recorded += [_absolute(ns, prefix + t) for t in FILTER_OUTPUTS]
-                if f != 'bias_kalman':  # publishes no accelerometer-bias estimate
-                    silent.append(_absolute(ns, prefix + graph.ACCEL_BIAS.name))
+                recorded += [_absolute(ns, prefix + t) for t in outputs]
         if 'imu' in wanted:
             name, mod, cls = KNOWN['imu']
             remaps = {graph.GROUND_TRUTH_IMU.name: truth_imu} if chain_ns else {}
@@ -337,8 +339,6 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         extra += ['--ready-topics', *recorded]
         if a.lockstep:  # reliable readers: a best-effort transport drops under load
             extra += ['--lockstep', '--reliability', 'reliable']
-            if silent:
-                extra += ['--lockstep-ignore', *silent]
         elif a.record_reliability:
             extra += ['--reliability', a.record_reliability]
         specs.append(NodeSpec(name, mod, cls, namespace=root, extra_args=extra))

@@ -15,8 +15,8 @@ Reported per filter (after the convergence cut; M seeds, K samples each):
 
 * RMS tilt error per seed, its mean, std, min and max [deg], and the
   Farrenkopf steady-state sigma it should approach on a matched model;
-* time-averaged NEES (dof n: 2 course filters [theta, b], 4 bias-aware
-  [theta, b, b_ay, b_az], 1 complementary) against the chi2 95 % band of a
+* time-averaged NEES (dof n: the kind's estimated states, balancin_kf.kinds)
+  against the chi2 95 % band of a
   mean of N_eff independent values, chi2.ppf({0.025, 0.975}, n N_eff) / N_eff.
   NEES samples are correlated over the filter's memory (the bias error
   decorrelates over tens of seconds), so N_eff = M K / tau_int, with tau_int
@@ -26,7 +26,7 @@ Reported per filter (after the convergence cut; M seeds, K samples each):
   given, and the ensemble test of Bar-Shalom: at each time the mean over the
   M seeds against chi2.ppf(., n M) / M, and the fraction of times inside
   (about 95 % if consistent);
-* time-averaged NIS (dof 1; 2 bias-aware) against chi2.ppf(., d Kn) / Kn
+* time-averaged NIS (dof: the kind's nis_dof) against chi2.ppf(., d Kn) / Kn
   (the innovations of a consistent filter are white);
 * the fraction of samples within +-3 sigma of the published P_thth
   (99.7 % if consistent and Gaussian).
@@ -45,12 +45,11 @@ from pathlib import Path
 
 import numpy as np
 
+from balancin_kf.kinds import KINDS
+
 from . import pipeline
 from .consistency import chi2_band, nees_band
-from .pipeline import FILTER_SPECS, MATCHED, Scenario, random_walk_biases
-
-#: every filter, and the course filter without its consider state for comparison
-FILTERS = ('kalman', 'kalman_plain', 'bias_kalman', 'complementary')
+from .pipeline import FILTERS, MATCHED, Scenario, random_walk_biases
 
 DEG = 180.0 / math.pi
 #: the ensemble NEES traces are kept every TRACE_POINTS-th of the run at most
@@ -178,9 +177,8 @@ def plot(summary: dict, results: list, out_dir: Path) -> list:
     paths = []
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for k, f in summary['filters'].items():
-        ax.plot(
-            summary['seeds'], f['rms_deg'], 'o-', label=f'{k} (mean {f["rms_mean_deg"]:.3f} deg)'
-        )
+        label = f'{k} (mean {f["rms_mean_deg"]:.3f} deg)'
+        ax.plot(summary['seeds'], f['rms_deg'], 'o-', color=KINDS[k].color, label=label)
     ax.axhline(summary['farrenkopf_sigma_deg'], color='k', ls='--', label='Farrenkopf sigma')
     ax.set_xlabel('seed')
     ax.set_ylabel('RMS tilt error [deg]')
@@ -233,7 +231,7 @@ def parse_args(argv=None):
     p.add_argument(
         '--filters',
         default=','.join(FILTERS),
-        help=f'comma-separated, of {", ".join(FILTER_SPECS)} (default {",".join(FILTERS)})',
+        help=f'comma-separated, of {", ".join(KINDS)} (default {",".join(FILTERS)})',
     )
     p.add_argument('--workers', type=int, default=None, help='processes (default: every core)')
     p.add_argument('--out', default='montecarlo', help='output directory')
@@ -244,9 +242,9 @@ def parse_args(argv=None):
     if a.random_walk_bias and not a.matched:
         p.error('--random-walk-bias needs --matched')
     a.filters = tuple(f for f in a.filters.split(',') if f)
-    bad = [f for f in a.filters if f not in FILTER_SPECS]
+    bad = [f for f in a.filters if f not in KINDS]
     if bad or not a.filters:
-        p.error(f'--filters: unknown {bad}; valid: {", ".join(FILTER_SPECS)}')
+        p.error(f'--filters: unknown {bad}; valid: {", ".join(KINDS)}')
     return a
 
 

@@ -10,22 +10,18 @@ so memory stays flat for hours of data at 1 kHz:
    TiltEstimator.process), with the Kalman node's saturation rule;
 4. running sums of the metrics below, after the convergence cut t >= ``cut``.
 
-Filters (``Scenario.filters``, names of FILTER_SPECS): "kalman" = the course
-filter with the accelerometer bias considered (the node's default),
-"kalman_plain" = the same without consider (the course's answer as given),
-"bias_kalman" = the EKF with the accelerometer biases in its state,
-"complementary" (its P with the bias offsets it never removes).  Each runs
-its compiled kernel on regular samples (balancin_kf.batch).
+Filters (``Scenario.filters``): names of the filter registry
+(balancin_kf.kinds).  Each runs its compiled kernel on regular samples
+(balancin_kf.batch), or the streaming estimator where it has none.
 
 Metrics per filter (e = theta_hat - theta_true [rad], P the published
 covariance; samples where the estimator returned a Result)::
 
     RMS      = sqrt(mean e^2)
-    NEES     = e^T P^-1 e over the estimated states: [theta, b] (2 dof, course
-               filters), [theta, b, b_ay, b_az] (4 dof, bias_kalman), theta
-               alone (1 dof, complementary: its bias is a constant it does
-               not estimate)
-    NIS      = nu^T S^-1 nu on updated samples (1 dof; 2 for bias_kalman)
+    NEES     = e^T P^-1 e over the kind's estimated states (Kind.states:
+               [theta, b], [theta, b, b_ay, b_az] for bias_kalman, theta alone
+               for complementary, whose bias is a constant it does not estimate)
+    NIS      = nu^T S^-1 nu on updated samples (Kind.nis_dof)
     in3sigma = fraction with |e_theta| <= 3 sqrt(P_thth)
 
 b_true and b_a,true are the error model's total additive gyro-x and
@@ -53,22 +49,16 @@ from balancin_imu.error_model import ImuErrorModel
 from balancin_kf.batch import estimator_batch, prepare
 from balancin_kf.estimator import SATURATION_FRACTION, TiltEstimator
 from balancin_kf.farrenkopf import steady_state
+from balancin_kf.kinds import KINDS
 from balancin_kf.noise import FilterNoise, filter_noise
 from balancin_sim.batch import run_batch
 from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import Simulation
 
-#: filter name -> TiltEstimator options (module docstring)
-FILTER_SPECS = {
-    'kalman': dict(kind='kalman', consider=True),
-    'kalman_plain': dict(kind='kalman', consider=False),
-    'bias_kalman': dict(kind='bias_kalman'),
-    'complementary': dict(kind='complementary', consider=True),
-}
-FILTERS = ('kalman', 'bias_kalman', 'complementary')
-#: degrees of freedom of the NEES and the NIS per filter kind
-NEES_DOF = {'kalman': 2, 'bias_kalman': 4, 'complementary': 1}
-NIS_DOF = {'kalman': 1, 'bias_kalman': 2, 'complementary': 1}
+#: the filters a scenario runs by default: the kinds with a compiled batch path
+#: (balancin_kf.batch.SPANS); any other registered kind runs when named, through the
+#: streaming estimator, at its per-sample cost
+FILTERS = ('bias_kalman', 'consider', 'kalman', 'complementary')
 #: catalog overrides of a profile whose errors the 2-state filter models exactly
 #: (no accelerometer static bias, scale factor, nonlinearity or quantisation)
 MATCHED = {
@@ -131,9 +121,9 @@ class Scenario:
     chunk: int = 1 << 16
 
     def __post_init__(self):
-        bad = [f for f in self.filters if f not in FILTER_SPECS]
+        bad = [f for f in self.filters if f not in KINDS]
         if bad:
-            raise ValueError(f'filters: unknown {bad}; valid: {sorted(FILTER_SPECS)}')
+            raise ValueError(f'filters: unknown {bad}; valid: {", ".join(KINDS)}')
 
     @classmethod
     def from_dict(cls, d: dict) -> 'Scenario':
@@ -160,8 +150,8 @@ def filter_noise_for(sc: Scenario, profile) -> FilterNoise:
 
 
 def make_estimator(name: str, noise: FilterNoise) -> TiltEstimator:
-    """A fresh TiltEstimator for filter ``name`` of FILTER_SPECS."""
-    return TiltEstimator(noise=noise, **FILTER_SPECS[name])
+    """A fresh TiltEstimator of the registered kind ``name``."""
+    return TiltEstimator(kind=name, noise=noise)
 
 
 def farrenkopf_sigma(noise: FilterNoise, g: float = STANDARD_GRAVITY) -> float:
@@ -200,9 +190,10 @@ def nees_of(kind: str, r: dict, theta_true, bias_true, accel_true) -> np.ndarray
     r: estimator_batch output; theta_true [rad], bias_true [rad/s] (N,),
     accel_true (N, 2) [m/s^2] (y, z)."""
     e = r['theta'] - theta_true
-    if kind == 'complementary':
+    dof = KINDS[kind].nees_dof
+    if dof == 1:
         return e * e / r['p00']
-    if kind == 'kalman':
+    if dof == 2:
         out = np.empty(len(e))
         _nees2(e, r['bias'], bias_true, r['p00'], r['p01'], r['p11'], out)
         return out
@@ -404,7 +395,7 @@ def run(sc: Scenario, overlap: bool = False, threads: int = 1) -> dict:
         timing=timing,
         farrenkopf_sigma=farrenkopf_sigma(noise),
         filters={
-            k: _sums_result(sums[k], NEES_DOF[ests[k].kind], NIS_DOF[ests[k].kind])
+            k: _sums_result(sums[k], KINDS[k].nees_dof, KINDS[k].nis_dof)
             | {'counters': dict(ests[k].counters), 'kind': ests[k].kind}
             for k in sc.filters
         },

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from balancin_kf.kinds import KINDS
+
 from . import pipeline
 from .pipeline import MATCHED, Scenario
 
@@ -28,13 +30,13 @@ DEG = 180.0 / math.pi
 SCALES = tuple(2.0**k for k in range(-4, 5))
 #: the course filter as the students write it (x = [theta, b], no consider state):
 #: its Q and R are what the assignment asks them to determine
-FILTER = 'kalman_plain'
+FILTER = 'kalman'
 
 
 def qr_point(sq: float, sr: float, scenario: dict) -> dict:
     """Kalman metrics at noise scale (sq, sr): a plain top-level task."""
-    sc = Scenario.from_dict({**scenario, 'noise_scale': (sq, sr), 'filters': (FILTER,)})
-    f = pipeline.run(sc)['filters'][FILTER]
+    sc = Scenario.from_dict({'filters': (FILTER,), **scenario, 'noise_scale': (sq, sr)})
+    f = pipeline.run(sc)['filters'][sc.filters[0]]
     return dict(sq=sq, sr=sr, rms_deg=f['rms'] * DEG, nees=f['nees'], in3sigma=f['in3sigma'])
 
 
@@ -103,6 +105,9 @@ def main(argv=None) -> int:
     p.add_argument('--cut', type=float, default=10.0)
     p.add_argument('--workers', type=int, default=None)
     p.add_argument('--out', default='qrmap')
+    p.add_argument(
+        '--filter', default=FILTER, choices=tuple(KINDS), help='filter kind (default %(default)s)'
+    )
     a = p.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -115,6 +120,7 @@ def main(argv=None) -> int:
             seed=a.seed,
             cut=a.cut,
             overrides=ov,
+            filters=(a.filter,),
         ).to_dict()
         t0 = time.perf_counter()
         m = qr_map(sc, workers=a.workers)
@@ -123,7 +129,7 @@ def main(argv=None) -> int:
         plot(
             m,
             out / f'qrmap_{name}.png',
-            f'{a.profile} {"matched model" if ov else "full profile"}, seed {a.seed}, '
+            f'{a.filter}, {a.profile} {"matched model" if ov else "full profile"}, seed {a.seed}, '
             f'{a.duration:g} s at {a.rate:g} Hz',
         )
         print(

@@ -79,9 +79,10 @@ from balancin_common.runtime import (
     start_node,
 )
 from balancin_common.seqgap import SeqGaps
+from balancin_kf.kinds import KINDS
 
 #: the graph contract: relative topic -> type (subscribed before publishers appear)
-KNOWN_TOPICS = graph.recorded_topics()
+KNOWN_TOPICS = graph.recorded_topics(KINDS)
 IGNORED = ('/rosout', '/parameter_events', *(t.name for t in graph.CONTROL))
 #: reader history: what the graph's own readers keep (5 s at 1 kHz), so a recorder
 #: starved of CPU for a while catches up instead of losing the oldest samples

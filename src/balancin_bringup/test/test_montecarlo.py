@@ -12,6 +12,7 @@ from scipy.stats import chi2
 from balancin_bringup import montecarlo as MC
 from balancin_bringup.consistency import integrated_autocorr_time
 from balancin_bringup.pipeline import MATCHED, Scenario
+from balancin_kf.kinds import KINDS
 
 SCEN = Scenario(duration=15.0, rate=100.0, cut=2.0).to_dict()
 
@@ -50,10 +51,9 @@ def test_processes_equal_in_process_and_summary_definitions():
         )
         assert 0.0 <= f['in3sigma'] <= 1.0
     assert {k: f['nees_dof'] for k, f in sa['filters'].items()} == {
-        'kalman': 2,
-        'bias_kalman': 4,
-        'complementary': 1,
+        k: len(KINDS[k].states) for k in sa['filters']
     }
+    assert sa['filters']['complementary']['nees_dof'] == 1
     assert sa['filters']['bias_kalman']['nis_dof'] == 2
     r = {k: np.array(f['rms_deg']) for k, f in sa['filters'].items()}
     for k, f in sa['filters'].items():
@@ -68,9 +68,7 @@ def test_matched_model_every_kalman_filter_inside_its_nees_band():
     from the N_eff of the NEES series itself (consistency.py); the course filter
     runs the equivalent walk of the Gauss-Markov gyro bias (equivalent_walk.py),
     without which it falls below its band (1.77 against [1.78, 2.23])."""
-    sc = Scenario(
-        overrides=dict(MATCHED), cut=20.0, filters=('kalman', 'kalman_plain', 'bias_kalman')
-    )
+    sc = Scenario(overrides=dict(MATCHED), cut=20.0, filters=('consider', 'kalman', 'bias_kalman'))
     sc = sc.to_dict()
     s = MC.summarise(MC.run_many(range(20), sc, progress=False), sc)
     for name, f in s['filters'].items():

@@ -2,8 +2,9 @@
 
 Topic names are *relative* (``imu/data``) so that a node's namespace
 (``-r __ns:=/gx1``) moves them; ``/clock`` and ``/diagnostics`` are absolute,
-as ROS tools expect.  The complementary filter runs the filter node under the
-name ``balancin_cf`` with its outputs remapped under ``complementary/``.
+as ROS tools expect.  Filters follow one rule (``filter_places``): the main
+filter is node ``balancin_kf`` on the root names; every other one of kind K is
+node ``balancin_K`` with its outputs under ``K/`` (the kinds: balancin_kf.kinds).
 
 =============================  ===========================  ====================
 topic                          type                         publisher
@@ -19,7 +20,7 @@ imu/data                       sensor_msgs/Imu              balancin_kf
 balancin/estimate              sensor_msgs/JointState       balancin_kf
 imu/gyro_bias                  geometry_msgs/Vector3Stamped balancin_kf
 imu/accel_bias                 geometry_msgs/Vector3Stamped balancin_kf (bias_kalman)
-complementary/<filter output>  (as above)                   balancin_cf
+<kind>/<filter output>         (as above)                   balancin_<kind>
 /diagnostics                   diagnostic_msgs/DiagnosticArray  every node
 /balancin/ready                std_msgs/String (latched)    every launched node
 /balancin/lockstep             diagnostic_msgs/KeyValue     consumers, --lockstep
@@ -106,28 +107,29 @@ TOPICS = (
 #: the graph's own control topics: not data, never recorded
 CONTROL = (READY, LOCKSTEP)
 
-#: where the complementary filter's outputs go (a remap prefix of the filter node)
-COMPLEMENTARY_PREFIX = 'complementary/'
-
-#: filter_type -> (node name, remap prefix of its outputs) when the filter runs
-#: beside the graph's main filter; the main one (the first of balancin_launch
-#: --filters) is node balancin_kf and publishes imu/data itself.
-FILTER_PLACES = {
-    'bias_kalman': ('balancin_bkf', 'bias_kalman/'),
-    'kalman': ('balancin_course', 'course/'),
-    'complementary': ('balancin_cf', COMPLEMENTARY_PREFIX),
-}
 #: the graph's default filters, main first: the bias-aware filter is the most
 #: accurate with an honest covariance on the real sensor (docs/estimation.md)
-DEFAULT_FILTERS = ('bias_kalman', 'kalman', 'complementary')
+DEFAULT_FILTERS = ('bias_kalman', 'consider', 'complementary')
+
+
+def filter_node(kind: str) -> str:
+    """Node name of a filter of ``kind`` beside the main one: ``balancin_<kind>``."""
+    return f'balancin_{kind}'
+
+
+def filter_prefix(kind: str) -> str:
+    """Remap prefix of the outputs of a filter of ``kind`` beside the main one."""
+    return f'{kind}/'
 
 
 def filter_places(filters) -> list[tuple[str, str, str]]:
-    """(filter_type, node name, output prefix) of each filter, the first the main one."""
+    """(filter_type, node name, output prefix) of each filter, the first the main one
+    (node balancin_kf on the root names)."""
     out = []
     for i, kind in enumerate(filters):
-        name, prefix = FILTER_PLACES[kind]
-        out.append((kind, KF_NODE, '') if i == 0 else (kind, name, prefix))
+        out.append(
+            (kind, KF_NODE, '') if i == 0 else (kind, filter_node(kind), filter_prefix(kind))
+        )
     return out
 
 
@@ -135,7 +137,6 @@ def filter_places(filters) -> list[tuple[str, str, str]]:
 SIM_NODE = 'balancin_sim'
 IMU_NODE = 'balancin_imu'
 KF_NODE = 'balancin_kf'
-CF_NODE = 'balancin_cf'
 RECORDER_NODE = 'balancin_recorder'
 PLAYER_NODE = 'balancin_player'
 
@@ -146,11 +147,12 @@ JOINT = 'seesaw_joint'
 IMU_FRAME = 'imu_link'
 
 
-def recorded_topics() -> dict[str, str]:
-    """Relative or absolute name -> type name of every topic a recorder takes."""
+def recorded_topics(kinds) -> dict[str, str]:
+    """Relative or absolute name -> type name of every topic a recorder takes, with
+    the outputs of a filter of each of ``kinds`` beside the main one."""
     names = {t.name: t.type_name for t in TOPICS if t not in CONTROL}
-    for _, prefix in FILTER_PLACES.values():
-        names.update({t.under(prefix): t.type_name for t in FILTER_OUTPUTS})
+    for kind in kinds:
+        names.update({t.under(filter_prefix(kind)): t.type_name for t in FILTER_OUTPUTS})
     return names
 
 

@@ -58,8 +58,14 @@ def test_graph_names_are_unique_and_typed():
     assert graph.DIAGNOSTICS.type_name == 'diagnostic_msgs/msg/DiagnosticArray'
     # absolute names stay absolute under a prefix, relative ones move
     assert graph.CLOCK.under('gx1/') == '/clock'
-    assert graph.IMU_FILTERED.under(graph.COMPLEMENTARY_PREFIX) == 'complementary/imu/data'
-    rec = graph.recorded_topics()
+    assert graph.IMU_FILTERED.under(graph.filter_prefix('complementary')) == (
+        'complementary/imu/data'
+    )
+    assert graph.filter_places(['consider', 'mahony']) == [
+        ('consider', 'balancin_kf', ''),
+        ('mahony', 'balancin_mahony', 'mahony/'),
+    ]
+    rec = graph.recorded_topics(['complementary'])
     assert rec['complementary/balancin/estimate'] == 'sensor_msgs/msg/JointState'
     assert set(names) - {t.name for t in graph.CONTROL} <= set(rec)
     assert not {t.name for t in graph.CONTROL} & set(rec)

@@ -55,7 +55,10 @@ from scipy.signal import lfilter
 from balancin_common.constants import STANDARD_GRAVITY
 from balancin_common.jit import HAVE_JIT, jit
 
+from .bias_kalman import BiasAwareTiltFilter
 from .bias_kalman_batch import bias_span
+from .complementary import ComplementaryFilter
+from .consider import ConsiderTiltFilter
 from .consider_batch import consider_span
 from .kalman import TiltKalmanFilter, input_matrix, transition
 
@@ -522,17 +525,20 @@ def estimator_batch(
     N = len(t)
     breaks = np.flatnonzero(~cand)  # the samples that end a regular run
     out = {k: np.empty(N) for k in FIELDS}  # every sample is written below
-    if est.kind == 'bias_kalman':
+    if est.spec.accel_bias:
+        n = est.spec.nees_dof
         out['accel_bias'] = np.full((N, 2), math.nan)
-        out['P_full'] = np.full((N, 4, 4), math.nan)
+        out['P_full'] = np.full((N, n, n), math.nan)
     accepted = np.zeros(N, dtype=bool)
     updated = np.zeros(N, dtype=bool)
-    kalman = est.kind == 'kalman'
-    # every filter has a kernel; lever-arm removal (R from the estimated rate) runs
-    # the streaming path, and so do the state-dependent kernels without numba (as
-    # Python loops they are slower than the streaming classes)
-    stream_only = est.imu_offset != 0.0 or (
-        not HAVE_JIT and (est.consider or est.kind == 'bias_kalman')
+    # lever-arm removal (R from the estimated rate) runs the streaming path, and so
+    # do a filter without a compiled span and the state-dependent kernels without
+    # numba (as Python loops they are slower than the streaming classes)
+    span = SPANS.get(type(est.filter))
+    stream_only = (
+        est.imu_offset != 0.0
+        or span is None
+        or (not HAVE_JIT and span in (_bias_kalman_span, _consider_span))
     )
     if stream_only:
         cand = np.zeros_like(cand)  # no regular run: every sample goes through est.process
@@ -544,12 +550,12 @@ def estimator_batch(
             and accepted[k - 1]
             and updated[k - 1]
             and f.initialized
-            and est._last_stamp == t[k - 1]
+            and est.last_stamp == t[k - 1]
         )
         if cand[k] and last_ok:
             j = np.searchsorted(breaks, k + 1)
             e = int(breaks[j]) if j < len(breaks) else N
-            done = _batch_span(est, k, e, t, u, fy, fz, zm, Rm, clip, out, kalman)
+            done = _batch_span(est, k, e, t, u, fy, fz, zm, Rm, clip, out)
             accepted[k : k + done] = True
             updated[k : k + done] = True
             k += done
@@ -582,109 +588,114 @@ def _stream_one(est, k, t, u, fy, fz, sat, out, accepted, updated):
         out['P_full'][k] = r.P
 
 
-def _batch_span(est, s, e, t, u, fy, fz, zm, Rm, clip, out, kalman) -> int:
+def _batch_span(est, s, e, t, u, fy, fz, zm, Rm, clip, out) -> int:
     """Samples s..e-1 (all regular) in one kernel call, written straight into
     ``out``; returns how many were done and leaves est (filter state, last
     stamp, counters) as streaming would."""
-    f = est.filter
+    span = SPANS[type(est.filter)]
     sl = slice(s, e)
-    n = e - s
     dt = t[s:e] - t[s - 1 : e - 1]  # the streaming dt: stamp differences
-    if est.kind == 'bias_kalman':
-        var = est.noise.sigma_a * est.noise.sigma_a
-        spans = dict(
-            theta=out['theta'][sl],
-            bias=out['bias'][sl],
-            accel_bias=out['accel_bias'][sl],
-            P=out['P_full'][sl],
-            nis=out['nis'][sl],
-        )
-        done = bias_span(f, u[sl], fy[sl], fz[sl], dt, var, var, out=spans)['done']
-        if done == 0:
-            return 0
-        d = slice(s, s + done)
-        P = out['P_full'][d]
-        out['p00'][d], out['p01'][d], out['p11'][d] = P[:, 0, 0], P[:, 0, 1], P[:, 1, 1]
-        out['innovation'][d] = out['S'][d] = math.nan  # vectors: not in these fields
-        np.subtract(u[d], out['bias'][d], out=out['omega'][d])
-        _count(est, t, s, done, clip)
-        return done
-    if kalman and est.consider:
-        r = consider_span(
-            f,
-            u[sl],
-            zm[sl],
-            Rm[sl],
-            dt,
-            0.5 if est.midpoint else 0.0,
-            est.measurement == 'asin',
-            est.g,
-        )
-        done = r['done']
-        if done == 0:
-            return 0
-        d = slice(s, s + done)
-        for name, key in (('theta', 'theta'), ('bias', 'bias'), ('innovation', 'nu'), ('S', 'S')):
-            out[name][d] = r[key][:done]
-        for name in ('p00', 'p01', 'p11'):
-            out[name][d] = r[name][:done]
-        np.subtract(u[d], out['bias'][d], out=out['omega'][d])
-    elif kalman:
-        done = _kf_span(
-            f.theta,
-            f.bias,
-            *_p_of(f),
-            u[sl],
-            zm[sl],
-            Rm[sl],
-            dt,
-            f.sigma_v**2,
-            f.sigma_u**2,
-            f.q_form == 'exact',
-            0.5 if est.midpoint else 0.0,
-            *(out[name][sl] for name in ('theta', 'bias', 'p00', 'p01', 'p11', 'innovation', 'S')),
-        )
-        if done == 0:
-            return 0
-        d = slice(s, s + done)
-        last = s + done - 1
+    done = span(est, est.filter, sl, dt, u, fy, fz, zm, Rm, out)
+    if done == 0:
+        return 0
+    d = slice(s, s + done)
+    np.subtract(u[d], out['bias'][d], out=out['omega'][d])
+    if est.spec.nis_dof == 1:  # scalar innovations: the NIS here
+        nu = out['innovation'][d]
+        np.divide(nu * nu, out['S'][d], out=out['nis'][d])
+    _count(est, t, s, done, clip)
+    return done
+
+
+def _bias_kalman_span(est, f, sl, dt, u, fy, fz, zm, Rm, out) -> int:
+    var = est.noise.sigma_a * est.noise.sigma_a
+    spans = dict(
+        theta=out['theta'][sl],
+        bias=out['bias'][sl],
+        accel_bias=out['accel_bias'][sl],
+        P=out['P_full'][sl],
+        nis=out['nis'][sl],
+    )
+    done = bias_span(f, u[sl], fy[sl], fz[sl], dt, var, var, out=spans)['done']
+    d = slice(sl.start, sl.start + done)
+    P = out['P_full'][d]
+    out['p00'][d], out['p01'][d], out['p11'][d] = P[:, 0, 0], P[:, 0, 1], P[:, 1, 1]
+    out['innovation'][d] = out['S'][d] = math.nan  # vectors: not in these fields
+    return done
+
+
+def _consider_span(est, f, sl, dt, u, fy, fz, zm, Rm, out) -> int:
+    half = 0.5 if est.midpoint else 0.0
+    r = consider_span(f, u[sl], zm[sl], Rm[sl], dt, half, est.measurement == 'asin', est.g)
+    done = r['done']
+    d = slice(sl.start, sl.start + done)
+    for name, key in (('theta', 'theta'), ('bias', 'bias'), ('innovation', 'nu'), ('S', 'S')):
+        out[name][d] = r[key][:done]
+    for name in ('p00', 'p01', 'p11'):
+        out[name][d] = r[name][:done]
+    return done
+
+
+def _kalman_span(est, f, sl, dt, u, fy, fz, zm, Rm, out) -> int:
+    done = _kf_span(
+        f.theta,
+        f.bias,
+        *_p_of(f),
+        u[sl],
+        zm[sl],
+        Rm[sl],
+        dt,
+        f.sigma_v**2,
+        f.sigma_u**2,
+        f.q_form == 'exact',
+        0.5 if est.midpoint else 0.0,
+        *(out[name][sl] for name in ('theta', 'bias', 'p00', 'p01', 'p11', 'innovation', 'S')),
+    )
+    if done:
+        last = sl.start + done - 1
         f.initialize(
             out['theta'][last],
             out['bias'][last],
             [[out['p00'][last], out['p01'][last]], [out['p01'][last], out['p11'][last]]],
         )
-        np.subtract(u[d], out['bias'][d], out=out['omega'][d])
-    else:
-        done, d = n, sl
-        th, nu = out['theta'][sl], out['innovation'][sl]
-        z = zm[sl] + 0.5 * dt * (u[sl] - f.bias) if est.midpoint else zm[sl]
-        if (
-            np.max(np.abs(dt - dt[0])) <= 1e-9 * dt[0]
-        ):  # constant dt (stamp rounding aside): one lfilter
-            th[:] = cf_batch(f.tau, f.bias, u[sl], z, dt[0], f.theta)
-            nu[0] = z[0] - (f.theta + (u[s] - f.bias) * dt[0])
-            nu[1:] = z[1:] - (th[:-1] + (u[s + 1 : e] - f.bias) * dt[1:])
-        else:
-            _cf_span(f.theta, f.bias, f.tau, u[sl], z, dt, th, nu)
-        out['bias'][sl] = f.bias
-        np.subtract(u[sl], f.bias, out=out['omega'][sl])
-        # elapsed time after each predict, summed in the streaming order
-        elapsed = np.cumsum(np.concatenate(([f._elapsed], dt)))[1:]
-        out['p00'][sl] = f.tilt_var(th, elapsed)
-        out['p01'][sl] = 0.0
-        out['p11'][sl] = f.gyro_offset_var(elapsed) if f.offsets is not None else f._var_b
-        out['S'][sl] = f.innovation_var(Rm[sl], dt, elapsed)
-        f._theta = float(th[-1])  # dt_acc stays 0: every step updated
-        f._elapsed = float(elapsed[-1])
-    nu = out['innovation'][d]
-    np.divide(nu * nu, out['S'][d], out=out['nis'][d])
-    _count(est, t, s, done, clip)
     return done
+
+
+def _complementary_span(est, f, sl, dt, u, fy, fz, zm, Rm, out) -> int:
+    s = sl.start
+    th, nu = out['theta'][sl], out['innovation'][sl]
+    z = zm[sl] + 0.5 * dt * (u[sl] - f.bias) if est.midpoint else zm[sl]
+    if np.max(np.abs(dt - dt[0])) <= 1e-9 * dt[0]:  # constant dt (stamp rounding aside)
+        th[:] = cf_batch(f.tau, f.bias, u[sl], z, dt[0], f.theta)
+        nu[0] = z[0] - (f.theta + (u[s] - f.bias) * dt[0])
+        nu[1:] = z[1:] - (th[:-1] + (u[s + 1 : sl.stop] - f.bias) * dt[1:])
+    else:
+        _cf_span(f.theta, f.bias, f.tau, u[sl], z, dt, th, nu)
+    out['bias'][sl] = f.bias
+    # elapsed time after each predict, summed in the streaming order
+    elapsed = np.cumsum(np.concatenate(([f._elapsed], dt)))[1:]
+    out['p00'][sl] = f.tilt_var(th, elapsed)
+    out['p01'][sl] = 0.0
+    out['p11'][sl] = f.gyro_offset_var(elapsed) if f.offsets is not None else f._var_b
+    out['S'][sl] = f.innovation_var(Rm[sl], dt, elapsed)
+    f._theta = float(th[-1])  # dt_acc stays 0: every step updated
+    f._elapsed = float(elapsed[-1])
+    return sl.stop - s
+
+
+#: the compiled span of each filter class; a filter without one (a new kind) runs
+#: every sample through the streaming estimator, with the same results
+SPANS = {
+    BiasAwareTiltFilter: _bias_kalman_span,
+    ConsiderTiltFilter: _consider_span,
+    TiltKalmanFilter: _kalman_span,
+    ComplementaryFilter: _complementary_span,
+}
 
 
 def _count(est, t, s, done, clip) -> None:
     """Last stamp and counters after samples s .. s + done - 1, as streaming leaves them."""
-    est._last_stamp = float(t[s + done - 1])
+    est.last_stamp = float(t[s + done - 1])
     est.counters['accepted'] += done
     est.counters['updates'] += done
     est.counters['clipped'] += int(np.count_nonzero(clip[s : s + done]))

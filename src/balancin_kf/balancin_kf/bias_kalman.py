@@ -64,7 +64,8 @@ from scipy.linalg import expm
 from balancin_common.jit import jit
 
 from .kalman import Q_FORMS
-from .noise import STANDARD_GRAVITY, AccelBiasModel
+from .noise import AccelBiasModel
+from .tilt import TiltMeasurement, TiltSensor
 
 #: a step within this relative difference of the cached one reuses its F and Q
 DT_REUSE = 1e-9
@@ -206,8 +207,10 @@ class BiasAwareTiltFilter:
 
     Public API as TiltKalmanFilter except ``update(f_y, f_z, var_y, var_z)``;
     ``x``, ``P`` are in the published coordinates (4, 4x4: P[0, 0] tilt,
-    P[1, 1] gyro bias), ``accel_bias`` = x[2:].
+    P[1, 1] gyro bias), ``accel_bias`` = x[2:].  Implements protocol.TiltFilter.
     """
+
+    estimates_bias = True
 
     def __init__(
         self,
@@ -215,15 +218,14 @@ class BiasAwareTiltFilter:
         sigma_u: float,
         bias_model: AccelBiasModel,
         q_form: str = 'exact',
-        g: float = STANDARD_GRAVITY,
-        midpoint: bool = True,
+        sensor: TiltSensor | None = None,
         gyro_gm: tuple | None = None,
         gauss_markov: bool = True,
     ):
         """Args: sigma_v [rad/s/sqrt(Hz)]; sigma_u [rad/s^2/sqrt(Hz)], the gyro
         bias walk when it has no GM state; accelerometer AccelBiasModel;
-        q_form ("exact": Van Loan, "first_order": Qc dt); g [m/s^2]; midpoint
-        (see module); gyro_gm: (sigma_b [rad/s], tau [s], K^2 [rad^2/s^3]) of
+        q_form ("exact": Van Loan, "first_order": Qc dt); sensor: its g [m/s^2]
+        and midpoint (see module) and sigma_a (default TiltSensor()); gyro_gm: (sigma_b [rad/s], tau [s], K^2 [rad^2/s^3]) of
         the gyro bias, None = no GM state for it; gauss_markov: GM parts as
         states (off: every bias a single random walk)."""
         for name, val in (('sigma_v', sigma_v), ('sigma_u', sigma_u)):
@@ -232,7 +234,8 @@ class BiasAwareTiltFilter:
         if q_form not in Q_FORMS:
             raise ValueError(f'q_form must be one of {Q_FORMS}, got {q_form!r}')
         self.sigma_v, self.sigma_u, self.q_form = float(sigma_v), float(sigma_u), q_form
-        self.bias_model, self.g, self.midpoint = bias_model, float(g), bool(midpoint)
+        self.sensor = sensor if sensor is not None else TiltSensor()
+        self.bias_model, self.g, self.midpoint = bias_model, self.sensor.g, self.sensor.midpoint
         self._layout(gyro_gm if gauss_markov else None, bool(gauss_markov))
         self._cache = (None, None, None)
         self.reset()
@@ -413,6 +416,20 @@ class BiasAwareTiltFilter:
             raise np.linalg.LinAlgError(f'P lost positive definiteness: {self.P!r}')
         nu = np.array([nu0, nu1])
         return nu, S
+
+    def start(self, meas: TiltMeasurement, bias0: float, P0) -> None:
+        """Protocol: P from the 2x2 prior and the accelerometer-bias prior (initial_covariance)."""
+        hc = self.sensor.sensitivity(meas.theta)
+        P = initial_covariance(P0[0, 0], P0[1, 1], self.bias_model, hc)
+        P[0, 1] = P[1, 0] = P0[0, 1]
+        self.initialize(meas.theta, bias0, P)
+
+    def correct(self, meas: TiltMeasurement, f_y, f_z, var_y, var_z, rate, dt) -> tuple:
+        """Protocol: the EKF update on the force itself, (f_y, f_z) [m/s^2]."""
+        if var_y is None:
+            var_y = var_z = self.sensor.sigma_a * self.sensor.sigma_a
+        nu, S = self.update(f_y, f_z, var_y, var_z)
+        return nu, S, self.nis
 
     def is_spd(self) -> bool:
         """True if P is positive definite (Cholesky)."""

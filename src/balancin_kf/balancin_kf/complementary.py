@@ -61,6 +61,8 @@ import numpy as np
 
 from balancin_common.constants import STANDARD_GRAVITY
 
+from .tilt import TiltMeasurement, TiltSensor
+
 
 def crossover_tau(sigma_v: float, sigma_u: float, sigma_n: float, dt: float) -> float:
     """Time constant [s] at the gyro/accelerometer noise crossover (see module doc).
@@ -115,7 +117,10 @@ class BiasOffsets:
 
 
 class ComplementaryFilter:
-    """Complementary tilt filter; drop-in for TiltKalmanFilter in the estimator."""
+    """Complementary tilt filter (protocol.TiltFilter); its gyro bias is the fixed b0."""
+
+    estimates_bias = False
+    accel_bias = None
 
     def __init__(
         self,
@@ -123,10 +128,12 @@ class ComplementaryFilter:
         var_plus: float = 0.0,
         var_minus: float | None = None,
         offsets: Optional[BiasOffsets] = None,
+        sensor: Optional[TiltSensor] = None,
     ):
         """Args: tau [s] (> 0); var_plus, var_minus: white-noise tilt variances
         after/before the update [rad^2] (see ``steady_variance``); offsets:
-        the biases to consider in P and S (None: white noise only)."""
+        the biases to consider in P and S (None: white noise only); sensor:
+        the tilt measurement ``correct`` forms (default TiltSensor())."""
         if not (math.isfinite(tau) and tau > 0.0):
             raise ValueError(f'tau must be finite and > 0, got {tau!r}')
         if not (math.isfinite(var_plus) and var_plus >= 0.0):
@@ -135,6 +142,7 @@ class ComplementaryFilter:
         self.var_plus = float(var_plus)
         self.var_minus = float(var_plus if var_minus is None else var_minus)
         self.offsets = offsets
+        self.sensor = sensor if sensor is not None else TiltSensor()
         self.reset()
 
     @classmethod
@@ -146,11 +154,13 @@ class ComplementaryFilter:
         dt: float,
         tau: float | None = None,
         offsets: Optional[BiasOffsets] = None,
+        sensor: Optional[TiltSensor] = None,
     ) -> 'ComplementaryFilter':
         """CF with tau = crossover_tau(...) unless given, and its steady variances."""
         if tau is None:
             tau = crossover_tau(sigma_v, sigma_u, sigma_n, dt)
-        return cls(tau, *steady_variance(tau, sigma_v, sigma_n, dt), offsets=offsets)
+        var = steady_variance(tau, sigma_v, sigma_n, dt)
+        return cls(tau, *var, offsets=offsets, sensor=sensor)
 
     def reset(self) -> None:
         """Forget the state; ``initialize`` must be called again."""
@@ -174,6 +184,15 @@ class ComplementaryFilter:
         self._dt_acc = 0.0
         self._elapsed = 0.0
         self.initialized = True
+
+    def start(self, meas: TiltMeasurement, bias0: float, P0) -> None:
+        """Protocol: theta0 = meas.theta, fixed bias bias0."""
+        self.initialize(meas.theta, bias0, P0)
+
+    def correct(self, meas: TiltMeasurement, f_y, f_z, var_y, var_z, rate, dt) -> tuple:
+        """Protocol: ``update`` with the tilt at the stamp."""
+        nu, S = self.update(self.sensor.at_stamp(meas.theta, rate, dt), meas.R)
+        return nu, S, nu * nu / S
 
     def gyro_offset_var(self, elapsed):
         """V_g(t) = Var[b - b0] [rad^2/s^2] at elapsed [s] since initialize."""

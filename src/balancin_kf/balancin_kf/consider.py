@@ -50,6 +50,7 @@ import numpy as np
 
 from .kalman import Q_FORMS, process_noise
 from .noise import STANDARD_GRAVITY, AccelBiasModel
+from .tilt import TiltMeasurement, TiltSensor
 
 
 def consider_prior(model: AccelBiasModel) -> np.ndarray:
@@ -83,8 +84,12 @@ class ConsiderTiltFilter:
 
     Same public API as TiltKalmanFilter (predict, update, x, P, theta, bias,
     rate_estimate, initialize, reset, is_spd); ``P`` is the 2x2 Pxx including
-    the considered error, ``P_aug`` the 6x6 augmented covariance.
+    the considered error, ``P_aug`` the 6x6 augmented covariance.  Implements
+    protocol.TiltFilter, with h_c from the sensor at the tilt estimate.
     """
+
+    estimates_bias = True
+    accel_bias = None
 
     def __init__(
         self,
@@ -92,17 +97,19 @@ class ConsiderTiltFilter:
         sigma_u: float,
         bias_model: AccelBiasModel,
         q_form: str = 'exact',
-        g: float = STANDARD_GRAVITY,
+        sensor: TiltSensor | None = None,
     ):
         """Args: sigma_v [rad/s/sqrt(Hz)], sigma_u [rad/s^2/sqrt(Hz)], the
-        accelerometer AccelBiasModel, q_form (kalman.py), g [m/s^2]."""
+        accelerometer AccelBiasModel, q_form (kalman.py), sensor (its g [m/s^2]
+        and measurement give h_c; default TiltSensor())."""
         for name, val in (('sigma_v', sigma_v), ('sigma_u', sigma_u)):
             if not (math.isfinite(val) and val >= 0.0):
                 raise ValueError(f'{name} must be finite and >= 0, got {val!r}')
         if q_form not in Q_FORMS:
             raise ValueError(f'q_form must be one of {Q_FORMS}, got {q_form!r}')
         self.sigma_v, self.sigma_u, self.q_form = float(sigma_v), float(sigma_u), q_form
-        self.bias_model, self.g = bias_model, float(g)
+        self.sensor = sensor if sensor is not None else TiltSensor()
+        self.bias_model, self.g = bias_model, self.sensor.g
         self._Ppp0 = consider_prior(bias_model)
         self._cache = (None, None, None)  # dt -> (Phi_a, Q_a)
         self.reset()
@@ -262,6 +269,16 @@ class ConsiderTiltFilter:
         if not self.is_spd():
             raise np.linalg.LinAlgError(f'Pxx lost positive definiteness: {self.P!r}')
         return nu, S
+
+    def start(self, meas: TiltMeasurement, bias0: float, P0) -> None:
+        """Protocol: ``initialize`` with h_c of the first tilt."""
+        self.initialize(meas.theta, bias0, P0, self.sensor.sensitivity(meas.theta))
+
+    def correct(self, meas: TiltMeasurement, f_y, f_z, var_y, var_z, rate, dt) -> tuple:
+        """Protocol: ``update`` with the tilt at the stamp and h_c at the prediction."""
+        z = self.sensor.at_stamp(meas.theta, rate, dt)
+        nu, S = self.update(z, meas.R, self.sensor.sensitivity(self._theta))
+        return nu, S, nu * nu / S
 
     def is_spd(self) -> bool:
         """True if Pxx is symmetric positive definite (Sylvester)."""

@@ -52,6 +52,8 @@ import math
 
 import numpy as np
 
+from .tilt import TiltMeasurement, TiltSensor
+
 Q_FORMS = ('exact', 'first_order')
 
 
@@ -95,10 +97,21 @@ class TiltKalmanFilter:
     """Linear KF for tilt theta [rad] and gyro bias b [rad/s].
 
     The caller supplies dt from message stamps; the filter never reads a clock.
+    Implements protocol.TiltFilter (``start``, ``correct``).
     """
 
-    def __init__(self, sigma_v: float, sigma_u: float, q_form: str = 'exact'):
-        """Args: sigma_v [rad/s/sqrt(Hz)], sigma_u [rad/s^2/sqrt(Hz)], q_form."""
+    estimates_bias = True
+    accel_bias = None
+
+    def __init__(
+        self,
+        sigma_v: float,
+        sigma_u: float,
+        q_form: str = 'exact',
+        sensor: TiltSensor | None = None,
+    ):
+        """Args: sigma_v [rad/s/sqrt(Hz)], sigma_u [rad/s^2/sqrt(Hz)], q_form,
+        sensor: the tilt measurement ``correct`` forms (default TiltSensor())."""
         for name, val in (('sigma_v', sigma_v), ('sigma_u', sigma_u)):
             if not (math.isfinite(val) and val >= 0.0):
                 raise ValueError(f'{name} must be finite and >= 0, got {val!r}')
@@ -107,6 +120,7 @@ class TiltKalmanFilter:
         self.sigma_v = float(sigma_v)
         self.sigma_u = float(sigma_u)
         self.q_form = q_form
+        self.sensor = sensor if sensor is not None else TiltSensor()
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -221,6 +235,15 @@ class TiltKalmanFilter:
             # overflow/NaN or a covariance already at machine precision.
             raise np.linalg.LinAlgError(f'P lost positive definiteness: {self.P!r}')
         return nu, S
+
+    def start(self, meas: TiltMeasurement, bias0: float, P0) -> None:
+        """Protocol: x = [meas.theta, bias0], P = P0."""
+        self.initialize(meas.theta, bias0, P0)
+
+    def correct(self, meas: TiltMeasurement, f_y, f_z, var_y, var_z, rate, dt) -> tuple:
+        """Protocol: ``update`` with z = the tilt at the stamp, R = meas.R."""
+        nu, S = self.update(self.sensor.at_stamp(meas.theta, rate, dt), meas.R)
+        return nu, S, nu * nu / S
 
     def is_spd(self) -> bool:
         """True if P is symmetric positive definite (Sylvester criterion)."""

@@ -4,7 +4,8 @@ Thin wiring around :class:`balancin_kf.estimator.TiltEstimator` (all filtering,
 sample validation and reset logic live there; the filter equations are in
 docs/kalman-filter.md and the topic contract in docs/interfaces.md).  Names
 are relative, so ``-r __ns:=/x`` namespaces the node
-and ``-r imu/data:=complementary/imu/data`` moves an output; only
+and ``-r imu/data:=complementary/imu/data`` moves an output (the launcher's
+rule: node ``balancin_<kind>``, outputs under ``<kind>/``); only
 ``/diagnostics`` is absolute (the ROS convention for the aggregator).
 
 Subscribes ``imu/data_raw`` (sensor_msgs/Imu, taken as bytes and read in place):
@@ -25,8 +26,8 @@ the data path):
   omega_hat), directly comparable with ``balancin/ground_truth``.
 * ``imu/gyro_bias`` (geometry_msgs/Vector3Stamped: x = b_hat [rad/s]).
 * ``imu/accel_bias`` (geometry_msgs/Vector3Stamped: y, z = accelerometer bias
-  estimate [m/s^2]; ``filter_type`` bias_kalman only).  With bias_kalman
-  the NIS has 2 degrees of freedom (innovation f_y, f_z).
+  estimate [m/s^2]), advertised only by a kind that estimates them
+  (kinds.Kind.accel_bias); the NIS has the kind's ``nis_dof`` degrees of freedom.
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), 1 Hz steady (wall) timer,
   status ``<node name>: tilt filter``.
 
@@ -67,7 +68,8 @@ from balancin_common.serialized import STAMP, CdrReader, CdrTemplate, TemplateCa
 from balancin_common.stampgap import StampGaps
 from balancin_common.stamps import NS_PER_S, to_ns
 from balancin_imu.catalog import as_axes, load_profile, profile_names
-from balancin_kf.estimator import KINDS, REASONS, SATURATION_FRACTION, Rejection, TiltEstimator
+from balancin_kf.estimator import REASONS, SATURATION_FRACTION, Rejection, TiltEstimator
+from balancin_kf.kinds import KINDS
 from balancin_kf.noise import FilterNoise, filter_noise
 
 JOINT = graph.JOINT
@@ -96,18 +98,10 @@ _PROFILES = tuple(profile_names())
 SPECS = [
     Spec(
         'filter_type',
-        'kalman',
-        'estimator: kalman (course filter, tilt + gyro bias), bias_kalman '
-        '(+ accelerometer biases, EKF) or complementary (tilt only)',
-        choices=KINDS,
+        'bias_kalman',
+        'filter kind: ' + '; '.join(f'{k.name} = {k.summary}' for k in KINDS.values()),
+        choices=tuple(KINDS),
         read_only=True,
-    ),
-    Spec(
-        'consider',
-        True,
-        'kalman: consider the accelerometer bias of the profile in P '
-        '(Schmidt-Kalman; off = the plain course filter); complementary: P includes the '
-        'gyro and accelerometer bias offsets it never removes (off = white noise only)',
     ),
     Spec(
         'imu_output',
@@ -216,16 +210,6 @@ SPECS = [
         sentinel=UNSET,
     ),
     Spec(
-        'cf_tau',
-        UNSET,
-        'complementary time constant (-1 = gyro/accel noise crossover)',
-        's',
-        0.0,
-        None,
-        low_open=True,
-        sentinel=UNSET,
-    ),
-    Spec(
         'gravity',
         STANDARD_GRAVITY,
         'gravity magnitude (asin, complementary level std)',
@@ -244,9 +228,20 @@ SPECS = [
         60.0,
         low_open=True,
     ),
+    # each kind's own options, "<kind>.<option>" (kinds.py)
+    *(
+        Spec(f'{k.name}.{o.name}', o.default, o.description, o.unit, o.low, o.high)
+        for k in KINDS.values()
+        for o in k.options
+    ),
     *READY_SPECS,
     ACK_SPEC,
 ]
+
+
+def kind_options(v: dict, kind: str) -> dict:
+    """The options of filter ``kind`` from the parameter values, by option name."""
+    return {o.name: v[f'{kind}.{o.name}'] for o in KINDS[kind].options}
 
 
 def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
@@ -283,10 +278,9 @@ def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
         bias0=v['bias0'],
         g=v['gravity'],
         q_form=v['q_form'],
-        tau=None if v['cf_tau'] == UNSET else v['cf_tau'],
-        consider=v['consider'],
         imu_output=v['imu_output'],
         imu_offset=v['imu_offset'],
+        options=kind_options(v, v['filter_type']),
     )
     return est, noise, profile
 
@@ -347,8 +341,14 @@ class KalmanFilterNode(GraphNode):
         self.pub_imu = self.create_publisher(Imu, graph.IMU_FILTERED.name, SENSOR_QOS)
         self.pub_est = self.create_publisher(JointState, graph.ESTIMATE.name, SENSOR_QOS)
         self.pub_bias = self.create_publisher(Vector3Stamped, graph.GYRO_BIAS.name, SENSOR_QOS)
-        self.pub_abias = self.create_publisher(Vector3Stamped, graph.ACCEL_BIAS.name, SENSOR_QOS)
-        self.abias_published = 0
+        self.outputs = [self.pub_imu, self.pub_est, self.pub_bias]
+        # imu/accel_bias is advertised only by a kind that estimates the biases
+        self.pub_abias = None
+        if KINDS[self.params['filter_type']].accel_bias:
+            self.pub_abias = self.create_publisher(
+                Vector3Stamped, graph.ACCEL_BIAS.name, SENSOR_QOS
+            )
+            self.outputs.append(self.pub_abias)
         self._cdr = TemplateCache(output_templates)  # frame_id -> (Imu, Vector3Stamped)
         self._est_cdr = CdrTemplate(
             JointState(name=[JOINT], position=[0.0], velocity=[0.0]),
@@ -389,7 +389,7 @@ class KalmanFilterNode(GraphNode):
         try:
             outputs = wanted_outputs(
                 self,
-                (self.pub_imu, self.pub_est, self.pub_bias, self.pub_abias),
+                self.outputs,
                 v['wait_for_readers'],
             )
         except ValueError as exc:
@@ -575,7 +575,6 @@ class KalmanFilterNode(GraphNode):
         self.pub_bias.publish(vec.pack(sec, nsec, r.bias, 0.0, 0.0))
         if r.accel_bias is not None:
             self.pub_abias.publish(vec.pack(sec, nsec, 0.0, *r.accel_bias))
-            self.abias_published += 1
         self.published += 1
 
     # -- diagnostics --------------------------------------------------------
@@ -608,7 +607,7 @@ class KalmanFilterNode(GraphNode):
         problems = []
         n = win['nis_n']
         mean_nis = win['nis_sum'] / n if n else float('nan')
-        dof = 2 if v['filter_type'] == 'bias_kalman' else 1
+        dof = KINDS[v['filter_type']].nis_dof
         lo, hi = nis_band(n, dof=dof) if n else (0.0, math.inf)
         if n and not (lo <= mean_nis <= hi):
             problems.append(f'mean NIS {mean_nis:.3g} outside [{lo:.3g}, {hi:.3g}]')
@@ -647,11 +646,7 @@ class KalmanFilterNode(GraphNode):
             ('stale', str(self.stale).lower()),
             ('published', str(self.published)),
             ('input_missing', str(self.gaps.missing)),
-            *(
-                (f'published.{p.topic_name}', str(self.published))
-                for p in (self.pub_imu, self.pub_est, self.pub_bias)
-            ),
-            (f'published.{self.pub_abias.topic_name}', str(self.abias_published)),
+            *((f'published.{p.topic_name}', str(self.published)) for p in self.outputs),
             ('mean_nis', 'nan' if not n else f'{mean_nis:.6g}'),
             ('nis_expected', str(dof)),
             ('nis_band', f'{lo:.6g} {hi:.6g}'),

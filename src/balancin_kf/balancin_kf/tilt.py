@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import enum
 import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
 from balancin_common.constants import STANDARD_GRAVITY
@@ -167,3 +168,42 @@ def measure_tilt(
     if mode == 'asin':
         return tilt_asin(f_y, sigma_a, g)
     raise ValueError(f"measurement mode must be 'atan2' or 'asin', got {mode!r}")
+
+
+@dataclass(frozen=True)
+class TiltSensor:
+    """How a filter turns one sample's specific force into a tilt measurement.
+
+    measurement: "atan2" or "asin"; sigma_a: per-sample accelerometer noise std
+    on y, z [m/s^2]; g [m/s^2]; midpoint: the sample is the interval mean (the
+    simulator's and integrating IMUs' output), so its tilt is the tilt at the
+    interval midpoint and ``at_stamp`` moves it to the stamp.
+    """
+
+    measurement: str = 'atan2'
+    sigma_a: float = 0.01
+    g: float = STANDARD_GRAVITY
+    midpoint: bool = True
+
+    def __post_init__(self):
+        if self.measurement not in ('atan2', 'asin'):
+            raise ValueError(f"measurement must be 'atan2' or 'asin', got {self.measurement!r}")
+
+    def measure(self, f_y: float, f_z: float, var_y=None, var_z=None) -> TiltMeasurement:
+        """theta_M, R, flags of (f_y, f_z) [m/s^2]; var_y, var_z [m^2/s^4] when the
+        two axes' noise differs (after the lever-arm removal), else sigma_a^2."""
+        if var_y is None:
+            return measure_tilt(self.measurement, f_y, f_z, self.sigma_a, self.g)
+        if var_y == var_z:
+            return measure_tilt(self.measurement, f_y, f_z, math.sqrt(var_y), self.g)
+        return tilt_with_variances(self.measurement, f_y, f_z, var_y, var_z, self.g)
+
+    def at_stamp(self, theta: float, rate: float, dt: float) -> float:
+        """The measured tilt [rad] moved to the sample's stamp (midpoint_to_stamp)."""
+        return theta + 0.5 * rate * dt if self.midpoint else theta
+
+    def sensitivity(self, theta: float) -> tuple:
+        """h_c = d theta_M / d (f_y, f_z) at the tilt *estimate* theta [rad] (not at the
+        noisy force: a jittering H would feed noise into the gyro-bias gain)."""
+        g = self.g
+        return sensitivity(self.measurement, g * math.sin(theta), g * math.cos(theta), g)

@@ -183,7 +183,7 @@ def stream_est(est, t, gyro, fy, fz, sat):
     return out
 
 
-@pytest.mark.parametrize('kind', ['kalman', 'bias_kalman', 'complementary'])
+@pytest.mark.parametrize('kind', ['kalman', 'consider', 'bias_kalman', 'complementary'])
 @pytest.mark.parametrize('measurement,gap_policy', [('atan2', 'predict'), ('asin', 'reset')])
 @pytest.mark.parametrize('dirty', [False, True])
 @pytest.mark.parametrize('imu_output', ['mean', 'instantaneous'])
@@ -204,7 +204,6 @@ def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty, 
         imu_output=imu_output,
     )
     e_s, e_b = TiltEstimator(**kw), TiltEstimator(**kw)
-    assert e_b.consider == (kind == 'kalman' and noise is not NOISE)
     # the vector innovation of bias_kalman is in none of these fields: NaN on both paths
     s = stream_est(e_s, t, gyro, fy, fz, sat)
     calls = []

@@ -19,6 +19,7 @@ from balancin_kf import bias_kalman_batch as bkb
 from balancin_kf.bias_kalman import DT_REUSE, BiasAwareTiltFilter, initial_covariance
 from balancin_kf.estimator import TiltEstimator
 from balancin_kf.noise import AccelBiasModel, filter_noise
+from balancin_kf.tilt import TiltSensor
 
 G = 9.80665
 DT = 1e-3
@@ -137,12 +138,14 @@ CONFIGS = {
         gyro_gm=(2e-4, 300.0, 1e-10),
     ),
     'all_walks_instantaneous': dict(
-        bias_model=AccelBiasModel(random_walk=(1e-4, 1e-4)), midpoint=False
+        bias_model=AccelBiasModel(random_walk=(1e-4, 1e-4)), sensor=TiltSensor(midpoint=False)
     ),
     'all_gm_first_order': dict(
         bias_model=GM_MODEL, gyro_gm=(2e-4, 300.0, 1e-10), q_form='first_order'
     ),
-    'all_gm_instantaneous': dict(bias_model=GM_MODEL, gyro_gm=(2e-4, 300.0, 0.0), midpoint=False),
+    'all_gm_instantaneous': dict(
+        bias_model=GM_MODEL, gyro_gm=(2e-4, 300.0, 0.0), sensor=TiltSensor(midpoint=False)
+    ),
 }
 N_STATES = {
     'no_gm_states': 4,

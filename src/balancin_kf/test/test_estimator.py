@@ -27,9 +27,9 @@ def f_of(theta):
     return G * math.sin(theta), G * math.cos(theta)
 
 
-@pytest.fixture(params=['kalman', 'complementary', 'kalman_consider', 'bias_kalman'])
+@pytest.fixture(params=['kalman', 'complementary', 'consider', 'bias_kalman'])
 def est(request):
-    kind = request.param.replace('_consider', '')
+    kind = request.param
     noise = NOISE if request.param in ('kalman', 'complementary') else NOISE_B
     return TiltEstimator(kind=kind, noise=noise, max_gap=0.1)
 
@@ -88,7 +88,7 @@ def test_every_rejection_reason_counted(est):
 
 
 def test_backwards_time_resets_cleanly():
-    est = TiltEstimator(noise=NOISE)
+    est = TiltEstimator(kind='kalman', noise=NOISE)
     feed(est, 200, gyro=0.05, theta=0.3)  # gyro bias 0.05 learned a bit
     assert est.filter.bias != 0.0
     assert est.process(0.5, 0.05, *f_of(-0.4)).reason == 'stamp_jump'
@@ -103,7 +103,7 @@ def test_backwards_time_resets_cleanly():
 def test_one_stray_stamp_keeps_the_state(stray):
     """A single valid-looking sample stamped 0, 1e5 s or a second early is an outlier:
     counted, the filter state (and its learned gyro bias) kept."""
-    est = TiltEstimator(noise=NOISE)
+    est = TiltEstimator(kind='kalman', noise=NOISE)
     out = feed(est, 200, gyro=0.05, theta=0.3)  # stamps 0 .. 1.99 s
     bias, P = est.filter.bias, est.filter.P.copy()
     assert bias != 0.0
@@ -116,7 +116,7 @@ def test_one_stray_stamp_keeps_the_state(stray):
 
 
 def test_clock_reset_starts_over():
-    est = TiltEstimator(noise=NOISE)
+    est = TiltEstimator(kind='kalman', noise=NOISE)
     feed(est, 50)
     est.clock_reset()
     assert not est.filter.initialized and est.counters['time_backwards'] == 1
@@ -124,7 +124,7 @@ def test_clock_reset_starts_over():
 
 
 def test_gap_policy_reset():
-    est = TiltEstimator(noise=NOISE, max_gap=0.1, gap_policy='reset')
+    est = TiltEstimator(kind='kalman', noise=NOISE, max_gap=0.1, gap_policy='reset')
     feed(est, 10)
     assert est.process(5.0, 0.0, *f_of(0.7)).reason == 'stamp_jump'
     r = est.process(5.01, 0.0, *f_of(0.7))
@@ -133,7 +133,7 @@ def test_gap_policy_reset():
 
 
 def test_gap_policy_predict_grows_covariance():
-    est = TiltEstimator(noise=NOISE, max_gap=0.1)
+    est = TiltEstimator(kind='kalman', noise=NOISE, max_gap=0.1)
     out = feed(est, 100)
     P_before = out[-1].P[0, 0]
     est.process(0.99 + 5.0, 0.0, *f_of(0.1), saturated=True)  # held until confirmed
@@ -148,7 +148,7 @@ def test_saturated_first_sample_not_initialised(est):
 
 
 def test_asin_clip_counted():
-    est = TiltEstimator(noise=NOISE, measurement='asin')
+    est = TiltEstimator(kind='kalman', noise=NOISE, measurement='asin')
     feed(est, 3)
     r = est.process(0.03, 0.0, 1.5 * G, 0.0)
     assert r.updated and r.flags & TiltFlag.CLIPPED and est.counters['clipped'] == 1
@@ -180,7 +180,7 @@ def test_no_nan_out_for_random_garbage(est):
 
 
 def test_bias_estimated_and_rate_corrected():
-    est = TiltEstimator(noise=NOISE)
+    est = TiltEstimator(kind='kalman', noise=NOISE)
     b = 0.02
     for k in range(6000):  # 60 s static with a biased gyro
         r = est.process(k * 0.01, b, *f_of(0.1))

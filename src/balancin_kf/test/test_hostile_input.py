@@ -15,7 +15,8 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 
 from balancin_common.testing import Collector, spin_until
-from balancin_kf.estimator import KINDS, REASONS, Rejection, Result, TiltEstimator
+from balancin_kf.estimator import REASONS, Rejection, Result, TiltEstimator
+from balancin_kf.kinds import KINDS
 from balancin_kf.node import KalmanFilterNode
 from balancin_kf.noise import FilterNoise
 
@@ -47,7 +48,7 @@ def _finite_result(r: Result) -> bool:
 
 
 @settings(max_examples=150, **SETTINGS)
-@given(kind=st.sampled_from(KINDS), samples=st.lists(sample, min_size=1, max_size=60))
+@given(kind=st.sampled_from(tuple(KINDS)), samples=st.lists(sample, min_size=1, max_size=60))
 def test_estimator_never_crashes_nor_outputs_non_finite(kind, samples):
     est = TiltEstimator(kind=kind, noise=NOISE)
     t, rejected = 100.0, {}

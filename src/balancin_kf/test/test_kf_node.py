@@ -23,7 +23,11 @@ from sensor_msgs.msg import Imu, JointState
 from balancin_common.params import ParameterError
 from balancin_common.runtime import SENSOR_QOS
 from balancin_imu.catalog import load_profile
+from balancin_kf.bias_kalman import BiasAwareTiltFilter
+from balancin_kf.consider import ConsiderTiltFilter
 from balancin_kf.estimator import Rejection
+from balancin_kf.kalman import TiltKalmanFilter
+from balancin_kf.kinds import KINDS
 from balancin_kf.node import SPECS, UNOBSERVED_VARIANCE, KalmanFilterNode, build_estimator
 
 pytestmark = pytest.mark.ros
@@ -239,7 +243,7 @@ def test_outputs_match_estimator_static_tilt(executor, kf_node):
         assert abs(last.theta - THETA) < 5 * math.sqrt(last.P[0, 0])
         st = rig.diag_status('balancin_kf: tilt filter', lambda s: values(s)['received'] == '300')
         v = values(st)
-        assert v['filter_type'] == 'kalman' and v['count.updates'] == '299'
+        assert v['filter_type'] == 'bias_kalman' and v['count.updates'] == '299'
         assert float(v['sigma_theta_rad']) == pytest.approx(math.sqrt(last.P[0, 0]), rel=1e-5)
         assert float(v['sigma_b_rad_s']) == pytest.approx(math.sqrt(last.P[1, 1]), rel=1e-5)
     finally:
@@ -257,7 +261,8 @@ def test_clean_data_reports_ok_and_consistent_nis(executor, kf_node):
         n = int(v['nis_samples'])
         lo, hi = map(float, v['nis_band'].split())
         # matched model: the window mean NIS lies in its 99.9 % chi2 band -> OK
-        assert lo < 1.0 < hi and lo <= float(v['mean_nis']) <= hi, v
+        dof = int(v['nis_expected'])
+        assert lo < dof < hi and lo <= float(v['mean_nis']) <= hi, v
         assert st.level == DiagnosticStatus.OK, st.message
         assert n <= 399
     finally:
@@ -372,7 +377,7 @@ def test_every_bad_input_counted_and_never_nan(executor, kf_node):
         ('sigma_a', 0.0),
         ('sigma_v', -2.0),
         ('sigma_u', -0.1),
-        ('cf_tau', 0.0),
+        ('complementary.tau', -1.0),
         ('P0_theta', 0.0),
         ('P0_bias', -3.0),
         ('gravity', 0.0),
@@ -395,7 +400,6 @@ def test_bad_start_up_parameter_refused_with_its_name(ros, name, value):
     [
         ('sigma_v', 'valid: -1 (default) or [0, inf)'),
         ('sigma_a', 'valid: -1 (default) or (0, inf)'),
-        ('cf_tau', 'valid: -1 (default) or (0, inf)'),
         ('max_gap', 'valid: (0, 1e+06]'),
     ],
 )
@@ -414,13 +418,13 @@ def test_descriptor_states_what_validation_accepts(ros, name, valid):
 
 def test_start_up_exit_code_2_names_the_parameter():
     r = subprocess.run(
-        [sys.executable, '-m', 'balancin_kf.node', '--ros-args', '-p', 'cf_tau:=-7.0'],
+        [sys.executable, '-m', 'balancin_kf.node', '--ros-args', '-p', 'sigma_a:=-7.0'],
         capture_output=True,
         text=True,
         timeout=30,
     )
     assert r.returncode == 2, r.stderr
-    assert "'cf_tau'" in r.stderr and '-1 (default)' in r.stderr
+    assert "'sigma_a'" in r.stderr and '-1 (default)' in r.stderr
 
 
 def test_runtime_parameter_changes(executor, ros):
@@ -434,7 +438,7 @@ def test_runtime_parameter_changes(executor, ros):
         assert not res.successful and "'P0_bias'" in res.reason and '-1 (default)' in res.reason
         res = node.set_parameters([Parameter('filter_type', value='complementary')])[0]
         assert not res.successful  # read-only
-        assert node.params['filter_type'] == 'kalman'
+        assert node.params['filter_type'] == 'bias_kalman'
         # through the real parameter services
         from rclpy.parameter_client import AsyncParameterClient
 
@@ -464,15 +468,16 @@ def test_params_file_defaults_match_the_spec_table():
     path = pathlib.Path(__file__).resolve().parents[1] / 'config' / 'kf.yaml'
     doc = yaml.safe_load(path.read_text())
     kf = doc['balancin_kf']['ros__parameters']
-    assert kf == {s.name: s.default for s in SPECS}
-    assert doc['balancin_cf']['ros__parameters']['filter_type'] == 'complementary'
+    kind_options = {f'{k}.{o.name}' for k in KINDS for o in KINDS[k].options}
+    assert kf == {s.name: s.default for s in SPECS if s.name not in kind_options}
+    assert doc['balancin_complementary']['ros__parameters']['filter_type'] == 'complementary'
 
 
 # --------------------------------------------------------------------------- two instances
 def test_kalman_and_complementary_side_by_side(executor, ros):
     kf = KalmanFilterNode()
     cf = KalmanFilterNode(
-        'balancin_cf',
+        'balancin_complementary',
         parameter_overrides=[Parameter('filter_type', value='complementary')],
         cli_args=[
             '--ros-args',
@@ -501,11 +506,11 @@ def test_kalman_and_complementary_side_by_side(executor, ros):
             executor,
             lambda: (
                 names.update(st.name for a in rig.diag.msgs for st in a.status)
-                or {'balancin_kf: tilt filter', 'balancin_cf: tilt filter'} <= names
+                or {'balancin_kf: tilt filter', 'balancin_complementary: tilt filter'} <= names
             ),
             4.0,
         )
-        assert {'balancin_kf: tilt filter', 'balancin_cf: tilt filter'} <= names
+        assert {'balancin_kf: tilt filter', 'balancin_complementary: tilt filter'} <= names
     finally:
         rig.close()
 
@@ -535,12 +540,17 @@ def test_bias_kalman_node_publishes_accel_bias_and_2_dof_nis(executor, ros):
         rig.close()
 
 
-def test_consider_parameter_reaches_the_estimator():
+def test_filter_type_and_kind_options_reach_the_estimator():
     vals = {s.name: s.default for s in SPECS}
     est, noise, _ = build_estimator(vals)
-    assert est.consider and noise.accel_bias is not None and not noise.accel_bias.is_zero()
-    vals['consider'] = False
-    assert not build_estimator(vals)[0].consider
+    assert isinstance(est.filter, BiasAwareTiltFilter)  # the graph's main filter
+    assert noise.accel_bias is not None and not noise.accel_bias.is_zero()
+    vals['filter_type'] = 'consider'
+    assert isinstance(build_estimator(vals)[0].filter, ConsiderTiltFilter)
+    vals['filter_type'] = 'kalman'
+    assert isinstance(build_estimator(vals)[0].filter, TiltKalmanFilter)
+    vals.update({'filter_type': 'complementary', 'complementary.tau': 0.7})
+    assert build_estimator(vals)[0].filter.tau == 0.7
     vals.update(filter_type='bias_kalman', imu_offset=0.1, imu_output='instantaneous')
     est = build_estimator(vals)[0]
     assert est.kind == 'bias_kalman' and est.imu_offset == 0.1 and not est.midpoint

@@ -80,15 +80,15 @@ def test_course_filter_std_matches_sigma_after_the_maneuver_fix(runs):
     of 1 with the interval-mean convention; the old instantaneous data (with the
     filter's mean-rate integration) are outside, so the test sees the spikes."""
     prof = load_profile('3dm_gx1', NO_ACCEL_BIAS)
-    fixed = errors(runs['mean'], prof, kind='kalman')
+    fixed = errors(runs['mean'], prof, kind='consider')
     tol = tolerance(prof, sum(len(e) for e, _ in fixed))
     ratio = std_ratio(fixed)
     assert abs(ratio - 1.0) <= tol, (ratio, tol)
-    old = errors(runs['inst'], prof, seeds=range(3), kind='kalman', imu_output='instantaneous')
+    old = errors(runs['inst'], prof, seeds=range(3), kind='consider', imu_output='instantaneous')
     assert std_ratio(old) > 1.0 + tol
     # and the midpoint alignment is part of the fix: mean data without it are off too
     unaligned = errors(
-        runs['mean'], prof, seeds=range(3), kind='kalman', imu_output='instantaneous'
+        runs['mean'], prof, seeds=range(3), kind='consider', imu_output='instantaneous'
     )
     assert std_ratio(unaligned) > 1.0 + tol
 
@@ -97,11 +97,11 @@ def test_consider_keeps_97_percent_within_3_sigma_on_3dm_gx1(runs):
     """Full 3DM-GX1 profile (10 mg accelerometer bias): with consider on the
     published sigma covers the bias floor; without it almost nothing is inside."""
     prof = load_profile('3dm_gx1')
-    on = errors(runs['mean'], prof, seeds=range(5), kind='kalman')
+    on = errors(runs['mean'], prof, seeds=range(5), kind='consider')
     e = np.concatenate([x for x, _ in on])
     s = np.concatenate([s for _, s in on])
     assert np.mean(np.abs(e) <= 3.0 * s) >= 0.97
-    off = errors(runs['mean'], prof, seeds=range(2), kind='kalman', consider=False)
+    off = errors(runs['mean'], prof, seeds=range(2), kind='kalman')
     e = np.concatenate([x for x, _ in off])
     s = np.concatenate([s for _, s in off])
     assert np.mean(np.abs(e) <= 3.0 * s) < 0.5
@@ -118,7 +118,7 @@ def test_bias_aware_filter_beats_the_bias_floor(runs):
     assert np.mean(np.abs(e) <= 3.0 * s) >= 0.97
 
 
-@pytest.mark.parametrize('kind', ['kalman', 'bias_kalman'])
+@pytest.mark.parametrize('kind', ['consider', 'bias_kalman'])
 def test_lever_arm_removed_for_an_offset_imu(runs, kind):
     """IMU 0.2 m from the pivot, no accelerometer bias: with imu_offset the
     filter's std / sigma stays within tolerance; ignoring the offset it does not."""

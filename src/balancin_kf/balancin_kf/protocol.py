@@ -1,0 +1,84 @@
+"""The tilt-filter protocol: what TiltEstimator needs of every filter kind.
+
+The estimator owns the sample checks and the time line (estimator.py); a
+filter owns its state and forms its own measurement from the specific force.
+Per accepted sample at stamp t_k, after ``start`` on the first one::
+
+    predict(u = gyro_x(t_k), dt = t_k - t_{k-1})        x-, P-
+    correct(meas, f_y, f_z, var_y, var_z, rate, dt)     x+, P+ -> (nu, S, nis)
+
+``meas`` is the sensor's tilt of (f_y, f_z) (``TiltSensor.measure``, already
+checked for free fall); a filter may use it (z = ``sensor.at_stamp(meas.theta,
+rate, dt)``, R = meas.R) or the force itself (the bias-aware EKF).  ``rate`` is
+the bias-corrected rate of this sample [rad/s].  Frames: x = pivot axis, y
+along the bar, z up at theta = 0 (REP-103); theta [rad] about +x.
+
+Every kind publishes theta [rad], the gyro-x bias [rad/s] (a constant for a
+filter that does not estimate it) and ``P``, the covariance of the errors of
+its registered ``states`` (theta first, then the gyro bias when estimated):
+the NEES runs over exactly those (kinds.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Optional, Protocol
+
+import numpy as np
+
+from .noise import FilterNoise
+from .tilt import TiltMeasurement, TiltSensor
+
+
+class TiltFilter(Protocol):
+    """One filter kind's state and steps (module docstring)."""
+
+    #: the gyro bias is a state: P[1, 1] is its variance (the lever-arm removal uses it)
+    estimates_bias: bool
+    initialized: bool
+
+    @property
+    def theta(self) -> float:
+        """Tilt estimate [rad]."""
+
+    @property
+    def bias(self) -> float:
+        """Gyro-x bias estimate [rad/s]."""
+
+    @property
+    def P(self) -> np.ndarray:
+        """Published covariance over the kind's states (copy), P[0, 0] the tilt's [rad^2]."""
+
+    @property
+    def accel_bias(self) -> Optional[np.ndarray]:
+        """(b_ay, b_az) [m/s^2] for a kind that estimates them, else None."""
+
+    def reset(self) -> None:
+        """Forget the state; ``start`` must be called again."""
+
+    def start(self, meas: TiltMeasurement, bias0: float, P0: np.ndarray) -> None:
+        """Initialise from the first sample's tilt: theta0 = meas.theta, gyro bias
+        bias0 [rad/s], P0 the 2x2 prior of (theta, gyro bias)."""
+
+    def predict(self, u: float, dt: float) -> None:
+        """Time update with the gyro rate u [rad/s] held over dt [s] > 0."""
+
+    def correct(self, meas: TiltMeasurement, f_y, f_z, var_y, var_z, rate, dt) -> tuple:
+        """Measurement update; returns (nu, S, nis): the innovation, its covariance
+        and nu^T S^-1 nu (arrays for a multi-dimensional innovation)."""
+
+    def rate_estimate(self, u: float) -> float:
+        """Bias-corrected rate u - b_hat [rad/s]."""
+
+
+@dataclass(frozen=True)
+class FilterSetup:
+    """What a kind's factory gets: the noise of the sensor profile at the filter
+    rate, the sensor's tilt measurement, the process-noise form and the kind's
+    own options (kinds.Option names -> values; an option left out takes its
+    default)."""
+
+    noise: FilterNoise
+    sensor: TiltSensor = field(default_factory=TiltSensor)
+    q_form: str = 'exact'
+    options: Mapping[str, Any] = field(default_factory=dict)
