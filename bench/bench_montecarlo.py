@@ -21,7 +21,7 @@ from _report import emit  # noqa: E402
 from balancin_bringup import montecarlo as MC  # noqa: E402
 from balancin_bringup.pipeline import Scenario  # noqa: E402
 
-BATCH_FILTERS = ('kalman_plain', 'complementary')
+BATCH_FILTERS = ('kalman', 'complementary')
 
 
 def timed(seeds, workers, scenario):

@@ -2,9 +2,9 @@
 simulator's batch against its streaming loop (prints figures, asserts nothing).
 
 Stages (balancin_bringup.pipeline): closed-loop simulator (balancin_sim.batch),
-IMU error model batch (6 axes), every filter of pipeline.FILTER_SPECS on its
+IMU error model batch (6 axes), every filter of pipeline.FILTERS on its
 compiled kernel (balancin_kf.batch, every validation kept): the course filter
-with consider (the node's default) and without, the bias-aware EKF and the
+as a consider filter (kind consider) and plain (kind kalman), the bias-aware EKF, the
 complementary filter; then the metrics.  The JIT compile (or cache load) is
 done by a 1 s warm-up run and quoted separately.  Serial, overlapped (the next
 chunk produced on a second thread), overlapped with the filters on two
@@ -28,9 +28,9 @@ from balancin_bringup import pipeline as P  # noqa: E402
 from balancin_common.jit import HAVE_JIT  # noqa: E402
 from balancin_sim.batch import run_batch  # noqa: E402
 
-#: every filter (pipeline.FILTER_SPECS), and the two of the earlier table
-FILTERS = tuple(P.FILTER_SPECS)
-LINEAR = ('kalman_plain', 'complementary')
+#: every filter (pipeline.FILTERS), and the two of the earlier table
+FILTERS = P.FILTERS
+LINEAR = ('kalman', 'complementary')
 from balancin_sim.simulation import Simulation  # noqa: E402
 
 
@@ -58,7 +58,7 @@ def main(argv=None):
             f'pipeline {key:7s}: {n} samples ({a.duration:g} s at {a.rate:g} Hz) in {total:.2f} s '
             f'= {total / n * 1e9:.0f} ns/sample, {a.duration / total:.0f}x real time  [{st}]'
         )
-    kf = res['filters']['kalman_plain']
+    kf = res['filters']['kalman']
     print(
         f'  (warm-up incl. JIT compile/cache load: {warm:.2f} s; numba {"on" if HAVE_JIT else "OFF"}; '
         f'Kalman RMS {kf["rms"] * 57.29578:.3f} deg)'

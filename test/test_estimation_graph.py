@@ -1,8 +1,8 @@
 """Whole estimation chain in one process: simulator -> IMU error model -> KF and CF.
 
 SimulatorNode (square-wave reference, IMU at the pivot) + ImuNode (3DM-GX1,
-fixed seed) + KalmanFilterNode + a complementary KalmanFilterNode named
-balancin_cf with remapped outputs, spun on one EventsExecutor; 90 simulated s
+fixed seed) + KalmanFilterNode (kind consider, the course filter) + a complementary
+KalmanFilterNode named balancin_complementary with remapped outputs, spun on one EventsExecutor; 90 simulated s
 at real_time_factor 100 (~10-15 s wall on 2 cores; measured without loss).
 Outputs are joined to the ground truth by stamp (the IMU adds no latency).
 
@@ -80,9 +80,16 @@ def run(ros):
     imu = ImuNode(
         parameter_overrides=[Parameter('profile', value='3dm_gx1'), Parameter('seed', value=SEED)]
     )
-    kf = KalmanFilterNode(parameter_overrides=[Parameter('profile', value='3dm_gx1')])
+    # the course filter (kind consider: tilt + gyro bias, the accelerometer bias in P);
+    # the node's default kind, bias_kalman, estimates that bias instead
+    kf = KalmanFilterNode(
+        parameter_overrides=[
+            Parameter('profile', value='3dm_gx1'),
+            Parameter('filter_type', value='consider'),
+        ]
+    )
     cf = KalmanFilterNode(
-        'balancin_cf',
+        'balancin_complementary',
         cli_args=CF_REMAP,
         parameter_overrides=[
             Parameter('profile', value='3dm_gx1'),

@@ -58,7 +58,8 @@ from balancin_sim.simulation import Simulation
 #: the filters a scenario runs by default: the kinds with a compiled batch path
 #: (balancin_kf.batch.SPANS); any other registered kind runs when named, through the
 #: streaming estimator, at its per-sample cost
-FILTERS = ('bias_kalman', 'consider', 'kalman', 'complementary')
+#: every registered kind, in registry order
+FILTERS = tuple(KINDS)
 #: catalog overrides of a profile whose errors the 2-state filter models exactly
 #: (no accelerometer static bias, scale factor, nonlinearity or quantisation)
 MATCHED = {

@@ -33,18 +33,21 @@ SCALES = tuple(2.0**k for k in range(-4, 5))
 FILTER = 'kalman'
 
 
-def qr_point(sq: float, sr: float, scenario: dict) -> dict:
-    """Kalman metrics at noise scale (sq, sr): a plain top-level task."""
-    sc = Scenario.from_dict({'filters': (FILTER,), **scenario, 'noise_scale': (sq, sr)})
-    f = pipeline.run(sc)['filters'][sc.filters[0]]
+def qr_point(sq: float, sr: float, scenario: dict, kind: str = FILTER) -> dict:
+    """Metrics of filter ``kind`` at noise scale (sq, sr): a plain top-level task."""
+    sc = Scenario.from_dict({**scenario, 'filters': (kind,), 'noise_scale': (sq, sr)})
+    f = pipeline.run(sc)['filters'][kind]
     return dict(sq=sq, sr=sr, rms_deg=f['rms'] * DEG, nees=f['nees'], in3sigma=f['in3sigma'])
 
 
-def qr_map(scenario: dict, scales=SCALES, workers: int | None = None) -> dict:
+def qr_map(
+    scenario: dict, scales=SCALES, workers: int | None = None, kind: str = FILTER
+) -> dict:
     """Grid of qr_point over scales x scales; rms[i, j] at (s_Q = scales[i], s_R = scales[j])."""
     jobs = [(sq, sr) for sq in scales for sr in scales]
+    n_jobs = len(jobs)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        pts = list(pool.map(qr_point, *zip(*jobs), [scenario] * len(jobs)))
+        pts = list(pool.map(qr_point, *zip(*jobs), [scenario] * n_jobs, [kind] * n_jobs))
     n = len(scales)
     rms = np.array([p['rms_deg'] for p in pts]).reshape(n, n)
     in3 = np.array([p['in3sigma'] for p in pts]).reshape(n, n)
@@ -52,6 +55,7 @@ def qr_map(scenario: dict, scales=SCALES, workers: int | None = None) -> dict:
     c = scales.index(1.0)
     return dict(
         scenario=scenario,
+        filter=kind,
         scales=list(scales),
         rms_deg=rms.tolist(),
         in3sigma=in3.tolist(),
@@ -120,10 +124,9 @@ def main(argv=None) -> int:
             seed=a.seed,
             cut=a.cut,
             overrides=ov,
-            filters=(a.filter,),
         ).to_dict()
         t0 = time.perf_counter()
-        m = qr_map(sc, workers=a.workers)
+        m = qr_map(sc, workers=a.workers, kind=a.filter)
         m['wall_s'] = time.perf_counter() - t0
         res[name] = m
         plot(
