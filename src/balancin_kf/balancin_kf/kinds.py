@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
+from . import mahony
 from .bias_kalman import BiasAwareTiltFilter
 from .complementary import BiasOffsets, ComplementaryFilter
 from .consider import ConsiderTiltFilter
@@ -143,6 +144,13 @@ KINDS: dict[str, Kind] = {
             options=(
                 Option('tau', 0.0, 'time constant (0 = the crossover of the noise)', 's', 0.0, 1e3),
             ),
+        ),
+        Kind(
+            'mahony',
+            mahony.make,
+            "Mahony's nonlinear complementary filter: P and I gains, gyro bias integrated",
+            color='tab:orange',
+            options=tuple(Option(*o) for o in mahony.OPTIONS),
         ),
     )
 }
