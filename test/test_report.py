@@ -107,7 +107,9 @@ def run_report(*args):
 def report_run(tmp_path_factory):
     d = tmp_path_factory.mktemp('rep')
     write_bag(d / 'bag')
-    (d / 'run.json').write_text(json.dumps({'profile': '3dm_gx1'}))
+    (d / 'run.json').write_text(
+        json.dumps({'profile': '3dm_gx1', 'filters': ['kalman', 'complementary']})
+    )
     r = run_report(d / 'bag', '--out', d / 'out')
     assert r.returncode == 0, r.stderr
     return d

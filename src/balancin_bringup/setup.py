@@ -39,5 +39,7 @@ setup(
             'balancin_montecarlo = balancin_bringup.montecarlo:main',
             'balancin_qrmap = balancin_bringup.qrmap:main',
         ],
+        # the balancin_score fixture: score your own estimator node in a test
+        'pytest11': ['balancin_score = balancin_bringup.scoring'],
     },
 )

@@ -19,6 +19,7 @@ import ctypes
 import importlib.util
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -27,7 +28,7 @@ import time
 from dataclasses import dataclass, field
 from typing import NoReturn
 
-from balancin_bringup import bagio, report
+from balancin_bringup import bagio, estimator_proxy, report
 from balancin_bringup.container import Member, command, run_nodes
 from balancin_bringup.progress import ClockWatcher, ProgressLine
 from balancin_common import dds, graph, process_exit
@@ -46,6 +47,17 @@ class NodeSpec:
     remaps: dict = field(default_factory=dict)
     namespace: str = ''
     extra_args: list = field(default_factory=list)  # program options before --ros-args
+    command: list | None = None  # an outside program (--estimator), run as it is
+
+    def argv(self, params_file: str | None) -> list[str]:
+        """The process's command line: ``python -m module`` with its ROS arguments, or
+        an outside ``command`` with only its namespace added."""
+        if self.command is not None:
+            ns = ['--ros-args', '-r', f'__ns:={self.namespace}'] if self.namespace else []
+            return [*self.command, *ns]
+        return [sys.executable, '-u', '-m', self.module, *self.extra_args] + self.ros_args(
+            params_file
+        )
 
     @property
     def label(self) -> str:
@@ -164,6 +176,17 @@ def parse_args(argv=None) -> argparse.Namespace:
         '(default: %(default)s)',
     )
     p.add_argument(
+        '--estimator',
+        action='append',
+        default=[],
+        metavar='TOPIC[=COMMAND]',
+        help='an outside estimator that publishes sensor_msgs/Imu on TOPIC (relative to each '
+        'chain), scored by balancin_report next to the filters; with =COMMAND the launcher '
+        'runs COMMAND once per chain (--ros-args -r __ns:=<chain> appended), without it you '
+        'start it yourself; the clock waits for it and --lockstep keeps it in step '
+        '(repeatable; docs/interfaces.md, External estimators)',
+    )
+    p.add_argument(
         '--chain',
         action='append',
         default=[],
@@ -221,6 +244,21 @@ def parse_args(argv=None) -> argparse.Namespace:
     if len(set(filters)) != len(filters):
         p.error('--filters: each filter at most once')
     a.filters = filters
+    a.estimators = []
+    for e in a.estimator:
+        topic, sep, cmd = e.partition('=')
+        topic = topic.strip()
+        if not topic or topic.startswith('/') or not all(c.isalnum() or c in '_/' for c in topic):
+            p.error(
+                f'--estimator: TOPIC must be a relative ROS name like external/imu/data, got {e!r}'
+            )
+        if sep and not cmd.strip():
+            p.error(f'--estimator {e!r}: COMMAND after "=" is empty')
+        a.estimators.append((topic, shlex.split(cmd) if sep else None))
+    if len({t for t, _ in a.estimators}) != len(a.estimators):
+        p.error('--estimator: each TOPIC at most once')
+    if a.single_process and any(cmd for _, cmd in a.estimators):
+        p.error('--estimator TOPIC=COMMAND runs a program of its own: not with --single-process')
     chains = []
     for c in a.chain:
         ns, sep, profile = c.partition(':')
@@ -303,11 +341,13 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
                     params['rate'] = float(a.rate)
                 specs.append(NodeSpec(name, mod, cls, params, remaps, ns))
                 recorded += [_absolute(ns, prefix + t) for t in outputs]
+        specs += estimator_specs(a, ns)
+        recorded += [_absolute(ns, t) for t, _ in a.estimators]
         if 'imu' in wanted:
             name, mod, cls = KNOWN['imu']
             remaps = {graph.GROUND_TRUTH_IMU.name: truth_imu} if chain_ns else {}
             outputs = [
-                (graph.IMU_RAW.name, n_filters + rec),
+                (graph.IMU_RAW.name, n_filters + len(a.estimators) + rec),
                 (graph.GYRO_BIAS_TRUE.name, rec),
                 (graph.ACCEL_BIAS_TRUE.name, rec),
             ]
@@ -337,8 +377,13 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         if chain_ns:
             extra += ['--chains', *chain_ns]
         extra += ['--ready-topics', *recorded]
+        estimators = [_absolute(root + _ns(ns), t) for ns, _ in a.chains for t, _ in a.estimators]
+        if estimators:
+            extra += ['--estimators', *estimators]
         if a.lockstep:  # reliable readers: a best-effort transport drops under load
             extra += ['--lockstep', '--reliability', 'reliable']
+            if estimators:  # their proxies keep them in step; they may skip a sample
+                extra += ['--lockstep-ignore', *estimators]
         elif a.record_reliability:
             extra += ['--reliability', a.record_reliability]
         specs.append(NodeSpec(name, mod, cls, namespace=root, extra_args=extra))
@@ -348,7 +393,7 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         'seed': a.seed,
         'duration': float(a.duration),
         'wait_for_readers': format_readers(sim_outputs),
-        'wait_for_nodes': ','.join(s.label for s in specs),
+        'wait_for_nodes': ','.join(s.label for s in specs if s.command is None),
         'lockstep': a.lockstep,
     }
     if a.rate is not None:
@@ -356,6 +401,25 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
     if a.real_time_factor is not None:
         params['real_time_factor'] = float(a.real_time_factor)
     specs.append(NodeSpec(name, mod, cls, params, namespace=root))
+    return specs
+
+
+def estimator_specs(a: argparse.Namespace, ns: str) -> list[NodeSpec]:
+    """The nodes of each ``--estimator`` in chain namespace ``ns``: the outside program
+    (if it has a COMMAND) and its proxy, which reports ready and lockstep counts on its
+    behalf (balancin_bringup.estimator_proxy)."""
+    specs = []
+    for topic, cmd in a.estimators:
+        if cmd:
+            specs.append(NodeSpec(f'estimator:{topic}', '', '', namespace=ns, command=cmd))
+        params = {
+            'topic': topic,
+            'rate': float(a.rate or DEFAULT_RATE),
+            'lockstep': a.lockstep,
+            'report_ready': True,
+        }
+        name = estimator_proxy.node_name(topic)
+        specs.append(NodeSpec(name, estimator_proxy.__name__, 'EstimatorProxy', params, {}, ns))
     return specs
 
 
@@ -404,8 +468,7 @@ class Child:
         self.label = '+'.join(s.label for s in specs)
         self.out = out
         if len(specs) == 1:
-            cmd = [sys.executable, '-u', '-m', self.spec.module] + self.spec.extra_args
-            cmd += self.spec.ros_args(params_file)
+            cmd = self.spec.argv(params_file)
         else:
             members = [s.member() for s in specs]
             cmd = [sys.executable, '-u', '-m', 'balancin_bringup.container']
@@ -666,6 +729,9 @@ def write_run_description(a: argparse.Namespace) -> None:
                 'seed': a.seed,
                 'duration': a.duration,
                 'filters': a.filters,
+                'estimators': [
+                    _absolute(root + _ns(ns), t) for ns, _ in a.chains for t, _ in a.estimators
+                ],
                 'lockstep': a.lockstep,
                 'delivery': delivery,
             },

@@ -137,6 +137,7 @@ class RecorderNode(GraphNode):
         log=print,
         reliability=DEFAULT_RELIABILITY,
         chains=(),
+        estimators=(),
         ready_topics=None,
         lockstep=False,
         lockstep_ignore=(),
@@ -176,6 +177,10 @@ class RecorderNode(GraphNode):
                 for t, ty in KNOWN_TOPICS.items():
                     if not t.startswith('/'):
                         known[self.resolve_topic_name(f'/{ns.strip("/")}/{t}')] = ty
+            # outside estimators (launcher --estimator): sensor_msgs/Imu, from the start
+            for t in estimators:
+                known[self.resolve_topic_name(t)] = graph.IMU_RAW.type_name
+            wanted |= {self.resolve_topic_name(t) for t in estimators}
             if self.discover:
                 wanted |= set(known)
             for name in sorted(wanted):
@@ -504,6 +509,14 @@ def parse_args(argv=None):
         help='wall seconds between graph scans for new topics (default 0.2)',
     )
     p.add_argument(
+        '--estimators',
+        nargs='*',
+        default=[],
+        metavar='TOPIC',
+        help='sensor_msgs/Imu outputs of outside estimators, subscribed from the start '
+        '(the launcher passes its --estimator topics)',
+    )
+    p.add_argument(
         '--ready-topics',
         nargs='*',
         default=None,
@@ -556,6 +569,7 @@ def main(argv=None) -> NoReturn:
             log=lambda s: print(s, flush=True),
             reliability=a.reliability,
             chains=a.chains,
+            estimators=a.estimators,
             ready_topics=a.ready_topics,
             lockstep=a.lockstep,
             lockstep_ignore=a.lockstep_ignore,

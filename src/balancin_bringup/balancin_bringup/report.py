@@ -49,11 +49,11 @@ from balancin_common.constants import STANDARD_GRAVITY
 from balancin_common.stamps import header_seconds
 from balancin_imu.catalog import load_profile, profile_names
 from balancin_kf.farrenkopf import steady_state
+from balancin_kf.kinds import KINDS, TILT_BIAS
 from balancin_kf.noise import filter_noise
 
 RAW = graph.IMU_RAW.name
 TRUTH = graph.GROUND_TRUTH.name
-CF = graph.COMPLEMENTARY_PREFIX
 
 DEFAULT_PROFILE = '3dm_gx1'
 OUTPUTS = (
@@ -71,6 +71,15 @@ ACCEL_BIAS_PNG = 'accel_bias.png'
 REPLAY_TOLERANCE = 1e-6
 #: a filter whose fraction within +-3 sigma is below this gets an explanation
 IN3SIGMA_FLOOR = 0.97
+IMU_TYPE = graph.IMU_RAW.type_name
+#: plot colours of external estimators, in turn (those of no filter kind)
+EXTERNAL_COLORS = ('tab:brown', 'tab:red', 'tab:olive', 'tab:pink', 'gold', 'navy', 'teal')
+#: largest | |q| - 1 | of an external estimate's quaternion that is still used
+UNIT_TOLERANCE = 1e-3
+#: why a sample of an external estimate is left out, in the order checked
+REJECT_REASONS = ('no_orientation', 'nonfinite', 'non_unit_quaternion', 'no_truth')
+#: an estimate whose usable samples end/start more raw periods than this inside the run
+GAP_PERIODS = 10
 
 
 class ReportError(Exception):
@@ -107,18 +116,37 @@ def lost_messages(stamps) -> tuple[int, float]:
     return int(np.sum(np.round(gaps / period) - 1)), period
 
 
+def latency_ms(r_est: dict, r_truth: dict) -> dict | None:
+    """Pipeline latency [ms]: wall receive time of each estimate minus that of the truth
+    with the same bag time (= stamp), from recv_times.csv; None without common stamps."""
+    common = sorted(set(r_est) & set(r_truth))
+    if not common:
+        return None
+    lat = np.array([r_est[k] - r_truth[k] for k in common]) * 1e-6
+    return {
+        'samples': len(lat),
+        'mean': float(lat.mean()),
+        'p50': float(np.percentile(lat, 50)),
+        'p95': float(np.percentile(lat, 95)),
+        'max': float(lat.max()),
+    }
+
+
 def chain_prefixes(topics) -> list[str]:
-    return sorted(t[: -len(RAW)] for t in topics if t.endswith('/' + RAW) and CF not in t)
+    return sorted(t[: -len(RAW)] for t in topics if t.endswith('/' + RAW))
 
 
-#: the filters of a bag whose run.json does not say (bags before the bias-aware filter)
-LEGACY_FILTERS = ('kalman', 'complementary')
-COLORS = {'bias_kalman': 'tab:purple', 'kalman': 'tab:blue', 'complementary': 'tab:green'}
+def course_filter(filters) -> str | None:
+    """The first of ``filters`` with the course model's states (theta, gyro bias) and a
+    scalar innovation: the one whose innovations the report reconstructs."""
+    return next(
+        (f for f in filters if KINDS[f].states == TILT_BIAS and KINDS[f].nis_dof == 1), None
+    )
 
 
 def filter_prefixes(run: dict, chain: str) -> list[tuple[str, str]]:
     """(filter_type, topic prefix) of every filter of a chain, the main one first."""
-    filters = run.get('filters') or LEGACY_FILTERS
+    filters = run.get('filters') or graph.DEFAULT_FILTERS
     return [(kind, chain + prefix) for kind, _, prefix in graph.filter_places(filters)]
 
 
@@ -221,7 +249,7 @@ def chain_profile(prefix: str, run: dict) -> str:
     return run.get('profile') or DEFAULT_PROFILE
 
 
-def accel_bias_check(data, chain, prefix, raw, est, profile, t_cut):
+def accel_bias_check(data, kind, chain, prefix, raw, est, profile, t_cut):
     """(metrics, plot series) of a bias-aware filter's accelerometer-bias
     estimate against ``imu/accel_bias_true``, or None if either is missing.
 
@@ -248,10 +276,10 @@ def accel_bias_check(data, chain, prefix, raw, est, profile, t_cut):
         if late.any()
         else None,
     }
-    series = {'t': tb, 'b': b_hat, 'true': b_true, 't_cut': t_cut}
+    series = {'t': tb, 'b': b_hat, 'true': b_true, 't_cut': t_cut, 'kind': kind}
     tr, wx, fy, fz = raw
     try:
-        r = replay('bias_kalman', profile, tr, wx, fy, fz)
+        r = replay(kind, profile, tr, wx, fy, fz)
     except Exception as exc:  # noqa: BLE001 - unknown profile, degenerate data: no sigma
         out['replay_error'] = str(exc)
         return out, series
@@ -270,8 +298,227 @@ def accel_bias_check(data, chain, prefix, raw, est, profile, t_cut):
     return out, series
 
 
-def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> tuple[dict, dict]:
-    """(metrics, series for the plots) of a bag; raises ReportError."""
+# --------------------------------------------------------------------------- external estimators
+def quaternion_theta(qx, qw):
+    """Tilt [rad] of orientation quaternions: the rotation about x (imu_link's pivot axis),
+    2 atan2(q_x, q_w), wrapped to (-pi, pi]."""
+    return wrap_angle(2.0 * np.arctan2(qx, qw))
+
+
+def wrap_angle(a):
+    """Angles [rad] wrapped to (-pi, pi]."""
+    return math.pi - np.mod(math.pi - np.asarray(a, float), 2.0 * math.pi)
+
+
+def own_imu_topics(topics, prefixes, run: dict) -> set[str]:
+    """The graph's own Imu topics: every ``imu/data_raw``, ``balancin/ground_truth/imu``,
+    and each filter's ``imu/data`` under a chain prefix and a filter prefix (of the run's
+    filters or any kind) or beside a ``balancin/estimate`` (bags of older layouts)."""
+    filters = [*(run.get('filters') or graph.DEFAULT_FILTERS), *KINDS]
+    places = {pfx for _, _, pfx in graph.filter_places(filters)}
+    under = {p + f for p in prefixes for f in places}
+    own = set()
+    for t in topics:
+        base = t[: -len(graph.IMU_FILTERED.name)]
+        if t.endswith(('/' + RAW, '/' + graph.GROUND_TRUTH_IMU.name)):
+            own.add(t)
+        elif t.endswith('/' + graph.IMU_FILTERED.name) and (
+            base in under or base + graph.ESTIMATE.name in topics
+        ):
+            own.add(t)
+    return own
+
+
+def _carries_orientation(msgs) -> bool:
+    """Any message with an orientation: covariance[0] != -1 (REP-145) and q not all zero."""
+    for _, m in msgs:
+        q = m.orientation
+        if m.orientation_covariance[0] != -1.0 and any(v != 0.0 for v in (q.x, q.y, q.z, q.w)):
+            return True
+    return False
+
+
+def _absolute(topic: str) -> str:
+    return topic if topic.startswith('/') else '/' + topic
+
+
+def estimator_topics(topics, data, prefixes, run: dict, named=()) -> list[tuple[str, bool]]:
+    """(topic, named) of each external estimator: the ``--estimator`` topics (named, in
+    their order), then every other Imu topic that carries an orientation and is not one
+    of the graph's own (:func:`own_imu_topics`)."""
+    named = list(dict.fromkeys(_absolute(t) for t in named or ()))
+    own = own_imu_topics(topics, prefixes, run)
+    found = [
+        t
+        for t, info in sorted(topics.items())
+        if info.msgtype == IMU_TYPE
+        and t not in own
+        and t not in named
+        and _carries_orientation(data.get(t, []))
+    ]
+    return [(t, True) for t in named] + [(t, False) for t in found]
+
+
+def estimator_chain(topic: str, prefixes) -> str:
+    """The chain of an estimator topic: the longest chain prefix of its name, else the
+    root chain ``/``, else the first chain."""
+    match = [p for p in prefixes if topic.startswith(p)]
+    return max(match, key=len) if match else ('/' if '/' in prefixes else sorted(prefixes)[0])
+
+
+def external_color(i: int) -> str:
+    """The plot colour of the i-th external estimator: one no filter kind uses, in turn."""
+    used = {k.color for k in KINDS.values()}
+    palette = [c for c in EXTERNAL_COLORS if c not in used] or list(EXTERNAL_COLORS)
+    return palette[i % len(palette)]
+
+
+def _estimate_samples(msgs, tt):
+    """(stamp [s], theta [rad], published variance of theta [rad^2], reason) per message;
+    reason 0 = usable, else 1 + the index in REJECT_REASONS of its first failed check."""
+    t = np.array([_t(m) for _, m in msgs])
+    q = np.array(
+        [(m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w) for _, m in msgs],
+        dtype=float,
+    ).reshape(-1, 4)
+    var = np.array([m.orientation_covariance[0] for _, m in msgs], dtype=float)
+    with np.errstate(invalid='ignore', over='ignore'):
+        checks = (
+            var == -1.0,  # REP-145: no orientation
+            ~np.all(np.isfinite(q), axis=1),
+            ~(np.abs(np.linalg.norm(q, axis=1) - 1.0) <= UNIT_TOLERANCE),
+            (t < tt[0]) | (t > tt[-1]),  # no ground truth to interpolate
+        )
+        theta = quaternion_theta(q[:, 0], q[:, 3])
+    why = np.zeros(len(t), dtype=int)
+    for code, bad in enumerate(checks, 1):
+        why[(why == 0) & bad] = code
+    return t, theta, var, why
+
+
+def _span(t, ctx: dict) -> dict:
+    """Stamps [s] of the usable samples against the chain's raw IMU span: stopped_early_s
+    (started_late_s) when they end (start) more than GAP_PERIODS raw periods inside it."""
+    out = {'first_stamp_s': float(t.min()), 'last_stamp_s': float(t.max())}
+    slack = GAP_PERIODS * ctx['dt']
+    if ctx['t1'] - t.max() > slack:
+        out['stopped_early_s'] = float(ctx['t1'] - t.max())
+    if t.min() - ctx['t0'] > slack:
+        out['started_late_s'] = float(t.min() - ctx['t0'])
+    return out
+
+
+def _sigma_checks(err, var, late) -> dict:
+    """Fraction of |error| within +-3 sigma and tilt NEES over the samples after the cut
+    whose published variance [rad^2] is finite and > 0 (none: no such keys)."""
+    with np.errstate(invalid='ignore'):
+        has = late & np.isfinite(var) & (var > 0.0)
+    out = {'covariance_samples': int(has.sum())}
+    if has.any():
+        out['fraction_within_3sigma'] = float(np.mean(np.abs(err[has]) <= 3 * np.sqrt(var[has])))
+        out['nees_theta'] = nees_band(err[has] ** 2 / var[has], 1)
+    return out
+
+
+def score_estimator(topic: str, msgs, ctx: dict, r_est: dict) -> tuple[dict, dict | None]:
+    """(metrics row, plot series or None) of one external estimator against the chain's
+    truth (``ctx``: tt, th, t_cut, t0, t1, dt [s, rad], bound [rad], raw_n, r_truth).
+
+    Samples failing a check are left out and counted per reason under ``rejected``; with
+    no usable sample after the cut the row has ``error`` and no error figures."""
+    row = {'topic': topic, 'messages': len(msgs), 'raw_messages': ctx['raw_n']}
+    row['missing_vs_raw'] = ctx['raw_n'] - len(msgs)
+    if not msgs:
+        row['error'] = 'no messages in the bag'
+        return row, None
+    t, theta, var, why = _estimate_samples(msgs, ctx['tt'])
+    row['lost'] = lost_messages(t[np.isfinite(t)])[0]
+    row['rejected'] = {k: int(np.sum(why == i)) for i, k in enumerate(REJECT_REASONS, 1)}
+    row['rejected'] = {k: n for k, n in row['rejected'].items() if n}
+    ok = why == 0
+    late = ok & (t >= ctx['t_cut'])
+    row.update(usable=int(ok.sum()), scored=int(late.sum()))
+    lat = latency_ms(r_est, ctx['r_truth'])
+    if lat:
+        row['latency_ms'] = lat
+    if not ok.any():
+        why_txt = ', '.join(f'{n} {k}' for k, n in row['rejected'].items())
+        row['error'] = f'no usable sample ({why_txt})'
+        return row, None
+    row.update(_span(t[ok], ctx))
+    if not late.any():
+        row['error'] = f'no usable sample after the convergence cut at {ctx["t_cut"]:.3g} s'
+        return row, None
+    err = np.full(len(t), np.nan)
+    err[ok] = wrap_angle(theta[ok] - np.interp(t[ok], ctx['tt'], ctx['th']))
+    row['rms_error_rad'] = _rms(err[late])
+    row['max_abs_error_rad'] = float(np.max(np.abs(err[late])))
+    b = ctx['bound']
+    row['rms_over_farrenkopf'] = row['rms_error_rad'] / b if b > 0 else float('nan')
+    row.update(_sigma_checks(err, var, late))
+    return row, {'t': t[ok], 'theta': theta[ok], 'err': err[ok]}
+
+
+def score_estimators(found, data, ctx: dict, recv: dict, first_color: int = 0):
+    """({topic: row}, {topic: series}) of a chain's external estimators ``found``
+    [(topic, named)], a bag topic of another type giving an ``error`` row."""
+    rows, series = {}, {}
+    for i, (topic, named) in enumerate(found):
+        info = ctx['topics'].get(topic)
+        if info is None:
+            row, s = {'topic': topic, 'messages': 0, 'error': 'not in the bag'}, None
+        elif info.msgtype != IMU_TYPE:
+            row, s = {'topic': topic, 'error': f'type {info.msgtype}, not {IMU_TYPE}'}, None
+        else:
+            row, s = score_estimator(topic, data.get(topic, []), ctx, recv.get(topic, {}))
+        row['named'] = named
+        row['color'] = external_color(first_color + i)
+        rows[topic] = row
+        if s is not None:
+            series[topic] = {**s, 'color': row['color']}
+    return rows, series
+
+
+def _warn(metrics: dict, text: str) -> None:
+    """Append ``text`` to the metrics' warning."""
+    metrics['warning'] = f'{metrics["warning"]}; {text}' if metrics['warning'] else text
+
+
+def _delivery_warnings(metrics: dict, delivery: dict) -> None:
+    """Mark the bag not complete, with the reason, for shortfalls, missing final counts
+    and nodes whose final report is not in the bag."""
+    if delivery['shortfall']:
+        metrics['complete'] = False
+        short = '; '.join(
+            f'{t}: {d["recorded"]} of {d["sent"]} '
+            + ('received by that node' if ' <- ' in t else 'in the bag')
+            + (f' ({d["missing"]} missing from its stamps)' if 'missing' in d else '')
+            for t, d in delivery['shortfall'].items()
+        )
+        _warn(metrics, f'messages lost: {short}')
+    elif not delivery['sent']:
+        metrics['complete'] = False
+        _warn(
+            metrics,
+            'no final published counts in /diagnostics: delivery cannot be checked '
+            '(the publishers were not stopped before the recorder?)',
+        )
+    if delivery['not_final']:
+        metrics['complete'] = False
+        _warn(
+            metrics,
+            f'final /diagnostics of {", ".join(delivery["not_final"])} not in the bag: '
+            'their counts, from an earlier report, are a lower bound',
+        )
+
+
+def analyze(
+    bag, run: dict | None = None, settle: float = 10.0, chains=None, estimators=None
+) -> tuple[dict, dict]:
+    """(metrics, series for the plots) of a bag; raises ReportError.
+
+    ``estimators``: topics of external estimators to score besides those found
+    (:func:`estimator_topics`); their rows go to ``metrics['chains'][p]['external']``."""
     run = run or {}
     try:
         rd, data = bagio.read_typed(bag)
@@ -279,7 +526,7 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
         raise ReportError(str(exc)) from None
     except Exception as exc:  # noqa: BLE001 - rosbags deserialisation of a corrupt bag
         raise ReportError(f'cannot read {bag}: {exc}') from None
-    prefixes = chain_prefixes(rd.topics)
+    prefixes = all_prefixes = chain_prefixes(rd.topics)
     if not prefixes:
         raise ReportError(
             f'{bag} has no */{RAW} topic ({graph.IMU_RAW.type_name}); topics: '
@@ -292,6 +539,8 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
             raise ReportError(f'chain(s) {unknown} not in the bag; it has: {prefixes}')
         prefixes = want
     recv = rd.recv_times()
+    named = [*run.get('estimators', ()), *(estimators or ())]  # the launcher's, then --estimator
+    found = estimator_topics(rd.topics, data, all_prefixes, run, named)
     metrics = {
         'bag': str(bag),
         'complete': rd.complete,
@@ -300,32 +549,8 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
         'topics': {},
         'chains': {},
     }
-    delivery = delivery_check(rd, data)
-    metrics['delivery'] = delivery
-    if delivery['shortfall']:
-        metrics['complete'] = False
-        short = '; '.join(
-            f'{t}: {d["recorded"]} of {d["sent"]} '
-            + ('received by that node' if ' <- ' in t else 'in the bag')
-            + (f' ({d["missing"]} missing from its stamps)' if 'missing' in d else '')
-            for t, d in delivery['shortfall'].items()
-        )
-        text = f'messages lost: {short}'
-        metrics['warning'] = f'{metrics["warning"]}; {text}' if metrics['warning'] else text
-    elif not delivery['sent']:
-        metrics['complete'] = False
-        text = (
-            'no final published counts in /diagnostics: delivery cannot be checked '
-            '(the publishers were not stopped before the recorder?)'
-        )
-        metrics['warning'] = f'{metrics["warning"]}; {text}' if metrics['warning'] else text
-    if delivery['not_final']:
-        metrics['complete'] = False
-        text = (
-            f'final /diagnostics of {", ".join(delivery["not_final"])} not in the bag: '
-            'their counts, from an earlier report, are a lower bound'
-        )
-        metrics['warning'] = f'{metrics["warning"]}; {text}' if metrics['warning'] else text
+    metrics['delivery'] = delivery = delivery_check(rd, data)
+    _delivery_warnings(metrics, delivery)
     for topic, info in sorted(rd.topics.items()):
         msgs = data.get(topic, [])
         entry = {'type': info.msgtype, 'messages': len(msgs)}
@@ -427,12 +652,13 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
                     mb = tb >= t_cut
                     e['bias_rms_error_rad_s'] = _rms(berr[mb])
                     e['bias_final_error_rad_s'] = float(berr[-1])
-            if label == 'bias_kalman':
-                ab = accel_bias_check(data, p, prefix, (tr, wx, fy, fz), (te, the), profile, t_cut)
+            if KINDS[label].accel_bias:
+                ab = accel_bias_check(data, label, p, prefix, (tr, wx, fy, fz), (te, the), profile, t_cut)
                 if ab:
                     e['accel_bias'], s['accel_bias'] = ab
             # innovations: theta_M - (previous estimate + (gyro - bias) dt)
-            if label == 'kalman' and bias and noise is not None:
+            # (of the first two-state filter with scalar innovations: the course filter's)
+            if course_filter(ch['filters']) == label and bias and noise is not None:
                 th_i = np.interp(tr, te, the)
                 b_i = np.interp(tr, s[label]['tb'], s[label]['b'])
                 pred = th_i[:-1] + (wx[1:] - b_i[:-1]) * np.diff(tr)
@@ -446,28 +672,32 @@ def analyze(bag, run: dict | None = None, settle: float = 10.0, chains=None) -> 
                 e['innovation_mean_rad'] = float(np.mean(nu[mi])) if mi.any() else float('nan')
                 e['nis_mean_reconstructed'] = float(np.mean(nis[mi])) if mi.any() else float('nan')
             # pipeline latency: receive of the estimate vs the truth with the same stamp
-            r_est, r_truth = recv.get(est_topic, {}), recv.get(truth_topic, {})
-            common = sorted(set(r_est) & set(r_truth))
-            if common:
-                lat = np.array([r_est[k] - r_truth[k] for k in common]) * 1e-6
-                e['latency_ms'] = {
-                    'samples': len(lat),
-                    'mean': float(lat.mean()),
-                    'p50': float(np.percentile(lat, 50)),
-                    'p95': float(np.percentile(lat, 95)),
-                    'max': float(lat.max()),
-                }
+            lat = latency_ms(recv.get(est_topic, {}), recv.get(truth_topic, {}))
+            if lat:
+                e['latency_ms'] = lat
             ch[label] = e
         nis_diag = []
         for _, d in data.get(graph.DIAGNOSTICS.name, []):
             for st in d.status:
                 kv = {k.key: k.value for k in st.values}
-                if kv.get('filter_type') == 'kalman' and kv.get('mean_nis', 'nan') != 'nan':
+                kind = kv.get('filter_type')
+                if kind == course_filter(ch['filters']) and kv.get('mean_nis', 'nan') != 'nan':
                     nis_diag.append(float(kv['mean_nis']))
         if nis_diag:
             ch['kalman_diagnostics_mean_nis'] = nis_diag
+        ctx = dict(tt=tt, th=th, t_cut=t_cut, t0=t0, t1=t1, dt=dt, bound=bound, raw_n=len(raw))
+        ctx.update(r_truth=recv.get(truth_topic, {}), topics=rd.topics)
+        mine = [f for f in found if estimator_chain(f[0], all_prefixes) == p]
+        if mine:
+            n = sum(len(c.get('external', ())) for c in metrics['chains'].values())
+            ch['external'], s['external'] = score_estimators(mine, data, ctx, recv, n)
         metrics['chains'][p] = ch
         series[p] = s
+    skipped = [
+        t for t, named in found if named and estimator_chain(t, all_prefixes) not in prefixes
+    ]
+    if skipped:
+        _warn(metrics, f'--estimator {", ".join(skipped)}: chain not analysed (--chains)')
     return metrics, series
 
 
@@ -500,7 +730,9 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
     )
     ax.plot(s['t_raw'], s['gyro_int'] * deg, color='tab:orange', lw=1, label='gyro integration')
     for label in _labels(s):
-        ax.plot(s[label]['t'], s[label]['theta'] * deg, color=COLORS[label], lw=1, label=label)
+        ax.plot(s[label]['t'], s[label]['theta'] * deg, color=KINDS[label].color, lw=1, label=label)
+    for topic, x in s.get('external', {}).items():
+        ax.plot(x['t'], x['theta'] * deg, color=x['color'], lw=1, ls='--', label=topic)
     ax.set(xlabel='simulation time [s]', ylabel='tilt theta [deg]', title=f'tilt, chain {p0}')
     ax.legend(loc='upper right', fontsize=8)
     ax.grid(alpha=0.3)
@@ -511,10 +743,12 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
         ax.plot(
             s[label]['t'],
             s[label]['err'] * deg,
-            color=COLORS[label],
+            color=KINDS[label].color,
             lw=0.8,
             label=f'{label} error',
         )
+    for topic, x in s.get('external', {}).items():
+        ax.plot(x['t'], x['err'] * deg, color=x['color'], lw=0.8, ls='--', label=f'{topic} error')
     main = _labels(s)[0] if _labels(s) else None
     if main is not None and 'sigma' in s[main]:
         k = s[main]
@@ -522,7 +756,7 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
             k['t'],
             -3 * k['sigma'] * deg,
             3 * k['sigma'] * deg,
-            color=COLORS[main],
+            color=KINDS[main].color,
             alpha=0.15,
             label=f'{main} +/-3 sigma (published P)',
         )
@@ -536,11 +770,8 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
         ylabel='estimate - true [deg]',
         title=f'estimation error, chain {p0}',
     )
-    errs = [
-        np.abs(s[lb]['err'][s[lb]['t'] >= s['t_cut']])
-        for lb in _labels(s)
-        if lb in s and np.any(s[lb]['t'] >= s['t_cut'])
-    ]
+    rows = [s[lb] for lb in _labels(s)] + list(s.get('external', {}).values())
+    errs = [np.abs(x['err'][x['t'] >= s['t_cut']]) for x in rows if np.any(x['t'] >= s['t_cut'])]
     if errs:
         lim = (
             1.3
@@ -564,7 +795,7 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
             ax.plot(
                 s[label]['tb'],
                 s[label]['b'] * deg,
-                color=COLORS[label],
+                color=KINDS[label].color,
                 lw=1,
                 label=f'{label} b_hat',
             )
@@ -605,6 +836,11 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
                 names.append(f'{p}\n{label}')
                 rms.append(ch[label]['rms_error_rad'] * deg)
                 bounds.append(ch.get('farrenkopf_sigma_rad', float('nan')) * deg)
+        for topic, x in sp.get('external', {}).items():
+            a1.plot(x['t'], x['err'] * deg, lw=0.6, ls='--', label=f'{p} {topic}')
+            names.append(f'{p}\n{topic}')
+            rms.append(ch['external'][topic]['rms_error_rad'] * deg)
+            bounds.append(ch.get('farrenkopf_sigma_rad', float('nan')) * deg)
     a1.set(xlabel='simulation time [s]', ylabel='error [deg]', title='error per chain')
     if rms:
         lim = 3 * max(max(rms), 1e-6)
@@ -632,13 +868,15 @@ def _accel_bias_plot(ab: dict, chain: str, save) -> None:
     fig, axes = plt.subplots(rows, 1, figsize=(10, 2.6 * rows), sharex=True)
     for i, (ax, name) in enumerate(zip(axes, ('y', 'z'))):
         ax.plot(ab['t'], ab['true'][:, i] * mg, 'k', lw=2, label=f'true b_a{name}')
-        ax.plot(ab['t'], ab['b'][:, i] * mg, color=COLORS['bias_kalman'], lw=1, label='estimate')
+        ax.plot(
+            ab['t'], ab['b'][:, i] * mg, color=KINDS[ab['kind']].color, lw=1, label='estimate'
+        )
         if 'sigma' in ab:
             ax.fill_between(
                 ab['t'],
                 (ab['b'][:, i] - 3 * ab['sigma'][:, i]) * mg,
                 (ab['b'][:, i] + 3 * ab['sigma'][:, i]) * mg,
-                color=COLORS['bias_kalman'],
+                color=KINDS[ab['kind']].color,
                 alpha=0.15,
                 label='+/-3 sigma',
             )
@@ -646,7 +884,7 @@ def _accel_bias_plot(ab: dict, chain: str, save) -> None:
         ax.set(ylabel=f'b_a{name} [mg]')
         ax.legend(loc='upper right', fontsize=8)
         ax.grid(alpha=0.3)
-    axes[0].set_title(f'accelerometer bias (bias_kalman), chain {chain}')
+    axes[0].set_title(f'accelerometer bias ({ab["kind"]}), chain {chain}')
     if 'sigma' in ab:
         for i, name in enumerate(('y', 'z')):
             axes[2].semilogy(ab['t'], ab['sigma'][:, i] * mg, lw=1, label=f'sigma b_a{name}')
@@ -673,14 +911,14 @@ def explanations(metrics: dict) -> list[str]:
     """One sentence per non-complete or inconsistent figure (report.md)."""
     out = []
     for p, ch in metrics['chains'].items():
-        for label in ch.get('filters', LEGACY_FILTERS):
+        for label in ch.get('filters', graph.DEFAULT_FILTERS):
             e = ch.get(label) or {}
             frac = e.get('fraction_within_3sigma')
             if frac is not None and math.isfinite(frac) and frac < IN3SIGMA_FLOOR:
                 out.append(
                     f'`{p}` {label}: only {100 * frac:.1f} % of its errors lie within its '
                     'own +-3 sigma, so its published covariance leaves out an error it makes '
-                    '(for the course filter with `consider:=false`, the accelerometer bias: '
+                    '(for the plain course filter, kind `kalman`, the accelerometer bias: '
                     'docs/estimation.md section 1).'
                 )
             nt = e.get('nees_theta') or {}
@@ -689,7 +927,7 @@ def explanations(metrics: dict) -> list[str]:
             if m is not None and lo is not None and math.isfinite(m) and not lo <= m <= hi:
                 if m > hi:
                     side = 'above its band: the error is larger than P says'
-                elif label == 'complementary':
+                elif 'gyro_bias' not in KINDS[label].states:
                     side = (
                         'below its band: its P holds the spread of the offsets b tau and '
                         'h_c b_a over every sensor of the model, and on one sensor they are '
@@ -722,8 +960,32 @@ def explanations(metrics: dict) -> list[str]:
                     f'{ab.get("replay_error") or ab.get("replay_max_theta_diff_rad")}), '
                     'e.g. the node ran with non-default parameters or lost input.'
                 )
+    out += _external_notes(metrics)
     if not metrics['complete']:
         out.append(f'The bag is not complete: {metrics["warning"]}.')
+    return out
+
+
+def _external_notes(metrics: dict) -> list[str]:
+    """One sentence per external estimator whose published variance is inconsistent."""
+    out = []
+    for p, ch in metrics['chains'].items():
+        for topic, e in ch.get('external', {}).items():
+            frac = e.get('fraction_within_3sigma')
+            nt = e.get('nees_theta') or {}
+            m, (lo, hi) = nt.get('mean'), nt.get('band', (None, None))
+            if frac is not None and math.isfinite(frac) and frac < IN3SIGMA_FLOOR:
+                out.append(
+                    f'`{p}` `{topic}` (external): only {100 * frac:.1f} % of its errors lie '
+                    'within its own +-3 sigma: its orientation_covariance[0] is too small.'
+                )
+            if m is not None and lo is not None and math.isfinite(m) and not lo <= m <= hi:
+                side = 'above' if m > hi else 'below'
+                what = 'smaller' if m > hi else 'larger (conservative)'
+                out.append(
+                    f'`{p}` `{topic}` (external): tilt NEES {m:.3g} is {side} its 95 % band '
+                    f'[{lo:.3g}, {hi:.3g}]: its published variance is {what} than its error.'
+                )
     return out
 
 
@@ -732,6 +994,58 @@ def _fmt(x, scale=1.0, nd=4):
         return f'{float(x) * scale:.{nd}g}'
     except (TypeError, ValueError):
         return '-'
+
+
+def _external_table_row(p: str, ch: dict, topic: str, e: dict) -> str:
+    """The estimation-table row of an external estimator (no bias column; '-' if unscored)."""
+    deg = 180.0 / math.pi
+    lat = e.get('latency_ms') or {}
+    nt = e.get('nees_theta') or {}
+    band = nt.get('band') or [float('nan')] * 2
+    nees = f'{_fmt(nt.get("mean"), 1, 3)} [{_fmt(band[0], 1, 3)}, {_fmt(band[1], 1, 3)}]'
+    return (
+        f'| `{p}` | {ch["profile"]} | `{topic}` (external) | '
+        f'{_fmt(e.get("rms_error_rad"), deg)} | {_fmt(e.get("max_abs_error_rad"), deg)} | '
+        f'{_fmt(ch["farrenkopf_sigma_rad"], deg)} | {_fmt(e.get("rms_over_farrenkopf"))} | '
+        f'{_fmt(e.get("fraction_within_3sigma"))} | {nees if nt else "-"} | - | '
+        f'{_fmt(lat.get("p50"), 1, 3)}/{_fmt(lat.get("p95"), 1, 3)} |'
+    )
+
+
+def _external_section(metrics: dict) -> list[str]:
+    """report.md lines on the external estimators: what they are, and per topic the
+    messages, the samples left out and why, and whether it was scored."""
+    rows = [
+        (p, t, e) for p, ch in metrics['chains'].items() for t, e in ch.get('external', {}).items()
+    ]
+    if not rows:
+        return []
+    lines = [
+        '',
+        '## External estimators',
+        '',
+        'Rows `(external)` above: each sensor_msgs/Imu topic that carries an orientation '
+        "(orientation_covariance[0] != -1, quaternion not zero) and is not the graph's own, "
+        'and each `--estimator` topic, scored in the chain of its namespace '
+        '(metrics.json: `chains.<chain>.external.<topic>`).  theta = 2 atan2(q_x, q_w) '
+        'against the truth interpolated at its stamps; within 3 sigma and NEES use its '
+        'orientation_covariance[0] where it is finite and > 0; latency against the truth '
+        'of the same stamp.  Samples with no orientation, a non-finite or non-unit '
+        f"(| |q| - 1 | > {UNIT_TOLERANCE:g}) quaternion, or a stamp outside the truth's span "
+        'are left out and counted.',
+        '',
+        '| chain | topic | messages | raw input | lost (stamp gaps) | scored after cut | '
+        'left out | stopped early [s] | status |',
+        '|---|---|---|---|---|---|---|---|---|',
+    ]
+    for p, t, e in rows:
+        rej = ', '.join(f'{k} {n}' for k, n in (e.get('rejected') or {}).items()) or '-'
+        lines.append(
+            f'| `{p}` | `{t}` | {e.get("messages", "-")} | {e.get("raw_messages", "-")} | '
+            f'{e.get("lost", "-")} | {e.get("scored", "-")} | {rej} | '
+            f'{_fmt(e.get("stopped_early_s"), 1, 3)} | {e.get("error", "scored")} |'
+        )
+    return lines
 
 
 def _markdown(metrics: dict, files: list[str]) -> str:
@@ -748,7 +1062,7 @@ def _markdown(metrics: dict, files: list[str]) -> str:
         '|---|---|---|---|---|---|---|---|---|---|---|',
     ]
     for p, ch in metrics['chains'].items():
-        for label in ch.get('filters', LEGACY_FILTERS):
+        for label in ch.get('filters', graph.DEFAULT_FILTERS):
             e = ch.get(label)
             if not e:
                 continue
@@ -763,12 +1077,13 @@ def _markdown(metrics: dict, files: list[str]) -> str:
                 f'{nees} | {_fmt(e.get("bias_rms_error_rad_s"), deg)} | '
                 f'{_fmt(lat.get("p50"), 1, 3)}/{_fmt(lat.get("p95"), 1, 3)} |'
             )
+        lines += [_external_table_row(p, ch, t, e) for t, e in ch.get('external', {}).items()]
         lines.append(
             f'| `{p}` | {ch["profile"]} | accelerometer only | '
             f'{_fmt(ch["accel_only"]["rms_error_rad"], deg)} | | | | | | | |'
         )
     for p, ch in metrics['chains'].items():
-        for label in ch.get('filters', LEGACY_FILTERS):
+        for label in ch.get('filters', graph.DEFAULT_FILTERS):
             ab = (ch.get(label) or {}).get('accel_bias')
             if not ab:
                 continue
@@ -780,6 +1095,7 @@ def _markdown(metrics: dict, files: list[str]) -> str:
                 f' z {_fmt(sg[1], 1, 3)} mg; within +-3 sigma y {_fmt(fr[0], 1, 3)}, z '
                 f'{_fmt(fr[1], 1, 3)} (sigma from a replay of the raw IMU through the same core).'
             )
+    lines += _external_section(metrics)
     notes = explanations(metrics)
     if notes:
         lines += ['', '**Why some figures are not what a consistent filter gives:**', '']
@@ -822,8 +1138,11 @@ def _clean(o):
     return o
 
 
-def write_report(bag, out, settle=10.0, chains=None, force=False, run=None) -> dict:
-    """Analyse ``bag`` and write the report files into ``out``; returns the metrics."""
+def write_report(
+    bag, out, settle=10.0, chains=None, force=False, run=None, estimators=None
+) -> dict:
+    """Analyse ``bag`` and write the report files into ``out``; returns the metrics.
+    ``estimators``: external estimator topics to score besides those found."""
     bag, out = Path(bag), Path(out)
     if run is None:
         rj = (bag if bag.is_dir() else bag.parent).parent / 'run.json'
@@ -842,7 +1161,7 @@ def write_report(bag, out, settle=10.0, chains=None, force=False, run=None) -> d
             raise ReportError(
                 f'{out} already has report files {clash}; use --force to replace them'
             )
-    metrics, series = analyze(bag, run, settle, chains)
+    metrics, series = analyze(bag, run, settle, chains, estimators)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix='.report-', dir=out.parent))
     try:
@@ -872,9 +1191,17 @@ def main(argv=None) -> int:
     )
     p.add_argument('--chains', nargs='+', metavar='NS', help='only these chain namespaces')
     p.add_argument('--force', action='store_true', help='replace existing report files')
+    p.add_argument(
+        '--estimator',
+        action='append',
+        default=[],
+        metavar='TOPIC',
+        help='also score this sensor_msgs/Imu topic as an external estimator (repeatable; '
+        "every Imu topic with an orientation that is not the graph's own is scored anyway)",
+    )
     a = p.parse_args(argv)
     try:
-        m = write_report(a.bag, a.out, a.settle, a.chains, a.force)
+        m = write_report(a.bag, a.out, a.settle, a.chains, a.force, estimators=a.estimator)
     except ReportError as exc:
         print(f'balancin_report: error: {exc}', file=sys.stderr, flush=True)
         return 1
@@ -889,6 +1216,9 @@ def main(argv=None) -> int:
             f'chain {pfx} ({ch["profile"]}): RMS {rms}; '
             f'Farrenkopf sigma {_fmt(ch["farrenkopf_sigma_rad"], deg)} deg'
         )
+        for topic, e in ch.get('external', {}).items():
+            got = e.get('error') or f'RMS {_fmt(e["rms_error_rad"], deg)} deg'
+            print(f'  external {topic}: {got}')
     print(f'report: {Path(a.out) / "report.md"}')
     return 0
 
