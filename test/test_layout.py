@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from balancin_common import graph
+from balancin_kf.kinds import KINDS
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = sorted(p.parent.name for p in ROOT.glob('src/*/package.xml'))
@@ -153,6 +154,7 @@ DOCS = [
     ROOT / 'README.md',
     *sorted((ROOT / 'docs').glob('*.md')),
     *sorted(ROOT.glob('src/*/README.md')),
+    ROOT / 'examples' / 'README.md',
 ]
 
 
@@ -177,3 +179,18 @@ def test_readme_is_the_short_front_door():
     assert len(text.splitlines()) <= 260
     for needle in ('make demo', 'make test', 'ros2 topic echo', 'balancin_launch', 'docs/'):
         assert needle in text, needle
+
+
+def test_the_docs_kind_table_follows_the_registry():
+    """docs/kalman-filter.md lists every registered kind with its states and NIS dof, and
+    the README's --filters row names every kind."""
+    text = (ROOT / 'docs' / 'kalman-filter.md').read_text()
+    rows = dict(re.findall(r'^\| `(\w+)` \| (.*?) \|', text, flags=re.M))
+    for name, k in KINDS.items():
+        assert name in rows, f'docs/kalman-filter.md has no row for kind {name}'
+        table = re.search(rf'^\| `{name}` \| [^|]*\((\d)\) \| (\d) \|', text, flags=re.M)
+        assert table, name
+        assert (int(table[1]), int(table[2])) == (k.nees_dof, k.nis_dof), name
+    readme = (ROOT / 'README.md').read_text()
+    row = next(line for line in readme.splitlines() if line.startswith('| `--filters LIST`'))
+    assert all(f'`{name}`' in row for name in KINDS), row

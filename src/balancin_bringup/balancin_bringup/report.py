@@ -697,7 +697,7 @@ def analyze(
         t for t, named in found if named and estimator_chain(t, all_prefixes) not in prefixes
     ]
     if skipped:
-        _warn(metrics, f'--estimator {", ".join(skipped)}: chain not analysed (--chains)')
+        _warn(metrics, f'estimator {", ".join(skipped)}: chain not analysed (--chains)')
     return metrics, series
 
 
