@@ -115,7 +115,7 @@ def _stat(pid: int):
     return int(f[1]), int(f[11]) + int(f[12])
 
 
-def _argv(pid: int) -> list[str] | None:
+def process_argv(pid: int) -> list[str] | None:
     """The command line of a process (/proc/<pid>/cmdline), or None if it is gone."""
     try:
         return Path(f'/proc/{pid}/cmdline').read_bytes().decode(errors='replace').split('\0')
@@ -152,7 +152,7 @@ class CpuSampler(threading.Thread):
         self.halt = threading.Event()
         # a child seen between fork and exec still shows the launcher's command line:
         # it is labelled once it shows its own (seen: a filter counted as "python")
-        self._root_argv = _argv(root)
+        self._root_argv = process_argv(root)
 
     def run(self):
         while not self.halt.is_set():
@@ -172,7 +172,7 @@ class CpuSampler(threading.Thread):
 
     def _label(self, pid: int) -> None:
         """Name a child once it shows its own command line (it has exec'd)."""
-        argv = _argv(pid)
+        argv = process_argv(pid)
         if argv is None:
             self.labels[pid] = f'pid{pid}'
         elif argv != self._root_argv:

@@ -77,10 +77,10 @@ for i in range(20000):
     m.linear_acceleration_covariance[0] = 4e-3
     msgs.append(serialize_message(m))
 for m in msgs[:2000]:
-    node._take(m)
+    node._take(m)  # noqa: SLF001 - the take callback alone, without DDS
 c0 = time.process_time()
 for m in msgs[2000:]:
-    node._take(m)
+    node._take(m)  # noqa: SLF001 - the take callback alone, without DDS
 dt = time.process_time() - c0
 us = dt / 18000 * 1e6
 print(

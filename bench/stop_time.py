@@ -67,7 +67,7 @@ def one_run(a, workdir: str, i: int) -> dict:
         if not _wait_for_clock(100, CLOCK_WAIT):
             return {'run': i, 'error': f'no /clock within {CLOCK_WAIT:g} s'}
         time.sleep(a.run_for)
-        kids = {k: _graph.node_label(_graph._argv(k) or ['?']) for k in child_pids(proc.pid)}
+        kids = {k: _graph.node_label(_graph.process_argv(k) or ['?']) for k in child_pids(proc.pid)}
         proc.send_signal(getattr(signal, 'SIG' + a.signal))
         t0, gone = time.monotonic(), {}
         while proc.poll() is None:
