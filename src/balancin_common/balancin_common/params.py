@@ -7,9 +7,11 @@ range, read-only flag), validates the start-up values (raising
 node's ``main`` turns into a non-zero exit) and validates every runtime change
 in a set-parameters callback (``successful=False`` with the same message).
 
-Double parameters accept integers (``-p rate:=100``): they are declared with
-dynamic typing and coerced to float here, so a user typing a whole number does
-not kill the node.
+Double parameters accept integers (``-p rate:=100``, ``ros2 param set ... kp 20``): they
+are declared with dynamic typing (rclpy would refuse the integer override at start-up)
+and every integer given for them is turned into a double before rclpy stores it (a
+pre-set callback, and once after declaring), so a parameter never changes its type:
+``ros2 param get`` keeps answering "Double value is: 20.0".
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.exceptions import ParameterException
+from rclpy.parameter import Parameter
 
 from balancin_common.validate import Range
 
@@ -193,16 +196,41 @@ class ParameterTable:
         self._cross_check = cross_check
         self._on_change = on_change
         self.values: dict[str, Any] = {}
+        node.add_pre_set_parameters_callback(self._as_double)
         for spec in specs:
-            try:
-                param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
-            except ParameterException as exc:  # wrong type or outside the descriptor range
-                raise ParameterError(
-                    f"parameter '{spec.name}' must be {spec.range_text()}: {exc}"
-                ) from None
-            self.values[spec.name] = spec.check(param.value)
+            self.values[spec.name] = self._declare(node, spec)
         self._veto(self.values)
         node.add_on_set_parameters_callback(self._on_set)
+
+    @staticmethod
+    def _declare(node, spec: Spec):
+        """Declare ``spec`` and return its checked value; an integer start-up value of a
+        double parameter is stored as a double (set writable, then made read-only)."""
+        desc = spec.descriptor()
+        double = spec.value_kind is float
+        desc.read_only = spec.read_only and not double
+        try:
+            param = node.declare_parameter(spec.name, spec.default, desc)
+        except ParameterException as exc:  # wrong type or outside the descriptor range
+            raise ParameterError(
+                f"parameter '{spec.name}' must be {spec.range_text()}: {exc}"
+            ) from None
+        value = spec.check(param.value)
+        if double and param.type_ == Parameter.Type.INTEGER:
+            node.set_parameters([Parameter(spec.name, value=value)])
+        if desc.read_only != spec.read_only:
+            node.set_descriptor(spec.name, spec.descriptor())
+        return value
+
+    def _as_double(self, params: list) -> list:
+        """Pre-set callback: an integer for a double parameter becomes that double."""
+        out = []
+        for p in params:
+            spec = self._specs.get(p.name)
+            if spec is not None and spec.value_kind is float and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, value=float(p.value))
+            out.append(p)
+        return out
 
     def __getitem__(self, name):
         return self.values[name]
