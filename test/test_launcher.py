@@ -146,12 +146,29 @@ def test_bad_parameter_fails_with_its_name(tmp_path):
         (['--rate', '0'], '--rate must be > 0'),
         (['--nodes', 'sim,warp'], "unknown node(s) ['warp']"),
         (['--chain', 'nocolon'], '--chain must be NS:PROFILE'),
+        (['--profile', 'nosuch'], "unknown IMU profile 'nosuch'; valid: 3dm_gx1"),
+        (['--chain', 'a:nosuch'], "unknown IMU profile 'nosuch'"),
+        (['--rate', '300'], '--rate must divide the physics rate 1000 Hz'),
     ],
 )
 def test_bad_options(args, needle):
     proc = _launch(*args)
     out, _ = proc.communicate(timeout=30)
     assert proc.returncode != 0 and needle in out
+
+
+def test_a_node_refusing_its_parameter_is_the_last_word(tmp_path):
+    """The other nodes, interrupted while they start, print no tracebacks; the failed
+    node's reason closes the output."""
+    params = tmp_path / 'params.yaml'
+    params.write_text('/**:\n  ros__parameters: {}\n')  # --params: the node checks --rate
+    proc = _launch('--params', str(params), '--rate', '300', '--duration', '3')
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 2, out
+    lines = out.strip().splitlines()
+    assert 'Traceback' not in out and 'KeyboardInterrupt' not in out, out
+    assert "failed (exit code 2): [ERROR] invalid parameter: parameter 'output_rate'" in lines[-1]
+    assert len(lines) <= 8, out
 
 
 def test_single_process_runs_and_stops_on_duration():

@@ -25,6 +25,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import NoReturn
 
@@ -33,7 +34,10 @@ from balancin_bringup.container import Member, command, run_nodes
 from balancin_bringup.progress import ClockWatcher, ProgressLine
 from balancin_common import dds, graph, process_exit
 from balancin_common.readiness import format_readers
+from balancin_common.runtime import EXIT_INTERRUPTED
+from balancin_imu.catalog import profile_names
 from balancin_kf.kinds import KINDS
+from balancin_sim.seesaw import SeesawParams
 
 
 @dataclass
@@ -268,9 +272,28 @@ def parse_args(argv=None) -> argparse.Namespace:
     if len({ns for ns, _ in chains}) != len(chains):
         p.error('--chain namespaces must be distinct')
     a.chains = chains or [('', a.profile)]
+    _check_before_start(p, a)
     if a.record and os.path.exists(a.record):
         p.error(f'--record: {a.record} exists; choose a new directory (nothing is overwritten)')
     return a
+
+
+def _check_before_start(p: argparse.ArgumentParser, a: argparse.Namespace) -> None:
+    """Refuse, before any node starts, what a node would refuse at start-up: an unknown
+    profile, a rate that does not divide the physics rate (unless --params may change it).
+    A node's refusal would bury its one line among the others' interrupted start-ups."""
+    known = profile_names()
+    for _, profile in a.chains:
+        if profile not in known:
+            p.error(f'unknown IMU profile {profile!r}; valid: {", ".join(known)}')
+    physics = SeesawParams().physics_rate
+    if a.rate is not None and not a.params:
+        steps = physics / a.rate
+        if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+            p.error(
+                f'--rate must divide the physics rate {physics:g} Hz into whole steps '
+                f'(e.g. 1000, 500, 250, 200, 100, 50), got {a.rate:g}'
+            )
 
 
 #: the launcher's log line when the simulator reached its duration (a reader of
@@ -467,6 +490,8 @@ class Child:
         self.spec = (sim or specs)[0]
         self.label = '+'.join(s.label for s in specs)
         self.out = out
+        self.tail: deque[str] = deque(maxlen=3)  # its last lines, for a failure summary
+        self.held: list[str] | None = None  # lines kept back while the graph stops (hold)
         if len(specs) == 1:
             cmd = self.spec.argv(params_file)
         else:
@@ -488,7 +513,28 @@ class Child:
     def _pump(self):
         prefix = f'[{self.label}] '
         for raw in iter(self.proc.stdout.readline, b''):
-            self.out.write_line(prefix + raw.decode(errors='replace'))
+            line = raw.decode(errors='replace')
+            if line.strip():
+                self.tail.append(line.rstrip())
+            if self.held is not None:
+                self.held.append(prefix + line)
+            else:
+                self.out.write_line(prefix + line)
+
+    def hold(self) -> None:
+        """Keep this child's further output back (see :meth:`release`)."""
+        self.held = []
+
+    def release(self) -> int:
+        """After it exited: print the held lines, unless SIGINT ended it (its interrupted
+        start-up is noise beside another node's failure); the number of lines dropped."""
+        self.pump.join(timeout=1.0)
+        held, self.held = self.held or [], None
+        if self.proc.returncode in (-signal.SIGINT, EXIT_INTERRUPTED):
+            return len(held)
+        for line in held:
+            self.out.write_line(line)
+        return 0
 
     def signal(self, sig):
         if self.proc.poll() is None:
@@ -546,7 +592,7 @@ class Launcher:
         children = [Child(g, self.params_file, env, self.out, self.drain) for g in self.processes]
         sim = next(c for c in children if c.spec.module == KNOWN['sim'][1])
         watcher = ClockWatcher(self.rate, sim.spec.namespace) if self.out.enabled else None
-        code, t0 = 0, time.monotonic()
+        code, t0, failed = 0, time.monotonic(), None
         try:
             while not self._stop_within(0.05):
                 if watcher is not None:
@@ -561,17 +607,18 @@ class Launcher:
                         self._stop_within(self.drain if len(sim.specs) == 1 else 0.0)
                     else:
                         self.log(f'[balancin_launch] {sim.label} exited with code {code}')
+                        failed = sim
                     break
                 dead = [c for c in children if c.proc.poll() is not None]
                 for c in [c for c in dead if self._may_respawn(c, sim)]:
                     children[children.index(c)] = self._respawn(c, env)
                     dead.remove(c)
                 if dead:
-                    c = dead[0]
-                    code = c.proc.returncode or 1
+                    failed = dead[0]
+                    code = failed.proc.returncode or 1
                     self.log(
-                        f'[balancin_launch] {c.label} died unexpectedly '
-                        f'(exit code {c.proc.returncode}); stopping the graph'
+                        f'[balancin_launch] {failed.label} died unexpectedly '
+                        f'(exit code {failed.proc.returncode}); stopping the graph'
                     )
                     break
                 if wall_limit is not None and time.monotonic() - t0 > wall_limit:
@@ -581,10 +628,31 @@ class Launcher:
         finally:
             if watcher is not None:
                 self.out.finish()
+            for c in children if failed is not None else ():
+                if c is not failed:
+                    c.hold()
             code = self._stop(children, code)
             if watcher is not None:  # after the children: its teardown must not delay theirs
                 watcher.close()
+            if failed is not None:  # its words last, below the others' stopping
+                self._summarise(children, failed)
         return 1 if code < 0 else code
+
+    def _summarise(self, children, failed) -> None:
+        """After a node failed: the others' held output (dropped if SIGINT ended them),
+        then the failed node's last lines, so that its reason is the last thing printed."""
+        dropped = {c.label: c.release() for c in children if c is not failed}
+        dropped = {k: n for k, n in dropped.items() if n}
+        if dropped:
+            self.log(
+                '[balancin_launch] not shown: the interrupted start-up output of '
+                + ', '.join(f'{k} ({n} lines)' for k, n in dropped.items())
+            )
+        failed.pump.join(timeout=1.0)
+        self.log(
+            f'[balancin_launch] {failed.label} failed (exit code '
+            f'{failed.proc.returncode}): ' + ' | '.join(failed.tail)
+        )
 
     @staticmethod
     def _wait(children, seconds: float) -> None:

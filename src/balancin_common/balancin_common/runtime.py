@@ -72,6 +72,7 @@ CLOCK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1000
 )
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_PARAMETER = 0, 1, 2
+EXIT_INTERRUPTED = 130  # stopped by SIGINT before it ran (the shell's 128 + 2)
 SPIN_SLICE = 0.1  # s, wall: one bounded spin between checks of the stop flag
 FINAL_REPORT_WAIT = 1.0  # s
 
@@ -216,9 +217,13 @@ def spin_until_done(executor, nodes, drain: float = 0.0, teardown_limit=None) ->
     except (KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_OK
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        teardown(executor, nodes, code, teardown_limit)
+        # the flag handlers stay through the teardown: a second Ctrl-C during the final
+        # reports must not raise KeyboardInterrupt in them (the deadline bounds a hang)
+        try:
+            teardown(executor, nodes, code, teardown_limit)
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
     return code
 
 
@@ -355,6 +360,9 @@ def run_nodes(build, args=None, drain: float = 0.0) -> NoReturn:
         nodes = start_node(build, args)
     except SystemExit as exc:
         process_exit.exit_now(exc.code)
+    except KeyboardInterrupt:  # stopped while starting (the launcher stopping the graph)
+        rclpy.try_shutdown()
+        process_exit.exit_now(EXIT_INTERRUPTED)
     spin_process(nodes, drain)
 
 
