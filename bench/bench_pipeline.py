@@ -66,7 +66,8 @@ def main(argv=None):
     m = int(min(20.0, a.duration) * a.rate)
     sim = Simulation(output_rate=a.rate)
     t0 = time.perf_counter()
-    sim.run(m / a.rate)
+    for _ in range(m):  # the node's path: one output per call, the same compiled loop
+        sim.advance_to_next_output()
     stream = (time.perf_counter() - t0) / m
     sim = Simulation(output_rate=a.rate)
     t0 = time.perf_counter()
@@ -74,7 +75,7 @@ def main(argv=None):
     bat = (time.perf_counter() - t0) / n
     fig.update(sim_stream_us=stream * 1e6, sim_batch_us=bat * 1e6, sim_ratio=stream / bat)
     print(
-        f'simulator: Simulation.run {stream * 1e6:.1f} us/output (on {m} outputs), run_batch '
+        f'simulator: advance_to_next_output {stream * 1e6:.1f} us/output (on {m} outputs), run_batch '
         f'{bat * 1e6:.3f} us/output (all fields) -> {stream / bat:.0f}x'
     )
     modes = ('serial', 'overlap', 'threads', 'process', 'process_threads')

@@ -33,8 +33,9 @@ Batch (:meth:`ImuErrorModel.generate`) and streaming (:meth:`ImuErrorModel.step`
 are bit-identical for the same seed: all random terms are produced in fixed
 blocks of ``block_size`` samples aligned to absolute sample indices (the
 block is computed identically whatever the caller's chunking), and the
-input-dependent part uses only element-wise IEEE operations (no BLAS,
-no transcendental functions), which give the same bits on one row as on many.
+input-dependent part is one kernel, ``apply_rows`` (compiled with numba when
+importable; BALANCIN_NO_JIT=1 runs the same source as Python), that both call:
+over one row for ``step``, over each block segment for ``generate``.
 """
 
 from __future__ import annotations
@@ -47,10 +48,9 @@ from typing import Mapping
 import numpy as np
 from scipy.signal import lfilter
 
-from balancin_common.jit import HAVE_JIT
+from balancin_common.jit import jit
 
 from .catalog import SensorProfile, load_profile, validate
-from .error_kernel import apply_rows
 
 STATIC_BIAS_MODES = ('random_sign', 'gaussian', 'navego')
 
@@ -101,6 +101,64 @@ def _six(profile: SensorProfile, name: str) -> np.ndarray:
     return np.concatenate([profile.gyro.axis(name), profile.accel.axis(name)])
 
 
+@jit
+def apply_rows(w, f, pos, m, bias, white, off, flags, axis, wo, fo, bias_g, bias_a, sat_counts):
+    """The input-dependent part (module docstring) of rows pos .. pos+m-1 of the true
+    w, f (N, 3), with rows off .. off+m-1 of the block's bias and white (B, 6), into
+    wo, fo (and the bias into bias_g, bias_a if flags[6]); sat_counts (6,) counts the
+    clipped samples (NaN passes through, uncounted).  flags: misalignment, scale
+    factor, nonlinearity, white, saturation, quantisation (axes with lsb > 0), want
+    bias; ``axis`` rows: E0, E1, E2 (columns of E in the axis' triad, base t), gain
+    1 + s, k / R, R, lsb, lowest and highest code."""
+    mis, use_sf, use_nl, use_white, use_sat, use_q, want_bias = (
+        flags[0], flags[1], flags[2], flags[3], flags[4], flags[5], flags[6],
+    )  # fmt: skip
+    E0, E1, E2, gain, nl, rng, lsb, qlo, qhi = (
+        axis[0], axis[1], axis[2], axis[3], axis[4], axis[5], axis[6], axis[7], axis[8],
+    )  # fmt: skip
+    x = np.empty(6)
+    for r in range(m):
+        row = pos + r
+        k = off + r
+        for j in range(3):
+            x[j] = w[row, j]
+            x[3 + j] = f[row, j]
+        for i in range(6):
+            t = 0 if i < 3 else 3
+            u = x[i]
+            if mis:
+                u = x[i] + ((x[t] * E0[i] + x[t + 1] * E1[i]) + x[t + 2] * E2[i])
+            if use_sf:
+                u = u * gain[i]
+            if use_nl:
+                u = u + nl[i] * (u * u)
+            u = u + bias[k, i]
+            if use_white:
+                u = u + white[k, i]
+            if use_sat:
+                if abs(u) > rng[i]:
+                    sat_counts[i] += 1
+                if u > rng[i]:
+                    u = rng[i]
+                if u < -rng[i]:
+                    u = -rng[i]
+            if use_q and lsb[i] > 0.0:
+                code = np.rint(u / lsb[i])
+                if code > qhi[i]:
+                    code = qhi[i]
+                if code < qlo[i]:
+                    code = qlo[i]
+                u = code * lsb[i]
+            if i < 3:
+                wo[row, i] = u
+            else:
+                fo[row, i - 3] = u
+        if want_bias:
+            for j in range(3):
+                bias_g[row, j] = bias[k, j]
+                bias_a[row, j] = bias[k, 3 + j]
+
+
 class ImuErrorModel:
     """Corrupt true angular rate [rad/s] and specific force [m/s^2] (imu_link).
 
@@ -149,41 +207,36 @@ class ImuErrorModel:
         e[:, [0, 1, 2], [0, 1, 2]] = 0.0
         self._use_mis = bool(opt.misalignment and np.any(e != 0.0))
         self._E = e if self._use_mis else np.zeros((2, 3, 3))
-        # 6-wide form: u_i = x_i + ((x_c0 E[i,0] + x_c1 E[i,1]) + x_c2 E[i,2]) where
-        # c_j is column j of the same triad (gyro 0..2, accel 3..5)
-        self._Ecol = [np.concatenate([self._E[0][:, j], self._E[1][:, j]]) for j in range(3)]
-        self._Eidx = [np.array([j, j, j, 3 + j, 3 + j, 3 + j]) for j in range(3)]
+        # the per-axis constants of apply_rows: E0, E1, E2 are the columns of E (of
+        # the axis' own triad: gyro 0..2, accel 3..5), then gain, nl, R, lsb, qlo, qhi
+        ax = np.zeros((9, 6))
+        ax[0:3] = np.concatenate([self._E[0], self._E[1]]).T
 
         # ---- scale factor / nonlinearity --------------------------------
         sf = _six(p, 'scale_factor')
-        self._use_sf = bool(opt.scale_factor and np.any(sf != 0.0))
-        self._gain = 1.0 + sf
+        use_sf = bool(opt.scale_factor and np.any(sf != 0.0))
+        ax[3] = 1.0 + sf
         rng6 = _six(p, 'range')
         nl = _six(p, 'nonlinearity')
-        self._use_nl = bool(opt.nonlinearity and np.any(nl != 0.0))
+        use_nl = bool(opt.nonlinearity and np.any(nl != 0.0))
         with np.errstate(divide='ignore', invalid='ignore'):
-            self._nl = np.where(nl != 0.0, nl / rng6, 0.0)
+            ax[4] = np.where(nl != 0.0, nl / rng6, 0.0)
 
         # ---- saturation / quantisation ----------------------------------
-        self._range = rng6
-        self._use_sat = bool(opt.saturation and np.any(np.isfinite(rng6)))
+        ax[5] = rng6
+        use_sat = bool(opt.saturation and np.any(np.isfinite(rng6)))
         bits = np.concatenate(
             [
                 np.broadcast_to(np.asarray(p.gyro.bits), 3),
                 np.broadcast_to(np.asarray(p.accel.bits), 3),
             ]
         ).astype(int)
-        self._bits = bits
-        qcols = np.flatnonzero(bits > 0) if opt.quantisation else np.array([], dtype=int)
-        self._qcols = qcols
-        self._use_q = qcols.size > 0
-        self._lsb = np.zeros(6)
-        self._lsb[qcols] = 2.0 * rng6[qcols] / np.exp2(bits[qcols].astype(float))
-        self._qlo = -np.exp2(bits[qcols] - 1.0)
-        self._qhi = np.exp2(bits[qcols] - 1.0) - 1.0
+        q = np.flatnonzero(bits > 0) if opt.quantisation else np.array([], dtype=int)
+        ax[6, q] = 2.0 * rng6[q] / np.exp2(bits[q].astype(float))
+        ax[7, q] = -np.exp2(bits[q] - 1.0)
+        ax[8, q] = np.exp2(bits[q] - 1.0) - 1.0
+        self._axis = ax
         self._sat_counts = np.zeros(6, dtype=np.int64)
-        self._neg_range = -rng6
-        self._q_all = qcols.size == 6
 
         # ---- Gauss-Markov instability -----------------------------------
         sig = _six(p, 'bias_instability')
@@ -209,6 +262,9 @@ class ImuErrorModel:
         nd = _six(p, 'noise_density')
         self._sigma_d = nd / math.sqrt(dt) if opt.white else np.zeros(6)
         self._use_white = bool(np.any(self._sigma_d > 0))
+        # apply_rows' flags, without and with the bias output
+        flags = [self._use_mis, use_sf, use_nl, self._use_white, use_sat, q.size > 0]
+        self._flags = (np.array(flags + [False]), np.array(flags + [True]))
 
         self._rng_gm = rng['gm_drive']
         self._rng_rw = rng['rrw_drive']
@@ -220,9 +276,6 @@ class ImuErrorModel:
         self._n = 0  # samples produced
         self._last_bias = None
         self._drive = np.empty((6, B))  # scratch for the GM / RRW driving noise
-        # the compiled batch pass (error_kernel): per-axis quantisation limits
-        self._qlo6, self._qhi6 = np.zeros(6), np.zeros(6)
-        self._qlo6[qcols], self._qhi6[qcols] = self._qlo, self._qhi
         self._no_white = np.zeros((1, 6))
 
     # ------------------------------------------------------------------
@@ -264,99 +317,29 @@ class ImuErrorModel:
         self._off = 0
 
     # ------------------------------------------------------------------
-    # input-dependent part: element-wise only (same bits for 1 or N rows)
+    # input-dependent part: apply_rows over block segments
     # ------------------------------------------------------------------
-    def _apply(self, x: np.ndarray, bias: np.ndarray, white) -> np.ndarray:
-        if self._use_mis:
-            c, k = self._Ecol, self._Eidx
-            u = x + ((x[:, k[0]] * c[0] + x[:, k[1]] * c[1]) + x[:, k[2]] * c[2])
-        else:
-            u = x.copy()
-        if self._use_sf:
-            u *= self._gain
-        if self._use_nl:
-            u += self._nl * (u * u)
-        u += bias
-        if white is not None:
-            u += white
-        if self._use_sat:
-            over = np.abs(u) > self._range
-            self._sat_counts += over[0] if over.shape[0] == 1 else np.count_nonzero(over, axis=0)
-            np.minimum(u, self._range, out=u)
-            np.maximum(u, self._neg_range, out=u)
-        if self._use_q:
-            if self._q_all:
-                code = np.rint(u / self._lsb)
-                np.minimum(code, self._qhi, out=code)
-                np.maximum(code, self._qlo, out=code)
-                np.multiply(code, self._lsb, out=u)
-            else:
-                q = self._qcols
-                lsb = self._lsb[q]
-                code = np.minimum(np.maximum(np.rint(u[:, q] / lsb), self._qlo), self._qhi)
-                u[:, q] = code * lsb
-        return u
-
     def _run(self, w: np.ndarray, f: np.ndarray, want_bias: bool):
-        """Batch over (N, 3) inputs a block at a time; results go straight to the
-        (N, 3) outputs (fresh memory is what costs here).  Each block segment goes
-        through the compiled pass (error_kernel.apply_rows) with the JIT, else
-        through the numpy pass ``_apply`` (the same bits)."""
+        """(N, 3) inputs a block at a time through apply_rows; results go straight
+        to the (N, 3) outputs (fresh memory is what costs here)."""
         n = w.shape[0]
         wo, fo = np.empty_like(w), np.empty_like(f)
-        bias_out = (np.empty_like(w), np.empty_like(f)) if want_bias else None
-        segment = self._compiled_segment if HAVE_JIT else self._numpy_segment
-        seg = segment(w, f, wo, fo, bias_out)
-        pos = 0
+        bg, ba = (np.empty_like(w), np.empty_like(f)) if want_bias else (wo, fo)
+        flags, pos = self._flags[want_bias], 0
         while pos < n:
             if self._off >= self.block_size:
                 self._next_block()
             m = min(self.block_size - self._off, n - pos)
-            seg(pos, m)
+            white = self._no_white if self._blk_white is None else self._blk_white
+            apply_rows(
+                w, f, pos, m, self._blk_bias, white, self._off, flags, self._axis, wo, fo,
+                bg, ba, self._sat_counts,
+            )  # fmt: skip
             self._last_bias = self._blk_bias[self._off + m - 1]
             self._off += m
             pos += m
         self._n += n
-        return wo, fo, bias_out
-
-    def _numpy_segment(self, w, f, wo, fo, bias_out):
-        """seg(pos, m): rows pos..pos+m-1 through ``_apply``; the inputs are gathered
-        into a cache-sized (B, 6) buffer instead of stacking an (N, 6) copy."""
-        xb = np.empty((self.block_size, 6))
-
-        def seg(pos, m):
-            sl, rows = slice(self._off, self._off + m), slice(pos, pos + m)
-            xb[:m, :3] = w[rows]
-            xb[:m, 3:] = f[rows]
-            b = self._blk_bias[sl]
-            wh = None if self._blk_white is None else self._blk_white[sl]
-            u = self._apply(xb[:m], b, wh)
-            wo[rows] = u[:, :3]
-            fo[rows] = u[:, 3:]
-            if bias_out is not None:
-                bias_out[0][rows] = b[:, :3]
-                bias_out[1][rows] = b[:, 3:]
-
-        return seg
-
-    def _compiled_segment(self, w, f, wo, fo, bias_out):
-        """seg(pos, m): rows pos..pos+m-1 through error_kernel.apply_rows."""
-        flags = np.array(
-            [self._use_mis, self._use_sf, self._use_nl, self._use_white, self._use_sat,
-             self._use_q, bias_out is not None],
-        )  # fmt: skip
-        bg, ba = bias_out if bias_out is not None else (wo, fo)  # unused without bias
-        E0, E1, E2 = self._Ecol
-
-        def seg(pos, m):
-            white = self._no_white if self._blk_white is None else self._blk_white
-            apply_rows(
-                w, f, pos, m, self._blk_bias, white, self._off, flags, E0, E1, E2,
-                self._gain, self._nl, self._range, self._lsb, self._qlo6, self._qhi6,
-                wo, fo, bg, ba, self._sat_counts,
-            )  # fmt: skip
-
-        return seg
+        return wo, fo, ((bg, ba) if want_bias else None)
 
     @staticmethod
     def _check(w_true, f_true):
@@ -385,19 +368,10 @@ class ImuErrorModel:
 
     def step(self, w_true, f_true):
         """Streaming: one sample; ``w_true[3]``, ``f_true[3]`` -> ``(w, f)``."""
-        x = np.empty((1, 6))
-        x[0, :3] = w_true
-        x[0, 3:] = f_true
-        if self._off >= self.block_size:
-            self._next_block()
-        o = self._off
-        b = self._blk_bias[o : o + 1]
-        wh = None if self._blk_white is None else self._blk_white[o : o + 1]
-        y = self._apply(x, b, wh)
-        self._last_bias = self._blk_bias[o]
-        self._off = o + 1
-        self._n += 1
-        return y[0, :3].copy(), y[0, 3:].copy()
+        w = np.array(w_true, dtype=float).reshape(1, 3)
+        f = np.array(f_true, dtype=float).reshape(1, 3)
+        wo, fo, _ = self._run(w, f, False)
+        return wo[0], fo[0]
 
     def _current_bias(self) -> np.ndarray:
         if self._last_bias is None:  # nothing produced yet: bias of sample 0
@@ -430,7 +404,7 @@ class ImuErrorModel:
 
     def lsb(self):
         """Quantisation step ``(gyro[3], accel[3])``; 0 where quantisation is off."""
-        return self._lsb[:3].copy(), self._lsb[3:].copy()
+        return self._axis[6, :3].copy(), self._axis[6, 3:].copy()
 
     def saturation_counts(self):
         """Cumulative numbers of saturated samples per axis ``(gyro[3], accel[3])``."""

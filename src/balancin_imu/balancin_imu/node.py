@@ -272,7 +272,7 @@ class ImuNode(GraphNode):
         self.sub = self.create_subscription(
             Imu,
             TRUTH_TOPIC,
-            self.guarded(self._take),
+            self.guarded(self.take),
             INPUT_QOS,
             raw=True,
         )
@@ -298,7 +298,7 @@ class ImuNode(GraphNode):
         )
 
     # -- input ----------------------------------------------------------------
-    def _take(self, data: bytes) -> None:
+    def take(self, data: bytes) -> None:
         """One serialised ground-truth sample, accepted or not; lockstep hears that it
         was taken."""
         self.received += 1

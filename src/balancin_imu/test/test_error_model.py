@@ -11,7 +11,6 @@ import math
 import numpy as np
 import pytest
 
-from balancin_imu import error_model
 from balancin_imu.catalog import load_profile
 from balancin_imu.error_model import ErrorOptions, ImuErrorModel
 
@@ -322,36 +321,17 @@ def test_input_validation():
         ImuErrorModel('nope', 0.01)
 
 
-@pytest.mark.parametrize(
-    'overrides,options',
-    [
-        ({}, None),
-        ({'gyro.bits': [16, 0, 12], 'accel.bits': 0, 'gyro.nonlinearity': 1e-3}, None),
-        ({}, {'white': False, 'misalignment': False, 'saturation': False}),
-        ({'accel.bits': [0, 14, 0]}, {'quantisation': True, 'scale_factor': False}),
-    ],
-    ids=['catalog', 'partial_quantisation', 'terms_off', 'one_quantised_axis'],
-)
-def test_compiled_batch_pass_equals_the_numpy_pass_bit_for_bit(monkeypatch, overrides, options):
-    """error_kernel.apply_rows against ImuErrorModel._apply on the same blocks, with
-    saturated, huge, infinite and NaN inputs (both give the same bits, NaN where NaN)."""
-    if not error_model.HAVE_JIT:
-        pytest.skip('numba not installed: only the numpy pass exists')
-    p = load_profile('3dm_gx1', overrides) if overrides else _full_profile()
-    w, f = _inputs(5000, seed=8)
-    w[10], f[11] = [math.nan, 1e308, -math.inf], [math.inf, math.nan, -1e308]
-    w[4000:4010] *= 1e3  # deep saturation
-    compiled = ImuErrorModel(p, 0.001, seed=4, options=options, block_size=1024)
-    numpy_pass = ImuErrorModel(p, 0.001, seed=4, options=options, block_size=1024)
-    a = compiled.generate_with_bias(w[:3000], f[:3000]) + compiled.generate_with_bias(
-        w[3000:], f[3000:]
-    )
-    monkeypatch.setattr(error_model, 'HAVE_JIT', False)
-    b = numpy_pass.generate_with_bias(w[:3000], f[:3000]) + numpy_pass.generate_with_bias(
-        w[3000:], f[3000:]
-    )
-    for x, y in zip(a, b):
-        np.testing.assert_array_equal(x, y)  # NaN == NaN here, every other bit equal
-    for x, y in zip(compiled.saturation_counts(), numpy_pass.saturation_counts()):
-        assert np.array_equal(x, y)
-    assert np.array_equal(compiled.gyro_bias(), numpy_pass.gyro_bias())
+def test_non_finite_inputs_saturate_or_pass_through_on_their_axis():
+    """inf and 1e308 clip to +-R (quantised, counted); NaN stays NaN on its axis and
+    is not counted; the other axes are untouched (no misalignment here)."""
+    p = load_profile('ideal', {'gyro.range': 1.0, 'gyro.bits': 8, 'accel.range': 10.0})
+    m = ImuErrorModel(p, 0.01, seed=0)
+    w = np.array([[math.inf, -1e308, math.nan], [0.25, math.nan, -math.inf]])
+    f = np.array([[math.nan, 3.0, -math.inf], [1e308, -2.0, 0.5]])
+    wm, fm = m.generate(w, f)
+    lsb = m.lsb()[0][0]
+    want_w = [[1.0 - lsb, -1.0, math.nan], [0.25, math.nan, -1.0]]  # top code 127 LSB
+    np.testing.assert_array_equal(wm, want_w)
+    np.testing.assert_array_equal(fm, [[math.nan, 3.0, -10.0], [10.0, -2.0, 0.5]])
+    assert [c.tolist() for c in m.saturation_counts()] == [[1, 1, 1], [1, 0, 1]]
+    np.testing.assert_array_equal(m.step(w[1], f[1])[0], want_w[1])

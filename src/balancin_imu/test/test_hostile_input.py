@@ -59,7 +59,7 @@ def test_imu_node_counts_every_rejection_and_publishes_finite(ros, executor, msg
         for forced, w, f, fr, n in msgs:
             t += 10_000_000
             data = serialize_message(_truth(forced if forced is not None else t, w, f, fr))
-            node._take(data if n is None else data[:n])
+            node.take(data if n is None else data[:n])
         assert not node.done.done(), 'a callback failed'
         assert node.received == len(msgs) == node.published + sum(node.rejected.values())
         assert node.rejected['malformed'] == sum(n is not None for *_, n in msgs)

@@ -444,7 +444,7 @@ def test_overrides_reach_the_model_and_ints_are_accepted(ros):
 
 def test_every_parameter_is_read_only(ros):
     node = _imu_node()
-    names = [n for n in node._parameters if n not in RCLPY_OWN]
+    names = [n for n in node.list_parameters([], 0).names if n not in RCLPY_OWN]
     assert len(names) == len(SPECS) + 20
     assert all(node.describe_parameter(n).read_only for n in names)
     res = node.set_parameters([Parameter('latency', value=0.5)])
@@ -463,7 +463,11 @@ def _flatten(d, prefix=''):
 def test_config_file_lists_every_parameter_with_its_default(ros):
     cfg = _flatten(yaml.safe_load(CONFIG.read_text())['balancin_imu']['ros__parameters'])
     node = _imu_node()
-    declared = {n: node.get_parameter(n).value for n in node._parameters if n not in RCLPY_OWN}
+    declared = {
+        n: node.get_parameter(n).value
+        for n in node.list_parameters([], 0).names
+        if n not in RCLPY_OWN
+    }
     node.destroy_node()
     assert set(cfg) == set(declared)
     for k, v in declared.items():

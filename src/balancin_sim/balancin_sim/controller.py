@@ -32,9 +32,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
+from balancin_common.jit import jit
 from balancin_common.validate import check_range
 
-from .seesaw import SeesawParams
+from .seesaw import SeesawParams, StateSlot
 
 ANTI_WINDUP_MODES = ('back_calculation', 'conditional', 'none')
 
@@ -90,12 +93,51 @@ class PidGains:
         return self.kp / self.ki if self.kp > 0 else 1.0
 
 
+@jit
+def thrust_mix(u, c):
+    """Torque u [N m] mixed into clipped thrusts (T1, T2) [N]; ``c`` is
+    PidController.coefficients."""
+    dt = u / (2 * c[8])
+    return min(max(c[7] + dt, c[9]), c[10]), min(max(c[7] - dt, c[9]), c[10])
+
+
+@jit
+def pid_update(theta, theta_ref, integral, derivative, prev_theta, c):
+    """One control step (module docstring) on the angle, reference and previous angle
+    [rad], from the integral and derivative states [N m]; ``c`` is
+    PidController.coefficients.  Returns the new (integral, derivative,
+    proportional, u_unsaturated, u, T1, T2)."""
+    kp, ki, kd, tf, aw, tt, u_max, h = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[11]
+    error = theta_ref - theta
+    proportional = kp * error
+    derivative = (tf * derivative - kd * (theta - prev_theta)) / (tf + h)
+    v = proportional + integral + derivative
+    u = min(max(v, -u_max), u_max)
+    inc = ki * error
+    if aw == 0 and math.isfinite(tt):  # back-calculation
+        inc += (u - v) / tt
+    elif aw == 1 and u != v:  # conditional: no integration further into saturation
+        if error * v > 0:
+            inc = 0.0
+    t1, t2 = thrust_mix(u, c)
+    return integral + h * inc, derivative, proportional, v, u, t1, t2
+
+
 class PidController:
-    """PID on the true angle, output as per-rotor thrust commands [N]."""
+    """PID on the true angle, output as per-rotor thrust commands [N].
+
+    State attributes (read-only by convention) integral, derivative, proportional,
+    u_unsaturated, u [N m], held in the float array ``state`` in this order, then
+    the previous angle and whether there is one (the layout simulation.closed_loop
+    uses).  ``coefficients``: kp, ki, kd, Tf, anti-windup mode (its index in
+    ANTI_WINDUP_MODES), Tt, u_max, T0, arm length, thrust limits, h.
+    """
+
+    integral, derivative, proportional = StateSlot(0), StateSlot(1), StateSlot(2)
+    u_unsaturated, u = StateSlot(3), StateSlot(4)
 
     def __init__(self, gains: PidGains | None = None, params: SeesawParams | None = None):
         self.params = params if params is not None else SeesawParams()
-        self._h = self.params.dt
         self.set_gains(gains if gains is not None else PidGains())
         self.reset()
 
@@ -110,54 +152,26 @@ class PidController:
         self.gains = gains
         self.base_thrust = float(t0)
         self.u_max = 2 * p.arm_length * min(p.thrust_max - t0, t0 - p.thrust_min)
-        self._tt = gains.effective_tracking_time()
+        g = gains
+        self.coefficients = np.array(
+            [g.kp, g.ki, g.kd, g.derivative_filter, ANTI_WINDUP_MODES.index(g.anti_windup),
+             g.effective_tracking_time(), self.u_max, self.base_thrust, p.arm_length,
+             p.thrust_min, p.thrust_max, p.dt],
+            dtype=float,
+        )  # fmt: skip
 
     def reset(self) -> None:
         """Clear the integral, derivative and previous-measurement states."""
-        self.integral = 0.0
-        self.derivative = 0.0
-        self.proportional = 0.0
-        self.u = 0.0
-        self.u_unsaturated = 0.0
-        self._prev_theta = None
-
-    def _update_derivative(self, theta: float) -> float:
-        """Filtered derivative term on the measurement [N m]."""
-        g = self.gains
-        if self._prev_theta is None:
-            self._prev_theta = theta
-        d_theta = theta - self._prev_theta
-        self._prev_theta = theta
-        tf = g.derivative_filter
-        self.derivative = (tf * self.derivative - g.kd * d_theta) / (tf + self._h)
-        return self.derivative
-
-    def _update_integral(self, error: float, v: float, u: float) -> None:
-        """Advance the integral state with the selected anti-windup."""
-        g = self.gains
-        inc = g.ki * error
-        if g.anti_windup == 'back_calculation' and math.isfinite(self._tt):
-            inc += (u - v) / self._tt
-        elif g.anti_windup == 'conditional' and u != v:
-            if error * v > 0:  # error pushes further into saturation
-                inc = 0.0
-        self.integral += self._h * inc
+        self.state = np.zeros(7)
 
     def update(self, theta: float, theta_ref: float) -> tuple[float, float]:
         """One control step: angle and reference [rad] -> (T1, T2) [N]."""
-        error = theta_ref - theta
-        self.proportional = self.gains.kp * error
-        d = self._update_derivative(theta)
-        v = self.proportional + self.integral + d
-        u = min(max(v, -self.u_max), self.u_max)
-        self._update_integral(error, v, u)
-        self.u_unsaturated, self.u = v, u
-        return self.thrusts(u)
+        s, theta = self.state, float(theta)
+        prev = s[5] if s[6] else theta
+        *s[:5], t1, t2 = pid_update(theta, float(theta_ref), s[0], s[1], prev, self.coefficients)
+        s[5], s[6] = theta, 1.0
+        return t1, t2
 
     def thrusts(self, u: float) -> tuple[float, float]:
         """Mix torque u [N m] into clipped thrusts (T1, T2) [N]."""
-        p = self.params
-        dt = u / (2 * p.arm_length)
-        t1 = min(max(self.base_thrust + dt, p.thrust_min), p.thrust_max)
-        t2 = min(max(self.base_thrust - dt, p.thrust_min), p.thrust_max)
-        return t1, t2
+        return thrust_mix(float(u), self.coefficients)

@@ -28,9 +28,9 @@ Output convention (interval mean)
 ---------------------------------
 An integrating MEMS IMU (and most data sheets) defines the sample stamped
 ``t_k`` as the *mean* over the sample interval ``(t_{k-1}, t_k]`` of length
-``T``: delta-angle / T and delta-velocity / T.  :func:`interval_mean_reading`
-gives that output from the physics sub-steps ``t_{k-1} = s_0 < ... < s_n =
-t_k``::
+``T``: delta-angle / T and delta-velocity / T.  The simulation
+(simulation.closed_loop and Simulation.run) gives that output from the physics
+sub-steps ``t_{k-1} = s_0 < ... < s_n = t_k``::
 
     gyro_x = (th(t_k) - th(t_{k-1})) / T                      exact
     f_y    = g <sin th> - r <omega^2>                          trapezoid
@@ -51,6 +51,7 @@ from typing import NamedTuple
 import numpy as np
 
 from balancin_common.constants import STANDARD_GRAVITY
+from balancin_common.jit import jit
 
 
 class ImuReading(NamedTuple):
@@ -66,8 +67,26 @@ class ImuReading(NamedTuple):
     specific_force: np.ndarray
 
 
+@jit
+def reading(theta, omega, alpha, r, g):
+    """Perfect IMU at ``r`` [m] along body +y at one instant (module docstring):
+    ``(q_x, q_w, gyro_x, f_y, f_z)``, the other components being 0."""
+    half = 0.5 * theta
+    f_y = g * math.sin(theta) - r * omega * omega
+    return math.sin(half), math.cos(half), omega, f_y, g * math.cos(theta) + r * alpha
+
+
+@jit
+def interval_mean(theta0, omega0, theta, omega, mean_sin, mean_cos, mean_w2, T, r, g):
+    """Interval-mean ``(gyro_x, f_y, f_z)`` (module docstring) of an interval of T [s]
+    from theta, omega at its start and end and the trapezoid means of sin(theta),
+    cos(theta) and omega^2 over its sub-steps."""
+    f_z = g * mean_cos + r * (omega - omega0) / T
+    return (theta - theta0) / T, g * mean_sin - r * mean_w2, f_z
+
+
 def imu_reading(theta, omega, alpha, r: float = 0.0, g: float = STANDARD_GRAVITY) -> ImuReading:
-    """Perfect IMU reading for an IMU at ``r`` [m] along body +y.
+    """Perfect IMU reading (``reading``) for an IMU at ``r`` [m] along body +y.
 
     Args:
         theta: angle [rad], scalar or array.
@@ -86,53 +105,16 @@ def imu_reading(theta, omega, alpha, r: float = 0.0, g: float = STANDARD_GRAVITY
         np.asarray(omega, dtype=float),
         np.asarray(alpha, dtype=float),
     )
+    qx, qw, gx, fy, fz = np.vectorize(reading, otypes=[float] * 5)(th, w, a, float(r), float(g))
     zero = np.zeros_like(th)
-    half = 0.5 * th
-    quat = np.stack([np.sin(half), zero, zero, np.cos(half)], axis=-1)
-    gyro = np.stack([w, zero, zero], axis=-1)
-    f_y = g * np.sin(th) - r * w * w
-    f_z = g * np.cos(th) + r * a
-    force = np.stack([zero, f_y, f_z], axis=-1)
-    return ImuReading(quat, gyro, force)
+    return ImuReading(
+        np.stack([qx, zero, zero, qw], axis=-1),
+        np.stack([gx, zero, zero], axis=-1),
+        np.stack([zero, fy, fz], axis=-1),
+    )
 
 
 def mount_position(theta, r: float):
     """World position [m] of the mount point ``r`` along body +y."""
     th = np.asarray(theta, dtype=float)
     return np.stack([np.zeros_like(th), r * np.cos(th), r * np.sin(th)], axis=-1)
-
-
-def interval_mean_reading(
-    theta, omega, h: float, r: float = 0.0, g: float = STANDARD_GRAVITY
-) -> ImuReading:
-    """Interval-mean IMU output from sub-step samples (module docstring).
-
-    Args:
-        theta: angles [rad] at the sub-step instants s_0 .. s_n (n >= 1),
-            equally spaced by ``h``; s_0 = t_{k-1}, s_n = t_k.
-        omega: rates [rad/s] at the same instants.
-        h: sub-step [s]; the interval is T = n h.
-        r: mount distance from the pivot along body +y [m].
-        g: gravitational acceleration [m/s^2].
-
-    Returns:
-        ImuReading of shapes (4,), (3,), (3,): orientation at t_k (an
-        instant, like the ground truth), mean body rate and mean specific
-        force over (t_{k-1}, t_k].
-    """
-    th = np.asarray(theta, dtype=float)
-    w = np.asarray(omega, dtype=float)
-    if th.ndim != 1 or th.shape != w.shape or th.size < 2:
-        raise ValueError('theta and omega must be 1-D, same length >= 2')
-    n = th.size - 1
-    T = n * float(h)
-
-    def mean(x):  # trapezoid mean over the n sub-steps
-        return (0.5 * (x[0] + x[-1]) + x[1:-1].sum()) / n
-
-    half = 0.5 * th[-1]
-    quat = np.array([math.sin(half), 0.0, 0.0, math.cos(half)])
-    gyro = np.array([(th[-1] - th[0]) / T, 0.0, 0.0])
-    f_y = g * mean(np.sin(th)) - r * mean(w * w)
-    f_z = g * mean(np.cos(th)) + r * (w[-1] - w[0]) / T
-    return ImuReading(quat, gyro, np.array([0.0, f_y, f_z]))

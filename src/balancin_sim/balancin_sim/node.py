@@ -503,12 +503,18 @@ class SimulatorNode(GraphNode):
             return math.inf
         return (self._sim0 + rtf * (now - self._wall0)) * self.params['output_rate']
 
+    @property
+    def wall_origin(self) -> float | None:
+        """Monotonic wall time [s] of simulated time 0 at the current pacing (None
+        before the start)."""
+        return self._wall0
+
     def _on_ack(self) -> None:
         """Lockstep: a consumer moved on; publish what the window now allows."""
         if self._wall0 is not None:
             self._on_tick()
 
-    def _missing(self) -> list[str]:
+    def missing(self) -> list[str]:
         """What the start still waits for, in words (empty = start)."""
         v = self.params.values
         out = []
@@ -531,7 +537,7 @@ class SimulatorNode(GraphNode):
         now = time.monotonic()
         if self._start_at is None:
             v = self.params.values
-            missing = self._missing()
+            missing = self.missing()
             if not missing:
                 self._start_at = now + v['start_delay']
             elif now - self._created > v['start_timeout']:

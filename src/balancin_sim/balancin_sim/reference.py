@@ -40,16 +40,32 @@ def _non_negative(name, value):
 
 
 class _Profile:
-    """Base: vectorises the scalar ``value(t)`` of each profile."""
+    """Base: ``value(t)`` of each profile, applied to each element of an array
+    unless the profile's ``value`` is element-wise numpy (``elementwise``)."""
+
+    elementwise = False
 
     def value(self, t: float) -> float:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def __call__(self, t):
         if np.ndim(t) == 0:
-            return self.value(float(t))
+            return float(self.value(float(t)))
         arr = np.asarray(t, dtype=float)
+        if self.elementwise:
+            return np.asarray(self.value(arr), dtype=float)
         return np.vectorize(self.value, otypes=[float])(arr)
+
+
+def evaluate(reference, t: np.ndarray) -> np.ndarray:
+    """theta_ref [rad] at an array of times ``t`` [s] of a profile, or of any
+    callable theta_ref(t) of a scalar time (called once per element)."""
+    if isinstance(reference, _Profile):  # finite by construction
+        return reference(t)
+    out = np.array([float(reference(x)) for x in t.tolist()], dtype=float)
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f'reference must be finite, got {out[~np.isfinite(out)][0]!r}')
+    return out
 
 
 @dataclass(frozen=True)
@@ -57,12 +73,13 @@ class Hold(_Profile):
     """Constant reference ``value`` [rad]."""
 
     value_rad: float = 0.0
+    elementwise = True
 
     def __post_init__(self):
         object.__setattr__(self, 'value_rad', _finite('value', self.value_rad))
 
     def value(self, t):
-        return self.value_rad
+        return np.full(np.shape(t), self.value_rad)
 
 
 @dataclass(frozen=True)
@@ -72,13 +89,14 @@ class Step(_Profile):
     t0: float = 1.0
     before: float = 0.0
     after: float = math.radians(10.0)
+    elementwise = True
 
     def __post_init__(self):
         for name in ('t0', 'before', 'after'):
             object.__setattr__(self, name, _finite(name, getattr(self, name)))
 
     def value(self, t):
-        return self.before if t < self.t0 else self.after
+        return np.where(t < self.t0, self.before, self.after)
 
 
 @dataclass(frozen=True)
@@ -89,6 +107,7 @@ class Square(_Profile):
     amplitude: float = math.radians(10.0)
     period: float = 8.0
     offset: float = 0.0
+    elementwise = True
 
     def __post_init__(self):
         object.__setattr__(self, 'amplitude', _finite('amplitude', self.amplitude))
@@ -96,8 +115,7 @@ class Square(_Profile):
         object.__setattr__(self, 'offset', _finite('offset', self.offset))
 
     def value(self, t):
-        phase = t % self.period
-        sign = 1.0 if phase < 0.5 * self.period else -1.0
+        sign = np.where(np.mod(t, self.period) < 0.5 * self.period, 1.0, -1.0)
         return self.offset + sign * self.amplitude
 
 

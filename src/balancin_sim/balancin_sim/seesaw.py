@@ -54,6 +54,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from balancin_common.constants import STANDARD_GRAVITY
+from balancin_common.jit import jit
 from balancin_common.validate import check_range
 
 
@@ -143,17 +144,57 @@ def linear_flow_coefficients(damping: float, inertia: float, h: float):
     return e, phi1, phi2
 
 
+class StateSlot:
+    """Attribute ``name`` of an object whose state is the float array ``obj.state``:
+    reads element ``index`` as a float, writes it in place."""
+
+    def __init__(self, index: int):
+        self.index = index
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else float(obj.state[self.index])
+
+    def __set__(self, obj, value):
+        obj.state[self.index] = value
+
+
+@jit
+def seesaw_step(theta, omega, thrust1, thrust2, t1_cmd, t2_cmd, tau_d, c):
+    """One physics step (module docstring) from the state and the thrust commands [N]
+    with the disturbance torque tau_d [N m] held over it; ``c`` is Seesaw.coefficients.
+    Returns the new (theta, omega, alpha, tau, thrust1, thrust2)."""
+    arm, tmin, tmax, lag, inertia, kick, e, phi1, phi2, h = (
+        c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9],
+    )  # fmt: skip
+    thrust1 += lag * (min(max(t1_cmd, tmin), tmax) - thrust1)
+    thrust2 += lag * (min(max(t2_cmd, tmin), tmax) - thrust2)
+    tau = arm * (thrust1 - thrust2)
+    acc = (tau + tau_d) / inertia
+    w = omega - kick * math.sin(theta)
+    theta_new = theta + (phi1 * w + phi2 * acc)
+    w = e * w + phi1 * acc
+    omega_new = w - kick * math.sin(theta_new)
+    return theta_new, omega_new, (omega_new - omega) / h, tau, thrust1, thrust2
+
+
 class Seesaw:
     """Fixed-step, deterministic simulator of the seesaw.
 
-    State attributes (read-only by convention):
+    State attributes (read-only by convention), held in the float array ``state``
+    in this order (the layout ``seesaw_step`` and simulation.closed_loop use):
         theta [rad], omega [rad/s], alpha [rad/s^2] (mean over last step),
-        thrust1, thrust2 [N] (actual thrusts after the motor lag),
         tau [N m]: rotor torque l (T1 - T2) applied during the last step
             (actuator effort; excludes damping, gravity and disturbance),
-        tau_disturbance [N m]: disturbance torque of the last step,
-        step_count: number of steps taken; t = step_count / physics_rate.
+        thrust1, thrust2 [N] (actual thrusts after the motor lag),
+        tau_disturbance [N m]: disturbance torque of the last step;
+    and step_count: number of steps taken; t = step_count / physics_rate.
+    ``coefficients`` holds the constants of ``seesaw_step``: arm length, thrust
+    limits, motor-lag factor 1 - exp(-h / tau_m), inertia, half kick h mgd / (2 J),
+    e, phi1, phi2 and h.
     """
+
+    theta, omega, alpha = StateSlot(0), StateSlot(1), StateSlot(2)
+    tau, thrust1, thrust2, tau_disturbance = StateSlot(3), StateSlot(4), StateSlot(5), StateSlot(6)
 
     def __init__(
         self, params: SeesawParams | None = None, theta0: float = 0.0, omega0: float = 0.0
@@ -161,12 +202,13 @@ class Seesaw:
         self.params = params if params is not None else SeesawParams()
         self.params.validate()
         p = self.params
-        self._h = p.dt
-        self._e, self._phi1, self._phi2 = linear_flow_coefficients(p.damping, p.inertia, self._h)
-        if p.motor_time_constant > 0:
-            self._lag = -math.expm1(-self._h / p.motor_time_constant)
-        else:
-            self._lag = 1.0
+        h = p.dt
+        lag = -math.expm1(-h / p.motor_time_constant) if p.motor_time_constant > 0 else 1.0
+        kick = 0.5 * h * p.pendulum_mgd / p.inertia
+        e, phi1, phi2 = linear_flow_coefficients(p.damping, p.inertia, h)
+        self.coefficients = np.array(
+            [p.arm_length, p.thrust_min, p.thrust_max, lag, p.inertia, kick, e, phi1, phi2, h]
+        )
         self.reset(theta0, omega0)
 
     def reset(self, theta0: float = 0.0, omega0: float = 0.0) -> None:
@@ -177,13 +219,8 @@ class Seesaw:
         """
         check_range('theta0', theta0)
         check_range('omega0', omega0)
-        self.theta = float(theta0)
-        self.omega = float(omega0)
-        self.alpha = 0.0
-        self.thrust1 = self.params.thrust_min
-        self.thrust2 = self.params.thrust_min
-        self.tau = 0.0
-        self.tau_disturbance = 0.0
+        tmin = self.params.thrust_min
+        self.state = np.array([theta0, omega0, 0.0, 0.0, tmin, tmin, 0.0], dtype=float)
         self.step_count = 0
         self._rng = np.random.default_rng(self.params.disturbance_seed)
 
@@ -196,35 +233,21 @@ class Seesaw:
         """Change the disturbance torque standard deviation [N m] live."""
         self.params = replace(self.params, disturbance_std=float(std))
 
-    def _update_thrusts(self, t1_cmd: float, t2_cmd: float) -> None:
-        """Apply thrust limits and the exact first-order motor lag."""
-        p = self.params
-        for name, v in (('T1_cmd', t1_cmd), ('T2_cmd', t2_cmd)):
-            if not math.isfinite(v):
-                raise ValueError(f'{name} must be finite, got {v!r}')
-        c1 = min(max(t1_cmd, p.thrust_min), p.thrust_max)
-        c2 = min(max(t2_cmd, p.thrust_min), p.thrust_max)
-        self.thrust1 += self._lag * (c1 - self.thrust1)
-        self.thrust2 += self._lag * (c2 - self.thrust2)
+    def disturbances(self, n: int) -> np.ndarray:
+        """The disturbance torques [N m] of the next ``n`` steps (drawn from the generator)."""
+        std = self.params.disturbance_std
+        return std * self._rng.standard_normal(n) if std > 0 else np.zeros(n)
 
     def step(self, t1_cmd: float, t2_cmd: float) -> None:
         """Advance one physics step with thrust commands T1, T2 [N]."""
-        p = self.params
-        h = self._h
-        self._update_thrusts(float(t1_cmd), float(t2_cmd))
-        self.tau = p.arm_length * (self.thrust1 - self.thrust2)
-        if p.disturbance_std > 0:
-            self.tau_disturbance = p.disturbance_std * self._rng.standard_normal()
-        else:
-            self.tau_disturbance = 0.0
-        u = (self.tau + self.tau_disturbance) / p.inertia
-        kick = 0.5 * h * p.pendulum_mgd / p.inertia
-        omega_old = self.omega
-        w = omega_old - kick * math.sin(self.theta)
-        self.theta += self._phi1 * w + self._phi2 * u
-        w = self._e * w + self._phi1 * u
-        self.omega = w - kick * math.sin(self.theta)
-        self.alpha = (self.omega - omega_old) / h
+        for name, v in (('T1_cmd', t1_cmd), ('T2_cmd', t2_cmd)):
+            if not math.isfinite(v):
+                raise ValueError(f'{name} must be finite, got {v!r}')
+        x = self.state
+        x[6] = self.disturbances(1)[0]
+        x[:6] = seesaw_step(
+            x[0], x[1], x[4], x[5], float(t1_cmd), float(t2_cmd), x[6], self.coefficients
+        )
         self.step_count += 1
 
     def energy(self) -> float:

@@ -6,14 +6,23 @@ reference at the current time, commands thrusts, and the plant advances one
 step.  Every ``decimation = physics_rate / output_rate`` steps a frozen
 ``Sample`` is produced.  Time is exact: ``t = step_count / physics_rate``.
 
+One implementation: ``closed_loop`` (compiled with numba when importable;
+BALANCIN_NO_JIT=1 forces plain Python) runs the steps of
+controller.pid_update and seesaw.seesaw_step and the perfect IMU of each
+output (kinematics.reading / interval_mean), for one output
+(``advance_to_next_output``, the ROS node) or for all of ``run`` at once.  The
+reference of every step and the disturbance torques are drawn on arrays
+first (``Generator.standard_normal(n)`` gives the same numbers as n scalar
+draws), so any chunking of a run gives the same bits.
+
 IMU output convention (``imu_output``):
 
 * ``"mean"`` (default): the perfect IMU sample stamped t_k is the mean over
   the output interval (t_{k-1}, t_k] -- delta-angle / T and delta-velocity
   / T, as integrating MEMS IMUs define their output -- computed from the
-  ``decimation`` physics sub-steps (kinematics.interval_mean_reading).
+  ``decimation`` physics sub-steps (kinematics, "Output convention").
   This is the convention the filters of balancin_kf integrate.
-* ``"instantaneous"``: the value at t_k (kinematics.imu_reading).  During a
+* ``"instantaneous"``: the value at t_k (kinematics.reading).  During a
   step (large alpha) its gyro differs from the interval mean by about
   alpha T / 2, i.e. the integrated angle by alpha T^2 / 2 per sample.
 
@@ -29,12 +38,13 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from balancin_common.jit import jit
 from balancin_common.validate import check_range
 
-from .controller import PidController, PidGains
-from .kinematics import imu_reading, interval_mean_reading
-from .reference import default_reference
-from .seesaw import Seesaw, SeesawParams
+from .controller import PidController, PidGains, pid_update
+from .kinematics import interval_mean, reading
+from .reference import default_reference, evaluate
+from .seesaw import Seesaw, SeesawParams, seesaw_step
 
 
 @dataclass(frozen=True)
@@ -85,6 +95,64 @@ def decimation_for(physics_rate: float, output_rate: float) -> int:
     return int(n)
 
 
+@jit
+def closed_loop(x, xc, s, sc, ref, dist, dec, io, out):
+    """Physics steps k = 0 .. len(dist) - 1 with reference ref[k] [rad] and disturbance
+    torque dist[k] [N m]; every ``dec`` steps write output j, out[:, j] = the Sample
+    fields theta, omega, alpha, effort, thrust1, thrust2, then q_x, q_w, gyro_x, f_y,
+    f_z of the perfect IMU: kinematics.interval_mean if io[3] (with io[2] = T) else
+    kinematics.reading, at r = io[0] with g = io[1]; the quaternion (0 otherwise) of
+    every output if io[4], else only of the last.  x, s: the Seesaw and PidController
+    ``state`` arrays, updated in place; xc, sc: their ``coefficients``.
+    """
+    r, g, T, mean, every_q = io[0], io[1], io[2], io[3] != 0.0, io[4] != 0.0
+    theta, omega, alpha, tau, thr1, thr2, tau_d = x[0], x[1], x[2], x[3], x[4], x[5], x[6]
+    integ, deriv, prop, v, u = s[0], s[1], s[2], s[3], s[4]
+    prev = s[5] if s[6] != 0.0 else theta
+    last_j = dist.shape[0] // dec - 1
+    j = 0
+    th0 = om0 = a_sin = a_cos = a_w2 = 0.0
+    for k in range(dist.shape[0]):
+        if k % dec == 0:  # an output interval starts: its first end point, half weight
+            th0, om0 = theta, omega
+            a_sin = 0.5 * math.sin(theta)
+            a_cos = 0.5 * math.cos(theta)
+            a_w2 = 0.5 * omega * omega
+        integ, deriv, prop, v, u, c1, c2 = pid_update(theta, ref[k], integ, deriv, prev, sc)
+        prev = theta
+        tau_d = dist[k]
+        theta, omega, alpha, tau, thr1, thr2 = seesaw_step(
+            theta, omega, thr1, thr2, c1, c2, tau_d, xc
+        )
+        if (k + 1) % dec:
+            a_sin += math.sin(theta)
+            a_cos += math.cos(theta)
+            a_w2 += omega * omega
+            continue
+        qx = qw = gx = fy = fz = 0.0
+        if not mean or every_q or j == last_j:
+            qx, qw, gx, fy, fz = reading(theta, omega, alpha, r, g)
+        if mean:
+            a_sin += 0.5 * math.sin(theta)
+            a_cos += 0.5 * math.cos(theta)
+            a_w2 += 0.5 * omega * omega
+            gx, fy, fz = interval_mean(
+                th0, om0, theta, omega, a_sin / dec, a_cos / dec, a_w2 / dec, T, r, g
+            )
+        out[0, j], out[1, j], out[2, j], out[3, j] = theta, omega, alpha, tau
+        out[4, j], out[5, j], out[6, j], out[7, j] = thr1, thr2, qx, qw
+        out[8, j], out[9, j], out[10, j] = gx, fy, fz
+        j += 1
+    x[0], x[1], x[2], x[3], x[4], x[5], x[6] = theta, omega, alpha, tau, thr1, thr2, tau_d
+    s[0], s[1], s[2], s[3], s[4] = integ, deriv, prop, v, u
+    if dist.shape[0]:
+        s[5], s[6] = prev, 1.0
+
+
+#: the first rows of closed_loop's ``out``: Sample fields
+_OUT = ('theta', 'omega', 'alpha', 'effort', 'thrust1', 'thrust2')
+
+
 class Simulation:
     """Seesaw closed loop with decimated output.
 
@@ -114,7 +182,7 @@ class Simulation:
         if imu_output not in IMU_OUTPUTS:
             raise ValueError(f'imu_output must be one of {IMU_OUTPUTS}, got {imu_output!r}')
         self.imu_output = imu_output
-        self._mean_imu = None  # (step_count, ImuReading) of the last interval
+        self._last = None  # (step_count, closed_loop's out column) of the last output
         self.params = params if params is not None else SeesawParams()
         self.decimation = decimation_for(self.params.physics_rate, output_rate)
         self.output_rate = self.params.physics_rate / self.decimation
@@ -126,6 +194,11 @@ class Simulation:
         self._ref_start = 0
         if reference is not None:
             self.set_reference(reference)
+        # closed_loop's io: IMU offset, g, output interval, mean?, every quaternion?
+        mean = self.imu_output == 'mean'
+        io = [self.imu_offset, self.params.g, self.decimation / self.params.physics_rate, mean]
+        self._io = {q: np.array(io + [q], dtype=float) for q in (False, True)}
+        self._loop(0, self.decimation, np.empty((11, 0)))  # compile or load the kernel now
 
     @property
     def t(self) -> float:
@@ -157,75 +230,85 @@ class Simulation:
         self.plant.set_disturbance_std(std)
         self.params = self.plant.params
 
+    def _loop(self, steps: int, dec: int, out: np.ndarray, every_q: bool = True) -> np.ndarray:
+        """``steps`` physics steps of closed_loop writing ``out``; returns the
+        reference at steps k0 .. k0 + steps (k0 the first)."""
+        pl, c, p = self.plant, self.controller, self.params
+        k0 = pl.step_count
+        tau = (np.arange(k0, k0 + steps + 1) - self._ref_start) / p.physics_rate
+        ref = evaluate(self._reference, tau)
+        io = self._io[every_q]
+        closed_loop(
+            pl.state,
+            pl.coefficients,
+            c.state,
+            c.coefficients,
+            ref,
+            pl.disturbances(steps),
+            dec,
+            io,
+            out,
+        )
+        pl.step_count += steps
+        return ref
+
     def step(self) -> None:
         """One physics step: control update then plant step."""
-        k = self.plant.step_count
-        t1, t2 = self.controller.update(self.plant.theta, self.reference_at(k))
-        self.plant.step(t1, t2)
+        self._loop(1, 1, np.empty((11, 1)))
+
+    def _row(self) -> list:
+        """closed_loop's ``out`` column of the current state: the last output's when
+        that is the current state (its interval-mean IMU), else the instant's."""
+        last, s = self._last, self.plant
+        if last is not None and last[0] == s.step_count:
+            return last[1]
+        imu = reading(s.theta, s.omega, s.alpha, self.imu_offset, self.params.g)
+        return [*s.state[:6].tolist(), *imu]
+
+    def _sample(self, row: list, reference: float) -> Sample:
+        th, om, al, effort, t1, t2, qx, qw, gx, fy, fz = row
+        return Sample(
+            self.plant.t, th, om, al, effort, reference, t1, t2,
+            (qx, 0.0, 0.0, qw), (gx, 0.0, 0.0), (0.0, fy, fz),
+        )  # fmt: skip
 
     def sample(self) -> Sample:
         """Sample of the current state without advancing."""
-        s = self.plant
-        mean = self._mean_imu
-        if mean is not None and mean[0] == s.step_count:
-            q, w, f = mean[1]
-        else:
-            q, w, f = imu_reading(s.theta, s.omega, s.alpha, self.imu_offset, self.params.g)
-        return Sample(
-            t=s.t,
-            theta=s.theta,
-            omega=s.omega,
-            alpha=s.alpha,
-            effort=s.tau,
-            reference=self.reference_at(s.step_count),
-            thrust1=s.thrust1,
-            thrust2=s.thrust2,
-            imu_quaternion=tuple(float(x) for x in q),
-            imu_gyro=tuple(float(x) for x in w),
-            imu_specific_force=tuple(float(x) for x in f),
-        )
+        return self._sample(self._row(), self.reference_at(self.plant.step_count))
 
     def advance_to_next_output(self) -> Sample:
         """Run ``decimation`` physics steps and return the new Sample."""
-        if self.imu_output == 'instantaneous':
-            for _ in range(self.decimation):
-                self.step()
-            return self.sample()
-        p = self.plant
-        th, om = [p.theta], [p.omega]
-        for _ in range(self.decimation):
-            self.step()
-            th.append(p.theta)
-            om.append(p.omega)
-        self._mean_imu = (
-            p.step_count,
-            interval_mean_reading(th, om, self.params.dt, self.imu_offset, self.params.g),
-        )
-        return self.sample()
+        out = np.empty((11, 1))
+        ref = self._loop(self.decimation, self.decimation, out)
+        self._last = (self.plant.step_count, out[:, 0].tolist())
+        return self._sample(self._last[1], float(ref[-1]))
 
-    def run(self, duration: float, include_initial: bool = True) -> dict:
+    def run(self, duration: float, include_initial: bool = True, fields=SAMPLE_FIELDS) -> dict:
         """Run for ``duration`` [s] and return a dict of numpy arrays.
 
         ``round(duration * output_rate)`` outputs are produced (the current
         state first when ``include_initial``).  Keys are the Sample field
-        names; scalars give shape (N,), the IMU vectors (N, 4) / (N, 3).
+        names wanted (``fields``, all by default; fewer skips their work);
+        scalars give shape (N,), the IMU vectors (N, 4) / (N, 3).
         """
         check_range('duration', duration, 0.0)
+        unknown = set(fields) - set(SAMPLE_FIELDS)
+        if unknown:
+            raise ValueError(f'unknown fields {sorted(unknown)}; valid: {SAMPLE_FIELDS}')
+        p, dec = self.params, self.decimation
         n = int(round(duration * self.output_rate))
-        samples = [self.sample()] if include_initial else []
-        samples += [self.advance_to_next_output() for _ in range(n)]
-        return _stack(samples)
-
-
-_VECTOR_FIELDS = {'imu_quaternion': 4, 'imu_gyro': 3, 'imu_specific_force': 3}
-
-
-def _stack(samples) -> dict:
-    """Dict of arrays from a list of Samples (vectors as (N, k))."""
-    out = {}
-    for name in SAMPLE_FIELDS:
-        arr = np.array([getattr(s, name) for s in samples], dtype=float)
-        if name in _VECTOR_FIELDS:
-            arr = arr.reshape(len(samples), _VECTOR_FIELDS[name])
-        out[name] = arr
-    return out
+        k0, off = self.plant.step_count, int(include_initial)
+        out = np.empty((11, n + off))
+        if include_initial:
+            out[:, 0] = self._row()
+        ref = self._loop(n * dec, dec, out[:, off:], 'imu_quaternion' in fields)
+        if n:
+            self._last = (self.plant.step_count, out[:, -1].tolist())
+        idx = dec * np.arange(1 - off, n + 1)  # output step offsets from k0
+        res = dict(zip(_OUT, out), t=(k0 + idx) / p.physics_rate, reference=ref[idx])
+        zero = np.zeros(n + off)
+        if 'imu_quaternion' in fields:
+            res['imu_quaternion'] = np.stack([out[6], zero, zero, out[7]], axis=-1)
+        res['imu_gyro'] = np.stack([out[8], zero, zero], axis=-1)
+        res['imu_specific_force'] = np.stack([zero, out[9], out[10]], axis=-1)
+        return {name: res[name] for name in fields}

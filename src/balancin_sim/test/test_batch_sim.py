@@ -1,4 +1,5 @@
-"""run_batch (batch.py) equals Simulation.run sample for sample."""
+"""Simulation.run in one call, in chunks, and output by output (the ROS node's
+advance_to_next_output) gives the same bits: one compiled loop, whatever the chunking."""
 
 import math
 
@@ -30,21 +31,30 @@ CASES = {
         theta0=0.05,
         omega0=-0.1,
     ),
+    'instantaneous_lambda_reference': dict(
+        reference=lambda t: 0.1 if t < 1.0 else -0.05,
+        imu_output='instantaneous',
+        imu_offset=0.2,
+    ),
 }
 
 
 @pytest.mark.parametrize('case', sorted(CASES))
-def test_batch_equals_streaming(case):
-    a, b = Simulation(**CASES[case]), Simulation(**CASES[case])
-    duration = 9.0
-    ref = a.run(duration)
-    got = run_batch(b, duration)
-    assert set(got) == set(SAMPLE_FIELDS)
+def test_one_run_chunks_and_outputs_give_the_same_bits(case):
+    whole, chunked, outputs = (Simulation(**CASES[case]) for _ in range(3))
+    ref = whole.run(3.0)
+    assert set(ref) == set(SAMPLE_FIELDS) and ref['t'][-1] == 3.0
+    parts = [chunked.run(1.2)] + [run_batch(chunked, d, include_initial=False) for d in (0.8, 1.0)]
+    rows = [outputs.sample()] + [outputs.advance_to_next_output() for _ in range(len(ref['t']) - 1)]
     for name in SAMPLE_FIELDS:
-        assert got[name].shape == ref[name].shape, name
-        np.testing.assert_allclose(got[name], ref[name], rtol=1e-12, atol=1e-12, err_msg=name)
-    # the state carries on: a second chunk, streamed after the batch, still agrees
-    more_ref, more_got = a.run(1.0, include_initial=False), b.run(1.0, include_initial=False)
-    for name in SAMPLE_FIELDS:
-        np.testing.assert_allclose(more_got[name], more_ref[name], rtol=1e-12, atol=1e-12)
-    assert a.plant.step_count == b.plant.step_count
+        assert np.array_equal(np.concatenate([q[name] for q in parts]), ref[name]), name
+        assert np.array_equal(np.array([getattr(r, name) for r in rows]), ref[name]), name
+    # the state carries on: the next sample and a run of some fields agree
+    assert whole.sample() == chunked.sample() == outputs.sample()
+    a = whole.run(0.5, include_initial=False, fields=('theta', 'imu_gyro'))
+    b = outputs.run(0.5, include_initial=False, fields=('theta', 'imu_gyro'))
+    assert set(a) == {'theta', 'imu_gyro'}
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert whole.plant.step_count == outputs.plant.step_count
+    with pytest.raises(ValueError, match='unknown fields'):
+        whole.run(1.0, fields=('theta', 'nope'))

@@ -100,8 +100,8 @@ def test_real_time_factor_one_never_runs_ahead_of_wall_time(ros, executor):
     is a speed figure for bench/, not a correctness claim."""
     sim, got = _run(executor, ros, 5.0, real_time_factor=1.0)
     assert len(got['truth']) == 500
-    # measured at the publisher (sim._wall0: its wall-clock origin): load can only delay
-    assert time.monotonic() - sim._wall0 >= 5.0 - 0.02
+    # measured at the publisher (from its wall-clock origin): load can only delay
+    assert time.monotonic() - sim.wall_origin >= 5.0 - 0.02
 
 
 def test_wall_origin_in_diagnostics_matches_the_pacing(ros, executor):
@@ -244,10 +244,10 @@ def test_runtime_set_parameters_over_the_service(ros, executor):
 def test_guarded_callback_failure_ends_the_node(ros, executor):
     sim = _sim(real_time_factor=100.0)
 
-    def boom(sample):
+    def boom():
         raise RuntimeError('injected failure')
 
-    sim._publish = boom
+    sim.sim.advance_to_next_output = boom
     executor.add_node(sim)
     t0 = time.monotonic()
     assert spin_until(executor, sim.done.done, 5.0)

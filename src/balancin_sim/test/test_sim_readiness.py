@@ -17,7 +17,7 @@ def test_simulator_names_the_nodes_it_still_waits_for(ros, executor, caplog):
             Parameter('real_time_factor', value=0.0),
         ]
     )
-    assert sim._missing() == ['/nobody/balancin_kf to report ready']
+    assert sim.missing() == ['/nobody/balancin_kf to report ready']
     executor.add_node(sim)
     try:
         # the timeout starts it anyway (and says who was missing, in the log)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from balancin_sim.controller import PidGains
-from balancin_sim.kinematics import imu_reading, interval_mean_reading
+from balancin_sim.kinematics import imu_reading
 from balancin_sim.reference import hold, step
 from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import SAMPLE_FIELDS, Sample, Simulation
@@ -171,14 +171,17 @@ def test_mean_and_instantaneous_differ_by_half_alpha_T():
         Simulation(imu_output='average')
 
 
-def test_interval_mean_reading_exact_for_uniform_rotation():
-    """Constant rate w: gyro = w exactly; <sin> of a uniform sweep analytic."""
-    w, T, n = 2.0, 0.01, 10
-    t = np.linspace(0.0, T, n + 1)
-    th = 0.3 + w * t
-    q, gyro, f = interval_mean_reading(th, np.full_like(th, w), T / n, r=0.0, g=1.0)
-    assert gyro[0] == pytest.approx(w, rel=1e-12)
-    exact = (np.cos(th[0]) - np.cos(th[-1])) / (w * T)
-    assert f[1] == pytest.approx(exact, rel=1e-5)  # trapezoid O(h^2)
-    with pytest.raises(ValueError):
-        interval_mean_reading([0.0], [0.0], 0.001)
+def test_interval_mean_exact_for_uniform_rotation():
+    """Constant rate w (no torque: zero gains, no damping, balanced bar): gyro = w,
+    and <sin> of a uniform sweep analytic to the trapezoid's O(h^2)."""
+    w = 2.0
+    params = SeesawParams(damping=0.0, g=1.0)
+    gains = PidGains(kp=0.0, ki=0.0, kd=0.0)
+    sim = Simulation(params, gains, omega0=w, theta0=0.3, output_rate=100.0)
+    s = sim.advance_to_next_output()
+    assert s.omega == w and s.imu_gyro[0] == pytest.approx(w, rel=1e-12)
+    exact = (math.cos(0.3) - math.cos(s.theta)) / (w * 0.01)
+    assert s.imu_specific_force[1] == pytest.approx(exact, rel=1e-5)
+    assert s.imu_specific_force[2] == pytest.approx(
+        (math.sin(s.theta) - math.sin(0.3)) / (w * 0.01), rel=1e-5
+    )
