@@ -17,6 +17,13 @@ the offsets cannot be found unambiguously (a string that happens to contain a
 probe's bytes), pack() falls back to setting the fields and serialising: slower,
 never wrong.  The receiver gets the bytes ``publish(msg)``
 would have sent for the same message: test_serialized.py deserialises them.
+
+Every message is cut where its CDR content ends (:func:`serialize`), as
+``publish(msg)`` sends it.  ``serialize_message`` returns rmw_fastrtps' size
+estimate, which counts the 8-byte alignment of an *empty* float64 sequence
+that Fast CDR never writes: a JointState without effort came out 4 bytes
+too long (8 without velocity either), and rosbags refused every such message
+(docs/interfaces.md, "Interface decisions").
 """
 
 from __future__ import annotations
@@ -33,6 +40,35 @@ VECTOR3 = ('x', 'y', 'z')
 #: struct code of the integer fields by name (ROS int32 sec, uint32 nanosec); else float64
 _INT_CODES = {'sec': 'i', 'nanosec': 'I'}
 _PROBES = (1.0000000000000002e-299, -3.0000000000000004e299)
+
+
+def cdr_length(data: bytes, msg_type) -> int:
+    """Where the CDR content of ``data`` (a serialised ``msg_type``) ends.
+
+    rmw_serialize returns as many bytes as the type support's
+    get_serialized_size estimates, and that estimate adds the alignment of a
+    primitive sequence even when it is empty, where Fast CDR writes nothing:
+    the buffer can end in a few bytes the message never filled.  Fast CDR
+    reads a message in order and fails on any buffer that stops before its
+    last field, so the content ends at the shortest prefix that rclpy's own
+    deserialize_message accepts (found from the end: the spare bytes are few)."""
+    n = len(data)
+    while n > 4:
+        try:
+            deserialize_message(data[: n - 1], msg_type)
+        except Exception:  # noqa: BLE001 - rclpy's RMWError: the content needs byte n-1
+            break
+        n -= 1
+    return n
+
+
+def serialize(msg) -> bytes:
+    """``serialize_message(msg)`` cut where its CDR content ends: the bytes a
+    typed ``publish(msg)`` hands to Fast DDS (which pads them with zeros to a
+    multiple of 4 for a reader in another process), accepted by every CDR
+    reader (rclpy, rosbags, mcap-ros2-support)."""
+    data = serialize_message(msg)
+    return data[: cdr_length(data, type(msg))]
 
 
 def _resolve(msg, path: str):
@@ -103,7 +139,7 @@ def locate(prototype, paths: Sequence[str], base: bytes) -> list:
         try:
             for p, v in zip(paths, probes):
                 _set(prototype, p, v)
-            data = serialize_message(prototype)
+            data = serialize(prototype)
         finally:
             for p, v in zip(paths, original):
                 _set(prototype, p, v)
@@ -146,7 +182,7 @@ class CdrTemplate:
     def __init__(self, prototype, fields: Sequence[str]):
         self.paths = expand(prototype, fields)
         self._proto = prototype  # probed in place and restored; kept for the fallback
-        self._base = serialize_message(prototype)
+        self._base = serialize(prototype)
         try:
             self._runs = group_runs(locate(prototype, self.paths, self._base))
         except ValueError as exc:
@@ -160,7 +196,8 @@ class CdrTemplate:
         if self._runs is None:
             for p, v in zip(self.paths, values):
                 _set(self._proto, p, v)
-            return serialize_message(self._proto)
+            # numbers never move the content's end: cut where the prototype's ends
+            return serialize_message(self._proto)[: len(self._base)]
         buf = bytearray(self._base)
         for off, st, a, b in self._runs:
             st.pack_into(buf, off, *values[a:b])
@@ -230,7 +267,7 @@ class CdrReader:
         if lay is False:
             proto = self._type()
             proto.header.frame_id = 'x' * (n - 1)
-            base = serialize_message(proto)
+            base = serialize(proto)
             try:
                 lay = (len(base), group_runs(locate(proto, self.paths, base)))
             except ValueError:

@@ -2,7 +2,10 @@
 the same message, field for field.  CdrReader: what it reads from rclpy's bytes
 equals the fields of rclpy's own deserialisation.  Bytes are not compared: the middleware
 leaves its alignment padding uninitialised, so two serialisations of one
-message may differ there."""
+message may differ there.  Lengths are: a packed message ends where its CDR
+content ends, as ``publish(msg)`` sends it, so rosbags' strict size check
+accepts it (issue 25: serialize_message's JointState without effort was 4
+bytes longer)."""
 
 import math
 
@@ -13,7 +16,15 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
-from balancin_common.serialized import CdrReader, CdrTemplate, TemplateCache, expand
+from balancin_common.serialized import (
+    STAMP,
+    CdrReader,
+    CdrTemplate,
+    TemplateCache,
+    cdr_length,
+    expand,
+    serialize,
+)
 
 IMU_FIELDS = (
     'header.stamp.sec',
@@ -94,6 +105,117 @@ def test_sequences_and_fixed_strings():
     assert back.position[0] == 0.5 and back.velocity[0] == -math.inf and math.isnan(back.effort[0])
     clock = CdrTemplate(Clock(), ('clock.sec', 'clock.nanosec'))
     assert deserialize_message(clock.pack(5, 6), Clock).clock.nanosec == 6
+
+
+#: the JointState layouts of the graph (sim truth, sim reference, filter estimate)
+#: and the corner cases: every sequence empty, a float64 sequence between two empty ones
+JOINT_LAYOUTS = [
+    ({'position': 1, 'velocity': 1, 'effort': 1}, ('position', 'velocity', 'effort')),
+    ({'position': 1}, ('position',)),
+    ({'position': 1, 'velocity': 1}, ('position', 'velocity')),
+    ({}, ()),
+    ({'velocity': 2}, ('velocity',)),
+    ({'position': 3, 'effort': 2}, ('position', 'effort')),
+]
+
+
+def _joint_state(frame_id, names, sizes, value=0.0):
+    msg = JointState()
+    msg.header.frame_id = frame_id
+    msg.name = list(names)
+    for field, n in sizes.items():
+        setattr(msg, field, [value] * n)
+    return msg
+
+
+@pytest.mark.parametrize('frame_id', ['', 'base', 'abc'])
+@pytest.mark.parametrize('names', [(), ('seesaw_joint',), ('a', 'bc')])
+@pytest.mark.parametrize(('sizes', 'fields'), JOINT_LAYOUTS)
+def test_joint_state_ends_where_its_content_ends(frame_id, names, sizes, fields):
+    """Empty float64 sequences: serialize_message's buffer may be longer than
+    the content (rmw_fastrtps' size estimate aligns them); the template is not,
+    and every reader takes it: rclpy, rosbags' strict deserialize_cdr, with the
+    length rosbags' own serializer gives."""
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    proto = _joint_state(frame_id, names, sizes)
+    tpl = CdrTemplate(proto, STAMP + fields)
+    assert not tpl.fallback_reason
+    vals = [3, 4] + [0.25 * (i + 1) for i in range(len(tpl.paths) - 2)]
+    data = tpl.pack(*vals)
+    ref = _joint_state(frame_id, names, sizes)
+    _set_all(ref, tpl.paths, vals)
+    assert deserialize_message(data, JointState) == ref
+    assert len(data) == len(serialize(ref)) <= len(serialize_message(ref))
+    with pytest.raises(RuntimeError):  # not a byte more than the content
+        deserialize_message(data[:-1], JointState)
+    back = ts.deserialize_cdr(data, 'sensor_msgs/msg/JointState')  # raises on spare bytes
+    assert len(ts.serialize_cdr(back, 'sensor_msgs/msg/JointState')) == len(data)
+    assert list(back.position) == list(ref.position)
+    assert list(back.velocity) == list(ref.velocity)
+    assert list(back.effort) == list(ref.effort)
+
+
+def test_the_spare_bytes_of_serialize_message():
+    """What issue 25 saw: the filter's estimate (no effort) was 84 bytes from
+    serialize_message, 4 of them after the content; the reference (position
+    only) 8.  cdr_length finds the 80 and 68 that publish(msg) sends."""
+    for sizes, full, content in (
+        ({'position': 1, 'velocity': 1}, 84, 80),
+        ({'position': 1}, 76, 68),
+    ):
+        msg = _joint_state('', ['seesaw_joint'], sizes)
+        raw = serialize_message(msg)
+        assert len(raw) == full
+        assert cdr_length(raw, JointState) == content == len(serialize(msg))
+    imu = Imu()
+    assert cdr_length(serialize_message(imu), Imu) == len(serialize_message(imu))
+
+
+def test_fallback_is_cut_too():
+    import struct
+
+    # a joint name holding the first probe's bytes: offsets ambiguous -> serialise
+    name = struct.pack('<i', 0x5A5A5A5A - 64).decode('ascii')
+    proto = _joint_state('', [name], {'position': 1})
+    tpl = CdrTemplate(proto, STAMP + ('position',))
+    assert tpl.fallback_reason
+    data = tpl.pack(5, 6, 1.5)
+    assert len(data) == len(serialize(proto)) < len(serialize_message(proto))
+    back = deserialize_message(data, JointState)
+    assert back.header.stamp.sec == 5 and back.position[0] == 1.5 and back.name == [name]
+
+
+@pytest.mark.ros
+def test_template_bytes_are_what_publish_sends(ros, executor):
+    """A raw subscription gets from publish(msg) exactly the template's bytes'
+    length: the wire carries the content, without serialize_message's spare bytes."""
+    from balancin_common.testing import spin_until
+
+    node = ros.create_node('serialized_wire')
+    executor.add_node(node)
+    try:
+        got = []
+        sub = node.create_subscription(JointState, 'wire', got.append, 10, raw=True)
+        pub = node.create_publisher(JointState, 'wire', 10)
+        assert spin_until(executor, lambda: pub.get_subscription_count() > 0, 10.0)
+        sent = []
+        for sizes, fields in JOINT_LAYOUTS:
+            proto = _joint_state('base', ['seesaw_joint'], sizes)
+            tpl = CdrTemplate(proto, STAMP + fields)
+            vals = [1, 2] + [0.5] * (len(tpl.paths) - 2)
+            ref = _joint_state('base', ['seesaw_joint'], sizes)
+            _set_all(ref, tpl.paths, vals)
+            pub.publish(ref)  # typed: rmw_fastrtps serialises it for the wire
+            sent.append(tpl.pack(*vals))
+            assert spin_until(executor, lambda: len(got) == len(sent), 10.0)
+            assert len(got[-1]) == len(sent[-1]), sizes
+            assert deserialize_message(got[-1], JointState) == ref
+        node.destroy_subscription(sub)
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
 
 
 def test_refuses_what_it_cannot_patch():
