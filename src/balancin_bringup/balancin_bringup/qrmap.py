@@ -40,9 +40,7 @@ def qr_point(sq: float, sr: float, scenario: dict, kind: str = FILTER) -> dict:
     return dict(sq=sq, sr=sr, rms_deg=f['rms'] * DEG, nees=f['nees'], in3sigma=f['in3sigma'])
 
 
-def qr_map(
-    scenario: dict, scales=SCALES, workers: int | None = None, kind: str = FILTER
-) -> dict:
+def qr_map(scenario: dict, scales=SCALES, workers: int | None = None, kind: str = FILTER) -> dict:
     """Grid of qr_point over scales x scales; rms[i, j] at (s_Q = scales[i], s_R = scales[j])."""
     jobs = [(sq, sr) for sq in scales for sr in scales]
     n_jobs = len(jobs)

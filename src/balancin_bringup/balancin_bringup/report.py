@@ -653,7 +653,9 @@ def analyze(
                     e['bias_rms_error_rad_s'] = _rms(berr[mb])
                     e['bias_final_error_rad_s'] = float(berr[-1])
             if KINDS[label].accel_bias:
-                ab = accel_bias_check(data, label, p, prefix, (tr, wx, fy, fz), (te, the), profile, t_cut)
+                ab = accel_bias_check(
+                    data, label, p, prefix, (tr, wx, fy, fz), (te, the), profile, t_cut
+                )
                 if ab:
                     e['accel_bias'], s['accel_bias'] = ab
             # innovations: theta_M - (previous estimate + (gyro - bias) dt)
@@ -868,9 +870,7 @@ def _accel_bias_plot(ab: dict, chain: str, save) -> None:
     fig, axes = plt.subplots(rows, 1, figsize=(10, 2.6 * rows), sharex=True)
     for i, (ax, name) in enumerate(zip(axes, ('y', 'z'))):
         ax.plot(ab['t'], ab['true'][:, i] * mg, 'k', lw=2, label=f'true b_a{name}')
-        ax.plot(
-            ab['t'], ab['b'][:, i] * mg, color=KINDS[ab['kind']].color, lw=1, label='estimate'
-        )
+        ax.plot(ab['t'], ab['b'][:, i] * mg, color=KINDS[ab['kind']].color, lw=1, label='estimate')
         if 'sigma' in ab:
             ax.fill_between(
                 ab['t'],
