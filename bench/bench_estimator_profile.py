@@ -2,7 +2,8 @@
 
 Times process() per sample on seeded data, then the pieces one call of it is
 made of, each on its own in a loop of the same length: the filter's
-predict + update, the tilt measurement, the covariance copy ``filter.P``, the
+predict + update, its one-call ``step`` (predict, tilt and correct: what
+process() calls), the tilt measurement, the covariance copy ``filter.P``, the
 ``Result`` NamedTuple, and the deterministic cProfile table.  The
 pieces do not add up exactly (call overhead, the checks in between), but
 they show which ones a faster process() must cut.
@@ -68,6 +69,13 @@ def main():
             kf.predict(gyro[k], DT)
             kf.update(0.1, R)
 
+    fused = TiltKalmanFilter(NOISE.sigma_v, NOISE.sigma_u)
+    fused.initialize(0.0, 0.0, np.diag([1e-4, 1e-4]))
+
+    def step_only():  # what process() calls per sample: predict + tilt + correct
+        for k in range(N):
+            fused.step(gyro[k], DT, fy[k], fz[k])
+
     def tilt_only():
         for k in range(N):
             measure_tilt('atan2', fy[k], fz[k], NOISE.sigma_a, 9.80665)
@@ -105,6 +113,7 @@ def main():
     fig = dict(
         process=per_sample(process),
         kf_predict_update=per_sample(kf_only),
+        filter_step=per_sample(step_only),
         measure_tilt=per_sample(tilt_only),
         P_copy=per_sample(p_copy),
         Result=per_sample(result_only),

@@ -15,13 +15,13 @@ taken from the quaternion; its sign is fixed by agreement with the
 accelerometer tilt (never with the truth).
 
 Ours: TiltKalmanFilter.predict+update (R at the level value, the filterpy
-model), TiltEstimator.process (validations, R from |f|) of every kind, and
-the batch paths (balancin_kf.batch), plus the batch path on 1 h at 1 kHz.
-"kalman" is the course filter as the node runs it (consider on: same
-estimate, larger P, streaming path); "kalman plain" is consider off (batch
-kernels).  The RMS ratio against the best ahrs filter is given for the
-graph's default estimator (bias_kalman on imu/data) and for the course
-filter.
+model), and for every kind of the registry (kinds.KINDS) TiltEstimator.process
+(validations, R from |f|, one sample per call, Python floats in) and the batch
+path (balancin_kf.batch.estimator_batch, the same filter code looped in
+compiled code), plus the batch path on 1 h at 1 kHz.  The per-sample ratio
+filterpy / TiltEstimator.process is given for every kind, and the RMS ratio
+against the best ahrs filter for the graph's default estimator (bias_kalman
+on imu/data) and for the course filter.
 
 Run: PYTHONPATH=src/balancin_sim:src/balancin_imu:src/balancin_kf:src/balancin_bringup \
      python bench/bench_peers.py
@@ -42,6 +42,7 @@ from balancin_imu.error_model import ImuErrorModel  # noqa: E402
 from balancin_kf import batch  # noqa: E402
 from balancin_kf.estimator import TiltEstimator  # noqa: E402
 from balancin_kf.kalman import TiltKalmanFilter, input_matrix, process_noise, transition  # noqa: E402
+from balancin_kf.kinds import KINDS  # noqa: E402
 from balancin_kf.noise import filter_noise  # noqa: E402
 from balancin_sim.batch import run_batch  # noqa: E402
 from balancin_sim.simulation import Simulation  # noqa: E402
@@ -79,22 +80,17 @@ def ours_kf(u, z, R, dt, P0):
     return out
 
 
-def ours_kf_batch(u, z, R, dt, P0):
-    kf = TiltKalmanFilter(NOISE.sigma_v, NOISE.sigma_u)
-    th = batch.kalman_batch(kf, u[1:], z[1:], R, dt, (z[0], 0.0), P0)['theta']
-    return np.concatenate([[z[0]], th])
+def estimator(kind, t, u, fy, fz, noise=None):
+    """TiltEstimator.process sample by sample, on Python floats (what the node passes)."""
+    est = TiltEstimator(kind=kind, noise=noise or NOISE)
+    t, u, fy, fz = (np.asarray(a, dtype=float).tolist() for a in (t, u, fy, fz))
+    p = est.process
+    out = [p(t[k], u[k], fy[k], fz[k]).theta for k in range(len(t))]
+    return np.array(out)
 
 
-def estimator(kind, t, u, fy, fz, **kw):
-    est = TiltEstimator(kind=kind, noise=NOISE, **kw)
-    out = np.empty(len(t))
-    for k in range(len(t)):
-        out[k] = est.process(t[k], u[k], fy[k], fz[k]).theta
-    return out
-
-
-def estimator_batch(kind, t, u, fy, fz, **kw):
-    est = TiltEstimator(kind=kind, noise=NOISE, **kw)
+def estimator_batch(kind, t, u, fy, fz, noise=None):
+    est = TiltEstimator(kind=kind, noise=noise or NOISE)
     return batch.estimator_batch(est, t, u, fy, fz)['theta']
 
 
@@ -148,8 +144,9 @@ def main():
     z = np.arctan2(fy, fz)
     R = (NOISE.sigma_a / G) ** 2
     P0 = np.diag([R, math.radians(1.0) ** 2])
-    estimator_batch('kalman', t[:50], u[:50], fy[:50], fz[:50], consider=False)  # compile
-    ours_kf_batch(u[:50], z[:50], R, dt, P0)
+    for kind in KINDS:  # compile (or load the JIT cache)
+        estimator(kind, t[:50], u[:50], fy[:50], fz[:50])
+        estimator_batch(kind, t[:50], u[:50], fy[:50], fz[:50])
     rows = []
 
     def add(label, seconds, est, group):
@@ -159,37 +156,17 @@ def main():
         )
 
     add('TiltKalmanFilter predict+update', *best_of(lambda: ours_kf(u, z, R, dt, P0)), 'ours')
-    add(
-        'TiltKalmanFilter batch (kalman_batch)',
-        *best_of(lambda: ours_kf_batch(u, z, R, dt, P0)),
-        'ours',
-    )
-    add('TiltEstimator.process kalman', *best_of(lambda: estimator('kalman', t, u, fy, fz)), 'ours')
-    add(
-        'TiltEstimator.process kalman plain',
-        *best_of(lambda: estimator('kalman', t, u, fy, fz, consider=False)),
-        'ours',
-    )
-    add(
-        'TiltEstimator batch kalman plain',
-        *best_of(lambda: estimator_batch('kalman', t, u, fy, fz, consider=False)),
-        'ours',
-    )
-    add(
-        'TiltEstimator.process bias_kalman',
-        *best_of(lambda: estimator('bias_kalman', t, u, fy, fz)),
-        'ours',
-    )
-    add(
-        'TiltEstimator.process complementary',
-        *best_of(lambda: estimator('complementary', t, u, fy, fz)),
-        'ours',
-    )
-    add(
-        'TiltEstimator batch complementary',
-        *best_of(lambda: estimator_batch('complementary', t, u, fy, fz)),
-        'ours',
-    )
+    for kind in KINDS:
+        add(
+            f'TiltEstimator.process {kind}',
+            *best_of(lambda: estimator(kind, t, u, fy, fz)),
+            'ours',
+        )
+        add(
+            f'estimator_batch {kind}',
+            *best_of(lambda: estimator_batch(kind, t, u, fy, fz)),
+            'ours',
+        )
     try:
         add('filterpy KalmanFilter', *best_of(lambda: filterpy_kf(u, z, R, dt, P0)), 'filterpy')
     except ImportError:
@@ -200,22 +177,15 @@ def main():
     except ImportError:
         print('ahrs not installed (pip install -r bench/requirements.txt)')
 
-    # the batch path at scale: 1 h at 1 kHz
-    tl, thl, wl, fl, noise_l = dataset(3600.0, 1000.0)
-    ul, zl = wl[:, 0].copy(), np.arctan2(fl[:, 1], fl[:, 2])
-    Rl = (noise_l.sigma_a / G) ** 2
-    kf = TiltKalmanFilter(noise_l.sigma_v, noise_l.sigma_u)
-    P0l = np.diag([Rl, math.radians(1.0) ** 2])
-    s_long, res = best_of(
-        lambda: batch.kalman_batch(kf, ul[1:], zl[1:], Rl, 1e-3, (zl[0], 0.0), P0l), 2
-    )
-    s_est, _ = best_of(
-        lambda: batch.estimator_batch(
-            TiltEstimator(noise=noise_l, consider=False), tl, ul, fl[:, 1], fl[:, 2]
-        ),
-        1,
-    )
+    # the batch path at scale: 1 h at 1 kHz, every kind
+    tl, _, wl, fl, noise_l = dataset(3600.0, 1000.0)
     nl = len(tl)
+    long_us = {}
+    for kind in KINDS:
+        s_long, _ = best_of(
+            lambda: estimator_batch(kind, tl, wl[:, 0], fl[:, 1], fl[:, 2], noise_l), 1
+        )
+        long_us[kind] = s_long / nl * 1e6
 
     print(
         f'data: {n} samples at 100 Hz (120 s), 3DM-GX1 without accel static bias, seed 0; '
@@ -224,39 +194,40 @@ def main():
     print(f'{"filter":42s} {"us/sample":>10s} {"RMS [deg]":>10s}')
     for r in rows:
         print(f'{r["name"]:42s} {r["us"]:10.3f} {r["rms_deg"]:10.4f}')
-    print(f'{"kalman_batch, 1 h at 1 kHz (R level)":42s} {s_long / nl * 1e6:10.4f}')
-    print(f'{"estimator_batch kalman plain, 1 h at 1 kHz":42s} {s_est / nl * 1e6:10.4f}')
+    for kind, us in long_us.items():
+        print(f'{"estimator_batch " + kind + ", 1 h at 1 kHz":42s} {us:10.4f}')
     by = {r['name']: r for r in rows}
     fig = dict(
         rows=rows,
         samples=n,
-        kalman_batch_1h_1kHz_us=s_long / nl * 1e6,
-        estimator_batch_1h_1kHz_us=s_est / nl * 1e6,
+        estimator_batch_1h_1kHz_us=long_us['kalman'],  # the course filter, as before
+        estimator_batch_1h_1kHz_us_by_kind=long_us,
     )
     parts = []
     if 'filterpy KalmanFilter' in by:
         fp = by['filterpy KalmanFilter']
         ours = by['TiltKalmanFilter predict+update']
-        b = by['TiltKalmanFilter batch (kalman_batch)']
+        speed = {k: fp['us'] / by[f'TiltEstimator.process {k}']['us'] for k in KINDS}
         fig.update(
             rms_vs_filterpy=ours['rms_deg'] / fp['rms_deg'] - 1.0,
-            batch_speedup_vs_filterpy=fp['us'] / b['us'],
-            batch_speedup_vs_filterpy_1h=fp['us'] / fig['kalman_batch_1h_1kHz_us'],
+            process_speedup_vs_filterpy=speed,
+            batch_speedup_vs_filterpy=fp['us'] / by['estimator_batch kalman']['us'],
+            batch_speedup_vs_filterpy_1h=fp['us'] / long_us['kalman'],
+            batch_speedup_vs_filterpy_1h_by_kind={k: fp['us'] / long_us[k] for k in KINDS},
         )
+        print(f'RMS ours / filterpy - 1 = {fig["rms_vs_filterpy"]:+.2e}')
         print(
-            f'RMS ours / filterpy - 1 = {fig["rms_vs_filterpy"]:+.2e}; batch per sample '
-            f'{fig["batch_speedup_vs_filterpy"]:.0f}x faster than filterpy on this record, '
-            f'{fig["batch_speedup_vs_filterpy_1h"]:.0f}x at 1 h / 1 kHz'
+            'filterpy predict+update / TiltEstimator.process per sample: '
+            + ', '.join(f'{k} {v:.1f}x' for k, v in speed.items())
         )
         parts.append(
-            f'batch {fig["batch_speedup_vs_filterpy"]:.0f}x (1 h: '
-            f'{fig["batch_speedup_vs_filterpy_1h"]:.0f}x) filterpy per sample'
+            'process vs filterpy per sample ' + ', '.join(f'{k} {v:.1f}x' for k, v in speed.items())
         )
     ah = [r for r in rows if r['group'] == 'ahrs']
     if ah:
         best = min(ah, key=lambda r: r['rms_deg'])
         d = by['TiltEstimator.process bias_kalman']
-        k = by['TiltEstimator.process kalman']
+        k = by['TiltEstimator.process consider']
         fig['rms_vs_best_ahrs'] = d['rms_deg'] / best['rms_deg']
         fig['course_rms_vs_best_ahrs'] = k['rms_deg'] / best['rms_deg']
         print(
@@ -268,8 +239,8 @@ def main():
             f'{fig["course_rms_vs_best_ahrs"]:.2f}x'
         )
     parts.append(
-        f'TiltEstimator.process {by["TiltEstimator.process kalman plain"]["us"]:.1f} us (plain), '
-        f'{by["TiltEstimator.process kalman"]["us"]:.1f} us (consider)'
+        'TiltEstimator.process '
+        + ', '.join(f'{k} {by[f"TiltEstimator.process {k}"]["us"]:.2f} us' for k in KINDS)
     )
     emit('peers', fig, '; '.join(parts))
 

@@ -63,9 +63,9 @@ from scipy.linalg import expm
 
 from balancin_common.jit import jit
 
-from .kalman import Q_FORMS
+from .kalman import Q_FORMS, rerun_span
 from .noise import AccelBiasModel
-from .tilt import TiltMeasurement, TiltSensor
+from .tilt import MIN_NORM, TiltMeasurement, TiltSensor, measure_kernel
 
 #: a step within this relative difference of the cached one reuses its F and Q
 DT_REUSE = 1e-9
@@ -99,62 +99,80 @@ def initial_covariance(
 # compiled (balancin_common.jit): on 4..7 states numpy's per-call overhead was
 # most of the ~35 us of a predict + update; compiled they take about 1 us.
 # Sums run in the order numpy's matmul uses, so results agree to rounding.
+# The streaming methods call them once per sample and ``_span`` (the batch
+# path, batch.py) loops over the same functions.
 @jit
-def _predict_step(x, P, F, Q, u, dt, W, xn):
-    """x = F x + [u dt, 0, ...];  P = (F P) F^T + Q, in place (W, xn scratch)."""
+def _predict_step(x, P, F, Q, u, dt, gi, mid, w0, aux):
+    """x = F x + [u dt, 0, ...];  P = (F P) F^T + Q, in place, for the F of this
+    model: the identity but for row 0 and the Gauss-Markov diagonal (module
+    docstring), so only row 0 of F P is a full sum (the exact zeros of the dense
+    product left out).  aux = (half_rate, half_dt): with ``mid`` the midpoint
+    shift (u - b_g) dt / 2 of the update, b_g = x[1] + x[gi] (gi < 0: none)."""
     n = x.shape[0]
-    for i in range(n):
-        acc = 0.0
-        for k in range(n):
-            acc += F[i, k] * x[k]
-        xn[i] = acc
-    for i in range(n):
-        x[i] = xn[i]
-    x[0] += u * dt
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += F[i, k] * P[k, j]
-            W[i, j] = acc
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += W[i, k] * F[j, k]
-            P[i, j] = acc + Q[i, j]
+    b = _grouped(x[1], x[gi], gi)
+    if mid:
+        aux[0], aux[1] = 0.5 * dt * (u - b), 0.5 * dt
+    # row 0 of F: F00, F01 and F0g (theta reads s_g and m_g), every other entry 0
+    f00, f01 = F[0, 0], F[0, 1]
+    f0g = F[0, gi] if gi >= 0 else 0.0
+    acc = f00 * x[0] + f01 * x[1]
+    if gi >= 0:
+        acc += f0g * x[gi]
+    for i in range(1, n):
+        x[i] = F[i, i] * x[i]
+    x[0] = acc + u * dt
+    for j in range(n):  # row 0 of F P, from the old P
+        acc = f00 * P[0, j] + f01 * P[1, j]
+        if gi >= 0:
+            acc += f0g * P[gi, j]
+        w0[j] = acc
+    for i in range(1, n):  # rows 1.. of F P are d_i P[i, :]; P- is symmetric
+        d = F[i, i]
+        for j in range(i, n):
+            v = (d * P[i, j]) * F[j, j] + Q[i, j]
+            P[i, j] = v
+            P[j, i] = v
+    acc = w0[0] * f00 + w0[1] * f01
+    if gi >= 0:
+        acc += w0[gi] * f0g
+    P[0, 0] = acc + Q[0, 0]
+    for j in range(1, n):
+        v = w0[j] * F[j, j] + Q[0, j]
+        P[0, j] = v
+        P[j, 0] = v
 
 
 @jit
-def _update_step(x, P, T, g, half_rate, half_dt, fy, fz, vy, vz, H, M, K, W):
-    """EKF update (module docstring) in place.  Returns (code, nu_y, nu_z, S00,
-    S01, S11, nis); code 0 = done, 1 = S not positive definite (nothing
-    changed), 2 = a diagonal of P+ not > 0 (x, P updated, as numpy did)."""
+def _grouped(a, b, ga):
+    """a + b, or a when ga < 0: a published quantity b = s + m (module docstring),
+    a = the entry of s, b = that of m (index ga; read anyway, unused when < 0)."""
+    return a + b if ga >= 0 else a
+
+
+@jit
+def _update_step(x, P, grp, g, half_rate, half_dt, fy, fz, vy, vz, M, K, W):
+    """EKF update (module docstring) in place; M, K, W (n, >= 2) scratch.  Returns
+    (code, nu_y, nu_z, S00, S01, S11, nis); code 0 = done, 1 = S not positive
+    definite (nothing changed), 2 = a diagonal of P+ not > 0 (x, P updated).
+
+    H = H4 T, H4 = [[g c, g c dt/2, 1, 0], [-g s, -g s dt/2, 0, 1]], with T the
+    group sums of grp: only its non-zero terms are formed."""
     n = x.shape[0]
-    b0 = b2 = b3 = 0.0  # the published theta, b_ay, b_az: rows 0, 2, 3 of T x
-    for k in range(n):
-        b0 += T[0, k] * x[k]
-        b2 += T[2, k] * x[k]
-        b3 += T[3, k] * x[k]
-    th_m = b0 - half_rate
+    gi, g2, g3 = grp[1, 1], grp[2, 1], grp[3, 1]
+    th_m = x[0] - half_rate
     sn, cs = math.sin(th_m), math.cos(th_m)
-    h0, h1 = g * sn + b2, g * cs + b3
-    # H = H4 T, H4 = [[g c, g c dt/2, 1, 0], [-g s, -g s dt/2, 0, 1]]
-    for k in range(n):
-        H[0, k] = g * cs * T[0, k] + g * cs * half_dt * T[1, k] + T[2, k]
-        H[1, k] = -g * sn * T[0, k] - g * sn * half_dt * T[1, k] + T[3, k]
-    for i in range(n):
-        for r in range(2):
-            acc = 0.0
-            for k in range(n):
-                acc += P[i, k] * H[r, k]
-            M[i, r] = acc
-    s00 = s01 = s10 = s11 = 0.0  # S = H M + R
-    for i in range(n):
-        s00 += H[0, i] * M[i, 0]
-        s01 += H[0, i] * M[i, 1]
-        s10 += H[1, i] * M[i, 0]
-        s11 += H[1, i] * M[i, 1]
+    h0, h1 = g * sn + _grouped(x[2], x[g2], g2), g * cs + _grouped(x[3], x[g3], g3)
+    gc, gs = g * cs, g * sn
+    gch, gsh = gc * half_dt, gs * half_dt
+    for i in range(n):  # M = P H^T
+        b = _grouped(P[i, 1], P[i, gi], gi)
+        M[i, 0] = gc * P[i, 0] + gch * b + _grouped(P[i, 2], P[i, g2], g2)
+        M[i, 1] = -gs * P[i, 0] - gsh * b + _grouped(P[i, 3], P[i, g3], g3)
+    b0, b1 = _grouped(M[1, 0], M[gi, 0], gi), _grouped(M[1, 1], M[gi, 1], gi)
+    s00 = gc * M[0, 0] + gch * b0 + _grouped(M[2, 0], M[g2, 0], g2)  # S = H M + R
+    s01 = gc * M[0, 1] + gch * b1 + _grouped(M[2, 1], M[g2, 1], g2)
+    s10 = -gs * M[0, 0] - gsh * b0 + _grouped(M[3, 0], M[g3, 0], g3)
+    s11 = -gs * M[0, 1] - gsh * b1 + _grouped(M[3, 1], M[g3, 1], g3)
     s00 += vy
     s11 += vz
     s01 = 0.5 * (s01 + s10)
@@ -168,38 +186,85 @@ def _update_step(x, P, T, g, half_rate, half_dt, fy, fz, vy, vz, H, M, K, W):
         K[i, 1] = M[i, 0] * i01 + M[i, 1] * i11
     for i in range(n):
         x[i] += K[i, 0] * nu0 + K[i, 1] * nu1
-    for i in range(n):  # W = P - K M^T - M K^T + (K S) K^T
-        ks0 = K[i, 0] * s00 + K[i, 1] * s01
-        ks1 = K[i, 0] * s01 + K[i, 1] * s11
-        for j in range(n):
-            kmt = K[i, 0] * M[j, 0] + K[i, 1] * M[j, 1]
-            mkt = M[i, 0] * K[j, 0] + M[i, 1] * K[j, 1]
-            W[i, j] = P[i, j] - kmt - mkt + (ks0 * K[j, 0] + ks1 * K[j, 1])
+    # Joseph form P - K M^T - M K^T + K S K^T = P - (K G^T + G K^T) with
+    # G = M - K S / 2 (any gain), on the upper triangle: P stays exactly symmetric
+    for i in range(n):
+        W[i, 0] = M[i, 0] - 0.5 * (K[i, 0] * s00 + K[i, 1] * s01)
+        W[i, 1] = M[i, 1] - 0.5 * (K[i, 0] * s01 + K[i, 1] * s11)
     ok = True
     for i in range(n):
-        for j in range(n):
-            P[i, j] = 0.5 * (W[i, j] + W[j, i])
+        k0, k1, g0, g1 = K[i, 0], K[i, 1], W[i, 0], W[i, 1]
+        for j in range(i, n):
+            v = P[i, j] - ((k0 * W[j, 0] + k1 * W[j, 1]) + (g0 * K[j, 0] + g1 * K[j, 1]))
+            P[i, j] = v
+            P[j, i] = v
         ok = ok and P[i, i] > 0.0
     nis = nu0 * (i00 * nu0 + i01 * nu1) + nu1 * (i01 * nu0 + i11 * nu1)
     return (0 if ok else 2), nu0, nu1, s00, s01, s11, nis
 
 
 @jit
-def _published_cov(T, P, W, out):
-    """out = T P T^T (4x4); W (4, n) scratch."""
-    n = P.shape[0]
+def _published_cov(grp, P, out, k):
+    """out[k] = T P T^T (4x4) with T the sums of the groups grp[r] = (r, its GM state
+    or -1): the terms of the dense product that are not exact zeros, in its order."""
     for r in range(4):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += T[r, k] * P[k, j]
-            W[r, j] = acc
-    for r in range(4):
+        gr = grp[r, 1]
         for q in range(4):
-            acc = 0.0
-            for k in range(n):
-                acc += W[r, k] * T[q, k]
-            out[r, q] = acc
+            gq = grp[q, 1]
+            a = _grouped(P[r, q], P[gr, q], gr)
+            if gq >= 0:
+                a += _grouped(P[r, gq], P[gr, gq], gr)
+            out[k, r, q] = a
+
+
+@jit
+def _step(x, P, FQ, T, grp, ws, gi, g, mid, u, dt, f_y, f_z, sigma_a, asin, o_nu, o_S):
+    """One sample as TiltEstimator runs it: _predict_step, the tilt flags of
+    (f_y, f_z) (tilt.measure_kernel) and, unless LOW_NORM, _update_step with
+    var = sigma_a^2.  FQ = (F, Q); ws the workspace (BiasAwareTiltFilter._layout).
+    Returns (flags, code, nis); nu (2,) and S (2x2) into o_nu, o_S."""
+    W, w0, aux, M, K = ws[0], ws[1, 0], ws[1, 1], ws[2], ws[3]
+    _predict_step(x, P, FQ[0], FQ[1], u, dt, gi, mid, w0, aux)
+    _, _, flags = measure_kernel(asin, f_y, f_z, sigma_a, g, MIN_NORM, 0.05)
+    if flags & 4:  # TiltFlag.LOW_NORM: predict only
+        return flags, 0, 0.0
+    var = sigma_a * sigma_a
+    code, n0, n1, s00, s01, s11, nis = _update_step(
+        x, P, grp, g, aux[0], aux[1], f_y, f_z, var, var, M, K, W
+    )
+    o_nu[0], o_nu[1] = n0, n1
+    o_S[0, 0], o_S[0, 1], o_S[1, 0], o_S[1, 1] = s00, s01, s01, s11
+    return flags, code, nis
+
+
+@jit
+def _span(
+    x, P, FQ, T, grp, ws, u, fy, fz, dt, gi, g, mid, var, cdt, o_th, o_b, o_ab, o_P, o_p, o_nis
+):
+    """``predict(u_k, dt_k); update(fy_k, fz_k, var, var)`` for every k with the
+    cached (F, Q) of dt = cdt; the published state into o_th, o_b, o_ab (n, 2), P into
+    o_P (n, 4, 4) and its (00, 01, 11) into o_p (3 arrays).
+    Returns (done, code): code 0 all done, 1 dt[done] needs new (F, Q) (DT_REUSE),
+    2 sample ``done`` failed (the state as it left it: ``run_span`` restores it)."""
+    W, w0, aux, M, K = ws[0], ws[1, 0], ws[1, 1], ws[2], ws[3]
+    F, Q = FQ[0], FQ[1]
+    for k in range(u.shape[0]):
+        h = dt[k]
+        if not abs(h - cdt) <= DT_REUSE * cdt:
+            return k, 1
+        _predict_step(x, P, F, Q, u[k], h, gi, mid, w0, aux)
+        code, _, _, _, _, _, nis = _update_step(
+            x, P, grp, g, aux[0], aux[1], fy[k], fz[k], var, var, M, K, W
+        )
+        if code != 0:
+            return k, 2
+        _published_cov(grp, P, o_P, k)
+        o_p[0][k], o_p[1][k], o_p[2][k], o_nis[k] = o_P[k, 0, 0], o_P[k, 0, 1], o_P[k, 1, 1], nis
+        o_th[k] = x[0]
+        o_b[k] = _grouped(x[1], x[gi], gi)
+        o_ab[k, 0] = _grouped(x[2], x[grp[2, 1]], grp[2, 1])
+        o_ab[k, 1] = _grouped(x[3], x[grp[3, 1]], grp[3, 1])
+    return u.shape[0], 0
 
 
 class BiasAwareTiltFilter:
@@ -237,7 +302,7 @@ class BiasAwareTiltFilter:
         self.sensor = sensor if sensor is not None else TiltSensor()
         self.bias_model, self.g, self.midpoint = bias_model, self.sensor.g, self.sensor.midpoint
         self._layout(gyro_gm if gauss_markov else None, bool(gauss_markov))
-        self._cache = (None, None, None)
+        self._cache = (None, None)
         self.reset()
         self._warm_up()
 
@@ -246,13 +311,29 @@ class BiasAwareTiltFilter:
         (or loads them from its cache) now, not at the first sample: that costs
         seconds on a fresh machine, and a node would fall behind by as much."""
         cache = self._cache
-        F, Q = self._matrices(dt)
+        FQ = self._matrices(dt)
         self._cache = cache
-        x, P = np.zeros(self.n), np.eye(self.n)
-        W, xn, H, M = self._scratch
-        _predict_step(x, P, F, Q, 0.0, dt, W, xn)
-        _update_step(x, P, self.T, self.g, 0.0, 0.0, 0.0, self.g, 1.0, 1.0, H, M, self._Kbuf, W)
-        _published_cov(self.T, P, self._TW, np.empty((4, 4)))
+        x, P, ws = np.zeros(self.n), np.eye(self.n), self._ws.copy()
+        W, w0, aux, M, K = ws[0], ws[1, 0], ws[1, 1], ws[2], ws[3]
+        _predict_step(x, P, FQ[0], FQ[1], 0.0, dt, self._gi, self.midpoint, w0, aux)
+        _update_step(x, P, self._grp, self.g, 0.0, 0.0, 0.0, self.g, 1.0, 1.0, M, K, W)
+        _published_cov(self._grp, P, np.empty((1, 4, 4)), 0)
+        one = np.ones(1)
+        st, par = (x, P, FQ, self.T, self._grp, ws), (self._gi, self.g, self.midpoint)
+        o = (one, one, np.empty((1, 2)), np.empty((1, 4, 4)), (one, one, one), one)
+        _span(*st, one, one, one, one, *par, 1.0, math.nan, *o)
+        _step(
+            *st,
+            *par,
+            0.0,
+            dt,
+            0.0,
+            self.g,
+            self.sensor.sigma_a,
+            False,
+            np.empty(2),
+            np.empty((2, 2)),
+        )
 
     def _layout(self, gyro_gm, gauss_markov):
         """GM states, the maps T (published <- internal) and the continuous A, Qc."""
@@ -282,17 +363,25 @@ class BiasAwareTiltFilter:
             if i == 1:
                 A[0, 4 + j] = -1.0
         self.T, self.A, self.Qc = T, A, np.diag(qc)
-        self._scratch = (np.empty((n, n)), np.empty(n), np.empty((2, n)), np.empty((n, 2)))
-        self._Kbuf, self._TW = np.empty((n, 2)), np.empty((4, n))
-        # where b_g = x[1] (+ x[j]) lives, for the cheap scalar path of predict
-        self._gyro = [1] + [4 + j for j, (i, _, _) in enumerate(gm) if i == 1]
+        # workspace of the compiled steps, one array (fewer arguments per call):
+        # W, (w0, aux) as rows 0 and 1, M and K (columns 0, 1); aux = the
+        # (u - b_g) dt / 2 and dt / 2 of the last prediction (see reset)
+        self._ws = np.zeros((4, n, n))
+        ws = self._ws
+        self._W, self._w0, self._aux, self._M, self._K = ws[0], ws[1, 0], ws[1, 1], ws[2], ws[3]
+        self._asin = self.sensor.measurement == 'asin'
+        # the GM state of each published one (-1: none), b_g = x[1] + x[gi]
+        self._grp = np.array([[r, -1] for r in range(4)], dtype=np.int64)
+        for j, (i, _, _) in enumerate(gm):
+            self._grp[i, 1] = 4 + j
+        self._gi = int(self._grp[1, 1])
+        self._accel_gm = (int(self._grp[2, 1]), int(self._grp[3, 1]))
 
     def reset(self) -> None:
         """Forget the state; ``initialize`` must be called again."""
         self._x = np.zeros(self.n)
         self._P = np.eye(self.n)
-        self._half_rate = 0.0  # (u - b_g) dt / 2 of the last prediction [rad]
-        self._half_dt = 0.0
+        self._aux[:] = 0.0
         self.nis = 0.0  # NIS of the last update (2 dof)
         self.initialized = False
 
@@ -322,7 +411,7 @@ class BiasAwareTiltFilter:
             P[i, k] = P[k, i] = 0.0
         self._x = np.concatenate([x0, np.zeros(self.n - 4)])
         self._P = P
-        self._half_rate = self._half_dt = 0.0
+        self._aux[:] = 0.0
         self.initialized = True
 
     # ------------------------------------------------------------------ state
@@ -334,25 +423,27 @@ class BiasAwareTiltFilter:
     @property
     def P(self) -> np.ndarray:
         """Covariance (4x4) of the published state (a new array)."""
-        out = np.empty((4, 4))
-        _published_cov(self.T, self._P, self._TW, out)
-        return out
+        out = np.empty((1, 4, 4))
+        _published_cov(self._grp, self._P, out, 0)
+        return out[0]
 
     @property
     def theta(self) -> float:
         """Tilt estimate [rad]."""
-        return float(self._x[0])
+        return self._x.item(0)
 
     @property
     def bias(self) -> float:
         """Gyro bias estimate [rad/s]."""
-        x = self._x
-        return float(sum(x[j] for j in self._gyro))
+        gi = self._gi
+        return self._x.item(1) + self._x.item(gi) if gi >= 0 else self._x.item(1)
 
     @property
-    def accel_bias(self) -> np.ndarray:
-        """Accelerometer bias estimate (b_ay, b_az) [m/s^2]."""
-        return self.T[2:] @ self._x
+    def accel_bias(self) -> tuple:
+        """Accelerometer bias estimate (b_ay, b_az) [m/s^2], a pair of floats."""
+        x, (gy, gz) = self._x, self._accel_gm
+        y = x.item(2) + x.item(gy) if gy >= 0 else x.item(2)
+        return y, (x.item(3) + x.item(gz) if gz >= 0 else x.item(3))
 
     def rate_estimate(self, u: float) -> float:
         """Bias-corrected rate u - b_g [rad/s]."""
@@ -360,10 +451,10 @@ class BiasAwareTiltFilter:
 
     # ------------------------------------------------------------------- steps
     def _matrices(self, dt: float):
-        """(F, Q) over dt (module docstring), cached."""
-        cdt, F, Q = self._cache
+        """(F, Q) over dt (module docstring) as one (2, n, n) array, cached."""
+        cdt, FQ = self._cache
         if cdt is not None and abs(dt - cdt) <= DT_REUSE * cdt:
-            return F, Q
+            return FQ
         n = self.n
         if self.q_form == 'exact':
             M = np.zeros((2 * n, 2 * n))
@@ -375,8 +466,9 @@ class BiasAwareTiltFilter:
         else:  # first_order
             F = expm(self.A * dt)
             Q = self.Qc * dt
-        self._cache = (dt, F, Q)
-        return F, Q
+        FQ = np.stack([F, Q])
+        self._cache = (dt, FQ)
+        return FQ
 
     def predict(self, u: float, dt: float) -> None:
         """x- = F x + [u dt, 0, ...], P- = F P F^T + Q (u [rad/s] mean over dt [s])."""
@@ -385,12 +477,9 @@ class BiasAwareTiltFilter:
             raise ValueError(f'dt must be finite and > 0, got {dt!r}')
         if not math.isfinite(u):
             raise ValueError(f'u must be finite, got {u!r}')
-        F, Q = self._matrices(dt)
-        rate = u - self.bias
-        W, xn = self._scratch[0], self._scratch[1]
-        _predict_step(self._x, self._P, F, Q, float(u), float(dt), W, xn)
-        if self.midpoint:
-            self._half_rate, self._half_dt = 0.5 * dt * rate, 0.5 * dt
+        FQ = self._matrices(dt)
+        _predict_step(self._x, self._P, FQ[0], FQ[1], float(u), float(dt), self._gi,
+                      self.midpoint, self._w0, self._aux)  # fmt: skip
 
     def update(self, f_y: float, f_z: float, var_y: float, var_z: float):
         """EKF update with specific force (f_y, f_z) [m/s^2], variances [m^2/s^4].
@@ -402,10 +491,10 @@ class BiasAwareTiltFilter:
             raise ValueError('f_y, f_z must be finite')
         if not (var_y > 0.0 and var_z > 0.0 and math.isfinite(var_y + var_z)):
             raise ValueError(f'var_y, var_z must be finite and > 0, got {var_y!r}, {var_z!r}')
-        W, _, H, M = self._scratch
+        W, M, K, aux = self._W, self._M, self._K, self._aux
         code, nu0, nu1, s00, s01, s11, nis = _update_step(
-            self._x, self._P, self.T, self.g, self._half_rate, self._half_dt,
-            float(f_y), float(f_z), float(var_y), float(var_z), H, M, self._Kbuf, W,
+            self._x, self._P, self._grp, self.g, aux[0], aux[1],
+            float(f_y), float(f_z), float(var_y), float(var_z), M, K, W,
         )  # fmt: skip
         S = np.array([[s00, s01], [s01, s11]])
         if code == 1:
@@ -430,6 +519,43 @@ class BiasAwareTiltFilter:
             var_y = var_z = self.sensor.sigma_a * self.sensor.sigma_a
         nu, S = self.update(f_y, f_z, var_y, var_z)
         return nu, S, self.nis
+
+    def step(self, u: float, dt: float, f_y: float, f_z: float) -> tuple:
+        """Protocol (optional): predict + measure + update in one call (``_step``)."""
+        nu, S = np.empty(2), np.empty((2, 2))
+        flags, code, nis = _step(
+            self._x, self._P, self._matrices(dt), self.T, self._grp, self._ws, self._gi, self.g,
+            self.midpoint, u, dt, f_y, f_z, self.sensor.sigma_a, self._asin, nu, S,
+        )  # fmt: skip
+        err = None
+        if code == 1:
+            err = np.linalg.LinAlgError(f'innovation covariance not positive definite: {S!r}')
+        elif code == 2:
+            self.nis = nis
+            err = np.linalg.LinAlgError(f'P lost positive definiteness: {self.P!r}')
+        elif not flags & 4:
+            self.nis = nis
+        return flags, err, nu, S, nis
+
+    def run_span(self, u, fy, fz, zm, R, dt, out) -> int:
+        """Protocol (batch): predict + update over arrays (``_span``), with the
+        force variance sigma_a^2; ``out`` the span's output arrays.  Returns the
+        number of samples done (a failed one is left undone)."""
+        var = self.sensor.sigma_a * self.sensor.sigma_a
+        n, k = len(u), 0
+        o_p = (out['p00'], out['p01'], out['p11'])
+        while k < n:
+            FQ = self._matrices(float(dt[k]))
+            state = (self._x, self._P, FQ, self.T, self._grp, self._ws)
+            done, code = rerun_span(
+                _span, state, u[k:], fy[k:], fz[k:], dt[k:], self._gi, self.g, self.midpoint,
+                var, self._cache[0], out['theta'][k:], out['bias'][k:], out['accel_bias'][k:],
+                out['P_full'][k:], tuple(a[k:] for a in o_p), out['nis'][k:],
+            )  # fmt: skip
+            k += done
+            if code != 1:
+                break
+        return k
 
     def is_spd(self) -> bool:
         """True if P is positive definite (Cholesky)."""

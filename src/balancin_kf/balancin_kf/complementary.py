@@ -60,8 +60,10 @@ from typing import Optional
 import numpy as np
 
 from balancin_common.constants import STANDARD_GRAVITY
+from balancin_common.jit import jit
 
-from .tilt import TiltMeasurement, TiltSensor
+from .kalman import SPAN_FIELDS, rerun_span
+from .tilt import MIN_NORM, TiltMeasurement, TiltSensor, measure_kernel
 
 
 def crossover_tau(sigma_v: float, sigma_u: float, sigma_n: float, dt: float) -> float:
@@ -104,16 +106,94 @@ class BiasOffsets:
     measurement: str = 'atan2'
     g: float = STANDARD_GRAVITY
 
-    def accel_tilt_var(self, theta, elapsed):
-        """h_c(theta)^T V_a(t) h_c(theta) [rad^2]; theta [rad] and elapsed [s]
-        scalars or arrays (h_c at the estimate, as consider.py)."""
-        vy = self.accel_var[0] + self.accel_walk[0] * elapsed
-        vz = self.accel_var[1] + self.accel_walk[1] * elapsed
-        if self.measurement == 'asin':
-            c = np.maximum(np.cos(theta), 0.05) * self.g
-            return vy / (c * c)
-        s, c = np.sin(theta) / self.g, np.cos(theta) / self.g
-        return c * c * vy + s * s * vz
+
+# constants of the compiled steps (``_constants``) and the state x
+# (ASIN, G: the offsets' h_c; the S_ ones: the sensor's tilt measurement)
+TAU, VP, VM, OFF, GW, AVY, AVZ, AWY, AWZ, ASIN, G, MID = range(12)
+S_ASIN, S_G, S_SIGMA_A, S_MIN_NORM = range(12, 16)
+THETA, B, VB, DT_ACC, ELAPSED = range(5)
+
+
+@jit
+def _predict(x, u, dt):
+    """theta- = theta + (u - b0) dt; dt accumulated since the update and since start."""
+    x[THETA] += (u - x[B]) * dt
+    x[DT_ACC] += dt
+    x[ELAPSED] += dt
+
+
+@jit
+def _covariance(x, c):
+    """(P_thth, P_bb) [rad^2, rad^2/s^2] at the state's tilt and elapsed time (module doc)."""
+    t = x[ELAPSED]
+    if not c[OFF]:
+        return c[VP] + 0.0 * t, x[VB]
+    vg = x[VB] + c[GW] * t
+    vy = c[AVY] + c[AWY] * t
+    vz = c[AVZ] + c[AWZ] * t
+    th, g = x[THETA], c[G]
+    if c[ASIN]:
+        cc = max(math.cos(th), 0.05) * g
+        va = vy / (cc * cc)
+    else:
+        sn, cs = math.sin(th) / g, math.cos(th) / g
+        va = cs * cs * vy + sn * sn * vz
+    return c[VP] + c[TAU] * c[TAU] * vg + va, vg
+
+
+@jit
+def _update(x, c, z, R):
+    """Blend with tilt z [rad]: returns (code, nu = z - theta-, S); code 1: z or R
+    not finite (R > 0), nothing changed."""
+    if not (math.isfinite(z) and math.isfinite(R) and R > 0.0):
+        return 1, 0.0, 0.0
+    nu = z - x[THETA]
+    dt = x[DT_ACC]
+    one_minus_a = dt / (c[TAU] + dt)  # 1 - a
+    x[THETA] += one_minus_a * nu
+    x[DT_ACC] = 0.0
+    S = c[VM] + R
+    if c[OFF]:
+        k = c[TAU] + dt
+        S += k * k * (x[VB] + c[GW] * x[ELAPSED])
+    return 0, nu, S
+
+
+@jit
+def _correct(x, c, theta_m, R, rate, dt):
+    """protocol correct: ``_update`` with the tilt at the stamp; (code, nu, S, nis)."""
+    z = theta_m + c[MID] * rate * dt if c[MID] != 0.0 else theta_m
+    code, nu, S = _update(x, c, z, R)
+    return code, nu, S, (nu * nu / S if code == 0 else 0.0)
+
+
+@jit
+def _step(x, c, u, dt, f_y, f_z):
+    """_predict, the tilt (tilt.measure_kernel), _correct unless LOW_NORM:
+    (flags, code, nu, S, nis)."""
+    _predict(x, u, dt)
+    th, R, flags = measure_kernel(
+        c[S_ASIN] != 0.0, f_y, f_z, c[S_SIGMA_A], c[S_G], c[S_MIN_NORM], 0.05
+    )
+    if flags & 4:  # TiltFlag.LOW_NORM: predict only
+        return flags, 0, 0.0, 0.0, 0.0
+    code, nu, S, nis = _correct(x, c, th, R, u - x[B], dt)
+    return flags, code, nu, S, nis
+
+
+@jit
+def _span(x, c, u, zm, R, dt, o_theta, o_b, o_p00, o_p01, o_p11, o_nu, o_S, o_nis):
+    """_predict + _correct for every k, outputs per sample; returns the samples done
+    (stops at a failed sample, kalman.rerun_span puts the state back)."""
+    for k in range(u.shape[0]):
+        _predict(x, u[k], dt[k])
+        code, nu, S, nis = _correct(x, c, zm[k], R[k], u[k] - x[B], dt[k])
+        if code != 0:
+            return k
+        o_theta[k], o_b[k], o_nu[k], o_S[k], o_nis[k] = x[THETA], x[B], nu, S, nis
+        o_p00[k], o_p11[k] = _covariance(x, c)
+        o_p01[k] = 0.0
+    return u.shape[0]
 
 
 class ComplementaryFilter:
@@ -143,7 +223,21 @@ class ComplementaryFilter:
         self.var_minus = float(var_plus if var_minus is None else var_minus)
         self.offsets = offsets
         self.sensor = sensor if sensor is not None else TiltSensor()
+        o = offsets if offsets is not None else BiasOffsets()
+        c = np.zeros(16)
+        c[TAU], c[VP], c[VM], c[OFF] = self.tau, self.var_plus, self.var_minus, offsets is not None
+        c[GW], (c[AVY], c[AVZ]), (c[AWY], c[AWZ]) = o.gyro_walk, o.accel_var, o.accel_walk
+        c[ASIN], c[G], c[MID] = o.measurement == 'asin', o.g, 0.5 * self.sensor.midpoint
+        sn = self.sensor
+        c[S_ASIN], c[S_G] = sn.measurement == 'asin', sn.g
+        c[S_SIGMA_A], c[S_MIN_NORM] = sn.sigma_a, MIN_NORM
+        self._c, self._x = c, np.zeros(5)
         self.reset()
+        _span(self._x.copy(), c, *(np.zeros(1),) * 4, *(np.empty(1),) * 8)  # compile now
+        _predict(self._x.copy(), 0.0, 1.0)
+        _correct(self._x.copy(), c, 0.0, 1.0, 0.0, 1.0)
+        _covariance(self._x, c)
+        _step(self._x.copy(), c, 0.0, 1.0, 0.0, 9.8)
 
     @classmethod
     def from_noise(
@@ -164,11 +258,7 @@ class ComplementaryFilter:
 
     def reset(self) -> None:
         """Forget the state; ``initialize`` must be called again."""
-        self._theta = 0.0
-        self._b = 0.0
-        self._var_b = 0.0
-        self._dt_acc = 0.0
-        self._elapsed = 0.0  # [s] since initialize: the random-walk growth of V_g, V_a
+        self._x[:] = 0.0
         self.initialized = False
 
     def initialize(self, theta0: float, bias0: float, P0) -> None:
@@ -177,12 +267,9 @@ class ComplementaryFilter:
         P0 = np.asarray(P0, dtype=float).reshape(2, 2)
         if not (math.isfinite(theta0) and math.isfinite(bias0) and np.all(np.isfinite(P0))):
             raise ValueError('initial state and P0 must be finite')
-        self._theta = float(theta0)
-        self._b = float(bias0)
         o = self.offsets
-        self._var_b = float(P0[1, 1] if o is None or o.gyro_var is None else o.gyro_var)
-        self._dt_acc = 0.0
-        self._elapsed = 0.0
+        var_b = float(P0[1, 1] if o is None or o.gyro_var is None else o.gyro_var)
+        self._x[:] = (float(theta0), float(bias0), var_b, 0.0, 0.0)
         self.initialized = True
 
     def start(self, meas: TiltMeasurement, bias0: float, P0) -> None:
@@ -191,79 +278,72 @@ class ComplementaryFilter:
 
     def correct(self, meas: TiltMeasurement, f_y, f_z, var_y, var_z, rate, dt) -> tuple:
         """Protocol: ``update`` with the tilt at the stamp."""
-        nu, S = self.update(self.sensor.at_stamp(meas.theta, rate, dt), meas.R)
-        return nu, S, nu * nu / S
+        self._check_ready()
+        code, nu, S, nis = _correct(self._x, self._c, meas.theta, meas.R, rate, dt)
+        if code:
+            raise ValueError(f'z and R must be finite, R > 0, got {meas!r}')
+        return nu, S, nis
 
-    def gyro_offset_var(self, elapsed):
-        """V_g(t) = Var[b - b0] [rad^2/s^2] at elapsed [s] since initialize."""
-        walk = 0.0 if self.offsets is None else self.offsets.gyro_walk
-        return self._var_b + walk * elapsed
+    def step(self, u: float, dt: float, f_y: float, f_z: float) -> tuple:
+        """Protocol (optional): predict + measure + correct in one call (``_step``)."""
+        flags, code, nu, S, nis = _step(self._x, self._c, u, dt, f_y, f_z)
+        err = ValueError('z and R must be finite, R > 0') if code else None
+        return flags, err, nu, S, nis
 
-    def tilt_var(self, theta, elapsed):
-        """P_thth [rad^2] at tilt estimate theta [rad] and elapsed [s] (arrays too)."""
-        if self.offsets is None:
-            return self.var_plus + 0.0 * elapsed
-        vg = self.gyro_offset_var(elapsed)
-        return (
-            self.var_plus + self.tau * self.tau * vg + self.offsets.accel_tilt_var(theta, elapsed)
-        )
+    def run_span(self, u, fy, fz, zm, R, dt, out) -> int:
+        """Protocol (batch): predict + correct over arrays (``_span``); returns the
+        number of samples done."""
+        fields = (out[k] for k in SPAN_FIELDS)
+        return rerun_span(_span, (self._x, self._c), u, zm, R, dt, *fields)
 
-    def innovation_var(self, R, dt, elapsed):
-        """S = var- + R (+ (tau + dt)^2 V_g(t) with offsets) [rad^2]."""
-        if self.offsets is None:
-            return self.var_minus + R
-        k = self.tau + dt
-        return self.var_minus + R + k * k * self.gyro_offset_var(elapsed)
+    def tilt_var(self, theta: float, elapsed: float) -> float:
+        """P_thth [rad^2] at tilt estimate theta [rad] and elapsed [s] since initialize."""
+        x = self._x.copy()
+        x[THETA], x[ELAPSED] = theta, elapsed
+        return _covariance(x, self._c)[0]
 
     @property
     def x(self) -> np.ndarray:
         """State copy [theta rad, bias rad/s] (bias is the fixed b0)."""
-        return np.array([self._theta, self._b])
+        return self._x[:2].copy()
 
     @property
     def P(self) -> np.ndarray:
         """Reported covariance diag(P_thth, P_bb) (module docstring)."""
-        t = self._elapsed
-        pbb = self.gyro_offset_var(t) if self.offsets is not None else self._var_b
-        return np.array([[float(self.tilt_var(self._theta, t)), 0.0], [0.0, pbb]])
+        ptt, pbb = _covariance(self._x, self._c)
+        return np.array([[ptt, 0.0], [0.0, pbb]])
 
     @property
     def theta(self) -> float:
         """Tilt estimate [rad]."""
-        return self._theta
+        return self._x.item(THETA)
 
     @property
     def bias(self) -> float:
         """Fixed bias b0 [rad/s]."""
-        return self._b
+        return self._x.item(B)
 
     def rate_estimate(self, u: float) -> float:
         """u - b0 [rad/s]."""
-        return float(u) - self._b
+        return float(u) - self._x.item(B)
+
+    def _check_ready(self) -> None:
+        if not self.initialized:
+            raise RuntimeError('ComplementaryFilter.initialize() must be called first')
 
     def predict(self, u: float, dt: float) -> None:
         """theta- = theta + (u - b0) dt; dt [s] > 0 (ValueError otherwise)."""
-        if not self.initialized:
-            raise RuntimeError('ComplementaryFilter.initialize() must be called first')
+        self._check_ready()
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f'dt must be finite and > 0, got {dt!r}')
         if not math.isfinite(u):
             raise ValueError(f'u must be finite, got {u!r}')
-        self._theta += (u - self._b) * dt
-        self._dt_acc += dt
-        self._elapsed += dt
+        _predict(self._x, u, dt)
 
     def update(self, z: float, R: float) -> tuple[float, float]:
         """Blend with tilt z [rad]; returns (nu = z - theta- [rad], S [rad^2], module doc)."""
-        if not self.initialized:
-            raise RuntimeError('ComplementaryFilter.initialize() must be called first')
-        if not math.isfinite(z):
-            raise ValueError(f'z must be finite, got {z!r}')
-        if not (math.isfinite(R) and R > 0.0):
-            raise ValueError(f'R must be finite and > 0, got {R!r}')
-        nu = float(z) - self._theta
-        dt = self._dt_acc
-        one_minus_a = dt / (self.tau + dt)  # 1 - a
-        self._theta += one_minus_a * nu
-        self._dt_acc = 0.0
-        return nu, float(self.innovation_var(R, dt, self._elapsed))
+        self._check_ready()
+        code, nu, S = _update(self._x, self._c, float(z), float(R))
+        if code:
+            raise ValueError(f'z and R must be finite, R > 0, got {z!r}, {R!r}')
+        return nu, S

@@ -48,7 +48,7 @@ import math
 
 import numpy as np
 
-from .kalman import Q_FORMS, process_noise
+from .kalman import Q_FORMS, TiltCore, gm_transition, tilt_constants, tilt_update
 from .noise import STANDARD_GRAVITY, AccelBiasModel
 from .tilt import TiltMeasurement, TiltSensor
 
@@ -60,18 +60,10 @@ def consider_prior(model: AccelBiasModel) -> np.ndarray:
 
 
 def consider_transition(model: AccelBiasModel, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Phi_p, Q_p) of p over dt [s] (module docstring)."""
-    a = np.ones(2)
-    q = np.zeros(2)
-    for i in (0, 1):
-        tau, sb, k = model.corr_time[i], model.instability[i], model.random_walk[i]
-        if math.isfinite(tau):
-            a[i] = math.exp(-dt / tau)
-            q[i] = sb * sb * -math.expm1(-2.0 * dt / tau)
-        else:
-            q[i] = sb * sb * dt
-        q[i] += k * k * dt
-    return np.diag([1.0, 1.0, a[0], a[1]]), np.diag([0.0, 0.0, q[0], q[1]])
+    """(Phi_p, Q_p) of p over dt [s] (module docstring; kalman.gm_transition)."""
+    aq = [gm_transition(dt, model.corr_time[i], model.instability[i], model.random_walk[i])
+          for i in (0, 1)]  # fmt: skip
+    return np.diag([1.0, 1.0, aq[0][0], aq[1][0]]), np.diag([0.0, 0.0, aq[0][1], aq[1][1]])
 
 
 def level_sensitivity(theta: float, g: float = STANDARD_GRAVITY) -> np.ndarray:
@@ -79,17 +71,37 @@ def level_sensitivity(theta: float, g: float = STANDARD_GRAVITY) -> np.ndarray:
     return np.array([math.cos(theta), -math.sin(theta)]) / g
 
 
-class ConsiderTiltFilter:
+def augmented_prior(P0, Ppp, hc0=None) -> np.ndarray:
+    """Pa (6x6) from the 2x2 prior P0 of (theta, b) and the consider prior Ppp.
+
+    ``hc0``: sensitivity h_c (2,) of the accelerometer tilt theta0 came from.
+    Then theta0 = theta + H_p p + eta, so the error theta - theta0 =
+    -(H_p p + eta) gives Pxp[0] = -H_p Ppp and Pxx[0, 0] += H_p Ppp H_p^T.
+    None: theta0 independent of b_a.  (Errors are truth - estimate; the
+    consider estimate is p_hat = 0.)
+    """
+    Pa = np.zeros((6, 6))
+    Pa[:2, :2] = 0.5 * (P0 + P0.T)
+    Pa[2:, 2:] = Ppp
+    if hc0 is not None:
+        hp = np.tile(np.asarray(hc0, dtype=float), 2)
+        row = Ppp @ hp
+        Pa[0, 2:] = Pa[2:, 0] = -row
+        Pa[0, 0] += hp @ row
+    return Pa
+
+
+class ConsiderTiltFilter(TiltCore):
     """Two-state tilt filter (kalman.py equations) + Schmidt consider of b_a.
 
     Same public API as TiltKalmanFilter (predict, update, x, P, theta, bias,
     rate_estimate, initialize, reset, is_spd); ``P`` is the 2x2 Pxx including
     the considered error, ``P_aug`` the 6x6 augmented covariance.  Implements
-    protocol.TiltFilter, with h_c from the sensor at the tilt estimate.
+    protocol.TiltFilter, with h_c from the sensor at the tilt estimate; the
+    arithmetic is the tilt core's (kalman.tilt_predict, tilt_correct).
     """
 
-    estimates_bias = True
-    accel_bias = None
+    augmented = True
 
     def __init__(
         self,
@@ -111,27 +123,11 @@ class ConsiderTiltFilter:
         self.sensor = sensor if sensor is not None else TiltSensor()
         self.bias_model, self.g = bias_model, self.sensor.g
         self._Ppp0 = consider_prior(bias_model)
-        self._cache = (None, None, None)  # dt -> (Phi_a, Q_a)
-        self.reset()
-
-    # Internally P_a is a 6x6 list of lists of Python floats and the sparse
-    # structure of Phi_a and H_a is written out: on 6x6 matrices this is ~10x
-    # faster than numpy.  test_consider.py checks it against dense matrices.
-    def reset(self) -> None:
-        """Forget the state; ``initialize`` must be called again."""
-        self._theta = self._b = 0.0
-        self._Pa = [[float(i == j) for j in range(6)] for i in range(6)]
-        self.initialized = False
+        self._init_core(tilt_constants(self.sigma_v, self.sigma_u, q_form, self.sensor, bias_model))
 
     def initialize(self, theta0: float, bias0: float, P0, hc0=None) -> None:
-        """x = [theta0, bias0], Pxx = P0, Ppp = prior.
-
-        ``hc0``: sensitivity h_c (2,) of the accelerometer tilt theta0 came
-        from.  Then theta0 = theta + H_p p + eta, so the error
-        theta - theta0 = -(H_p p + eta) gives Pxp[0] = -H_p Ppp and
-        Pxx[0, 0] += H_p Ppp H_p^T.  None: theta0 independent of b_a.
-        (Errors are truth - estimate; the consider estimate is p_hat = 0.)
-        """
+        """x = [theta0, bias0], Pxx = P0, Ppp = prior, Pxp from ``hc0``
+        (``augmented_prior``)."""
         P0 = np.array(P0, dtype=float).reshape(2, 2)
         if not (math.isfinite(theta0) and math.isfinite(bias0)):
             raise ValueError('theta0 and bias0 must be finite')
@@ -142,96 +138,12 @@ class ConsiderTiltFilter:
             and abs(P0[0, 1] - P0[1, 0]) <= 1e-12 * max(1.0, abs(P0[0, 1]))
         ):
             raise ValueError('P0 must be finite, symmetric and positive definite')
-        Pa = np.zeros((6, 6))
-        Pa[:2, :2] = 0.5 * (P0 + P0.T)
-        Pa[2:, 2:] = self._Ppp0
-        if hc0 is not None:
-            hp = np.tile(np.asarray(hc0, dtype=float), 2)
-            row = self._Ppp0 @ hp
-            Pa[0, 2:] = Pa[2:, 0] = -row
-            Pa[0, 0] += hp @ row
-        self._theta, self._b = float(theta0), float(bias0)
-        self._Pa = Pa.tolist()
-        self.initialized = True
-
-    @property
-    def x(self) -> np.ndarray:
-        """State copy [theta rad, bias rad/s]."""
-        return np.array([self._theta, self._b])
-
-    @property
-    def P(self) -> np.ndarray:
-        """Pxx (2x2) including the considered accelerometer-bias error."""
-        P = self._Pa
-        return np.array([[P[0][0], P[0][1]], [P[1][0], P[1][1]]])
+        self._set(float(theta0), float(bias0), augmented_prior(P0, self._Ppp0, hc0))
 
     @property
     def P_aug(self) -> np.ndarray:
         """Augmented covariance of [theta, b, s_y, s_z, m_y, m_z] (6x6)."""
-        return np.array(self._Pa)
-
-    @property
-    def theta(self) -> float:
-        """Tilt estimate [rad]."""
-        return self._theta
-
-    @property
-    def bias(self) -> float:
-        """Gyro bias estimate [rad/s]."""
-        return self._b
-
-    def rate_estimate(self, u: float) -> float:
-        """Bias-corrected rate u - b_hat [rad/s]."""
-        return float(u) - self._b
-
-    def _matrices(self, dt: float):
-        """(q00, q01, q11, a_y, a_z, q_my, q_mz) for dt, cached."""
-        if self._cache[0] != dt:
-            Q = process_noise(self.sigma_v, self.sigma_u, dt, self.q_form)
-            Phi_p, Q_p = consider_transition(self.bias_model, dt)
-            self._cache = (
-                dt,
-                (
-                    float(Q[0, 0]),
-                    float(Q[0, 1]),
-                    float(Q[1, 1]),
-                    float(Phi_p[2, 2]),
-                    float(Phi_p[3, 3]),
-                    float(Q_p[2, 2]),
-                    float(Q_p[3, 3]),
-                ),
-                None,
-            )
-        return self._cache[1]
-
-    def predict(self, u: float, dt: float) -> None:
-        """x- = F x + G u;  Pa- = Phi_a Pa Phi_a^T + Q_a  (u [rad/s], dt [s])."""
-        self._check_ready()
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
-        if not math.isfinite(u):
-            raise ValueError(f'u must be finite, got {u!r}')
-        q00, q01, q11, ay, az, qy, qz = self._matrices(dt)
-        self._theta += dt * (u - self._b)
-        P = self._Pa
-        r0, r1 = P[0], P[1]
-        for j in range(6):  # Phi_a P: row 0 -= dt row 1
-            r0[j] -= dt * r1[j]
-        for row in P:  # (Phi_a P) Phi_a^T: col 0 -= dt col 1
-            row[0] -= dt * row[1]
-        r4, r5 = P[4], P[5]
-        for j in range(6):  # Gauss-Markov rows/cols scaled by a
-            r4[j] *= ay
-            r5[j] *= az
-        for row in P:
-            row[4] *= ay
-            row[5] *= az
-        r0[0] += q00
-        r0[1] += q01
-        r1[0] += q01
-        r1[1] += q11
-        r4[4] += qy
-        r5[5] += qz
+        return self._P.copy()
 
     def update(self, z: float, R: float, hc=None) -> tuple[float, float]:
         """Schmidt update with tilt z [rad], variance R [rad^2].
@@ -239,52 +151,16 @@ class ConsiderTiltFilter:
         ``hc``: h_c (2,) [rad per m/s^2] at this measurement; None ->
         level_sensitivity(theta-).  Returns (nu [rad], S [rad^2]).
         """
-        self._check_ready()
-        if not math.isfinite(z):
-            raise ValueError(f'z must be finite, got {z!r}')
-        if not (math.isfinite(R) and R > 0.0):
-            raise ValueError(f'R must be finite and > 0, got {R!r}')
+        if not self.initialized:
+            raise RuntimeError('ConsiderTiltFilter.initialize() must be called first')
         if hc is None:
-            hc = level_sensitivity(self._theta, self.g)
-        hy, hz = float(hc[0]), float(hc[1])
-        P = self._Pa
-        # M = Pa- H_a^T with H_a = [1, 0, hy, hz, hy, hz]
-        M = [r[0] + hy * (r[2] + r[4]) + hz * (r[3] + r[5]) for r in P]
-        S = M[0] + hy * (M[2] + M[4]) + hz * (M[3] + M[5]) + R
-        k0, k1 = M[0] / S, M[1] / S  # K_p = 0 (Schmidt)
-        nu = float(z) - self._theta
-        self._theta += k0 * nu
-        self._b += k1 * nu
-        # Pa+ = Pa- - K M^T - M K^T + S K K^T: only rows/cols 0, 1 change
-        K = (k0, k1)
-        for i in (0, 1):
-            ki = K[i]
-            row = P[i]
-            for j in range(6):
-                kj = K[j] if j < 2 else 0.0
-                row[j] -= ki * M[j] + M[i] * kj - S * ki * kj
-        for j in range(2, 6):  # mirror the changed rows
-            P[j][0], P[j][1] = P[0][j], P[1][j]
-        P[1][0] = P[0][1] = 0.5 * (P[0][1] + P[1][0])
-        if not self.is_spd():
-            raise np.linalg.LinAlgError(f'Pxx lost positive definiteness: {self.P!r}')
+            hc = level_sensitivity(self.theta, self.g)
+        code, nu, S = tilt_update(self._x, self._P, float(z), float(R), float(hc[0]),
+                                  float(hc[1]), False, 0.0, 0.0, self._w)  # fmt: skip
+        if code:
+            self._raise(code)
         return nu, S
 
     def start(self, meas: TiltMeasurement, bias0: float, P0) -> None:
         """Protocol: ``initialize`` with h_c of the first tilt."""
         self.initialize(meas.theta, bias0, P0, self.sensor.sensitivity(meas.theta))
-
-    def correct(self, meas: TiltMeasurement, f_y, f_z, var_y, var_z, rate, dt) -> tuple:
-        """Protocol: ``update`` with the tilt at the stamp and h_c at the prediction."""
-        z = self.sensor.at_stamp(meas.theta, rate, dt)
-        nu, S = self.update(z, meas.R, self.sensor.sensitivity(self._theta))
-        return nu, S, nu * nu / S
-
-    def is_spd(self) -> bool:
-        """True if Pxx is symmetric positive definite (Sylvester)."""
-        P = self._Pa
-        return bool(P[0][0] > 0.0 and P[0][0] * P[1][1] - P[0][1] ** 2 > 0.0)
-
-    def _check_ready(self) -> None:
-        if not self.initialized:
-            raise RuntimeError('ConsiderTiltFilter.initialize() must be called first')

@@ -66,7 +66,7 @@ from .kinds import kind as registered
 from .leverarm import remove_lever_arm
 from .noise import STANDARD_GRAVITY, FilterNoise
 from .protocol import FilterSetup
-from .tilt import TiltFlag, TiltSensor
+from .tilt import FLAGS, TiltFlag, TiltSensor
 
 REASONS = (
     'nonfinite',
@@ -175,6 +175,9 @@ class TiltEstimator:
         self.imu_offset = float(imu_offset)
         setup = FilterSetup(noise, self.sensor, q_form, dict(options or {}))
         self.filter = self.spec.make(setup)
+        # the filter's one-call step (protocol, optional); the lever-arm removal
+        # needs the predicted rate before the tilt, so it takes the three calls
+        self._fused = getattr(self.filter, 'step', None) if self.imu_offset == 0.0 else None
         self._prev_rate = 0.0
         self.counters = {reason: 0 for reason in REASONS}
         self.counters.update(accepted=0, updates=0, resets=0)
@@ -237,6 +240,8 @@ class TiltEstimator:
         dt = stamp_s - self._line.last
         verdict = self._line.check(stamp_s)
         if verdict == STEP:
+            if self._fused is not None and not saturated:  # the common case, one call
+                return self._fused_step(stamp_s, dt, gyro_x, f_y, f_z)
             return self._step(stamp_s, dt, gyro_x, f_y, f_z, saturated)
         if verdict == DUPLICATE:
             return self._reject(stamp_s, 'duplicate_stamp')
@@ -293,6 +298,8 @@ class TiltEstimator:
         return self._result(stamp_s, gyro_x, 0.0, 0.0, 0.0, False, event, meas.flags)
 
     def _step(self, stamp_s, dt, gyro_x, f_y, f_z, saturated):
+        if self._fused is not None and not saturated:
+            return self._fused_step(stamp_s, dt, gyro_x, f_y, f_z)
         f = self.filter
         f.predict(gyro_x, dt)
         self._line.last = stamp_s
@@ -317,19 +324,37 @@ class TiltEstimator:
         self.counters['updates'] += 1
         return self._result(stamp_s, gyro_x, nu, S, nis, True, 'update', meas.flags)
 
+    def _fused_step(self, stamp_s, dt, gyro_x, f_y, f_z):
+        """``_step`` with predict, tilt and correct in the filter's one call (the
+        same steps, counted in the same order)."""
+        flags, err, nu, S, nis = self._fused(gyro_x, dt, f_y, f_z)
+        self._line.last = stamp_s
+        counters = self.counters
+        counters['accepted'] += 1
+        if flags:
+            if flags & TiltFlag.LOW_NORM:
+                counters['low_norm'] += 1
+                return self._result(stamp_s, gyro_x, 0.0, 0.0, 0.0, False, 'predict', FLAGS[flags])
+            if flags & TiltFlag.CLIPPED:
+                counters['clipped'] += 1
+        if err is not None:
+            raise err
+        counters['updates'] += 1
+        return self._result(stamp_s, gyro_x, nu, S, nis, True, 'update', FLAGS[flags])
+
     def _result(self, stamp_s, gyro_x, nu, S, nis, updated, event, flags=TiltFlag.OK):
         f = self.filter
         theta, bias, P = f.theta, f.bias, f.P
-        omega = f.rate_estimate(gyro_x)
+        omega = gyro_x - bias  # protocol: rate_estimate(u) = u - b_hat
         ab = f.accel_bias
         accel_bias = None if ab is None else (float(ab[0]), float(ab[1]))
         check = nis if ab is None else nis + accel_bias[0] + accel_bias[1]
         # Finite-but-absurd inputs (1e308 rad/s) can overflow: never publish it.
         # One sum tests all values: inf/NaN propagate through it (an infinite S
         # shows in P), and a sum of finite terms only overflows if they are
-        # ~1e307 (absurd too).
-        p01 = P[0, 1] if P.shape[0] > 1 else 0.0
-        if not math.isfinite(theta + bias + omega + check + P[0, 0] + p01 + P[-1, -1]):
+        # ~1e307 (absurd too).  P.item(1) is P[0, 1], item(-1) P[-1, -1].
+        p01 = P.item(1) if P.size > 1 else 0.0
+        if not math.isfinite(theta + bias + omega + check + P.item(0) + p01 + P.item(-1)):
             self.reset()
             return self._reject(stamp_s, 'numerical', 'non-finite filter output')
         # positional: a NamedTuple built from keywords costs ~0.3 us more per sample

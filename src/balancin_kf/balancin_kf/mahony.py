@@ -91,9 +91,9 @@ import numpy as np
 
 from balancin_common.validate import Range
 
-from .consider import consider_prior, consider_transition
+from .consider import augmented_prior, consider_prior
 from .farrenkopf import steady_state as _kalman_steady_state
-from .kalman import Q_FORMS
+from .kalman import Q_FORMS, TiltCore, fixed_gain_step, process_noise, tilt_constants, transition
 from .noise import AccelBiasModel
 from .protocol import FilterSetup
 from .tilt import TiltMeasurement, TiltSensor
@@ -118,21 +118,8 @@ def default_gains(sigma_v: float, sigma_u: float, sigma_n: float, dt: float) -> 
     return float(gain[0]) / dt, -float(gain[1]) / dt
 
 
-def _step_h(kp: float, ki: float, dt: float) -> float:
-    """The correction's time step h = min(dt, 1/kp, 1/(ki dt)) [s] (module doc)."""
-    h = dt
-    if kp * h > 1.0:
-        h = 1.0 / kp
-    if ki * dt * h > 1.0:
-        h = 1.0 / (ki * dt)
-    return h
-
-
-def _q(qv: float, qu: float, dt: float, q_form: str) -> tuple:
-    """(q00, q01, q11) of kalman.process_noise, written out."""
-    if q_form == 'exact':
-        return qv * dt + qu * dt**3 / 3.0, -0.5 * qu * dt * dt, qu * dt
-    return qv * dt, 0.0, qu * dt
+#: the correction's time step h = min(dt, 1/kp, 1/(ki dt)) [s] (module doc)
+_step_h = fixed_gain_step
 
 
 def error_model(kp, ki, sigma_v, sigma_u, R, dt, q_form='exact') -> tuple:
@@ -141,9 +128,7 @@ def error_model(kp, ki, sigma_v, sigma_u, R, dt, q_form='exact') -> tuple:
     kp [1/s], ki [1/s^2], sigma_v, sigma_u as the filter, R [rad^2], dt [s].
     """
     h = _step_h(kp, ki, dt)
-    q00, q01, q11 = _q(sigma_v**2, sigma_u**2, dt, q_form)
-    F = np.array([[1.0, -dt], [0.0, 1.0]])
-    Q = np.array([[q00, q01], [q01, q11]])
+    F, Q = transition(dt), process_noise(sigma_v, sigma_u, dt, q_form)
     K = np.array([[kp * h], [-ki * h]])
     M = np.eye(2) - K @ np.array([[1.0, 0.0]])
     return M @ F, M @ Q @ M.T + R * (K @ K.T)
@@ -164,25 +149,21 @@ def steady_covariance(kp, ki, sigma_v, sigma_u, R, dt, q_form='exact') -> tuple:
         raise ValueError(f'no steady state: the loop is not stable (kp={kp!r}, ki={ki!r})')
     P = scipy.linalg.solve_discrete_lyapunov(A, B)
     P = 0.5 * (P + P.T)
-    q00, q01, q11 = _q(sigma_v**2, sigma_u**2, dt, q_form)
-    F = np.array([[1.0, -dt], [0.0, 1.0]])
-    Pm = F @ P @ F.T + np.array([[q00, q01], [q01, q11]])
+    F = transition(dt)
+    Pm = F @ P @ F.T + process_noise(sigma_v, sigma_u, dt, q_form)
     P.setflags(write=False)
     Pm.setflags(write=False)
     return P, Pm
 
 
-class MahonyTiltFilter:
+class MahonyTiltFilter(TiltCore):
     """Fixed-gain tilt/gyro-bias loop with its exact error covariance (module doc).
 
-    Implements protocol.TiltFilter.  State and P are plain floats (the 2x2
-    algebra written out, as kalman.py); the matrix form is ``error_model``.
-    With a non-zero ``accel_bias_model`` P is the 2x2 block of the 6x6
-    consider-augmented covariance (module doc), a list of lists of floats
-    with the sparse Phi_a, H_a, K_a written out as in consider.py.
+    Implements protocol.TiltFilter on the tilt core of kalman.py (the same
+    predict, the update with the fixed gain K = [kp h, -ki h]): P is the 2x2
+    error covariance, or with a non-zero ``accel_bias_model`` the 2x2 block of
+    the 6x6 consider-augmented covariance (module doc), as consider.py.
     """
-
-    estimates_bias = True
 
     def __init__(
         self,
@@ -208,25 +189,16 @@ class MahonyTiltFilter:
             raise ValueError(f'q_form must be one of {Q_FORMS}, got {q_form!r}')
         self.q_form = q_form
         self.sensor = sensor if sensor is not None else TiltSensor()
-        self._qv = self.sigma_v**2
-        self._qu = self.sigma_u**2
         if accel_bias_model is not None and accel_bias_model.is_zero():
             accel_bias_model = None
         self.accel_bias_model = accel_bias_model
-        self._augmented = accel_bias_model is not None
-        self._Ppp0 = consider_prior(accel_bias_model).tolist() if self._augmented else None
-        self._cache_dt = None  # dt -> (a_y, a_z, q_my, q_mz) of consider_transition
-        self._cache = None
-        self.reset()
-
-    # ------------------------------------------------------------------ state
-    def reset(self) -> None:
-        """Forget the state; ``start`` must be called again."""
-        self._theta = 0.0
-        self._b = 0.0
-        self._p00, self._p01, self._p11 = 1.0, 0.0, 1.0
-        self._Pa = None
-        self.initialized = False
+        self.augmented = accel_bias_model is not None
+        self._init_core(
+            tilt_constants(
+                self.sigma_v, self.sigma_u, q_form, self.sensor, accel_bias_model,
+                (self.kp, self.ki),
+            )
+        )  # fmt: skip
 
     def start(self, meas: TiltMeasurement, bias0: float, P0) -> None:
         """theta = meas.theta [rad], b_hat = bias0 [rad/s], P = P0 (2x2 SPD prior
@@ -242,63 +214,18 @@ class MahonyTiltFilter:
             raise ValueError('P0 must be symmetric')
         if not (P0[0, 0] > 0.0 and P0[0, 0] * P0[1, 1] - P0[0, 1] ** 2 > 0.0):
             raise ValueError('P0 must be positive definite')
-        self._theta = theta0
-        self._b = float(bias0)
-        self._p00 = float(P0[0, 0])
-        self._p01 = 0.5 * float(P0[0, 1] + P0[1, 0])
-        self._p11 = float(P0[1, 1])
-        if self._augmented:
-            Pa = [[0.0] * 6 for _ in range(6)]
-            Pa[0][0], Pa[0][1], Pa[1][0], Pa[1][1] = self._p00, self._p01, self._p01, self._p11
-            for i in range(4):
-                Pa[2 + i][2:] = list(self._Ppp0[i])
-            hy, hz = self.sensor.sensitivity(theta0)
-            hp = (hy, hz, hy, hz)
-            row = [sum(self._Ppp0[i][j] * hp[j] for j in range(4)) for i in range(4)]
-            for i in range(4):
-                Pa[0][2 + i] = Pa[2 + i][0] = -row[i]
-            Pa[0][0] += sum(hp[i] * row[i] for i in range(4))
-            self._Pa = Pa
-        self.initialized = True
-
-    @property
-    def theta(self) -> float:
-        """Tilt estimate [rad]."""
-        return self._theta
-
-    @property
-    def bias(self) -> float:
-        """Gyro-x bias estimate [rad/s]."""
-        return self._b
-
-    @property
-    def x(self) -> np.ndarray:
-        """State copy [theta rad, bias rad/s]."""
-        return np.array([self._theta, self._b])
-
-    @property
-    def P(self) -> np.ndarray:
-        """Covariance copy of the (theta, gyro bias) errors, [[rad^2, rad^2/s], [., rad^2/s^2]]
-        (with a bias model: including the considered accelerometer-bias error)."""
-        if self._augmented:
-            P = self._Pa
-            return np.array([[P[0][0], P[0][1]], [P[1][0], P[1][1]]])
-        return np.array([[self._p00, self._p01], [self._p01, self._p11]])
+        if self.augmented:
+            Ppp = consider_prior(self.accel_bias_model)
+            P0 = augmented_prior(P0, Ppp, self.sensor.sensitivity(theta0))
+        else:
+            P0 = 0.5 * (P0 + P0.T)
+        self._set(theta0, float(bias0), P0)
 
     @property
     def P_aug(self) -> Optional[np.ndarray]:
         """Augmented covariance of [theta, b, s_y, s_z, m_y, m_z] (6x6), None without
         a bias model (or before ``start``)."""
-        return None if self._Pa is None else np.array(self._Pa)
-
-    @property
-    def accel_bias(self) -> None:
-        """Not estimated: None."""
-        return None
-
-    def rate_estimate(self, u: float) -> float:
-        """Bias-corrected rate u - b_hat [rad/s]."""
-        return float(u) - self._b
+        return self._P.copy() if self.augmented and self.initialized else None
 
     def steady_state(self, dt: float, R: float) -> tuple:
         """(P, P-) this loop settles to at a constant dt [s] and R [rad^2] (the 2x2
@@ -306,126 +233,6 @@ class MahonyTiltFilter:
         return steady_covariance(
             self.kp, self.ki, self.sigma_v, self.sigma_u, float(R), float(dt), self.q_form
         )
-
-    # ------------------------------------------------------------------- steps
-    def predict(self, u: float, dt: float) -> None:
-        """theta- = theta + (u - b_hat) dt;  P- = F P F^T + Q(dt).  u [rad/s], dt [s] > 0."""
-        if not self.initialized:
-            raise RuntimeError('MahonyTiltFilter.start() must be called first')
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
-        if not math.isfinite(u):
-            raise ValueError(f'u must be finite, got {u!r}')
-        self._theta += (u - self._b) * dt
-        if self.q_form == 'exact':
-            q00 = self._qv * dt + self._qu * dt**3 / 3.0
-            q01 = -0.5 * self._qu * dt * dt
-        else:
-            q00, q01 = self._qv * dt, 0.0
-        if self._augmented:
-            self._predict_aug(dt, q00, q01, self._qu * dt)
-            return
-        p00, p01, p11 = self._p00, self._p01, self._p11
-        self._p00 = p00 - 2.0 * dt * p01 + dt * dt * p11 + q00
-        self._p01 = p01 - dt * p11 + q01
-        self._p11 = p11 + self._qu * dt
-
-    def _transition(self, dt: float) -> tuple:
-        """(a_y, a_z, q_my, q_mz) of consider_transition over dt, cached."""
-        if self._cache_dt != dt:
-            Phi_p, Q_p = consider_transition(self.accel_bias_model, dt)
-            self._cache = (
-                float(Phi_p[2, 2]),
-                float(Phi_p[3, 3]),
-                float(Q_p[2, 2]),
-                float(Q_p[3, 3]),
-            )
-            self._cache_dt = dt
-        return self._cache
-
-    def _predict_aug(self, dt: float, q00: float, q01: float, q11: float) -> None:
-        """Pa- = Phi_a Pa Phi_a^T + Q_a, Phi_a = blkdiag([[1, -dt], [0, 1]], 1, 1, a_y, a_z)."""
-        ay, az, qy, qz = self._transition(dt)
-        P = self._Pa
-        r0, r1, r4, r5 = P[0], P[1], P[4], P[5]
-        for j in range(6):  # Phi_a P: row 0 -= dt row 1, Gauss-Markov rows scaled
-            r0[j] -= dt * r1[j]
-            r4[j] *= ay
-            r5[j] *= az
-        for row in P:  # (Phi_a P) Phi_a^T: the same on the columns
-            row[0] -= dt * row[1]
-            row[4] *= ay
-            row[5] *= az
-        r0[0] += q00
-        r0[1] += q01
-        r1[0] += q01
-        r1[1] += q11
-        r4[4] += qy
-        r5[5] += qz
-
-    def correct(self, meas: TiltMeasurement, f_y, f_z, var_y, var_z, rate, dt) -> tuple:
-        """theta += kp h nu, b_hat -= ki h nu with nu = z - theta- (module doc).
-
-        meas: the sample's tilt (theta [rad], R [rad^2]); f_y, f_z, var_y, var_z
-        unused; rate: bias-corrected rate [rad/s] and dt [s] for ``at_stamp`` and h.
-        Returns (nu [rad], S = P-[0, 0] + R [rad^2], nis = nu^2 / S); with a
-        bias model S = H_a Pa- H_a^T + R, h_c at theta- (module doc).
-        """
-        if not self.initialized:
-            raise RuntimeError('MahonyTiltFilter.start() must be called first')
-        R = meas.R
-        if not (math.isfinite(R) and R > 0.0):
-            raise ValueError(f'R must be finite and > 0, got {R!r}')
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
-        z = self.sensor.at_stamp(meas.theta, rate, dt)
-        if not math.isfinite(z):
-            raise ValueError(f'z must be finite, got {z!r} (meas.theta {meas.theta!r})')
-        kp, ki = self.kp, self.ki
-        h = dt
-        if kp * h > 1.0 or ki * dt * h > 1.0:
-            h = _step_h(kp, ki, dt)
-        k0, k1 = kp * h, -ki * h
-        if self._augmented:
-            S = self._correct_aug(k0, k1, R, self.sensor.sensitivity(self._theta))
-        nu = z - self._theta
-        self._theta += k0 * nu
-        self._b += k1 * nu
-        if self._augmented:
-            return nu, S, nu * nu / S
-        p00, p01, p11 = self._p00, self._p01, self._p11
-        S = p00 + R
-        # Joseph form with I - K H = [[1 - k0, 0], [-k1, 1]], written out
-        a = 1.0 - k0
-        self._p00 = a * a * p00 + R * k0 * k0
-        self._p01 = a * (p01 - k1 * p00) + R * k0 * k1
-        self._p11 = p11 - 2.0 * k1 * p01 + k1 * k1 * p00 + R * k1 * k1
-        if not (self._p00 > 0.0 and self._p00 * self._p11 - self._p01 * self._p01 > 0.0):
-            # a sum of PSD terms: only overflow or NaN gets here
-            raise np.linalg.LinAlgError(f'P lost positive definiteness: {self.P!r}')
-        return nu, S, nu * nu / S
-
-    def _correct_aug(self, k0: float, k1: float, R: float, hc) -> float:
-        """Joseph update of Pa with the fixed gain K_a = [k0, k1, 0, 0, 0, 0]; returns S."""
-        hy, hz = float(hc[0]), float(hc[1])
-        P = self._Pa
-        # M = Pa- H_a^T with H_a = [1, 0, hy, hz, hy, hz]
-        M = [r[0] + hy * (r[2] + r[4]) + hz * (r[3] + r[5]) for r in P]
-        S = M[0] + hy * (M[2] + M[4]) + hz * (M[3] + M[5]) + R
-        # Pa+ = Pa- - K M^T - M K^T + S K K^T: only rows/cols 0, 1 change
-        K = (k0, k1)
-        for i in (0, 1):
-            ki = K[i]
-            row = P[i]
-            for j in range(6):
-                kj = K[j] if j < 2 else 0.0
-                row[j] -= ki * M[j] + M[i] * kj - S * ki * kj
-        for j in range(2, 6):  # mirror the changed rows
-            P[j][0], P[j][1] = P[0][j], P[1][j]
-        P[1][0] = P[0][1] = 0.5 * (P[0][1] + P[1][0])
-        if not (P[0][0] > 0.0 and P[0][0] * P[1][1] - P[0][1] * P[0][1] > 0.0):
-            raise np.linalg.LinAlgError(f'P lost positive definiteness: {self.P!r}')
-        return S
 
 
 def _option(options: Mapping[str, Any], name: str) -> float:

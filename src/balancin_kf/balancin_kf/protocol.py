@@ -17,6 +17,15 @@ Every kind publishes theta [rad], the gyro-x bias [rad/s] (a constant for a
 filter that does not estimate it) and ``P``, the covariance of the errors of
 its registered ``states`` (theta first, then the gyro bias when estimated):
 the NEES runs over exactly those (kinds.py).
+
+A kind writes its per-sample arithmetic once, as compiled steps on its state
+arrays (balancin_common.jit), and may offer two optional methods built on them:
+``step(u, dt, f_y, f_z)`` (predict, the tilt of (f_y, f_z), correct unless it
+is LOW_NORM, in one call: what TiltEstimator uses per sample when there is no
+lever arm) and ``run_span(u, f_y, f_z, theta_M, R, dt, out)`` (the same steps
+looped in compiled code over a run of regular samples: the batch path,
+batch.py).  A kind without them runs through predict / correct, streaming,
+with the same results.
 """
 
 from __future__ import annotations
@@ -50,8 +59,8 @@ class TiltFilter(Protocol):
         """Published covariance over the kind's states (copy), P[0, 0] the tilt's [rad^2]."""
 
     @property
-    def accel_bias(self) -> Optional[np.ndarray]:
-        """(b_ay, b_az) [m/s^2] for a kind that estimates them, else None."""
+    def accel_bias(self) -> Optional[tuple]:
+        """(b_ay, b_az) [m/s^2] (a pair of floats) for a kind that estimates them, else None."""
 
     def reset(self) -> None:
         """Forget the state; ``start`` must be called again."""
@@ -69,6 +78,10 @@ class TiltFilter(Protocol):
 
     def rate_estimate(self, u: float) -> float:
         """Bias-corrected rate u - b_hat [rad/s]."""
+
+    # optional (module docstring):
+    # def step(self, u, dt, f_y, f_z) -> (flags, error or None, nu, S, nis)
+    # def run_span(self, u, f_y, f_z, theta_M, R, dt, out: dict of arrays) -> samples done
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from balancin_common.constants import STANDARD_GRAVITY
+from balancin_common.jit import jit
 
 
 class TiltFlag(enum.IntFlag):
@@ -59,7 +60,36 @@ class TiltMeasurement(NamedTuple):
     flags: TiltFlag
 
 
-_NAN = TiltMeasurement(math.nan, math.nan, TiltFlag.NONFINITE)
+#: tilt_atan2's default min_norm [m/s^2]
+MIN_NORM = 0.1 * STANDARD_GRAVITY
+#: TiltFlag of each flags value (an IntFlag built per call costs ~1 us)
+FLAGS = tuple(TiltFlag(i) for i in range(8))
+
+
+@jit
+def measure_kernel(asin, f_y, f_z, sigma_a, g, min_norm, cos_floor):
+    """(theta, R, flags) of ``tilt_asin`` (asin) or ``tilt_atan2``: the one
+    implementation, compiled (the batch path calls it per sample)."""
+    if asin:
+        if not math.isfinite(f_y):
+            return math.nan, math.nan, 1
+        flags = 0
+        s = f_y / g
+        if s > 1.0 or s < -1.0:
+            s = math.copysign(1.0, s)
+            flags = 2
+        theta = math.asin(s)
+        sigma = sigma_a / (g * max(math.cos(theta), cos_floor))
+        return theta, sigma * sigma, flags
+    if not (math.isfinite(f_y) and math.isfinite(f_z)):
+        return math.nan, math.nan, 1
+    norm = math.hypot(f_y, f_z)
+    flags = 0
+    if norm < min_norm:
+        flags = 4
+        norm = min_norm
+    sigma = sigma_a / norm
+    return math.atan2(f_y, f_z), sigma * sigma, flags
 
 
 def tilt_atan2(
@@ -72,15 +102,10 @@ def tilt_atan2(
         sigma_a: per-sample accelerometer noise std, each axis [m/s^2].
         min_norm: norm below which LOW_NORM is flagged and used for R [m/s^2].
     """
-    if not (math.isfinite(f_y) and math.isfinite(f_z)):
-        return _NAN
-    norm = math.hypot(f_y, f_z)
-    flags = TiltFlag.OK
-    if norm < min_norm:
-        flags |= TiltFlag.LOW_NORM
-        norm = min_norm
-    sigma = sigma_a / norm
-    return TiltMeasurement(math.atan2(f_y, f_z), sigma * sigma, flags)
+    th, r, flags = measure_kernel(
+        False, float(f_y), float(f_z), float(sigma_a), STANDARD_GRAVITY, float(min_norm), 0.05
+    )
+    return TiltMeasurement(th, r, FLAGS[flags])
 
 
 def tilt_asin(
@@ -94,17 +119,10 @@ def tilt_asin(
         g: gravity magnitude [m/s^2].
         cos_floor: lower bound on cos(theta) used in sigma_theta [-].
     """
-    if not math.isfinite(f_y):
-        return _NAN
-    flags = TiltFlag.OK
-    s = f_y / g
-    if s > 1.0 or s < -1.0:
-        s = math.copysign(1.0, s)
-        flags |= TiltFlag.CLIPPED
-    theta = math.asin(s)
-    c = max(math.cos(theta), cos_floor)
-    sigma = sigma_a / (g * c)
-    return TiltMeasurement(theta, sigma * sigma, flags)
+    th, r, flags = measure_kernel(
+        True, float(f_y), 0.0, float(sigma_a), float(g), 0.0, float(cos_floor)
+    )
+    return TiltMeasurement(th, r, FLAGS[flags])
 
 
 def tilt_with_variances(
@@ -141,11 +159,17 @@ def sensitivity(mode: str, f_y: float, f_z: float, g: float = STANDARD_GRAVITY) 
     atan2: (f_z, -f_y) / |f|^2;  asin: (1 / (g cos theta_M), 0).  This is
     how an accelerometer bias enters the tilt (consider.py).
     """
-    if mode == 'asin':
-        c = math.sqrt(max(1.0 - (f_y / g) ** 2, 0.05**2))
-        return (1.0 / (g * c), 0.0)
+    return force_sensitivity(mode == 'asin', float(f_y), float(f_z), float(g))
+
+
+@jit
+def force_sensitivity(asin, f_y, f_z, g):
+    """``sensitivity`` compiled, asin a flag (the filters' kernels call it)."""
+    if asin:
+        s = f_y / g
+        return 1.0 / (g * math.sqrt(max(1.0 - s * s, 0.05**2))), 0.0
     n2 = max(f_y * f_y + f_z * f_z, (0.1 * STANDARD_GRAVITY) ** 2)
-    return (f_z / n2, -f_y / n2)
+    return f_z / n2, -f_y / n2
 
 
 def midpoint_to_stamp(theta_mid: float, rate: float, dt: float) -> float:
@@ -192,8 +216,11 @@ class TiltSensor:
     def measure(self, f_y: float, f_z: float, var_y=None, var_z=None) -> TiltMeasurement:
         """theta_M, R, flags of (f_y, f_z) [m/s^2]; var_y, var_z [m^2/s^4] when the
         two axes' noise differs (after the lever-arm removal), else sigma_a^2."""
-        if var_y is None:
-            return measure_tilt(self.measurement, f_y, f_z, self.sigma_a, self.g)
+        if var_y is None:  # measure_tilt with this sensor's defaults, in one call
+            th, r, flags = measure_kernel(
+                self.measurement == 'asin', f_y, f_z, self.sigma_a, self.g, MIN_NORM, 0.05
+            )
+            return TiltMeasurement(th, r, FLAGS[flags])
         if var_y == var_z:
             return measure_tilt(self.measurement, f_y, f_z, math.sqrt(var_y), self.g)
         return tilt_with_variances(self.measurement, f_y, f_z, var_y, var_z, self.g)

@@ -1,4 +1,5 @@
-"""Batch paths (batch.py) equal the streaming filters to 1e-9 rad over whole seeded runs."""
+"""The batch path (batch.py) runs the streaming filters' own steps: equal to
+TiltEstimator.process for every kind, bit for bit, over whole seeded runs."""
 
 import dataclasses
 import math
@@ -7,10 +8,8 @@ import numpy as np
 import pytest
 
 from balancin_kf import batch
-from balancin_kf.complementary import ComplementaryFilter
 from balancin_kf.estimator import Result, TiltEstimator
-from balancin_kf.farrenkopf import steady_state
-from balancin_kf.kalman import TiltKalmanFilter
+from balancin_kf.kinds import KINDS
 from balancin_kf.noise import AccelBiasModel, FilterNoise
 from balancin_kf.tilt import STANDARD_GRAVITY as G
 
@@ -33,7 +32,8 @@ BIASED_GM = dataclasses.replace(
         random_walk=(2e-3, 1e-3),
     ),
 )
-TOL = 1e-9  # rad, the issue's requirement
+TOL = 1e-9  # rad
+FIELDS_EXACT = batch.FIELDS
 
 
 def data(n, seed=0, dt=DT):
@@ -48,93 +48,35 @@ def data(n, seed=0, dt=DT):
     return t, gyro, fy, fz, th
 
 
-def stream_kf(u, z, R, dt, x0, P0):
-    kf = TiltKalmanFilter(NOISE.sigma_v, NOISE.sigma_u)
-    kf.initialize(x0[0], x0[1], P0)
-    th, b, P, nu, S = [], [], [], [], []
-    for k in range(len(u)):
-        kf.predict(u[k], dt)
-        n_, s_ = kf.update(z[k], R if np.ndim(R) == 0 else R[k])
-        th.append(kf.theta), b.append(kf.bias), P.append(kf.P), nu.append(n_), S.append(s_)
-    return dict(theta=np.array(th), bias=np.array(b), P=np.array(P), nu=np.array(nu), S=np.array(S))
-
-
-def test_generic_gains_equal_compiled_gains_and_farrenkopf():
-    """The object-driven gain sequence (any filter with the KF interface) and the
-    compiled one agree, and both converge to Farrenkopf's closed form."""
-    R = (NOISE.sigma_a / G) ** 2
-    P0 = np.diag([R, math.radians(1.0) ** 2])
-    kf = TiltKalmanFilter(NOISE.sigma_v, NOISE.sigma_u)
-    g1 = batch.gain_sequence(kf, DT, R, P0, max_steps=3000, rtol=0.0, hold=10**9)
-    g2 = batch.kf_gain_sequence(kf, DT, R, P0, max_steps=3000, rtol=0.0, hold=10**9)
-    assert len(g1.K) == len(g2.K) == 3000
-    np.testing.assert_allclose(g1.K, g2.K, rtol=1e-12, atol=0.0)
-    np.testing.assert_allclose(g1.S, g2.S, rtol=1e-12)
-    full = batch.kf_gain_sequence(kf, DT, R, P0, max_steps=200_000)
-    assert len(full.K) < 200_000  # converged
-    ss = steady_state(NOISE.sigma_v, NOISE.sigma_u, math.sqrt(R), DT)
-    np.testing.assert_allclose(full.K_ss, ss.gain, rtol=1e-8)
-    np.testing.assert_allclose(full.P_ss, ss.P_plus, rtol=1e-7)
-
-
-def test_lti_states_equals_recursion():
-    rng = np.random.default_rng(1)
-    A = np.array([[0.98, -0.01], [0.002, 0.999]])
-    v = rng.normal(size=(5000, 2))
-    x0 = np.array([0.3, -0.2])
-    ref = np.empty_like(v)
-    x = x0
-    for k in range(len(v)):
-        x = A @ x + v[k]
-        ref[k] = x
-    np.testing.assert_allclose(batch.lti_states(A, v, x0), ref, atol=1e-11)
-
-
-def test_kalman_batch_constant_R_equals_streaming():
-    """Constant R: exact transient gains, then the steady LTI filter (lfilter)."""
-    n = 60_000
-    _, gyro, fy, fz, _ = data(n)
-    z = np.arctan2(fy, fz)
-    R = (NOISE.sigma_a / G) ** 2
-    x0, P0 = (z[0], 0.0), np.diag([R, math.radians(1.0) ** 2])
-    kf = TiltKalmanFilter(NOISE.sigma_v, NOISE.sigma_u)
-    gains = batch.kf_gain_sequence(kf, DT, R, P0, max_steps=n)
-    assert len(gains.K) < n / 2  # most of the run is the LTI part
-    b = batch.kalman_batch(kf, gyro, z, R, DT, x0, P0)
-    s = stream_kf(gyro, z, R, DT, x0, P0)
-    assert np.max(np.abs(b['theta'] - s['theta'])) < TOL
-    assert np.max(np.abs(b['bias'] - s['bias'])) < TOL
-    np.testing.assert_allclose(b['P'], s['P'], rtol=1e-10)
-    np.testing.assert_allclose(b['S'], s['S'], rtol=1e-12)
-    assert np.max(np.abs(b['nu'] - s['nu'])) < TOL
-
-
-def test_kalman_batch_varying_R_equals_streaming():
-    n = 20_000
-    _, gyro, fy, fz, _ = data(n, seed=3)
-    z = np.arctan2(fy, fz)
-    R = NOISE.sigma_a**2 / (fy**2 + fz**2)
-    x0, P0 = (z[0], 0.0), np.diag([R[0], 1e-4])
-    kf = TiltKalmanFilter(NOISE.sigma_v, NOISE.sigma_u)
-    b = batch.kalman_batch(kf, gyro, z, R, DT, x0, P0)
-    s = stream_kf(gyro, z, R, DT, x0, P0)
-    assert np.max(np.abs(b['theta'] - s['theta'])) < TOL
-    np.testing.assert_allclose(b['P'], s['P'], rtol=1e-10)
-
-
-def test_cf_batch_equals_streaming():
-    n = 20_000
-    _, gyro, fy, fz, _ = data(n, seed=4)
-    z = np.arctan2(fy, fz)
-    cf = ComplementaryFilter(0.5)
-    cf.initialize(z[0], 0.002, np.eye(2))
-    ref = []
-    for k in range(n):
-        cf.predict(gyro[k], DT)
-        cf.update(z[k], 1e-4)
-        ref.append(cf.theta)
-    got = batch.cf_batch(0.5, 0.002, gyro, z, DT, z[0])
-    assert np.max(np.abs(got - np.array(ref))) < TOL
+def test_batch_kalman_equals_matrix_reference():
+    """The batch path of the course filter against its equations with matrices,
+    on the estimator's own tilt and R (midpoint convention)."""
+    n = 5000
+    t, gyro, fy, fz, _ = data(n, seed=3)
+    est = TiltEstimator(kind='kalman', noise=NOISE)
+    b = batch.estimator_batch(est, t, gyro, fy, fz)
+    z, R = np.arctan2(fy, fz), NOISE.sigma_a**2 / (fy**2 + fz**2)
+    F, G = np.array([[1.0, -DT], [0.0, 1.0]]), np.array([DT, 0.0])
+    q = (NOISE.sigma_v**2, NOISE.sigma_u**2)
+    Q = np.array(
+        [[q[0] * DT + q[1] * DT**3 / 3, -q[1] * DT**2 / 2], [-q[1] * DT**2 / 2, q[1] * DT]]
+    )
+    H = np.array([1.0, 0.0])
+    x, P = np.array([z[0], 0.0]), np.diag([R[0], math.radians(1.0) ** 2])
+    for k in range(1, n):
+        dt = t[k] - t[k - 1]
+        x = F @ x + G * gyro[k]
+        P = F @ P @ F.T + Q
+        zk = z[k] + 0.5 * (gyro[k] - x[1]) * dt  # the interval-mean tilt moved to the stamp
+        S = H @ P @ H + R[k]
+        K = P @ H / S
+        x = x + K * (zk - x[0])
+        IKH = np.eye(2) - np.outer(K, H)
+        P = IKH @ P @ IKH.T + R[k] * np.outer(K, K)
+        assert abs(b['theta'][k] - x[0]) < TOL and abs(b['bias'][k] - x[1]) < TOL
+        np.testing.assert_allclose([b['p00'][k], b['p01'][k], b['p11'][k]], P.ravel()[[0, 1, 3]],
+                                   rtol=1e-9)  # fmt: skip
+        assert b['S'][k] == pytest.approx(S, rel=1e-9)
 
 
 def corrupt(t, gyro, fy, fz):
@@ -183,7 +125,7 @@ def stream_est(est, t, gyro, fy, fz, sat):
     return out
 
 
-@pytest.mark.parametrize('kind', ['kalman', 'consider', 'bias_kalman', 'complementary'])
+@pytest.mark.parametrize('kind', list(KINDS))
 @pytest.mark.parametrize('measurement,gap_policy', [('atan2', 'predict'), ('asin', 'reset')])
 @pytest.mark.parametrize('dirty', [False, True])
 @pytest.mark.parametrize('imu_output', ['mean', 'instantaneous'])
@@ -214,16 +156,9 @@ def test_estimator_batch_equals_streaming(kind, measurement, gap_policy, dirty, 
     np.testing.assert_array_equal(b['accepted'], s['accepted'])
     np.testing.assert_array_equal(b['updated'], s['updated'])
     assert e_b.counters == e_s.counters
-    for name in ('theta', 'bias', 'omega') + (('innovation',) if kind != 'bias_kalman' else ()):
-        np.testing.assert_array_equal(np.isnan(b[name]), np.isnan(s[name]))
-        assert np.nanmax(np.abs(b[name] - s[name])) < TOL, name
-    for name in ('p00', 'p01', 'p11', 'S'):
-        np.testing.assert_allclose(b[name], s[name], rtol=1e-9, atol=1e-18, err_msg=name)
-    if kind == 'bias_kalman':
-        assert np.nanmax(np.abs(b['accel_bias'] - s['accel_bias'])) < TOL
-        np.testing.assert_allclose(b['P_full'], s['P_full'], rtol=1e-9, atol=1e-18)
-    # NIS = nu^2/S: an innovation equal to 1e-9 rad gives NIS equal to ~1e-9 absolute
-    np.testing.assert_allclose(b['nis'], s['nis'], rtol=1e-9, atol=1e-9)
+    # one code path through two drivers: bit for bit
+    for name in FIELDS_EXACT + (('accel_bias', 'P_full') if kind == 'bias_kalman' else ()):
+        np.testing.assert_array_equal(b[name], s[name], err_msg=name)
     if dirty:
         assert e_s.counters['resets'] >= 1 and e_s.counters['gap'] >= 1
         assert e_s.counters['stamp_jump'] == 3  # gap, jump back, stray stamp: first sample each

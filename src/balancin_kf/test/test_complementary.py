@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 import pytest
+from scipy.signal import lfilter
 from scipy.stats import chi2
 
-from balancin_kf import batch
 from balancin_kf.complementary import (
     BiasOffsets,
     ComplementaryFilter,
@@ -15,6 +15,27 @@ from balancin_kf.complementary import (
 )
 
 DT = 0.01
+
+
+def cf_reference(tau, u, z, dt, theta_start, b0=0.0):
+    """theta_k = a (theta_{k-1} + (u_k - b0) dt) + (1 - a) z_k, a = tau / (tau + dt):
+    the filter at constant dt as one first-order linear filter."""
+    a = tau / (tau + dt)
+    v = a * (np.asarray(u) - b0) * dt + (1.0 - a) * np.asarray(z)
+    return lfilter([1.0], [1.0, -a], v, zi=[a * theta_start])[0]
+
+
+def test_matches_the_linear_filter_reference():
+    rng = np.random.default_rng(4)
+    u, z = rng.normal(0.01, 0.1, 20_000), rng.normal(0.1, 0.01, 20_000)
+    cf = ComplementaryFilter(0.5)
+    cf.initialize(z[0], 0.002, np.eye(2))
+    got = np.empty(len(u))
+    for k in range(len(u)):
+        cf.predict(u[k], DT)
+        cf.update(z[k], 1e-4)
+        got[k] = cf.theta
+    assert np.max(np.abs(got - cf_reference(0.5, u, z, DT, z[0], 0.002))) < 1e-9
 
 
 def run(cf, omega, theta_meas, gyro_bias=0.0):
@@ -148,11 +169,13 @@ def test_considered_offsets_make_the_published_sigma_honest(measurement):
         fy = g * math.sin(theta0) + ba[m, 0] + rng.normal(0.0, sn * g, n)
         fz = g * math.cos(theta0) + ba[m, 1] + rng.normal(0.0, sn * g, n)
         z = np.arctan2(fy, fz) if measurement == 'atan2' else np.arcsin(np.clip(fy / g, -1, 1))
-        e[m] = batch.cf_batch(tau, 0.0, u, z, DT, theta0)[-1] - theta0
+        e[m] = cf_reference(tau, u, z, DT, theta0)[-1] - theta0
     P = cf.tilt_var(theta0, n * DT)
-    assert P == pytest.approx(
-        cf.var_plus + tau**2 * 0.012**2 + float(off.accel_tilt_var(theta0, 0.0)), rel=1e-12
-    )
+    if measurement == 'asin':  # h_c = (1 / (g cos theta), 0)
+        accel = 0.1**2 / (g * math.cos(theta0)) ** 2
+    else:  # h_c = (cos theta, -sin theta) / g
+        accel = (math.cos(theta0) ** 2 * 0.1**2 + math.sin(theta0) ** 2 * 0.08**2) / g**2
+    assert P == pytest.approx(cf.var_plus + tau**2 * 0.012**2 + accel, rel=1e-12)
     # 99.9 % two-sided band of the chi2(M) mean, 1 +- 0.10: fails if P is 15 % off
     lo, hi = chi2.ppf([0.0005, 0.9995], M) / M
     assert lo < np.mean(e * e / P) < hi

@@ -228,7 +228,8 @@ def run_filter(f, theta, b, u, f_y, f_z, start_meas, P0):
         meas = sensor.measure(f_y[k + 1], f_z[k + 1])
         f.correct(meas, f_y[k + 1], f_z[k + 1], None, None, f.rate_estimate(u[k]), DT)
         e[k] = theta[k + 1] - f.theta, b[k + 1] - f.bias
-        P[k] = f._p00, f._p01, f._p11
+        Pk = f.P
+        P[k] = Pk[0, 0], Pk[0, 1], Pk[1, 1]
     return e, P
 
 
@@ -450,9 +451,9 @@ def test_zero_bias_model_reduces_to_the_2x2_loop():
     zero = MahonyTiltFilter(*args, accel_bias_model=AccelBiasModel())
     assert zero.accel_bias_model is None and zero.P_aug is None
     np.testing.assert_array_equal(run_steps(zero, steps, X0, P0_TEST), ref)
-    forced = MahonyTiltFilter(*args)
-    forced.accel_bias_model, forced._augmented = AccelBiasModel(), True
-    forced._Ppp0 = consider_prior(AccelBiasModel()).tolist()
+    # a model that is not is_zero() but whose prior (1e-200 m/s^2)^2 underflows to 0
+    forced = MahonyTiltFilter(*args, accel_bias_model=AccelBiasModel(static=(1e-200, 0.0)))
+    assert not np.any(consider_prior(forced.accel_bias_model))
     got = run_steps(forced, steps, X0, P0_TEST)
     assert forced.P_aug.shape == (6, 6)
     scale = np.max(np.abs(ref), axis=0)
