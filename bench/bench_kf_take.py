@@ -1,7 +1,7 @@
 """CPU per message of the filter node's input callback, publishing included
 (prints figures, asserts nothing).
 
-KalmanFilterNode._take (reading the serialised input, validation, the
+KalmanFilterNode.take (reading the serialised input, validation, the
 estimator, the four output topics) is called in-process on 20,000 seeded
 messages at 1 kHz stamps, serialised beforehand as the subscription hands them
 over (raw bytes), with every output
@@ -77,14 +77,14 @@ for i in range(20000):
     m.linear_acceleration_covariance[0] = 4e-3
     msgs.append(serialize_message(m))
 for m in msgs[:2000]:
-    node._take(m)  # noqa: SLF001 - the take callback alone, without DDS
+    node.take(m)
 c0 = time.process_time()
 for m in msgs[2000:]:
-    node._take(m)  # noqa: SLF001 - the take callback alone, without DDS
+    node.take(m)
 dt = time.process_time() - c0
 us = dt / 18000 * 1e6
 print(
-    f'filter node ({node.est.kind}) _take: {us:.2f} us of CPU per message, published {node.published}'
+    f'filter node ({node.est.kind}) take: {us:.2f} us of CPU per message, published {node.published}'
 )
 emit(
     'kf_take',

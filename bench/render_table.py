@@ -69,13 +69,11 @@ def render(res: dict) -> str:
         row(f'{r["name"]} (100 Hz, 120 s)', f'{r["us"]:.3f} µs/sample, RMS {r["rms_deg"]:.4f}°')
     if pe:
         row(
-            '`kalman_batch` (constant R), 1 h at 1 kHz',
-            f'{pe["kalman_batch_1h_1kHz_us"]:.3f} µs/sample',
-        )
-        row(
-            '`estimator_batch` Kalman, 1 h at 1 kHz',
+            '`estimator_batch` course filter (kind kalman), 1 h at 1 kHz',
             f'{pe["estimator_batch_1h_1kHz_us"]:.3f} µs/sample',
         )
+        for k, x in (pe.get('process_speedup_vs_filterpy') or {}).items():
+            row(f'filterpy predict+update / `TiltEstimator.process` {k}', f'{x:.1f}×')
         if 'batch_speedup_vs_filterpy' in pe:
             row(
                 'Batch vs filterpy per sample',

@@ -355,7 +355,7 @@ def clean(base_dir):
 
     write_bag(base_dir / 'clean')
     m, _ = rep.analyze(base_dir / 'clean', json.loads((base_dir / 'run.json').read_text()))
-    return json.loads(json.dumps(rep._clean(m)))  # as metrics.json holds it
+    return json.loads(json.dumps(rep.json_safe(m)))  # as metrics.json holds it
 
 
 @pytest.fixture(scope='module')

@@ -631,7 +631,7 @@ class Launcher:
             for c in children if failed is not None else ():
                 if c is not failed:
                     c.hold()
-            code = self._stop(children, code)
+            code = self.stop(children, code)
             if watcher is not None:  # after the children: its teardown must not delay theirs
                 watcher.close()
             if failed is not None:  # its words last, below the others' stopping
@@ -675,7 +675,7 @@ class Launcher:
         child.pump.join(timeout=1.0)
         return Child(child.specs, self.params_file, env, self.out, self.drain)
 
-    def _stop(self, children, code) -> int:
+    def stop(self, children, code) -> int:
         """SIGINT, wait, SIGTERM, wait, SIGKILL; fold children's codes into ``code``.
 
         Producers stop first and the recorder last, so that the final /diagnostics

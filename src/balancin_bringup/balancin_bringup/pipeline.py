@@ -55,10 +55,8 @@ from balancin_sim.batch import run_batch
 from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import Simulation
 
-#: the filters a scenario runs by default: the kinds with a compiled batch path
-#: (balancin_kf.batch.SPANS); any other registered kind runs when named, through the
-#: streaming estimator, at its per-sample cost
-#: every registered kind, in registry order
+#: the filters a scenario runs by default: every registered kind, in registry order (a
+#: kind with run_span runs compiled, any other through the streaming estimator)
 FILTERS = tuple(KINDS)
 #: catalog overrides of a profile whose errors the 2-state filter models exactly
 #: (no accelerometer static bias, scale factor, nonlinearity or quantisation)

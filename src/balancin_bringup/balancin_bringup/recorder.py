@@ -191,13 +191,13 @@ class RecorderNode(GraphNode):
             self.pub_diag = self.create_publisher(
                 DiagnosticArray, graph.DIAGNOSTICS.name, DIAGNOSTICS_QOS
             )
-            self.scan_timer = self.create_timer(scan_period, self.guarded(self._scan))
+            self.scan_timer = self.create_timer(scan_period, self.guarded(self.scan))
             self.take_timer = self.create_timer(take_period, self.guarded(self.take_all))
             self.flush_timer = self.create_timer(flush_period, self.guarded(self.writer.flush))
             self.diag_timer = self.create_timer(
                 DIAGNOSTICS_PERIOD, self.guarded(self.publish_diagnostics)
             )
-            self._scan()
+            self.scan()
             # lockstep: a sample is taken once every per-sample topic delivered it
             self._taken = None
             self.acker = None
@@ -225,7 +225,7 @@ class RecorderNode(GraphNode):
             return False
         return self.record_all or balancin_topic(name)
 
-    def _scan(self) -> None:
+    def scan(self) -> None:
         for s in self.streams.values():
             if s.single and s.sub.get_publisher_count() > 1:
                 s.single = False  # interleaved sequence numbers: no loss count

@@ -1126,11 +1126,11 @@ def _markdown(metrics: dict, files: list[str]) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def _clean(o):
+def json_safe(o):
     if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
+        return {k: json_safe(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
+        return [json_safe(v) for v in o]
     if isinstance(o, (float, np.floating)):
         return float(o) if math.isfinite(o) else None
     if isinstance(o, np.integer):
@@ -1167,7 +1167,7 @@ def write_report(
     try:
         files = _plots(series, metrics, tmp)
         metrics['plots'] = files
-        (tmp / 'metrics.json').write_text(json.dumps(_clean(metrics), indent=2) + '\n')
+        (tmp / 'metrics.json').write_text(json.dumps(json_safe(metrics), indent=2) + '\n')
         (tmp / 'report.md').write_text(_markdown(metrics, files))
         out.mkdir(parents=True, exist_ok=True)
         for f in tmp.iterdir():

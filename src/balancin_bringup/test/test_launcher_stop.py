@@ -66,7 +66,7 @@ def test_stop_counts_a_child_ended_by_its_deadline_as_clean(behaviours, code, na
     launcher = Launcher([], None, stop_timeout=4.0, log=lines.append)
     children = [_Child(label, b) for label, b in zip(('/a', '/b'), behaviours)]
     try:
-        assert launcher._stop(children, 0) == code, lines
+        assert launcher.stop(children, 0) == code, lines
     finally:
         for c in children:
             if c.proc.poll() is None:

@@ -39,7 +39,7 @@ def _matched(pub, rec, executor):
     """Spin until the recorder's scan found the topic and both sides matched."""
 
     def matched():
-        rec._scan()  # the recorder is not spun here: scan by hand
+        rec.scan()  # the recorder is not spun here: scan by hand
         s = rec.streams.get(TOPIC)
         return s is not None and s.sub.get_publisher_count() and pub.get_subscription_count()
 
@@ -110,7 +110,7 @@ def test_a_second_writer_takes_the_topic_out_of_the_loss_count(recorder, ros, ex
         assert spin_until(executor, lambda: rec.streams[TOPIC].sub.get_publisher_count() == 2, 10)
         _publish(pub, 0, 3)
         _publish(pub2, 100, 3)  # interleaved numbers 1, 2, 3 and 1, 2, 3: no loss to report
-        rec._scan()
+        rec.scan()
         rec.take_all()
         assert TOPIC not in rec.losses()
     finally:
@@ -135,7 +135,7 @@ def test_reader_qos_follows_the_option_and_diagnostics_stay_reliable(ros, tmp_pa
         node.create_publisher(Imu, TOPIC, SENSOR_QOS)
         deadline = time.monotonic() + 10.0
         while TOPIC not in rec.streams and time.monotonic() < deadline:
-            rec._scan()
+            rec.scan()
             time.sleep(0.05)
         assert rec.streams[TOPIC].sub.qos_profile.reliability == want
         node.destroy_node()
@@ -163,7 +163,7 @@ def test_readers_are_spread_over_participants_and_every_topic_is_recorded(ros, e
         assert len(list(rec.take_nodes[0].subscriptions)) == 1  # no other topic on its socket
 
         def matched():
-            rec._scan()
+            rec.scan()
             return all(
                 t in rec.streams and rec.streams[t].sub.get_publisher_count() for t in topics
             ) and all(p.get_subscription_count() for p in pubs)

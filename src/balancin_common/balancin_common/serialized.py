@@ -261,6 +261,11 @@ class CdrReader:
         self._size = size
         self._layouts: OrderedDict = OrderedDict()  # frame_id CDR length -> (size, runs) | None
 
+    @property
+    def cached_layouts(self) -> int:
+        """How many frame_id lengths have a cached layout (at most ``size``)."""
+        return len(self._layouts)
+
     def _layout(self, n: int):
         """(message size, runs) for a frame_id of CDR length ``n`` (with its NUL)."""
         lay = self._layouts.get(n, False)

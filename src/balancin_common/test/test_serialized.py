@@ -271,7 +271,7 @@ def test_reader_equals_rclpy_deserialisation(frame_id):
         assert len(got) == len(expected)
         for g, e in zip(got, expected):
             assert g == e or (math.isnan(g) and math.isnan(e)), (g, e)
-    assert reader._layouts  # the fast path was taken, not only the fallback
+    assert reader.cached_layouts  # the fast path was taken, not only the fallback
 
 
 def test_reader_falls_back_and_refuses_garbage():
@@ -289,4 +289,4 @@ def test_reader_falls_back_and_refuses_garbage():
     for n in range(1, 6):  # ever new frame_id lengths: at most ``size`` layouts kept
         msg.header.frame_id = 'f' * n
         assert reader.read(serialize_message(msg))[0] == 'f' * n
-    assert len(reader._layouts) <= 2
+    assert reader.cached_layouts <= 2

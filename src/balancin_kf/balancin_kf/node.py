@@ -363,7 +363,7 @@ class KalmanFilterNode(GraphNode):
         self.sub = self.create_subscription(
             Imu,
             graph.IMU_RAW.name,
-            self.guarded(self._take),
+            self.guarded(self.take),
             INPUT_QOS,
             raw=True,
         )
@@ -429,7 +429,7 @@ class KalmanFilterNode(GraphNode):
         self.get_logger().info(f'parameters {sorted(names)} changed: filter restarted')
 
     # -- data path ----------------------------------------------------------
-    def _take(self, data: bytes) -> None:
+    def take(self, data: bytes) -> None:
         """One serialised input sample, accepted or not; lockstep hears that it was taken."""
         self._on_imu(data)
         if self.acker is not None:

@@ -92,7 +92,7 @@ def test_filter_node_publishes_only_finite_messages(ros, executor, msgs):
         for forced, gx, fy, fz, fr, n in msgs:
             t += 10_000_000
             data = serialize_message(_imu(forced if forced is not None else t, gx, fy, fz, fr))
-            node._take(data if n is None else data[:n])
+            node.take(data if n is None else data[:n])
         assert not node.done.done(), 'a callback failed'
         assert node.received == len(msgs)
         assert spin_until(executor, lambda: len(out) == node.published, 10.0)
