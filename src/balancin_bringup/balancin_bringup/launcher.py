@@ -400,7 +400,7 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         if chain_ns:
             extra += ['--chains', *chain_ns]
         extra += ['--ready-topics', *recorded]
-        estimators = [_absolute(root + _ns(ns), t) for ns, _ in a.chains for t, _ in a.estimators]
+        estimators = estimator_topics(a)
         if estimators:
             extra += ['--estimators', *estimators]
         if a.lockstep:  # reliable readers: a best-effort transport drops under load
@@ -425,6 +425,12 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         params['real_time_factor'] = float(a.real_time_factor)
     specs.append(NodeSpec(name, mod, cls, params, namespace=root))
     return specs
+
+
+def estimator_topics(a: argparse.Namespace) -> list[str]:
+    """The absolute output topic of every ``--estimator`` in every chain."""
+    root = _ns(a.namespace)
+    return [_absolute(root + _ns(ns), t) for ns, _ in a.chains for t, _ in a.estimators]
 
 
 def estimator_specs(a: argparse.Namespace, ns: str) -> list[NodeSpec]:
@@ -797,9 +803,7 @@ def write_run_description(a: argparse.Namespace) -> None:
                 'seed': a.seed,
                 'duration': a.duration,
                 'filters': a.filters,
-                'estimators': [
-                    _absolute(root + _ns(ns), t) for ns, _ in a.chains for t, _ in a.estimators
-                ],
+                'estimators': estimator_topics(a),
                 'lockstep': a.lockstep,
                 'delivery': delivery,
             },

@@ -136,6 +136,13 @@ def chain_prefixes(topics) -> list[str]:
     return sorted(t[: -len(RAW)] for t in topics if t.endswith('/' + RAW))
 
 
+def farrenkopf_sigma(noise, dt: float) -> float:
+    """The course model's steady-state tilt sigma [rad] (farrenkopf.py) for ``noise`` at
+    the sample period ``dt`` [s]: the bound every estimate is compared with."""
+    ss = steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_theta_level(), dt)
+    return math.sqrt(ss.P_plus[0, 0])
+
+
 def course_filter(filters) -> str | None:
     """The first of ``filters`` with the course model's states (theta, gyro bias) and a
     scalar innovation: the one whose innovations the report reconstructs."""
@@ -594,8 +601,7 @@ def analyze(
         }
         try:
             noise = filter_noise(load_profile(profile), dt)
-            ss = steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_theta_level(), dt)
-            bound = math.sqrt(ss.P_plus[0, 0])
+            bound = farrenkopf_sigma(noise, dt)
         except Exception as exc:  # noqa: BLE001 - unknown profile / degenerate noise
             bound, noise = float('nan'), None
             ch['farrenkopf_error'] = str(exc)

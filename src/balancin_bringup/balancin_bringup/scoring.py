@@ -34,7 +34,6 @@ from balancin_common.runtime import SENSOR_QOS, make_executor
 from balancin_common.stamps import header_seconds
 from balancin_imu.catalog import load_profile
 from balancin_imu.node import ImuNode
-from balancin_kf.farrenkopf import steady_state
 from balancin_kf.noise import filter_noise
 from balancin_sim.node import SimulatorNode
 
@@ -74,7 +73,6 @@ def _context(truth, n_raw: int, rate: float, profile: str, settle: float) -> dic
     tt = np.array([header_seconds(m) for _, m in truth])
     th = np.array([m.position[0] for _, m in truth])
     noise = filter_noise(load_profile(profile), 1.0 / rate)
-    ss = steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_theta_level(), 1.0 / rate)
     return dict(
         tt=tt,
         th=th,
@@ -82,7 +80,7 @@ def _context(truth, n_raw: int, rate: float, profile: str, settle: float) -> dic
         t1=tt[-1],
         dt=1.0 / rate,
         t_cut=tt[0] + settle,
-        bound=math.sqrt(ss.P_plus[0, 0]),
+        bound=report.farrenkopf_sigma(noise, 1.0 / rate),
         raw_n=n_raw,
         r_truth={},
         topics={},

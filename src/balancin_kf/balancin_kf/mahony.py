@@ -106,6 +106,7 @@ OPTIONS = (
 
 _POSITIVE = Range(0.0, None, low_open=True)
 _NON_NEGATIVE = Range(0.0, None)
+_FINITE = Range(None, None)
 
 
 def default_gains(sigma_v: float, sigma_u: float, sigma_n: float, dt: float) -> tuple:
@@ -237,20 +238,8 @@ class MahonyTiltFilter(TiltCore):
 
 def _option(options: Mapping[str, Any], name: str) -> float:
     """Option ``name`` as a float; missing or <= 0 -> 0.0 (derive); ValueError if not a number."""
-    value = options.get(name, 0.0)
-    if value is None:
-        return 0.0
-    try:
-        if isinstance(value, (bool, str, bytes)):
-            raise TypeError
-        v = float(value)
-    except (TypeError, ValueError):
-        v = math.nan
-    if not math.isfinite(v):
-        raise ValueError(
-            f'mahony option {name} must be a finite number (<= 0: derived), got {value!r}'
-        )
-    return v if v > 0.0 else 0.0
+    value = options.get(name)
+    return 0.0 if value is None else max(_FINITE.check(f'mahony option {name}', value), 0.0)
 
 
 def make(setup: FilterSetup) -> MahonyTiltFilter:
