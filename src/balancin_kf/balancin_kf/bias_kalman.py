@@ -96,18 +96,22 @@ def initial_covariance(
 
 
 # The steps below are the numpy expressions of the class written as loops and
-# compiled (balancin_common.jit): on 4..7 states numpy's per-call overhead was
-# most of the ~35 us of a predict + update; compiled they take about 1 us.
-# Sums run in the order numpy's matmul uses, so results agree to rounding.
-# The streaming methods call them once per sample and ``_span`` (the batch
-# path, batch.py) loops over the same functions.
+# compiled (balancin_common.jit).  Sums run in the order numpy's matmul uses, so
+# results agree to rounding.  The streaming methods call them once per sample and
+# ``_span`` (the batch path, batch.py) loops over the same functions.  The whole
+# state is one array ``st`` (n_slots, n, n), so that a call passes one array:
+ST_P, ST_F, ST_Q, ST_W, ST_M, ST_K, ST_V = range(7)  # ST_V rows: x, w0, aux
+N_SLOTS = 7
+
+
 @jit
-def _predict_step(x, P, F, Q, u, dt, gi, mid, w0, aux):
+def _predict_step(st, u, dt, gi, mid):
     """x = F x + [u dt, 0, ...];  P = (F P) F^T + Q, in place, for the F of this
     model: the identity but for row 0 and the Gauss-Markov diagonal (module
     docstring), so only row 0 of F P is a full sum (the exact zeros of the dense
     product left out).  aux = (half_rate, half_dt): with ``mid`` the midpoint
     shift (u - b_g) dt / 2 of the update, b_g = x[1] + x[gi] (gi < 0: none)."""
+    x, P, F, Q, w0, aux = st[ST_V, 0], st[ST_P], st[ST_F], st[ST_Q], st[ST_V, 1], st[ST_V, 2]
     n = x.shape[0]
     b = _grouped(x[1], x[gi], gi)
     if mid:
@@ -150,13 +154,15 @@ def _grouped(a, b, ga):
 
 
 @jit
-def _update_step(x, P, grp, g, half_rate, half_dt, fy, fz, vy, vz, M, K, W):
-    """EKF update (module docstring) in place; M, K, W (n, >= 2) scratch.  Returns
-    (code, nu_y, nu_z, S00, S01, S11, nis); code 0 = done, 1 = S not positive
-    definite (nothing changed), 2 = a diagonal of P+ not > 0 (x, P updated).
+def _update_step(st, grp, g, fy, fz, vy, vz):
+    """EKF update (module docstring) in place.  Returns (code, nu_y, nu_z, S00,
+    S01, S11, nis); code 0 = done, 1 = S not positive definite (nothing
+    changed), 2 = a diagonal of P+ not > 0 (x, P updated).
 
     H = H4 T, H4 = [[g c, g c dt/2, 1, 0], [-g s, -g s dt/2, 0, 1]], with T the
     group sums of grp: only its non-zero terms are formed."""
+    x, P, M, K, W = st[ST_V, 0], st[ST_P], st[ST_M], st[ST_K], st[ST_W]
+    half_rate, half_dt = st[ST_V, 2, 0], st[ST_V, 2, 1]
     n = x.shape[0]
     gi, g2, g3 = grp[1, 1], grp[2, 1], grp[3, 1]
     th_m = x[0] - half_rate
@@ -204,9 +210,11 @@ def _update_step(x, P, grp, g, half_rate, half_dt, fy, fz, vy, vz, M, K, W):
 
 
 @jit
-def _published_cov(grp, P, out, k):
-    """out[k] = T P T^T (4x4) with T the sums of the groups grp[r] = (r, its GM state
-    or -1): the terms of the dense product that are not exact zeros, in its order."""
+def _published(st, grp, out):
+    """out = T P T^T (4x4) with T the sums of the groups grp[r] = (r, its GM state
+    or -1): the terms of the dense product that are not exact zeros, in its order.
+    Returns the published state (theta, b_g, b_ay, b_az) = T x."""
+    x, P = st[ST_V, 0], st[ST_P]
     for r in range(4):
         gr = grp[r, 1]
         for q in range(4):
@@ -214,56 +222,49 @@ def _published_cov(grp, P, out, k):
             a = _grouped(P[r, q], P[gr, q], gr)
             if gq >= 0:
                 a += _grouped(P[r, gq], P[gr, gq], gr)
-            out[k, r, q] = a
+            out[r, q] = a
+    g1, g2, g3 = grp[1, 1], grp[2, 1], grp[3, 1]
+    return x[0], _grouped(x[1], x[g1], g1), _grouped(x[2], x[g2], g2), _grouped(x[3], x[g3], g3)
 
 
 @jit
-def _step(x, P, FQ, T, grp, ws, gi, g, mid, u, dt, f_y, f_z, sigma_a, asin, o_nu, o_S):
+def _step(st, grp, c, u, dt, f_y, f_z, o_nu, o_S, o_P):
     """One sample as TiltEstimator runs it: _predict_step, the tilt flags of
     (f_y, f_z) (tilt.measure_kernel) and, unless LOW_NORM, _update_step with
-    var = sigma_a^2.  FQ = (F, Q); ws the workspace (BiasAwareTiltFilter._layout).
-    Returns (flags, code, nis); nu (2,) and S (2x2) into o_nu, o_S."""
-    W, w0, aux, M, K = ws[0], ws[1, 0], ws[1, 1], ws[2], ws[3]
-    _predict_step(x, P, FQ[0], FQ[1], u, dt, gi, mid, w0, aux)
+    var = sigma_a^2; c = (g, sigma_a, midpoint, asin).  Returns (flags, code, nis,
+    theta, b_g, b_ay, b_az); nu (2,), S (2x2), the published P (4x4) into o_nu,
+    o_S, o_P."""
+    g, sigma_a, asin = c[0], c[1], c[3] != 0.0
+    _predict_step(st, u, dt, grp[1, 1], c[2] != 0.0)
     _, _, flags = measure_kernel(asin, f_y, f_z, sigma_a, g, MIN_NORM, 0.05)
-    if flags & 4:  # TiltFlag.LOW_NORM: predict only
-        return flags, 0, 0.0
-    var = sigma_a * sigma_a
-    code, n0, n1, s00, s01, s11, nis = _update_step(
-        x, P, grp, g, aux[0], aux[1], f_y, f_z, var, var, M, K, W
-    )
-    o_nu[0], o_nu[1] = n0, n1
-    o_S[0, 0], o_S[0, 1], o_S[1, 0], o_S[1, 1] = s00, s01, s01, s11
-    return flags, code, nis
+    code, nis = 0, 0.0
+    o_nu[0] = o_nu[1] = o_S[0, 0] = o_S[0, 1] = o_S[1, 0] = o_S[1, 1] = 0.0
+    if not flags & 4:  # TiltFlag.LOW_NORM: predict only
+        var = sigma_a * sigma_a
+        code, n0, n1, s00, s01, s11, nis = _update_step(st, grp, g, f_y, f_z, var, var)
+        o_nu[0], o_nu[1] = n0, n1
+        o_S[0, 0], o_S[0, 1], o_S[1, 0], o_S[1, 1] = s00, s01, s01, s11
+    th, b, ay, az = _published(st, grp, o_P)
+    return flags, code, nis, th, b, ay, az
 
 
 @jit
-def _span(
-    x, P, FQ, T, grp, ws, u, fy, fz, dt, gi, g, mid, var, cdt, o_th, o_b, o_ab, o_P, o_p, o_nis
-):
+def _span(st, grp, u, fy, fz, dt, g, mid, var, cdt, o_th, o_b, o_ab, o_P, o_p, o_nis):
     """``predict(u_k, dt_k); update(fy_k, fz_k, var, var)`` for every k with the
     cached (F, Q) of dt = cdt; the published state into o_th, o_b, o_ab (n, 2), P into
     o_P (n, 4, 4) and its (00, 01, 11) into o_p (3 arrays).
     Returns (done, code): code 0 all done, 1 dt[done] needs new (F, Q) (DT_REUSE),
     2 sample ``done`` failed (the state as it left it: ``run_span`` restores it)."""
-    W, w0, aux, M, K = ws[0], ws[1, 0], ws[1, 1], ws[2], ws[3]
-    F, Q = FQ[0], FQ[1]
     for k in range(u.shape[0]):
         h = dt[k]
         if not abs(h - cdt) <= DT_REUSE * cdt:
             return k, 1
-        _predict_step(x, P, F, Q, u[k], h, gi, mid, w0, aux)
-        code, _, _, _, _, _, nis = _update_step(
-            x, P, grp, g, aux[0], aux[1], fy[k], fz[k], var, var, M, K, W
-        )
+        _predict_step(st, u[k], h, grp[1, 1], mid)
+        code, _, _, _, _, _, nis = _update_step(st, grp, g, fy[k], fz[k], var, var)
         if code != 0:
             return k, 2
-        _published_cov(grp, P, o_P, k)
+        o_th[k], o_b[k], o_ab[k, 0], o_ab[k, 1] = _published(st, grp, o_P[k])
         o_p[0][k], o_p[1][k], o_p[2][k], o_nis[k] = o_P[k, 0, 0], o_P[k, 0, 1], o_P[k, 1, 1], nis
-        o_th[k] = x[0]
-        o_b[k] = _grouped(x[1], x[gi], gi)
-        o_ab[k, 0] = _grouped(x[2], x[grp[2, 1]], grp[2, 1])
-        o_ab[k, 1] = _grouped(x[3], x[grp[3, 1]], grp[3, 1])
     return u.shape[0], 0
 
 
@@ -302,7 +303,7 @@ class BiasAwareTiltFilter:
         self.sensor = sensor if sensor is not None else TiltSensor()
         self.bias_model, self.g, self.midpoint = bias_model, self.sensor.g, self.sensor.midpoint
         self._layout(gyro_gm if gauss_markov else None, bool(gauss_markov))
-        self._cache = (None, None)
+        self._cache = None
         self.reset()
         self._warm_up()
 
@@ -310,30 +311,15 @@ class BiasAwareTiltFilter:
         """Run the compiled steps once on scratch data, so that numba compiles them
         (or loads them from its cache) now, not at the first sample: that costs
         seconds on a fresh machine, and a node would fall behind by as much."""
-        cache = self._cache
-        FQ = self._matrices(dt)
-        self._cache = cache
-        x, P, ws = np.zeros(self.n), np.eye(self.n), self._ws.copy()
-        W, w0, aux, M, K = ws[0], ws[1, 0], ws[1, 1], ws[2], ws[3]
-        _predict_step(x, P, FQ[0], FQ[1], 0.0, dt, self._gi, self.midpoint, w0, aux)
-        _update_step(x, P, self._grp, self.g, 0.0, 0.0, 0.0, self.g, 1.0, 1.0, M, K, W)
-        _published_cov(self._grp, P, np.empty((1, 4, 4)), 0)
-        one = np.ones(1)
-        st, par = (x, P, FQ, self.T, self._grp, ws), (self._gi, self.g, self.midpoint)
-        o = (one, one, np.empty((1, 2)), np.empty((1, 4, 4)), (one, one, one), one)
-        _span(*st, one, one, one, one, *par, 1.0, math.nan, *o)
-        _step(
-            *st,
-            *par,
-            0.0,
-            dt,
-            0.0,
-            self.g,
-            self.sensor.sigma_a,
-            False,
-            np.empty(2),
-            np.empty((2, 2)),
-        )
+        saved, cache = self._st.copy(), self._cache
+        self._matrices(dt)
+        st = self._st.copy()
+        st[ST_P] = np.eye(self.n)
+        self._st[:], self._cache = saved, cache
+        one, P = np.ones(1), np.empty((1, 4, 4))
+        _step(st, self._grp, self._c, 0.0, dt, 0.0, self.g, np.empty(2), np.empty((2, 2)), P[0])
+        o = (one, one, np.empty((1, 2)), P, (one, one, one), one)
+        _span(st, self._grp, one, one, one, one, self.g, self.midpoint, 1.0, math.nan, *o)
 
     def _layout(self, gyro_gm, gauss_markov):
         """GM states, the maps T (published <- internal) and the continuous A, Qc."""
@@ -363,13 +349,14 @@ class BiasAwareTiltFilter:
             if i == 1:
                 A[0, 4 + j] = -1.0
         self.T, self.A, self.Qc = T, A, np.diag(qc)
-        # workspace of the compiled steps, one array (fewer arguments per call):
-        # W, (w0, aux) as rows 0 and 1, M and K (columns 0, 1); aux = the
-        # (u - b_g) dt / 2 and dt / 2 of the last prediction (see reset)
-        self._ws = np.zeros((4, n, n))
-        ws = self._ws
-        self._W, self._w0, self._aux, self._M, self._K = ws[0], ws[1, 0], ws[1, 1], ws[2], ws[3]
-        self._asin = self.sensor.measurement == 'asin'
+        # the state and workspace of the compiled steps, one array (the ST_ slots);
+        # aux = the (u - b_g) dt / 2 and dt / 2 of the last prediction (see reset)
+        self._st = np.zeros((N_SLOTS, n, n))
+        self._x, self._P, self._aux = self._st[ST_V, 0], self._st[ST_P], self._st[ST_V, 2]
+        sensor = self.sensor
+        self._c = np.array(
+            [sensor.g, sensor.sigma_a, sensor.midpoint, sensor.measurement == 'asin']
+        )
         # the GM state of each published one (-1: none), b_g = x[1] + x[gi]
         self._grp = np.array([[r, -1] for r in range(4)], dtype=np.int64)
         for j, (i, _, _) in enumerate(gm):
@@ -379,9 +366,7 @@ class BiasAwareTiltFilter:
 
     def reset(self) -> None:
         """Forget the state; ``initialize`` must be called again."""
-        self._x = np.zeros(self.n)
-        self._P = np.eye(self.n)
-        self._aux[:] = 0.0
+        self._x[:], self._P[:], self._aux[:] = 0.0, np.eye(self.n), 0.0
         self.nis = 0.0  # NIS of the last update (2 dof)
         self.initialized = False
 
@@ -409,9 +394,8 @@ class BiasAwareTiltFilter:
             k, v = 4 + j, P0[i, i]
             P[i, i], P[k, k] = (1.0 - frac[j]) * v, frac[j] * v
             P[i, k] = P[k, i] = 0.0
-        self._x = np.concatenate([x0, np.zeros(self.n - 4)])
-        self._P = P
-        self._aux[:] = 0.0
+        self._x[:], self._P[:], self._aux[:] = 0.0, P, 0.0
+        self._x[:4] = x0
         self.initialized = True
 
     # ------------------------------------------------------------------ state
@@ -423,9 +407,9 @@ class BiasAwareTiltFilter:
     @property
     def P(self) -> np.ndarray:
         """Covariance (4x4) of the published state (a new array)."""
-        out = np.empty((1, 4, 4))
-        _published_cov(self._grp, self._P, out, 0)
-        return out[0]
+        out = np.empty((4, 4))
+        _published(self._st, self._grp, out)
+        return out
 
     @property
     def theta(self) -> float:
@@ -451,10 +435,11 @@ class BiasAwareTiltFilter:
 
     # ------------------------------------------------------------------- steps
     def _matrices(self, dt: float):
-        """(F, Q) over dt (module docstring) as one (2, n, n) array, cached."""
-        cdt, FQ = self._cache
+        """(F, Q) over dt (module docstring) into the state's F and Q slots, kept
+        while the step stays within DT_REUSE of it."""
+        cdt = self._cache
         if cdt is not None and abs(dt - cdt) <= DT_REUSE * cdt:
-            return FQ
+            return
         n = self.n
         if self.q_form == 'exact':
             M = np.zeros((2 * n, 2 * n))
@@ -466,9 +451,7 @@ class BiasAwareTiltFilter:
         else:  # first_order
             F = expm(self.A * dt)
             Q = self.Qc * dt
-        FQ = np.stack([F, Q])
-        self._cache = (dt, FQ)
-        return FQ
+        self._st[ST_F], self._st[ST_Q], self._cache = F, Q, dt
 
     def predict(self, u: float, dt: float) -> None:
         """x- = F x + [u dt, 0, ...], P- = F P F^T + Q (u [rad/s] mean over dt [s])."""
@@ -477,9 +460,8 @@ class BiasAwareTiltFilter:
             raise ValueError(f'dt must be finite and > 0, got {dt!r}')
         if not math.isfinite(u):
             raise ValueError(f'u must be finite, got {u!r}')
-        FQ = self._matrices(dt)
-        _predict_step(self._x, self._P, FQ[0], FQ[1], float(u), float(dt), self._gi,
-                      self.midpoint, self._w0, self._aux)  # fmt: skip
+        self._matrices(dt)
+        _predict_step(self._st, float(u), float(dt), self._gi, self.midpoint)
 
     def update(self, f_y: float, f_z: float, var_y: float, var_z: float):
         """EKF update with specific force (f_y, f_z) [m/s^2], variances [m^2/s^4].
@@ -491,11 +473,9 @@ class BiasAwareTiltFilter:
             raise ValueError('f_y, f_z must be finite')
         if not (var_y > 0.0 and var_z > 0.0 and math.isfinite(var_y + var_z)):
             raise ValueError(f'var_y, var_z must be finite and > 0, got {var_y!r}, {var_z!r}')
-        W, M, K, aux = self._W, self._M, self._K, self._aux
         code, nu0, nu1, s00, s01, s11, nis = _update_step(
-            self._x, self._P, self._grp, self.g, aux[0], aux[1],
-            float(f_y), float(f_z), float(var_y), float(var_z), M, K, W,
-        )  # fmt: skip
+            self._st, self._grp, self.g, float(f_y), float(f_z), float(var_y), float(var_z)
+        )
         S = np.array([[s00, s01], [s01, s11]])
         if code == 1:
             det = s00 * s11 - s01 * s01
@@ -522,20 +502,21 @@ class BiasAwareTiltFilter:
 
     def step(self, u: float, dt: float, f_y: float, f_z: float) -> tuple:
         """Protocol (optional): predict + measure + update in one call (``_step``)."""
-        nu, S = np.empty(2), np.empty((2, 2))
-        flags, code, nis = _step(
-            self._x, self._P, self._matrices(dt), self.T, self._grp, self._ws, self._gi, self.g,
-            self.midpoint, u, dt, f_y, f_z, self.sensor.sigma_a, self._asin, nu, S,
-        )  # fmt: skip
+        cdt = self._cache
+        if cdt is None or not abs(dt - cdt) <= DT_REUSE * cdt:
+            self._matrices(dt)
+        nu, S, P = np.empty(2), np.empty((2, 2)), np.empty((4, 4))
+        flags, code, nis, th, b, ay, az = _step(
+            self._st, self._grp, self._c, u, dt, f_y, f_z, nu, S, P
+        )
         err = None
         if code == 1:
             err = np.linalg.LinAlgError(f'innovation covariance not positive definite: {S!r}')
         elif code == 2:
+            err = np.linalg.LinAlgError(f'P lost positive definiteness: {P!r}')
+        if code != 1 and not flags & 4:
             self.nis = nis
-            err = np.linalg.LinAlgError(f'P lost positive definiteness: {self.P!r}')
-        elif not flags & 4:
-            self.nis = nis
-        return flags, err, nu, S, nis
+        return flags, err, nu, S, nis, th, b, P, (ay, az)
 
     def run_span(self, u, fy, fz, zm, R, dt, out) -> int:
         """Protocol (batch): predict + update over arrays (``_span``), with the
@@ -545,12 +526,12 @@ class BiasAwareTiltFilter:
         n, k = len(u), 0
         o_p = (out['p00'], out['p01'], out['p11'])
         while k < n:
-            FQ = self._matrices(float(dt[k]))
-            state = (self._x, self._P, FQ, self.T, self._grp, self._ws)
+            self._matrices(float(dt[k]))
             done, code = rerun_span(
-                _span, state, u[k:], fy[k:], fz[k:], dt[k:], self._gi, self.g, self.midpoint,
-                var, self._cache[0], out['theta'][k:], out['bias'][k:], out['accel_bias'][k:],
-                out['P_full'][k:], tuple(a[k:] for a in o_p), out['nis'][k:],
+                _span, (self._st,), self._grp, u[k:], fy[k:], fz[k:], dt[k:], self.g,
+                self.midpoint, var, self._cache, out['theta'][k:], out['bias'][k:],
+                out['accel_bias'][k:], out['P_full'][k:], tuple(a[k:] for a in o_p),
+                out['nis'][k:],
             )  # fmt: skip
             k += done
             if code != 1:

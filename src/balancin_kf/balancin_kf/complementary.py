@@ -170,15 +170,16 @@ def _correct(x, c, theta_m, R, rate, dt):
 @jit
 def _step(x, c, u, dt, f_y, f_z):
     """_predict, the tilt (tilt.measure_kernel), _correct unless LOW_NORM:
-    (flags, code, nu, S, nis)."""
+    (flags, code, nu, S, nis, theta, b0, P_thth, P_bb)."""
     _predict(x, u, dt)
     th, R, flags = measure_kernel(
         c[S_ASIN] != 0.0, f_y, f_z, c[S_SIGMA_A], c[S_G], c[S_MIN_NORM], 0.05
     )
-    if flags & 4:  # TiltFlag.LOW_NORM: predict only
-        return flags, 0, 0.0, 0.0, 0.0
-    code, nu, S, nis = _correct(x, c, th, R, u - x[B], dt)
-    return flags, code, nu, S, nis
+    code, nu, S, nis = 0, 0.0, 0.0, 0.0
+    if not flags & 4:  # TiltFlag.LOW_NORM: predict only
+        code, nu, S, nis = _correct(x, c, th, R, u - x[B], dt)
+    ptt, pbb = _covariance(x, c)
+    return flags, code, nu, S, nis, x[THETA], x[B], ptt, pbb
 
 
 @jit
@@ -286,9 +287,11 @@ class ComplementaryFilter:
 
     def step(self, u: float, dt: float, f_y: float, f_z: float) -> tuple:
         """Protocol (optional): predict + measure + correct in one call (``_step``)."""
-        flags, code, nu, S, nis = _step(self._x, self._c, u, dt, f_y, f_z)
+        flags, code, nu, S, nis, th, b, ptt, pbb = _step(self._x, self._c, u, dt, f_y, f_z)
         err = ValueError('z and R must be finite, R > 0') if code else None
-        return flags, err, nu, S, nis
+        P = np.zeros((2, 2))
+        P[0, 0], P[1, 1] = ptt, pbb
+        return flags, err, nu, S, nis, th, b, P, None
 
     def run_span(self, u, fy, fz, zm, R, dt, out) -> int:
         """Protocol (batch): predict + correct over arrays (``_span``); returns the
@@ -310,8 +313,9 @@ class ComplementaryFilter:
     @property
     def P(self) -> np.ndarray:
         """Reported covariance diag(P_thth, P_bb) (module docstring)."""
-        ptt, pbb = _covariance(self._x, self._c)
-        return np.array([[ptt, 0.0], [0.0, pbb]])
+        P = np.zeros((2, 2))
+        P[0, 0], P[1, 1] = _covariance(self._x, self._c)
+        return P
 
     @property
     def theta(self) -> float:

@@ -226,7 +226,15 @@ class TiltEstimator:
         if not (isfinite(stamp_s) and isfinite(gyro_x) and isfinite(f_y) and isfinite(f_z)):
             return self._reject(stamp_s, 'nonfinite')
         try:
-            return self._dispatch(stamp_s, gyro_x, f_y, f_z, saturated)
+            if not self.filter.initialized:
+                return self._initialise(stamp_s, gyro_x, f_y, f_z, saturated, 'init')
+            dt = stamp_s - self._line.last
+            verdict = self._line.check(stamp_s)
+            if verdict == STEP:
+                if self._fused is not None and not saturated:  # the common case, one call
+                    return self._fused_step(stamp_s, dt, gyro_x, f_y, f_z)
+                return self._step(stamp_s, dt, gyro_x, f_y, f_z, saturated)
+            return self._jump(verdict, stamp_s, dt, gyro_x, f_y, f_z, saturated)
         except (ValueError, np.linalg.LinAlgError) as exc:
             # Finite but absurd data (|f| ~ 1e308 underflows R to 0, ...):
             # the filter refuses it; start over rather than publish garbage.
@@ -234,15 +242,8 @@ class TiltEstimator:
             return self._reject(stamp_s, 'numerical', str(exc))
 
     # ---------------------------------------------------------------- helpers
-    def _dispatch(self, stamp_s, gyro_x, f_y, f_z, saturated):
-        if not self.filter.initialized:
-            return self._initialise(stamp_s, gyro_x, f_y, f_z, saturated, 'init')
-        dt = stamp_s - self._line.last
-        verdict = self._line.check(stamp_s)
-        if verdict == STEP:
-            if self._fused is not None and not saturated:  # the common case, one call
-                return self._fused_step(stamp_s, dt, gyro_x, f_y, f_z)
-            return self._step(stamp_s, dt, gyro_x, f_y, f_z, saturated)
+    def _jump(self, verdict, stamp_s, dt, gyro_x, f_y, f_z, saturated):
+        """Steps 3-5 of the module docstring: any verdict of the time line but STEP."""
         if verdict == DUPLICATE:
             return self._reject(stamp_s, 'duplicate_stamp')
         if verdict == HELD:
@@ -327,28 +328,34 @@ class TiltEstimator:
     def _fused_step(self, stamp_s, dt, gyro_x, f_y, f_z):
         """``_step`` with predict, tilt and correct in the filter's one call (the
         same steps, counted in the same order)."""
-        flags, err, nu, S, nis = self._fused(gyro_x, dt, f_y, f_z)
+        flags, err, nu, S, nis, theta, bias, P, ab = self._fused(gyro_x, dt, f_y, f_z)
         self._line.last = stamp_s
         counters = self.counters
         counters['accepted'] += 1
+        updated, event = True, 'update'
         if flags:
             if flags & TiltFlag.LOW_NORM:
                 counters['low_norm'] += 1
-                return self._result(stamp_s, gyro_x, 0.0, 0.0, 0.0, False, 'predict', FLAGS[flags])
-            if flags & TiltFlag.CLIPPED:
+                nu = S = nis = 0.0
+                updated, event = False, 'predict'
+            elif flags & TiltFlag.CLIPPED:
                 counters['clipped'] += 1
-        if err is not None:
-            raise err
-        counters['updates'] += 1
-        return self._result(stamp_s, gyro_x, nu, S, nis, True, 'update', FLAGS[flags])
+        if updated:
+            if err is not None:
+                raise err
+            counters['updates'] += 1
+        return self._publish(stamp_s, gyro_x, theta, bias, P, ab, nu, S, nis, updated, event,
+                             FLAGS[flags])  # fmt: skip
 
     def _result(self, stamp_s, gyro_x, nu, S, nis, updated, event, flags=TiltFlag.OK):
         f = self.filter
-        theta, bias, P = f.theta, f.bias, f.P
+        return self._publish(stamp_s, gyro_x, f.theta, f.bias, f.P, f.accel_bias, nu, S, nis,
+                             updated, event, flags)  # fmt: skip
+
+    def _publish(self, stamp_s, gyro_x, theta, bias, P, ab, nu, S, nis, updated, event, flags):
+        """The Result of the filter state (theta, bias, P, accel_bias or None)."""
         omega = gyro_x - bias  # protocol: rate_estimate(u) = u - b_hat
-        ab = f.accel_bias
-        accel_bias = None if ab is None else (float(ab[0]), float(ab[1]))
-        check = nis if ab is None else nis + accel_bias[0] + accel_bias[1]
+        check = nis if ab is None else nis + ab[0] + ab[1]
         # Finite-but-absurd inputs (1e308 rad/s) can overflow: never publish it.
         # One sum tests all values: inf/NaN propagate through it (an infinite S
         # shows in P), and a sum of finite terms only overflows if they are
@@ -358,21 +365,8 @@ class TiltEstimator:
             self.reset()
             return self._reject(stamp_s, 'numerical', 'non-finite filter output')
         # positional: a NamedTuple built from keywords costs ~0.3 us more per sample
-        return Result(
-            stamp_s,
-            theta,
-            omega,
-            bias,
-            P,
-            nu,
-            S,
-            nis,
-            updated,
-            event,
-            flags,
-            accel_bias,
-            self.spec.nis_dof,
-        )
+        return Result(stamp_s, theta, omega, bias, P, nu, S, nis, updated, event, flags, ab,
+                      self.spec.nis_dof)  # fmt: skip
 
     def _reject(self, stamp_s, reason, detail=''):
         self.counters[reason] += 1

@@ -324,16 +324,18 @@ def tilt_correct(x, P, c, w, theta_m, R, rate, dt):
 
 
 @jit
-def tilt_step(x, P, c, w, u, dt, f_y, f_z):
+def tilt_step(x, P, c, w, u, dt, f_y, f_z, o_P):
     """One sample as TiltEstimator runs it: tilt_predict, the tilt of (f_y, f_z)
     (tilt.measure_kernel) and, unless it is LOW_NORM, tilt_correct.  Returns
-    (flags, code, nu, S, nis), code as tilt_update."""
+    (flags, code, nu, S, nis, theta, b), code as tilt_update; the (theta, b)
+    block of P into o_P (2x2)."""
     tilt_predict(x, P, c, u, dt)
     th, R, flags = measure_kernel(c[ASIN] != 0.0, f_y, f_z, c[SIGMA_A], c[G], c[MIN_NORM], 0.05)
-    if flags & 4:  # TiltFlag.LOW_NORM: predict only
-        return flags, 0, 0.0, 0.0, 0.0
-    code, nu, S, nis = tilt_correct(x, P, c, w, th, R, u - x[1], dt)
-    return flags, code, nu, S, nis
+    code, nu, S, nis = 0, 0.0, 0.0, 0.0
+    if not flags & 4:  # TiltFlag.LOW_NORM: predict only
+        code, nu, S, nis = tilt_correct(x, P, c, w, th, R, u - x[1], dt)
+    o_P[0, 0], o_P[0, 1], o_P[1, 0], o_P[1, 1] = P[0, 0], P[0, 1], P[1, 0], P[1, 1]
+    return flags, code, nu, S, nis, x[0], x[1]
 
 
 @jit
@@ -394,7 +396,7 @@ class TiltCore:
         tilt_predict(x, P, c, 0.0, 1.0)
         tilt_correct(x, P, c, w, 0.0, 0.0, 0.0, 1.0)
         tilt_update(x, P, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, w)
-        tilt_step(x, P, c, w, 0.0, 1.0, 0.0, 9.8)
+        tilt_step(x, P, c, w, 0.0, 1.0, 0.0, 9.8, np.empty((2, 2)))
 
     def reset(self) -> None:
         """Forget the state; ``initialize`` / ``start`` must be called again."""
@@ -463,8 +465,11 @@ class TiltCore:
 
     def step(self, u: float, dt: float, f_y: float, f_z: float) -> tuple:
         """Protocol (optional): predict + measure + correct in one call (tilt_step)."""
-        flags, code, nu, S, nis = tilt_step(self._x, self._P, self._c, self._w, u, dt, f_y, f_z)
-        return flags, (self._error(code) if code else None), nu, S, nis
+        P = np.empty((2, 2))
+        flags, code, nu, S, nis, th, b = tilt_step(
+            self._x, self._P, self._c, self._w, u, dt, f_y, f_z, P
+        )
+        return flags, (self._error(code) if code else None), nu, S, nis, th, b, P, None
 
     def correct(self, meas: TiltMeasurement, f_y, f_z, var_y, var_z, rate, dt) -> tuple:
         """Protocol: the update with z = the tilt at the stamp (tilt_correct)."""

@@ -21,11 +21,12 @@ the NEES runs over exactly those (kinds.py).
 A kind writes its per-sample arithmetic once, as compiled steps on its state
 arrays (balancin_common.jit), and may offer two optional methods built on them:
 ``step(u, dt, f_y, f_z)`` (predict, the tilt of (f_y, f_z), correct unless it
-is LOW_NORM, in one call: what TiltEstimator uses per sample when there is no
-lever arm) and ``run_span(u, f_y, f_z, theta_M, R, dt, out)`` (the same steps
-looped in compiled code over a run of regular samples: the batch path,
-batch.py).  A kind without them runs through predict / correct, streaming,
-with the same results.
+is LOW_NORM, in one call, returning the state after it as the properties give
+it: what TiltEstimator uses per sample when there is no lever arm) and
+``run_span(u, f_y, f_z, theta_M, R, dt, out)`` (the same steps looped in
+compiled code over a run of regular samples: the batch path, batch.py).  A
+kind without them runs through predict / correct, streaming, with the same
+results.
 """
 
 from __future__ import annotations
@@ -80,7 +81,8 @@ class TiltFilter(Protocol):
         """Bias-corrected rate u - b_hat [rad/s]."""
 
     # optional (module docstring):
-    # def step(self, u, dt, f_y, f_z) -> (flags, error or None, nu, S, nis)
+    # def step(self, u, dt, f_y, f_z)
+    #     -> (flags, error or None, nu, S, nis, theta, bias, P, accel_bias)
     # def run_span(self, u, f_y, f_z, theta_M, R, dt, out: dict of arrays) -> samples done
 
 
