@@ -95,148 +95,42 @@ INPUT_FIELDS = (
 
 _PROFILES = tuple(profile_names())
 
+#: an optional override: -1 = not set (take the profile's or the estimator's value)
+_OVERRIDE = dict(low=0.0, sentinel=UNSET)
+_POSITIVE = dict(low=0.0, low_open=True)
+_KIND_DOC = 'filter kind: ' + '; '.join(f'{k.name} = {k.summary}' for k in KINDS.values())
+
+# one line a parameter: Spec(name, default, description, unit, low, high, ...)
+# fmt: off
 SPECS = [
-    Spec(
-        'filter_type',
-        'bias_kalman',
-        'filter kind: ' + '; '.join(f'{k.name} = {k.summary}' for k in KINDS.values()),
-        choices=tuple(KINDS),
-        read_only=True,
-    ),
-    Spec(
-        'imu_output',
-        'mean',
-        'input sample convention: interval mean (integrating IMU, the simulator) or instantaneous',
-        choices=('mean', 'instantaneous'),
-    ),
-    Spec(
-        'imu_offset',
-        0.0,
-        'IMU distance from the pivot along the bar; the lever-arm terms are removed',
-        'm',
-        -100.0,
-        100.0,
-    ),
-    Spec(
-        'profile',
-        '3dm_gx1',
-        'IMU catalog profile giving the default noise (balancin_imu.catalog)',
-        choices=_PROFILES,
-        read_only=True,
-    ),
-    Spec(
-        'rate',
-        100.0,
-        'nominal IMU rate the per-sample defaults are computed for',
-        'Hz',
-        0.0,
-        1e6,
-        low_open=True,
-    ),
-    # optional overrides: the sentinel -1 = not set (take the profile's value)
-    Spec(
-        'sigma_v',
-        UNSET,
-        'gyro white-noise density override (-1 = from profile)',
-        'rad/s/sqrt(Hz)',
-        0.0,
-        None,
-        sentinel=UNSET,
-    ),
-    Spec(
-        'sigma_u',
-        UNSET,
-        'gyro bias random-walk density override (-1 = from profile)',
-        'rad/s^2/sqrt(Hz)',
-        0.0,
-        None,
-        sentinel=UNSET,
-    ),
-    Spec(
-        'sigma_a',
-        UNSET,
-        'per-sample accelerometer noise std override on y, z (-1 = from profile)',
-        'm/s^2',
-        0.0,
-        None,
-        low_open=True,
-        sentinel=UNSET,
-    ),
+    Spec('filter_type', 'bias_kalman', _KIND_DOC, choices=tuple(KINDS), read_only=True),
+    Spec('imu_output', 'mean', 'input sample convention: interval mean (integrating IMU, the simulator) or instantaneous',
+         choices=('mean', 'instantaneous')),
+    Spec('imu_offset', 0.0, 'IMU distance from the pivot along the bar; the lever-arm terms are removed', 'm', -100.0, 100.0),
+    Spec('profile', '3dm_gx1', 'IMU catalog profile giving the default noise (balancin_imu.catalog)',
+         choices=_PROFILES, read_only=True),
+    Spec('rate', 100.0, 'nominal IMU rate the per-sample defaults are computed for', 'Hz', high=1e6, **_POSITIVE),
+    Spec('sigma_v', UNSET, 'gyro white-noise density override (-1 = from profile)', 'rad/s/sqrt(Hz)', **_OVERRIDE),
+    Spec('sigma_u', UNSET, 'gyro bias random-walk density override (-1 = from profile)', 'rad/s^2/sqrt(Hz)', **_OVERRIDE),
+    Spec('sigma_a', UNSET, 'per-sample accelerometer noise std override on y, z (-1 = from profile)', 'm/s^2',
+         low_open=True, **_OVERRIDE),
     Spec('measurement', 'atan2', 'accelerometer tilt measurement', choices=('atan2', 'asin')),
-    Spec(
-        'q_form', 'exact', 'Kalman process-noise discretisation', choices=('exact', 'first_order')
-    ),
-    Spec(
-        'max_gap',
-        0.25,
-        'largest stamp step accepted before the gap policy',
-        's',
-        0.0,
-        1e6,
-        low_open=True,
-    ),
-    Spec(
-        'gap_policy',
-        'predict',
-        'after a gap > max_gap: predict across it or re-initialise',
-        choices=('predict', 'reset'),
-    ),
-    Spec(
-        'bias0',
-        0.0,
-        'initial gyro bias (complementary: the fixed bias removed)',
-        'rad/s',
-        -10.0,
-        10.0,
-    ),
-    Spec(
-        'P0_theta',
-        UNSET,
-        'initial tilt STD (-1 = std of the first accelerometer tilt)',
-        'rad',
-        0.0,
-        None,
-        low_open=True,
-        sentinel=UNSET,
-    ),
-    Spec(
-        'P0_bias',
-        UNSET,
-        'initial gyro-bias STD (-1 = 1 deg/s)',
-        'rad/s',
-        0.0,
-        None,
-        low_open=True,
-        sentinel=UNSET,
-    ),
-    Spec(
-        'gravity',
-        STANDARD_GRAVITY,
-        'gravity magnitude (asin, complementary level std)',
-        'm/s^2',
-        0.0,
-        100.0,
-        low_open=True,
-    ),
-    Spec(
-        'stale_after',
-        0.5,
-        'wall seconds without input after which /diagnostics reports stale input at once '
-        '(checked every 0.1 s; cleared when input returns)',
-        's',
-        0.0,
-        60.0,
-        low_open=True,
-    ),
+    Spec('q_form', 'exact', 'Kalman process-noise discretisation', choices=('exact', 'first_order')),
+    Spec('max_gap', 0.25, 'largest stamp step accepted before the gap policy', 's', high=1e6, **_POSITIVE),
+    Spec('gap_policy', 'predict', 'after a gap > max_gap: predict across it or re-initialise', choices=('predict', 'reset')),
+    Spec('bias0', 0.0, 'initial gyro bias (complementary: the fixed bias removed)', 'rad/s', -10.0, 10.0),
+    Spec('P0_theta', UNSET, 'initial tilt STD (-1 = std of the first accelerometer tilt)', 'rad', low_open=True, **_OVERRIDE),
+    Spec('P0_bias', UNSET, 'initial gyro-bias STD (-1 = 1 deg/s)', 'rad/s', low_open=True, **_OVERRIDE),
+    Spec('gravity', STANDARD_GRAVITY, 'gravity magnitude (asin, complementary level std)', 'm/s^2', high=100.0, **_POSITIVE),
+    Spec('stale_after', 0.5, 'wall seconds without input after which /diagnostics reports stale input at once '
+         '(checked every 0.1 s; cleared when input returns)', 's', high=60.0, **_POSITIVE),
     # each kind's own options, "<kind>.<option>" (kinds.py)
-    *(
-        Spec(f'{k.name}.{o.name}', o.default, o.description, o.unit, o.low, o.high)
-        for k in KINDS.values()
-        for o in k.options
-    ),
+    *(Spec(f'{k.name}.{o.name}', o.default, o.description, o.unit, o.low, o.high)
+      for k in KINDS.values() for o in k.options),
     *READY_SPECS,
     ACK_SPEC,
 ]
+# fmt: on
 
 
 def kind_options(v: dict, kind: str) -> dict:
@@ -361,11 +255,7 @@ class KalmanFilterNode(GraphNode):
         # no MESSAGE_LOST event handler: rmw_fastrtps 8.4 deadlocks on it (runtime.INPUT_QOS)
         self._reader = CdrReader(Imu, INPUT_FIELDS)
         self.sub = self.create_subscription(
-            Imu,
-            graph.IMU_RAW.name,
-            self.guarded(self.take),
-            INPUT_QOS,
-            raw=True,
+            Imu, graph.IMU_RAW.name, self.guarded(self.take), INPUT_QOS, raw=True
         )
         # /clock going backwards (a looping bag, a restarted simulator) confirms a time
         # jump at once; a stray input stamp alone does not (estimator.py)
@@ -387,11 +277,7 @@ class KalmanFilterNode(GraphNode):
         )
         v = self.params.values
         try:
-            outputs = wanted_outputs(
-                self,
-                self.outputs,
-                v['wait_for_readers'],
-            )
+            outputs = wanted_outputs(self, self.outputs, v['wait_for_readers'])
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
         self.ready = ReadyReporter(self, [self.sub], outputs) if v['report_ready'] else None
@@ -555,17 +441,8 @@ class KalmanFilterNode(GraphNode):
         wc = list(rate_cov)
         base = wc[0] if any(wc) else self.model_rate_var
         wc[0] = base + float(P[1, 1])
-        oc = (
-            float(P[0, 0]),
-            0.0,
-            0.0,
-            0.0,
-            UNOBSERVED_VARIANCE,
-            0.0,
-            0.0,
-            0.0,
-            UNOBSERVED_VARIANCE,
-        )
+        u = UNOBSERVED_VARIANCE
+        oc = (float(P[0, 0]), 0.0, 0.0, 0.0, u, 0.0, 0.0, 0.0, u)
         self.pub_imu.publish(
             imu.pack(
                 sec, nsec, *quaternion_x(r.theta), *oc, r.omega, *rate_yz, *wc, *accel,
