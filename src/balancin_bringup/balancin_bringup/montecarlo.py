@@ -2,14 +2,9 @@
 
 Each seed is one ``pipeline.run`` (simulator -> IMU error model -> every
 filter, batched, no ROS) done by ``run_seed``, a plain top-level function of
-plain arguments returning plain data.  That is the whole contract a cluster
-engine needs; the same function goes unchanged to
-
-* Dask:  ``client.gather(client.map(run_seed, seeds, scenario=d))``
-* Ray:   ``ray.get([ray.remote(run_seed).remote(s, d) for s in seeds])``
-
-then ``summarise(results, scenario)`` as here.  Locally a
-``concurrent.futures.ProcessPoolExecutor`` spreads the seeds over the cores.
+plain arguments returning plain data, spread by ``cluster`` over a local
+process pool (default) or a Dask cluster (``--dask local|ADDRESS``), then
+``summarise(results, scenario)``.
 
 Reported per filter (after the convergence cut; M seeds, K samples each):
 
@@ -35,12 +30,9 @@ Reported per filter (after the convergence cut; M seeds, K samples each):
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
-import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +40,7 @@ import numpy as np
 from balancin_kf.kinds import KINDS
 
 from . import pipeline
+from .cluster import executor, map_tasks, write_json
 from .consistency import chi2_band, nees_band
 from .pipeline import FILTERS, MATCHED, Scenario, random_walk_biases
 
@@ -132,39 +125,10 @@ def summarise(results: list, scenario: dict) -> dict:
     return out
 
 
-def _bar(done: int, total: int, t0: float, width: int = 30) -> None:
-    fill = int(width * done / total)
-    el = time.perf_counter() - t0
-    sys.stderr.write(f'\r[{"#" * fill}{"." * (width - fill)}] {done}/{total} seeds  {el:5.1f} s')
-    sys.stderr.flush()
-    if done == total:
-        sys.stderr.write('\n')
-
-
-def _init_worker() -> None:
-    """One BLAS thread per worker: the pool already uses every core."""
-    for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
-        os.environ[var] = '1'
-
-
-def run_many(seeds, scenario: dict, workers: int | None = None, progress: bool = True) -> list:
-    """``run_seed`` for every seed; workers processes (1: in this process)."""
-    seeds = list(seeds)
-    t0 = time.perf_counter()
-    results = []
-    if workers == 1:
-        for i, s in enumerate(seeds):
-            results.append(run_seed(s, scenario))
-            if progress:
-                _bar(i + 1, len(seeds), t0)
-        return results
-    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool:
-        futs = [pool.submit(run_seed, s, scenario) for s in seeds]
-        for i, fut in enumerate(as_completed(futs)):
-            results.append(fut.result())
-            if progress:
-                _bar(i + 1, len(seeds), t0)
-    return results
+def run_many(seeds, scenario: dict, workers=None, progress=True, dask=None) -> list:
+    """``run_seed`` for every seed on ``cluster.executor(workers, dask)``."""
+    with executor(workers, dask) as ex:
+        return map_tasks(run_seed, [(s,) for s in seeds], ex, 'seeds', progress, scenario=scenario)
 
 
 def plot(summary: dict, results: list, out_dir: Path) -> list:
@@ -233,7 +197,10 @@ def parse_args(argv=None):
         default=','.join(FILTERS),
         help=f'comma-separated, of {", ".join(KINDS)} (default {",".join(FILTERS)})',
     )
-    p.add_argument('--workers', type=int, default=None, help='processes (default: every core)')
+    p.add_argument(
+        '--workers', type=int, default=None, help='processes, or --dask local workers (every core)'
+    )
+    p.add_argument('--dask', metavar='ADDRESS', help='run on Dask: local, or tcp://HOST:8786')
     p.add_argument('--out', default='montecarlo', help='output directory')
     p.add_argument('--no-plots', action='store_true')
     a = p.parse_args(argv)
@@ -267,20 +234,23 @@ def main(argv=None) -> int:
     ).to_dict()
     scenario.pop('seed')
     t0 = time.perf_counter()
-    results = run_many(range(a.first_seed, a.first_seed + a.seeds), scenario, a.workers)
+    results = run_many(
+        range(a.first_seed, a.first_seed + a.seeds), scenario, a.workers, True, a.dask
+    )
     summary = summarise(results, scenario)
     summary['wall_total_s'] = time.perf_counter() - t0
-    summary['workers'] = a.workers or os.cpu_count()
+    summary['workers'] = a.workers or os.cpu_count() if a.dask in (None, 'local') else None
+    summary['dask'] = a.dask
     out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / 'montecarlo.json').write_text(json.dumps(summary, indent=1))
+    write_json(out / 'montecarlo.json', summary)
     if not a.no_plots:
         plot(summary, results, out)
     print(
         f'{a.seeds} seeds x {a.duration:g} s at {a.rate:g} Hz, {a.profile}'
         f'{" (matched)" if a.matched else ""}{" (random-walk biases)" if a.random_walk_bias else ""}'
         f', cut {a.cut:g} s: '
-        f'{summary["wall_total_s"]:.1f} s wall on {summary["workers"]} workers'
+        f'{summary["wall_total_s"]:.1f} s wall on {summary["workers"] or "the"} workers'
+        f'{f" of Dask {a.dask}" if a.dask else ""}'
     )
     print(f'Farrenkopf sigma {summary["farrenkopf_sigma_deg"]:.4f} deg')
     for k, f in summary['filters'].items():

@@ -13,10 +13,8 @@ at the minimum; on the full profile the unmodelled accelerometer bias moves it.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +22,7 @@ import numpy as np
 from balancin_kf.kinds import KINDS
 
 from . import pipeline
+from .cluster import executor, map_tasks, write_json
 from .pipeline import MATCHED, Scenario
 
 DEG = 180.0 / math.pi
@@ -40,12 +39,11 @@ def qr_point(sq: float, sr: float, scenario: dict, kind: str = FILTER) -> dict:
     return dict(sq=sq, sr=sr, rms_deg=f['rms'] * DEG, nees=f['nees'], in3sigma=f['in3sigma'])
 
 
-def qr_map(scenario: dict, scales=SCALES, workers: int | None = None, kind: str = FILTER) -> dict:
-    """Grid of qr_point over scales x scales; rms[i, j] at (s_Q = scales[i], s_R = scales[j])."""
-    jobs = [(sq, sr) for sq in scales for sr in scales]
-    n_jobs = len(jobs)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        pts = list(pool.map(qr_point, *zip(*jobs), [scenario] * n_jobs, [kind] * n_jobs))
+def qr_map(scenario: dict, ex=None, scales=SCALES, kind: str = FILTER, progress=True) -> dict:
+    """Grid of qr_point over scales x scales on executor ``ex`` (cluster.executor; None: in
+    this process); rms[i, j] at (s_Q = scales[i], s_R = scales[j])."""
+    jobs = [(sq, sr, scenario, kind) for sq in scales for sr in scales]
+    pts = map_tasks(qr_point, jobs, ex, 'runs', progress)
     n = len(scales)
     rms = np.array([p['rms_deg'] for p in pts]).reshape(n, n)
     in3 = np.array([p['in3sigma'] for p in pts]).reshape(n, n)
@@ -105,7 +103,8 @@ def main(argv=None) -> int:
     p.add_argument('--profile', default='3dm_gx1')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--cut', type=float, default=10.0)
-    p.add_argument('--workers', type=int, default=None)
+    p.add_argument('--workers', type=int, default=None, help='processes (default every core)')
+    p.add_argument('--dask', metavar='ADDRESS', help='run on Dask: local, or tcp://HOST:8786')
     p.add_argument('--out', default='qrmap')
     p.add_argument(
         '--filter', default=FILTER, choices=tuple(KINDS), help='filter kind (default %(default)s)'
@@ -113,32 +112,25 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    res = {}
-    for name, ov in (('matched', MATCHED), ('full', {})):
-        sc = Scenario(
-            duration=a.duration,
-            rate=a.rate,
-            profile=a.profile,
-            seed=a.seed,
-            cut=a.cut,
-            overrides=ov,
-        ).to_dict()
-        t0 = time.perf_counter()
-        m = qr_map(sc, workers=a.workers, kind=a.filter)
-        m['wall_s'] = time.perf_counter() - t0
-        res[name] = m
-        plot(
-            m,
-            out / f'qrmap_{name}.png',
-            f'{a.filter}, {a.profile} {"matched model" if ov else "full profile"}, seed {a.seed}, '
-            f'{a.duration:g} s at {a.rate:g} Hz',
-        )
-        print(
-            f'{name:8s} derived (1, 1): {m["derived"]["rms_deg"]:.4f} deg; grid minimum '
-            f'{m["best"]["rms_deg"]:.4f} deg at s_Q = {m["best"]["sq"]:g}, s_R = {m["best"]["sr"]:g}'
-            f'  ({m["wall_s"]:.1f} s, {len(SCALES) ** 2} runs)'
-        )
-    (out / 'qrmap.json').write_text(json.dumps(res, indent=1))
+    res, common = {}, dict(duration=a.duration, rate=a.rate, profile=a.profile, seed=a.seed)
+    with executor(a.workers, a.dask) as ex:
+        for name, ov in (('matched', MATCHED), ('full', {})):
+            sc = Scenario(**common, cut=a.cut, overrides=ov).to_dict()
+            t0 = time.perf_counter()
+            res[name] = m = qr_map(sc, ex, kind=a.filter)
+            m['wall_s'] = time.perf_counter() - t0
+            plot(
+                m,
+                out / f'qrmap_{name}.png',
+                f'{a.filter}, {a.profile} {"matched model" if ov else "full profile"}, '
+                f'seed {a.seed}, {a.duration:g} s at {a.rate:g} Hz',
+            )
+            print(
+                f'{name:8s} derived (1, 1): {m["derived"]["rms_deg"]:.4f} deg; grid minimum '
+                f'{m["best"]["rms_deg"]:.4f} deg at s_Q = {m["best"]["sq"]:g}, '
+                f's_R = {m["best"]["sr"]:g}  ({m["wall_s"]:.1f} s, {len(SCALES) ** 2} runs)'
+            )
+    write_json(out / 'qrmap.json', res)
     print(f'wrote {out}/qrmap.json, qrmap_matched.png, qrmap_full.png')
     return 0
 

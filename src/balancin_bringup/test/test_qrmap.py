@@ -9,7 +9,7 @@ from balancin_bringup.pipeline import Scenario
 def test_grid_layout_and_derived_point():
     sc = Scenario(duration=30.0, rate=100.0, cut=20.0).to_dict()
     scales = (0.5, 1.0, 2.0)
-    m = qrmap.qr_map(sc, scales=scales, workers=1)
+    m = qrmap.qr_map(sc, scales=scales, progress=False)
     rms = np.array(m['rms_deg'])
     assert rms.shape == (3, 3)
     assert m['derived']['rms_deg'] == rms[1, 1]
