@@ -1,39 +1,31 @@
 """rosbag2 writing and reading for the balancin tools (pure Python: rosbags, no rclpy).
 
-Bag layout written by :class:`BagWriter` (what ``ros2 bag`` Jazzy writes):
-a directory with ``metadata.yaml`` (version 9) and one ``<name>.mcap`` (ros2
-profile; schemas carry the Jazzy ``.msg`` definitions, channels the metadata
-rosbag2's MCAP storage writes: ``offered_qos_profiles`` (the YAML string
-``ros2 bag`` expects) and ``topic_type_hash`` (RIHS01, also in
-``metadata.yaml``)) or
-``<name>.db3`` (sqlite3).  Next to it ``recv_times.csv`` holds, per message,
-the topic, the bag time and the wall receive time (ns since the epoch) so the
-report can measure latency; ``ros2 bag`` ignores the extra file.
+A bag (what ``ros2 bag`` Jazzy writes) is a directory with ``metadata.yaml``
+(version 9) and one ``<name>.mcap`` (ros2 profile: schemas carry the Jazzy ``.msg``
+definitions; channels carry rosbag2's ``offered_qos_profiles`` and
+``topic_type_hash`` RIHS01) or ``<name>.db3`` (sqlite3).  ``recv_times.csv`` beside
+it holds topic, bag time and wall receive time [ns since the epoch] per message,
+for the report's latency; ``ros2 bag`` ignores it.
 
-Bag time (the MCAP log time) is the message's own ``header.stamp`` (the
-simulation time) for every type that starts with a ``std_msgs/Header`` or a
-``builtin_interfaces/Time`` (``/clock``).  Messages not on the data's time
-base get the latest accepted data stamp (the recorder's view of simulated
-time, 0 before the clock starts): types without a stamp, types stamped by the
-publishing node's own clock (``diagnostic_msgs/DiagnosticArray``: wall time
-in a graph without ``use_sim_time``, published even before the simulation
-starts), and stamps more than 60 s away from the latest accepted one.  Replaying
-at ``--rate 1`` therefore runs at simulated real time and ``/clock`` from the
-bag agrees with every header stamp.
+Bag time is the message's ``header.stamp`` (or leading ``builtin_interfaces/Time``,
+``/clock``): the simulation time.  A message without a stamp, stamped by its node's
+own clock (``NODE_CLOCK_TYPES``) or more than ``STAMP_WINDOW`` from the latest
+accepted stamp gets that latest stamp (0 before the clock starts), so a replay at
+``--rate 1`` runs at simulated real time and ``/clock`` agrees with every stamp.
 
-Crash safety: :meth:`BagWriter.flush` closes the pending MCAP chunk and hands
-the file to the OS (sqlite3: commits).  After a SIGKILL the directory has no
-``metadata.yaml`` and the MCAP has no summary/footer; :func:`open_bag` then
-scans the file record by record and returns every message of the complete
-chunks, with ``BagReader.complete = False`` and a ``warning`` saying what was
-lost (the bytes of the unfinished chunk).  :func:`repair` writes a closed
-copy that ``ros2 bag`` can open.
+Crash safety: :meth:`BagWriter.flush` closes the pending MCAP chunk (sqlite3:
+commits).  A SIGKILLed bag has no ``metadata.yaml`` and no MCAP summary;
+:func:`open_bag` then scans the file record by record and returns the messages of
+the complete chunks, with ``complete = False`` and a ``warning`` saying what was
+lost.  :func:`repair` writes a closed copy that ``ros2 bag`` can open.
 """
 
 from __future__ import annotations
 
 import csv
+import functools
 import importlib
+import shutil
 import struct
 from dataclasses import dataclass, field
 from io import BytesIO
@@ -51,6 +43,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.storage_mcap import (
     Channel,
     McapWriter,
+    decompress,
     write_channel,
     write_string,
 )
@@ -72,21 +65,20 @@ CHUNK_BYTES = 1 << 20
 #: stamps further than this from the bag clock are on another time base [ns]
 STAMP_WINDOW = 60 * NS_PER_S
 
-_TYPESTORE = None
+#: stamp_kind of a type whose first field has one of these types
+_STAMP_FIELDS = {'std_msgs/msg/Header': 'header', 'builtin_interfaces/msg/Time': 'time'}
 
 
 class BagError(Exception):
     """A bag that cannot be used, with a message fit for the user."""
 
 
+@functools.cache
 def typestore():
     """The rosbags type store with the ROS 2 Jazzy message definitions (cached)."""
-    global _TYPESTORE
-    if _TYPESTORE is None:
-        from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import Stores, get_typestore
 
-        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-    return _TYPESTORE
+    return get_typestore(Stores.ROS2_JAZZY)
 
 
 def offered_qos(reliable: bool = True, transient_local: bool = False, depth: int = 1000) -> Qos:
@@ -110,15 +102,8 @@ def stamp_kind(msgtype: str) -> str | None:
         _, fields = typestore().fielddefs[msgtype]
     except KeyError:
         return None
-    if not fields:
-        return None
-    ftype = fields[0][1]
-    name = ftype[1] if len(ftype) > 1 else None
-    if name == 'std_msgs/msg/Header':
-        return 'header'
-    if name == 'builtin_interfaces/msg/Time':
-        return 'time'
-    return None
+    ftype = fields[0][1] if fields else ()
+    return _STAMP_FIELDS.get(ftype[1] if len(ftype) > 1 else None)
 
 
 def cdr_stamp_ns(data: bytes) -> int | None:
@@ -171,16 +156,9 @@ class _McapChannelHash(McapWriter):
         ):
             write_string(metadata, key)
             write_string(metadata, value)
-        ext = connection.ext
-        self.channels.append(
-            Channel(
-                connection.id,
-                connection.msgtype,
-                connection.topic,
-                ext.serialization_format,
-                metadata.getvalue(),
-            )
-        )
+        c = connection
+        fmt = c.ext.serialization_format
+        self.channels.append(Channel(c.id, c.msgtype, c.topic, fmt, metadata.getvalue()))
         self.channel_stats[connection.id] = 0
         write_channel(self.chunk.bio, self.channels[-1], self.schemas)
 
@@ -212,14 +190,13 @@ class BagWriter:
             self._w.set_custom_data(str(k), str(v))
         self._w.open()
         # MCAP without compression: append message records directly (what
-        # McapWriter.write does, without its per-call BytesIO: 3x cheaper)
+        # McapWriter.write does, without its per-call BytesIO)
         self._fast = (
             self._w.storage
             if isinstance(self._w.storage, McapWriter) and not self._w.storage.compression
             else None
         )
         self.conns: dict[str, object] = {}
-        self.types: dict[str, str] = {}
         self.counts: dict[str, int] = {}
         self._kind: dict[str, str | None] = {}
         self.last_stamp = 0
@@ -233,14 +210,11 @@ class BagWriter:
         if topic in self.conns:
             return self.conns[topic]
         ts = typestore()
-        msgdef = None
         if msgtype in ts.fielddefs:
             msgdef, _ = ts.generate_msgdef(msgtype, ros_version=2)
             rihs01 = rihs01 or ts.hash_rihs01(msgtype)
-        if msgdef is None:
-            # type unknown to the Jazzy store: no definition, keep the graph's hash
-            msgdef = ''
-            rihs01 = rihs01 or 'RIHS01_' + '0' * 64
+        else:  # a type unknown to the Jazzy store: no definition, keep the graph's hash
+            msgdef, rihs01 = '', rihs01 or 'RIHS01_' + '0' * 64
         conn = self._w.add_connection(
             topic,
             msgtype,
@@ -249,7 +223,6 @@ class BagWriter:
             offered_qos_profiles=list(qos or [offered_qos()]),
         )
         self.conns[topic] = conn
-        self.types[topic] = msgtype
         self.counts[topic] = 0
         self._kind[topic] = None if msgtype in NODE_CLOCK_TYPES else stamp_kind(msgtype)
         return conn
@@ -282,12 +255,7 @@ class BagWriter:
             st.close_chunk()
 
     def bag_time(self, topic: str, data: bytes) -> int:
-        """Bag time of a message: its stamp, or the latest stamp seen (module docstring).
-
-        A stamp more than ``STAMP_WINDOW`` away from the latest accepted one is on
-        another time base (e.g. /diagnostics stamped with wall time in a
-        simulated-time graph) and gets the latest stamp instead.
-        """
+        """Bag time of a message: its stamp, or the latest stamp seen (module docstring)."""
         return self._bag_times(topic, [data])[0]
 
     def write(
@@ -307,12 +275,8 @@ class BagWriter:
         return t_ns
 
     def write_batch(self, topic: str, datas: list, recv_ns: list | None = None) -> None:
-        """Append serialized messages of one topic, in order; what :meth:`write` does for each.
-
-        The recorder's path: the per-topic lookups, the bag-time bookkeeping and
-        the chunk statistics are done once per batch, not once per message
-        (about 4x cheaper per message than :meth:`write` for MCAP).
-        """
+        """Append serialized messages of one topic, in order, as :meth:`write` does for
+        each; the recorder's path (lookups and chunk statistics once per batch)."""
         if self._fast is None or not datas:
             for i, data in enumerate(datas):
                 self.write(topic, data, recv_ns=None if recv_ns is None else recv_ns[i])
@@ -388,7 +352,7 @@ class BagReader:
     """Messages of a bag (closed or cut off), in bag-time order.
 
     Attributes: ``topics`` {name: Topic}, ``complete`` (False for a bag that was
-    not closed), ``warning`` (what was lost, or ''), ``storage``.
+    not closed), ``warning`` (what was lost, or '').
     """
 
     def __init__(self, path):
@@ -398,10 +362,8 @@ class BagReader:
         self.topics: dict[str, Topic] = {}
         self._messages = None  # recovered: list of (t, topic, data)
         self._reader = None
-        self.storage = ''
         self._open()
 
-    # -- opening ---------------------------------------------------------
     def _open(self):
         from rosbags.rosbag2 import Reader
 
@@ -428,90 +390,28 @@ class BagReader:
                 self._recover_mcap(p)
                 return
             raise BagError(f'cannot read bag {self.path}: {exc}') from None
-        self.storage = (
-            'sqlite3'
-            if p.suffix == '.db3'
-            or any(f.suffix == '.db3' for f in getattr(self._reader, 'paths', []))
-            else 'mcap'
-        )
         if not self.complete:
             self.warning = (
                 f'bag {self.path} was not closed (no metadata.yaml); '
                 'read the committed messages of the database'
             )
         for c in self._reader.connections:
-            t = self.topics.get(c.topic)
-            if t is None:
-                self.topics[c.topic] = Topic(
-                    c.topic, c.msgtype, c.msgcount, list(getattr(c.ext, 'offered_qos_profiles', []))
-                )
-            else:
-                t.count += c.msgcount
+            qos = list(getattr(c.ext, 'offered_qos_profiles', []))
+            self.topics.setdefault(c.topic, Topic(c.topic, c.msgtype, 0, qos)).count += c.msgcount
 
     def _recover_mcap(self, file: Path):
-        """Scan an MCAP without a usable summary; keep every complete record."""
-        from rosbags.rosbag2.storage_mcap import decompress
-
-        self.storage = 'mcap'
+        """Read an MCAP without a usable summary: every complete record (_McapScan)."""
         data = file.read_bytes()
         if not data.startswith(MCAP_MAGIC):
             raise BagError(f'{file} is not an MCAP file (bad magic); the bag is corrupt')
-        schemas, channels, msgs = {}, {}, []
-        pos, end, stop_reason = len(MCAP_MAGIC), len(data), ''
-        good = pos
-
-        def parse(buf: bytes, start: int, stop: int, top: bool):
-            nonlocal good, stop_reason
-            i = start
-            while i < stop:
-                if i + 9 > stop:
-                    stop_reason = 'truncated record header'
-                    return
-                op = buf[i]
-                (ln,) = struct.unpack_from('<Q', buf, i + 1)
-                body0, body1 = i + 9, i + 9 + ln
-                if body1 > stop:
-                    stop_reason = f'truncated record (opcode 0x{op:02x})'
-                    return
-                if op == 0x03:
-                    (sid,) = struct.unpack_from('<H', buf, body0)
-                    j = body0 + 2
-                    name, j = _mstr(buf, j)
-                    enc, j = _mstr(buf, j)
-                    schemas[sid] = name
-                elif op == 0x04:
-                    cid, sid = struct.unpack_from('<HH', buf, body0)
-                    topic, j = _mstr(buf, body0 + 4)
-                    channels[cid] = (topic, schemas.get(sid, ''))
-                elif op == 0x05:
-                    cid, _seq, log_time, _pub = struct.unpack_from('<HIQQ', buf, body0)
-                    msgs.append((log_time, len(msgs), cid, bytes(buf[body0 + 22 : body1])))
-                elif op == 0x06 and top:
-                    _s, _e, usize, crc = struct.unpack_from('<QQQI', buf, body0)
-                    comp, j = _mstr(buf, body0 + 28)
-                    (csize,) = struct.unpack_from('<Q', buf, j)
-                    raw = decompress(buf[j + 8 : j + 8 + csize], comp, usize, crc)
-                    parse(raw, 0, len(raw), False)
-                elif op in (0x0F, 0x02) and top:
-                    good = body1
-                    stop_reason = ''
-                    return
-                i = body1
-                if top:
-                    good = i
-            stop_reason = stop_reason if i < stop else ''
-
-        try:
-            parse(data, pos, end, True)
-        except (struct.error, IndexError, ValueError) as exc:
-            stop_reason = f'corrupt record ({exc})'
-        lost = end - good
-        for cid, (topic, msgtype) in channels.items():
+        scan = _McapScan(data)
+        channels, stop_reason = scan.channels, scan.stop_reason
+        lost = len(data) - scan.good
+        for topic, msgtype in channels.values():
             self.topics.setdefault(topic, Topic(topic, msgtype, 0))
         cmap = {cid: topic for cid, (topic, _) in channels.items()}
-        msgs.sort()
         self._messages = []
-        for t, _, cid, payload in msgs:
+        for t, _, cid, payload in sorted(scan.msgs):
             topic = cmap.get(cid)
             if topic is None:
                 continue
@@ -525,7 +425,6 @@ class BagReader:
             + (f' [{stop_reason}]' if stop_reason else '')
         )
 
-    # -- access ----------------------------------------------------------
     def messages(self, topics=None):
         """Yield (topic, msgtype, bag_time_ns, cdr_bytes) in bag-time order."""
         want = None if topics is None else set(topics)
@@ -543,17 +442,16 @@ class BagReader:
     def recv_times(self) -> dict:
         """{topic: {bag_time_ns: recv_wall_ns}} from recv_times.csv (empty if absent)."""
         out: dict = {}
-        f = (self.path if self.path.is_dir() else self.path.parent) / RECV_FILE
+        f = _bag_dir(self.path) / RECV_FILE
         if not f.is_file():
             return out
         with open(f, newline='') as fh:
             rd = csv.reader(fh)
             next(rd, None)
             for row in rd:
-                if len(row) != 3:
-                    continue  # a line cut off by a kill
                 try:
-                    out.setdefault(row[0], {})[int(row[1])] = int(row[2])
+                    topic, t, recv = row  # a line cut off by a kill does not unpack
+                    out.setdefault(topic, {})[int(t)] = int(recv)
                 except ValueError:
                     continue
         return out
@@ -568,6 +466,68 @@ class BagReader:
 
     def __exit__(self, *exc):
         self.close()
+
+
+class _McapScan:
+    """The complete records of an MCAP file, scanned one by one (a killed recorder's
+    bag): ``channels`` {id: (topic, schema name)}, ``msgs`` [(log time, order, channel
+    id, payload)], ``good`` (where the last complete top-level record ends) and
+    ``stop_reason`` (why the scan stopped early, or '')."""
+
+    def __init__(self, data: bytes):
+        self.schemas, self.channels, self.msgs = {}, {}, []
+        self.good, self.stop_reason = len(MCAP_MAGIC), ''
+        try:
+            self._parse(data, len(MCAP_MAGIC), len(data), True)
+        except (struct.error, IndexError, ValueError) as exc:
+            self.stop_reason = f'corrupt record ({exc})'
+
+    def _parse(self, buf: bytes, start: int, stop: int, top: bool) -> None:
+        i = start
+        while i < stop:
+            if i + 9 > stop:
+                self.stop_reason = 'truncated record header'
+                return
+            op = buf[i]
+            (ln,) = struct.unpack_from('<Q', buf, i + 1)
+            body0, body1 = i + 9, i + 9 + ln
+            if body1 > stop:
+                self.stop_reason = f'truncated record (opcode 0x{op:02x})'
+                return
+            if op in (0x0F, 0x02) and top:  # data end, footer
+                self.good, self.stop_reason = body1, ''
+                return
+            self._record(buf, op, body0, body1, top)
+            i = body1
+            if top:
+                self.good = i
+        self.stop_reason = ''
+
+    def _record(self, buf: bytes, op: int, body0: int, body1: int, top: bool) -> None:
+        if op == 0x03:  # schema
+            (sid,) = struct.unpack_from('<H', buf, body0)
+            name, j = _mstr(buf, body0 + 2)
+            _mstr(buf, j)  # encoding
+            self.schemas[sid] = name
+        elif op == 0x04:  # channel
+            cid, sid = struct.unpack_from('<HH', buf, body0)
+            topic, _ = _mstr(buf, body0 + 4)
+            self.channels[cid] = (topic, self.schemas.get(sid, ''))
+        elif op == 0x05:  # message
+            cid, _seq, log_time, _pub = struct.unpack_from('<HIQQ', buf, body0)
+            self.msgs.append((log_time, len(self.msgs), cid, bytes(buf[body0 + 22 : body1])))
+        elif op == 0x06 and top:  # chunk
+            _s, _e, usize, crc = struct.unpack_from('<QQQI', buf, body0)
+            comp, j = _mstr(buf, body0 + 28)
+            (csize,) = struct.unpack_from('<Q', buf, j)
+            raw = decompress(buf[j + 8 : j + 8 + csize], comp, usize, crc)
+            self._parse(raw, 0, len(raw), False)
+
+
+def _bag_dir(path) -> Path:
+    """The bag directory of ``path`` (a bag directory or its storage file)."""
+    path = Path(path)
+    return path if path.is_dir() else path.parent
 
 
 def _mstr(buf, j):
@@ -601,11 +561,8 @@ def repair(src, dst) -> BagReader:
         for topic, _, t, data in rd.messages():
             w.write(topic, data, t_ns=t)
     rd.close()
-    src_dir = Path(src) if Path(src).is_dir() else Path(src).parent
-    if (src_dir / RECV_FILE).is_file():
-        import shutil
-
-        shutil.copyfile(src_dir / RECV_FILE, Path(dst) / RECV_FILE)
+    if (_bag_dir(src) / RECV_FILE).is_file():
+        shutil.copyfile(_bag_dir(src) / RECV_FILE, Path(dst) / RECV_FILE)
     return rd
 
 

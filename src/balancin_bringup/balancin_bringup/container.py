@@ -1,25 +1,19 @@
 """Several graph nodes in one process, on one executor: a component container.
 
-The launcher runs each node as its own process by default.  At 1 kHz that
-costs more than the nodes' own work: every message between two processes is
-a loopback ``sendto`` that runs the reader's kernel receive path, then wakes
-the reader's DDS receive thread and its executor thread, on a cold cache
-(docs/dds-delivery.md, "Composition").  Nodes in one process exchange user
-data in-process (the shipped Fast DDS profile keeps intra-process delivery
-for user data), and one executor thread runs a subscriber's callback right
-after the publisher's: no socket, no wake-up.  The nodes stay separate ROS
+Between two processes every message is a loopback ``sendto`` and two thread
+wake-ups on a cold cache (docs/dds-delivery.md, "Composition"); nodes in one
+process exchange user data in-process, and one executor thread runs a
+subscriber's callback right after the publisher's.  The nodes stay separate ROS
 nodes, with their own names, parameters, topics and ``/diagnostics``.
 
     python -m balancin_bringup.container [--drain S] [--params-file FILE] \\
         --node MODULE:CLASS [--ros-args ...] [--node MODULE:CLASS [--ros-args ...]] ...
 
-``--params-file`` is a global ROS argument (every node reads its own key);
-each ``--node`` is followed by that node's own ``--ros-args`` (name,
-namespace, ``-p``, ``-r``).  The process ends when one node finishes (the
-simulator at its duration: the others are spun ``--drain`` wall seconds more
-to work off their queues) or on SIGINT/SIGTERM; its exit code is the
-finishing node's (2 for an invalid parameter).  ``balancin_launch --compose``
-and ``--single-process`` run their nodes through :func:`run_nodes`.
+``--params-file`` is global (each node reads its own key); each ``--node`` is
+followed by that node's own ``--ros-args``.  The process ends when one node
+finishes (the others spin ``--drain`` wall s more to work off their queues) or on
+SIGINT/SIGTERM, with the finishing node's exit code (2 for an invalid parameter).
+``balancin_launch --compose`` and ``--single-process`` use :func:`run_nodes`.
 """
 
 from __future__ import annotations

@@ -35,13 +35,7 @@ from rosgraph_msgs.msg import Clock
 
 from balancin_bringup import bagio
 from balancin_common import graph
-from balancin_common.runtime import (
-    CLOCK_QOS,
-    EXIT_OK,
-    GraphNode,
-    spin_process,
-    start_node,
-)
+from balancin_common.runtime import CLOCK_QOS, EXIT_OK, GraphNode, spin_process, start_node
 from balancin_common.stamps import split_ns
 
 BATCH = 100
@@ -79,6 +73,20 @@ def load(bag, topics=None, start_offset=0.0, skip=()):
     return rd, msgs
 
 
+def _replay_qos(recorded: list) -> QoSProfile:
+    """keep_last 1000 with the reliability and durability of the first recorded profile
+    (reliable, volatile when there is none)."""
+    q = recorded[0] if recorded else None
+    best_effort = q is not None and q.reliability == QosReliability.BEST_EFFORT
+    latched = q is not None and q.durability == QosDurability.TRANSIENT_LOCAL
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1000,
+        reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
 class PlayerNode(GraphNode):
     """Publishes the messages of a bag (see the module docstring)."""
 
@@ -108,23 +116,8 @@ class PlayerNode(GraphNode):
         self.pubs = {}
         for topic in sorted({m[1] for m in self.msgs}):
             info = self.reader.topics[topic]
-            q = info.qos[0] if info.qos else None
-            qos = QoSProfile(
-                history=HistoryPolicy.KEEP_LAST,
-                depth=1000,
-                reliability=(
-                    ReliabilityPolicy.BEST_EFFORT
-                    if q is not None and q.reliability == QosReliability.BEST_EFFORT
-                    else ReliabilityPolicy.RELIABLE
-                ),
-                durability=(
-                    DurabilityPolicy.TRANSIENT_LOCAL
-                    if q is not None and q.durability == QosDurability.TRANSIENT_LOCAL
-                    else DurabilityPolicy.VOLATILE
-                ),
-            )
             self.pubs[topic] = self.create_publisher(
-                bagio.message_class(info.msgtype), remap.get(topic, topic), qos
+                bagio.message_class(info.msgtype), remap.get(topic, topic), _replay_qos(info.qos)
             )
         self.pub_clock = (
             self.create_publisher(Clock, graph.CLOCK.name, CLOCK_QOS) if clock else None
@@ -190,37 +183,25 @@ class PlayerNode(GraphNode):
             self.finish(EXIT_OK)
 
 
+_S = dict(type=float, default=0.0, metavar='S')
+#: balancin_play's options (flag, argparse keywords), each a PlayerNode keyword
+OPTIONS = (
+    ('--rate', dict(type=float, default=1.0, help='playback speed factor (default 1)')),
+    ('--start-offset', dict(_S, help='skip the first S seconds of bag time')),
+    ('--topics', dict(nargs='+', metavar='T', help='replay only these topics')),
+    ('--remap', dict(nargs='+', metavar='FROM:=TO', default=[], help='rename a bag topic')),
+    ('--loop', dict(action='store_true', help='start again at the end')),
+    ('--clock', dict(action='store_true', help='publish /clock from the bag time')),
+    ('--fast', dict(action='store_true', help='ignore timing: as fast as subscribers acknowledge')),
+    ('--wait-for-subscribers', dict(_S, help="wait up to S wall s for every topic's subscriber")),
+)
+
+
 def parse_args(argv=None):
     p = argparse.ArgumentParser(prog='balancin_play', description=__doc__.split('\n\n')[0])
     p.add_argument('bag', help='bag directory (or .mcap / .db3 file)')
-    p.add_argument('--rate', type=float, default=1.0, help='playback speed factor (default 1)')
-    p.add_argument(
-        '--start-offset',
-        type=float,
-        default=0.0,
-        metavar='S',
-        help='skip the first S seconds of bag time',
-    )
-    p.add_argument('--topics', nargs='+', metavar='T', help='replay only these topics')
-    p.add_argument(
-        '--remap',
-        nargs='+',
-        metavar='FROM:=TO',
-        default=[],
-        help='publish a bag topic under another name',
-    )
-    p.add_argument('--loop', action='store_true', help='start again at the end')
-    p.add_argument('--clock', action='store_true', help='publish /clock from the bag time')
-    p.add_argument(
-        '--fast', action='store_true', help='ignore timing: as fast as the subscribers acknowledge'
-    )
-    p.add_argument(
-        '--wait-for-subscribers',
-        type=float,
-        default=0.0,
-        metavar='S',
-        help='wait up to S wall seconds for a subscriber on every topic before starting',
-    )
+    for flag, kw in OPTIONS:
+        p.add_argument(flag, **kw)
     a = p.parse_args(argv)
     if not a.rate > 0:
         p.error('--rate must be > 0')
@@ -237,19 +218,9 @@ def main(argv=None) -> NoReturn:
     """Console script ``balancin_play``."""
     full = list(sys.argv if argv is None else ['balancin_play'] + list(argv))
     a = parse_args(remove_ros_args(full)[1:])
+    opts = {k: getattr(a, k) for k in (f[2:].replace('-', '_') for f, _ in OPTIONS)}
     node = start_node(
-        lambda: PlayerNode(
-            a.bag,
-            a.rate,
-            a.start_offset,
-            a.topics,
-            a.remap,
-            a.loop,
-            a.clock,
-            a.fast,
-            a.wait_for_subscribers,
-            log=lambda s: print(s, flush=True),
-        ),
+        lambda: PlayerNode(a.bag, **opts, log=lambda s: print(s, flush=True)),
         full,
         refused=(bagio.BagError,),
         label='[balancin_player] error',

@@ -1,19 +1,16 @@
 """DDS environment defaults that keep all ROS traffic on this machine.
 
-This is the one implementation: processes call :func:`apply_defaults` before
-``rclpy.init``, and ``env.sh`` evaluates ``python -m balancin_common.dds``
-(the same defaults as ``export`` lines) for shells and the ros2 CLI.
+The one implementation: processes call :func:`apply_defaults` before
+``rclpy.init`` (Fast DDS reads ``FASTRTPS_DEFAULT_PROFILES_FILE`` when the first
+participant is created); ``env.sh`` evaluates ``python -m balancin_common.dds``
+(the same as ``export`` lines).  Policy:
 
-Fast DDS reads ``FASTRTPS_DEFAULT_PROFILES_FILE`` when the first participant is
-created, so :func:`apply_defaults` must run before ``rclpy.init``.  Policy:
-
-* the user set ``FASTRTPS_DEFAULT_PROFILES_FILE`` or
-  ``ROS_AUTOMATIC_DISCOVERY_RANGE``: nothing is changed (their choice wins);
-* ``BALANCIN_DDS_PROFILE=off``: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
-  (rmw's own localhost mode; it still binds 0.0.0.0 sockets);
-* otherwise: the shipped loopback-only profile with
-  ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`` so that rmw_fastrtps adds no
-  transports of its own (only UDP on 127.0.0.1 is used).
+* ``FASTRTPS_DEFAULT_PROFILES_FILE`` or ``ROS_AUTOMATIC_DISCOVERY_RANGE`` set by
+  the user: nothing changes;
+* ``BALANCIN_DDS_PROFILE=off``: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (rmw's
+  own localhost mode; it still binds 0.0.0.0 sockets);
+* otherwise the shipped loopback-only profile, with
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`` so rmw_fastrtps adds no transports.
 """
 
 import os

@@ -6,25 +6,8 @@ as ROS tools expect.  Filters follow one rule (``filter_places``): the main
 filter is node ``balancin_kf`` on the root names; every other one of kind K is
 node ``balancin_K`` with its outputs under ``K/`` (the kinds: balancin_kf.kinds).
 
-=============================  ===========================  ====================
-topic                          type                         publisher
-=============================  ===========================  ====================
-balancin/ground_truth          sensor_msgs/JointState       balancin_sim
-balancin/ground_truth/imu      sensor_msgs/Imu              balancin_sim
-balancin/reference             sensor_msgs/JointState       balancin_sim
-/clock                         rosgraph_msgs/Clock          balancin_sim
-imu/data_raw                   sensor_msgs/Imu              balancin_imu
-imu/gyro_bias_true             geometry_msgs/Vector3Stamped balancin_imu
-imu/accel_bias_true            geometry_msgs/Vector3Stamped balancin_imu
-imu/data                       sensor_msgs/Imu              balancin_kf
-balancin/estimate              sensor_msgs/JointState       balancin_kf
-imu/gyro_bias                  geometry_msgs/Vector3Stamped balancin_kf
-imu/accel_bias                 geometry_msgs/Vector3Stamped balancin_kf (bias_kalman)
-<kind>/<filter output>         (as above)                   balancin_<kind>
-/diagnostics                   diagnostic_msgs/DiagnosticArray  every node
-/balancin/ready                std_msgs/String (latched)    every launched node
-/balancin/lockstep             diagnostic_msgs/KeyValue     consumers, --lockstep
-=============================  ===========================  ====================
+``TOPICS`` lists every topic with its type; docs/interfaces.md has the table with
+the publishers and the meaning of each.
 """
 
 from __future__ import annotations
@@ -88,21 +71,10 @@ READY = Topic('/balancin/ready', String, per_sample=False)
 LOCKSTEP = Topic('/balancin/lockstep', KeyValue, per_sample=False)
 
 TOPICS = (
-    GROUND_TRUTH,
-    GROUND_TRUTH_IMU,
-    REFERENCE,
-    CLOCK,
-    IMU_RAW,
-    GYRO_BIAS_TRUE,
-    ACCEL_BIAS_TRUE,
-    IMU_FILTERED,
-    ESTIMATE,
-    GYRO_BIAS,
-    ACCEL_BIAS,
-    DIAGNOSTICS,
-    READY,
+    GROUND_TRUTH, GROUND_TRUTH_IMU, REFERENCE, CLOCK, IMU_RAW, GYRO_BIAS_TRUE,
+    ACCEL_BIAS_TRUE, IMU_FILTERED, ESTIMATE, GYRO_BIAS, ACCEL_BIAS, DIAGNOSTICS, READY,
     LOCKSTEP,
-)
+)  # fmt: skip
 
 #: the graph's own control topics: not data, never recorded
 CONTROL = (READY, LOCKSTEP)
@@ -125,12 +97,10 @@ def filter_prefix(kind: str) -> str:
 def filter_places(filters) -> list[tuple[str, str, str]]:
     """(filter_type, node name, output prefix) of each filter, the first the main one
     (node balancin_kf on the root names)."""
-    out = []
-    for i, kind in enumerate(filters):
-        out.append(
-            (kind, KF_NODE, '') if i == 0 else (kind, filter_node(kind), filter_prefix(kind))
-        )
-    return out
+    return [
+        (kind, KF_NODE, '') if i == 0 else (kind, filter_node(kind), filter_prefix(kind))
+        for i, kind in enumerate(filters)
+    ]
 
 
 # --- node names ---------------------------------------------------------------------

@@ -7,11 +7,10 @@ range, read-only flag), validates the start-up values (raising
 node's ``main`` turns into a non-zero exit) and validates every runtime change
 in a set-parameters callback (``successful=False`` with the same message).
 
-Double parameters accept integers (``-p rate:=100``, ``ros2 param set ... kp 20``): they
-are declared with dynamic typing (rclpy would refuse the integer override at start-up)
-and every integer given for them is turned into a double before rclpy stores it (a
-pre-set callback, and once after declaring), so a parameter never changes its type:
-``ros2 param get`` keeps answering "Double value is: 20.0".
+Double parameters accept integers (``-p rate:=100``): they are declared with dynamic
+typing (rclpy would refuse the integer at start-up) and every integer given for them
+becomes a double before rclpy stores it (a pre-set callback, and once after
+declaring), so ``ros2 param get`` keeps answering "Double value is: 20.0".
 """
 
 from __future__ import annotations
@@ -106,25 +105,17 @@ class Spec:
             read_only=self.read_only,
         )
         kind = self.value_kind
+        bounded = self.low is not None and self.high is not None and self.sentinel is None
         if kind is float:
             desc.dynamic_typing = True  # accept 100 as well as 100.0
-            if self.low is not None and self.high is not None and self.sentinel is None:
-                desc.floating_point_range = [
-                    FloatingPointRange(
-                        from_value=float(self.low), to_value=float(self.high), step=0.0
-                    )
-                ]
+            if bounded:
+                lo, hi = float(self.low), float(self.high)
+                desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi)]
         else:
             desc.type = _KINDS[kind]
-            if (
-                kind is int
-                and self.low is not None
-                and self.high is not None
-                and self.sentinel is None
-            ):
-                desc.integer_range = [
-                    IntegerRange(from_value=int(self.low), to_value=int(self.high), step=1)
-                ]
+            if kind is int and bounded:
+                lo, hi = int(self.low), int(self.high)
+                desc.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
         if self.choices is not None:
             desc.additional_constraints = 'one of: ' + ', '.join(self.choices)
         return desc

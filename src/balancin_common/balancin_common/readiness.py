@@ -1,25 +1,19 @@
 """Start-up readiness: no message of a launched graph is lost to matching.
 
-DDS matches a reader and a writer some time after both exist, and each side
-learns of the match on its own; a volatile reader matched late misses what
-was published before (seen: 68 of 100 messages, and a whole recorded topic
-empty).  So every node of a launched graph reports *ready* once
+DDS matches a reader and a writer some time after both exist, each side on its
+own, and a volatile reader matched late misses what was published before.  So
+every launched node reports *ready*, by publishing its fully qualified name once
+on ``/balancin/ready`` (reliable, transient-local), when
 
-* every subscription in its ``inputs`` has at least one matched publisher
-  (the reader side of each match), and
-* every publisher in its ``outputs`` has at least its wanted number of matched
-  subscriptions (the writer side), and no fewer than the compatible readers of
-  its topic the graph knows of: a count alone is met by readers from outside
-  the graph (a ``ros2 topic echo``, a test's listener) while a filter's reader
-  is still unmatched on the writer's side, and that filter then missed its
-  first samples (seen: 200, and a lockstep run that never finished),
+* every subscription in its ``inputs`` has a matched publisher, and
+* every publisher in its ``outputs`` has its wanted number of matched readers and
+  no fewer than the compatible readers of its topic the graph knows of (a count
+  alone is met by outside readers, a ``ros2 topic echo``, while a filter's reader
+  is still unmatched on the writer's side).
 
-by publishing its fully qualified name once on ``/balancin/ready`` (reliable,
-transient-local: a late subscriber still gets it).  The simulator, the only
-source of data, starts its clock only when every node it was told to wait
-for (``wait_for_nodes``) has reported; after ``start_timeout`` it names the
-missing ones and starts anyway.  A node that is not ready after
-``WARN_AFTER`` seconds says which of its matches are missing.
+The simulator, the only data source, starts its clock when every node in
+``wait_for_nodes`` has reported, or after ``start_timeout`` naming the missing
+ones.  A node not ready after ``WARN_AFTER`` s says which matches are missing.
 """
 
 from __future__ import annotations
@@ -98,16 +92,13 @@ def wanted_outputs(node, publishers, text: str) -> list[tuple]:
 
 
 def _matchable(writer, reader) -> bool:
-    """Whether a reader's QoS can match a writer's on the two policies our writers set.
-
-    (rclpy's qos_check_compatible refuses every discovered reader here: the graph
-    reports its infinite deadline and lease differently from a local profile.)"""
-    if reader.reliability == ReliabilityPolicy.RELIABLE:
-        if writer.reliability != ReliabilityPolicy.RELIABLE:
-            return False
-    if reader.durability == DurabilityPolicy.TRANSIENT_LOCAL:
-        return writer.durability == DurabilityPolicy.TRANSIENT_LOCAL
-    return True
+    """Whether a reader's QoS can match a writer's on the two policies our writers set
+    (rclpy's qos_check_compatible refuses every discovered reader: the graph reports
+    its infinite deadline and lease differently from a local profile)."""
+    reliable, latched = ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL
+    if reader.reliability == reliable and writer.reliability != reliable:
+        return False
+    return reader.durability != latched or writer.durability == latched
 
 
 def _steady():

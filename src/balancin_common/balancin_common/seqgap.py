@@ -1,24 +1,15 @@
 """Messages lost by a reader, counted from the writer's sequence numbers (pure, no rclpy).
 
-Every DDS writer numbers its samples 1, 2, 3, ... (the RTPS SequenceNumber;
-rclpy hands it to a take as ``publication_sequence_number``).  A reader that
-takes one writer's samples in order sees consecutive numbers unless a sample
-was lost between the writer and the take, whatever the cause: DDS
-SAMPLE_LOST (the writer overwrote it before a repair), a best-effort datagram
-that never arrived, or a KEEP_LAST reader history that overflowed (evictions
-raise no DDS status).  So, per writer, with s_k the number of the k-th sample
-taken:
+Every DDS writer numbers its samples 1, 2, 3, ... (rclpy's
+``publication_sequence_number``), so per writer, with s_k the k-th number taken:
 
     lost += s_k - s_(k-1) - 1        whenever s_k > s_(k-1)
 
-A number not greater than the previous one is a new writer (a restarted node
-numbers from 1 again): ``restarts`` counts those and the count goes on from
-it.  Samples before the first one taken (``first - 1``: published before the
-reader matched) and after the last one (the tail a stopped reader never took)
-cannot be seen this way; the publisher's own count against the reader's
-covers those.  One counter per writer: the numbers of several writers on one
-topic interleave, so a caller must keep topics with more than one writer out
-(rclpy's message info does not name the writer).
+whatever the cause (DDS SAMPLE_LOST, a lost best-effort datagram, an overflowing
+KEEP_LAST history).  A number not greater than the previous one is a restarted
+writer (``restarts``).  Samples before the first taken (``first - 1``) and after
+the last are invisible here; the publisher's count against the reader's covers
+those.  One counter per writer: a topic with several writers interleaves them.
 """
 
 from __future__ import annotations
@@ -52,13 +43,7 @@ class SeqGaps:
         return gap
 
     def as_dict(self) -> dict:
-        return {
-            'taken': self.taken,
-            'lost': self.lost,
-            'first': self.first,
-            'last': self.last,
-            'restarts': self.restarts,
-        }
+        return {k: getattr(self, k) for k in ('taken', 'lost', 'first', 'last', 'restarts')}
 
 
 def count_gaps(seqs) -> SeqGaps:

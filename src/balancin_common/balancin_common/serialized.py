@@ -1,29 +1,21 @@
 """Publish a fixed-layout message as CDR bytes with only its numbers rewritten.
 
 ``Publisher.publish(msg)`` converts the Python message to its C struct field by
-field before the middleware serialises it; for a sensor_msgs/Imu that
-conversion costs more than the DDS write itself (docs/performance.md).
-``Publisher.publish(data: bytes)`` sends an already serialised message.  The
-graph's hot messages keep one layout per publisher: the strings (frame_id,
-joint names) and sequence lengths are fixed, only stamps and numbers change.
-
-``CdrTemplate(prototype, fields)`` serialises ``prototype`` once with rclpy's
-own serializer (so the byte layout is the middleware's, never ours).  It finds
-where each numeric field lives by serialising the prototype with every field
-set to its own probe value and finding each probe's bytes (twice, with two
-probe sets).  ``pack(*values)`` copies the bytes and writes the values at those
-offsets (little-endian CDR, as the prototype's encapsulation header says).  If
-the offsets cannot be found unambiguously (a string that happens to contain a
-probe's bytes), pack() falls back to setting the fields and serialising: slower,
-never wrong.  The receiver gets the bytes ``publish(msg)``
-would have sent for the same message: test_serialized.py deserialises them.
+field before the middleware serialises it; ``publish(data: bytes)`` sends bytes
+as they are.  The graph's hot messages keep one layout per publisher (fixed
+strings and sequence lengths; only stamps and numbers change), so
+``CdrTemplate(prototype, fields)`` serialises ``prototype`` once with rclpy's own
+serializer (the byte layout is the middleware's), finds each numeric field's
+offset by serialising it with every field set to its own probe value (two probe
+sets must agree), and ``pack(*values)`` writes the values at those offsets
+(little-endian CDR).  When the offsets are ambiguous (a string containing a
+probe's bytes) pack() sets the fields and serialises instead: slower, never wrong.
+:class:`CdrReader` is the inverse, for raw subscriptions.
 
 Every message is cut where its CDR content ends (:func:`serialize`), as
-``publish(msg)`` sends it.  ``serialize_message`` returns rmw_fastrtps' size
-estimate, which counts the 8-byte alignment of an *empty* float64 sequence
-that Fast CDR never writes: a JointState without effort came out 4 bytes
-too long (8 without velocity either), and rosbags refused every such message
-(docs/interfaces.md, "Interface decisions").
+``publish(msg)`` sends it: ``serialize_message`` counts the 8-byte alignment of an
+*empty* float64 sequence that Fast CDR never writes, and rosbags refuses such
+messages (docs/interfaces.md, "Interface decisions").
 """
 
 from __future__ import annotations
@@ -43,15 +35,9 @@ _PROBES = (1.0000000000000002e-299, -3.0000000000000004e299)
 
 
 def cdr_length(data: bytes, msg_type) -> int:
-    """Where the CDR content of ``data`` (a serialised ``msg_type``) ends.
-
-    rmw_serialize returns as many bytes as the type support's
-    get_serialized_size estimates, and that estimate adds the alignment of a
-    primitive sequence even when it is empty, where Fast CDR writes nothing:
-    the buffer can end in a few bytes the message never filled.  Fast CDR
-    reads a message in order and fails on any buffer that stops before its
-    last field, so the content ends at the shortest prefix that rclpy's own
-    deserialize_message accepts (found from the end: the spare bytes are few)."""
+    """Where the CDR content of ``data`` (a serialised ``msg_type``) ends: the shortest
+    prefix rclpy's deserialize_message accepts (Fast CDR fails on a buffer that stops
+    before the last field), searched from the end since the spare bytes are few."""
     n = len(data)
     while n > 4:
         try:
@@ -63,10 +49,8 @@ def cdr_length(data: bytes, msg_type) -> int:
 
 
 def serialize(msg) -> bytes:
-    """``serialize_message(msg)`` cut where its CDR content ends: the bytes a
-    typed ``publish(msg)`` hands to Fast DDS (which pads them with zeros to a
-    multiple of 4 for a reader in another process), accepted by every CDR
-    reader (rclpy, rosbags, mcap-ros2-support)."""
+    """``serialize_message(msg)`` cut where its CDR content ends: the bytes a typed
+    ``publish(msg)`` hands to Fast DDS, accepted by rclpy, rosbags and mcap-ros2-support."""
     data = serialize_message(msg)
     return data[: cdr_length(data, type(msg))]
 
@@ -118,11 +102,9 @@ def expand(prototype, fields: Sequence[str]) -> list:
 
 
 def locate(prototype, paths: Sequence[str], base: bytes) -> list:
-    """[(offset, struct code)] of every path in ``base`` (the serialised
-    ``prototype``): each field is set to its own probe value, the message
-    serialised once, and every probe's bytes must be found exactly once, at an
-    offset aligned to its size; a second set of probes must give the same
-    offsets.  ValueError when the layout cannot be pinned down that way."""
+    """[(offset, struct code)] of every path in ``base`` (the serialised ``prototype``):
+    each probe's bytes must occur exactly once, aligned to its size, and a second probe
+    set must give the same offsets; ValueError otherwise."""
     if base[1] != 1:  # encapsulation: CDR_LE
         raise ValueError('only little-endian CDR is supported')
     original = [_get(prototype, p) for p in paths]
@@ -205,23 +187,26 @@ class CdrTemplate:
 
 
 class TemplateCache:
-    """CdrTemplates keyed by a string (a frame_id copied from the input), at
-    most ``size`` kept (least recently used dropped): hostile inputs with ever
-    new frame_ids cost a rebuild each, never unbounded memory."""
+    """Values made by ``make(key)`` (CdrTemplates by the input's frame_id, CdrReader
+    layouts by its length), the ``size`` most recently used kept: ever new keys cost a
+    rebuild each, never unbounded memory."""
 
     def __init__(self, make, size: int = 4):
         self._make, self._size = make, size
         self._cache: OrderedDict = OrderedDict()
 
-    def get(self, key: str) -> CdrTemplate:
-        tpl = self._cache.get(key)
-        if tpl is None:
-            tpl = self._cache[key] = self._make(key)
-            if len(self._cache) > self._size:
-                self._cache.popitem(last=False)
-        else:
+    def get(self, key):
+        """``make(key)``, made once while ``key`` stays among the ``size`` most recent."""
+        if key in self._cache:
             self._cache.move_to_end(key)
-        return tpl
+            return self._cache[key]
+        value = self._cache[key] = self._make(key)
+        if len(self._cache) > self._size:
+            self._cache.popitem(last=False)
+        return value
+
+    def __len__(self) -> int:
+        return len(self._cache)
 
 
 def _string_length_offset(msg_type) -> int:
@@ -239,50 +224,36 @@ def _string_length_offset(msg_type) -> int:
 
 
 class CdrReader:
-    """The numeric ``fields`` of serialised ``msg_type`` messages, read in place.
-
-    The inverse of :class:`CdrTemplate`, for a raw subscription
-    (``create_subscription(..., raw=True)``): taking bytes and unpacking a few
-    numbers costs far less than rclpy building the Python message
-    (docs/performance.md).  The message's only variable-length part must be
-    ``header.frame_id`` (sensor_msgs/Imu, geometry_msgs/Vector3Stamped): its
-    length fixes every other offset, so one layout is found per frame_id
-    length, by the same probes as CdrTemplate's, and kept (at most ``size``
-    lengths, least recently used dropped).  Anything the layout does not fit
-    exactly (another length, big-endian CDR, a missing terminator, a frame_id
-    that is not UTF-8) is read by ``deserialize_message`` instead: slower,
-    never wrong.  Bytes that do not deserialise raise rclpy's RMWError (a
-    RuntimeError)."""
+    """The numeric ``fields`` of serialised ``msg_type`` messages (a raw subscription),
+    read in place: the inverse of :class:`CdrTemplate`, cheaper than rclpy building the
+    Python message.  The only variable-length part must be ``header.frame_id``
+    (sensor_msgs/Imu, geometry_msgs/Vector3Stamped): its length fixes every offset, so
+    one layout per length is probed as in CdrTemplate and kept (the ``size`` most
+    recent lengths).  What no layout fits (big-endian CDR, a missing terminator, a
+    frame_id that is not UTF-8) goes through ``deserialize_message``: slower, never
+    wrong.  Bytes that do not deserialise raise rclpy's RMWError (a RuntimeError)."""
 
     def __init__(self, msg_type, fields: Sequence[str], size: int = 4):
         self._type = msg_type
         self.paths = expand(msg_type(), fields)
         self._len_at = _string_length_offset(msg_type)
-        self._size = size
-        self._layouts: OrderedDict = OrderedDict()  # frame_id CDR length -> (size, runs) | None
+        self._layouts = TemplateCache(self._probe, size)  # frame_id CDR length -> layout
 
     @property
     def cached_layouts(self) -> int:
         """How many frame_id lengths have a cached layout (at most ``size``)."""
         return len(self._layouts)
 
-    def _layout(self, n: int):
-        """(message size, runs) for a frame_id of CDR length ``n`` (with its NUL)."""
-        lay = self._layouts.get(n, False)
-        if lay is False:
-            proto = self._type()
-            proto.header.frame_id = 'x' * (n - 1)
-            base = serialize(proto)
-            try:
-                lay = (len(base), group_runs(locate(proto, self.paths, base)))
-            except ValueError:
-                lay = None  # this length always takes the slow path
-            self._layouts[n] = lay
-            if len(self._layouts) > self._size:
-                self._layouts.popitem(last=False)
-        else:
-            self._layouts.move_to_end(n)
-        return lay
+    def _probe(self, n: int):
+        """(message size, runs) for a frame_id of CDR length ``n`` (with its NUL), or None
+        (this length always takes the slow path)."""
+        proto = self._type()
+        proto.header.frame_id = 'x' * (n - 1)
+        base = serialize(proto)
+        try:
+            return len(base), group_runs(locate(proto, self.paths, base))
+        except ValueError:
+            return None
 
     def read(self, data: bytes) -> tuple:
         """(frame_id, values in ``paths`` order) of one serialised message."""
@@ -290,7 +261,7 @@ class CdrReader:
         if len(data) >= at + 5 and data[1] == 1:
             n = int.from_bytes(data[at : at + 4], 'little')
             end = at + 3 + n  # index of the string's NUL
-            lay = self._layout(n) if 0 < n and end < len(data) and data[end] == 0 else None
+            lay = self._layouts.get(n) if 0 < n and end < len(data) and data[end] == 0 else None
             if lay is not None and lay[0] == len(data):
                 try:
                     frame = data[at + 4 : end].decode()

@@ -1,25 +1,19 @@
 """Samples missing from a fixed-rate stream, counted from its stamps (pure, no rclpy).
 
-A reader inside the graph cannot count its losses from the writer's sequence
-numbers as the recorder does: rclpy's EventsExecutor, which every balancin
-process spins, fails on a callback that asks for message info (rclpy 7.1.6:
-``SystemError: null argument to internal routine``).  The graph's sample
-streams are stamped on the simulation time base at a fixed period T = 1/rate,
-so the stamps tell the same story.  With t_(k-1), t_k the stamps of two
-consecutive samples a reader kept:
+A reader in the graph cannot count losses from the writer's sequence numbers as
+the recorder does (rclpy's EventsExecutor fails on a callback that asks for
+message info), but the sample streams are stamped on the simulation time base at
+a fixed period T = 1/rate.  With t_(k-1), t_k the stamps of two consecutive
+samples the reader kept:
 
     missing += round((t_k - t_(k-1)) / T) - 1        whenever that is > 0
 
-whatever removed them: DDS (SAMPLE_LOST, a best-effort datagram), a KEEP_LAST
-reader history that overflowed (evictions raise no DDS status), or a node
-upstream that rejected its own input.  A stamp not after the previous one
-(a duplicate, time going back: a looping bag, a restarted simulator) counts
-nothing and becomes the new reference.  A sample the reader received but
-rejected (counted by reason) is not missing: it is fed too, as long as its
-stamp lies on the time line (:meth:`StampGaps.on_line`), so that a stray
-stamp does not open a hole of its own.  Samples before the first one seen or
-after the last one are not visible this way; the publisher's count against
-the reader's covers those.
+whatever removed them (DDS, an overflowing KEEP_LAST history, a node upstream
+rejecting its input).  A stamp not after the previous one (a duplicate, a looping
+bag) counts nothing and becomes the reference.  A sample received but rejected
+(counted by reason) is fed too when its stamp lies on the time line
+(:meth:`StampGaps.on_line`).  Samples before the first or after the last one seen
+are invisible here; the publisher's count against the reader's covers those.
 """
 
 from __future__ import annotations

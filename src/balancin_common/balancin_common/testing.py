@@ -1,28 +1,24 @@
 """pytest plugin for in-process tests of balancin nodes (entry point ``pytest11``).
 
-Installing ``balancin_common`` registers this plugin; a test gets:
+Fixtures:
 
-* ``ros_domain`` (session): this test process's own ROS domain, an id in
-  1..100 held by an exclusive lock file in the temp directory (parallel runs on
-  one machine never share a domain; ``BALANCIN_TEST_DOMAIN_ID`` forces one),
-  with DDS kept on loopback (:func:`balancin_common.dds.apply_defaults`).  It
-  sets ``ROS_DOMAIN_ID`` and the DDS variables in ``os.environ`` for the
-  session, so child processes inherit them, and restores them afterwards;
+* ``ros_domain`` (session): this process's own ROS domain, an id in 1..100 held by
+  an exclusive lock file in the temp directory (``BALANCIN_TEST_DOMAIN_ID`` forces
+  one), with loopback-only DDS (:func:`balancin_common.dds.apply_defaults`); set in
+  ``os.environ`` for the session (child processes inherit it), restored afterwards;
 * ``ros`` (session): rclpy initialised once on that domain;
-* ``executor``: a fresh EventsExecutor (the one the nodes spin), shut down after;
-* ``collector``: a factory ``collector(node, MsgType, topic, qos=None)`` of
-  :class:`Collector` subscriptions keeping every message with its receive time;
-* a hang limit, off unless the ini option ``balancin_hang_limit`` [wall s] is set
-  (the workspace's pytest.ini sets it): a test whose setup, call and teardown take
-  longer makes the process print every thread's stack and exit 1.  A hang inside
-  rclpy or Fast DDS never returns to Python, where a signal handler (SIGALRM) would
-  run, and may hold the GIL that a timer thread needs (pytest-timeout's two methods);
-  faulthandler's watchdog is a C thread that needs neither.
-  It shares faulthandler's one timer with pytest's ``faulthandler_timeout``: set
-  one of the two, not both.
+* ``executor``: a fresh EventsExecutor (the nodes' own), shut down after the test;
+* ``collector``: ``collector(node, MsgType, topic, qos=None)`` makes a
+  :class:`Collector` keeping every message with its receive time.
 
-Importing the plugin changes nothing: no environment variable, no lock, no
-rclpy context.  All of that happens when a test first asks for a fixture.
+Ini option ``balancin_hang_limit`` [wall s] (0, the default: off): a test whose
+setup, call and teardown take longer prints every thread's stack and exits 1.
+faulthandler's watchdog is a C thread, so it fires even when a hang inside rclpy
+or Fast DDS never returns to Python (where SIGALRM would run) or holds the GIL;
+it shares faulthandler's one timer with ``faulthandler_timeout`` (set only one).
+
+Importing the plugin changes nothing (no environment variable, lock or rclpy
+context) until a test asks for a fixture.
 """
 
 from __future__ import annotations

@@ -5,8 +5,7 @@ tau = m dt, from the integrated phase x[k] = dt * sum_{j<k} y[j] (x[0] = 0):
 
     AVAR(tau) = sum_{k=0}^{N-2m} (x[k+2m] - 2 x[k+m] + x[k])^2 / (2 tau^2 (N + 1 - 2m))
 
-(the same estimator as ``allantools.oadev``), evaluated with one cumsum and
-one vectorised pass per tau, so 1e7 samples take seconds.
+(the estimator of ``allantools.oadev``), with one cumsum and one vectorised pass per tau.
 
 Fits (IEEE Std 952 style, on log-log axes):
   * ARW / noise density N: a -1/2 slope line fitted over the white-dominated
@@ -17,13 +16,8 @@ Fits (IEEE Std 952 style, on log-log axes):
   * rate random walk K: a +1/2 slope line fitted after the minimum, read at
     tau = 3 s.
 
-Theory of the model's terms (AVAR, i.e. squared ADEV; independent terms add):
-  * white:        N^2 / tau
-  * Gauss-Markov: sigma^2 (Tc/tau)^2 (2 tau/Tc - 3 + 4 e^{-tau/Tc} - e^{-2 tau/Tc})
-                  (continuous time; exact sampled-AR(1) form if dt is given)
-  * RRW:          K^2 tau / 3   (sampled: K^2 dt (2m^2 + 1) / (6m))
-  * quantisation of rate samples with step LSB: white with variance LSB^2/12,
-                  i.e. LSB^2 dt / (12 tau); angle quantisation Q: 3 Q^2 / tau^2.
+Theory: ``avar_*`` give the AVAR (squared ADEV) of each model term, in continuous
+time or the exact sampled form for a given dt; independent terms add (:func:`model_adev`).
 """
 
 from __future__ import annotations
@@ -35,19 +29,12 @@ import numpy as np
 
 from .error_model import ErrorOptions
 
-# --------------------------------------------------------------------------
-# estimator
-# --------------------------------------------------------------------------
-
 
 def log_spaced_m(n: int, n_per_decade: int = 10, max_fraction: float = 0.25) -> np.ndarray:
     """Averaging factors m (tau = m dt), log-spaced from 1 to ``max_fraction*n``."""
     m_max = max(1, min(int(max_fraction * n), (n - 1) // 2))
-    if m_max < 1:
-        return np.array([], dtype=np.int64)
     num = int(math.ceil(n_per_decade * math.log10(m_max))) + 1 if m_max > 1 else 1
-    m = np.unique(np.floor(np.logspace(0, math.log10(m_max), num)).astype(np.int64))
-    return m[m >= 1]
+    return np.unique(np.floor(np.logspace(0, math.log10(m_max), num)).astype(np.int64))
 
 
 @dataclass(frozen=True)
@@ -100,30 +87,17 @@ def overlapping_adev(
     return AllanCurve(tau=m * dt, adev=adev, terms=n + 1 - 2 * m)
 
 
-# --------------------------------------------------------------------------
-# fits
-# --------------------------------------------------------------------------
 @dataclass(frozen=True)
 class AllanFit:
-    """Noise coefficients read from one ADEV curve (units of the data):
+    """Noise coefficients read from one ADEV curve (units of the data)."""
 
-    arw               N: -1/2 line read at tau = 1 s (rate unit * sqrt(s))
-    bias_instability  first-minimum ADEV / 0.664 (rate unit)
-    tau_min           tau of that minimum [s]
-    rrw               K: +1/2 line read at tau = 3 s (rate unit / sqrt(s)); nan if
-                      no +1/2 region was found
-    arw_taus, rrw_taus  (first, last) tau used by each line fit (nan if none)
-    min_at_end        True if the minimum is the last point (B is then an
-                      upper bound: the curve never turned up)
-    """
-
-    arw: float
-    bias_instability: float
-    tau_min: float
-    rrw: float
-    arw_taus: tuple
-    rrw_taus: tuple
-    min_at_end: bool
+    arw: float  # N: -1/2 line read at tau = 1 s (rate unit * sqrt(s))
+    bias_instability: float  # first-minimum ADEV / 0.664 (rate unit)
+    tau_min: float  # tau of that minimum [s]
+    rrw: float  # K: +1/2 line read at tau = 3 s (rate unit / sqrt(s)); nan: no +1/2 region
+    arw_taus: tuple  # (first, last) tau of the -1/2 line fit (nan if none)
+    rrw_taus: tuple  # (first, last) tau of the +1/2 line fit (nan if none)
+    min_at_end: bool  # the minimum is the last point: B is an upper bound
 
 
 def _local_slopes(tau, adev):
@@ -180,9 +154,7 @@ def fit_allan(tau, adev, slope_tol: float = 0.1) -> AllanFit:
     )
 
 
-# --------------------------------------------------------------------------
 # theory (Allan VARIANCES; add independent terms, then sqrt)
-# --------------------------------------------------------------------------
 def avar_white(tau, n):
     """White rate noise of density N: ``N^2 / tau``."""
     return n * n / np.asarray(tau, dtype=float)

@@ -82,27 +82,20 @@ class SensorProfile:
 
 FIELDS = tuple(f.name for f in dataclasses.fields(AxisErrors))
 
-# SI dimension every field must convert to.
+_COMMON_DIM = dict(
+    corr_time='s', scale_factor='1', nonlinearity='1', misalignment='rad', bits='bit'
+)
+#: SI dimension every field must convert to
 _SI_DIM = {
-    'gyro': {
-        'noise_density': 'rad/s/sqrt(Hz)',
-        'static_bias': 'rad/s',
-        'bias_instability': 'rad/s',
-        'random_walk': 'rad/s^2/sqrt(Hz)',
-        'range': 'rad/s',
-    },
-    'accel': {
-        'noise_density': 'm/s^2/sqrt(Hz)',
-        'static_bias': 'm/s^2',
-        'bias_instability': 'm/s^2',
-        'random_walk': 'm/s^3/sqrt(Hz)',
-        'range': 'm/s^2',
-    },
-}
-for _s in SENSORS:
-    _SI_DIM[_s].update(
-        corr_time='s', scale_factor='1', nonlinearity='1', misalignment='rad', bits='bit'
-    )
+    'gyro': dict(
+        noise_density='rad/s/sqrt(Hz)', static_bias='rad/s', bias_instability='rad/s',
+        random_walk='rad/s^2/sqrt(Hz)', range='rad/s', **_COMMON_DIM,
+    ),
+    'accel': dict(
+        noise_density='m/s^2/sqrt(Hz)', static_bias='m/s^2', bias_instability='m/s^2',
+        random_walk='m/s^3/sqrt(Hz)', range='m/s^2', **_COMMON_DIM,
+    ),
+}  # fmt: skip
 
 
 def as_axes(value) -> np.ndarray:
@@ -132,25 +125,38 @@ def _normalise(key: str, value):
     return vals[0] if len(vals) == 1 else tuple(vals)
 
 
-# --------------------------------------------------------------------------
-# Validation (the ROS node calls this too).
-# --------------------------------------------------------------------------
+def _nonneg(v):
+    return (v >= 0) & np.isfinite(v)
+
+
+#: field -> (valid per axis, the rule in words)
+_RULES = {
+    **{
+        n: (_nonneg, 'must be >= 0 (finite)')
+        for n in (
+            'noise_density', 'static_bias', 'bias_instability', 'random_walk', 'nonlinearity',
+            'misalignment',
+        )
+    },
+    'corr_time': (lambda v: v > 0, 'must be > 0 (inf for random walk)'),
+    'scale_factor': (lambda v: (v > -1) & np.isfinite(v), 'must be > -1 (finite fraction)'),
+    'range': (lambda v: v > 0, 'must be > 0 (inf for none)'),
+    'bits': (
+        lambda v: ((v == 0) | ((v >= 2) & (v <= 64))) & (v == np.round(v)),
+        'must be 0 (off) or >= 2 (integer, <= 64)',
+    ),
+}  # fmt: skip
+
+
 def _check(cond, key, rule, value):
     if not cond:
         raise ValueError(f'{key} {rule} (got {value!r})')
 
 
 def validate(profile: SensorProfile) -> SensorProfile:
-    """Refuse physically meaningless parameters; return ``profile`` unchanged.
-
-    Raises ValueError naming the field (``gyro.noise_density`` ...) and the
-    valid range.  Rules (per axis):
-      noise_density, static_bias, bias_instability, random_walk: must be >= 0
-      corr_time:  must be > 0 (inf for random walk)
-      scale_factor: must be > -1 (finite);  nonlinearity, misalignment: >= 0
-      range: must be > 0 (inf for none);  bits: must be 0 (off) or >= 2, <= 64
-      bits > 0 or nonlinearity > 0 need a finite range.
-    """
+    """Refuse physically meaningless parameters (per axis, ``_RULES``; bits > 0 and
+    nonlinearity > 0 need a finite range); return ``profile`` unchanged.  ValueError
+    names the field (``gyro.noise_density``) and its valid range."""
     if not isinstance(profile, SensorProfile):
         raise TypeError(f'expected SensorProfile, got {type(profile).__name__}')
     for sensor in SENSORS:
@@ -158,8 +164,7 @@ def validate(profile: SensorProfile) -> SensorProfile:
         if not isinstance(errs, AxisErrors):
             raise TypeError(f'{sensor} must be AxisErrors, got {type(errs).__name__}')
         for name in FIELDS:
-            key = f'{sensor}.{name}'
-            raw = getattr(errs, name)
+            key, raw = f'{sensor}.{name}', getattr(errs, name)
             try:
                 v = as_axes(raw)
             except (ValueError, TypeError):
@@ -167,36 +172,17 @@ def validate(profile: SensorProfile) -> SensorProfile:
                     f'{key} must be a scalar or a list of 3 values (got {raw!r})'
                 ) from None
             _check(not np.isnan(v).any(), key, 'must not be NaN', raw)
-            if name in ('noise_density', 'static_bias', 'bias_instability', 'random_walk'):
-                _check(np.all((v >= 0) & np.isfinite(v)), key, 'must be >= 0 (finite)', raw)
-            elif name == 'corr_time':
-                _check(np.all(v > 0), key, 'must be > 0 (inf for random walk)', raw)
-            elif name == 'scale_factor':
-                _check(
-                    np.all((v > -1) & np.isfinite(v)), key, 'must be > -1 (finite fraction)', raw
-                )
-            elif name in ('nonlinearity', 'misalignment'):
-                _check(np.all((v >= 0) & np.isfinite(v)), key, 'must be >= 0 (finite)', raw)
-            elif name == 'range':
-                _check(np.all(v > 0), key, 'must be > 0 (inf for none)', raw)
-            elif name == 'bits':
-                _check(
-                    np.all((v == 0) | ((v >= 2) & (v <= 64))) and np.all(v == np.round(v)),
-                    key,
-                    'must be 0 (off) or >= 2 (integer, <= 64)',
-                    raw,
-                )
-        rng = errs.axis('range')
-        bad = ~np.isfinite(rng) & (errs.axis('bits') > 0)
+            ok, rule = _RULES[name]
+            _check(np.all(ok(v)), key, rule, raw)
+        unbounded = ~np.isfinite(errs.axis('range'))
         _check(
-            not bad.any(),
+            not (unbounded & (errs.axis('bits') > 0)).any(),
             f'{sensor}.bits',
             'must be 0 (off) when range is inf (quantisation needs a finite range)',
             errs.bits,
         )
-        bad = ~np.isfinite(rng) & (errs.axis('nonlinearity') > 0)
         _check(
-            not bad.any(),
+            not (unbounded & (errs.axis('nonlinearity') > 0)).any(),
             f'{sensor}.nonlinearity',
             'must be 0 when range is inf (it is a fraction of full scale)',
             errs.nonlinearity,
@@ -228,9 +214,6 @@ def apply_overrides(profile: SensorProfile, overrides: Mapping | None) -> Sensor
     return validate(new)
 
 
-# --------------------------------------------------------------------------
-# YAML loading.
-# --------------------------------------------------------------------------
 def default_catalog_path() -> Path:
     """Path of the packaged ``sensors.yaml``."""
     try:

@@ -1,6 +1,6 @@
-"""MEMS IMU error model: perfect (w, f) -> realistic gyro/accel readings.
+"""MEMS IMU error model: perfect (w, f) -> realistic gyro/accel readings (no ROS).
 
-Pure numpy/scipy core (no ROS).  Per axis i of each triad, sample k (dt):
+Per axis i of each triad, sample k (dt); docs/imu-error-model.md has the details:
 
     u   = M x                      misalignment, M = I + E (small angles)
     u   = (1 + s) u                scale factor
@@ -9,33 +9,18 @@ Pure numpy/scipy core (no ROS).  Per axis i of each triad, sample k (dt):
     y   = clip(y, -R, R)           saturation (counted)
     y   = LSB * clip(rint(y/LSB), -2^(bits-1), 2^(bits-1)-1),  LSB = 2R/2^bits
 
-with, drawn from independent SFC64 streams spawned from ``SeedSequence(seed)``
-(one per term, so switching a term off never changes another term's draws):
+Each term draws from its own SFC64 stream spawned from ``SeedSequence(seed)``, so
+switching a term off never changes another's draws.  sigma_d = N / sqrt(dt); b_s
+drawn once by ``static_bias_mode`` (``random_sign``: +-B; ``gaussian``: N(0, B^2);
+``navego``: B (1 + U(-0.1, 0.1))); Gauss-Markov b[k+1] = a b[k] + sigma sqrt(1 - a^2)
+w[k], a = exp(-dt/tau), b[0] ~ N(0, sigma^2), and per axis with tau = inf the random
+walk b[k+1] = b[k] + sigma sqrt(dt) w[k], b[0] = 0; rate random walk b_rw[k+1] =
+b_rw[k] + K sqrt(dt) w[k], b_rw[0] = 0; E: zero diagonal, row i drawn N(0, m_i^2) once.
 
-* white:   sigma_d = N / sqrt(dt), N the noise density.
-* static:  b_s drawn once; ``static_bias_mode``:
-  ``"random_sign"`` (default) b_s = B * (+-1), random sign per axis, magnitude
-  exactly the datasheet figure B;  ``"gaussian"`` b_s ~ N(0, B^2) per axis
-  (the Gazebo convention);  ``"navego"`` b_s = B * (1 + U(-0.1, 0.1)), same
-  (positive) sign on every axis, NaveGo's noise_b_sta convention.
-* Gauss-Markov bias instability, exact discretisation
-  b[k+1] = a b[k] + sigma sqrt(1 - a^2) w[k],  a = exp(-dt/tau),
-  b[0] ~ N(0, sigma^2) (stationary from the first sample).
-  Per axis, tau = inf makes THAT axis a random walk
-  b[k+1] = b[k] + sigma sqrt(dt) w[k], b[0] = 0: sigma is then a random-walk
-  intensity (units per sqrt(s)): std(b(t)) = sigma sqrt(t).
-* rate random walk: b_rw[k+1] = b_rw[k] + K sqrt(dt) w[k], b_rw[0] = 0
-  (Allan line K sqrt(tau/3), independent of the sample rate).
-* misalignment: E has zero diagonal and off-diagonal entries of row i drawn
-  N(0, m_i^2) once (m_i = ``misalignment`` of axis i).
-
-Batch (:meth:`ImuErrorModel.generate`) and streaming (:meth:`ImuErrorModel.step`)
-are bit-identical for the same seed: all random terms are produced in fixed
-blocks of ``block_size`` samples aligned to absolute sample indices (the
-block is computed identically whatever the caller's chunking), and the
-input-dependent part is one kernel, ``apply_rows`` (compiled with numba when
-importable; BALANCIN_NO_JIT=1 runs the same source as Python), that both call:
-over one row for ``step``, over each block segment for ``generate``.
+Batch (:meth:`ImuErrorModel.generate`) and streaming (:meth:`ImuErrorModel.step`) are
+bit-identical for a seed: the random terms come in fixed blocks of ``block_size``
+samples aligned to absolute sample indices, and both run the input-dependent part
+through one kernel, ``apply_rows`` (numba-compiled when importable).
 """
 
 from __future__ import annotations
@@ -101,6 +86,51 @@ def _six(profile: SensorProfile, name: str) -> np.ndarray:
     return np.concatenate([profile.gyro.axis(name), profile.accel.axis(name)])
 
 
+def _pair(six: np.ndarray) -> tuple:
+    """Copies of the gyro and accel halves of a (6,) array."""
+    return six[:3].copy(), six[3:].copy()
+
+
+def _static_bias(p: SensorProfile, opt: ErrorOptions, r) -> np.ndarray:
+    """The (6,) turn-on bias b_s drawn from ``r`` in ``opt.static_bias_mode`` (module
+    docstring); zeros when the term is off (drawn all the same)."""
+    mag = _six(p, 'static_bias')
+    if opt.static_bias_mode == 'random_sign':
+        bs = mag * (2.0 * r.integers(0, 2, size=6) - 1.0)
+    elif opt.static_bias_mode == 'gaussian':
+        bs = mag * r.standard_normal(6)
+    else:  # navego
+        bs = mag * (1.0 + 0.1 * (2.0 * r.random(6) - 1.0))
+    return bs if opt.static_bias else np.zeros(6)
+
+
+def _axis_table(p: SensorProfile, opt: ErrorOptions, E: np.ndarray):
+    """apply_rows' per-axis constants (9, 6): E0, E1, E2 (the columns of E in the axis'
+    own triad: gyro 0..2, accel 3..5), gain 1 + s, k / R, R, lsb, lowest and highest
+    code; and whether scale factor, nonlinearity, saturation and quantisation apply."""
+    ax = np.zeros((9, 6))
+    ax[0:3] = np.concatenate([E[0], E[1]]).T
+    sf, nl, rng6 = _six(p, 'scale_factor'), _six(p, 'nonlinearity'), _six(p, 'range')
+    ax[3] = 1.0 + sf
+    with np.errstate(divide='ignore', invalid='ignore'):
+        ax[4] = np.where(nl != 0.0, nl / rng6, 0.0)
+    ax[5] = rng6
+    bits = np.concatenate(
+        [np.broadcast_to(np.asarray(p.gyro.bits), 3), np.broadcast_to(np.asarray(p.accel.bits), 3)]
+    ).astype(int)
+    q = np.flatnonzero(bits > 0) if opt.quantisation else np.array([], dtype=int)
+    ax[6, q] = 2.0 * rng6[q] / np.exp2(bits[q].astype(float))
+    ax[7, q] = -np.exp2(bits[q] - 1.0)
+    ax[8, q] = np.exp2(bits[q] - 1.0) - 1.0
+    flags = (
+        bool(opt.scale_factor and np.any(sf != 0.0)),
+        bool(opt.nonlinearity and np.any(nl != 0.0)),
+        bool(opt.saturation and np.any(np.isfinite(rng6))),
+        q.size > 0,
+    )
+    return ax, flags
+
+
 @jit
 def apply_rows(w, f, pos, m, bias, white, off, flags, axis, wo, fo, bias_g, bias_a, sat_counts):
     """The input-dependent part (module docstring) of rows pos .. pos+m-1 of the true
@@ -160,115 +190,45 @@ def apply_rows(w, f, pos, m, bias, white, off, flags, axis, wo, fo, bias_g, bias
 
 
 class ImuErrorModel:
-    """Corrupt true angular rate [rad/s] and specific force [m/s^2] (imu_link).
-
-    Parameters
-    ----------
-    profile : SensorProfile or profile name
-    dt : sample period [s] (> 0)
-    seed : int seed (same seed -> identical output)
-    options : None, dict or :class:`ErrorOptions`
-    block_size : samples per pre-drawn random block (part of the stream
-        definition: outputs are identical across APIs for a given block_size).
-    """
+    """Corrupt true angular rate [rad/s] and specific force [m/s^2] (imu_link) with the
+    errors of ``profile`` (a SensorProfile or its name) at sample period ``dt`` [s]; the
+    same ``seed`` gives the same output.  ``options``: None, dict or ErrorOptions;
+    ``block_size`` samples per pre-drawn random block is part of the stream definition."""
 
     def __init__(self, profile, dt: float, seed: int = 0, options=None, *, block_size: int = 16384):
         if isinstance(profile, str):
             profile = load_profile(profile)
-        self.profile = validate(profile)
+        self.profile = p = validate(profile)
         dt = float(dt)
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f'dt must be > 0 and finite (got {dt!r})')
         if int(block_size) < 1:
             raise ValueError('block_size must be >= 1')
-        self.dt = dt
-        self.seed = seed
+        self.dt, self.seed = dt, seed
         self.options = opt = ErrorOptions.coerce(options)
         self.block_size = B = int(block_size)
         children = np.random.SeedSequence(seed).spawn(len(_STREAMS))
         # SFC64: a sound simulation generator whose normals are faster than PCG64's
         rng = {n: np.random.Generator(np.random.SFC64(s)) for n, s in zip(_STREAMS, children)}
-        p = self.profile
-
-        # ---- static (turn-on) bias, drawn once --------------------------
-        mag = _six(p, 'static_bias')
-        r = rng['static_bias']
-        if opt.static_bias_mode == 'random_sign':
-            bs = mag * (2.0 * r.integers(0, 2, size=6) - 1.0)
-        elif opt.static_bias_mode == 'gaussian':
-            bs = mag * r.standard_normal(6)
-        else:  # navego
-            bs = mag * (1.0 + 0.1 * (2.0 * r.random(6) - 1.0))
-        self._static = bs if opt.static_bias else np.zeros(6)
-
-        # ---- misalignment, drawn once (zero diagonal) -------------------
-        m = _six(p, 'misalignment')
+        self._static = _static_bias(p, opt, rng['static_bias'])
+        m = _six(p, 'misalignment')  # E drawn once, zero diagonal
         e = rng['misalignment'].standard_normal((2, 3, 3)) * np.stack([m[:3], m[3:]])[:, :, None]
         e[:, [0, 1, 2], [0, 1, 2]] = 0.0
-        self._use_mis = bool(opt.misalignment and np.any(e != 0.0))
-        self._E = e if self._use_mis else np.zeros((2, 3, 3))
-        # the per-axis constants of apply_rows: E0, E1, E2 are the columns of E (of
-        # the axis' own triad: gyro 0..2, accel 3..5), then gain, nl, R, lsb, qlo, qhi
-        ax = np.zeros((9, 6))
-        ax[0:3] = np.concatenate([self._E[0], self._E[1]]).T
-
-        # ---- scale factor / nonlinearity --------------------------------
-        sf = _six(p, 'scale_factor')
-        use_sf = bool(opt.scale_factor and np.any(sf != 0.0))
-        ax[3] = 1.0 + sf
-        rng6 = _six(p, 'range')
-        nl = _six(p, 'nonlinearity')
-        use_nl = bool(opt.nonlinearity and np.any(nl != 0.0))
-        with np.errstate(divide='ignore', invalid='ignore'):
-            ax[4] = np.where(nl != 0.0, nl / rng6, 0.0)
-
-        # ---- saturation / quantisation ----------------------------------
-        ax[5] = rng6
-        use_sat = bool(opt.saturation and np.any(np.isfinite(rng6)))
-        bits = np.concatenate(
-            [
-                np.broadcast_to(np.asarray(p.gyro.bits), 3),
-                np.broadcast_to(np.asarray(p.accel.bits), 3),
-            ]
-        ).astype(int)
-        q = np.flatnonzero(bits > 0) if opt.quantisation else np.array([], dtype=int)
-        ax[6, q] = 2.0 * rng6[q] / np.exp2(bits[q].astype(float))
-        ax[7, q] = -np.exp2(bits[q] - 1.0)
-        ax[8, q] = np.exp2(bits[q] - 1.0) - 1.0
-        self._axis = ax
+        use_mis = bool(opt.misalignment and np.any(e != 0.0))
+        self._E = e if use_mis else np.zeros((2, 3, 3))
+        self._axis, flags = _axis_table(p, opt, self._E)
         self._sat_counts = np.zeros(6, dtype=np.int64)
-
-        # ---- Gauss-Markov instability -----------------------------------
-        sig = _six(p, 'bias_instability')
-        tau = _six(p, 'corr_time')
-        self._gm_axes = np.flatnonzero(sig > 0) if opt.bias_instability else np.array([], dtype=int)
-        finite = np.isfinite(tau)
-        with np.errstate(divide='ignore', invalid='ignore'):
-            self._gm_a = np.where(finite, np.exp(-dt / tau), 1.0)
-            self._gm_c = np.where(
-                finite, sig * np.sqrt(-np.expm1(-2.0 * dt / tau)), sig * math.sqrt(dt)
-            )
-        z0 = rng['gm_initial'].standard_normal(6)
-        self._gm_b0 = np.where(finite, sig * z0, 0.0)
-        self._gm_last = np.zeros(6)
-
-        # ---- rate random walk -------------------------------------------
-        k = _six(p, 'random_walk')
-        self._rw_axes = np.flatnonzero(k > 0) if opt.rate_random_walk else np.array([], dtype=int)
-        self._rw_c = k * math.sqrt(dt)
-        self._rw_last = np.zeros(6)
-
-        # ---- white -------------------------------------------------------
-        nd = _six(p, 'noise_density')
-        self._sigma_d = nd / math.sqrt(dt) if opt.white else np.zeros(6)
+        self._bias_processes(p, opt, rng['gm_initial'].standard_normal(6))
+        self._sigma_d = _six(p, 'noise_density') / math.sqrt(dt) if opt.white else np.zeros(6)
         self._use_white = bool(np.any(self._sigma_d > 0))
         # apply_rows' flags, without and with the bias output
-        flags = [self._use_mis, use_sf, use_nl, self._use_white, use_sat, q.size > 0]
+        flags = [use_mis, flags[0], flags[1], self._use_white, flags[2], flags[3]]
         self._flags = (np.array(flags + [False]), np.array(flags + [True]))
-
-        self._rng_gm = rng['gm_drive']
-        self._rng_rw = rng['rrw_drive']
-        self._rng_white = rng['white']
+        self._rng_gm, self._rng_rw, self._rng_white = (
+            rng['gm_drive'],
+            rng['rrw_drive'],
+            rng['white'],
+        )
         self._nblocks = 0  # blocks generated so far
         self._blk_bias = None  # (B, 6) total bias of the current block
         self._blk_white = None  # (B, 6) scaled white noise of the current block
@@ -278,9 +238,26 @@ class ImuErrorModel:
         self._drive = np.empty((6, B))  # scratch for the GM / RRW driving noise
         self._no_white = np.zeros((1, 6))
 
-    # ------------------------------------------------------------------
+    def _bias_processes(self, p: SensorProfile, opt: ErrorOptions, z0: np.ndarray) -> None:
+        """Constants of the Gauss-Markov (exact AR(1); random walk where tau = inf) and
+        rate-random-walk bias terms; ``z0`` the standard normals of b_gm[0]."""
+        dt, none = self.dt, np.array([], dtype=int)
+        sig, tau = _six(p, 'bias_instability'), _six(p, 'corr_time')
+        self._gm_axes = np.flatnonzero(sig > 0) if opt.bias_instability else none
+        finite = np.isfinite(tau)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            self._gm_a = np.where(finite, np.exp(-dt / tau), 1.0)
+            self._gm_c = np.where(
+                finite, sig * np.sqrt(-np.expm1(-2.0 * dt / tau)), sig * math.sqrt(dt)
+            )
+        self._gm_b0 = np.where(finite, sig * z0, 0.0)
+        self._gm_last = np.zeros(6)
+        k = _six(p, 'random_walk')
+        self._rw_axes = np.flatnonzero(k > 0) if opt.rate_random_walk else none
+        self._rw_c = k * math.sqrt(dt)
+        self._rw_last = np.zeros(6)
+
     # random error stream (input independent), in fixed absolute blocks
-    # ------------------------------------------------------------------
     def _next_block(self) -> None:
         B = self.block_size
         first = self._nblocks == 0
@@ -316,9 +293,7 @@ class ImuErrorModel:
         self._nblocks += 1
         self._off = 0
 
-    # ------------------------------------------------------------------
     # input-dependent part: apply_rows over block segments
-    # ------------------------------------------------------------------
     def _run(self, w: np.ndarray, f: np.ndarray, want_bias: bool):
         """(N, 3) inputs a block at a time through apply_rows; results go straight
         to the (N, 3) outputs (fresh memory is what costs here)."""
@@ -349,9 +324,7 @@ class ImuErrorModel:
             raise ValueError(f'w_true and f_true must both be (N, 3); got {w.shape} and {f.shape}')
         return w, f
 
-    # ------------------------------------------------------------------
     # public API
-    # ------------------------------------------------------------------
     def generate(self, w_true, f_true):
         """Batch: ``(w_meas[N,3], f_meas[N,3])`` for true ``w_true[N,3]`` [rad/s]
         and ``f_true[N,3]`` [m/s^2].  Continues the stream: consecutive calls
@@ -391,24 +364,24 @@ class ImuErrorModel:
 
     def static_bias(self):
         """The drawn turn-on biases ``(gyro[3], accel[3])``."""
-        return self._static[:3].copy(), self._static[3:].copy()
+        return _pair(self._static)
 
     def misalignment_matrices(self):
         """``(M_gyro, M_accel)``, each ``I + E`` (3x3) as applied."""
         return np.eye(3) + self._E[0], np.eye(3) + self._E[1]
 
     def white_sigma(self):
-        """Per-sample white-noise std ``(gyro[3], accel[3])`` = N/sqrt(dt)
-        (zeros when white noise is off).  Quantisation noise is not included."""
-        return self._sigma_d[:3].copy(), self._sigma_d[3:].copy()
+        """Per-sample white-noise std N/sqrt(dt) ``(gyro[3], accel[3])`` (0 when white
+        noise is off; quantisation noise not included)."""
+        return _pair(self._sigma_d)
 
     def lsb(self):
         """Quantisation step ``(gyro[3], accel[3])``; 0 where quantisation is off."""
-        return self._axis[6, :3].copy(), self._axis[6, 3:].copy()
+        return _pair(self._axis[6])
 
     def saturation_counts(self):
         """Cumulative numbers of saturated samples per axis ``(gyro[3], accel[3])``."""
-        return self._sat_counts[:3].copy(), self._sat_counts[3:].copy()
+        return _pair(self._sat_counts)
 
     @property
     def samples(self) -> int:

@@ -68,11 +68,11 @@ def test_to_si_against_hand_calculation(value, unit, expected, dim):
     assert u.si_unit(unit) == dim
 
 
-def test_named_functions_match_table():
-    assert u.deg_per_sqrt_h_to_rad_per_s_sqrt_hz(3.5) == pytest.approx(3.5 * R / 60, rel=1e-15)
-    assert u.m_per_s_per_sqrt_h_to_si(0.4) == pytest.approx(0.4 / 60, rel=1e-15)
-    assert u.mg_to_mps2(1.0) == pytest.approx(9.80665e-3, rel=1e-15)
-    assert u.deg_h_to_rad_s(3600.0) == pytest.approx(R, rel=1e-15)
+def test_table_formulas():
+    assert u.to_si(3.5, 'deg/sqrt(h)') == pytest.approx(3.5 * R / 60, rel=1e-15)
+    assert u.to_si(0.4, 'm/s/sqrt(h)') == pytest.approx(0.4 / 60, rel=1e-15)
+    assert u.to_si(1.0, 'mg') == pytest.approx(9.80665e-3, rel=1e-15)
+    assert u.to_si(3600.0, 'deg/h') == pytest.approx(R, rel=1e-15)
     assert u.G0 == 9.80665
 
 

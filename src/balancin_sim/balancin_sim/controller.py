@@ -44,26 +44,16 @@ ANTI_WINDUP_MODES = ('back_calculation', 'conditional', 'none')
 
 @dataclass(frozen=True)
 class PidGains:
-    """PID gains and thrust mixing settings.
+    """PID gains and thrust mixing settings."""
 
-    Attributes:
-        kp: proportional gain [N m / rad], >= 0.
-        ki: integral gain [N m / (rad s)], >= 0.
-        kd: derivative gain [N m s / rad], >= 0.
-        derivative_filter: Tf, derivative low-pass time constant [s], >= 0.
-        anti_windup: one of ANTI_WINDUP_MODES.
-        tracking_time: Tt for back-calculation [s], > 0, or None for the
-            default sqrt(kd / ki) (kp / ki if kd = 0).
-        base_thrust: T0 per rotor [N] or None for the midpoint of
-            [thrust_min, thrust_max] (half of thrust_max when thrust_min = 0).
-    """
-
-    kp: float = 14.0
-    ki: float = 4.0
-    kd: float = 2.0
-    derivative_filter: float = 0.005
-    anti_windup: str = 'back_calculation'
+    kp: float = 14.0  # [N m / rad], >= 0
+    ki: float = 4.0  # [N m / (rad s)], >= 0
+    kd: float = 2.0  # [N m s / rad], >= 0
+    derivative_filter: float = 0.005  # Tf [s], >= 0
+    anti_windup: str = 'back_calculation'  # one of ANTI_WINDUP_MODES
+    #: Tt of back-calculation [s], > 0; None: sqrt(kd / ki) (kp / ki if kd = 0)
     tracking_time: float | None = None
+    #: T0 per rotor [N]; None: the midpoint of [thrust_min, thrust_max]
     base_thrust: float | None = None
 
     def __post_init__(self):
@@ -126,10 +116,9 @@ def pid_update(theta, theta_ref, integral, derivative, prev_theta, c):
 class PidController:
     """PID on the true angle, output as per-rotor thrust commands [N].
 
-    State attributes (read-only by convention) integral, derivative, proportional,
-    u_unsaturated, u [N m], held in the float array ``state`` in this order, then
-    the previous angle and whether there is one (the layout simulation.closed_loop
-    uses).  ``coefficients``: kp, ki, kd, Tf, anti-windup mode (its index in
+    ``state`` (the layout of simulation.closed_loop): integral, derivative,
+    proportional, u_unsaturated, u [N m], the previous angle and whether there is one.
+    ``coefficients``: kp, ki, kd, Tf, anti-windup mode (its index in
     ANTI_WINDUP_MODES), Tt, u_max, T0, arm length, thrust limits, h.
     """
 

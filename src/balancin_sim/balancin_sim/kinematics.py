@@ -1,46 +1,28 @@
 """Perfect (error-free) IMU reading at a mount point on the seesaw bar.
 
-Derivation
-----------
-World frame: origin at the pivot, x along the pivot axis, z up; gravity
-``g_w = (0, 0, -g)``.  The body frame is the world frame rotated by
-``theta`` about x, ``R = Rx(theta)``.  An IMU at distance ``r`` [m] along
-body +y sits at::
-
-    p = R (0, r, 0) = r (0, cos th, sin th)
-
-Differentiating twice with ``omega = th'``, ``alpha = th''``::
-
-    a = r (0, -alpha sin th - omega^2 cos th, alpha cos th - omega^2 sin th)
-
-The accelerometer measures the specific force ``f_w = a - g_w`` and reports
-it in the body frame, ``f_b = R^T f_w``; with
-``R^T (0, y, z) = (0, y cos th + z sin th, -y sin th + z cos th)``::
+World frame: origin at the pivot, x along the pivot axis, z up, gravity
+``g_w = (0, 0, -g)``; body = world rotated by ``theta`` about x, ``R = Rx(theta)``.
+An IMU at ``r`` [m] along body +y sits at ``p = r (0, cos th, sin th)``, so with
+``omega = th'``, ``alpha = th''`` its acceleration is
+``a = r (0, -alpha sin th - omega^2 cos th, alpha cos th - omega^2 sin th)`` and the
+accelerometer reports the specific force ``f_b = R^T (a - g_w)``::
 
     f_b = (0,  g sin th - r omega^2,  g cos th + r alpha)
 
-(centripetal term along -y, tangential term along +z).  The gyro measures
-the body angular velocity ``(omega, 0, 0)``, and the orientation of the
-body in the world is the quaternion ``(x, y, z, w) =
-(sin(th/2), 0, 0, cos(th/2))``.
+The gyro reads ``(omega, 0, 0)``; the orientation is ``(x, y, z, w) = (sin(th/2), 0,
+0, cos(th/2))``.
 
-Output convention (interval mean)
----------------------------------
-An integrating MEMS IMU (and most data sheets) defines the sample stamped
-``t_k`` as the *mean* over the sample interval ``(t_{k-1}, t_k]`` of length
-``T``: delta-angle / T and delta-velocity / T.  The simulation
-(simulation.closed_loop and Simulation.run) gives that output from the physics
-sub-steps ``t_{k-1} = s_0 < ... < s_n = t_k``::
+Output convention: an integrating MEMS IMU defines the sample stamped ``t_k`` as the
+mean over ``(t_{k-1}, t_k]`` (length ``T``).  simulation.closed_loop forms it from the
+physics sub-steps, with ``<.>`` their trapezoid mean (error O(h^2) per step)::
 
     gyro_x = (th(t_k) - th(t_{k-1})) / T                      exact
     f_y    = g <sin th> - r <omega^2>                          trapezoid
     f_z    = g <cos th> + r (omega(t_k) - omega(t_{k-1})) / T  exact, r alpha
 
-``<.>`` is the trapezoid mean over the sub-steps (error O(h^2) per step).
-The filter side (balancin_kf) integrates the gyro sample as the mean rate
-over the interval, and reads the accelerometer tilt as the tilt at the
-interval's midpoint, ``th(t_k) - gyro_x T / 2`` to O(alpha T^2 / 12).
-:func:`imu_reading` is the instantaneous value at one instant.
+balancin_kf integrates the gyro sample as the interval's mean rate and reads the
+accelerometer tilt as that of its midpoint.  :func:`imu_reading` is the value at one
+instant.
 """
 
 from __future__ import annotations
@@ -55,12 +37,8 @@ from balancin_common.jit import jit
 
 
 class ImuReading(NamedTuple):
-    """Perfect IMU output; trailing axis holds the components.
-
-    orientation: quaternion (x, y, z, w), body -> world, shape (..., 4).
-    angular_velocity: body-frame rate [rad/s], shape (..., 3).
-    specific_force: body-frame specific force [m/s^2], shape (..., 3).
-    """
+    """Perfect IMU output, components on the trailing axis: quaternion (x, y, z, w) body
+    -> world (..., 4), body rate [rad/s] (..., 3), body specific force [m/s^2] (..., 3)."""
 
     orientation: np.ndarray
     angular_velocity: np.ndarray
@@ -86,20 +64,9 @@ def interval_mean(theta0, omega0, theta, omega, mean_sin, mean_cos, mean_w2, T, 
 
 
 def imu_reading(theta, omega, alpha, r: float = 0.0, g: float = STANDARD_GRAVITY) -> ImuReading:
-    """Perfect IMU reading (``reading``) for an IMU at ``r`` [m] along body +y.
-
-    Args:
-        theta: angle [rad], scalar or array.
-        omega: angular rate [rad/s], broadcastable with theta.
-        alpha: angular acceleration [rad/s^2], broadcastable with theta.
-        r: mount distance from the pivot along body +y [m] (negative is
-            toward rotor 2).
-        g: gravitational acceleration [m/s^2].
-
-    Returns:
-        ImuReading with arrays of shape ``broadcast_shape + (4,)`` and
-        ``broadcast_shape + (3,)``; for scalar inputs (4,) and (3,).
-    """
+    """Perfect IMU reading (``reading``) at ``r`` [m] along body +y (negative: toward
+    rotor 2) for broadcastable theta [rad], omega [rad/s], alpha [rad/s^2] and g
+    [m/s^2]: arrays of shape ``broadcast_shape + (4,)`` and ``+ (3,)``."""
     th, w, a = np.broadcast_arrays(
         np.asarray(theta, dtype=float),
         np.asarray(omega, dtype=float),

@@ -1,12 +1,10 @@
 """Reference angle profiles theta_ref(t) [rad] for the seesaw controller.
 
-Every profile is an immutable callable: ``profile(t)`` takes a time [s]
-(float or numpy array) and returns the reference angle [rad] (float or
-array of the same shape).  Time 0 is the moment the profile starts.
-Angles are radians; use ``math.radians`` for degree figures.
-
-The demo default is ``square(amplitude=radians(10), period=8, offset=0)``:
-+10 deg for 0 <= t < 4 s, -10 deg for 4 <= t < 8 s, repeating.
+Every profile is an immutable callable: ``profile(t)`` takes a time [s] since the
+profile started (float or numpy array) and returns the reference angle [rad] (float
+or array of the same shape).  The demo default is ``square(radians(10), 8, 0)``:
++10 deg for 0 <= t < 4 s, -10 deg for 4 <= t < 8 s, repeating.  The lower-case
+names (``square`` ...) are the profile classes, the factories of :data:`PROFILES`.
 """
 
 from __future__ import annotations
@@ -24,37 +22,28 @@ _POSITIVE = Range(0.0, None, low_open=True)
 _NON_NEGATIVE = Range(0.0, None)
 
 
-def _finite(name, value):
-    """Return ``value`` as float or raise ValueError naming it."""
-    return _FINITE.check(name, value)
-
-
-def _positive(name, value):
-    """Return ``value`` as float or raise unless finite and > 0."""
-    return _POSITIVE.check(name, value)
-
-
-def _non_negative(name, value):
-    """Return ``value`` as float or raise unless finite and >= 0."""
-    return _NON_NEGATIVE.check(name, value)
-
-
 class _Profile:
-    """Base: ``value(t)`` of each profile, applied to each element of an array
-    unless the profile's ``value`` is element-wise numpy (``elementwise``)."""
+    """Base: ``at(t)`` of each profile, applied to each element of an array unless
+    ``at`` is element-wise numpy (``elementwise``); ``_ranges`` (field -> Range) are
+    checked at construction."""
 
     elementwise = False
+    _ranges: dict = {}
 
-    def value(self, t: float) -> float:  # pragma: no cover - abstract
+    def __post_init__(self):
+        for name, rng in self._ranges.items():
+            object.__setattr__(self, name, rng.check(name, getattr(self, name)))
+
+    def at(self, t: float) -> float:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def __call__(self, t):
         if np.ndim(t) == 0:
-            return float(self.value(float(t)))
+            return float(self.at(float(t)))
         arr = np.asarray(t, dtype=float)
         if self.elementwise:
-            return np.asarray(self.value(arr), dtype=float)
-        return np.vectorize(self.value, otypes=[float])(arr)
+            return np.asarray(self.at(arr), dtype=float)
+        return np.vectorize(self.at, otypes=[float])(arr)
 
 
 def evaluate(reference, t: np.ndarray) -> np.ndarray:
@@ -72,14 +61,12 @@ def evaluate(reference, t: np.ndarray) -> np.ndarray:
 class Hold(_Profile):
     """Constant reference ``value`` [rad]."""
 
-    value_rad: float = 0.0
+    value: float = 0.0
     elementwise = True
+    _ranges = {'value': _FINITE}
 
-    def __post_init__(self):
-        object.__setattr__(self, 'value_rad', _finite('value', self.value_rad))
-
-    def value(self, t):
-        return np.full(np.shape(t), self.value_rad)
+    def at(self, t):
+        return np.full(np.shape(t), self.value)
 
 
 @dataclass(frozen=True)
@@ -90,63 +77,48 @@ class Step(_Profile):
     before: float = 0.0
     after: float = math.radians(10.0)
     elementwise = True
+    _ranges = {'t0': _FINITE, 'before': _FINITE, 'after': _FINITE}
 
-    def __post_init__(self):
-        for name in ('t0', 'before', 'after'):
-            object.__setattr__(self, name, _finite(name, getattr(self, name)))
-
-    def value(self, t):
+    def at(self, t):
         return np.where(t < self.t0, self.before, self.after)
 
 
 @dataclass(frozen=True)
 class Square(_Profile):
-    """Square wave: offset + amplitude on [0, P/2), offset - amplitude on
-    [P/2, P), repeating with period P [s]; amplitude, offset in rad."""
+    """offset + amplitude on [0, P/2), offset - amplitude on [P/2, P), repeating with
+    period P [s] (> 0); amplitude, offset [rad]."""
 
     amplitude: float = math.radians(10.0)
     period: float = 8.0
     offset: float = 0.0
     elementwise = True
+    _ranges = {'amplitude': _FINITE, 'period': _POSITIVE, 'offset': _FINITE}
 
-    def __post_init__(self):
-        object.__setattr__(self, 'amplitude', _finite('amplitude', self.amplitude))
-        object.__setattr__(self, 'period', _positive('period', self.period))
-        object.__setattr__(self, 'offset', _finite('offset', self.offset))
-
-    def value(self, t):
+    def at(self, t):
         sign = np.where(np.mod(t, self.period) < 0.5 * self.period, 1.0, -1.0)
         return self.offset + sign * self.amplitude
 
 
 @dataclass(frozen=True)
 class Sine(_Profile):
-    """offset + amplitude sin(2 pi frequency t); frequency in Hz."""
+    """offset + amplitude sin(2 pi frequency t); frequency [Hz] (>= 0)."""
 
     amplitude: float = math.radians(10.0)
     frequency: float = 0.2
     offset: float = 0.0
+    _ranges = {'amplitude': _FINITE, 'frequency': _NON_NEGATIVE, 'offset': _FINITE}
 
-    def __post_init__(self):
-        object.__setattr__(self, 'amplitude', _finite('amplitude', self.amplitude))
-        object.__setattr__(self, 'frequency', _non_negative('frequency', self.frequency))
-        object.__setattr__(self, 'offset', _finite('offset', self.offset))
-
-    def value(self, t):
+    def at(self, t):
         return self.offset + self.amplitude * math.sin(2 * math.pi * self.frequency * t)
 
 
 @dataclass(frozen=True)
 class Chirp(_Profile):
-    """Linear frequency sweep from f0 to f1 [Hz] over ``duration`` [s].
+    """Linear sweep from f0 to f1 [Hz] over ``duration`` [s]:
 
-    For 0 <= tau <= duration the value is
-    ``offset + amplitude sin(2 pi (f0 tau + (f1 - f0) tau^2 / (2 duration)))``
-    (instantaneous frequency f0 + (f1 - f0) tau / duration).  Afterwards,
-    ``after='repeat'`` restarts the sweep with tau = t mod duration (the
-    value may jump at the restart unless the end phase is a multiple of
-    2 pi), and ``after='hold'`` keeps the final value of the sweep.  For
-    t < 0 the value is ``offset``.
+    ``offset + amplitude sin(2 pi (f0 tau + (f1 - f0) tau^2 / (2 duration)))`` for
+    0 <= tau <= duration.  Afterwards ``after='repeat'`` restarts with tau = t mod
+    duration (the value may jump), ``'hold'`` keeps the final value; ``offset`` for t < 0.
     """
 
     amplitude: float = math.radians(5.0)
@@ -155,45 +127,41 @@ class Chirp(_Profile):
     duration: float = 20.0
     offset: float = 0.0
     after: str = 'repeat'
+    _ranges = {
+        'amplitude': _FINITE, 'f0': _NON_NEGATIVE, 'f1': _NON_NEGATIVE,
+        'duration': _POSITIVE, 'offset': _FINITE,
+    }  # fmt: skip
 
     def __post_init__(self):
-        object.__setattr__(self, 'amplitude', _finite('amplitude', self.amplitude))
-        object.__setattr__(self, 'f0', _non_negative('f0', self.f0))
-        object.__setattr__(self, 'f1', _non_negative('f1', self.f1))
-        object.__setattr__(self, 'duration', _positive('duration', self.duration))
-        object.__setattr__(self, 'offset', _finite('offset', self.offset))
+        super().__post_init__()
         if self.after not in ('repeat', 'hold'):
             raise ValueError(f"after must be in {{'repeat', 'hold'}}, got {self.after!r}")
 
     def _sweep(self, tau):
-        """Sweep value at time tau in [0, duration]."""
         rate = (self.f1 - self.f0) / self.duration
         phase = 2 * math.pi * (self.f0 * tau + 0.5 * rate * tau * tau)
         return self.offset + self.amplitude * math.sin(phase)
 
-    def value(self, t):
+    def at(self, t):
         if t < 0:
             return self.offset
         if t <= self.duration:
             return self._sweep(t)
-        if self.after == 'hold':
-            return self._sweep(self.duration)
-        return self._sweep(t % self.duration)
+        return self._sweep(self.duration if self.after == 'hold' else t % self.duration)
 
 
 @dataclass(frozen=True)
 class Sequence(_Profile):
-    """Piecewise-constant setpoints: values[i] [rad] on
-    [times[i], times[i+1]) [s]; values[0] before times[0], the last value
-    after times[-1].  ``times`` must be strictly increasing."""
+    """Piecewise-constant setpoints: values[i] [rad] on [times[i], times[i+1]) [s];
+    values[0] before times[0], the last value after times[-1] (times strictly increasing)."""
 
     times: tuple = (0.0,)
     values: tuple = (0.0,)
     _t: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        times = tuple(_finite('times', v) for v in np.ravel(self.times))
-        values = tuple(_finite('values', v) for v in np.ravel(self.values))
+        times = tuple(_FINITE.check('times', v) for v in np.ravel(self.times))
+        values = tuple(_FINITE.check('values', v) for v in np.ravel(self.values))
         if not times:
             raise ValueError('times must be a non-empty sequence, got []')
         if len(times) != len(values):
@@ -206,73 +174,26 @@ class Sequence(_Profile):
         object.__setattr__(self, 'values', values)
         object.__setattr__(self, '_t', np.array(times))
 
-    def value(self, t):
+    def at(self, t):
         i = int(np.searchsorted(self._t, t, side='right')) - 1
         return self.values[max(i, 0)]
 
 
-def hold(value: float = 0.0) -> Hold:
-    """Constant reference ``value`` [rad]."""
-    return Hold(value)
-
-
-def step(t0: float = 1.0, before: float = 0.0, after: float = math.radians(10.0)) -> Step:
-    """Step from ``before`` to ``after`` [rad] at time ``t0`` [s]."""
-    return Step(t0, before, after)
-
-
-def square(
-    amplitude: float = math.radians(10.0), period: float = 8.0, offset: float = 0.0
-) -> Square:
-    """Square wave of ``amplitude`` [rad] and ``period`` [s] (> 0)."""
-    return Square(amplitude, period, offset)
-
-
-def sine(
-    amplitude: float = math.radians(10.0), frequency: float = 0.2, offset: float = 0.0
-) -> Sine:
-    """Sine of ``amplitude`` [rad] and ``frequency`` [Hz] (>= 0)."""
-    return Sine(amplitude, frequency, offset)
-
-
-def chirp(
-    amplitude: float = math.radians(5.0),
-    f0: float = 0.1,
-    f1: float = 2.0,
-    duration: float = 20.0,
-    offset: float = 0.0,
-    after: str = 'repeat',
-) -> Chirp:
-    """Linear sweep f0 -> f1 [Hz] over ``duration`` [s]; see ``Chirp``."""
-    return Chirp(amplitude, f0, f1, duration, offset, after)
-
-
-def sequence(times=(0.0,), values=(0.0,)) -> Sequence:
-    """Piecewise-constant setpoints ``values`` [rad] from ``times`` [s]."""
-    return Sequence(tuple(np.ravel(times)), tuple(np.ravel(values)))
-
-
+hold, step, square, sine, chirp, sequence = Hold, Step, Square, Sine, Chirp, Sequence
 PROFILES = {
-    'hold': hold,
-    'step': step,
-    'square': square,
-    'sine': sine,
-    'chirp': chirp,
-    'sequence': sequence,
-}
+    'hold': Hold, 'step': Step, 'square': Square, 'sine': Sine, 'chirp': Chirp,
+    'sequence': Sequence,
+}  # fmt: skip
 
 
 def default_reference() -> Square:
     """Demo profile: square wave +-10 deg, period 8 s, zero offset."""
-    return square(math.radians(10.0), 8.0, 0.0)
+    return Square(math.radians(10.0), 8.0, 0.0)
 
 
 def make_reference(name: str, **params) -> _Profile:
-    """Build the profile ``name`` with keyword ``params``.
-
-    Raises ValueError for an unknown name, an unknown parameter name, or a
-    parameter out of its range (the message names the parameter).
-    """
+    """The profile ``name`` built with keyword ``params``; ValueError for an unknown
+    name or parameter, or a parameter out of its range (the message names it)."""
     if name not in PROFILES:
         valid = ', '.join(sorted(PROFILES))
         raise ValueError(f'unknown reference profile {name!r}; valid: {valid}')

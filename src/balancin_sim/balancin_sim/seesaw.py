@@ -1,49 +1,29 @@
-"""One-degree-of-freedom seesaw ("balancin") rigid-body dynamics.
+"""One-degree-of-freedom seesaw ("balancin") rigid-body dynamics (docs/model.md).
 
-Frames and conventions (REP-103)
---------------------------------
-The bar pivots at its centre about the body x axis; the bar lies along body
-y and body z points up when level.  ``theta`` [rad] is the right-handed
-rotation about x, so a positive angle lifts the +y end.  Rotor 1 sits at
-+y (arm ``l``), rotor 2 at -y; both thrusts act along body +z, giving the
-rotor torque ``tau_rotor = l * (T1 - T2)`` [N m].
-
-Continuous model
-----------------
-::
+Frames (REP-103): the bar pivots at its centre about body x, lies along body y,
+body z up when level; ``theta`` [rad] is the right-handed rotation about x (positive
+lifts the +y end).  Rotor 1 at +y (arm ``l``), rotor 2 at -y, thrusts along body +z::
 
     J theta'' = l (T1 - T2) - b theta' - mgd sin(theta) + tau_d
     T_i'      = (T_i,cmd - T_i) / tau_m           (first-order motor lag)
 
-Discrete scheme (fixed step ``h = 1 / physics_rate``)
------------------------------------------------------
-1. Motor lag, exact for a command held over the step::
+Fixed step ``h = 1 / physics_rate``:
 
-       T_i <- T_i + (1 - exp(-h / tau_m)) (clip(T_i,cmd) - T_i)
-
-   (``tau_m = 0`` means the thrust equals the clipped command.)  The
-   updated thrust is then held over the whole step (zero-order hold).
-2. ``tau_d`` is drawn once per step from N(0, disturbance_std^2) and held.
-3. Strang splitting of the mechanical part: with ``u = l (T1 - T2) + tau_d``
-   and ``k = b / J``::
+1. motor lag, exact for a held command: ``T_i <- T_i + (1 - exp(-h / tau_m))
+   (clip(T_i,cmd) - T_i)`` (``tau_m = 0``: the clipped command), then held;
+2. ``tau_d`` drawn once per step from N(0, disturbance_std^2) and held;
+3. Strang splitting with ``u = l (T1 - T2) + tau_d``, ``k = b / J``, ``e = exp(-k h)``,
+   ``phi1 = (1 - e) / k``, ``phi2 = (h - phi1) / k`` (``h``, ``h^2 / 2`` as k -> 0)::
 
        omega <- omega - (h/2) (mgd/J) sin(theta)          half kick
        theta <- theta + phi1 omega + (phi2 / J) u         exact linear flow
        omega <- e omega + (phi1 / J) u
        omega <- omega - (h/2) (mgd/J) sin(theta)          half kick
 
-   where ``e = exp(-k h)``, ``phi1 = (1 - e) / k`` and
-   ``phi2 = (h - phi1) / k`` (limits ``phi1 = h``, ``phi2 = h^2 / 2`` as
-   ``k -> 0``).  The linear flow is the closed-form solution of
-   ``J theta'' = u - b theta'`` with ``u`` constant, so for ``mgd = 0`` the
-   scheme is exact (in particular ``theta += omega h + a h^2 / 2`` for the
-   undamped double integrator).  For ``b = 0`` and no rotors the scheme is
-   velocity Verlet, which is symplectic: the pendulum energy error is
-   O(h^2) and bounded, with no secular drift.
+   exact for ``mgd = 0``; velocity Verlet (symplectic) for ``b = 0`` without rotors.
 
-``alpha`` is the mean angular acceleration over the last step,
-``(omega_new - omega_old) / h``; it equals the exact acceleration whenever
-the scheme is exact and is what the IMU lever-arm term uses.
+``alpha`` is the mean angular acceleration of the last step, ``(omega_new -
+omega_old) / h``, which the IMU lever-arm term uses.
 """
 
 from __future__ import annotations
@@ -60,39 +40,23 @@ from balancin_common.validate import check_range
 
 @dataclass(frozen=True)
 class SeesawParams:
-    """Physical and numerical parameters of the seesaw (SI units).
+    """Physical and numerical parameters of the seesaw (SI units)."""
 
-    Attributes:
-        inertia: J, moment of inertia about the pivot [kg m^2], > 0.
-        arm_length: l, pivot-to-rotor distance [m], > 0.
-        motor_time_constant: tau_m, first-order thrust lag [s], >= 0
-            (0 = instantaneous thrust).
-        thrust_min: lowest thrust per rotor [N], >= 0.
-        thrust_max: highest thrust per rotor [N], > thrust_min.
-        damping: b, viscous pivot friction [N m s/rad], >= 0.
-        pendulum_mgd: m g d of the centre-of-mass offset [N m]; > 0 when the
-            centre of mass is below the pivot (stable pendulum), < 0 above
-            it (inverted), 0 balanced.  Any finite real.
-        disturbance_std: standard deviation of the white disturbance torque
-            sample drawn each physics step [N m], >= 0.  Because it is a
-            per-step sample, its effect scales with the physics rate.
-        disturbance_seed: seed of the disturbance generator (int >= 0 or
-            None for a non-reproducible seed).
-        physics_rate: integration rate [Hz], > 0.
-        g: gravitational acceleration [m/s^2], >= 0 (used by the IMU model).
-    """
-
-    inertia: float = 0.1
-    arm_length: float = 0.25
-    motor_time_constant: float = 0.02
-    thrust_min: float = 0.0
-    thrust_max: float = 5.0
-    damping: float = 0.01
+    inertia: float = 0.1  # J about the pivot [kg m^2], > 0
+    arm_length: float = 0.25  # l, pivot to rotor [m], > 0
+    motor_time_constant: float = 0.02  # tau_m, thrust lag [s], >= 0 (0: instantaneous)
+    thrust_min: float = 0.0  # per rotor [N], >= 0
+    thrust_max: float = 5.0  # per rotor [N], > thrust_min
+    damping: float = 0.01  # b, viscous pivot friction [N m s/rad], >= 0
+    #: m g d of the centre-of-mass offset [N m]: > 0 below the pivot (stable pendulum),
+    #: < 0 above it (inverted), 0 balanced
     pendulum_mgd: float = 0.0
+    #: std of the white disturbance torque drawn each physics step [N m], >= 0 (a
+    #: per-step sample: its effect scales with the physics rate)
     disturbance_std: float = 0.0
-    disturbance_seed: int | None = 0
-    physics_rate: float = 1000.0
-    g: float = STANDARD_GRAVITY
+    disturbance_seed: int | None = 0  # int >= 0, or None: not reproducible
+    physics_rate: float = 1000.0  # integration rate [Hz], > 0
+    g: float = STANDARD_GRAVITY  # gravitational acceleration [m/s^2], >= 0 (the IMU's)
 
     def __post_init__(self):
         self.validate()
@@ -123,12 +87,9 @@ class SeesawParams:
 
 
 def linear_flow_coefficients(damping: float, inertia: float, h: float):
-    """Return ``(e, phi1, phi2)`` of the exact flow of J th'' = u - b th'.
-
-    ``e = exp(-k h)``, ``phi1 = (1 - e)/k`` [s], ``phi2 = (h - phi1)/k``
-    [s^2] with ``k = b/J`` [1/s].  A series is used for small ``k h`` to
-    avoid cancellation (truncation error below 1e-16 relative).
-    """
+    """``(e, phi1, phi2)`` of the exact flow of J th'' = u - b th': ``e = exp(-k h)``,
+    ``phi1 = (1 - e)/k`` [s], ``phi2 = (h - phi1)/k`` [s^2], ``k = b/J`` [1/s]; a series
+    for small ``k h`` avoids cancellation (truncation below 1e-16 relative)."""
     k = damping / inertia
     x = k * h
     if x < 1e-2:
@@ -180,17 +141,12 @@ def seesaw_step(theta, omega, thrust1, thrust2, t1_cmd, t2_cmd, tau_d, c):
 class Seesaw:
     """Fixed-step, deterministic simulator of the seesaw.
 
-    State attributes (read-only by convention), held in the float array ``state``
-    in this order (the layout ``seesaw_step`` and simulation.closed_loop use):
-        theta [rad], omega [rad/s], alpha [rad/s^2] (mean over last step),
-        tau [N m]: rotor torque l (T1 - T2) applied during the last step
-            (actuator effort; excludes damping, gravity and disturbance),
-        thrust1, thrust2 [N] (actual thrusts after the motor lag),
-        tau_disturbance [N m]: disturbance torque of the last step;
-    and step_count: number of steps taken; t = step_count / physics_rate.
-    ``coefficients`` holds the constants of ``seesaw_step``: arm length, thrust
-    limits, motor-lag factor 1 - exp(-h / tau_m), inertia, half kick h mgd / (2 J),
-    e, phi1, phi2 and h.
+    ``state`` (the layout of ``seesaw_step`` and simulation.closed_loop): theta [rad],
+    omega [rad/s], alpha [rad/s^2] (mean over the last step), tau [N m] (rotor torque
+    l (T1 - T2) of the last step), thrust1, thrust2 [N] (after the motor lag),
+    tau_disturbance [N m]; ``step_count``, t = step_count / physics_rate.
+    ``coefficients``: arm length, thrust limits, motor-lag factor 1 - exp(-h / tau_m),
+    inertia, half kick h mgd / (2 J), e, phi1, phi2 and h.
     """
 
     theta, omega, alpha = StateSlot(0), StateSlot(1), StateSlot(2)
@@ -212,11 +168,8 @@ class Seesaw:
         self.reset(theta0, omega0)
 
     def reset(self, theta0: float = 0.0, omega0: float = 0.0) -> None:
-        """Restart at t = 0 with the given angle [rad] and rate [rad/s].
-
-        Thrusts start at ``thrust_min`` and the disturbance generator is
-        re-seeded, so a reset simulation repeats exactly.
-        """
+        """Restart at t = 0 with angle [rad] and rate [rad/s], thrusts at ``thrust_min``
+        and the disturbance generator re-seeded: a reset simulation repeats exactly."""
         check_range('theta0', theta0)
         check_range('omega0', omega0)
         tmin = self.params.thrust_min

@@ -1,34 +1,24 @@
 """Closed-loop seesaw simulation: plant + PID + reference + perfect IMU.
 
-This is the only module the ROS node needs.  Each physics step (rate
-``params.physics_rate``) the controller reads the true angle and the
-reference at the current time, commands thrusts, and the plant advances one
-step.  Every ``decimation = physics_rate / output_rate`` steps a frozen
-``Sample`` is produced.  Time is exact: ``t = step_count / physics_rate``.
+Each physics step (``params.physics_rate``) the controller reads the true angle
+and the reference, commands thrusts, and the plant advances one step; every
+``decimation = physics_rate / output_rate`` steps a frozen ``Sample`` is produced.
+Time is exact: ``t = step_count / physics_rate``.
 
-One implementation: ``closed_loop`` (compiled with numba when importable;
-BALANCIN_NO_JIT=1 forces plain Python) runs the steps of
-controller.pid_update and seesaw.seesaw_step and the perfect IMU of each
-output (kinematics.reading / interval_mean), for one output
-(``advance_to_next_output``, the ROS node) or for all of ``run`` at once.  The
-reference of every step and the disturbance torques are drawn on arrays
-first (``Generator.standard_normal(n)`` gives the same numbers as n scalar
+One implementation: ``closed_loop`` (numba-compiled when importable) runs
+controller.pid_update, seesaw.seesaw_step and the perfect IMU of each output
+(kinematics.reading / interval_mean), for one output (``advance_to_next_output``,
+the ROS node) or a whole ``run``.  The references and the disturbance torques are
+drawn on arrays first (``standard_normal(n)`` gives the same numbers as n scalar
 draws), so any chunking of a run gives the same bits.
 
-IMU output convention (``imu_output``):
-
-* ``"mean"`` (default): the perfect IMU sample stamped t_k is the mean over
-  the output interval (t_{k-1}, t_k] -- delta-angle / T and delta-velocity
-  / T, as integrating MEMS IMUs define their output -- computed from the
-  ``decimation`` physics sub-steps (kinematics, "Output convention").
-  This is the convention the filters of balancin_kf integrate.
-* ``"instantaneous"``: the value at t_k (kinematics.reading).  During a
-  step (large alpha) its gyro differs from the interval mean by about
-  alpha T / 2, i.e. the integrated angle by alpha T^2 / 2 per sample.
-
-Ground truth (theta, omega, alpha, quaternion) is always the instant t_k.
-A sample taken before any output interval (the initial sample, or after
-external ``step()`` calls) falls back to the instantaneous reading.
+``imu_output``: ``"mean"`` (default) makes the IMU sample stamped t_k the mean over
+(t_{k-1}, t_k] (delta-angle / T, delta-velocity / T, as integrating MEMS IMUs and
+the filters of balancin_kf define it; kinematics, "Output convention");
+``"instantaneous"`` is the value at t_k, whose gyro differs from the interval mean
+by about alpha T / 2 during a step.  Ground truth (theta, omega, alpha, quaternion)
+is always the instant t_k; a sample taken before any output interval falls back
+to the instantaneous reading.
 """
 
 from __future__ import annotations
@@ -49,16 +39,12 @@ from .seesaw import Seesaw, SeesawParams, seesaw_step
 
 @dataclass(frozen=True)
 class Sample:
-    """State at one output instant (SI units, REP-103 frames).
-
-    t [s]; theta [rad]; omega [rad/s]; alpha [rad/s^2] (mean over the last
-    physics step); effort [N m] = rotor torque l (T1 - T2) of the last
-    step (excludes damping, gravity and disturbance); reference [rad] at t;
-    thrust1, thrust2 [N] actual thrusts; imu_quaternion (x, y, z, w) at t;
-    imu_gyro (3,) [rad/s] body frame; imu_specific_force (3,) [m/s^2] body
-    frame, at the IMU mount point -- both the mean over (t - T, t] by
-    default (``imu_output``, module docstring).
-    """
+    """State at one output instant (SI units, REP-103 frames): t [s]; theta [rad];
+    omega [rad/s]; alpha [rad/s^2] (mean over the last physics step); effort [N m]
+    = rotor torque l (T1 - T2) of the last step; reference [rad] at t; thrust1,
+    thrust2 [N]; imu_quaternion (x, y, z, w) at t; imu_gyro (3,) [rad/s] and
+    imu_specific_force (3,) [m/s^2] in the body frame at the IMU mount point (means
+    over (t - T, t] by default, ``imu_output``)."""
 
     t: float
     theta: float
@@ -154,19 +140,11 @@ _OUT = ('theta', 'omega', 'alpha', 'effort', 'thrust1', 'thrust2')
 
 
 class Simulation:
-    """Seesaw closed loop with decimated output.
-
-    Args:
-        params: plant parameters (fixed for the life of the object).
-        controller_gains: PID gains (changeable with ``set_gains``).
-        reference: callable theta_ref(t) [rad] of the time since it was set
-            (default: square wave +-10 deg, period 8 s).
-        imu_offset: IMU mount distance r along body +y from the pivot [m].
-        output_rate: sample rate [Hz]; must be physics_rate / n.
-        theta0, omega0: initial state [rad], [rad/s].
-        imu_output: "mean" (interval mean, default) or "instantaneous"
-            (module docstring).
-    """
+    """Seesaw closed loop with decimated output: plant ``params`` (fixed), PID
+    ``controller_gains`` (``set_gains``), ``reference`` theta_ref(t) [rad] of the time
+    since it was set (default: square +-10 deg, 8 s), ``imu_offset`` r [m] along body +y,
+    ``output_rate`` [Hz] = physics_rate / n, initial ``theta0`` [rad], ``omega0``
+    [rad/s], ``imu_output`` "mean" or "instantaneous" (module docstring)."""
 
     def __init__(
         self,
@@ -211,11 +189,8 @@ class Simulation:
         return float(self._reference(tau))
 
     def set_reference(self, reference, restart: bool = True) -> None:
-        """Replace the reference profile live.
-
-        With ``restart`` the profile's time origin is now (a chirp starts
-        sweeping, a step's t0 counts from now); otherwise it is t = 0.
-        """
+        """Replace the reference profile live; its time origin is now with ``restart``
+        (a chirp starts sweeping, a step's t0 counts from now), else t = 0."""
         if not callable(reference):
             raise ValueError(f'reference must be a callable theta_ref(t), got {reference!r}')
         self._reference = reference
@@ -238,17 +213,8 @@ class Simulation:
         tau = (np.arange(k0, k0 + steps + 1) - self._ref_start) / p.physics_rate
         ref = evaluate(self._reference, tau)
         io = self._io[every_q]
-        closed_loop(
-            pl.state,
-            pl.coefficients,
-            c.state,
-            c.coefficients,
-            ref,
-            pl.disturbances(steps),
-            dec,
-            io,
-            out,
-        )
+        dist = pl.disturbances(steps)
+        closed_loop(pl.state, pl.coefficients, c.state, c.coefficients, ref, dist, dec, io, out)
         pl.step_count += steps
         return ref
 
@@ -284,13 +250,9 @@ class Simulation:
         return self._sample(self._last[1], float(ref[-1]))
 
     def run(self, duration: float, include_initial: bool = True, fields=SAMPLE_FIELDS) -> dict:
-        """Run for ``duration`` [s] and return a dict of numpy arrays.
-
-        ``round(duration * output_rate)`` outputs are produced (the current
-        state first when ``include_initial``).  Keys are the Sample field
-        names wanted (``fields``, all by default; fewer skips their work);
-        scalars give shape (N,), the IMU vectors (N, 4) / (N, 3).
-        """
+        """Run ``round(duration * output_rate)`` outputs (after the current state when
+        ``include_initial``); {Sample field in ``fields``: array}, scalars (N,), the IMU
+        vectors (N, 4) / (N, 3).  Fewer ``fields`` skip their work."""
         check_range('duration', duration, 0.0)
         unknown = set(fields) - set(SAMPLE_FIELDS)
         if unknown:
