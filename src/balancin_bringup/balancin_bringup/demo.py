@@ -1,17 +1,13 @@
 """balancin_demo (``make demo``): run the graph with recording, then the report.
 
 Steps: ``balancin_launch --duration D --real-time-factor X --seed S --profile P
---lockstep --record RUN/bag`` (simulator, IMU, the bias-aware, course and
-complementary filters, recorder; the clock starts when every node has matched
-its peers), ``run.json`` (options, profile, seed, versions),
-``balancin_report RUN/bag --out RUN``, then the ``<out-root>/latest`` symlink.
-RUN = ``<out-root>/<UTC timestamp>``.
+--lockstep --record RUN/bag`` (simulator, IMU, graph.DEFAULT_FILTERS, recorder),
+``RUN/run.json`` (options, profile, seed, versions), ``balancin_report RUN/bag --out
+RUN``, then the ``<out-root>/latest`` symlink; RUN = ``<out-root>/<UTC timestamp>``.
 
-Defaults: 120 simulated s in lockstep with no real-time bound: the graph runs as
-fast as its slowest consumer and the bag is complete at any CPU load (about 40 s
-on a 2-core machine, 45 s with two CPU hogs beside it).  ``--no-lockstep`` runs
-paced by ``--real-time-factor`` instead, where an overloaded machine loses
-samples (counted, and named by the report).
+Lockstep (the default) runs as fast as the slowest consumer, so the bag is complete
+at any CPU load; ``--no-lockstep`` paces by ``--real-time-factor``, where an
+overloaded machine loses samples (counted, and named by the report).
 """
 
 from __future__ import annotations
@@ -19,6 +15,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
+import math
 import os
 import platform
 import subprocess
@@ -31,6 +28,8 @@ from balancin_bringup import report
 from balancin_common import graph
 from balancin_imu.catalog import profile_names
 
+DEG = 180.0 / math.pi
+
 
 def _versions() -> dict:
     out = {'python': platform.python_version()}
@@ -40,51 +39,36 @@ def _versions() -> dict:
         except PackageNotFoundError:
             pass
     try:
+        git = ['git', 'rev-parse', '--short', 'HEAD']
+        here = Path(__file__).resolve().parent
         out['git'] = subprocess.run(
-            ['git', 'rev-parse', '--short', 'HEAD'],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            cwd=Path(__file__).resolve().parent,
+            git, capture_output=True, text=True, timeout=5, cwd=here
         ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         pass
-    out['ros_distro'] = os.environ.get('ROS_DISTRO', 'jazzy')
-    return out
+    return out | {'ros_distro': os.environ.get('ROS_DISTRO', 'jazzy')}
 
 
 def headline(ch: dict) -> str:
     """One line: every estimator's RMS after the cut, most accurate first."""
-    deg = 57.29577951308232
-    rms = {
-        k: ch[k]['rms_error_rad']
-        for k in ch['filters']
-        if ch.get(k) and ch[k].get('rms_error_rad') is not None
-    }
+    rms = {k: (ch.get(k) or {}).get('rms_error_rad') for k in ch['filters']}
     rms['accelerometer only'] = ch['accel_only']['rms_error_rad']
     ranked = sorted((v, k) for k, v in rms.items() if v is not None)
-    return (
-        'tilt RMS '
-        + ', '.join(f'{k} {v * deg:.3f} deg' for v, k in ranked)
-        + (f' -> {ranked[0][1]} ahead' if ranked else '')
-    )
+    text = ', '.join(f'{k} {v * DEG:.3f} deg' for v, k in ranked)
+    return f'tilt RMS {text}' + (f' -> {ranked[0][1]} ahead' if ranked else '')
 
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(prog='balancin_demo', description=__doc__.split('\n\n')[0])
     p.add_argument('--duration', type=float, default=120.0, help='simulated seconds (default 120)')
     p.add_argument(
-        '--real-time-factor',
-        type=float,
-        default=0.0,
+        '--real-time-factor', type=float, default=0.0,
         help='simulated seconds per wall second, an upper bound in lockstep (default 0: no bound)',
-    )
+    )  # fmt: skip
     p.add_argument(
-        '--no-lockstep',
-        dest='lockstep',
-        action='store_false',
+        '--no-lockstep', dest='lockstep', action='store_false',
         help='real-time mode: pace by --real-time-factor, lose what the CPU cannot keep up with',
-    )
+    )  # fmt: skip
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--profile', default='3dm_gx1', help='IMU catalog profile (default 3dm_gx1)')
     p.add_argument(
@@ -100,6 +84,45 @@ def parse_args(argv=None):
     return a
 
 
+def _run_dir(root: Path) -> tuple[Path, str]:
+    """A new directory ``root/<UTC timestamp>[-k]``, and the timestamp."""
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d-%H%M%S')
+    run, k = root / stamp, 1
+    while run.exists():
+        run, k = root / f'{stamp}-{k}', k + 1
+    run.mkdir(parents=True)
+    return run, stamp
+
+
+def _link_latest(root: Path, run: Path) -> Path:
+    """Point ``root/latest`` at ``run`` (atomically; a real directory there is kept)."""
+    latest = root / 'latest'
+    if latest.is_symlink() or not latest.exists():
+        tmp = root / '.latest.tmp'
+        if tmp.is_symlink():
+            tmp.unlink()
+        tmp.symlink_to(run.name)
+        os.replace(tmp, latest)
+    return latest
+
+
+def _summary(m: dict) -> None:
+    for p, ch in m['chains'].items():
+        print(f'[balancin_demo] chain {p}: {headline(ch)}')
+        for label in ch['filters']:
+            e = ch.get(label) or {}
+            if e.get('rms_error_rad') is not None:
+                within = 100 * e.get('fraction_within_3sigma', float('nan'))
+                print(
+                    f'[balancin_demo]   {label}: RMS {e["rms_error_rad"] * DEG:.3f} deg, '
+                    f'{within:.1f} % within its +/-3 sigma '
+                    f'(Farrenkopf sigma {ch["farrenkopf_sigma_rad"] * DEG:.3f} deg)'
+                )
+    print(f'[balancin_demo] bag complete: {"yes" if m["complete"] else "no"}')
+    if m['warning']:
+        print(f'[balancin_demo] warning: {m["warning"]}')
+
+
 def main(argv=None) -> int:
     """Console script ``balancin_demo``."""
     a = parse_args(argv)
@@ -110,50 +133,27 @@ def main(argv=None) -> int:
         )
         return 2
     root = Path(a.out_root)
-    stamp = _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%d-%H%M%S')
-    run = root / stamp
-    k = 1
-    while run.exists():
-        run = root / f'{stamp}-{k}'
-        k += 1
-    run.mkdir(parents=True)
+    run, stamp = _run_dir(root)
     bag = run / 'bag'
-    info = {
-        'created_utc': stamp,
-        'duration_s': a.duration,
-        'real_time_factor': a.real_time_factor,
-        'lockstep': a.lockstep,
-        'seed': a.seed,
-        'profile': a.profile,
-        'chains': {'/': a.profile},
-        'filters': list(graph.DEFAULT_FILTERS),
-        'bag': 'bag',
-        'versions': _versions(),
-    }
-    (run / 'run.json').write_text(json.dumps(info, indent=2) + '\n')
+    info = dict(created_utc=stamp, duration_s=a.duration, real_time_factor=a.real_time_factor)
+    info.update(lockstep=a.lockstep, seed=a.seed, profile=a.profile, chains={'/': a.profile})
+    info.update(filters=list(graph.DEFAULT_FILTERS), bag='bag', versions=_versions())
+
+    def save_info(**kw):
+        info.update(kw)
+        (run / 'run.json').write_text(json.dumps(info, indent=2) + '\n')
+
+    save_info()
     cmd = [
-        sys.executable,
-        '-u',
-        '-m',
-        'balancin_bringup.launcher',
-        '--duration',
-        str(a.duration),
-        '--real-time-factor',
-        str(a.real_time_factor),
-        '--seed',
-        str(a.seed),
-        '--profile',
-        a.profile,
-        '--record',
-        str(bag),
-    ] + (['--lockstep'] if a.lockstep else [])
+        sys.executable, '-u', '-m', 'balancin_bringup.launcher', '--duration', str(a.duration),
+        '--real-time-factor', str(a.real_time_factor), '--seed', str(a.seed),
+        '--profile', a.profile, '--record', str(bag),
+    ] + (['--lockstep'] if a.lockstep else [])  # fmt: skip
     print('[balancin_demo] ' + ' '.join(cmd[2:]), flush=True)
     t0 = time.monotonic()
     rc = subprocess.call(cmd)
     t_graph = time.monotonic() - t0
-    info['graph_wall_s'] = round(t_graph, 2)
-    info['launcher_exit_code'] = rc
-    (run / 'run.json').write_text(json.dumps(info, indent=2) + '\n')
+    save_info(graph_wall_s=round(t_graph, 2), launcher_exit_code=rc)
     if not bag.exists():
         print(f'[balancin_demo] no bag was recorded (launcher exit {rc})', file=sys.stderr)
         return rc or 1
@@ -164,37 +164,16 @@ def main(argv=None) -> int:
         print(f'[balancin_demo] report failed: {exc}', file=sys.stderr)
         return 1
     t_rep = time.monotonic() - t1
-    info['report_wall_s'] = round(t_rep, 2)
-    (run / 'run.json').write_text(json.dumps(info, indent=2) + '\n')
-    latest = root / 'latest'
-    if latest.is_symlink() or not latest.exists():
-        tmp = root / '.latest.tmp'
-        if tmp.is_symlink():
-            tmp.unlink()
-        tmp.symlink_to(run.name)
-        os.replace(tmp, latest)
-    deg = 57.29577951308232
+    save_info(report_wall_s=round(t_rep, 2))
+    latest = _link_latest(root, run)
     print(f'[balancin_demo] graph {t_graph:.1f} s, report {t_rep:.1f} s (wall)')
-    for p, ch in m['chains'].items():
-        print(f'[balancin_demo] chain {p}: {headline(ch)}')
-        for label in ch['filters']:
-            e = ch.get(label)
-            if e and e.get('rms_error_rad') is not None:
-                within = e.get('fraction_within_3sigma')
-                print(
-                    f'[balancin_demo]   {label}: RMS {e["rms_error_rad"] * deg:.3f} deg, '
-                    f'{100 * within if within is not None else float("nan"):.1f} % within its '
-                    f'+/-3 sigma (Farrenkopf sigma {ch["farrenkopf_sigma_rad"] * deg:.3f} deg)'
-                )
-    print(f'[balancin_demo] bag complete: {"yes" if m["complete"] else "no"}')
-    if m['warning']:
-        print(f'[balancin_demo] warning: {m["warning"]}')
+    _summary(m)
     print(
         f'[balancin_demo] run directory: {run}\n  bag: {bag}\n  report: {run / "report.md"}\n'
         f'  metrics: {run / "metrics.json"}\n  latest: {latest} -> {run.name}',
         flush=True,
     )
-    return 0 if rc == 0 else rc
+    return rc
 
 
 if __name__ == '__main__':

@@ -1,32 +1,22 @@
 """Offline pipeline, no ROS: simulator -> IMU error model -> every filter, batched.
 
-One run (``run(Scenario)``) processes the data in chunks of ``chunk`` samples
-so memory stays flat for hours of data at 1 kHz:
+``run(Scenario)`` processes the data in chunks of ``chunk`` samples, so memory stays
+flat for hours at 1 kHz: the closed loop (``balancin_sim.batch.run_batch``), the
+measured gyro / specific force and true biases (``ImuErrorModel.generate_with_bias``),
+each filter of ``Scenario.filters`` (registry names, balancin_kf.kinds) through its
+compiled kernel (``balancin_kf.batch.estimator_batch``, equal to TiltEstimator.process,
+with the node's saturation rule), then running sums after the cut t >= ``cut``.
 
-1. ``balancin_sim.batch.run_batch``: the closed loop (equal to Simulation.run);
-2. ``ImuErrorModel.generate_with_bias``: measured gyro / specific force and
-   the true additive biases (equal to the streaming ``step``);
-3. ``balancin_kf.batch.estimator_batch`` for each filter (equal to
-   TiltEstimator.process), with the Kalman node's saturation rule;
-4. running sums of the metrics below, after the convergence cut t >= ``cut``.
+Metrics per filter, over the samples with a Result (e = estimate - truth, P the
+published covariance)::
 
-Filters (``Scenario.filters``): names of the filter registry
-(balancin_kf.kinds).  Each runs its compiled kernel on regular samples
-(balancin_kf.batch), or the streaming estimator where it has none.
-
-Metrics per filter (e = theta_hat - theta_true [rad], P the published
-covariance; samples where the estimator returned a Result)::
-
-    RMS      = sqrt(mean e^2)
-    NEES     = e^T P^-1 e over the kind's estimated states (Kind.states:
-               [theta, b], [theta, b, b_ay, b_az] for bias_kalman, theta alone
-               for complementary, whose bias is a constant it does not estimate)
+    RMS      = sqrt(mean e_theta^2)                      [rad]
+    NEES     = e^T P^-1 e over the kind's states (Kind.states)
     NIS      = nu^T S^-1 nu on updated samples (Kind.nis_dof)
     in3sigma = fraction with |e_theta| <= 3 sqrt(P_thth)
 
-b_true and b_a,true are the error model's total additive gyro-x and
-accelerometer y, z biases (static + instability + random walk); scale
-factor, nonlinearity and quantisation are errors the filters do not model,
+The true biases are the error model's total additive gyro-x and accelerometer y, z
+biases; scale factor, nonlinearity and quantisation are errors no filter models,
 and the NEES shows them.
 """
 
@@ -55,8 +45,7 @@ from balancin_sim.batch import run_batch
 from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import Simulation
 
-#: the filters a scenario runs by default: every registered kind, in registry order (a
-#: kind with run_span runs compiled, any other through the streaming estimator)
+#: the filters a scenario runs by default: every registered kind, in registry order
 FILTERS = tuple(KINDS)
 #: catalog overrides of a profile whose errors the 2-state filter models exactly
 #: (no accelerometer static bias, scale factor, nonlinearity or quantisation)
@@ -72,15 +61,10 @@ MATCHED = {
 
 
 def random_walk_biases(profile_name: str) -> dict:
-    """Overrides replacing every Gauss-Markov bias instability (sigma_b, tau) of
-    the profile by the random walk the filters model: tau = inf with the same
-    short-term PSD 2 sigma_b^2 / tau (noise.py), sigma_rw = sigma_b sqrt(2 / tau).
-
-    With MATCHED this makes the data follow the filters' process model exactly
-    (docs/estimation.md, "Matched model"): the GM's mean reversion over the
-    filters' bias memory (~50 s against tau = 100 s on the 3DM-GX1) is the one
-    difference left by MATCHED alone.
-    """
+    """Overrides replacing every Gauss-Markov bias instability (sigma_b, tau) of the
+    profile by the random walk the filters model, of the same short-term PSD
+    2 sigma_b^2 / tau: tau = inf, sigma_rw = sigma_b sqrt(2 / tau).  With MATCHED the
+    data then follow the filters' process model exactly (docs/estimation.md)."""
     profile = load_profile(profile_name)
     out = {}
     for sensor in ('gyro', 'accel'):
@@ -126,11 +110,7 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, d: dict) -> 'Scenario':
-        d = dict(d)
-        for k in ('filters', 'noise_scale'):
-            if k in d:
-                d[k] = tuple(d[k])
-        return cls(**d)
+        return cls(**{k: tuple(v) if k in ('filters', 'noise_scale') else v for k, v in d.items()})
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -138,13 +118,10 @@ class Scenario:
 
 def filter_noise_for(sc: Scenario, profile) -> FilterNoise:
     """FilterNoise of the profile at sc.rate, scaled by sc.noise_scale."""
-    base = filter_noise(profile, 1.0 / sc.rate)
-    sq, sr = sc.noise_scale
+    n = filter_noise(profile, 1.0 / sc.rate)
+    q, r = (math.sqrt(x) for x in sc.noise_scale)
     return dataclasses.replace(
-        base,
-        sigma_v=base.sigma_v * math.sqrt(sq),
-        sigma_u=base.sigma_u * math.sqrt(sq),
-        sigma_a=base.sigma_a * math.sqrt(sr),
+        n, sigma_v=n.sigma_v * q, sigma_u=n.sigma_u * q, sigma_a=n.sigma_a * r
     )
 
 
@@ -155,9 +132,8 @@ def make_estimator(name: str, noise: FilterNoise) -> TiltEstimator:
 
 def farrenkopf_sigma(noise: FilterNoise, g: float = STANDARD_GRAVITY) -> float:
     """Steady-state sqrt(P+_thth) [rad] at the level tilt std sigma_a / g."""
-    return math.sqrt(
-        steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_a / g, noise.dt).P_plus[0, 0]
-    )
+    ss = steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_a / g, noise.dt)
+    return math.sqrt(ss.P_plus[0, 0])
 
 
 @jit
@@ -215,34 +191,25 @@ def _nees2(e, bias, bias_true, p00, p01, p11, out):
 
 @jit
 def _nees_chol(P, err, ok, out):
-    """out[k] = err_k^T P_k^-1 err_k = |L_k^-1 err_k|^2 (P_k = L_k L_k^T, Cholesky)
-    where ok[k]; NaN where P_k is not positive definite."""
+    """out[k] = err_k^T P_k^-1 err_k = |y|^2 with L y = err_k (P_k = L L^T, Cholesky, row
+    by row with the forward substitution) where ok[k]; NaN where P_k is not positive
+    definite."""
     n = err.shape[1]
     L = np.empty((n, n))
     y = np.empty(n)
     for k in range(err.shape[0]):
         if not ok[k]:
             continue
-        good = True
+        q = 0.0
         for i in range(n):
             for j in range(i + 1):
                 acc = P[k, i, j]
                 for m in range(j):
                     acc -= L[i, m] * L[j, m]
-                if i == j:
-                    if not acc > 0.0:
-                        good = False
-                        break
-                    L[i, i] = math.sqrt(acc)
-                else:
+                if j < i:
                     L[i, j] = acc / L[j, j]
-            if not good:
-                break
-        if not good:
-            out[k] = math.nan
-            continue
-        q = 0.0
-        for i in range(n):
+                else:  # NaN when P_k is not positive definite: it propagates to out[k]
+                    L[i, i] = math.sqrt(acc) if acc > 0.0 else math.nan
             acc = err[k, i]
             for m in range(i):
                 acc -= L[i, m] * y[m]
@@ -301,106 +268,111 @@ def _drive(produce, consume, account, n_chunks: int, mode: str, chunk: int) -> N
             consume(*account(produce(i)))
 
 
-def run(sc: Scenario, overlap: bool = False, threads: int = 1) -> dict:
-    """Run the pipeline; returns metrics per filter, timings per stage [s],
-    counters, the Farrenkopf bound and (if trace_every) decimated traces.
+class _Filters:
+    """Every filter of a scenario over the chunks: its estimator, running sums
+    (``_sums_kernel``), decimated traces and time per stage [s]."""
 
-    ``overlap``: produce the next chunk on a second thread (True or 'thread') or in
-    a child process ('process'); ``threads`` > 1: run the filters of a chunk on
-    that many threads.  All give the same results bit for bit (each filter and
-    each stage keeps its chunk order).
+    def __init__(self, sc: Scenario, noise: FilterNoise, profile, threads: int):
+        self.sc = sc
+        self.ests = {k: make_estimator(k, noise) for k in sc.filters}
+        self.sums = {k: np.zeros(9) for k in sc.filters}
+        self.arange = as_axes(profile.accel.range) * SATURATION_FRACTION
+        self.timing = dict(simulator=0.0, imu=0.0, **{k: 0.0 for k in sc.filters}, metrics=0.0)
+        self.traces = {'t': [], 'theta': []}
+        for k in sc.filters:
+            self.traces.update({k: [], k + '_sigma': [], k + '_nees': []})
+        self.pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 else None
+        self.lock = threading.Lock()
+
+    def consume(self, s, w, f, bg, ba):
+        """Filter one chunk (s: simulator fields; w, f: measured gyro, specific force;
+        bg, ba: true biases), every filter at once on the pool if there is one."""
+        t, th, every = s['t'], s['theta'], self.sc.trace_every
+        sat = (np.abs(f[:, 1]) >= self.arange[1]) | (np.abs(f[:, 2]) >= self.arange[2])
+        first = next(iter(self.ests.values()))  # same noise and measurement: one prep for all
+        prep = prepare(first, t, w[:, 0], f[:, 1], f[:, 2], sat)
+        bias_true = np.ascontiguousarray(bg[:, 0])
+        jobs = [(k, prep, th, bias_true, ba) for k in self.ests]
+        if self.pool is None:
+            for job in jobs:
+                self._filter(*job)
+        else:  # each filter still runs its chunks in order
+            for fut in [self.pool.submit(self._filter, *job) for job in jobs]:
+                fut.result()
+        if every:
+            self.traces['t'].append(t[::every])
+            self.traces['theta'].append(th[::every])
+
+    def _filter(self, k, prep, th, bias_true, ba):
+        """One filter over one chunk, and its running sums."""
+        c0 = time.perf_counter()
+        est = self.ests[k]
+        r = estimator_batch(est, prep=prep)
+        c1 = time.perf_counter()
+        nees = nees_of(est.kind, r, th, bias_true, ba[:, 1:3])
+        _sums_kernel(
+            self.sums[k], r['accepted'], r['updated'], prep[0], self.sc.cut, r['theta'],
+            r['p00'], r['nis'], th, nees,
+        )  # fmt: skip
+        if every := self.sc.trace_every:
+            self.traces[k].append(r['theta'][::every] - th[::every])
+            self.traces[k + '_sigma'].append(np.sqrt(r['p00'][::every]))
+            self.traces[k + '_nees'].append(nees[::every])
+        with self.lock:
+            self.timing[k] += c1 - c0
+            self.timing['metrics'] += time.perf_counter() - c1
+
+    def result(self) -> dict:
+        """Metrics and counters per filter."""
+        return {
+            k: _sums_result(self.sums[k], KINDS[k].nees_dof, KINDS[k].nis_dof)
+            | {'counters': dict(est.counters), 'kind': est.kind}
+            for k, est in self.ests.items()
+        }
+
+
+def run(sc: Scenario, overlap: bool = False, threads: int = 1) -> dict:
+    """Run the pipeline; returns metrics per filter, timings per stage [s], counters,
+    the Farrenkopf bound and (if trace_every) decimated traces.
+
+    ``overlap``: produce the next chunk on a second thread (True or 'thread') or in a
+    child process ('process'); ``threads`` > 1: run the filters of a chunk on that
+    many threads.  All give the same results bit for bit (each filter and each stage
+    keeps its chunk order).
     """
     mode = overlap_mode(overlap)
     profile = load_profile(sc.profile, sc.overrides or None)
     params = SeesawParams(disturbance_std=sc.disturbance_std, disturbance_seed=sc.seed)
     sim = Simulation(params=params, output_rate=sc.rate, imu_offset=sc.imu_offset)
-    dt = 1.0 / sc.rate
-    imu = ImuErrorModel(profile, dt, seed=sc.seed)
+    imu = ImuErrorModel(profile, 1.0 / sc.rate, seed=sc.seed)
     noise = filter_noise_for(sc, profile)
-    ests = {k: make_estimator(k, noise) for k in sc.filters}
-    sums = {k: np.zeros(9) for k in sc.filters}
-    arange = as_axes(profile.accel.range) * SATURATION_FRACTION
-    timing = dict(simulator=0.0, imu=0.0, **{k: 0.0 for k in sc.filters}, metrics=0.0)
-    traces = {'t': [], 'theta': []}
-    for k in sc.filters:
-        traces.update({k: [], k + '_sigma': [], k + '_nees': []})
+    filters = _Filters(sc, noise, profile, threads)
     n_total = int(round(sc.duration * sc.rate))
     sizes = [min(sc.chunk, n_total - d) for d in range(0, n_total, sc.chunk)]
+    fields = ('t', 'theta', 'imu_gyro', 'imu_specific_force')
 
     def produce(i):
         """Chunk i of simulator + IMU (only ever called in chunk order)."""
         c0 = time.perf_counter()
-        s = run_batch(
-            sim,
-            sizes[i] / sc.rate,
-            include_initial=(i == 0),
-            fields=('t', 'theta', 'imu_gyro', 'imu_specific_force'),
-        )
+        s = run_batch(sim, sizes[i] / sc.rate, include_initial=(i == 0), fields=fields)
         c1 = time.perf_counter()
         w, f, bg, ba = imu.generate_with_bias(s['imu_gyro'], s['imu_specific_force'])
         return s, w, f, bg, ba, c1 - c0, time.perf_counter() - c1
 
-    def filter_one(k, est, prep, th, bias_true, ba):
-        """One filter over one chunk, and its running sums."""
-        c3 = time.perf_counter()
-        r = estimator_batch(est, prep=prep)
-        c4 = time.perf_counter()
-        nees = nees_of(est.kind, r, th, bias_true, ba[:, 1:3])
-        _sums_kernel(
-            sums[k], r['accepted'], r['updated'], prep[0], sc.cut, r['theta'], r['p00'],
-            r['nis'], th, nees,
-        )  # fmt: skip
-        if sc.trace_every:
-            sl = slice(0, None, sc.trace_every)
-            traces[k].append(r['theta'][sl] - th[sl])
-            traces[k + '_sigma'].append(np.sqrt(r['p00'][sl]))
-            traces[k + '_nees'].append(nees[sl])
-        with timing_lock:
-            timing[k] += c4 - c3
-            timing['metrics'] += time.perf_counter() - c4
-
-    def consume(s, w, f, bg, ba):
-        t, th = s['t'], s['theta']
-        sat = (np.abs(f[:, 1]) >= arange[1]) | (np.abs(f[:, 2]) >= arange[2])
-        first = next(iter(ests.values()))  # same noise and measurement: one prep for all
-        prep = prepare(first, t, w[:, 0], f[:, 1], f[:, 2], sat)
-        bias_true = np.ascontiguousarray(bg[:, 0])
-        jobs = [(k, est, prep, th, bias_true, ba) for k, est in ests.items()]
-        if filter_pool is None:
-            for job in jobs:
-                filter_one(*job)
-        else:  # every filter of this chunk at once; each keeps its chunk order
-            for fut in [filter_pool.submit(filter_one, *job) for job in jobs]:
-                fut.result()
-        if sc.trace_every:
-            traces['t'].append(t[:: sc.trace_every])
-            traces['theta'].append(th[:: sc.trace_every])
-
     def account(item):
-        timing['simulator'] += item[5]
-        timing['imu'] += item[6]
+        filters.timing['simulator'] += item[5]
+        filters.timing['imu'] += item[6]
         return item[:5]
 
-    filter_pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 else None
-    timing_lock = threading.Lock()
     try:
-        _drive(produce, consume, account, len(sizes), mode, sc.chunk)
+        _drive(produce, filters.consume, account, len(sizes), mode, sc.chunk)
     finally:
-        if filter_pool is not None:
-            filter_pool.shutdown()
-    out = dict(
-        scenario=sc.to_dict(),
-        samples=n_total + 1,
-        timing=timing,
-        farrenkopf_sigma=farrenkopf_sigma(noise),
-        filters={
-            k: _sums_result(sums[k], KINDS[k].nees_dof, KINDS[k].nis_dof)
-            | {'counters': dict(ests[k].counters), 'kind': ests[k].kind}
-            for k in sc.filters
-        },
-    )
+        if filters.pool is not None:
+            filters.pool.shutdown()
+    out = dict(scenario=sc.to_dict(), samples=n_total + 1, timing=filters.timing)
+    out.update(farrenkopf_sigma=farrenkopf_sigma(noise), filters=filters.result())
     if sc.trace_every:
-        out['traces'] = {k: np.concatenate(v) for k, v in traces.items()}
+        out['traces'] = {k: np.concatenate(v) for k, v in filters.traces.items()}
     return out
 
 
@@ -417,21 +389,13 @@ def main(argv=None) -> int:
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--matched', action='store_true', help='profile overrides MATCHED')
     ap.add_argument(
-        '--overlap',
-        nargs='?',
-        const='thread',
-        choices=('serial', 'thread', 'process'),
-        default='serial',
-        help='simulate/corrupt the next chunk on a second thread (--overlap, as before, or '
-        '--overlap thread) or in a child process (--overlap process)',
-    )
+        '--overlap', nargs='?', const='thread', choices=('serial', 'thread', 'process'),
+        default='serial', help='produce the next chunk on a second thread (bare --overlap, '
+        'or --overlap thread) or in a child process (--overlap process)',
+    )  # fmt: skip
     a = ap.parse_args(argv)
     sc = Scenario(
-        duration=a.duration,
-        rate=a.rate,
-        profile=a.profile,
-        seed=a.seed,
-        overrides=MATCHED if a.matched else {},
+        a.duration, a.rate, a.profile, overrides=MATCHED if a.matched else {}, seed=a.seed
     )
     run(Scenario(duration=1.0, rate=a.rate))  # compile / warm up
     t0 = time.perf_counter()

@@ -1,32 +1,21 @@
-"""balancin_report: a recorded run -> plots, metrics.json and report.md.
+"""balancin_report: a recorded run -> plots, metrics.json and report.md (no rclpy).
 
-``python -m balancin_bringup.report BAG_DIR --out RUN_DIR [--settle S] [--force]``
+A *chain* is every topic prefix P with ``P imu/data_raw`` in the bag (``/``, ``/gx1/``).
+Per chain, against the ground truth interpolated at each stamp, after the convergence
+cut t >= t0 + ``--settle`` (10 s, or half a shorter run):
 
-Pure (rosbags + numpy + matplotlib Agg, no rclpy).  A *chain* is every topic
-prefix P with ``P imu/data_raw`` in the bag (``/`` for the default graph,
-``/gx1/`` for a namespaced one).  Per chain, against the simulator's
-``balancin/ground_truth`` (interpolated at each stamp):
+* theta_M = atan2(f_y, f_z) and the gyro integration theta_true(t0) + sum omega_x dt;
+* a row per filter of the run (balancin_kf.kinds) and per external estimator (any
+  other sensor_msgs/Imu with an orientation, theta = 2 atan2(q_x, q_w)): RMS and max
+  of e = theta_hat - theta_true [rad], RMS / Farrenkopf sigma, fraction within +-3 sigma
+  and tilt NEES e^2 / P_thth of the published variance, latency (receive time of the
+  estimate minus that of the truth of the same stamp), bias errors; the course
+  filter's innovations and NIS reconstructed, and its NIS from /diagnostics;
+* per topic: messages, lost ones (stamp gaps) and what its publisher says it sent.
 
-* theta_M = atan2(f_y, f_z) of imu/data_raw, the pure gyro integration
-  (theta_true(t0) + sum of omega_x dt, bias not removed), the Kalman estimate
-  (``P balancin/estimate``) with sigma = sqrt(orientation_covariance[0]) of
-  ``P imu/data``, the complementary estimate (``P complementary/...``);
-* metrics after the convergence cut t >= t0 + ``--settle`` (default 10 s, or
-  half the run if shorter than 2x that): RMS and max |error|, the Farrenkopf
-  steady-state sigma for the chain's profile (balancin_kf.farrenkopf with
-  balancin_kf.noise.filter_noise at the measured dt) and RMS / sigma, bias
-  error (imu/gyro_bias - imu/gyro_bias_true), innovations theta_M - theta_pred
-  and their normalised square (reconstructed from consecutive estimates, the
-  gyro and the published covariance), the KF's own mean NIS from /diagnostics;
-* per topic: messages, lost messages (gaps in the stamp sequence at the median
-  period), and the pipeline latency: wall receive time (recv_times.csv) of the
-  estimate minus that of the ground truth with the same stamp.
-
-Profile of a chain: ``run.json`` next to the bag (``{"chains": {"/gx1/": "3dm_gx1"}}``
-or ``{"profile": ...}``), else a namespace equal to a catalog name, else 3dm_gx1.
-Bad input (missing/corrupt bag, no IMU topic, unknown --chains) exits 1 with
-the reason and writes nothing; outputs are built in a temporary directory and
-moved into RUN_DIR only when complete.
+A chain's profile: ``run.json`` beside the bag (``{"chains": {"/gx1/": ...}}`` or
+``{"profile": ...}``), else a namespace equal to a catalog name, else 3dm_gx1.  Bad
+input exits 1 with the reason and writes nothing (files move into RUN_DIR whole).
 """
 
 from __future__ import annotations
@@ -37,6 +26,7 @@ import math
 import shutil
 import sys
 import tempfile
+from operator import attrgetter
 from pathlib import Path
 
 import numpy as np
@@ -54,24 +44,16 @@ from balancin_kf.noise import filter_noise
 
 RAW = graph.IMU_RAW.name
 TRUTH = graph.GROUND_TRUTH.name
-
+IMU_TYPE = graph.IMU_RAW.type_name
 DEFAULT_PROFILE = '3dm_gx1'
-OUTPUTS = (
-    'metrics.json',
-    'report.md',
-    'theta.png',
-    'error.png',
-    'bias.png',
-    'innovation.png',
-    'chains.png',
-)
+OUTPUTS = ('metrics.json', 'report.md', 'theta.png', 'error.png', 'bias.png')
+OUTPUTS += ('innovation.png', 'chains.png')
 #: written when the chain has a bias-aware filter and the accelerometer-bias truth
 ACCEL_BIAS_PNG = 'accel_bias.png'
 #: largest |theta_replay - theta_published| [rad] for the replayed covariance to be used
 REPLAY_TOLERANCE = 1e-6
 #: a filter whose fraction within +-3 sigma is below this gets an explanation
 IN3SIGMA_FLOOR = 0.97
-IMU_TYPE = graph.IMU_RAW.type_name
 #: plot colours of external estimators, in turn (those of no filter kind)
 EXTERNAL_COLORS = ('tab:brown', 'tab:red', 'tab:olive', 'tab:pink', 'gold', 'navy', 'teal')
 #: largest | |q| - 1 | of an external estimate's quaternion that is still used
@@ -80,6 +62,14 @@ UNIT_TOLERANCE = 1e-3
 REJECT_REASONS = ('no_orientation', 'nonfinite', 'non_unit_quaternion', 'no_truth')
 #: an estimate whose usable samples end/start more raw periods than this inside the run
 GAP_PERIODS = 10
+DEG = 180.0 / math.pi
+MG = 1e3 / STANDARD_GRAVITY  # m/s^2 -> mg
+NAN = float('nan')
+
+_RAW_FIELDS = tuple(
+    attrgetter(f) for f in ('angular_velocity.x', 'linear_acceleration.y', 'linear_acceleration.z')
+)
+_VECTOR_YZ = (attrgetter('vector.y'), attrgetter('vector.z'))
 
 
 class ReportError(Exception):
@@ -89,25 +79,32 @@ class ReportError(Exception):
 _t = header_seconds
 
 
-def _series(msgs, fn):
-    if not msgs:
-        return np.zeros(0), np.zeros(0)
-    t = np.array([_t(m) for _, m in msgs])
-    v = np.array([fn(m) for _, m in msgs], dtype=float)
-    return t, v
+def _series(msgs, *fields):
+    """(stamps [s], one float array per field getter) of (recv, msg) pairs."""
+    t = np.array([_t(m) for _, m in msgs], dtype=float)
+    return (t, *(np.array([f(m) for _, m in msgs], dtype=float) for f in fields))
+
+
+def _theta_series(msgs):
+    """(stamps [s], theta [rad]) of JointState messages."""
+    return _series(msgs, lambda m: m.position[0])
 
 
 def _rms(x):
     x = np.asarray(x, float)
     x = x[np.isfinite(x)]
-    return float(np.sqrt(np.mean(x * x))) if len(x) else float('nan')
+    return float(np.sqrt(np.mean(x * x))) if len(x) else NAN
+
+
+def _mean(x) -> float:
+    return float(np.mean(x)) if len(x) else NAN
 
 
 def lost_messages(stamps) -> tuple[int, float]:
     """(lost, nominal period): gaps > 1.5 periods of the median stamp step."""
     t = np.sort(np.asarray(stamps, float))
     if len(t) < 3:
-        return 0, float('nan')
+        return 0, NAN
     d = np.diff(t)
     period = float(np.median(d))
     if not period > 0:
@@ -123,13 +120,9 @@ def latency_ms(r_est: dict, r_truth: dict) -> dict | None:
     if not common:
         return None
     lat = np.array([r_est[k] - r_truth[k] for k in common]) * 1e-6
-    return {
-        'samples': len(lat),
-        'mean': float(lat.mean()),
-        'p50': float(np.percentile(lat, 50)),
-        'p95': float(np.percentile(lat, 95)),
-        'max': float(lat.max()),
-    }
+    p50, p95 = np.percentile(lat, (50, 95))
+    stats = dict(mean=lat.mean(), p50=p50, p95=p95, max=lat.max())
+    return {'samples': len(lat)} | {k: float(v) for k, v in stats.items()}
 
 
 def chain_prefixes(topics) -> list[str]:
@@ -157,18 +150,19 @@ def filter_prefixes(run: dict, chain: str) -> list[tuple[str, str]]:
     return [(kind, chain + prefix) for kind, _, prefix in graph.filter_places(filters)]
 
 
-def _labels(s: dict) -> list[str]:
-    """The filter labels present in a chain's plot series, main filter first."""
-    return [k for k in s.get('filters', ()) if k in s]
+def chain_profile(prefix: str, run: dict) -> str:
+    chains = run.get('chains') or {}
+    for key in (prefix, prefix.strip('/'), '/' + prefix.strip('/') + '/'):
+        if key in chains:
+            return chains[key]
+    ns = prefix.strip('/')
+    return ns if ns in profile_names() else run.get('profile') or DEFAULT_PROFILE
 
 
+# --------------------------------------------------------------------------- delivery
 def _last_status(diagnostics) -> dict[str, dict]:
     """status name -> its last key/values (the final report a node publishes when it stops)."""
-    last: dict[str, dict] = {}
-    for _, arr in diagnostics:
-        for st in arr.status:
-            last[st.name] = {k.key: k.value for k in st.values}
-    return last
+    return {st.name: {k.key: k.value for k in st.values} for _, a in diagnostics for st in a.status}
 
 
 def final_counts(diagnostics, kind: str = 'published') -> dict[str, int]:
@@ -176,32 +170,34 @@ def final_counts(diagnostics, kind: str = 'published') -> dict[str, int]:
     return _counts(_last_status(diagnostics), kind)
 
 
-def _counts(last: dict[str, dict], kind: str) -> dict[str, int]:
-    sent: dict[str, int] = {}
-    for kv in last.values():
+def _keyed(last: dict[str, dict], kind: str):
+    """(status name, topic, count) of every ``<kind>.<topic>`` key of the last statuses."""
+    for name, kv in last.items():
         for key, value in kv.items():
             if key.startswith(kind + '.'):
-                topic = key[len(kind) + 1 :]
-                sent[topic] = max(sent.get(topic, 0), int(value))
+                yield name, key[len(kind) + 1 :], int(value)
+
+
+def _counts(last: dict[str, dict], kind: str) -> dict[str, int]:
+    sent: dict[str, int] = {}
+    for _, topic, n in _keyed(last, kind):
+        sent[topic] = max(sent.get(topic, 0), n)
     return sent
 
 
 def reader_counts(diagnostics) -> dict[str, tuple[str, int]]:
-    """'<status> <- <topic>' -> (topic, messages that node's reader says it received)."""
+    """'<node> <- <topic>' -> (topic, messages that node's reader says it received)."""
     return {label: (t, got) for label, t, got, _ in _reader_rows(_last_status(diagnostics))}
 
 
 def _reader_rows(last: dict[str, dict]):
-    """(label '<status> <- <topic>', topic, received, missing) per graph reader; missing:
-    the input samples that node found missing from its input's stamps (``input_missing``,
+    """(label '<node> <- <topic>', topic, received, missing) per graph reader; missing: the
+    input samples that node found missing from its input's stamps (``input_missing``,
     whatever lost them), None if it does not say."""
-    for name, kv in last.items():
-        missing = kv.get('input_missing')
-        for key, value in kv.items():
-            if key.startswith('received.'):
-                topic = key[len('received.') :]
-                label = f'{name.split(":")[0]} <- {topic}'
-                yield label, topic, int(value), None if missing is None else int(missing)
+    for name, topic, n in _keyed(last, 'received'):
+        missing = last[name].get('input_missing')
+        label = f'{name.split(":")[0]} <- {topic}'
+        yield label, topic, n, None if missing is None else int(missing)
 
 
 def _not_final(last: dict[str, dict]) -> list[str]:
@@ -217,18 +213,17 @@ def _not_final(last: dict[str, dict]) -> list[str]:
 
 
 def delivery_check(rd, data) -> dict:
-    """Sent (final /diagnostics counts) against recorded, per topic; the shortfalls;
-    the nodes whose final report is not in the bag."""
+    """Sent (final /diagnostics counts) against recorded, per topic and per graph reader
+    (what each filter / IMU node took of its input); the shortfalls; the nodes whose
+    final report is not in the bag."""
     last = _last_status(data.get(graph.DIAGNOSTICS.name, []))
     sent = _counts(last, 'published')
-    per_topic, shortfall = {}, {}
+    per_topic, readers, shortfall = {}, {}, {}
     for topic, n in sorted(sent.items()):
         got = len(data.get(topic, []))
         per_topic[topic] = {'sent': n, 'recorded': got, 'lost': n - got}
         if got < n:
             shortfall[topic] = per_topic[topic]
-    # the graph's own readers: what each filter / IMU node took of its input
-    readers = {}
     for label, topic, got, missing in sorted(_reader_rows(last), key=lambda r: r[0]):
         if topic not in sent:
             continue
@@ -237,123 +232,128 @@ def delivery_check(rd, data) -> dict:
         readers[label] = {'sent': n, 'received': got, 'lost': n - got, **extra}
         if got < n:
             shortfall[label] = {'sent': n, 'recorded': got, 'lost': n - got, **extra}
-    return {
-        'sent': per_topic,
-        'readers': readers,
-        'shortfall': shortfall,
-        'not_final': _not_final(last),
-    }
+    return dict(sent=per_topic, readers=readers, shortfall=shortfall, not_final=_not_final(last))
 
 
-def chain_profile(prefix: str, run: dict) -> str:
-    chains = run.get('chains') or {}
-    for key in (prefix, prefix.strip('/'), '/' + prefix.strip('/') + '/'):
-        if key in chains:
-            return chains[key]
-    ns = prefix.strip('/')
-    if ns in profile_names():
-        return ns
-    return run.get('profile') or DEFAULT_PROFILE
+def _warn(metrics: dict, text: str) -> None:
+    """Append ``text`` to the metrics' warning."""
+    metrics['warning'] = f'{metrics["warning"]}; {text}' if metrics['warning'] else text
 
 
-def accel_bias_check(data, kind, chain, prefix, raw, est, profile, t_cut):
-    """(metrics, plot series) of a bias-aware filter's accelerometer-bias
-    estimate against ``imu/accel_bias_true``, or None if either is missing.
+def _delivery_warnings(metrics: dict, delivery: dict) -> None:
+    """Mark the bag not complete, with the reason, for shortfalls, missing final counts
+    and nodes whose final report is not in the bag."""
+    why = []
+    if delivery['shortfall']:
+        why.append('messages lost: ' + '; '.join(
+            f'{t}: {d["recorded"]} of {d["sent"]} '
+            + ('received by that node' if ' <- ' in t else 'in the bag')
+            + (f' ({d["missing"]} missing from its stamps)' if 'missing' in d else '')
+            for t, d in delivery['shortfall'].items()
+        ))  # fmt: skip
+    elif not delivery['sent']:
+        why.append('no final published counts in /diagnostics: delivery cannot be checked '
+                   '(the publishers were not stopped before the recorder?)')  # fmt: skip
+    if delivery['not_final']:
+        why.append(f'final /diagnostics of {", ".join(delivery["not_final"])} not in the bag: '
+                   'their counts, from an earlier report, are a lower bound')  # fmt: skip
+    for text in why:
+        _warn(metrics, text)
+    metrics['complete'] = metrics['complete'] and not why
 
-    Error e = b_hat - b_true per axis (y, z) after the cut [m/s^2]; sigma from
-    a replay of the raw IMU (replay.py), used only if its tilt matches the
-    published one within REPLAY_TOLERANCE."""
+
+def _topic_table(topics, data) -> dict:
+    """topic -> type, messages and, for stamped topics, lost messages and nominal period."""
+    out = {}
+    for topic, info in sorted(topics.items()):
+        msgs = data.get(topic, [])
+        out[topic] = {'type': info.msgtype, 'messages': len(msgs)}
+        if msgs and bagio.stamp_kind(info.msgtype) == 'header' and topic != graph.DIAGNOSTICS.name:
+            lost, period = lost_messages([_t(m) for _, m in msgs])
+            out[topic].update(lost=lost, nominal_period_s=period)
+    return out
+
+
+# --------------------------------------------------------------------------- accelerometer bias
+def accel_bias_check(data, kind: str, prefix: str, ctx: dict, est):
+    """(metrics, plot series) of a bias-aware filter's accelerometer-bias estimate
+    against the chain's ``imu/accel_bias_true``, or None if either is missing.
+
+    Error e = b_hat - b_true per axis (y, z) after the cut [m/s^2, reported in mg];
+    sigma from a replay of the raw IMU (:func:`_replayed_sigma`)."""
     est_msgs = data.get(prefix + graph.ACCEL_BIAS.name, [])
-    true_msgs = data.get(chain + graph.ACCEL_BIAS_TRUE.name, [])
+    true_msgs = data.get(ctx['chain'] + graph.ACCEL_BIAS_TRUE.name, [])
     if not est_msgs or not true_msgs:
         return None
-    tb, by = _series(est_msgs, lambda m: m.vector.y)
-    _, bz = _series(est_msgs, lambda m: m.vector.z)
-    tt, ty = _series(true_msgs, lambda m: m.vector.y)
-    _, tz = _series(true_msgs, lambda m: m.vector.z)
-    b_hat = np.column_stack([by, bz])
-    b_true = np.column_stack([np.interp(tb, tt, ty), np.interp(tb, tt, tz)])
-    err = b_hat - b_true
-    late = tb >= t_cut
-    mg = 1e3 / STANDARD_GRAVITY
+    tb, *b = _series(est_msgs, *_VECTOR_YZ)
+    tt, *bt = _series(true_msgs, *_VECTOR_YZ)
+    b_hat = np.column_stack(b)
+    b_true = np.column_stack([np.interp(tb, tt, v) for v in bt])
+    t_cut = ctx['t_cut']
+    err, late = b_hat - b_true, tb >= t_cut
     out = {
-        'rms_error_mg': [_rms(err[late, i]) * mg for i in (0, 1)],
-        'final_error_mg': [float(err[-1, i]) * mg for i in (0, 1)],
-        'true_mean_mg': [float(np.mean(b_true[late, i])) * mg for i in (0, 1)]
-        if late.any()
-        else None,
+        'rms_error_mg': [_rms(e) * MG for e in err[late].T],
+        'final_error_mg': (err[-1] * MG).tolist(),
+        'true_mean_mg': [float(np.mean(v)) * MG for v in b_true[late].T] if late.any() else None,
     }
     series = {'t': tb, 'b': b_hat, 'true': b_true, 't_cut': t_cut, 'kind': kind}
+    sigma = _replayed_sigma(kind, ctx['profile'], ctx['raw'], est, tb, out)
+    if sigma is not None:
+        series['sigma'] = sigma
+        out['fraction_within_3sigma'] = (np.abs(err[late]) <= 3.0 * sigma[late]).mean(0).tolist()
+        out['final_sigma_mg'] = (sigma[-1] * MG).tolist()
+    return out, series
+
+
+def _replayed_sigma(kind, profile, raw, est, tb, out: dict):
+    """sigma (N, 2) [m/s^2] of the accelerometer biases at ``tb`` from a replay of the raw
+    IMU ``raw`` = (t, omega_x, f_y, f_z) through the same core (replay.py); None when the
+    replay fails or its tilt differs from the published ``est`` = (t, theta) by more
+    than REPLAY_TOLERANCE (the figures go into ``out``)."""
     tr, wx, fy, fz = raw
     try:
         r = replay(kind, profile, tr, wx, fy, fz)
     except Exception as exc:  # noqa: BLE001 - unknown profile, degenerate data: no sigma
         out['replay_error'] = str(exc)
-        return out, series
+        return None
     te, the = est
     ok = r['accepted']
-    diff = np.interp(te, tr[ok], r['theta'][ok]) - the
-    out['replay_max_theta_diff_rad'] = float(np.max(np.abs(diff))) if len(diff) else float('nan')
+    diff = np.abs(np.interp(te, tr[ok], r['theta'][ok]) - the)
+    out['replay_max_theta_diff_rad'] = float(diff.max()) if len(diff) else NAN
     if not out['replay_max_theta_diff_rad'] <= REPLAY_TOLERANCE:
-        return out, series
-    var = np.diagonal(r['P_full'], axis1=1, axis2=2)[:, 2:4]
-    sigma = np.column_stack([np.interp(tb, tr[ok], np.sqrt(var[ok, i])) for i in (0, 1)])
-    series['sigma'] = sigma
-    inside = np.abs(err[late]) <= 3.0 * sigma[late]
-    out['fraction_within_3sigma'] = [float(np.mean(inside[:, i])) for i in (0, 1)]
-    out['final_sigma_mg'] = [float(sigma[-1, i]) * mg for i in (0, 1)]
-    return out, series
+        return None
+    var = np.diagonal(r['P_full'], axis1=1, axis2=2)[ok, 2:4]
+    return np.column_stack([np.interp(tb, tr[ok], np.sqrt(v)) for v in var.T])
 
 
 # --------------------------------------------------------------------------- external estimators
-def quaternion_theta(qx, qw):
-    """Tilt [rad] of orientation quaternions: the rotation about x (imu_link's pivot axis),
-    2 atan2(q_x, q_w), wrapped to (-pi, pi]."""
-    return wrap_angle(2.0 * np.arctan2(qx, qw))
-
-
-def wrap_angle(a):
+def _wrap(a):
     """Angles [rad] wrapped to (-pi, pi]."""
     return math.pi - np.mod(math.pi - np.asarray(a, float), 2.0 * math.pi)
 
 
 def own_imu_topics(topics, prefixes, run: dict) -> set[str]:
-    """The graph's own Imu topics: every ``imu/data_raw``, ``balancin/ground_truth/imu``,
-    and each filter's ``imu/data`` under a chain prefix and a filter prefix (of the run's
-    filters or any kind) or beside a ``balancin/estimate`` (bags of older layouts)."""
+    """The graph's own Imu topics: every ``imu/data_raw`` and ``balancin/ground_truth/imu``,
+    and ``imu/data`` under a chain prefix and the output prefix of one of the run's
+    filters or of any kind."""
     filters = [*(run.get('filters') or graph.DEFAULT_FILTERS), *KINDS]
     places = {pfx for _, _, pfx in graph.filter_places(filters)}
-    under = {p + f for p in prefixes for f in places}
-    own = set()
-    for t in topics:
-        base = t[: -len(graph.IMU_FILTERED.name)]
-        if t.endswith(('/' + RAW, '/' + graph.GROUND_TRUTH_IMU.name)):
-            own.add(t)
-        elif t.endswith('/' + graph.IMU_FILTERED.name) and (
-            base in under or base + graph.ESTIMATE.name in topics
-        ):
-            own.add(t)
-    return own
+    filtered = {p + f + graph.IMU_FILTERED.name for p in prefixes for f in places}
+    ends = ('/' + RAW, '/' + graph.GROUND_TRUTH_IMU.name)
+    return {t for t in topics if t.endswith(ends) or t in filtered}
 
 
-def _carries_orientation(msgs) -> bool:
-    """Any message with an orientation: covariance[0] != -1 (REP-145) and q not all zero."""
-    for _, m in msgs:
-        q = m.orientation
-        if m.orientation_covariance[0] != -1.0 and any(v != 0.0 for v in (q.x, q.y, q.z, q.w)):
-            return True
-    return False
-
-
-def _absolute(topic: str) -> str:
-    return topic if topic.startswith('/') else '/' + topic
+def _has_orientation(m) -> bool:
+    """An orientation in an Imu message: covariance[0] != -1 (REP-145), q not all zero."""
+    q = m.orientation
+    return m.orientation_covariance[0] != -1.0 and any(v != 0.0 for v in (q.x, q.y, q.z, q.w))
 
 
 def estimator_topics(topics, data, prefixes, run: dict, named=()) -> list[tuple[str, bool]]:
-    """(topic, named) of each external estimator: the ``--estimator`` topics (named, in
-    their order), then every other Imu topic that carries an orientation and is not one
-    of the graph's own (:func:`own_imu_topics`)."""
-    named = list(dict.fromkeys(_absolute(t) for t in named or ()))
+    """(topic, named) of each external estimator: the ``--estimator`` topics (named, made
+    absolute, in their order), then every other Imu topic that carries an orientation
+    and is not one of the graph's own (:func:`own_imu_topics`)."""
+    named = list(dict.fromkeys(t if t.startswith('/') else '/' + t for t in named or ()))
     own = own_imu_topics(topics, prefixes, run)
     found = [
         t
@@ -361,7 +361,7 @@ def estimator_topics(topics, data, prefixes, run: dict, named=()) -> list[tuple[
         if info.msgtype == IMU_TYPE
         and t not in own
         and t not in named
-        and _carries_orientation(data.get(t, []))
+        and any(_has_orientation(m) for _, m in data.get(t, []))
     ]
     return [(t, True) for t in named] + [(t, False) for t in found]
 
@@ -383,12 +383,9 @@ def external_color(i: int) -> str:
 def _estimate_samples(msgs, tt):
     """(stamp [s], theta [rad], published variance of theta [rad^2], reason) per message;
     reason 0 = usable, else 1 + the index in REJECT_REASONS of its first failed check."""
-    t = np.array([_t(m) for _, m in msgs])
-    q = np.array(
-        [(m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w) for _, m in msgs],
-        dtype=float,
-    ).reshape(-1, 4)
-    var = np.array([m.orientation_covariance[0] for _, m in msgs], dtype=float)
+    quaternion = (attrgetter(f'orientation.{a}') for a in 'xyzw')
+    t, *q, var = _series(msgs, *quaternion, lambda m: m.orientation_covariance[0])
+    q = np.column_stack(q)
     with np.errstate(invalid='ignore', over='ignore'):
         checks = (
             var == -1.0,  # REP-145: no orientation
@@ -396,7 +393,7 @@ def _estimate_samples(msgs, tt):
             ~(np.abs(np.linalg.norm(q, axis=1) - 1.0) <= UNIT_TOLERANCE),
             (t < tt[0]) | (t > tt[-1]),  # no ground truth to interpolate
         )
-        theta = quaternion_theta(q[:, 0], q[:, 3])
+        theta = _wrap(2.0 * np.arctan2(q[:, 0], q[:, 3]))  # rotation about x (pivot axis)
     why = np.zeros(len(t), dtype=int)
     for code, bad in enumerate(checks, 1):
         why[(why == 0) & bad] = code
@@ -415,9 +412,19 @@ def _span(t, ctx: dict) -> dict:
     return out
 
 
+def _error_figures(err, late, bound: float) -> dict:
+    """RMS and max |error| [rad] after the cut, and RMS over the Farrenkopf sigma."""
+    rms = _rms(err[late])
+    return {
+        'rms_error_rad': rms,
+        'max_abs_error_rad': float(np.max(np.abs(err[late]))) if late.any() else NAN,
+        'rms_over_farrenkopf': rms / bound if bound > 0 else NAN,
+    }
+
+
 def _sigma_checks(err, var, late) -> dict:
-    """Fraction of |error| within +-3 sigma and tilt NEES over the samples after the cut
-    whose published variance [rad^2] is finite and > 0 (none: no such keys)."""
+    """Fraction of |error| within +-3 sigma and tilt NEES e^2 / var over the samples after
+    the cut whose published variance [rad^2] is finite and > 0 (none: no such keys)."""
     with np.errstate(invalid='ignore'):
         has = late & np.isfinite(var) & (var > 0.0)
     out = {'covariance_samples': int(has.sum())}
@@ -440,8 +447,8 @@ def score_estimator(topic: str, msgs, ctx: dict, r_est: dict) -> tuple[dict, dic
         return row, None
     t, theta, var, why = _estimate_samples(msgs, ctx['tt'])
     row['lost'] = lost_messages(t[np.isfinite(t)])[0]
-    row['rejected'] = {k: int(np.sum(why == i)) for i, k in enumerate(REJECT_REASONS, 1)}
-    row['rejected'] = {k: n for k, n in row['rejected'].items() if n}
+    rejected = {k: int(np.sum(why == i)) for i, k in enumerate(REJECT_REASONS, 1)}
+    row['rejected'] = {k: n for k, n in rejected.items() if n}
     ok = why == 0
     late = ok & (t >= ctx['t_cut'])
     row.update(usable=int(ok.sum()), scored=int(late.sum()))
@@ -456,13 +463,9 @@ def score_estimator(topic: str, msgs, ctx: dict, r_est: dict) -> tuple[dict, dic
     if not late.any():
         row['error'] = f'no usable sample after the convergence cut at {ctx["t_cut"]:.3g} s'
         return row, None
-    err = np.full(len(t), np.nan)
-    err[ok] = wrap_angle(theta[ok] - np.interp(t[ok], ctx['tt'], ctx['th']))
-    row['rms_error_rad'] = _rms(err[late])
-    row['max_abs_error_rad'] = float(np.max(np.abs(err[late])))
-    b = ctx['bound']
-    row['rms_over_farrenkopf'] = row['rms_error_rad'] / b if b > 0 else float('nan')
-    row.update(_sigma_checks(err, var, late))
+    err = np.full(len(t), NAN)
+    err[ok] = _wrap(theta[ok] - np.interp(t[ok], ctx['tt'], ctx['th']))
+    row.update(_error_figures(err, late, ctx['bound']), **_sigma_checks(err, var, late))
     return row, {'t': t[ok], 'theta': theta[ok], 'err': err[ok]}
 
 
@@ -478,378 +481,346 @@ def score_estimators(found, data, ctx: dict, recv: dict, first_color: int = 0):
             row, s = {'topic': topic, 'error': f'type {info.msgtype}, not {IMU_TYPE}'}, None
         else:
             row, s = score_estimator(topic, data.get(topic, []), ctx, recv.get(topic, {}))
-        row['named'] = named
-        row['color'] = external_color(first_color + i)
-        rows[topic] = row
+        rows[topic] = row | {'named': named, 'color': external_color(first_color + i)}
         if s is not None:
-            series[topic] = {**s, 'color': row['color']}
+            series[topic] = {**s, 'color': rows[topic]['color']}
     return rows, series
 
 
-def _warn(metrics: dict, text: str) -> None:
-    """Append ``text`` to the metrics' warning."""
-    metrics['warning'] = f'{metrics["warning"]}; {text}' if metrics['warning'] else text
+# --------------------------------------------------------------------------- built-in filters
+def _truth_topic(bag, p: str, data, topics) -> str:
+    """The chain's ground-truth topic: its own, else the root one, else any in the bag."""
+    for t in (p + TRUTH, '/' + TRUTH, *(t for t in topics if t.endswith(TRUTH))):
+        if t in data:
+            if not data[t]:
+                break
+            return t
+    raise ReportError(f'{bag} has no {TRUTH} messages to compare with')
 
 
-def _delivery_warnings(metrics: dict, delivery: dict) -> None:
-    """Mark the bag not complete, with the reason, for shortfalls, missing final counts
-    and nodes whose final report is not in the bag."""
-    if delivery['shortfall']:
-        metrics['complete'] = False
-        short = '; '.join(
-            f'{t}: {d["recorded"]} of {d["sent"]} '
-            + ('received by that node' if ' <- ' in t else 'in the bag')
-            + (f' ({d["missing"]} missing from its stamps)' if 'missing' in d else '')
-            for t, d in delivery['shortfall'].items()
+def _chain(bag, p: str, rd, data, run: dict, recv: dict, settle: float):
+    """(metrics, plot series, scoring context) of chain ``p`` before its estimator rows:
+    truth, raw IMU, convergence cut, profile, Farrenkopf bound, the accelerometer-only
+    tilt and the gyro integration."""
+    truth_topic = _truth_topic(bag, p, data, rd.topics)
+    tt, th = _theta_series(data[truth_topic])
+    raw = data.get(p + RAW, [])
+    if len(raw) < 3:
+        raise ReportError(f'{p}{RAW} has {len(raw)} messages; need at least 3')
+    tr, wx, fy, fz = _series(raw, *_RAW_FIELDS)
+    dt, t0, t1 = float(np.median(np.diff(tr))), float(tr[0]), float(tr[-1])
+    cut = settle if (t1 - t0) >= 2 * settle else 0.5 * (t1 - t0)
+    filters = [k for k, _ in filter_prefixes(run, p)]
+    profile = chain_profile(p, run)
+    ch = dict(filters=filters, profile=profile, truth_topic=truth_topic, dt_s=dt)
+    ch.update(convergence_cut_s=cut, t_start_s=t0, t_end_s=t1)
+    try:
+        noise = filter_noise(load_profile(profile), dt)
+        bound = farrenkopf_sigma(noise, dt)
+    except Exception as exc:  # noqa: BLE001 - unknown profile / degenerate noise
+        bound, noise = NAN, None
+        ch['farrenkopf_error'] = str(exc)
+    ch['farrenkopf_sigma_rad'] = bound
+    theta_m, theta_true = np.arctan2(fy, fz), np.interp(tr, tt, th)
+    gyro_int = theta_true[0] + np.concatenate([[0.0], np.cumsum(wx[:-1] * np.diff(tr))])
+    ch['accel_only'] = {'rms_error_rad': _rms((theta_m - theta_true)[tr >= t0 + cut])}
+    ch['gyro_integration'] = {'final_error_rad': float(gyro_int[-1] - theta_true[-1])}
+    s = dict(filters=filters, t_raw=tr, theta_m=theta_m, gyro_int=gyro_int, tt=tt, th=th)
+    s['t_cut'] = t0 + cut
+    ctx = dict(chain=p, tt=tt, th=th, t_cut=t0 + cut, t0=t0, t1=t1, dt=dt, bound=bound)
+    ctx.update(noise=noise, profile=profile, raw=(tr, wx, fy, fz), theta_m=theta_m)
+    ctx.update(raw_n=len(raw), r_truth=recv.get(truth_topic, {}), topics=rd.topics)
+    bias_true = data.get(p + graph.GYRO_BIAS_TRUE.name, [])
+    if bias_true:
+        ctx['bias_true'] = _series(bias_true, attrgetter('vector.x'))
+        s['tbt'], s['bt'] = ctx['bias_true']
+    return ch, s, ctx
+
+
+def filter_row(kind: str, prefix: str, data, ctx: dict, recv: dict):
+    """(metrics row, plot series) of one filter of a chain, None if it published no
+    estimate: the error figures, +-3 sigma and NEES from its ``imu/data``, the gyro-bias
+    error, the latency and, for a bias-aware kind, the accelerometer bias."""
+    topic = prefix + graph.ESTIMATE.name
+    if not data.get(topic):
+        return None
+    te, the = _theta_series(data[topic])
+    err = the - np.interp(te, ctx['tt'], ctx['th'])
+    late = te >= ctx['t_cut']
+    e = {'topic': topic, 'messages': len(te), **_error_figures(err, late, ctx['bound'])}
+    s = {'t': te, 'theta': the, 'err': err}
+    imu = data.get(prefix + graph.IMU_FILTERED.name, [])
+    if imu:
+        ti, var = _series(imu, lambda m: m.orientation_covariance[0])
+        s['sigma'] = np.interp(te, ti, np.sqrt(np.maximum(var, 0.0)))
+        e.update(_sigma_checks(err, s['sigma'] ** 2, late))
+    bias = data.get(prefix + graph.GYRO_BIAS.name, [])
+    if bias:
+        s['tb'], s['b'] = _series(bias, attrgetter('vector.x'))
+        if 'bias_true' in ctx:
+            berr = s['b'] - np.interp(s['tb'], *ctx['bias_true'])
+            e['bias_rms_error_rad_s'] = _rms(berr[s['tb'] >= ctx['t_cut']])
+            e['bias_final_error_rad_s'] = float(berr[-1])
+    if KINDS[kind].accel_bias:
+        ab = accel_bias_check(data, kind, prefix, ctx, (te, the))
+        if ab:
+            e['accel_bias'], s['accel_bias'] = ab
+    lat = latency_ms(recv.get(topic, {}), ctx['r_truth'])
+    if lat:
+        e['latency_ms'] = lat
+    return e, s
+
+
+def innovations(ctx: dict, s: dict) -> tuple[dict, dict]:
+    """(metrics, series) of the course filter's innovations, reconstructed from its
+    consecutive estimates ``s`` and the raw IMU (dt = t_k - t_k-1, sigma of P_thth)::
+
+        nu_k = theta_M,k - (theta_k-1 + (omega_k - b_k-1) dt)     [rad]
+        NIS_k = nu_k^2 / (sigma_k-1^2 + sigma_v^2 dt + sigma_a,level^2)
+    """
+    tr, wx = ctx['raw'][:2]
+    noise, late = ctx['noise'], tr[1:] >= ctx['t_cut']
+    th_i, b_i = np.interp(tr, s['t'], s['theta']), np.interp(tr, s['tb'], s['b'])
+    nu = ctx['theta_m'][1:] - (th_i[:-1] + (wx[1:] - b_i[:-1]) * np.diff(tr))
+    sig = np.interp(tr[:-1], s['t'], s.get('sigma', np.zeros_like(s['t'])))
+    nis = nu**2 / (sig**2 + noise.sigma_v**2 * ctx['dt'] + noise.sigma_theta_level() ** 2)
+    e = {'innovation_rms_rad': _rms(nu[late]), 'innovation_mean_rad': _mean(nu[late])}
+    e['nis_mean_reconstructed'] = _mean(nis[late])
+    return e, {'t': tr[1:], 'nu': nu, 'nis': nis}
+
+
+def diagnostics_nis(data, kind: str | None) -> list[float]:
+    """Every mean NIS that the ``kind`` filter's node published in /diagnostics."""
+    out = []
+    for _, d in data.get(graph.DIAGNOSTICS.name, []) if kind else ():
+        for st in d.status:
+            kv = {k.key: k.value for k in st.values}
+            if kv.get('filter_type') == kind and kv.get('mean_nis', 'nan') != 'nan':
+                out.append(float(kv['mean_nis']))
+    return out
+
+
+def _filter_rows(ch: dict, s: dict, ctx: dict, data, run: dict, recv: dict) -> None:
+    """Add each filter's row and series to a chain's ``ch`` and ``s``, with the course
+    filter's innovations and its NIS from /diagnostics."""
+    course = course_filter(ch['filters'])
+    for kind, prefix in filter_prefixes(run, ctx['chain']):
+        got = filter_row(kind, prefix, data, ctx, recv)
+        if got is None:
+            continue
+        ch[kind], s[kind] = got
+        if kind == course and 'b' in s[kind] and ctx['noise'] is not None:
+            figures, s['innov'] = innovations(ctx, s[kind])
+            ch[kind].update(figures)
+    nis = diagnostics_nis(data, course)
+    if nis:
+        ch['kalman_diagnostics_mean_nis'] = nis
+
+
+def _read(bag):
+    """(reader, {topic: [(recv, msg)]}) of a bag; ReportError if it cannot be read."""
+    try:
+        return bagio.read_typed(bag)
+    except bagio.BagError as exc:
+        raise ReportError(str(exc)) from None
+    except Exception as exc:  # noqa: BLE001 - rosbags deserialisation of a corrupt bag
+        raise ReportError(f'cannot read {bag}: {exc}') from None
+
+
+def _chosen_chains(bag, topics, prefixes, chains) -> list[str]:
+    """The chain prefixes to analyse: all, or the namespaces ``chains``."""
+    if not prefixes:
+        raise ReportError(
+            f'{bag} has no */{RAW} topic ({IMU_TYPE}); topics: '
+            + (', '.join(sorted(topics)) or 'none')
         )
-        _warn(metrics, f'messages lost: {short}')
-    elif not delivery['sent']:
-        metrics['complete'] = False
-        _warn(
-            metrics,
-            'no final published counts in /diagnostics: delivery cannot be checked '
-            '(the publishers were not stopped before the recorder?)',
-        )
-    if delivery['not_final']:
-        metrics['complete'] = False
-        _warn(
-            metrics,
-            f'final /diagnostics of {", ".join(delivery["not_final"])} not in the bag: '
-            'their counts, from an earlier report, are a lower bound',
-        )
+    if not chains:
+        return prefixes
+    want = ['/' + c.strip('/') + '/' if c.strip('/') else '/' for c in chains]
+    unknown = [c for c in want if c not in prefixes]
+    if unknown:
+        raise ReportError(f'chain(s) {unknown} not in the bag; it has: {prefixes}')
+    return want
 
 
-def analyze(
-    bag, run: dict | None = None, settle: float = 10.0, chains=None, estimators=None
-) -> tuple[dict, dict]:
+def analyze(bag, run=None, settle: float = 10.0, chains=None, estimators=None):
     """(metrics, series for the plots) of a bag; raises ReportError.
 
     ``estimators``: topics of external estimators to score besides those found
     (:func:`estimator_topics`); their rows go to ``metrics['chains'][p]['external']``."""
     run = run or {}
-    try:
-        rd, data = bagio.read_typed(bag)
-    except bagio.BagError as exc:
-        raise ReportError(str(exc)) from None
-    except Exception as exc:  # noqa: BLE001 - rosbags deserialisation of a corrupt bag
-        raise ReportError(f'cannot read {bag}: {exc}') from None
-    prefixes = all_prefixes = chain_prefixes(rd.topics)
-    if not prefixes:
-        raise ReportError(
-            f'{bag} has no */{RAW} topic ({graph.IMU_RAW.type_name}); topics: '
-            + (', '.join(sorted(rd.topics)) or 'none')
-        )
-    if chains:
-        want = ['/' + c.strip('/') + '/' if c.strip('/') else '/' for c in chains]
-        unknown = [c for c in want if c not in prefixes]
-        if unknown:
-            raise ReportError(f'chain(s) {unknown} not in the bag; it has: {prefixes}')
-        prefixes = want
+    rd, data = _read(bag)
+    all_prefixes = chain_prefixes(rd.topics)
+    prefixes = _chosen_chains(bag, rd.topics, all_prefixes, chains)
     recv = rd.recv_times()
     named = [*run.get('estimators', ()), *(estimators or ())]  # the launcher's, then --estimator
     found = estimator_topics(rd.topics, data, all_prefixes, run, named)
-    metrics = {
-        'bag': str(bag),
-        'complete': rd.complete,
-        'warning': rd.warning,
-        'settle_s': settle,
-        'topics': {},
-        'chains': {},
-    }
-    metrics['delivery'] = delivery = delivery_check(rd, data)
-    _delivery_warnings(metrics, delivery)
-    for topic, info in sorted(rd.topics.items()):
-        msgs = data.get(topic, [])
-        entry = {'type': info.msgtype, 'messages': len(msgs)}
-        if msgs and bagio.stamp_kind(info.msgtype) == 'header' and topic != graph.DIAGNOSTICS.name:
-            lost, period = lost_messages([_t(m) for _, m in msgs])
-            entry.update(lost=lost, nominal_period_s=period)
-        metrics['topics'][topic] = entry
-    truth_topics = [t for t in rd.topics if t.endswith(TRUTH)]
+    metrics = dict(bag=str(bag), complete=rd.complete, warning=rd.warning, settle_s=settle)
+    metrics.update(topics=_topic_table(rd.topics, data), chains={})
+    metrics['delivery'] = delivery_check(rd, data)
+    _delivery_warnings(metrics, metrics['delivery'])
     series = {}
     for p in prefixes:
-        truth_topic = p + TRUTH
-        if truth_topic not in data:
-            truth_topic = (
-                '/' + TRUTH if '/' + TRUTH in data else (truth_topics[0] if truth_topics else None)
-            )
-        if truth_topic is None or not data.get(truth_topic):
-            raise ReportError(f'{bag} has no {TRUTH} messages to compare with')
-        tt, th = _series(data[truth_topic], lambda m: m.position[0])
-        raw = data.get(p + RAW, [])
-        if len(raw) < 3:
-            raise ReportError(f'{p}{RAW} has {len(raw)} messages; need at least 3')
-        tr, fy = _series(raw, lambda m: m.linear_acceleration.y)
-        _, fz = _series(raw, lambda m: m.linear_acceleration.z)
-        _, wx = _series(raw, lambda m: m.angular_velocity.x)
-        dt = float(np.median(np.diff(tr)))
-        theta_m = np.arctan2(fy, fz)
-        theta_true_r = np.interp(tr, tt, th)
-        gyro_int = theta_true_r[0] + np.concatenate([[0.0], np.cumsum(wx[:-1] * np.diff(tr))])
-        t0, t1 = float(tr[0]), float(tr[-1])
-        cut = settle if (t1 - t0) >= 2 * settle else 0.5 * (t1 - t0)
-        t_cut = t0 + cut
-        profile = chain_profile(p, run)
-        ch = {
-            'filters': [k for k, _ in filter_prefixes(run, p)],
-            'profile': profile,
-            'truth_topic': truth_topic,
-            'dt_s': dt,
-            'convergence_cut_s': cut,
-            't_start_s': t0,
-            't_end_s': t1,
-        }
-        try:
-            noise = filter_noise(load_profile(profile), dt)
-            bound = farrenkopf_sigma(noise, dt)
-        except Exception as exc:  # noqa: BLE001 - unknown profile / degenerate noise
-            bound, noise = float('nan'), None
-            ch['farrenkopf_error'] = str(exc)
-        ch['farrenkopf_sigma_rad'] = bound
-        s = {
-            'filters': [k for k, _ in filter_prefixes(run, p)],
-            't_raw': tr,
-            'theta_true_raw': theta_true_r,
-            'theta_m': theta_m,
-            'gyro_int': gyro_int,
-            'tt': tt,
-            'th': th,
-            't_cut': t_cut,
-        }
-        late = tr >= t_cut
-        ch['accel_only'] = {'rms_error_rad': _rms((theta_m - theta_true_r)[late])}
-        ch['gyro_integration'] = {'final_error_rad': float(gyro_int[-1] - theta_true_r[-1])}
-        for label, prefix in filter_prefixes(run, p):
-            est_topic, imu_topic, bias_topic = (
-                prefix + t.name for t in (graph.ESTIMATE, graph.IMU_FILTERED, graph.GYRO_BIAS)
-            )
-            est = data.get(est_topic, [])
-            if not est:
-                continue
-            te, the = _series(est, lambda m: m.position[0])
-            err = the - np.interp(te, tt, th)
-            m = te >= t_cut
-            e = {
-                'topic': est_topic,
-                'messages': len(est),
-                'rms_error_rad': _rms(err[m]),
-                'max_abs_error_rad': float(np.max(np.abs(err[m]))) if m.any() else float('nan'),
-            }
-            e['rms_over_farrenkopf'] = e['rms_error_rad'] / bound if bound > 0 else float('nan')
-            s[label] = {'t': te, 'theta': the, 'err': err}
-            imu = data.get(imu_topic, [])
-            if imu:
-                ti, var = _series(imu, lambda m: m.orientation_covariance[0])
-                s[label]['sigma'] = np.interp(te, ti, np.sqrt(np.maximum(var, 0.0)))
-                inside = np.abs(err[m]) <= 3 * s[label]['sigma'][m]
-                e['fraction_within_3sigma'] = float(np.mean(inside)) if m.any() else float('nan')
-                with np.errstate(divide='ignore', invalid='ignore'):
-                    z2 = err[m] ** 2 / s[label]['sigma'][m] ** 2
-                e['nees_theta'] = nees_band(z2[np.isfinite(z2)], 1)
-            bias = data.get(bias_topic, [])
-            btrue = data.get(p + graph.GYRO_BIAS_TRUE.name, [])
-            if bias:
-                tb, bb = _series(bias, lambda m: m.vector.x)
-                s[label]['tb'], s[label]['b'] = tb, bb
-                if btrue:
-                    tbt, bt = _series(btrue, lambda m: m.vector.x)
-                    s['tbt'], s['bt'] = tbt, bt
-                    berr = bb - np.interp(tb, tbt, bt)
-                    mb = tb >= t_cut
-                    e['bias_rms_error_rad_s'] = _rms(berr[mb])
-                    e['bias_final_error_rad_s'] = float(berr[-1])
-            if KINDS[label].accel_bias:
-                ab = accel_bias_check(
-                    data, label, p, prefix, (tr, wx, fy, fz), (te, the), profile, t_cut
-                )
-                if ab:
-                    e['accel_bias'], s['accel_bias'] = ab
-            # innovations: theta_M - (previous estimate + (gyro - bias) dt)
-            # (of the first two-state filter with scalar innovations: the course filter's)
-            if course_filter(ch['filters']) == label and bias and noise is not None:
-                th_i = np.interp(tr, te, the)
-                b_i = np.interp(tr, s[label]['tb'], s[label]['b'])
-                pred = th_i[:-1] + (wx[1:] - b_i[:-1]) * np.diff(tr)
-                nu = theta_m[1:] - pred
-                sig = np.interp(tr[:-1], te, s[label].get('sigma', np.zeros_like(te)))
-                S = sig**2 + noise.sigma_v**2 * dt + noise.sigma_theta_level() ** 2
-                nis = nu**2 / S
-                mi = tr[1:] >= t_cut
-                s['innov'] = {'t': tr[1:], 'nu': nu, 'nis': nis}
-                e['innovation_rms_rad'] = _rms(nu[mi])
-                e['innovation_mean_rad'] = float(np.mean(nu[mi])) if mi.any() else float('nan')
-                e['nis_mean_reconstructed'] = float(np.mean(nis[mi])) if mi.any() else float('nan')
-            # pipeline latency: receive of the estimate vs the truth with the same stamp
-            lat = latency_ms(recv.get(est_topic, {}), recv.get(truth_topic, {}))
-            if lat:
-                e['latency_ms'] = lat
-            ch[label] = e
-        nis_diag = []
-        for _, d in data.get(graph.DIAGNOSTICS.name, []):
-            for st in d.status:
-                kv = {k.key: k.value for k in st.values}
-                kind = kv.get('filter_type')
-                if kind == course_filter(ch['filters']) and kv.get('mean_nis', 'nan') != 'nan':
-                    nis_diag.append(float(kv['mean_nis']))
-        if nis_diag:
-            ch['kalman_diagnostics_mean_nis'] = nis_diag
-        ctx = dict(tt=tt, th=th, t_cut=t_cut, t0=t0, t1=t1, dt=dt, bound=bound, raw_n=len(raw))
-        ctx.update(r_truth=recv.get(truth_topic, {}), topics=rd.topics)
+        ch, s, ctx = _chain(bag, p, rd, data, run, recv, settle)
+        _filter_rows(ch, s, ctx, data, run, recv)
         mine = [f for f in found if estimator_chain(f[0], all_prefixes) == p]
         if mine:
             n = sum(len(c.get('external', ())) for c in metrics['chains'].values())
             ch['external'], s['external'] = score_estimators(mine, data, ctx, recv, n)
-        metrics['chains'][p] = ch
-        series[p] = s
-    skipped = [
-        t for t, named in found if named and estimator_chain(t, all_prefixes) not in prefixes
-    ]
+        metrics['chains'][p], series[p] = ch, s
+    skipped = [t for t, nm in found if nm and estimator_chain(t, all_prefixes) not in prefixes]
     if skipped:
         _warn(metrics, f'estimator {", ".join(skipped)}: chain not analysed (--chains)')
     return metrics, series
 
 
-def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
-    import matplotlib
+# --------------------------------------------------------------------------- plots
+T_LABEL = 'simulation time [s]'
 
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
 
-    deg = 180.0 / math.pi
-    files = []
+def _figure(figsize, *grid, **kw):
+    """A new Figure and its axes (object API: no pyplot state, Agg when saved)."""
+    from matplotlib.figure import Figure
 
-    def save(fig, name):
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=90)
-        plt.close(fig)
-        files.append(name)
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*grid, **kw)
 
-    p0 = sorted(series)[0]
-    s = series[p0]
-    fig, ax = plt.subplots(figsize=(10, 4.5))
-    ax.plot(s['tt'], s['th'] * deg, 'k', lw=2, label='true')
+
+def _finish(ax) -> None:
+    ax.legend(loc='upper right', fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def _labels(s: dict) -> list[str]:
+    """The filter labels present in a chain's plot series, main filter first."""
+    return [k for k in s.get('filters', ()) if k in s]
+
+
+def _estimates(s: dict, ch: dict):
+    """(series, metrics row, name, colour, line style) of each estimate of a chain: the
+    filters solid, the external estimators dashed."""
+    for k in _labels(s):
+        yield s[k], ch[k], k, KINDS[k].color, '-'
+    for topic, x in s.get('external', {}).items():
+        yield x, ch['external'][topic], topic, x['color'], '--'
+
+
+def _theta_figure(s: dict, ch: dict, p: str):
+    fig, ax = _figure((10, 4.5))
+    ax.plot(s['tt'], s['th'] * DEG, 'k', lw=2, label='true')
     ax.plot(
         s['t_raw'],
-        s['theta_m'] * deg,
+        s['theta_m'] * DEG,
         '.',
         ms=1.5,
         color='0.6',
         label='accelerometer atan2(f_y, f_z)',
     )
-    ax.plot(s['t_raw'], s['gyro_int'] * deg, color='tab:orange', lw=1, label='gyro integration')
-    for label in _labels(s):
-        ax.plot(s[label]['t'], s[label]['theta'] * deg, color=KINDS[label].color, lw=1, label=label)
-    for topic, x in s.get('external', {}).items():
-        ax.plot(x['t'], x['theta'] * deg, color=x['color'], lw=1, ls='--', label=topic)
-    ax.set(xlabel='simulation time [s]', ylabel='tilt theta [deg]', title=f'tilt, chain {p0}')
-    ax.legend(loc='upper right', fontsize=8)
-    ax.grid(alpha=0.3)
-    save(fig, 'theta.png')
+    ax.plot(s['t_raw'], s['gyro_int'] * DEG, color='tab:orange', lw=1, label='gyro integration')
+    for x, _, name, color, ls in _estimates(s, ch):
+        ax.plot(x['t'], x['theta'] * DEG, color=color, lw=1, ls=ls, label=name)
+    ax.set(xlabel=T_LABEL, ylabel='tilt theta [deg]', title=f'tilt, chain {p}')
+    _finish(ax)
+    return fig
 
-    fig, ax = plt.subplots(figsize=(10, 4))
-    for label in _labels(s):
-        ax.plot(
-            s[label]['t'],
-            s[label]['err'] * deg,
-            color=KINDS[label].color,
-            lw=0.8,
-            label=f'{label} error',
-        )
-    for topic, x in s.get('external', {}).items():
-        ax.plot(x['t'], x['err'] * deg, color=x['color'], lw=0.8, ls='--', label=f'{topic} error')
-    main = _labels(s)[0] if _labels(s) else None
+
+def _error_figure(s: dict, ch: dict, p: str):
+    """Each estimate's error, the main filter's published and the Farrenkopf +-3 sigma;
+    y limits from the 99th percentile of the errors after the cut."""
+    fig, ax = _figure((10, 4))
+    for x, _, name, color, ls in _estimates(s, ch):
+        ax.plot(x['t'], x['err'] * DEG, color=color, lw=0.8, ls=ls, label=f'{name} error')
+    main = next(iter(_labels(s)), None)
     if main is not None and 'sigma' in s[main]:
-        k = s[main]
-        ax.fill_between(
-            k['t'],
-            -3 * k['sigma'] * deg,
-            3 * k['sigma'] * deg,
-            color=KINDS[main].color,
-            alpha=0.15,
-            label=f'{main} +/-3 sigma (published P)',
-        )
+        t, band = s[main]['t'], 3 * s[main]['sigma'] * DEG
+        label = f'{main} +/-3 sigma (published P)'
+        ax.fill_between(t, -band, band, color=KINDS[main].color, alpha=0.15, label=label)
     ax.axvline(s['t_cut'], color='k', ls='--', lw=0.8, label='convergence cut')
-    sig = metrics['chains'][p0].get('farrenkopf_sigma_rad', float('nan'))
+    sig = ch.get('farrenkopf_sigma_rad', NAN)
     if math.isfinite(sig):
-        ax.axhline(3 * sig * deg, color='tab:red', ls=':', lw=0.8, label='+/-3 sigma Farrenkopf')
-        ax.axhline(-3 * sig * deg, color='tab:red', ls=':', lw=0.8)
-    ax.set(
-        xlabel='simulation time [s]',
-        ylabel='estimate - true [deg]',
-        title=f'estimation error, chain {p0}',
-    )
-    rows = [s[lb] for lb in _labels(s)] + list(s.get('external', {}).values())
-    errs = [np.abs(x['err'][x['t'] >= s['t_cut']]) for x in rows if np.any(x['t'] >= s['t_cut'])]
-    if errs:
-        lim = (
-            1.3
-            * max(
-                max(float(np.nanpercentile(e, 99)) for e in errs),
-                3 * sig if math.isfinite(sig) else 0.0,
-                1e-6,
-            )
-            * deg
-        )
+        ax.axhline(3 * sig * DEG, color='tab:red', ls=':', lw=0.8, label='+/-3 sigma Farrenkopf')
+        ax.axhline(-3 * sig * DEG, color='tab:red', ls=':', lw=0.8)
+    late = [np.abs(x['err'][x['t'] >= s['t_cut']]) for x, *_ in _estimates(s, ch)]
+    p99 = [float(np.nanpercentile(e, 99)) for e in late if len(e)]
+    if p99:
+        lim = 1.3 * max(*p99, 3 * sig if math.isfinite(sig) else 0.0, 1e-6) * DEG
         ax.set_ylim(-lim, lim)
-    ax.legend(loc='upper right', fontsize=8)
-    ax.grid(alpha=0.3)
-    save(fig, 'error.png')
+    ax.set(xlabel=T_LABEL, ylabel='estimate - true [deg]', title=f'estimation error, chain {p}')
+    _finish(ax)
+    return fig
 
-    fig, ax = plt.subplots(figsize=(10, 4))
+
+def _bias_figure(s: dict, ch: dict, p: str):
+    fig, ax = _figure((10, 4))
     if 'bt' in s:
-        ax.plot(s['tbt'], s['bt'] * deg, 'k', lw=2, label='true gyro bias (x)')
-    for label in _labels(s):
-        if 'b' in s[label]:
-            ax.plot(
-                s[label]['tb'],
-                s[label]['b'] * deg,
-                color=KINDS[label].color,
-                lw=1,
-                label=f'{label} b_hat',
-            )
-    ax.set(xlabel='simulation time [s]', ylabel='gyro bias [deg/s]', title=f'gyro bias, chain {p0}')
-    ax.legend(loc='upper right', fontsize=8)
-    ax.grid(alpha=0.3)
-    save(fig, 'bias.png')
+        ax.plot(s['tbt'], s['bt'] * DEG, 'k', lw=2, label='true gyro bias (x)')
+    for k in _labels(s):
+        if 'b' in s[k]:
+            ax.plot(s[k]['tb'], s[k]['b'] * DEG, color=KINDS[k].color, lw=1, label=f'{k} b_hat')
+    ax.set(xlabel=T_LABEL, ylabel='gyro bias [deg/s]', title=f'gyro bias, chain {p}')
+    _finish(ax)
+    return fig
 
-    if 'accel_bias' in s:
-        _accel_bias_plot(s['accel_bias'], p0, save)
 
-    if 'innov' in s:
-        inn = s['innov']
-        fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-        a1.plot(inn['t'], inn['nu'] * deg, lw=0.5)
-        a1.set(ylabel='innovation theta_M - theta_pred [deg]', title=f'innovations, chain {p0}')
-        w = max(1, min(100, len(inn['nis']) // 10))
-        roll = np.convolve(inn['nis'], np.ones(w) / w, mode='same')
-        a2.plot(inn['t'], roll, lw=1, label=f'NIS, {w}-sample mean (reconstructed)')
-        a2.axhline(1.0, color='k', ls='--', lw=0.8, label='expected 1')
-        a2.set(
-            xlabel='simulation time [s]',
-            ylabel='NIS [-]',
-            ylim=(0, max(3, float(np.nanpercentile(roll, 99)))),
-        )
-        a2.legend(fontsize=8)
-        for a in (a1, a2):
-            a.grid(alpha=0.3)
-        save(fig, 'innovation.png')
+def _accel_bias_series(s: dict) -> dict | None:
+    return next((s[k]['accel_bias'] for k in _labels(s) if 'accel_bias' in s[k]), None)
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+
+def _accel_bias_figure(s: dict, ch: dict, p: str):
+    """Estimate vs truth per axis with the +-3 sigma band, and sigma over time (log
+    scale: it falls at each tilt change, where the bias is observable)."""
+    ab = _accel_bias_series(s)
+    color, rows = KINDS[ab['kind']].color, 3 if 'sigma' in ab else 2
+    fig, axes = _figure((10, 2.6 * rows), rows, 1, sharex=True)
+    for i, (ax, name) in enumerate(zip(axes, 'yz')):
+        ax.plot(ab['t'], ab['true'][:, i] * MG, 'k', lw=2, label=f'true b_a{name}')
+        ax.plot(ab['t'], ab['b'][:, i] * MG, color=color, lw=1, label='estimate')
+        if 'sigma' in ab:
+            lo, hi = (ab['b'][:, i] + k * 3 * ab['sigma'][:, i] for k in (-1, 1))
+            ax.fill_between(ab['t'], lo * MG, hi * MG, color=color, alpha=0.15, label='+/-3 sigma')
+        ax.axvline(ab['t_cut'], color='k', ls='--', lw=0.8)
+        ax.set(ylabel=f'b_a{name} [mg]')
+        _finish(ax)
+    axes[0].set_title(f'accelerometer bias ({ab["kind"]}), chain {p}')
+    if 'sigma' in ab:
+        for i, name in enumerate('yz'):
+            axes[2].semilogy(ab['t'], ab['sigma'][:, i] * MG, lw=1, label=f'sigma b_a{name}')
+        axes[2].set(ylabel='sigma [mg]')
+        axes[2].legend(loc='upper right', fontsize=8)
+        axes[2].grid(alpha=0.3, which='both')
+    axes[-1].set_xlabel(T_LABEL)
+    return fig
+
+
+def _innovation_figure(s: dict, ch: dict, p: str):
+    """The course filter's innovations and their NIS, a running mean against 1."""
+    inn = s['innov']
+    fig, (a1, a2) = _figure((10, 6), 2, 1, sharex=True)
+    a1.plot(inn['t'], inn['nu'] * DEG, lw=0.5)
+    a1.set(ylabel='innovation theta_M - theta_pred [deg]', title=f'innovations, chain {p}')
+    w = max(1, min(100, len(inn['nis']) // 10))
+    roll = np.convolve(inn['nis'], np.ones(w) / w, mode='same')
+    a2.plot(inn['t'], roll, lw=1, label=f'NIS, {w}-sample mean (reconstructed)')
+    a2.axhline(1.0, color='k', ls='--', lw=0.8, label='expected 1')
+    a2.set(xlabel=T_LABEL, ylabel='NIS [-]', ylim=(0, max(3, float(np.nanpercentile(roll, 99)))))
+    a2.legend(fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.grid(alpha=0.3)
+    return fig
+
+
+def _chains_figure(series: dict, metrics: dict):
+    """Every chain's errors, and each estimate's RMS against the Farrenkopf sigma."""
+    fig, (a1, a2) = _figure((11, 4), 1, 2)
     names, rms, bounds = [], [], []
     for p in sorted(series):
-        ch, sp = metrics['chains'][p], series[p]
-        for label in _labels(sp):
-            if label in sp:
-                a1.plot(sp[label]['t'], sp[label]['err'] * deg, lw=0.6, label=f'{p} {label}')
-                names.append(f'{p}\n{label}')
-                rms.append(ch[label]['rms_error_rad'] * deg)
-                bounds.append(ch.get('farrenkopf_sigma_rad', float('nan')) * deg)
-        for topic, x in sp.get('external', {}).items():
-            a1.plot(x['t'], x['err'] * deg, lw=0.6, ls='--', label=f'{p} {topic}')
-            names.append(f'{p}\n{topic}')
-            rms.append(ch['external'][topic]['rms_error_rad'] * deg)
-            bounds.append(ch.get('farrenkopf_sigma_rad', float('nan')) * deg)
-    a1.set(xlabel='simulation time [s]', ylabel='error [deg]', title='error per chain')
+        ch = metrics['chains'][p]
+        for x, row, name, _, ls in _estimates(series[p], ch):
+            a1.plot(x['t'], x['err'] * DEG, lw=0.6, ls=ls, label=f'{p} {name}')
+            names.append(f'{p}\n{name}')
+            rms.append(row['rms_error_rad'] * DEG)
+            bounds.append(ch.get('farrenkopf_sigma_rad', NAN) * DEG)
+    a1.set(xlabel=T_LABEL, ylabel='error [deg]', title='error per chain')
     if rms:
         lim = 3 * max(max(rms), 1e-6)
         a1.set_ylim(-lim, lim)
@@ -860,138 +831,108 @@ def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
         a2.set_xticks(x, names, fontsize=7)
         a2.set(ylabel='tilt error [deg]', title='RMS error vs steady-state bound')
         a2.legend(fontsize=8)
-    for a in (a1, a2):
-        a.grid(alpha=0.3)
-    save(fig, 'chains.png')
-    return files
+    a1.grid(alpha=0.3)
+    a2.grid(alpha=0.3)
+    return fig
 
 
-def _accel_bias_plot(ab: dict, chain: str, save) -> None:
-    """Estimate vs truth per axis with the +-3 sigma band, and sigma over time
-    (log scale: it falls at each tilt change, where the bias is observable)."""
-    import matplotlib.pyplot as plt
-
-    mg = 1e3 / STANDARD_GRAVITY
-    rows = 3 if 'sigma' in ab else 2
-    fig, axes = plt.subplots(rows, 1, figsize=(10, 2.6 * rows), sharex=True)
-    for i, (ax, name) in enumerate(zip(axes, ('y', 'z'))):
-        ax.plot(ab['t'], ab['true'][:, i] * mg, 'k', lw=2, label=f'true b_a{name}')
-        ax.plot(ab['t'], ab['b'][:, i] * mg, color=KINDS[ab['kind']].color, lw=1, label='estimate')
-        if 'sigma' in ab:
-            ax.fill_between(
-                ab['t'],
-                (ab['b'][:, i] - 3 * ab['sigma'][:, i]) * mg,
-                (ab['b'][:, i] + 3 * ab['sigma'][:, i]) * mg,
-                color=KINDS[ab['kind']].color,
-                alpha=0.15,
-                label='+/-3 sigma',
-            )
-        ax.axvline(ab['t_cut'], color='k', ls='--', lw=0.8)
-        ax.set(ylabel=f'b_a{name} [mg]')
-        ax.legend(loc='upper right', fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[0].set_title(f'accelerometer bias ({ab["kind"]}), chain {chain}')
-    if 'sigma' in ab:
-        for i, name in enumerate(('y', 'z')):
-            axes[2].semilogy(ab['t'], ab['sigma'][:, i] * mg, lw=1, label=f'sigma b_a{name}')
-        axes[2].set(ylabel='sigma [mg]')
-        axes[2].legend(loc='upper right', fontsize=8)
-        axes[2].grid(alpha=0.3, which='both')
-    axes[-1].set_xlabel('simulation time [s]')
-    save(fig, ACCEL_BIAS_PNG)
+def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
+    """Write the first chain's figures and the all-chains one into ``out``; their names."""
+    p = sorted(series)[0]
+    s, ch = series[p], metrics['chains'][p]
+    figures = [
+        ('theta.png', _theta_figure),
+        ('error.png', _error_figure),
+        ('bias.png', _bias_figure),
+    ]
+    if _accel_bias_series(s):
+        figures.append((ACCEL_BIAS_PNG, _accel_bias_figure))
+    if 'innov' in s:
+        figures.append(('innovation.png', _innovation_figure))
+    figures = [(name, draw(s, ch, p)) for name, draw in figures]
+    figures.append(('chains.png', _chains_figure(series, metrics)))
+    for name, fig in figures:
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=90)
+    return [name for name, _ in figures]
 
 
-def _accel_terms(profile: str) -> str:
-    """The profile's accelerometer nonlinearity and scale factor, as text."""
-    try:
-        a = load_profile(profile).accel
-    except ValueError:
-        return f'unknown for profile {profile!r}'
-    nl, sf = np.max(np.abs(a.nonlinearity)), np.max(np.abs(a.scale_factor))
-    return (
-        f'{profile}: nonlinearity {100 * nl:.3g} % of full scale, scale factor {1e6 * sf:.3g} ppm'
-    )
+# --------------------------------------------------------------------------- report.md
+def _consistency_notes(who: str, e: dict, kind: str | None = None) -> list[str]:
+    """Why a row's +-3 sigma fraction or tilt NEES is not that of a consistent estimate;
+    ``kind``: the filter kind of a built-in row (None: external)."""
+    out = []
+    frac = e.get('fraction_within_3sigma')
+    if frac is not None and math.isfinite(frac) and frac < IN3SIGMA_FLOOR:
+        out.append(
+            f'{who}: only {100 * frac:.1f} % of its errors lie within its own +-3 sigma'
+            + (', so its published covariance leaves out an error it makes (for the plain '
+               'course filter, kind `kalman`, the accelerometer bias: docs/estimation.md '
+               'section 1).' if kind else ': its orientation_covariance[0] is too small.')
+        )  # fmt: skip
+    nt = e.get('nees_theta') or {}
+    m, (lo, hi) = nt.get('mean'), nt.get('band', (None, None))
+    if m is None or lo is None or not math.isfinite(m) or lo <= m <= hi:
+        return out
+    if kind is None:
+        side, what = ('above', 'smaller') if m > hi else ('below', 'larger (conservative)')
+        why = f'{side} its 95 % band [{lo:.3g}, {hi:.3g}]: its published variance is {what} than its error'
+    elif m > hi:
+        why = 'above its band: the error is larger than P says'
+    elif 'gyro_bias' not in KINDS[kind].states:
+        why = (
+            'below its band: its P holds the spread of the offsets b tau and h_c b_a over '
+            'every sensor of the model, and on one sensor they are two fixed numbers that '
+            'may cancel; one run cannot test that part of P, the Monte Carlo over seeds '
+            'does (docs/estimation.md)'
+        )
+    else:
+        why = 'below its band: P is larger than the error (conservative), as when a '
+        why += 'random-walk bias model stands for a Gauss-Markov bias'
+    if kind is not None:
+        why += f' (95 % band [{lo:.3g}, {hi:.3g}] for {nt["n_eff"]:.0f} effective samples)'
+    return out + [f'{who}: tilt NEES {m:.3g} is {why}.']
+
+
+def _accel_bias_notes(who: str, ab: dict, profile: str) -> list[str]:
+    """Why a bias-aware filter's accelerometer-bias figures are missing or inconsistent."""
+    fr = ab.get('fraction_within_3sigma')
+    if fr and min(fr) < IN3SIGMA_FLOOR:
+        try:
+            a = load_profile(profile).accel
+            nl, sf = np.max(np.abs(a.nonlinearity)), np.max(np.abs(a.scale_factor))
+            terms = f'{profile}: nonlinearity {100 * nl:.3g} % of full scale, scale factor {1e6 * sf:.3g} ppm'
+        except ValueError:
+            terms = f'unknown for profile {profile!r}'
+        return [
+            f'{who}: accelerometer-bias error within +-3 sigma {100 * fr[0]:.1f} % (y), '
+            f'{100 * fr[1]:.1f} % (z).  The truth topic carries the additive bias only; the '
+            'bias states also absorb what acts like a bias but is not one: the nonlinearity '
+            f'(k f^2 on f_z ~ g) and scale factor, here {terms}.'
+        ]
+    if ab and fr is None:
+        why = ab.get('replay_error') or ab.get('replay_max_theta_diff_rad')
+        return [
+            f'{who}: no accelerometer-bias sigma (the replay of the raw IMU did not reproduce '
+            f'the published tilt: {why}), e.g. the node ran with non-default parameters or '
+            'lost input.'
+        ]
+    return []
 
 
 def explanations(metrics: dict) -> list[str]:
     """One sentence per non-complete or inconsistent figure (report.md)."""
     out = []
     for p, ch in metrics['chains'].items():
-        for label in ch.get('filters', graph.DEFAULT_FILTERS):
-            e = ch.get(label) or {}
-            frac = e.get('fraction_within_3sigma')
-            if frac is not None and math.isfinite(frac) and frac < IN3SIGMA_FLOOR:
-                out.append(
-                    f'`{p}` {label}: only {100 * frac:.1f} % of its errors lie within its '
-                    'own +-3 sigma, so its published covariance leaves out an error it makes '
-                    '(for the plain course filter, kind `kalman`, the accelerometer bias: '
-                    'docs/estimation.md section 1).'
-                )
-            nt = e.get('nees_theta') or {}
-            lo, hi = nt.get('band', (None, None))
-            m = nt.get('mean')
-            if m is not None and lo is not None and math.isfinite(m) and not lo <= m <= hi:
-                if m > hi:
-                    side = 'above its band: the error is larger than P says'
-                elif 'gyro_bias' not in KINDS[label].states:
-                    side = (
-                        'below its band: its P holds the spread of the offsets b tau and '
-                        'h_c b_a over every sensor of the model, and on one sensor they are '
-                        'two fixed numbers that may cancel; one run cannot test that part '
-                        'of P, the Monte Carlo over seeds does (docs/estimation.md)'
-                    )
-                else:
-                    side = (
-                        'below its band: P is larger than the error (conservative), as '
-                        'when a random-walk bias model stands for a Gauss-Markov bias'
-                    )
-                out.append(
-                    f'`{p}` {label}: tilt NEES {m:.3g} is {side} '
-                    f'(95 % band [{lo:.3g}, {hi:.3g}] for {nt["n_eff"]:.0f} effective samples).'
-                )
-            ab = e.get('accel_bias') or {}
-            fr = ab.get('fraction_within_3sigma')
-            if fr and min(fr) < IN3SIGMA_FLOOR:
-                out.append(
-                    f'`{p}` {label}: accelerometer-bias error within +-3 sigma '
-                    f'{100 * fr[0]:.1f} % (y), {100 * fr[1]:.1f} % (z).  The truth topic carries '
-                    'the additive bias only; the bias states also absorb what acts like a bias '
-                    'but is not one: the nonlinearity (k f^2 on f_z ~ g) and scale factor, '
-                    f'here {_accel_terms(ch["profile"])}.'
-                )
-            if ab and 'fraction_within_3sigma' not in ab:
-                out.append(
-                    f'`{p}` {label}: no accelerometer-bias sigma (the replay of the raw IMU '
-                    f'did not reproduce the published tilt: '
-                    f'{ab.get("replay_error") or ab.get("replay_max_theta_diff_rad")}), '
-                    'e.g. the node ran with non-default parameters or lost input.'
-                )
-    out += _external_notes(metrics)
-    if not metrics['complete']:
-        out.append(f'The bag is not complete: {metrics["warning"]}.')
-    return out
-
-
-def _external_notes(metrics: dict) -> list[str]:
-    """One sentence per external estimator whose published variance is inconsistent."""
-    out = []
+        for kind in ch.get('filters', graph.DEFAULT_FILTERS):
+            e = ch.get(kind) or {}
+            out += _consistency_notes(f'`{p}` {kind}', e, kind)
+            out += _accel_bias_notes(f'`{p}` {kind}', e.get('accel_bias') or {}, ch['profile'])
     for p, ch in metrics['chains'].items():
         for topic, e in ch.get('external', {}).items():
-            frac = e.get('fraction_within_3sigma')
-            nt = e.get('nees_theta') or {}
-            m, (lo, hi) = nt.get('mean'), nt.get('band', (None, None))
-            if frac is not None and math.isfinite(frac) and frac < IN3SIGMA_FLOOR:
-                out.append(
-                    f'`{p}` `{topic}` (external): only {100 * frac:.1f} % of its errors lie '
-                    'within its own +-3 sigma: its orientation_covariance[0] is too small.'
-                )
-            if m is not None and lo is not None and math.isfinite(m) and not lo <= m <= hi:
-                side = 'above' if m > hi else 'below'
-                what = 'smaller' if m > hi else 'larger (conservative)'
-                out.append(
-                    f'`{p}` `{topic}` (external): tilt NEES {m:.3g} is {side} its 95 % band '
-                    f'[{lo:.3g}, {hi:.3g}]: its published variance is {what} than its error.'
-                )
+            out += _consistency_notes(f'`{p}` `{topic}` (external)', e)
+    if not metrics['complete']:
+        out.append(f'The bag is not complete: {metrics["warning"]}.')
     return out
 
 
@@ -1002,20 +943,52 @@ def _fmt(x, scale=1.0, nd=4):
         return '-'
 
 
-def _external_table_row(p: str, ch: dict, topic: str, e: dict) -> str:
-    """The estimation-table row of an external estimator (no bias column; '-' if unscored)."""
-    deg = 180.0 / math.pi
-    lat = e.get('latency_ms') or {}
-    nt = e.get('nees_theta') or {}
-    band = nt.get('band') or [float('nan')] * 2
-    nees = f'{_fmt(nt.get("mean"), 1, 3)} [{_fmt(band[0], 1, 3)}, {_fmt(band[1], 1, 3)}]'
+def _estimation_row(p: str, ch: dict, name: str, e: dict, bias: str = '-') -> str:
+    """A row of the estimation table ('-' where a figure is missing)."""
+    lat, nt = e.get('latency_ms') or {}, e.get('nees_theta') or {}
+    lo, hi = nt.get('band') or (NAN, NAN)
+    nees = f'{_fmt(nt.get("mean"), 1, 3)} [{_fmt(lo, 1, 3)}, {_fmt(hi, 1, 3)}]' if nt else '-'
     return (
-        f'| `{p}` | {ch["profile"]} | `{topic}` (external) | '
-        f'{_fmt(e.get("rms_error_rad"), deg)} | {_fmt(e.get("max_abs_error_rad"), deg)} | '
-        f'{_fmt(ch["farrenkopf_sigma_rad"], deg)} | {_fmt(e.get("rms_over_farrenkopf"))} | '
-        f'{_fmt(e.get("fraction_within_3sigma"))} | {nees if nt else "-"} | - | '
-        f'{_fmt(lat.get("p50"), 1, 3)}/{_fmt(lat.get("p95"), 1, 3)} |'
+        f'| `{p}` | {ch["profile"]} | {name} | {_fmt(e.get("rms_error_rad"), DEG)} | '
+        f'{_fmt(e.get("max_abs_error_rad"), DEG)} | {_fmt(ch["farrenkopf_sigma_rad"], DEG)} | '
+        f'{_fmt(e.get("rms_over_farrenkopf"))} | {_fmt(e.get("fraction_within_3sigma"))} | '
+        f'{nees} | {bias} | {_fmt(lat.get("p50"), 1, 3)}/{_fmt(lat.get("p95"), 1, 3)} |'
     )
+
+
+def _estimation_table(metrics: dict) -> list[str]:
+    lines = [
+        '## Estimation (after the convergence cut)',
+        '',
+        '| chain | profile | filter | RMS [deg] | max [deg] | Farrenkopf sigma [deg] | '
+        'RMS/sigma | within 3 sigma | tilt NEES [95 % band] | bias RMS [deg/s] | '
+        'latency p50/p95 [ms] |',
+        '|---|---|---|---|---|---|---|---|---|---|---|',
+    ]
+    for p, ch in metrics['chains'].items():
+        for kind in ch.get('filters', graph.DEFAULT_FILTERS):
+            if e := ch.get(kind):
+                lines.append(
+                    _estimation_row(p, ch, kind, e, _fmt(e.get('bias_rms_error_rad_s'), DEG))
+                )
+        for topic, e in ch.get('external', {}).items():
+            lines.append(_estimation_row(p, ch, f'`{topic}` (external)', e))
+        rms = _fmt(ch['accel_only']['rms_error_rad'], DEG)
+        lines.append(f'| `{p}` | {ch["profile"]} | accelerometer only | {rms} | | | | | | | |')
+    for p, ch in metrics['chains'].items():
+        for kind in ch.get('filters', graph.DEFAULT_FILTERS):
+            if ab := (ch.get(kind) or {}).get('accel_bias'):
+                rms = ab['rms_error_mg']
+                sg = ab.get('final_sigma_mg') or [NAN] * 2
+                fr = ab.get('fraction_within_3sigma') or [NAN] * 2
+                lines.append(
+                    f'\nAccelerometer bias (`{p}` {kind}): RMS error y {_fmt(rms[0], 1, 3)} mg, '
+                    f'z {_fmt(rms[1], 1, 3)} mg; final sigma y {_fmt(sg[0], 1, 3)} mg, '
+                    f'z {_fmt(sg[1], 1, 3)} mg; within +-3 sigma y {_fmt(fr[0], 1, 3)}, '
+                    f'z {_fmt(fr[1], 1, 3)} (sigma from a replay of the raw IMU through the '
+                    'same core).'
+                )
+    return lines
 
 
 def _external_section(metrics: dict) -> list[str]:
@@ -1030,15 +1003,12 @@ def _external_section(metrics: dict) -> list[str]:
         '',
         '## External estimators',
         '',
-        'Rows `(external)` above: each sensor_msgs/Imu topic that carries an orientation '
-        "(orientation_covariance[0] != -1, quaternion not zero) and is not the graph's own, "
-        'and each `--estimator` topic, scored in the chain of its namespace '
-        '(metrics.json: `chains.<chain>.external.<topic>`).  theta = 2 atan2(q_x, q_w) '
-        'against the truth interpolated at its stamps; within 3 sigma and NEES use its '
-        'orientation_covariance[0] where it is finite and > 0; latency against the truth '
-        'of the same stamp.  Samples with no orientation, a non-finite or non-unit '
-        f"(| |q| - 1 | > {UNIT_TOLERANCE:g}) quaternion, or a stamp outside the truth's span "
-        'are left out and counted.',
+        'Rows `(external)` above: every sensor_msgs/Imu topic with an orientation that is not '
+        "the graph's own, and each `--estimator` topic, in the chain of its namespace "
+        '(metrics.json `chains.<chain>.external.<topic>`): theta = 2 atan2(q_x, q_w), sigma^2 = '
+        'orientation_covariance[0] where finite and > 0.  Samples with no orientation, a '
+        f'non-finite or non-unit (| |q| - 1 | > {UNIT_TOLERANCE:g}) quaternion, or a stamp '
+        "outside the truth's span are left out and counted.",
         '',
         '| chain | topic | messages | raw input | lost (stamp gaps) | scored after cut | '
         'left out | stopped early [s] | status |',
@@ -1054,70 +1024,9 @@ def _external_section(metrics: dict) -> list[str]:
     return lines
 
 
-def _markdown(metrics: dict, files: list[str]) -> str:
-    deg = 180.0 / math.pi
-    lines = ['# balancin run report', '', f'Bag: `{metrics["bag"]}`', '']
-    if metrics['warning']:
-        lines += [f'**Warning:** {metrics["warning"]}', '']
-    lines += [
-        '## Estimation (after the convergence cut)',
-        '',
-        '| chain | profile | filter | RMS [deg] | max [deg] | Farrenkopf sigma [deg] | '
-        'RMS/sigma | within 3 sigma | tilt NEES [95 % band] | bias RMS [deg/s] | '
-        'latency p50/p95 [ms] |',
-        '|---|---|---|---|---|---|---|---|---|---|---|',
-    ]
-    for p, ch in metrics['chains'].items():
-        for label in ch.get('filters', graph.DEFAULT_FILTERS):
-            e = ch.get(label)
-            if not e:
-                continue
-            lat = e.get('latency_ms', {})
-            nt = e.get('nees_theta') or {}
-            band = nt.get('band') or [float('nan')] * 2
-            nees = f'{_fmt(nt.get("mean"), 1, 3)} [{_fmt(band[0], 1, 3)}, {_fmt(band[1], 1, 3)}]'
-            lines.append(
-                f'| `{p}` | {ch["profile"]} | {label} | {_fmt(e["rms_error_rad"], deg)} | '
-                f'{_fmt(e["max_abs_error_rad"], deg)} | {_fmt(ch["farrenkopf_sigma_rad"], deg)} | '
-                f'{_fmt(e["rms_over_farrenkopf"])} | {_fmt(e.get("fraction_within_3sigma"))} | '
-                f'{nees} | {_fmt(e.get("bias_rms_error_rad_s"), deg)} | '
-                f'{_fmt(lat.get("p50"), 1, 3)}/{_fmt(lat.get("p95"), 1, 3)} |'
-            )
-        lines += [_external_table_row(p, ch, t, e) for t, e in ch.get('external', {}).items()]
-        lines.append(
-            f'| `{p}` | {ch["profile"]} | accelerometer only | '
-            f'{_fmt(ch["accel_only"]["rms_error_rad"], deg)} | | | | | | | |'
-        )
-    for p, ch in metrics['chains'].items():
-        for label in ch.get('filters', graph.DEFAULT_FILTERS):
-            ab = (ch.get(label) or {}).get('accel_bias')
-            if not ab:
-                continue
-            fr = ab.get('fraction_within_3sigma') or [float('nan')] * 2
-            sg = ab.get('final_sigma_mg') or [float('nan')] * 2
-            lines.append(
-                f'\nAccelerometer bias (`{p}` {label}): RMS error y {_fmt(ab["rms_error_mg"][0], 1, 3)}'
-                f' mg, z {_fmt(ab["rms_error_mg"][1], 1, 3)} mg; final sigma y {_fmt(sg[0], 1, 3)} mg,'
-                f' z {_fmt(sg[1], 1, 3)} mg; within +-3 sigma y {_fmt(fr[0], 1, 3)}, z '
-                f'{_fmt(fr[1], 1, 3)} (sigma from a replay of the raw IMU through the same core).'
-            )
-    lines += _external_section(metrics)
-    notes = explanations(metrics)
-    if notes:
-        lines += ['', '**Why some figures are not what a consistent filter gives:**', '']
-        lines += [f'- {n}' for n in notes]
-    cut = [ch['convergence_cut_s'] for ch in metrics['chains'].values()]
-    lines += [
-        '',
-        f'Convergence cut: the first {_fmt(cut[0] if cut else float("nan"))} s of each '
-        'chain are excluded (10 s, about 5 time constants of the bias estimate '
-        'for the 3DM-GX1 defaults; half the run if shorter).',
-        '',
-    ]
-    for f in files:
-        lines += [f'![{f}]({f})', '']
+def _messages_section(metrics: dict) -> list[str]:
     sent = metrics.get('delivery', {}).get('sent', {})
-    lines += [
+    lines = [
         '## Messages',
         '',
         f'Complete: **{"yes" if metrics["complete"] else "no"}** (every topic holds what its '
@@ -1129,50 +1038,67 @@ def _markdown(metrics: dict, files: list[str]) -> str:
     for t, e in metrics['topics'].items():
         n = sent.get(t, {}).get('sent', '-')
         lines.append(f'| `{t}` | {e["type"]} | {n} | {e["messages"]} | {e.get("lost", "-")} |')
-    return '\n'.join(lines) + '\n'
+    return lines
+
+
+def _markdown(metrics: dict, files: list[str]) -> str:
+    lines = ['# balancin run report', '', f'Bag: `{metrics["bag"]}`', '']
+    if metrics['warning']:
+        lines += [f'**Warning:** {metrics["warning"]}', '']
+    lines += _estimation_table(metrics) + _external_section(metrics)
+    if notes := explanations(metrics):
+        lines += ['', '**Why some figures are not what a consistent filter gives:**', '']
+        lines += [f'- {n}' for n in notes]
+    cut = [ch['convergence_cut_s'] for ch in metrics['chains'].values()]
+    lines += [
+        '',
+        f'Convergence cut: the first {_fmt(cut[0] if cut else NAN)} s of each chain are '
+        'excluded (10 s, about 5 time constants of the bias estimate for the 3DM-GX1 '
+        'defaults; half the run if shorter).',
+        '',
+    ]
+    for f in files:
+        lines += [f'![{f}]({f})', '']
+    return '\n'.join(lines + _messages_section(metrics)) + '\n'
 
 
 def json_safe(o):
+    """``o`` with numpy scalars as Python numbers and non-finite floats as None."""
     if isinstance(o, dict):
         return {k: json_safe(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
         return [json_safe(v) for v in o]
     if isinstance(o, (float, np.floating)):
         return float(o) if math.isfinite(o) else None
-    if isinstance(o, np.integer):
-        return int(o)
-    return o
+    return int(o) if isinstance(o, np.integer) else o
 
 
-def write_report(
-    bag, out, settle=10.0, chains=None, force=False, run=None, estimators=None
-) -> dict:
+# --------------------------------------------------------------------------- files and CLI
+def _run_info(bag: Path) -> dict:
+    """run.json in the bag's directory or its parent; {} if there is none."""
+    d = bag if bag.is_dir() else bag.parent
+    for f in (d / 'run.json', d.parent / 'run.json'):
+        if f.is_file():
+            try:
+                return json.loads(f.read_text())
+            except ValueError as exc:
+                raise ReportError(f'{f} is not valid JSON: {exc}') from None
+    return {}
+
+
+def write_report(bag, out, settle=10.0, chains=None, force=False, run=None, estimators=None):
     """Analyse ``bag`` and write the report files into ``out``; returns the metrics.
     ``estimators``: external estimator topics to score besides those found."""
     bag, out = Path(bag), Path(out)
-    if run is None:
-        rj = (bag if bag.is_dir() else bag.parent).parent / 'run.json'
-        rj2 = (bag if bag.is_dir() else bag.parent) / 'run.json'
-        run = {}
-        for f in (rj2, rj):
-            if f.is_file():
-                try:
-                    run = json.loads(f.read_text())
-                except ValueError as exc:
-                    raise ReportError(f'{f} is not valid JSON: {exc}') from None
-                break
-    if not force and out.is_dir():
-        clash = [f for f in (*OUTPUTS, ACCEL_BIAS_PNG) if (out / f).exists()]
-        if clash:
-            raise ReportError(
-                f'{out} already has report files {clash}; use --force to replace them'
-            )
+    run = _run_info(bag) if run is None else run
+    clash = [f for f in (*OUTPUTS, ACCEL_BIAS_PNG) if (out / f).exists()]
+    if clash and not force:
+        raise ReportError(f'{out} already has report files {clash}; use --force to replace them')
     metrics, series = analyze(bag, run, settle, chains, estimators)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix='.report-', dir=out.parent))
     try:
-        files = _plots(series, metrics, tmp)
-        metrics['plots'] = files
+        metrics['plots'] = files = _plots(series, metrics, tmp)
         (tmp / 'metrics.json').write_text(json.dumps(json_safe(metrics), indent=2) + '\n')
         (tmp / 'report.md').write_text(_markdown(metrics, files))
         out.mkdir(parents=True, exist_ok=True)
@@ -1183,29 +1109,27 @@ def write_report(
     return metrics
 
 
-def main(argv=None) -> int:
-    """Console script ``balancin_report``."""
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='balancin_report', description=__doc__.split('\n\n')[0])
     p.add_argument('bag', help='bag directory (or .mcap file)')
     p.add_argument('--out', required=True, metavar='RUN_DIR', help='directory for the report files')
     p.add_argument(
-        '--settle',
-        type=float,
-        default=10.0,
-        metavar='S',
+        '--settle', type=float, default=10.0, metavar='S',
         help='convergence cut: seconds excluded from the metrics (default 10)',
-    )
+    )  # fmt: skip
     p.add_argument('--chains', nargs='+', metavar='NS', help='only these chain namespaces')
     p.add_argument('--force', action='store_true', help='replace existing report files')
     p.add_argument(
-        '--estimator',
-        action='append',
-        default=[],
-        metavar='TOPIC',
+        '--estimator', action='append', default=[], metavar='TOPIC',
         help='also score this sensor_msgs/Imu topic as an external estimator (repeatable; '
         "every Imu topic with an orientation that is not the graph's own is scored anyway)",
-    )
-    a = p.parse_args(argv)
+    )  # fmt: skip
+    return p
+
+
+def main(argv=None) -> int:
+    """Console script ``balancin_report``."""
+    a = _parser().parse_args(argv)
     try:
         m = write_report(a.bag, a.out, a.settle, a.chains, a.force, estimators=a.estimator)
     except ReportError as exc:
@@ -1213,17 +1137,14 @@ def main(argv=None) -> int:
         return 1
     if m['warning']:
         print(f'balancin_report: warning: {m["warning"]}', file=sys.stderr)
-    deg = 180 / math.pi
     for pfx, ch in m['chains'].items():
         rms = ', '.join(
-            f'{k} {_fmt(ch[k]["rms_error_rad"], deg)} deg' for k in ch['filters'] if k in ch
+            f'{k} {_fmt(ch[k]["rms_error_rad"], DEG)} deg' for k in ch['filters'] if k in ch
         )
-        print(
-            f'chain {pfx} ({ch["profile"]}): RMS {rms}; '
-            f'Farrenkopf sigma {_fmt(ch["farrenkopf_sigma_rad"], deg)} deg'
-        )
+        sigma = _fmt(ch['farrenkopf_sigma_rad'], DEG)
+        print(f'chain {pfx} ({ch["profile"]}): RMS {rms}; Farrenkopf sigma {sigma} deg')
         for topic, e in ch.get('external', {}).items():
-            got = e.get('error') or f'RMS {_fmt(e["rms_error_rad"], deg)} deg'
+            got = e.get('error') or f'RMS {_fmt(e["rms_error_rad"], DEG)} deg'
             print(f'  external {topic}: {got}')
     print(f'report: {Path(a.out) / "report.md"}')
     return 0

@@ -53,38 +53,42 @@ class Score:
     row: dict = field(repr=False)
 
 
-class _Listener:
-    """Keeps the ground truth and the estimate as (0, msg) pairs (the report's layout)."""
-
-    def __init__(self, node, topic: str):
-        self.truth, self.est = [], []
-        node.create_subscription(JointState, graph.GROUND_TRUTH.name, self._t, SENSOR_QOS)
-        self.sub = node.create_subscription(Imu, topic, self._e, SENSOR_QOS)
-
-    def _t(self, m):
-        self.truth.append((0, m))
-
-    def _e(self, m):
-        self.est.append((0, m))
+def _params(**values) -> list[Parameter]:
+    return [Parameter(k, value=v) for k, v in values.items()]
 
 
 def _context(truth, n_raw: int, rate: float, profile: str, settle: float) -> dict:
     """The chain context report.score_estimator needs, from the listener's truth."""
     tt = np.array([header_seconds(m) for _, m in truth])
     th = np.array([m.position[0] for _, m in truth])
-    noise = filter_noise(load_profile(profile), 1.0 / rate)
-    return dict(
-        tt=tt,
-        th=th,
-        t0=tt[0],
-        t1=tt[-1],
-        dt=1.0 / rate,
-        t_cut=tt[0] + settle,
-        bound=report.farrenkopf_sigma(noise, 1.0 / rate),
-        raw_n=n_raw,
-        r_truth={},
-        topics={},
+    bound = report.farrenkopf_sigma(filter_noise(load_profile(profile), 1.0 / rate), 1.0 / rate)
+    ctx = dict(tt=tt, th=th, t0=tt[0], t1=tt[-1], dt=1.0 / rate, t_cut=tt[0] + settle)
+    return ctx | dict(bound=bound, raw_n=n_raw, r_truth={}, topics={})
+
+
+def _graph(topic: str, duration: float, profile: str, seed: int, rate: float) -> list:
+    """The simulator, the IMU node and the estimator proxy, in lockstep at ``rate`` [Hz]."""
+    proxy_name = estimator_proxy.node_name(topic)
+    wait = f'/{graph.IMU_NODE},/{proxy_name}'
+    sim = SimulatorNode(
+        parameter_overrides=_params(
+            duration=float(duration), seed=seed, output_rate=float(rate), real_time_factor=0.0,
+            lockstep=True, wait_for_nodes=wait,
+        )
+    )  # fmt: skip
+    imu = ImuNode(
+        parameter_overrides=_params(
+            profile=profile, seed=seed, rate=float(rate), lockstep=True, report_ready=True,
+            wait_for_readers=f'{graph.IMU_RAW.name}:1',
+        )
+    )  # fmt: skip
+    proxy = estimator_proxy.EstimatorProxy(
+        proxy_name,
+        parameter_overrides=_params(
+            topic=topic, rate=float(rate), lockstep=True, report_ready=True
+        ),
     )
+    return [sim, imu, proxy]
 
 
 def score_estimator(
@@ -99,68 +103,40 @@ def score_estimator(
 ) -> Score:
     """Run the graph for ``duration`` simulated s with ``node`` and score its ``topic``
     (module docstring).  ``settle`` [s]: the convergence cut; ``timeout`` [wall s]."""
-    proxy_name = estimator_proxy.node_name(topic)
-    sim = SimulatorNode(
-        parameter_overrides=[
-            Parameter('duration', value=float(duration)),
-            Parameter('seed', value=seed),
-            Parameter('output_rate', value=float(rate)),
-            Parameter('real_time_factor', value=0.0),
-            Parameter('lockstep', value=True),
-            Parameter('wait_for_nodes', value=f'/{graph.IMU_NODE},/{proxy_name}'),
-        ]
+    ours = _graph(topic, duration, profile, seed, rate)
+    sim, _, proxy = ours
+    truth, est = [], []  # (0, msg) pairs: the report's layout
+    listen = rclpy.create_node('balancin_score_listener')
+    listen.create_subscription(
+        JointState, graph.GROUND_TRUTH.name, lambda m: truth.append((0, m)), SENSOR_QOS
     )
-    imu = ImuNode(
-        parameter_overrides=[
-            Parameter('profile', value=profile),
-            Parameter('seed', value=seed),
-            Parameter('rate', value=float(rate)),
-            Parameter('lockstep', value=True),
-            Parameter('report_ready', value=True),
-            Parameter('wait_for_readers', value=f'{graph.IMU_RAW.name}:1'),
-        ]
-    )
-    proxy = estimator_proxy.EstimatorProxy(
-        proxy_name,
-        parameter_overrides=[
-            Parameter('topic', value=topic),
-            Parameter('rate', value=float(rate)),
-            Parameter('lockstep', value=True),
-            Parameter('report_ready', value=True),
-        ],
-    )
-    listen_node = rclpy.create_node('balancin_score_listener')
-    listener = _Listener(listen_node, topic)
-    nodes = [sim, imu, proxy, listen_node, node]
+    listen.create_subscription(Imu, topic, lambda m: est.append((0, m)), SENSOR_QOS)
+    ours.append(listen)
     ex = make_executor()
-    for n in nodes:
+    for n in [*ours, node]:
         ex.add_node(n)
     n_end = round(duration * rate)
     deadline = time.monotonic() + timeout
     try:
-        while time.monotonic() < deadline:
+        while not (sim.done.done() and proxy.taken >= n_end and len(truth) >= n_end):
+            if time.monotonic() >= deadline:
+                raise TimeoutError(
+                    f'balancin_score: {proxy.taken} of {n_end} samples reached {topic} '
+                    f'in {timeout:g} wall s'
+                )
             ex.spin_once(timeout_sec=0.05)
-            if sim.done.done() and proxy.taken >= n_end and len(listener.truth) >= n_end:
-                break
-        else:
-            raise TimeoutError(
-                f'balancin_score: {proxy.taken} of {n_end} samples reached {topic} '
-                f'in {timeout:g} wall s'
-            )
     finally:
-        for n in nodes:
+        for n in [*ours, node]:
             ex.remove_node(n)
-        for n in (sim, imu, proxy, listen_node):
+        for n in ours:
             n.destroy_node()
         ex.shutdown()
-    ctx = _context(listener.truth, n_end, rate, profile, settle)
-    row, _ = report.score_estimator(topic, listener.est, ctx, {})
-    nees = (row.get('nees_theta') or {}).get('mean', math.nan)
+    row, _ = report.score_estimator(topic, est, _context(truth, n_end, rate, profile, settle), {})
     return Score(
         rms_deg=row.get('rms_error_rad', math.nan) * DEG,
         max_deg=row.get('max_abs_error_rad', math.nan) * DEG,
         within_3sigma=row.get('fraction_within_3sigma', math.nan),
-        nees=nees,
+        nees=(row.get('nees_theta') or {}).get('mean', math.nan),
         messages=row['messages'],
         row=row,
     )
