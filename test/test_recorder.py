@@ -15,6 +15,7 @@ import time
 
 import pytest
 from geometry_msgs.msg import Vector3Stamped
+from rclpy.duration import Duration
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
@@ -244,3 +245,37 @@ def test_cut_off_mcap_reads_up_to_the_last_complete_chunk(tmp_path):
     with pytest.raises(bagio.BagError, match='no such bag'):
         bagio.open_bag(tmp_path / 'missing')
     shutil.rmtree(cut)
+
+
+def test_a_last_take_cut_at_the_stop_deadline_names_what_it_left(ros, tmp_path):
+    """The last take ends BAG_CLOSE_RESERVE before ``stop_by``: with ``stop_by`` past and
+    500 messages queued, each take takes one (it shows the queue is not empty), names the topic
+    in the final report in the bag (ERROR) and in its closing lines; nothing silent."""
+    from balancin_bringup.recorder import RecorderNode
+
+    topic = '/rectest/imu/data_raw'
+    lines = []
+    rec = RecorderNode(tmp_path / 'bag', topics=[topic], log=lines.append, reliability='reliable')
+    probe = ros.create_node('cut_take_probe')
+    pub = probe.create_publisher(Imu, topic, SENSOR_QOS)
+    try:
+        deadline = time.monotonic() + 30.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)  # discovery runs in DDS's own threads: no spin needed
+            rec.scan()  # the recorder's graph scan subscribes the topic once it sees it
+        for i in range(500):
+            pub.publish(make(Imu, i))
+        assert pub.wait_for_all_acked(Duration(seconds=30.0))  # all queued at the reader
+        rec.stop_by = time.monotonic()  # the stop's time is up
+        rec.final_report()
+        rec.close()
+    finally:
+        rec.destroy_node()
+        probe.destroy_node()
+    assert rec.not_taken == {topic}
+    assert f'stop deadline with messages queued on {topic}' in '\n'.join(lines)
+    _, msgs = bagio.read_typed(tmp_path / 'bag')
+    assert len(msgs[topic]) == 2  # one per take past the bound: final report, close
+    (st,) = msgs['/diagnostics'][-1][1].status
+    kv = {v.key: v.value for v in st.values}
+    assert kv['not_taken_at_stop'] == topic and st.level == st.ERROR, kv

@@ -50,16 +50,21 @@ receive time of every message (its DDS reception timestamp, ns since the
 epoch, not the later take) goes to ``recv_times.csv`` in the bag.
 
 Stopping: SIGINT or SIGTERM closes the bag (metadata.yaml, MCAP summary) and
-prints the per-topic counts.  Every ``--flush-period`` s the pending chunk is
-written out, so after a SIGKILL the bag keeps everything received up to the
-last flush (the readers recover it, see bagio).
+prints the per-topic counts.  The last take (/diagnostics first) ends
+``BAG_CLOSE_RESERVE`` before the node's ``stop_by`` (runtime.teardown): the
+topics it left messages queued on are named (``not_taken_at_stop``, ERROR) in
+the final report and the closing lines, and the report counts what is missing
+against the publishers' final counts.  Every ``--flush-period`` s the pending
+chunk is written out, so after a SIGKILL the bag keeps everything received up
+to the last flush (the readers recover it, see bagio).
 """
 
 from __future__ import annotations
 
 import argparse
-import signal
+import math
 import sys
+import time
 from typing import NoReturn
 
 import rclpy
@@ -95,6 +100,7 @@ TAKE_PERIOD = 0.01
 DIAGNOSTICS_PERIOD = 1.0  # s
 DIAGNOSTICS_QOS = 10
 DIAG_NAME = f'{graph.RECORDER_NODE}: recorder'
+BAG_CLOSE_RESERVE = 1.0  # wall s: the last take ends that long before stop_by (runtime)
 #: the nodes that own the subscriptions (hidden: the name starts with '_'), one per
 #: reader participant: _balancin_recorder_take0, _take1, ...
 TAKE_NODE = f'_{graph.RECORDER_NODE}_take'
@@ -164,6 +170,7 @@ class RecorderNode(GraphNode):
         try:
             self.streams: dict[str, _Stream] = {}
             self.max_batch = 0  # the most samples one take found queued on one topic
+            self.not_taken: set[str] = set()  # topics the bounded last take left queued
             self.explicit = [self.resolve_topic_name(t) for t in (topics or [])]
             self.discover = not self.explicit or all_balancin or record_all
             self.record_all = record_all
@@ -274,13 +281,14 @@ class RecorderNode(GraphNode):
         data = sum(1 for t in self.streams if t != graph.DIAGNOSTICS.name)
         return nodes[1 + data % (len(nodes) - 1)]
 
-    def take_all(self) -> int:
-        """Take every queued sample of every topic into the bag; return how many."""
+    def take_all(self, until: float = math.inf) -> int:
+        """Take every queued sample of every topic (/diagnostics first) into the bag,
+        until monotonic ``until`` [s]; return how many."""
         total = 0
-        for s in self.streams.values():
+        for s in sorted(self.streams.values(), key=lambda s: s.name != graph.DIAGNOSTICS.name):
             if self._final and s.name == graph.DIAGNOSTICS.name:
                 continue
-            n = self._take(s)
+            n = self._take(s, until)
             if n and self._taken is not None and s.name in self._taken:
                 self._taken[s.name] += n
             total += n
@@ -288,8 +296,9 @@ class RecorderNode(GraphNode):
             self.acker.taken(min(self._taken.values()))
         return total
 
-    def _take(self, s: _Stream) -> int:
-        """Take up to one history's worth of ``s`` into the bag (the per-message path)."""
+    def _take(self, s: _Stream, until: float) -> int:
+        """Take up to one history's worth of ``s`` into the bag (the per-message path);
+        past ``until`` the topic goes to ``not_taken`` once a message shows it queued."""
         handle = s.sub.handle
         take, cls, limit = handle.take_message, s.cls, self.depth
         datas, recv, update = [], [], s.gaps.update
@@ -302,6 +311,9 @@ class RecorderNode(GraphNode):
                 datas.append(data)
                 recv.append(info['received_timestamp'])
                 update(info['publication_sequence_number'])
+                if time.monotonic() >= until:
+                    self.not_taken.add(s.name)
+                    break
         if len(datas) > self.max_batch:
             self.max_batch = len(datas)  # near depth: the history was about to overflow
         if datas:
@@ -339,6 +351,7 @@ class RecorderNode(GraphNode):
         st.values = [KeyValue(key=f'recorded.{t}', value=str(n)) for t, n in counts.items()]
         st.values += [KeyValue(key=f'lost.{t}', value=str(n)) for t, n in lost.items()]
         st.values.append(KeyValue(key='max_batch', value=str(self.max_batch)))
+        st.values.append(KeyValue(key='not_taken_at_stop', value=','.join(sorted(self.not_taken))))
         total = sum(lost.values())
         st.level = DiagnosticStatus.WARN if total else DiagnosticStatus.OK
         st.message = (
@@ -346,6 +359,8 @@ class RecorderNode(GraphNode):
             if total
             else f'{sum(counts.values())} messages recorded'
         )
+        if self.not_taken:
+            st.level, st.message = DiagnosticStatus.ERROR, f'{st.message}; {self.not_taken_text}'
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         return arr
@@ -363,7 +378,7 @@ class RecorderNode(GraphNode):
         if self._closed or self._final:
             return
         try:
-            self.take_all()
+            self.take_all(self.stop_by - BAG_CLOSE_RESERVE)
             arr = self.diagnostics()
             self._final = True
             if graph.DIAGNOSTICS.name not in self.writer.conns:  # nobody else reported
@@ -379,7 +394,7 @@ class RecorderNode(GraphNode):
         if self._closed:
             return
         try:
-            self.take_all()
+            self.take_all(self.stop_by - BAG_CLOSE_RESERVE)
         except Exception:  # noqa: BLE001 - the context may be gone already
             pass
         self._closed = True
@@ -397,7 +412,14 @@ class RecorderNode(GraphNode):
             f'  {n:45s} {counts[n]:8d}' + (f'  lost {lost[n]}' if lost.get(n) else '')
             for n in sorted(counts)
         ]
+        if self.not_taken:
+            lines.append(f'[balancin_recorder] {self.not_taken_text}')
         self.log('\n'.join(lines))
+
+    @property
+    def not_taken_text(self) -> str:
+        queued = ', '.join(sorted(self.not_taken))
+        return f'the last take stopped at the stop deadline with messages queued on {queued}'
 
     def close_outputs(self) -> None:
         """The bag is closed before the DDS teardown, which may be cut short."""
@@ -587,15 +609,6 @@ def main(argv=None) -> NoReturn:
         f'{"on" if node.discover else "off"})',
         flush=True,
     )
-    # after the first SIGINT/SIGTERM a second one must not interrupt closing the bag
-    close_bag = node.close_outputs
-
-    def close_outputs():
-        for s in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(s, signal.SIG_IGN)
-        close_bag()
-
-    node.close_outputs = close_outputs
     try:
         spin_process([node])  # ends the process once the bag is closed
     finally:

@@ -14,8 +14,11 @@ load, and the graph runs as fast as its slowest consumer (``real_time_factor``
 stays an upper bound; 0 = no bound).  At the end the simulator waits for
 every consumer to take the last sample before it exits, so the drain is exact.
 
-A consumer silent for ``lockstep_timeout`` wall seconds (killed, say) is
-dropped from the gate with a warning rather than stalling the run for good.
+A consumer short of the simulator's count whose count has not moved for
+``lockstep_timeout`` wall seconds (killed, or it lost or refused samples and
+will never take the last one) is dropped from the gate: the simulator names it
+in a warning and in its ``lockstep_dropped`` diagnostics value, and goes on
+without it (the other consumers still get every sample).
 """
 
 from __future__ import annotations
@@ -89,20 +92,21 @@ class LockstepGate:
         self.heard = dict.fromkeys(self.taken, now)
 
     def _ack(self, msg: KeyValue) -> None:
-        if msg.key in self.taken:
-            self.taken[msg.key] = max(self.taken[msg.key], int(msg.value))
+        if msg.key in self.taken and int(msg.value) > self.taken[msg.key]:  # progress only
+            self.taken[msg.key] = int(msg.value)
             self.heard[msg.key] = time.monotonic()
             if self._on_ack is not None:
                 self._on_ack()
 
     def slowest(self, published: int) -> int:
-        """Samples taken by the slowest consumer (after dropping silent ones)."""
+        """Samples taken by the slowest consumer, once those stalled short of ``published``
+        for ``timeout`` are dropped."""
         now = time.monotonic()
         for name in list(self.taken):
             if self.taken[name] < published and now - self.heard[name] > self.timeout:
                 self.node.get_logger().warning(
                     f'lockstep: {name} took {self.taken[name]} of {published} samples and has '
-                    f'been silent for {self.timeout:g} s: no longer waiting for it'
+                    f'not moved for {self.timeout:g} s: going on without it'
                 )
                 del self.taken[name]
                 self.dropped.append(name)
@@ -111,7 +115,3 @@ class LockstepGate:
     def allowed(self, published: int) -> int:
         """The highest sample count that may be published now."""
         return self.slowest(published) + self.window
-
-    def lagging(self, count: int) -> list[str]:
-        """Consumers that have not yet taken ``count`` samples."""
-        return [n for n, k in self.taken.items() if k < count]

@@ -20,6 +20,10 @@ A process ended by its deadline after a clean stop has exit status ``-SIGALRM``
 (:data:`ENDED_BY_DEADLINE`; 142 in a shell). The launcher reads that as "stopped
 cleanly, DDS teardown cut short": by then the node has sent its final report and
 closed its outputs. A process that was already failing exits 1 instead.
+
+The part before, final reports and ``close_outputs`` (the recorder's last take and
+its bag), has a deadline of its own, :data:`STOP_LIMIT` (:func:`arm_stop_deadline`):
+a process still in it then did not stop cleanly, and exits 1 with a line that says so.
 """
 
 from __future__ import annotations
@@ -33,6 +37,10 @@ from typing import NoReturn
 #: wall s from the start of a process's DDS teardown to its exit, at most (measured
 #: under load: 0.01-0.25 s for a node, the recorder's several participants included)
 TEARDOWN_LIMIT = 2.0
+#: wall s from the start of a process's stop to the end of its final reports and
+#: ``close_outputs``, at most (the nodes' own waits end STOP_MARGIN before it)
+STOP_LIMIT = 3.0
+STOP_MARGIN = 0.5
 #: wall s between faulthandler's stack dump and SIGALRM, so the dump is complete
 _DUMP_LEAD = 0.2
 #: the exit status (``Popen.returncode``) of a clean stop whose teardown hit the limit
@@ -54,9 +62,25 @@ def arm_deadline(seconds: float, code: int) -> None:
         raise ValueError(f'seconds must be > 0, got {seconds}')
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     faulthandler.dump_traceback_later(seconds, exit=code != 0, file=sys.stderr)
-    if code == 0:
-        signal.signal(signal.SIGALRM, signal.SIG_DFL)
-        signal.setitimer(signal.ITIMER_REAL, seconds + _DUMP_LEAD)
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)  # replaces arm_stop_deadline's timer
+    signal.setitimer(signal.ITIMER_REAL, seconds + _DUMP_LEAD if code == 0 else 0.0)
+
+
+def arm_stop_deadline(seconds: float, what: str) -> None:
+    """Exit 1 if the final reports and ``close_outputs`` are not done ``seconds`` [wall s]
+    from now (:func:`arm_deadline` takes over once they are): SIGALRM's handler says
+    ``what`` did not stop in time and prints every thread's stack; if a hung call holds
+    the GIL, faulthandler's watchdog does it ``_DUMP_LEAD`` later ("Timeout")."""
+
+    def cut_short(_signum, _frame):
+        msg = f'[ERROR] {what}: final report and outputs not done within {seconds:g} s'
+        print(f'{msg} of the stop: exiting 1', file=sys.stderr)
+        faulthandler.dump_traceback(file=sys.stderr)
+        exit_now(1)
+
+    signal.signal(signal.SIGALRM, cut_short)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    faulthandler.dump_traceback_later(seconds + _DUMP_LEAD, exit=True, file=sys.stderr)
 
 
 def exit_now(code: int | str | None) -> NoReturn:

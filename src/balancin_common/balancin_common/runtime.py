@@ -75,6 +75,7 @@ EXIT_OK, EXIT_FAILURE, EXIT_BAD_PARAMETER = 0, 1, 2
 EXIT_INTERRUPTED = 130  # stopped by SIGINT before it ran (the shell's 128 + 2)
 SPIN_SLICE = 0.1  # s, wall: one bounded spin between checks of the stop flag
 FINAL_REPORT_WAIT = 1.0  # s
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class GraphNode(Node):
@@ -85,6 +86,7 @@ class GraphNode(Node):
         self.done = Future()
         self._last_warn: dict[str, float] = {}
         self._final_report = False  # set while the last /diagnostics is published
+        self.stop_by = math.inf  # monotonic s: the stop's own waits end by then (teardown)
         self.spin_control: _StopFlag | None = None  # set by spin_until_done
 
     def finish(self, code: int = EXIT_OK) -> None:
@@ -122,8 +124,8 @@ class GraphNode(Node):
 
         Nodes with counters override :meth:`publish_diagnostics` and send through
         :meth:`send_diagnostics`, which marks this report ``final: true``; the report
-        waits up to ``FINAL_REPORT_WAIT`` for reliable readers (a recorder) to
-        acknowledge it.
+        waits up to ``FINAL_REPORT_WAIT`` (and not past ``stop_by``) for reliable
+        readers (a recorder) to acknowledge it.
         """
         pub = getattr(self, 'pub_diag', None)
         if pub is None or not hasattr(self, 'publish_diagnostics') or not rclpy.ok():
@@ -131,7 +133,8 @@ class GraphNode(Node):
         try:
             self._final_report = True
             self.publish_diagnostics()
-            pub.wait_for_all_acked(Duration(seconds=FINAL_REPORT_WAIT))
+            wait = min(FINAL_REPORT_WAIT, self.stop_by - time.monotonic())
+            pub.wait_for_all_acked(Duration(seconds=max(0.0, wait)))
         except Exception:  # noqa: BLE001 - shutting down: never block or raise here
             pass
 
@@ -202,6 +205,7 @@ def spin_until_done(executor, nodes, drain: float = 0.0, teardown_limit=None) ->
     # future completed inside a callback is not always noticed by an unbounded
     # wait (seen: 1 run in 2 hung).
     stop = _StopFlag()
+    stop.requested = _EARLY_STOP.requested  # signalled between start_node and now
     for n in nodes:
         n.spin_control = stop
         executor.add_node(n)
@@ -209,8 +213,7 @@ def spin_until_done(executor, nodes, drain: float = 0.0, teardown_limit=None) ->
     # KeyboardInterrupt inside whatever callback is running (logged as FATAL), and
     # completing a Future here could deadlock on the Future's lock, which the main
     # thread (where the handler runs) may hold inside the executor's wait.
-    on_signal = lambda signum, frame: stop.set()
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
     code = EXIT_FAILURE  # unless the spin ends without an exception
     try:
         code = _spin_and_drain(executor, nodes, stop, drain)
@@ -218,11 +221,12 @@ def spin_until_done(executor, nodes, drain: float = 0.0, teardown_limit=None) ->
         code = EXIT_OK
     finally:
         # the flag handlers stay through the teardown: a second Ctrl-C during the final
-        # reports must not raise KeyboardInterrupt in them (the deadline bounds a hang)
+        # reports must not raise KeyboardInterrupt in them (the deadlines bound a hang);
+        # a process that ends after it (a limit) never gets the old ones back
         try:
             teardown(executor, nodes, code, teardown_limit)
         finally:
-            for sig, handler in previous.items():
+            for sig, handler in previous.items() if teardown_limit is None else ():
                 signal.signal(sig, handler)
     return code
 
@@ -244,15 +248,21 @@ def teardown(executor, nodes, code: int, limit=None) -> None:
     """Stop ``executor``; each node's final report, then :meth:`GraphNode.close_outputs`;
     then the DDS part: destroy the nodes and shut the context down.
 
-    ``limit`` [s, wall]: the process ends at the latest that long after the DDS part
-    starts: by SIGALRM after a clean stop, with exit code 1 if ``code`` is a failure
-    (``process_exit.arm_deadline``).  None: no limit (a process that goes on, such as a
-    test's).  The final reports (the recorder's last take and write into its bag, each
-    report's acknowledgement wait of at most FINAL_REPORT_WAIT) come before the limit.
+    The final reports and ``close_outputs`` (the recorder's last take and its bag) end
+    their waits by ``stop_by``, STOP_LIMIT - STOP_MARGIN from now (process_exit).
+    ``limit`` [s, wall], for a process's own ``main``: the process exits 1 if they are
+    not done within STOP_LIMIT (``process_exit.arm_stop_deadline``), and it ends at
+    the latest ``limit`` after the DDS part starts: by SIGALRM after a clean stop, with
+    exit code 1 if ``code`` is a failure (``process_exit.arm_deadline``).  None: no
+    limit (a process that goes on, such as a test's).
     """
     executor.shutdown()
+    if limit is not None:
+        names = ', '.join(n.get_fully_qualified_name() for n in nodes)
+        process_exit.arm_stop_deadline(process_exit.STOP_LIMIT, names)
+    stop_by = time.monotonic() + process_exit.STOP_LIMIT - process_exit.STOP_MARGIN
     for n in nodes:
-        n.spin_control = None
+        n.spin_control, n.stop_by = None, stop_by
         n.final_report()
     for n in nodes:
         n.close_outputs()
@@ -278,9 +288,6 @@ class _StopFlag:
     def set(self) -> None:
         self.requested = True
 
-    def done(self) -> bool:
-        return self.requested
-
     def due(self) -> bool:
         """True once the current spin should end: a stop, or its deadline passed."""
         return self.requested or time.monotonic() >= self.deadline
@@ -296,13 +303,17 @@ class _StopFlag:
             self.wake = Future()
 
 
+#: set by a SIGINT/SIGTERM after start_node built the nodes and before their spin
+_EARLY_STOP = _StopFlag()
+
+
 def _spin(executor, nodes, stop, seconds=None):
-    """Spin until a node of ``nodes`` is done (returned), ``stop`` is done or
+    """Spin until a node of ``nodes`` is done (returned), ``stop`` is set or
     ``seconds`` [wall] have passed (None: no limit; then None is returned)."""
     end = None if seconds is None else time.monotonic() + seconds
     while True:
         finished = next((n for n in nodes if n.done.done()), None)
-        if finished is not None or stop.done() or not rclpy.ok():
+        if finished is not None or stop.requested or not rclpy.ok():
             return finished
         if end is not None and time.monotonic() >= end:
             return None
@@ -334,6 +345,7 @@ def limit_blas_threads() -> None:
 
 def start_node(factory, args=None, refused=(ParameterError,), label='[ERROR] invalid parameter'):
     """DDS defaults, init, build the node; a ``refused`` error exits with code 2.
+    A SIGINT or SIGTERM after the build stops the spin that follows (spin_until_done).
 
     The message (for parameters: naming the parameter and its valid range) is
     printed after ``label`` on stderr.
@@ -341,11 +353,14 @@ def start_node(factory, args=None, refused=(ParameterError,), label='[ERROR] inv
     dds.apply_defaults()
     init(args)
     try:
-        return factory()
+        nodes = factory()
     except refused as exc:
         print(f'{label}: {exc}', file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         raise SystemExit(EXIT_BAD_PARAMETER) from None
+    for sig in STOP_SIGNALS:  # built: a stop now waits for the spin
+        signal.signal(sig, lambda *_: _EARLY_STOP.set())
+    return nodes
 
 
 def run_node(factory, args=None) -> NoReturn:

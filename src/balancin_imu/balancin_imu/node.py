@@ -63,16 +63,9 @@ from balancin_imu.error_model import STATIC_BIAS_MODES, ErrorOptions, ImuErrorMo
 NODE_NAME = graph.IMU_NODE
 TRUTH_TOPIC = graph.GROUND_TRUTH_IMU.name
 DIAG_NAME = 'balancin_imu: error model'
-TERMS = (
-    'white',
-    'static_bias',
-    'bias_instability',
-    'rate_random_walk',
-    'scale_factor',
-    'nonlinearity',
-    'misalignment',
-    'saturation',
-    'quantisation',
+TERMS = tuple(
+    'white static_bias bias_instability rate_random_walk scale_factor nonlinearity '
+    'misalignment saturation quantisation'.split()
 )
 REJECT_REASONS = ('malformed', 'nonfinite', 'stamp_jump', 'duplicate_stamp', 'nonfinite_output')
 #: confirmed time-line jumps (stampline.py): backwards (the line restarts) or a forward gap
@@ -382,7 +375,7 @@ class ImuNode(GraphNode):
                 f'(confirmed at {t_ns * 1e-9:.9f} s); following it',
                 0.0,
             )
-            self._count_missing(line.released)  # received on the new line, not taken
+            self.count_missing(self.gaps, line.released, TRUTH_TOPIC)  # received, not taken
         elif verdict == STEP and abs((t_ns - line.last) - self._period_ns) > 0.01 * self._period_ns:
             self.stamp_mismatches += 1
             self.warn_throttled(
@@ -392,12 +385,8 @@ class ImuNode(GraphNode):
                 f'({self.stamp_mismatches} such intervals)',
             )
         line.accept(t_ns)
-        self._count_missing(t_ns)
+        self.count_missing(self.gaps, t_ns, TRUTH_TOPIC)  # truth samples missing before it
         return True
-
-    def _count_missing(self, t_ns: int) -> None:
-        """Truth samples missing before this one (stamp gap at 1/rate, stampgap.py)."""
-        self.count_missing(self.gaps, t_ns, TRUTH_TOPIC)
 
     # -- diagnostics ----------------------------------------------------------
     def counters(self) -> dict:

@@ -236,7 +236,8 @@ SPECS = [
     Spec(
         'lockstep_timeout',
         5.0,
-        'wall seconds a lagging consumer may stay silent before lockstep stops waiting for it',
+        'wall seconds a consumer short of the published count may stall before lockstep '
+        'goes on without it (named in a warning and in lockstep_dropped)',
         's',
         0.0,
         None,
@@ -561,9 +562,8 @@ class SimulatorNode(GraphNode):
             self._publish(self.sim.advance_to_next_output())
             self.published += 1
         if self.published >= self._n_end and not self.done.done():
-            if self.gate is not None and self.gate.lagging(self._n_end):
-                self.gate.slowest(self.published)  # drops consumers silent too long
-                return  # lockstep: exit only once every consumer took the last sample
+            if self.gate is not None and self.gate.slowest(self.published) < self._n_end:
+                return  # lockstep: exit once every consumer took the last sample or was dropped
             self.get_logger().info(f'duration reached: {self.published} samples published')
             self.timer.cancel()
             self._wait_for_acks()
@@ -616,6 +616,8 @@ class SimulatorNode(GraphNode):
         ]
         if self.pub_clock is not None:
             pairs.append((f'published.{self.pub_clock.topic_name}', self.clock_sent))
+        if self.gate is not None:  # consumers left behind (lockstep.py)
+            pairs.append(('lockstep_dropped', ','.join(self.gate.dropped)))
         st.values = [KeyValue(key=k, value=str(x)) for k, x in pairs]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()

@@ -1,18 +1,21 @@
 """Lockstep: the simulator never runs more than its window ahead of the slowest consumer."""
 
-from diagnostic_msgs.msg import KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, KeyValue
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 
 from balancin_common import graph
-from balancin_common.lockstep import ACK_QOS
+from balancin_common.lockstep import ACK_QOS, LockstepAcker
+from balancin_common.readiness import ReadyReporter
+from balancin_common.runtime import INPUT_QOS, GraphNode
 from balancin_common.testing import Collector, spin_until
+from balancin_imu.node import ImuNode
 from balancin_sim.node import SimulatorNode
 
 WINDOW = 50
 
 
-def _sim(consumer, timeout=60.0, duration=3.0):
+def _sim(consumer, timeout=60.0, duration=3.0, start_timeout=0.1):
     return SimulatorNode(
         parameter_overrides=[
             Parameter('duration', value=duration),
@@ -21,7 +24,7 @@ def _sim(consumer, timeout=60.0, duration=3.0):
             Parameter('lockstep_window', value=WINDOW),
             Parameter('lockstep_timeout', value=timeout),
             Parameter('wait_for_nodes', value=consumer),
-            Parameter('start_timeout', value=0.1),
+            Parameter('start_timeout', value=start_timeout),
             Parameter('start_delay', value=0.0),
         ]
     )
@@ -66,3 +69,62 @@ def test_a_silent_consumer_is_dropped_after_the_timeout(ros, executor):
     finally:
         executor.remove_node(sim)
         sim.destroy_node()
+
+
+class ShortConsumer(GraphNode):
+    """A real lockstep consumer that stops counting at ``stop_at`` samples (a node that
+    lost or refused the rest): it acks through LockstepAcker, then falls silent."""
+
+    def __init__(self, stop_at):
+        super().__init__('short_consumer')
+        self.stop_at, self.got = stop_at, 0
+        self.sub = self.create_subscription(
+            Imu, graph.GROUND_TRUTH_IMU.name, self.guarded(self._take), INPUT_QOS
+        )
+        self.ready = ReadyReporter(self, [self.sub])
+        self.acker = LockstepAcker(self)
+
+    def _take(self, _msg):
+        self.got += 1
+        self.acker.taken(min(self.got, self.stop_at))
+
+
+def test_a_consumer_short_of_the_last_sample_is_named_and_left_behind(ros, executor):
+    """The simulator publishes every sample, waits ``lockstep_timeout`` for the consumer
+    that stopped at N - 30, names it (warning, gate, final /diagnostics) and finishes;
+    the IMU node beside it took every sample and published one output each."""
+    short = ShortConsumer(stop_at=170)
+    imu = ImuNode(
+        parameter_overrides=[
+            Parameter('lockstep', value=True),
+            Parameter('report_ready', value=True),
+        ]
+    )
+    probe = ros.create_node('lockstep_probe')
+    out = Collector(probe, Imu, graph.IMU_RAW.name)
+    diag = Collector(probe, DiagnosticArray, graph.DIAGNOSTICS.name, 100)
+    names = [n.get_fully_qualified_name() for n in (short, imu)]
+    sim = _sim(','.join(names), timeout=1.0, duration=2.0, start_timeout=30.0)
+    nodes = (short, imu, probe, sim)
+    for n in nodes:
+        executor.add_node(n)
+    try:
+        assert spin_until(executor, lambda: sim.done.done(), 60.0)
+        assert sim.done.result() == 0 and sim.published == 200
+        assert sim.gate.dropped == [names[0]]  # the IMU node was never left behind
+        assert short.got == 200  # it was sent everything, and acked only 170
+        assert spin_until(executor, lambda: len(out) == 200, 20.0)
+        assert imu.received == imu.published == 200
+        sim.final_report()
+        final = lambda: [
+            {kv.key: kv.value for kv in s.values}
+            for a in diag.msgs
+            for s in a.status
+            if s.name.endswith('simulator')
+        ]
+        assert spin_until(executor, lambda: any('final' in kv for kv in final()), 10.0)
+        assert final()[-1]['lockstep_dropped'] == names[0]
+    finally:
+        for n in nodes:
+            executor.remove_node(n)
+            n.destroy_node()
