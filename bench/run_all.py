@@ -33,6 +33,7 @@ SCRIPTS = [
     'bench_publish_take.py',
     'graph_sweep.py',  # ROS graph runs: about 25 min (two sweeps of five 60 s runs)
     'realtime_factor.py',  # ROS graph runs: a few minutes
+    'bench_foxglove.py',  # ROS graph runs with the live view: about 3 min
 ]
 SRC = ['balancin_sim', 'balancin_imu', 'balancin_kf', 'balancin_bringup', 'balancin_common']
 

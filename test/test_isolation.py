@@ -1,7 +1,7 @@
 """DDS stays on this machine: every socket of every graph process is bound to loopback.
 
-The launcher runs the whole graph (simulator, IMU, both filters, recorder) under the
-default profile; the test maps each process's socket inodes (/proc/<pid>/fd) to the
+The launcher runs the whole graph (simulator, IMU, both filters, recorder, and the
+Foxglove bridge of ``--foxglove``) under the default profile; the test maps each process's socket inodes (/proc/<pid>/fd) to the
 kernel's socket tables (/proc/net/udp, udp6, tcp, tcp6) and fails on any local
 address that is not 127.0.0.0/8 or ::1 (0.0.0.0 would accept traffic from the LAN).
 """
@@ -33,19 +33,30 @@ def _address(hex_addr: str) -> ipaddress._BaseAddress:
     return ipaddress.ip_address(socket.inet_ntop(socket.AF_INET6, struct.pack('>4I', *words)))
 
 
-def _bound(inodes):
+def _bound(inodes, tables=('udp', 'udp6', 'tcp', 'tcp6'), state=None):
+    """(table, local address) of each socket of ``inodes``; ``state``: only in that TCP
+    state (``'0A'``: listening)."""
     out = []
-    for table in ('udp', 'udp6', 'tcp', 'tcp6'):
+    for table in tables:
         with open(f'/proc/net/{table}') as f:
             for line in list(f)[1:]:
                 cols = line.split()
-                if cols[9] in inodes:
+                if cols[9] in inodes and state in (None, cols[3]):
                     out.append((table, _address(cols[1])))
     return out
 
 
+def _pid_running(pids, module: str) -> int:
+    """The one of ``pids`` that runs ``python -m module``."""
+    for pid in pids:
+        with open(f'/proc/{pid}/cmdline', 'rb') as f:
+            if module.encode() in f.read().split(b'\0'):
+                return pid
+    raise AssertionError(f'no process runs {module}')
+
+
 def test_every_graph_socket_is_on_loopback(ros, executor, tmp_path):
-    args = ['--duration', '0', '--record', str(tmp_path / 'bag')]
+    args = ['--duration', '0', '--record', str(tmp_path / 'bag'), '--foxglove', '0']
     n_nodes = len(build_graph(parse_args(args)))
     proc = subprocess.Popen(
         [sys.executable, '-m', 'balancin_bringup.launcher', *args],
@@ -74,6 +85,10 @@ def test_every_graph_socket_is_on_loopback(ros, executor, tmp_path):
         bound = [b for socks in per_process.values() for b in socks]
         outside = [(t, str(a)) for t, a in bound if not a.is_loopback]
         assert not outside, f'non-loopback binds: {outside}'
+        # the live view's WebSocket server listens on 127.0.0.1 only (TCP, state LISTEN)
+        bridge = _pid_running(pids, 'balancin_bringup.foxglove_bridge')
+        listening = _bound(socket_inodes(bridge), ('tcp', 'tcp6'), state='0A')
+        assert [str(a) for _, a in listening] == ['127.0.0.1'], listening
     finally:
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=30)

@@ -29,7 +29,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import NoReturn
 
-from balancin_bringup import bagio, estimator_proxy, report
+from balancin_bringup import bagio, estimator_proxy, foxglove_bridge, report
 from balancin_bringup.container import Member, command, run_nodes
 from balancin_bringup.progress import ClockWatcher, ProgressLine
 from balancin_common import dds, graph, process_exit
@@ -212,6 +212,16 @@ def parse_args(argv=None) -> argparse.Namespace:
         "recorder's, best_effort; --lockstep always records reliably)",
     )
     p.add_argument(
+        '--foxglove',
+        type=int,
+        nargs='?',
+        const=foxglove_bridge.DEFAULT_PORT,
+        metavar='PORT',
+        help='serve every topic of the graph live over the Foxglove WebSocket protocol on '
+        f'127.0.0.1:PORT (default {foxglove_bridge.DEFAULT_PORT}; node '
+        f'{foxglove_bridge.NODE_NAME}, docs/interfaces.md)',
+    )
+    p.add_argument(
         '--drain',
         type=float,
         default=2.0,
@@ -233,6 +243,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error('--respawn must be >= 0 restarts')
     if a.drain < 0:
         p.error('--drain must be >= 0 s')
+    if a.foxglove is not None and not 0 <= a.foxglove <= 65535:
+        p.error('--foxglove: PORT must be in 0..65535 (0 = any free port)')
     if a.compose and a.single_process:
         p.error('--compose and --single-process exclude each other (one process is one container)')
     if a.rate is not None and a.rate <= 0:
@@ -410,6 +422,10 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         elif a.record_reliability:
             extra += ['--reliability', a.record_reliability]
         specs.append(NodeSpec(name, mod, cls, namespace=root, extra_args=extra))
+    if a.foxglove is not None:  # serves what a recorder records; the clock waits for it too
+        params = {'port': a.foxglove, 'topics': ','.join(recorded), 'report_ready': True}
+        mod, name = foxglove_bridge.__name__, foxglove_bridge.NODE_NAME
+        specs.append(NodeSpec(name, mod, 'FoxgloveBridge', params, namespace=root))
     name, mod, cls = KNOWN['sim']
     # the clock starts when every other node matched all its peers (readiness)
     params = {
