@@ -32,13 +32,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from balancin_bringup import chunk_process
-from balancin_common.constants import STANDARD_GRAVITY
 from balancin_common.jit import jit
 from balancin_imu.catalog import as_axes, load_profile
 from balancin_imu.error_model import ImuErrorModel
 from balancin_kf.batch import estimator_batch, prepare
 from balancin_kf.estimator import SATURATION_FRACTION, TiltEstimator
-from balancin_kf.farrenkopf import steady_state
+from balancin_kf.farrenkopf import steady_sigma
 from balancin_kf.kinds import KINDS
 from balancin_kf.noise import FilterNoise, filter_noise
 from balancin_sim.batch import run_batch
@@ -128,12 +127,6 @@ def filter_noise_for(sc: Scenario, profile) -> FilterNoise:
 def make_estimator(name: str, noise: FilterNoise) -> TiltEstimator:
     """A fresh TiltEstimator of the registered kind ``name``."""
     return TiltEstimator(kind=name, noise=noise)
-
-
-def farrenkopf_sigma(noise: FilterNoise, g: float = STANDARD_GRAVITY) -> float:
-    """Steady-state sqrt(P+_thth) [rad] at the level tilt std sigma_a / g."""
-    ss = steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_a / g, noise.dt)
-    return math.sqrt(ss.P_plus[0, 0])
 
 
 @jit
@@ -370,7 +363,7 @@ def run(sc: Scenario, overlap: bool = False, threads: int = 1) -> dict:
         if filters.pool is not None:
             filters.pool.shutdown()
     out = dict(scenario=sc.to_dict(), samples=n_total + 1, timing=filters.timing)
-    out.update(farrenkopf_sigma=farrenkopf_sigma(noise), filters=filters.result())
+    out.update(farrenkopf_sigma=steady_sigma(noise, noise.dt), filters=filters.result())
     if sc.trace_every:
         out['traces'] = {k: np.concatenate(v) for k, v in filters.traces.items()}
     return out

@@ -38,7 +38,7 @@ from balancin_common import graph
 from balancin_common.constants import STANDARD_GRAVITY
 from balancin_common.stamps import header_seconds
 from balancin_imu.catalog import load_profile, profile_names
-from balancin_kf.farrenkopf import steady_state
+from balancin_kf.farrenkopf import steady_sigma
 from balancin_kf.kinds import KINDS, TILT_BIAS
 from balancin_kf.noise import filter_noise
 
@@ -127,13 +127,6 @@ def latency_ms(r_est: dict, r_truth: dict) -> dict | None:
 
 def chain_prefixes(topics) -> list[str]:
     return sorted(t[: -len(RAW)] for t in topics if t.endswith('/' + RAW))
-
-
-def farrenkopf_sigma(noise, dt: float) -> float:
-    """The course model's steady-state tilt sigma [rad] (farrenkopf.py) for ``noise`` at
-    the sample period ``dt`` [s]: the bound every estimate is compared with."""
-    ss = steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_theta_level(), dt)
-    return math.sqrt(ss.P_plus[0, 0])
 
 
 def course_filter(filters) -> str | None:
@@ -516,7 +509,7 @@ def _chain(bag, p: str, rd, data, run: dict, recv: dict, settle: float):
     ch.update(convergence_cut_s=cut, t_start_s=t0, t_end_s=t1)
     try:
         noise = filter_noise(load_profile(profile), dt)
-        bound = farrenkopf_sigma(noise, dt)
+        bound = steady_sigma(noise, dt)
     except Exception as exc:  # noqa: BLE001 - unknown profile / degenerate noise
         bound, noise = NAN, None
         ch['farrenkopf_error'] = str(exc)

@@ -34,6 +34,7 @@ from balancin_common.runtime import SENSOR_QOS, make_executor
 from balancin_common.stamps import header_seconds
 from balancin_imu.catalog import load_profile
 from balancin_imu.node import ImuNode
+from balancin_kf.farrenkopf import steady_sigma
 from balancin_kf.noise import filter_noise
 from balancin_sim.node import SimulatorNode
 
@@ -61,7 +62,7 @@ def _context(truth, n_raw: int, rate: float, profile: str, settle: float) -> dic
     """The chain context report.score_estimator needs, from the listener's truth."""
     tt = np.array([header_seconds(m) for _, m in truth])
     th = np.array([m.position[0] for _, m in truth])
-    bound = report.farrenkopf_sigma(filter_noise(load_profile(profile), 1.0 / rate), 1.0 / rate)
+    bound = steady_sigma(filter_noise(load_profile(profile), 1.0 / rate), 1.0 / rate)
     ctx = dict(tt=tt, th=th, t0=tt[0], t1=tt[-1], dt=1.0 / rate, t_cut=tt[0] + settle)
     return ctx | dict(bound=bound, raw_n=n_raw, r_truth={}, topics={})
 

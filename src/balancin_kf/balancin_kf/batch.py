@@ -59,29 +59,11 @@ def prepare(est, stamps, gyro_x, f_y, f_z, saturated=None):
     ``prep`` to several estimators of the same configuration."""
     t, u, fy, fz = (np.ascontiguousarray(a, dtype=float) for a in (stamps, gyro_x, f_y, f_z))
     N = len(t)
-    sat = (
-        np.zeros(N, dtype=bool)
-        if saturated is None
-        else np.ascontiguousarray(saturated, dtype=bool)
-    )
+    sat = np.zeros(N, dtype=bool) if saturated is None else np.ascontiguousarray(saturated, bool)
     zm, Rm = np.empty(N), np.empty(N)
     clip, cand = np.empty(N, dtype=bool), np.empty(N, dtype=bool)
-    _prep(
-        t,
-        u,
-        fy,
-        fz,
-        sat,
-        est.measurement == 'asin',
-        float(est.noise.sigma_a),
-        float(est.g),
-        MIN_NORM,
-        float(est.max_gap),
-        zm,
-        Rm,
-        clip,
-        cand,
-    )
+    sensor = (est.measurement == 'asin', float(est.noise.sigma_a), float(est.g), MIN_NORM)
+    _prep(t, u, fy, fz, sat, *sensor, float(est.max_gap), zm, Rm, clip, cand)
     return t, u, fy, fz, sat, zm, Rm, clip, cand
 
 

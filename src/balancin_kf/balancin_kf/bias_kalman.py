@@ -1,57 +1,23 @@
 """Bias-aware tilt EKF: theta, the gyro bias and the accelerometer biases, z = (f_y, f_z).
 
-Every catalog bias is b = s + m: a turn-on part s, constant over the run
-(prior B^2, plus the rate random walk K), and a Gauss-Markov part m
-(sigma_b, tau; noise.py).  With ``gauss_markov`` on (default) each GM part
-with a finite tau is a state of its own, so the filter's process model is the
-error model's exactly; off, or with tau = inf, the bias is one random-walk
-state (the GM as the walk of the same short-term PSD 2 sigma_b^2 / tau, the
-course filter's treatment, which overstates the drift over the filter's
-~50 s bias memory).  State (n = 4 + number of GM states)::
+Model, prior split and observability: docs/estimation.md sec. 2.  Each catalog
+bias is b = s + m, s a random walk (prior B^2, PSD K^2), m Gauss-Markov
+(sigma_b, tau), a state of its own when ``gauss_markov`` and tau is finite
+(else one walk state of PSD 2 sigma_b^2 / tau)::
 
     x = [theta, s_g, s_ay, s_az, m_g, m_ay, m_az]    (GM states only where present)
-    published: [theta, b_g, b_ay, b_az] = T x,  P = T P_x T^T   (b = s + m)
+    published: [theta, b_g, b_ay, b_az] = T x,  P = T P_x T^T
+    theta' = u - s_g - m_g - eta_omega,  s' = eta_s,  m' = -m / tau + eta_m   (q_m = 2 sigma_b^2 / tau)
+    F = expm(A dt),  Q = integral_0^dt e^{A s} Qc e^{A^T s} ds   (Van Loan, cached per dt)
 
-Continuous model, u = omega_M the mean gyro rate over the step::
-
-    theta' = u - s_g - m_g - eta_omega              eta_omega ~ sigma_v^2
-    s'     = eta_s                                  q_s = K^2 (+ sigma_b^2, tau = inf)
-    m'     = -m / tau + eta_m                       q_m = 2 sigma_b^2 / tau
-
-Discrete over dt (Van Loan, exact for the model; cached per dt)::
-
-    F = expm(A dt),  Q = integral_0^dt e^{A s} Qc e^{A^T s} ds,  x- = F x + [u dt, 0, ...]
-    (F_mm = exp(-dt/tau), F_theta,m = -tau (1 - exp(-dt/tau)))
-
-Measurement: the interval-mean specific force (simulation.py convention)
-corresponds to the tilt at the interval midpoint, to O(alpha dt^2 / 12)::
+Measurement at the interval midpoint (``midpoint=False``: theta_m = theta)::
 
     theta_m = theta - (u - b_g) dt / 2
-    h(x)    = [g sin theta_m + b_ay,  g cos theta_m + b_az]
-    H       = dh/dx: d/dtheta = (g cos theta_m, -g sin theta_m),
-              d/ds_g = d/dm_g = (g cos theta_m, -g sin theta_m) dt / 2,
-              d/ds_ay = d/dm_ay = (1, 0),  d/ds_az = d/dm_az = (0, 1)
-    R       = diag(var_y, var_z)                        [m^2/s^4]
-
-(``midpoint=False``: theta_m = theta, for instantaneous samples.)  EKF update,
-Joseph form::
-
-    nu = z - h(x-),  S = H P- H^T + R,  K = P- H^T S^-1
-    x+ = x- + K nu,  P+ = (I - K H) P- (I - K H)^T + K R K^T,  NIS = nu^T S^-1 nu ~ chi2(2)
-
-The prior is given in the published coordinates (``initial_covariance``):
-each bias with a GM state is split as Var(m) = sigma_b^2 (stationary),
-Var(s) = the rest, and its covariance with theta in the same proportion.
-
-Why the linearisation is benign: h is linear in the biases and the theta
-prior is far tighter (< 1 deg) than the curvature scale of sin/cos (1 rad).
-
-Observability (docs/estimation.md): at constant theta the two measurements
-fix only g sin th + b_ay and g cos th + b_az, so the direction
-d = (1, -g cos th, g sin th) of (theta, b_ay, b_az) is unobservable; a tilt
-change to th' rotates d, and only the component of the bias along the change
-(0, g sin th, g cos th) dth becomes observable.  s and m of one bias are told
-apart only by m's decay, so their sum is what the data fix.
+    h(x) = [g sin theta_m + b_ay,  g cos theta_m + b_az],  R = diag(var_y, var_z) [m^2/s^4]
+    H: d/dtheta = (g cos theta_m, -g sin theta_m), d/ds_g = d/dm_g = that * dt / 2,
+       d/db_ay = (1, 0), d/db_az = (0, 1)
+    nu = z - h(x-),  S = H P- H^T + R,  K = P- H^T S^-1,  NIS = nu^T S^-1 nu ~ chi2(2)
+    x+ = x- + K nu,  P+ = (I - K H) P- (I - K H)^T + K R K^T        (Joseph form)
 """
 
 from __future__ import annotations
@@ -63,8 +29,9 @@ from scipy.linalg import expm
 
 from balancin_common.jit import jit
 
-from .kalman import Q_FORMS, rerun_span
+from .kalman import rerun_span
 from .noise import AccelBiasModel
+from .protocol import FilterBase, check_noise
 from .tilt import MIN_NORM, TiltMeasurement, TiltSensor, measure_kernel
 
 #: a step within this relative difference of the cached one reuses its F and Q
@@ -268,15 +235,13 @@ def _span(st, grp, u, fy, fz, dt, g, mid, var, cdt, o_th, o_b, o_ab, o_P, o_p, o
     return u.shape[0], 0
 
 
-class BiasAwareTiltFilter:
+class BiasAwareTiltFilter(FilterBase):
     """EKF for [theta rad, b_g rad/s, b_ay m/s^2, b_az m/s^2] (module docstring).
 
     Public API as TiltKalmanFilter except ``update(f_y, f_z, var_y, var_z)``;
     ``x``, ``P`` are in the published coordinates (4, 4x4: P[0, 0] tilt,
     P[1, 1] gyro bias), ``accel_bias`` = x[2:].  Implements protocol.TiltFilter.
     """
-
-    estimates_bias = True
 
     def __init__(
         self,
@@ -294,12 +259,8 @@ class BiasAwareTiltFilter:
         and midpoint (see module) and sigma_a (default TiltSensor()); gyro_gm: (sigma_b [rad/s], tau [s], K^2 [rad^2/s^3]) of
         the gyro bias, None = no GM state for it; gauss_markov: GM parts as
         states (off: every bias a single random walk)."""
-        for name, val in (('sigma_v', sigma_v), ('sigma_u', sigma_u)):
-            if not (math.isfinite(val) and val >= 0.0):
-                raise ValueError(f'{name} must be finite and >= 0, got {val!r}')
-        if q_form not in Q_FORMS:
-            raise ValueError(f'q_form must be one of {Q_FORMS}, got {q_form!r}')
-        self.sigma_v, self.sigma_u, self.q_form = float(sigma_v), float(sigma_u), q_form
+        self.sigma_v, self.sigma_u = check_noise(sigma_v, sigma_u, q_form)
+        self.q_form = q_form
         self.sensor = sensor if sensor is not None else TiltSensor()
         self.bias_model, self.g, self.midpoint = bias_model, self.sensor.g, self.sensor.midpoint
         self._layout(gyro_gm if gauss_markov else None, bool(gauss_markov))
@@ -412,11 +373,6 @@ class BiasAwareTiltFilter:
         return out
 
     @property
-    def theta(self) -> float:
-        """Tilt estimate [rad]."""
-        return self._x.item(0)
-
-    @property
     def bias(self) -> float:
         """Gyro bias estimate [rad/s]."""
         gi = self._gi
@@ -428,10 +384,6 @@ class BiasAwareTiltFilter:
         x, (gy, gz) = self._x, self._accel_gm
         y = x.item(2) + x.item(gy) if gy >= 0 else x.item(2)
         return y, (x.item(3) + x.item(gz) if gz >= 0 else x.item(3))
-
-    def rate_estimate(self, u: float) -> float:
-        """Bias-corrected rate u - b_g [rad/s]."""
-        return float(u) - self.bias
 
     # ------------------------------------------------------------------- steps
     def _matrices(self, dt: float):
@@ -455,11 +407,7 @@ class BiasAwareTiltFilter:
 
     def predict(self, u: float, dt: float) -> None:
         """x- = F x + [u dt, 0, ...], P- = F P F^T + Q (u [rad/s] mean over dt [s])."""
-        self._check_ready()
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
-        if not math.isfinite(u):
-            raise ValueError(f'u must be finite, got {u!r}')
+        self._check_predict(u, dt)
         self._matrices(dt)
         _predict_step(self._st, float(u), float(dt), self._gi, self.midpoint)
 
@@ -468,7 +416,7 @@ class BiasAwareTiltFilter:
 
         Returns (nu (2,) [m/s^2], S (2x2)); ``self.nis`` = nu^T S^-1 nu (2 dof).
         """
-        self._check_ready()
+        self._ready()
         if not (math.isfinite(f_y) and math.isfinite(f_z)):
             raise ValueError('f_y, f_z must be finite')
         if not (var_y > 0.0 and var_z > 0.0 and math.isfinite(var_y + var_z)):
@@ -477,14 +425,11 @@ class BiasAwareTiltFilter:
             self._st, self._grp, self.g, float(f_y), float(f_z), float(var_y), float(var_z)
         )
         S = np.array([[s00, s01], [s01, s11]])
-        if code == 1:
-            det = s00 * s11 - s01 * s01
-            raise np.linalg.LinAlgError(f'innovation covariance not positive definite: det {det!r}')
-        self.nis = nis
-        if code == 2:
-            raise np.linalg.LinAlgError(f'P lost positive definiteness: {self.P!r}')
-        nu = np.array([nu0, nu1])
-        return nu, S
+        if code != 1:
+            self.nis = nis
+        if code:
+            raise self._error(code, S)
+        return np.array([nu0, nu1]), S
 
     def start(self, meas: TiltMeasurement, bias0: float, P0) -> None:
         """Protocol: P from the 2x2 prior and the accelerometer-bias prior (initial_covariance)."""
@@ -509,14 +454,16 @@ class BiasAwareTiltFilter:
         flags, code, nis, th, b, ay, az = _step(
             self._st, self._grp, self._c, u, dt, f_y, f_z, nu, S, P
         )
-        err = None
-        if code == 1:
-            err = np.linalg.LinAlgError(f'innovation covariance not positive definite: {S!r}')
-        elif code == 2:
-            err = np.linalg.LinAlgError(f'P lost positive definiteness: {P!r}')
         if code != 1 and not flags & 4:
             self.nis = nis
+        err = self._error(code, S) if code else None
         return flags, err, nu, S, nis, th, b, P, (ay, az)
+
+    def _error(self, code: int, S: np.ndarray) -> Exception:
+        """The failure of an update: code 1 S not positive definite, 2 P lost it."""
+        if code == 1:
+            return np.linalg.LinAlgError(f'innovation covariance not positive definite: {S!r}')
+        return np.linalg.LinAlgError(f'P lost positive definiteness: {self.P!r}')
 
     def run_span(self, u, fy, fz, zm, R, dt, out) -> int:
         """Protocol (batch): predict + update over arrays (``_span``), with the
@@ -545,7 +492,3 @@ class BiasAwareTiltFilter:
         except np.linalg.LinAlgError:
             return False
         return True
-
-    def _check_ready(self) -> None:
-        if not self.initialized:
-            raise RuntimeError('BiasAwareTiltFilter.initialize() must be called first')

@@ -1,54 +1,25 @@
-"""First-order complementary filter with the same API as TiltKalmanFilter.
+"""First-order complementary filter (protocol.TiltFilter); docs/kalman-filter.md and
+docs/estimation.md sec. 5 derive what follows.
 
-Blend of the integrated gyro (high-passed) and the accelerometer tilt
-(low-passed), with time constant tau [s]::
-
-    theta_k = a (theta_{k-1} + (u_k - b0) dt) + (1 - a) theta_M,k
-    a       = tau / (tau + dt)
-
-For small dt this is the discrete form of
-theta_hat = tau s/(tau s + 1) * (omega_M/s) + 1/(tau s + 1) * theta_M, i.e. the
-corner frequency is 1/tau [rad/s].  b0 is a fixed bias (calibration, default
-0); the filter does not estimate bias.  Split into the KF-style steps:
+Gyro integration high-passed, accelerometer tilt low-passed, time constant tau [s];
+b0 [rad/s] is a fixed bias (not estimated).  As KF-style steps::
 
     predict:  theta- = theta + (u - b0) dt,   dt accumulated since the update
-    update:   theta  = theta- + (1 - a)(z - theta-),  a = tau/(tau + dt_acc)
+    update:   theta  = theta- + (1 - a)(z - theta-),  a = tau / (tau + dt_acc)
 
-so a skipped update followed by the next one blends with the whole elapsed
-time, as if the two steps were one.
+Default tau (``crossover_tau``): the gyro and accelerometer tilt noise PSDs cross at::
 
-Constant gyro bias b (uncorrected): steady error e = a (e + b dt) -> e = b tau.
+    w_c^2 = [sigma_v^2 + sqrt(sigma_v^4 + 4 sigma_n^2 dt sigma_u^2)] / (2 sigma_n^2 dt),  tau = 1 / w_c
 
-Default tau (``crossover_tau``): the corner where the tilt noise coming from
-the gyro equals the tilt noise coming from the accelerometer.  Integrated gyro
-noise has angle PSD sigma_v^2/w^2 + sigma_u^2/w^4 (angle random walk plus the
-integrated bias walk); the accelerometer tilt is white with PSD sigma_n^2 dt.
-Equating gives sigma_n^2 dt w^4 - sigma_v^2 w^2 - sigma_u^2 = 0:
+Reported covariance, white-noise part, and with ``offsets`` (BiasOffsets) the
+biases it never removes, considered (t since initialise, h_c of consider.py)::
 
-    w_c^2 = [sigma_v^2 + sqrt(sigma_v^4 + 4 sigma_n^2 dt sigma_u^2)] / (2 sigma_n^2 dt)
-    tau   = 1 / w_c
+    var+ = [a^2 sigma_v^2 dt + (1 - a)^2 sigma_n^2] / (1 - a^2),   var- = var+ + sigma_v^2 dt
+    V_g(t) = gyro_var + gyro_walk t,   V_a(t) = diag(accel_var + accel_walk t)
+    P_thth = var+ + tau^2 V_g(t) + h_c^T V_a(t) h_c,   P_bb = V_g(t)
+    S      = var- + R + (tau + dt)^2 V_g(t)
 
-Reported covariance.  White-noise part (the error the blend itself leaves):
-e+ = a (e+ + n_g) + (1 - a) v with Var(n_g) = sigma_v^2 dt, Var(v) = sigma_n^2:
-
-    var+ = [a^2 sigma_v^2 dt + (1 - a)^2 sigma_n^2] / (1 - a^2)
-    var- = var+ + sigma_v^2 dt
-
-With ``offsets`` (a BiasOffsets, the default of TiltEstimator): the biases
-the CF never removes, *considered* as in consider.py.  Over the filter's
-memory tau both are constants, so they pass to the error unfiltered:
-a gyro offset db = b - b0 gives e = db tau (above), an accelerometer bias
-b_a shifts the measured tilt by h_c . b_a (h_c of consider.py), which the
-low-pass passes whole.  db and b_a are independent and zero-mean a priori::
-
-    V_g(t)  = Var[db](t) = gyro_var + gyro_walk t          (t since initialise)
-    V_a(t)  = diag(accel_var + accel_walk t)
-    P_thth  = var+ + tau^2 V_g(t) + h_c(theta)^T V_a(t) h_c(theta)
-    P_bb    = V_g(t)
-    S       = var- + R + (tau + dt)^2 V_g(t)
-
-(the accelerometer term cancels in nu = z - theta-, the gyro term does not).
-Without offsets: P = diag(var+, P0[1, 1]) and S = var- + R (white noise only).
+Without offsets: P = diag(var+, P0[1, 1]) and S = var- + R.
 """
 
 from __future__ import annotations
@@ -63,6 +34,7 @@ from balancin_common.constants import STANDARD_GRAVITY
 from balancin_common.jit import jit
 
 from .kalman import SPAN_FIELDS, rerun_span
+from .protocol import NON_NEGATIVE, POSITIVE, FilterBase
 from .tilt import MIN_NORM, TiltMeasurement, TiltSensor, measure_kernel
 
 
@@ -197,11 +169,10 @@ def _span(x, c, u, zm, R, dt, o_theta, o_b, o_p00, o_p01, o_p11, o_nu, o_S, o_ni
     return u.shape[0]
 
 
-class ComplementaryFilter:
+class ComplementaryFilter(FilterBase):
     """Complementary tilt filter (protocol.TiltFilter); its gyro bias is the fixed b0."""
 
     estimates_bias = False
-    accel_bias = None
 
     def __init__(
         self,
@@ -215,12 +186,8 @@ class ComplementaryFilter:
         after/before the update [rad^2] (see ``steady_variance``); offsets:
         the biases to consider in P and S (None: white noise only); sensor:
         the tilt measurement ``correct`` forms (default TiltSensor())."""
-        if not (math.isfinite(tau) and tau > 0.0):
-            raise ValueError(f'tau must be finite and > 0, got {tau!r}')
-        if not (math.isfinite(var_plus) and var_plus >= 0.0):
-            raise ValueError(f'var_plus must be finite and >= 0, got {var_plus!r}')
-        self.tau = float(tau)
-        self.var_plus = float(var_plus)
+        self.tau = POSITIVE.check('tau', tau, 's')
+        self.var_plus = NON_NEGATIVE.check('var_plus', var_plus, 'rad^2')
         self.var_minus = float(var_plus if var_minus is None else var_minus)
         self.offsets = offsets
         self.sensor = sensor if sensor is not None else TiltSensor()
@@ -279,7 +246,7 @@ class ComplementaryFilter:
 
     def correct(self, meas: TiltMeasurement, f_y, f_z, var_y, var_z, rate, dt) -> tuple:
         """Protocol: ``update`` with the tilt at the stamp."""
-        self._check_ready()
+        self._ready()
         code, nu, S, nis = _correct(self._x, self._c, meas.theta, meas.R, rate, dt)
         if code:
             raise ValueError(f'z and R must be finite, R > 0, got {meas!r}')
@@ -306,47 +273,20 @@ class ComplementaryFilter:
         return _covariance(x, self._c)[0]
 
     @property
-    def x(self) -> np.ndarray:
-        """State copy [theta rad, bias rad/s] (bias is the fixed b0)."""
-        return self._x[:2].copy()
-
-    @property
     def P(self) -> np.ndarray:
         """Reported covariance diag(P_thth, P_bb) (module docstring)."""
         P = np.zeros((2, 2))
         P[0, 0], P[1, 1] = _covariance(self._x, self._c)
         return P
 
-    @property
-    def theta(self) -> float:
-        """Tilt estimate [rad]."""
-        return self._x.item(THETA)
-
-    @property
-    def bias(self) -> float:
-        """Fixed bias b0 [rad/s]."""
-        return self._x.item(B)
-
-    def rate_estimate(self, u: float) -> float:
-        """u - b0 [rad/s]."""
-        return float(u) - self._x.item(B)
-
-    def _check_ready(self) -> None:
-        if not self.initialized:
-            raise RuntimeError('ComplementaryFilter.initialize() must be called first')
-
     def predict(self, u: float, dt: float) -> None:
         """theta- = theta + (u - b0) dt; dt [s] > 0 (ValueError otherwise)."""
-        self._check_ready()
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
-        if not math.isfinite(u):
-            raise ValueError(f'u must be finite, got {u!r}')
+        self._check_predict(u, dt)
         _predict(self._x, u, dt)
 
     def update(self, z: float, R: float) -> tuple[float, float]:
         """Blend with tilt z [rad]; returns (nu = z - theta- [rad], S [rad^2], module doc)."""
-        self._check_ready()
+        self._ready()
         code, nu, S = _update(self._x, self._c, float(z), float(R))
         if code:
             raise ValueError(f'z and R must be finite, R > 0, got {z!r}, {R!r}')

@@ -1,45 +1,22 @@
-"""Course filter x = [theta, b] with the accelerometer bias as a *consider* state.
+"""Course filter x = [theta, b] with the accelerometer bias as a Schmidt *consider* state.
 
-The accelerometer tilt theta_M = atan2(f_y, f_z) of a biased accelerometer
-f = (g sin th + b_y, g cos th + b_z) is, to first order in the bias::
+Derivation and figures: docs/estimation.md sec. 1.  To first order in the bias
+b_a = (b_y, b_z) [m/s^2] the accelerometer tilt is::
 
-    theta_M = theta + h_c . (b_y, b_z) + eta_theta
-    h_c     = d atan2 / d(f_y, f_z) = (f_z, -f_y) / |f|^2 ~ (cos th, -sin th) / g
+    theta_M = theta + h_c . b_a + eta_theta,   h_c = (f_z, -f_y) / |f|^2   [rad per m/s^2]
 
-(asin mode: h_c = (1 / (g cos th), 0)).  The two-state filter cannot estimate
-this term (with theta constant it is indistinguishable from theta), so it
-*considers* it (Schmidt-Kalman): the bias parameters p sit in the covariance
-but never receive a correction.  Each axis bias is b = s + m, s constant (the
-turn-on bias, prior B^2) and m Gauss-Markov (sigma_ba, tau_a), so::
+(asin: h_c = (1 / (g cos th), 0)).  Each axis bias is s + m (s constant, prior B^2;
+m Gauss-Markov sigma_ba, tau_a), held in the covariance, never corrected::
 
-    p = [s_y, s_z, m_y, m_z]          H_p = [h_c,y, h_c,z, h_c,y, h_c,z]
-    p_{k+1} = Phi_p p_k + w_p         Phi_p = diag(1, 1, a_y, a_z), a = exp(-dt/tau_a)
-    Q_p = diag(0, 0, sigma_ba,y^2 (1 - a_y^2), sigma_ba,z^2 (1 - a_z^2)) (+ K_a^2 dt)
-
-(tau_a = inf: a = 1, Q = sigma_ba^2 dt, prior 0 -- the catalog's random walk.)
-
-Augmented covariance Pa = [[Pxx, Pxp], [Pxp^T, Ppp]] (6x6), x the course
-state.  Time update, with F, G, Q of kalman.py::
-
-    x-  = F x + G u
+    p = [s_y, s_z, m_y, m_z]      H_p = [h_y, h_z, h_y, h_z]      Pa = [[Pxx, Pxp], [Pxp^T, Ppp]]
+    Phi_p = diag(1, 1, a_y, a_z), a = exp(-dt/tau_a)
+    Q_p = diag(0, 0, sigma_ba^2 (1 - a^2), ...) (+ K_a^2 dt)      (tau_a = inf: a = 1, Q = sigma_ba^2 dt)
     Pa- = blkdiag(F, Phi_p) Pa blkdiag(F, Phi_p)^T + blkdiag(Q, Q_p)
+    S = H_a Pa- H_a^T + R,  H_a = [1, 0, H_p],  K = [K_x; 0],  K_x = (Pa- H_a^T)[:2] / S
+    Pa+ = Pa- - K M^T - M K^T + S K K^T,  M = Pa- H_a^T     (Joseph form, any gain)
 
-Measurement update (z = theta_M, scalar), H_a = [H, H_p] with H = [1, 0]::
-
-    S   = H_a Pa- H_a^T + R
-    K_x = (Pxx H^T + Pxp H_p^T) / S        the gain of the estimated states
-    K_p = 0                                 the consider states are not corrected
-    x+  = x- + K_x (z - H x-)
-    Pa+ = Pa- - K M^T - M K^T + K S K^T,   K = [K_x; 0],  M = Pa- H_a^T
-
-(the Joseph form (I - K H_a) Pa (I - K H_a)^T + K R K^T expanded; it holds for
-any gain, in particular for the Schmidt gain with K_p = 0).  It leaves
-Ppp unchanged and gives Pxx+ = Pxx- - K_x S K_x^T.  The published covariance is
-Pxx: it contains the tilt error the filter cannot remove (for a 10 mg bias
-about 0.58 deg), so RMS / sigma stays about 1 instead of about 12.
-
-With no consider variance (Ppp = 0, Q_p = 0) every equation reduces to the
-plain course filter (kalman.TiltKalmanFilter).
+The published P is Pxx, which includes the tilt error the filter cannot remove.
+With Ppp = 0 and Q_p = 0 it is the plain course filter.
 """
 
 from __future__ import annotations
@@ -48,8 +25,9 @@ import math
 
 import numpy as np
 
-from .kalman import Q_FORMS, TiltCore, gm_transition, tilt_constants, tilt_update
+from .kalman import TiltCore, gm_transition, tilt_constants, tilt_update
 from .noise import STANDARD_GRAVITY, AccelBiasModel
+from .protocol import check_noise, check_prior
 from .tilt import TiltMeasurement, TiltSensor
 
 
@@ -114,12 +92,8 @@ class ConsiderTiltFilter(TiltCore):
         """Args: sigma_v [rad/s/sqrt(Hz)], sigma_u [rad/s^2/sqrt(Hz)], the
         accelerometer AccelBiasModel, q_form (kalman.py), sensor (its g [m/s^2]
         and measurement give h_c; default TiltSensor())."""
-        for name, val in (('sigma_v', sigma_v), ('sigma_u', sigma_u)):
-            if not (math.isfinite(val) and val >= 0.0):
-                raise ValueError(f'{name} must be finite and >= 0, got {val!r}')
-        if q_form not in Q_FORMS:
-            raise ValueError(f'q_form must be one of {Q_FORMS}, got {q_form!r}')
-        self.sigma_v, self.sigma_u, self.q_form = float(sigma_v), float(sigma_u), q_form
+        self.sigma_v, self.sigma_u = check_noise(sigma_v, sigma_u, q_form)
+        self.q_form = q_form
         self.sensor = sensor if sensor is not None else TiltSensor()
         self.bias_model, self.g = bias_model, self.sensor.g
         self._Ppp0 = consider_prior(bias_model)
@@ -128,16 +102,7 @@ class ConsiderTiltFilter(TiltCore):
     def initialize(self, theta0: float, bias0: float, P0, hc0=None) -> None:
         """x = [theta0, bias0], Pxx = P0, Ppp = prior, Pxp from ``hc0``
         (``augmented_prior``)."""
-        P0 = np.array(P0, dtype=float).reshape(2, 2)
-        if not (math.isfinite(theta0) and math.isfinite(bias0)):
-            raise ValueError('theta0 and bias0 must be finite')
-        if not (
-            np.all(np.isfinite(P0))
-            and P0[0, 0] > 0
-            and np.linalg.det(P0) > 0
-            and abs(P0[0, 1] - P0[1, 0]) <= 1e-12 * max(1.0, abs(P0[0, 1]))
-        ):
-            raise ValueError('P0 must be finite, symmetric and positive definite')
+        P0 = check_prior(theta0, bias0, P0)
         self._set(float(theta0), float(bias0), augmented_prior(P0, self._Ppp0, hc0))
 
     @property
@@ -151,14 +116,13 @@ class ConsiderTiltFilter(TiltCore):
         ``hc``: h_c (2,) [rad per m/s^2] at this measurement; None ->
         level_sensitivity(theta-).  Returns (nu [rad], S [rad^2]).
         """
-        if not self.initialized:
-            raise RuntimeError('ConsiderTiltFilter.initialize() must be called first')
+        self._ready()
         if hc is None:
             hc = level_sensitivity(self.theta, self.g)
         code, nu, S = tilt_update(self._x, self._P, float(z), float(R), float(hc[0]),
                                   float(hc[1]), False, 0.0, 0.0, self._w)  # fmt: skip
         if code:
-            self._raise(code)
+            raise self._error(code)
         return nu, S
 
     def start(self, meas: TiltMeasurement, bias0: float, P0) -> None:

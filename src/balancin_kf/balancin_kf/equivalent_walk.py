@@ -1,31 +1,17 @@
 """The random walk that makes the two-state filter honest on a Gauss-Markov gyro bias.
 
-The course filter (kalman.py) models the gyro bias as a random walk b' = eta,
-PSD q.  The catalog's bias is b = s + m: s a walk of PSD K^2 and m Gauss-Markov,
-m' = -m/tau + w, PSD of w 2 sigma_b^2/tau.  The short-term match
-q0 = K^2 + 2 sigma_b^2/tau (noise.bias_walk_density) is right for lags << tau,
-but over the filter's bias memory the walk overstates the drift, so the
-filter's P is larger than the error it has: conservative, NEES < dof.
+The course filter models the gyro bias as a walk of PSD q; the catalog's bias is
+a K-walk plus Gauss-Markov (sigma_b, tau), and the short-term match
+q0 = K^2 + 2 sigma_b^2 / tau overstates the drift over the filter's bias memory.
+Covariance analysis of the mismatched filter (Gelb 1974, sec. 7.2; derivation in
+docs/kalman-filter.md, "Catalog to Q and R"): with the filter's steady-state gain
+K(q), the true error e = [e_theta, e_b, m] obeys::
 
-Covariance analysis of the mismatched filter (Gelb 1974, sec. 7.2; Maybeck
-1979, ch. 6).  The filter runs its steady-state gain K(q) (farrenkopf.py).  Its
-true error e = [theta - theta_hat, b - b_hat, m] follows the *catalog* model::
+    e_theta' = -e_b - eta_omega,   e_b' = -m/tau + w + eta_K,   m' = -m/tau + w
+    P_true = A_c P_true A_c^T + B,  A_c = (I - K H) Phi,  B = (I - K H) Q_d (I - K H)^T + K sigma_n^2 K^T
+    ENEES(q) = tr(P_f(q)^-1 P_true(q)[:2, :2])
 
-    e_theta' = -e_b - eta_omega                 (PSD sigma_v^2)
-    e_b'     = -m/tau + w + eta_K               (PSD 2 sigma_b^2/tau, K^2)
-    m'       = -m/tau + w
-    Phi, Q_d = Van Loan of (A, L Q_c L^T) over dt
-    e+_k+1   = (I - K H)(Phi e+_k + w_d) - K v,   H = [1, 0, 0],  Var v = sigma_n^2
-
-so P_true solves the discrete Lyapunov equation
-P = A_c P A_c^T + B, A_c = (I - K H) Phi, B = (I - K H) Q_d (I - K H)^T + K sigma_n^2 K^T.
-The steady-state expected NEES of the filter is
-
-    ENEES(q) = E[NEES] at walk q = tr(P_f(q)^-1 P_true(q)[:2, :2])   (2 when honest)
-
-The equivalent walk q* solves ENEES(q*) = 2 (Brent on (0, q0]).  On the
-3DM-GX1 at 100 Hz q* = 0.81 q0, and there P_true = P_f on both diagonal terms
-to 1e-4, not just in the trace.  docs/estimation.md sec. 1 shows the figures.
+and the equivalent walk q* solves ENEES(q*) = 2 (Brent on (0, q0]).
 """
 
 from __future__ import annotations

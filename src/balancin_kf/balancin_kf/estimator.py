@@ -1,56 +1,28 @@
-"""TiltEstimator: sample validation + tilt measurement + KF/CF, no ROS types.
+"""TiltEstimator: sample checks and the time line around one filter kind, no ROS types.
 
-One call per IMU sample: ``process(stamp_s, gyro_x, f_y, f_z, saturated)``
-returns a ``Result`` (state to publish) or a ``Rejection`` (nothing to
-publish, state unchanged).  Counters by reason are in ``counters``.
+``process(stamp_s, gyro_x, f_y, f_z, saturated)`` returns a ``Result`` (state to
+publish) or a ``Rejection`` (state unchanged), counted by reason in ``counters``.
+The rules (docs/kalman-filter.md, "Estimator conventions"), for a sample at t_k:
 
-Order of checks for a sample at stamp t_k (previous accepted stamp t_{k-1}):
+1. a non-finite input -> "nonfinite"
+2. not initialised -> start from the accelerometer tilt (event "init"; a
+   saturated or free-fall first sample is refused)
+3. dt = t_k - t_{k-1} == 0 -> "duplicate_stamp"
+4. dt < 0 or dt > max_gap, first sample of the jump -> "stamp_jump", held as
+   pending with the state kept (one stray stamp must not reset the filter)
+5. the next sample within max_gap of the pending one confirms it: dt < 0 ->
+   "time_backwards" and a reset (event "reset"); dt > max_gap -> "gap", then
+   gap_policy "reset" or "predict" over the whole gap.  A sample back on the old
+   line clears the pending jump; ``clock_reset()`` confirms a jump at once.
+6. predict(u = gyro_x of this sample, dt): the gyro sample is the mean rate over
+   (t_{k-1}, t_k]; omega = gyro_x(t_k) - b_hat
+7. "saturated" or "low_norm" skip the update; asin "clipped" is counted and used
 
-1. any input NaN/Inf                  -> Rejection "nonfinite"
-2. not initialised                    -> initialise from the accelerometer
-                                         tilt (Result event "init"); a
-                                         saturated first sample -> Rejection
-                                         "saturated" (no tilt to start from)
-3. dt = t_k - t_{k-1} == 0            -> Rejection "duplicate_stamp"
-4. dt < 0 or dt > max_gap, the first  -> Rejection "stamp_jump": one stray
-   sample of such a jump                 stamp (0, 1e5 s, a glitch) must not
-                                         throw the filter state away, so the
-                                         jump is held as *pending* and the
-                                         state kept
-5. the next sample lies within max_gap of the pending one (the jump is
-   confirmed by consecutive samples) -> dt < 0: count "time_backwards",
-   reset and re-initialise on it (event "reset"); dt > max_gap: count "gap",
-   gap_policy "reset" re-initialises, "predict" predicts over the whole gap
-   (P grows with dt).  A sample back on the old time line instead clears the
-   pending jump (it was an isolated outlier).  ``clock_reset()`` (a /clock that
-   went backwards, a bag that loops) confirms a jump at once.
-6. predict(u = gyro_x of *this* sample, dt)
-7. saturated (accelerometer)          -> count "saturated", skip the update
-   LOW_NORM tilt (free fall)          -> count "low_norm", skip the update
-   else update (asin CLIPPED is counted as "clipped" and still used, with
-   its inflated R)
-
-Rate hold convention: the gyro sample stamped t_k is taken as the mean rate
-over (t_{k-1}, t_k] -- what an integrating / low-pass-filtered MEMS output
-gives -- so it drives the prediction *into* t_k ("current sample").  The
-bias-corrected rate output is omega = gyro_x(t_k) - b_hat.
-
-Accelerometer convention (``imu_output``): "mean" (default, the simulator's
-and integrating IMUs' output) -- the specific force is the mean over the same
-interval, so its tilt is the tilt at the midpoint; the tilt filters use
-z = theta_M + omega_hat dt / 2 (tilt.midpoint_to_stamp) and the bias-aware
-EKF evaluates h at the midpoint (bias_kalman.py).  "instantaneous": no shift.
-
-Kinds: any entry of the registry (kinds.py); each filter forms its own
-measurement from the specific force (protocol.py), so this class keeps only
-the sample checks and the time line.
-
-``imu_offset`` r != 0: the lever-arm terms r omega^2, r alpha are removed
-with the bias-corrected gyro and their noise added to R (leverarm.py).
-
-When no update happened (``updated`` False) innovation, S and NIS are 0.0.
-Outputs are never NaN: if the filter state ever became non-finite or P lost
-definiteness, the estimator resets and returns Rejection "numerical".
+imu_output "mean": the force is the interval mean, its tilt the midpoint's
+(TiltSensor.at_stamp, bias_kalman.py).  imu_offset r != 0: the lever-arm terms
+are removed with the bias-corrected gyro (leverarm.py).  Without an update the
+innovation, S and NIS are 0.0; a non-finite filter output resets the filter
+and gives Rejection "numerical", never a NaN.
 """
 
 from __future__ import annotations
@@ -88,8 +60,8 @@ SATURATION_FRACTION = 1.0 - 1e-9
 
 
 class Result(NamedTuple):
-    """Estimate after one accepted sample (immutable; a NamedTuple because it is
-    built once per sample and a frozen dataclass costs ~2 us more to build).
+    """Estimate after one accepted sample (immutable; a NamedTuple, the cheapest
+    record to build once per sample).
 
     stamp [s], theta [rad], omega = bias-corrected rate [rad/s], bias [rad/s],
     P 2x2 [[rad^2, rad^2/s], [rad^2/s, rad^2/s^2]], innovation [rad],
@@ -231,8 +203,6 @@ class TiltEstimator:
             dt = stamp_s - self._line.last
             verdict = self._line.check(stamp_s)
             if verdict == STEP:
-                if self._fused is not None and not saturated:  # the common case, one call
-                    return self._fused_step(stamp_s, dt, gyro_x, f_y, f_z)
                 return self._step(stamp_s, dt, gyro_x, f_y, f_z, saturated)
             return self._jump(verdict, stamp_s, dt, gyro_x, f_y, f_z, saturated)
         except (ValueError, np.linalg.LinAlgError) as exc:
@@ -299,7 +269,7 @@ class TiltEstimator:
         return self._result(stamp_s, gyro_x, 0.0, 0.0, 0.0, False, event, meas.flags)
 
     def _step(self, stamp_s, dt, gyro_x, f_y, f_z, saturated):
-        if self._fused is not None and not saturated:
+        if self._fused is not None and not saturated:  # the common case, one call
             return self._fused_step(stamp_s, dt, gyro_x, f_y, f_z)
         f = self.filter
         f.predict(gyro_x, dt)
@@ -364,7 +334,7 @@ class TiltEstimator:
         if not math.isfinite(theta + bias + omega + check + P.item(0) + p01 + P.item(-1)):
             self.reset()
             return self._reject(stamp_s, 'numerical', 'non-finite filter output')
-        # positional: a NamedTuple built from keywords costs ~0.3 us more per sample
+        # positional: cheaper than keywords, once per sample
         return Result(stamp_s, theta, omega, bias, P, nu, S, nis, updated, event, flags, ab,
                       self.spec.nis_dof)  # fmt: skip
 

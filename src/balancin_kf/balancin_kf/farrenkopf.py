@@ -1,36 +1,16 @@
-"""Analytic steady state of the 2-state tilt/gyro-bias Kalman filter.
+"""Closed-form steady state of the two-state tilt/gyro-bias Kalman filter (Farrenkopf 1978).
 
-Model (see ``kalman.py`` and docs/kalman-filter.md)::
+Model of kalman.py, exact Q, constant dt; derivation and the DARE check in
+docs/kalman-filter.md ("Farrenkopf steady state")::
 
-    theta_M = theta_T + eta_theta            eta_theta ~ N(0, sigma_n^2)   [rad]
-    omega_M = omega_T + b + eta_omega        E[eta_omega eta_omega'] = sigma_v^2 delta(t-t')
-    b_dot   = eta_alpha                      E[eta_alpha eta_alpha'] = sigma_u^2 delta(t-t')
-
-discretised exactly (``q_form="exact"``) at a constant step ``dt``.  For that
-model the discrete algebraic Riccati equation has a closed-form solution
-(Farrenkopf 1978).  With the non-dimensional noise ratios::
-
-    S_u = sigma_u dt^(3/2) / sigma_n
-    S_v = sigma_v dt^(1/2) / sigma_n
-    gamma = 1/4 [S_u + sqrt(16 + 4 S_v^2 + S_u^2/3)]
-    xi    = gamma + sqrt(gamma^2 - 1)                 (xi >= 1)
-
-the steady-state covariances and gain are::
-
-    P-_thth = sigma_n^2 (xi^2 - 1)                    (predicted, before update)
-    P+_thth = sigma_n^2 (1 - xi^-2)
-    P+_thb  = -sigma_n^2 S_u / (xi dt)
-    P+_bb   = (sigma_n^2 / dt^2) S_u (xi - xi^-1 - S_u/2)
+    S_u = sigma_u dt^(3/2) / sigma_n,   S_v = sigma_v dt^(1/2) / sigma_n     [-]
+    gamma = 1/4 [S_u + sqrt(16 + 4 S_v^2 + S_u^2/3)],  xi = gamma + sqrt(gamma^2 - 1)
+    P-_thth = sigma_n^2 (xi^2 - 1)         P+_thth = sigma_n^2 (1 - xi^-2)
+    P+_thb  = -sigma_n^2 S_u / (xi dt)     P+_bb = (sigma_n^2 / dt^2) S_u (xi - xi^-1 - S_u/2)
     K       = [1 - xi^-2, -S_u / (xi dt)]
 
-The negative cross term follows from theta_dot = omega_M - b: a bias estimate
-that is too high makes the tilt estimate too low.  These formulas were checked
-against ``scipy.linalg.solve_discrete_are`` (tests/test_farrenkopf.py); no
-correction was needed for this sign convention.
-
-Numerics: for MEMS sensors at high rate S_u, S_v << 1 and xi -> 1, so
-``gamma^2 - 1`` and ``1 - xi^-2`` are evaluated without cancellation, using the
-quadratic that gamma solves: 4 gamma^2 - 2 S_u gamma - (4 + S_v^2 - S_u^2/6) = 0.
+For MEMS at high rate xi -> 1: gamma^2 - 1 and 1 - xi^-2 come from the quadratic
+4 gamma^2 - 2 S_u gamma - (4 + S_v^2 - S_u^2/6) = 0, without cancellation.
 """
 
 from __future__ import annotations
@@ -68,10 +48,6 @@ class SteadyState:
     S_v: float
 
 
-def _check_positive(name: str, value: float, allow_zero: bool = False) -> float:
-    return (_NON_NEGATIVE if allow_zero else _POSITIVE).check(name, value)
-
-
 def steady_state(sigma_v: float, sigma_u: float, sigma_n: float, dt: float) -> SteadyState:
     """Farrenkopf steady-state covariance and gain.
 
@@ -81,23 +57,19 @@ def steady_state(sigma_v: float, sigma_u: float, sigma_n: float, dt: float) -> S
         sigma_n: tilt measurement standard deviation per sample [rad] (> 0).
         dt: sample period [s] (> 0).
 
-    Raises:
-        ValueError: sigma_n <= 0 (a perfect measurement makes every ratio
-            infinite: P+_thth = 0 and the problem is singular), or
-            sigma_u <= 0 (a constant bias has no steady state: P_bb decays like
-            1/k forever and the closed form collapses to P+_bb = 0, gain_b = 0),
-            or dt <= 0, or any non-finite input.
+    Raises ValueError for sigma_n <= 0 (singular), sigma_u <= 0 (a constant bias
+    has no steady state: P_bb decays like 1/k), dt <= 0 or a non-finite input.
     """
-    sigma_v = _check_positive('sigma_v', sigma_v, allow_zero=True)
-    sigma_n = _check_positive('sigma_n', sigma_n)
-    dt = _check_positive('dt', dt)
+    sigma_v = _NON_NEGATIVE.check('sigma_v', sigma_v)
+    sigma_n = _POSITIVE.check('sigma_n', sigma_n)
+    dt = _POSITIVE.check('dt', dt)
     if float(sigma_u) == 0.0:
         raise ValueError(
             'sigma_u == 0: a constant gyro bias has no Kalman steady state '
             '(its variance decays like 1/k and never settles); use a small '
             'positive bias random-walk density'
         )
-    sigma_u = _check_positive('sigma_u', sigma_u)
+    sigma_u = _POSITIVE.check('sigma_u', sigma_u)
 
     S_u = sigma_u * dt**1.5 / sigma_n
     S_v = sigma_v * math.sqrt(dt) / sigma_n
@@ -123,3 +95,10 @@ def steady_state(sigma_v: float, sigma_u: float, sigma_n: float, dt: float) -> S
     return SteadyState(
         P_plus=P_plus, P_minus_thth=n2 * xi2_m1, gain=gain, xi=xi, gamma=gamma, S_u=S_u, S_v=S_v
     )
+
+
+def steady_sigma(noise, dt: float) -> float:
+    """sqrt(P+_thth) [rad] of ``steady_state`` for a noise.FilterNoise at the sample period
+    dt [s], the tilt std sigma_a / g at level (FilterNoise.sigma_theta_level)."""
+    ss = steady_state(noise.sigma_v, noise.sigma_u, noise.sigma_theta_level(), dt)
+    return math.sqrt(ss.P_plus[0, 0])

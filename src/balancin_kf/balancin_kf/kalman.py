@@ -1,49 +1,21 @@
-"""Two-state tilt Kalman filter: x = [theta, b_omega]^T, u = omega_M, z = theta_M.
+"""Two-state tilt Kalman filter (the course filter): x = [theta, b_omega]^T, u = omega_M,
+z = theta_M.  Equations and their derivation: docs/kalman-filter.md ("Filter model").
 
-Continuous model (Farrenkopf error model of a rate-integrating gyro)::
+    theta_dot = omega_M - b - eta_omega     sigma_v [rad/s/sqrt(Hz)]
+    b_dot     = eta_alpha                   sigma_u [rad/s^2/sqrt(Hz)]
+    theta_M   = theta + eta_theta           R = sigma_theta^2 [rad^2], given per update
 
-    theta_dot = omega_T = omega_M - b - eta_omega
-    b_dot     = eta_alpha
-    theta_M   = theta + eta_theta
+Discrete over dt, gyro held over the step::
 
-    E[eta_omega(t) eta_omega(s)] = sigma_v^2 delta(t - s)   sigma_v [rad/s/sqrt(Hz)]
-    E[eta_alpha(t) eta_alpha(s)] = sigma_u^2 delta(t - s)   sigma_u [rad/s^2/sqrt(Hz)]
+    F = [[1, -dt], [0, 1]]    G = [dt, 0]^T    H = [1, 0]    L = [[-dt, 0], [0, dt]]
+    Q ("exact", Van Loan) = [[sigma_v^2 dt + sigma_u^2 dt^3/3, -sigma_u^2 dt^2/2],
+                             [-sigma_u^2 dt^2/2,               sigma_u^2 dt     ]]
+    Q ("first_order")     = L diag(sigma_v^2/dt, sigma_u^2/dt) L^T = diag(sigma_v^2 dt, sigma_u^2 dt)
 
-Discrete model over one step of length dt, gyro held constant over the step::
-
-    x_{k+1} = F x_k + G u_k + L w_k        z_k = H x_k + v_k
-
-    F = [[1, -dt],      G = [[dt],     H = [[1, 0]]
-         [0,   1]]           [ 0]]
-
-    L = [[-dt,  0],     w_k = [eta_omega_k, eta_alpha_k]^T
-         [  0, dt]]
-
-``w_k`` are the per-sample noises: the white processes averaged over the step,
-so Var(eta_omega_k) = sigma_v^2/dt [rad^2/s^2] and Var(eta_alpha_k) =
-sigma_u^2/dt [rad^2/s^4].  The minus sign in L[0, 0] is the sign of the rate
-noise in theta_dot = omega_M - b - eta_omega.
-
-Process noise Q (``q_form``):
-
-* ``"exact"`` (default): Q = int_0^dt e^{A s} L_c Qc L_c^T e^{A^T s} ds with
-  A = [[0, -1], [0, 0]], L_c = diag(-1, 1), Qc = diag(sigma_v^2, sigma_u^2)::
-
-      Q = [[sigma_v^2 dt + sigma_u^2 dt^3/3, -sigma_u^2 dt^2/2],
-           [-sigma_u^2 dt^2/2,               sigma_u^2 dt     ]]
-
-* ``"first_order"``: Q = L diag(sigma_v^2/dt, sigma_u^2/dt) L^T
-  = diag(sigma_v^2 dt, sigma_u^2 dt): drops the dt^3 and the cross term (the
-  bias walk *during* the step), i.e. it is Euler-discretised.
-
-Measurement noise R = sigma_theta^2 [rad^2] is given per update because the
-accelerometer tilt variance depends on the measured specific force.
-
-This is the course filter as posed.  Its z = theta_M also carries the
-accelerometer-bias term (cos th b_y - sin th b_z)/g, which x cannot
-represent: consider.py keeps these equations and adds that term to P as a
-Schmidt consider state (the TiltEstimator default); bias_kalman.py estimates
-it.  See docs/estimation.md.
+z also carries the accelerometer-bias term h_c . b_a, which x cannot represent:
+consider.py adds it to P as a Schmidt consider state, bias_kalman.py estimates
+it (docs/estimation.md).  This module also holds the compiled tilt core that
+the course, consider and Mahony kinds share.
 """
 
 from __future__ import annotations
@@ -54,10 +26,9 @@ import numpy as np
 
 from balancin_common.jit import jit
 
+from .protocol import Q_FORMS, FilterBase, check_noise, check_prior
 from .tilt import MIN_NORM as TILT_MIN_NORM
 from .tilt import TiltMeasurement, TiltSensor, force_sensitivity, measure_kernel
-
-Q_FORMS = ('exact', 'first_order')
 
 
 def transition(dt: float) -> np.ndarray:
@@ -374,12 +345,10 @@ def tilt_span(x, P, c, w, u, zm, R, dt, o_theta, o_b, o_p00, o_p01, o_p11, o_nu,
 _CODES = {1: 'z must be finite and R must be finite and > 0', 2: 'P lost positive definiteness'}
 
 
-class TiltCore:
+class TiltCore(FilterBase):
     """State, streaming steps and batch span of the tilt core (above): the base of
     TiltKalmanFilter, ConsiderTiltFilter and MahonyTiltFilter."""
 
-    estimates_bias = True
-    accel_bias = None
     #: the consider-augmented state (6x6 P) instead of the 2x2
     augmented = False
 
@@ -410,30 +379,11 @@ class TiltCore:
         self.initialized = True
 
     @property
-    def x(self) -> np.ndarray:
-        """State copy [theta rad, bias rad/s]."""
-        return self._x.copy()
-
-    @property
     def P(self) -> np.ndarray:
         """Covariance copy of (theta, bias), 2x2 (with the consider block: Pxx, the
         considered error included)."""
         P = self._P
         return P.copy() if P.shape[0] == 2 else P[:2, :2].copy()
-
-    @property
-    def theta(self) -> float:
-        """Tilt estimate [rad]."""
-        return self._x.item(0)
-
-    @property
-    def bias(self) -> float:
-        """Gyro bias estimate [rad/s]."""
-        return self._x.item(1)
-
-    def rate_estimate(self, u: float) -> float:
-        """Bias-corrected rate omega_hat = u - b_hat [rad/s]."""
-        return float(u) - self._x.item(1)
 
     def is_spd(self) -> bool:
         """True if the (theta, bias) covariance is positive definite (Sylvester)."""
@@ -441,27 +391,14 @@ class TiltCore:
         return bool(P[0, 0] > 0.0 and P[0, 0] * P[1, 1] - P[0, 1] ** 2 > 0.0)
 
     def predict(self, u: float, dt: float) -> None:
-        """Time update with gyro rate u [rad/s] held over dt [s] (tilt_predict).
-
-        Raises ValueError for dt <= 0 or non-finite u/dt (the wrapper rejects
-        those earlier; here it is a programming error)."""
-        if not self.initialized:
-            raise RuntimeError(
-                f'{type(self).__name__}: initialize() / start() must be called first'
-            )
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
-        if not math.isfinite(u):
-            raise ValueError(f'u must be finite, got {u!r}')
+        """Time update with gyro rate u [rad/s] held over dt [s] (tilt_predict)."""
+        self._check_predict(u, dt)
         tilt_predict(self._x, self._P, self._c, u, dt)
 
     def _error(self, code: int) -> Exception:
         if code == 1:
             return ValueError(_CODES[1])
         return np.linalg.LinAlgError(f'{_CODES[2]}: {self.P!r}')
-
-    def _raise(self, code: int):
-        raise self._error(code)
 
     def step(self, u: float, dt: float, f_y: float, f_z: float) -> tuple:
         """Protocol (optional): predict + measure + correct in one call (tilt_step)."""
@@ -473,14 +410,11 @@ class TiltCore:
 
     def correct(self, meas: TiltMeasurement, f_y, f_z, var_y, var_z, rate, dt) -> tuple:
         """Protocol: the update with z = the tilt at the stamp (tilt_correct)."""
-        if not self.initialized:
-            raise RuntimeError(
-                f'{type(self).__name__}: initialize() / start() must be called first'
-            )
+        self._ready()
         code, nu, S, nis = tilt_correct(self._x, self._P, self._c, self._w, meas.theta, meas.R,
                                         rate, dt)  # fmt: skip
         if code:
-            self._raise(code)
+            raise self._error(code)
         return nu, S, nis
 
     def run_span(self, u, fy, fz, zm, R, dt, out) -> int:
@@ -510,25 +444,14 @@ class TiltKalmanFilter(TiltCore):
     ):
         """Args: sigma_v [rad/s/sqrt(Hz)], sigma_u [rad/s^2/sqrt(Hz)], q_form,
         sensor: the tilt measurement ``correct`` forms (default TiltSensor())."""
-        for name, val in (('sigma_v', sigma_v), ('sigma_u', sigma_u)):
-            if not (math.isfinite(val) and val >= 0.0):
-                raise ValueError(f'{name} must be finite and >= 0, got {val!r}')
-        if q_form not in Q_FORMS:
-            raise ValueError(f'q_form must be one of {Q_FORMS}, got {q_form!r}')
-        self.sigma_v = float(sigma_v)
-        self.sigma_u = float(sigma_u)
+        self.sigma_v, self.sigma_u = check_noise(sigma_v, sigma_u, q_form)
         self.q_form = q_form
         self.sensor = sensor if sensor is not None else TiltSensor()
         self._init_core(tilt_constants(self.sigma_v, self.sigma_u, q_form, self.sensor))
 
     def initialize(self, theta0: float, bias0: float, P0) -> None:
         """Set x = [theta0 rad, bias0 rad/s] and P = P0 (2x2 SPD)."""
-        P0 = np.array(P0, dtype=float).reshape(2, 2)
-        if not (math.isfinite(theta0) and math.isfinite(bias0)):
-            raise ValueError('theta0 and bias0 must be finite')
-        _require_spd(P0, 'P0')
-        p01 = 0.5 * float(P0[0, 1] + P0[1, 0])
-        self._set(float(theta0), float(bias0), np.array([[P0[0, 0], p01], [p01, P0[1, 1]]]))
+        self._set(float(theta0), float(bias0), check_prior(theta0, bias0, P0))
 
     def update(self, z: float, R: float) -> tuple[float, float]:
         """Measurement update with tilt z [rad], variance R [rad^2].
@@ -538,27 +461,16 @@ class TiltKalmanFilter(TiltCore):
             x+ = x- + K nu
             P+ = (I - K H) P- (I - K H)^T + K R K^T     (Joseph form)
 
-        Returns (nu [rad], S [rad^2]); NIS = nu^2 / S.
-        Raises ValueError on non-finite z or R <= 0, and
-        numpy.linalg.LinAlgError if P is no longer SPD afterwards.
+        Returns (nu [rad], S [rad^2]); NIS = nu^2 / S.  ValueError on non-finite z or
+        R <= 0, numpy.linalg.LinAlgError if P is no longer SPD afterwards.
         """
-        if not self.initialized:
-            raise RuntimeError('TiltKalmanFilter.initialize() must be called first')
+        self._ready()
         code, nu, S = tilt_update(self._x, self._P, float(z), float(R), 0.0, 0.0, False, 0.0,
                                   0.0, self._w)  # fmt: skip
         if code:
-            self._raise(code)
+            raise self._error(code)
         return nu, S
 
     def start(self, meas: TiltMeasurement, bias0: float, P0) -> None:
         """Protocol: x = [meas.theta, bias0], P = P0."""
         self.initialize(meas.theta, bias0, P0)
-
-
-def _require_spd(P: np.ndarray, name: str) -> None:
-    if not np.all(np.isfinite(P)):
-        raise ValueError(f'{name} must be finite')
-    if abs(P[0, 1] - P[1, 0]) > 1e-12 * max(1.0, abs(P[0, 1])):
-        raise ValueError(f'{name} must be symmetric')
-    if not (P[0, 0] > 0.0 and P[0, 0] * P[1, 1] - P[0, 1] ** 2 > 0.0):
-        raise ValueError(f'{name} must be positive definite')

@@ -105,14 +105,9 @@ def _complementary(s: FilterSetup) -> ComplementaryFilter:
         g=s.sensor.g,
     )
     dt = n.dt if n.dt is not None else 0.01
+    sigma_n = n.sigma_theta_level(s.sensor.g)
     return ComplementaryFilter.from_noise(
-        n.sigma_v,
-        n.sigma_u,
-        n.sigma_theta_level(s.sensor.g),
-        dt,
-        tau,
-        offsets=offsets,
-        sensor=s.sensor,
+        n.sigma_v, n.sigma_u, sigma_n, dt, tau, offsets=offsets, sensor=s.sensor
     )
 
 

@@ -1,90 +1,31 @@
 """Mahony's nonlinear complementary filter reduced to the seesaw tilt (kind "mahony").
 
-Frame: x = pivot axis, y along the bar, z up at theta = 0 (REP-103); theta
-[rad] is the rotation about +x.  Gyro and bias model (kalman.py)::
-
-    u = omega + b + eta_omega     E[eta_omega eta_omega'] = sigma_v^2 delta   [rad/s/sqrt(Hz)]
-    b' = eta_u                    E[eta_u eta_u']         = sigma_u^2 delta   [rad/s^2/sqrt(Hz)]
-    z  = theta + v                Var v = R per sample (tilt.py)              [rad^2]
-
-Continuous loop (Mahony, Hamel, Pflimlin 2008, explicit complementary filter
-with one vector, gravity; about a fixed axis the rotation error is the angle
-z - theta_hat)::
-
-    theta_hat' = u - b_hat + kp (z - theta_hat)       kp [1/s]
-    b_hat'     = -ki (z - theta_hat)                  ki [1/s^2]
-
-Sign: the gyro reads omega + b, so b_hat is subtracted from u.  A b_hat below
-b makes theta_hat drift up, z - theta_hat < 0, and the integral term raises
-b_hat: it settles where the mean tilt innovation is zero, i.e. b_hat = b.
-
-Discrete loop, one sample (predict, then correct with z at the stamp)::
+Model, gains and the covariance derivation: docs/mahony.md.  Frames as
+protocol.py; gyro u = omega + b + eta_omega (sigma_v), b' = eta_u (sigma_u),
+z = theta + v (Var v = R, tilt.py).  One sample (predict, then correct)::
 
     theta- = theta + (u - b_hat) dt
     nu     = z - theta-,          z = sensor.at_stamp(meas.theta, rate, dt)
-    theta  = theta- + kp h nu
-    b_hat  = b_hat  - ki h nu,    h = min(dt, 1/kp, 1/(ki dt))
+    theta  = theta- + kp h nu                       kp [1/s]
+    b_hat  = b_hat  - ki h nu,    h = min(dt, 1/kp, 1/(ki dt))     ki [1/s^2]
 
-h = dt at any sane rate (3DM-GX1 at 100 Hz: kp dt = 0.015, ki dt^2 = 6.5e-6);
-after a long gap the bounds keep kp h <= 1 (no overshoot of z) and
-ki h dt <= 1 (the bias step at most cancels the drift rate nu/dt it sees), so
-every step's error map A below has its eigenvalues inside the unit circle.
+(h = dt at any working rate; after a long gap the bounds keep the step stable.)
+The published P is the exact error covariance of this linear loop, propagated
+with the Joseph form of the fixed gain K = [kp h, -ki h]^T (F, Q of kalman.py)::
 
-Error e = x - x_hat = (theta - theta_hat, b - b_hat).  Continuous::
+    P- = F P F^T + Q,   S = P-[0, 0] + R,   P = (I - K H) P- (I - K H)^T + K R K^T
 
-    e' = [[-kp, -1], [ki, 0]] e + [-eta_omega - kp v, eta_u + ki v]
-    s^2 + kp s + ki = 0:  w_n = sqrt(ki),  zeta = kp / (2 sqrt(ki))
-
-Discrete (F, Q of kalman.py; K = [kp h, -ki h]^T, H = [1, 0])::
-
-    e-_k = F e_{k-1} + w_k,                    Cov w_k = Q(dt)
-    e_k  = (I - K H) e-_k - K v_k              nu_k = H e-_k + v_k
-    P-   = F P F^T + Q                         S = P-[0, 0] + R
-    P    = (I - K H) P- (I - K H)^T + K R K^T  (Joseph: the gain is not the KF's)
-
-so P_k = A P_{k-1} A^T + B_k with A = (I - K H) F and
-B = (I - K H) Q (I - K H)^T + K R K^T.  Started at P0 by ``start``, the filter
-propagates this each sample with the sample's own dt and R: it is the exact
-error covariance of the loop (linear in e) under the model above, from the
-first sample on, and converges to the discrete Lyapunov solution
-P = A P A^T + B at a constant (dt, R) (``steady_covariance``).
-
-Accelerometer bias (consider augmentation, as consider.py).  A biased
-accelerometer gives z = theta + H_p p + v with the consider parameters
-p = [s_y, s_z, m_y, m_z] (per axis a static part and a Gauss-Markov / walk
-part, consider.consider_prior and consider.consider_transition) and
-H_p = [h_y, h_z, h_y, h_z], h_c = sensor.sensitivity(theta-).  The loop
-never removes that term (a constant offset passes the type-2 loop whole), so
-with an AccelBiasModel that is not zero the filter carries the augmented
-error covariance Pa of e_a = (e_theta, e_b, p) (6x6)::
-
-    Phi_a = blkdiag(F, Phi_p)          Q_a = blkdiag(Q, Q_p)
-    H_a   = [1, 0, h_y, h_z, h_y, h_z] K_a = [kp h, -ki h, 0, 0, 0, 0]^T
-    Pa-   = Phi_a Pa Phi_a^T + Q_a     S = H_a Pa- H_a^T + R
-    Pa+   = (I - K_a H_a) Pa- (I - K_a H_a)^T + K_a R K_a^T
-          = Pa- - K_a M^T - M K_a^T + S K_a K_a^T,    M = Pa- H_a^T
-
-and publishes P = Pa[:2, :2].  ``start`` sets Ppp = the prior and, as
-ConsiderTiltFilter.initialize, correlates the first tilt with p:
-Pa[0, 2:] = -H_p Ppp, Pa[0, 0] += H_p Ppp H_p^T (h_c at the first tilt).
-The estimate is the same; with no bias model (None or is_zero()) the filter
-runs the 2x2 propagation above.  It still ignores what the model leaves out:
-accelerometer scale factor and misalignment, a Gauss-Markov rather than
-random-walk gyro bias (sigma_u is the equivalent walk, noise.py), the motion
-in the specific force, the second-order bias terms of h_c, and the half-step
-gyro noise that ``at_stamp`` adds to z (docs/mahony.md).
-
-Default gains (``default_gains``): the steady-state Kalman gain of the
-two-state course filter at the nominal (dt, sigma_n = sigma_a / g),
-farrenkopf.py, K = [K0, K1]: kp = K0 / dt, ki = -K1 / dt.  At that dt and R
-the loop is then the steady-state Kalman filter, and P equals the Riccati
-solution.
+so P_k = A P_{k-1} A^T + B with A = (I - K H) F: at a constant (dt, R) it tends to
+the discrete Lyapunov solution (``steady_covariance``).  With a non-zero
+AccelBiasModel, P is the (theta, b) block of the 6x6 consider-augmented
+covariance, as consider.py (the loop passes a constant tilt offset whole).
+Default gains: the course filter's steady-state Kalman gain K = [K0, K1] at the
+nominal (dt, sigma_a / g), kp = K0 / dt, ki = -K1 / dt (farrenkopf.py).
 """
 
 from __future__ import annotations
 
 import functools
-import math
 from typing import Any, Mapping, Optional
 
 import numpy as np
@@ -93,9 +34,9 @@ from balancin_common.validate import Range
 
 from .consider import augmented_prior, consider_prior
 from .farrenkopf import steady_state as _kalman_steady_state
-from .kalman import Q_FORMS, TiltCore, fixed_gain_step, process_noise, tilt_constants, transition
+from .kalman import TiltCore, fixed_gain_step, process_noise, tilt_constants, transition
 from .noise import AccelBiasModel
-from .protocol import FilterSetup
+from .protocol import NON_NEGATIVE, POSITIVE, FilterSetup, check_noise, check_prior
 from .tilt import TiltMeasurement, TiltSensor
 
 #: the kind's options (kinds.Option fields): name, default, description, unit, low, high
@@ -104,8 +45,6 @@ OPTIONS = (
     ('ki', 0.0, 'integral gain, gyro bias (0 = the steady-state Kalman gain)', '1/s^2', 0.0, 1e6),
 )
 
-_POSITIVE = Range(0.0, None, low_open=True)
-_NON_NEGATIVE = Range(0.0, None)
 _FINITE = Range(None, None)
 
 
@@ -119,16 +58,12 @@ def default_gains(sigma_v: float, sigma_u: float, sigma_n: float, dt: float) -> 
     return float(gain[0]) / dt, -float(gain[1]) / dt
 
 
-#: the correction's time step h = min(dt, 1/kp, 1/(ki dt)) [s] (module doc)
-_step_h = fixed_gain_step
-
-
 def error_model(kp, ki, sigma_v, sigma_u, R, dt, q_form='exact') -> tuple:
     """(A, B) of one predict + correct step of the error: P_k = A P_{k-1} A^T + B.
 
     kp [1/s], ki [1/s^2], sigma_v, sigma_u as the filter, R [rad^2], dt [s].
     """
-    h = _step_h(kp, ki, dt)
+    h = fixed_gain_step(kp, ki, dt)
     F, Q = transition(dt), process_noise(sigma_v, sigma_u, dt, q_form)
     K = np.array([[kp * h], [-ki * h]])
     M = np.eye(2) - K @ np.array([[1.0, 0.0]])
@@ -182,12 +117,9 @@ class MahonyTiltFilter(TiltCore):
         the tilt measurement ``correct`` forms (default TiltSensor()),
         accel_bias_model: the y, z accelerometer bias P considers (None or
         is_zero(): none, the plain 2x2 loop)."""
-        self.kp = _POSITIVE.check('kp', kp, '1/s')
-        self.ki = _NON_NEGATIVE.check('ki', ki, '1/s^2')
-        self.sigma_v = _NON_NEGATIVE.check('sigma_v', sigma_v, 'rad/s/sqrt(Hz)')
-        self.sigma_u = _NON_NEGATIVE.check('sigma_u', sigma_u, 'rad/s^2/sqrt(Hz)')
-        if q_form not in Q_FORMS:
-            raise ValueError(f'q_form must be one of {Q_FORMS}, got {q_form!r}')
+        self.kp = POSITIVE.check('kp', kp, '1/s')
+        self.ki = NON_NEGATIVE.check('ki', ki, '1/s^2')
+        self.sigma_v, self.sigma_u = check_noise(sigma_v, sigma_u, q_form)
         self.q_form = q_form
         self.sensor = sensor if sensor is not None else TiltSensor()
         if accel_bias_model is not None and accel_bias_model.is_zero():
@@ -205,21 +137,11 @@ class MahonyTiltFilter(TiltCore):
         """theta = meas.theta [rad], b_hat = bias0 [rad/s], P = P0 (2x2 SPD prior
         of the (theta, gyro bias) errors).  With a bias model, Ppp = the prior and
         the first tilt's bias error enters P (module doc; h_c at meas.theta)."""
-        P0 = np.array(P0, dtype=float).reshape(2, 2)
         theta0 = float(meas.theta)
-        if not (math.isfinite(theta0) and math.isfinite(bias0)):
-            raise ValueError(f'meas.theta and bias0 must be finite, got {theta0!r}, {bias0!r}')
-        if not np.all(np.isfinite(P0)):
-            raise ValueError('P0 must be finite')
-        if abs(P0[0, 1] - P0[1, 0]) > 1e-12 * max(1.0, abs(P0[0, 1])):
-            raise ValueError('P0 must be symmetric')
-        if not (P0[0, 0] > 0.0 and P0[0, 0] * P0[1, 1] - P0[0, 1] ** 2 > 0.0):
-            raise ValueError('P0 must be positive definite')
+        P0 = check_prior(theta0, bias0, P0)
         if self.augmented:
             Ppp = consider_prior(self.accel_bias_model)
             P0 = augmented_prior(P0, Ppp, self.sensor.sensitivity(theta0))
-        else:
-            P0 = 0.5 * (P0 + P0.T)
         self._set(theta0, float(bias0), P0)
 
     @property

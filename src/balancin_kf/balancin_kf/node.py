@@ -1,42 +1,20 @@
 """ROS 2 node of the tilt filter: parameters, one subscription, four publishers.
 
-Thin wiring around :class:`balancin_kf.estimator.TiltEstimator` (all filtering,
-sample validation and reset logic live there; the filter equations are in
-docs/kalman-filter.md and the topic contract in docs/interfaces.md).  Names
-are relative, so ``-r __ns:=/x`` namespaces the node
-and ``-r imu/data:=complementary/imu/data`` moves an output (the launcher's
-rule: node ``balancin_<kind>``, outputs under ``<kind>/``); only
-``/diagnostics`` is absolute (the ROS convention for the aggregator).
+Thin wiring around :class:`balancin_kf.estimator.TiltEstimator`, which does all
+filtering, sample checks and resets.  Topics, fields and parameters:
+docs/kalman-filter.md ("Tilt filter node") and docs/interfaces.md.  Names are
+relative (``-r __ns:=/x``; the launcher runs a kind beside the main filter as
+node ``balancin_<kind>`` with outputs under ``<kind>/``), but ``/diagnostics``.
 
-Subscribes ``imu/data_raw`` (sensor_msgs/Imu, taken as bytes and read in place):
-angular_velocity.x (pivot axis) and linear_acceleration.y/.z are used; the other
-fields pass through; bytes that do not deserialise are counted as ``malformed``.
-
-Publishes, stamped with the *input* stamp (the node never reads a clock for
-the data path):
-
-* ``imu/data`` (sensor_msgs/Imu, REP-145, input frame): orientation =
-  rotation theta_hat about x; orientation_covariance = diag(P_thth, 1e6, 1e6)
-  (pitch/yaw not estimated: a huge variance, not -1, because -1 would say
-  "no orientation at all"); angular_velocity = input with b_hat removed on x,
-  covariance[0] = input variance (or the filter's sigma_v^2 * rate when the
-  input covariance is unknown, all zero) + P_bb; linear_acceleration and its
-  covariance passed through.
-* ``balancin/estimate`` (sensor_msgs/JointState ``seesaw_joint``: theta_hat,
-  omega_hat), directly comparable with ``balancin/ground_truth``.
-* ``imu/gyro_bias`` (geometry_msgs/Vector3Stamped: x = b_hat [rad/s]).
-* ``imu/accel_bias`` (geometry_msgs/Vector3Stamped: y, z = accelerometer bias
-  estimate [m/s^2]), advertised only by a kind that estimates them
-  (kinds.Kind.accel_bias); the NIS has the kind's ``nis_dof`` degrees of freedom.
-* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), 1 Hz steady (wall) timer,
-  status ``<node name>: tilt filter``.
-
-Bad input (docs/kalman-filter.md): non-finite fields, duplicate or backwards
-stamps, gaps beyond ``max_gap``, saturated readings are counted by reason,
-warned (throttled) and never produce a non-finite output.
-Input samples missing from the stream (stamp gaps at 1/``rate``, whatever
-lost them: DDS, a reader-history eviction, a rejection upstream) are counted
-as ``input_missing`` (balancin_common/stampgap.py).
+Subscribes ``imu/data_raw`` (sensor_msgs/Imu, read in place from the bytes; bytes
+that do not deserialise count as ``malformed``).  Publishes, with the *input*
+stamp: ``imu/data`` (orientation theta_hat about x, orientation_covariance
+diag(P_thth, 1e6, 1e6), rate x minus b_hat with P_bb added to its variance, the
+rest passed through), ``balancin/estimate`` (JointState: theta_hat, omega_hat),
+``imu/gyro_bias`` (x = b_hat), ``imu/accel_bias`` (y, z, only a kind with
+Kind.accel_bias) and ``/diagnostics`` at 1 Hz (wall).  Bad input is counted by
+reason and never gives a non-finite output; input samples missing from the
+stamps count as ``input_missing`` (stampgap.py).
 """
 
 from __future__ import annotations
@@ -53,8 +31,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 # at import, not inside the 1 Hz diagnostics callback: a first ``import
-# scipy.stats`` there takes 1-4 s of CPU and stalls the subscription meanwhile
-# (at 1 kHz the 1000-deep reader history overflows: docs/dds-delivery.md)
+# scipy.stats`` there takes seconds and would stall the subscription
 from scipy.stats import chi2
 from sensor_msgs.msg import Imu, JointState
 
@@ -232,25 +209,7 @@ class KalmanFilterNode(GraphNode):
         self.published = 0
         self._win = self._window_start()
         self.last_result = None
-        self.pub_imu = self.create_publisher(Imu, graph.IMU_FILTERED.name, SENSOR_QOS)
-        self.pub_est = self.create_publisher(JointState, graph.ESTIMATE.name, SENSOR_QOS)
-        self.pub_bias = self.create_publisher(Vector3Stamped, graph.GYRO_BIAS.name, SENSOR_QOS)
-        self.outputs = [self.pub_imu, self.pub_est, self.pub_bias]
-        # imu/accel_bias is advertised only by a kind that estimates the biases
-        self.pub_abias = None
-        if KINDS[self.params['filter_type']].accel_bias:
-            self.pub_abias = self.create_publisher(
-                Vector3Stamped, graph.ACCEL_BIAS.name, SENSOR_QOS
-            )
-            self.outputs.append(self.pub_abias)
-        self._cdr = TemplateCache(output_templates)  # frame_id -> (Imu, Vector3Stamped)
-        self._est_cdr = CdrTemplate(
-            JointState(name=[JOINT], position=[0.0], velocity=[0.0]),
-            STAMP + ('position', 'velocity'),
-        )
-        self.pub_diag = self.create_publisher(
-            DiagnosticArray, graph.DIAGNOSTICS.name, QoSProfile(depth=10)
-        )
+        self._advertise()
         # every sample missing from the input's stamps is counted (self.gaps, input_missing);
         # no MESSAGE_LOST event handler: rmw_fastrtps 8.4 deadlocks on it (runtime.INPUT_QOS)
         self._reader = CdrReader(Imu, INPUT_FIELDS)
@@ -286,6 +245,28 @@ class KalmanFilterNode(GraphNode):
             f'{v["filter_type"]} filter, profile {v["profile"]}: sigma_v={self.noise.sigma_v:.3g} '
             f'rad/s/sqrt(Hz), sigma_u={self.noise.sigma_u:.3g} rad/s^2/sqrt(Hz), '
             f'sigma_a={self.noise.sigma_a:.3g} m/s^2 at {v["rate"]:g} Hz'
+        )
+
+    def _advertise(self) -> None:
+        """The output publishers and their CDR templates."""
+        self.pub_imu = self.create_publisher(Imu, graph.IMU_FILTERED.name, SENSOR_QOS)
+        self.pub_est = self.create_publisher(JointState, graph.ESTIMATE.name, SENSOR_QOS)
+        self.pub_bias = self.create_publisher(Vector3Stamped, graph.GYRO_BIAS.name, SENSOR_QOS)
+        self.outputs = [self.pub_imu, self.pub_est, self.pub_bias]
+        # imu/accel_bias is advertised only by a kind that estimates the biases
+        self.pub_abias = None
+        if KINDS[self.params['filter_type']].accel_bias:
+            self.pub_abias = self.create_publisher(
+                Vector3Stamped, graph.ACCEL_BIAS.name, SENSOR_QOS
+            )
+            self.outputs.append(self.pub_abias)
+        self._cdr = TemplateCache(output_templates)  # frame_id -> (Imu, Vector3Stamped)
+        self._est_cdr = CdrTemplate(
+            JointState(name=[JOINT], position=[0.0], velocity=[0.0]),
+            STAMP + ('position', 'velocity'),
+        )
+        self.pub_diag = self.create_publisher(
+            DiagnosticArray, graph.DIAGNOSTICS.name, QoSProfile(depth=10)
         )
 
     # -- configuration ------------------------------------------------------
@@ -473,21 +454,11 @@ class KalmanFilterNode(GraphNode):
             'counts': self.counts(),
         }
 
-    def diagnostic_status(self) -> DiagnosticStatus:
-        """Status of the window since the previous report; starts a new window."""
-        win, now = self._win, time.monotonic()
-        self._win = self._window_start()
-        counts = self._win['counts']
+    def _problems(self, win: dict, counts: dict, nis: str | None) -> list:
+        """What went wrong in the window ``win``: the NIS outside its band (``nis``, the
+        text, or None), rejected or flagged inputs, missing input, stale input."""
+        problems = [nis] if nis else []
         delta = {k: counts[k] - win['counts'].get(k, 0) for k in counts}
-        elapsed = max(now - win['t0'], 1e-9)
-        v = self.params.values
-        problems = []
-        n = win['nis_n']
-        mean_nis = win['nis_sum'] / n if n else float('nan')
-        dof = KINDS[v['filter_type']].nis_dof
-        lo, hi = nis_band(n, dof=dof) if n else (0.0, math.inf)
-        if n and not (lo <= mean_nis <= hi):
-            problems.append(f'mean NIS {mean_nis:.3g} outside [{lo:.3g}, {hi:.3g}]')
         bad = {k: d for k, d in delta.items() if d and k not in ('accepted', 'updates')}
         if bad:
             problems.append(
@@ -500,6 +471,23 @@ class KalmanFilterNode(GraphNode):
             problems.append(
                 f'stale input: no {graph.IMU_RAW.name} for {self._input_age():.2f} s (wall)'
             )
+        return problems
+
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """Status of the window since the previous report; starts a new window."""
+        win, now = self._win, time.monotonic()
+        self._win = self._window_start()
+        counts = self._win['counts']
+        elapsed = max(now - win['t0'], 1e-9)
+        v = self.params.values
+        n = win['nis_n']
+        mean_nis = win['nis_sum'] / n if n else float('nan')
+        dof = KINDS[v['filter_type']].nis_dof
+        lo, hi = nis_band(n, dof=dof) if n else (0.0, math.inf)
+        nis = None
+        if n and not (lo <= mean_nis <= hi):
+            nis = f'mean NIS {mean_nis:.3g} outside [{lo:.3g}, {hi:.3g}]'
+        problems = self._problems(win, counts, nis)
         r = self.last_result
         if r is not None:
             s_th, s_b = math.sqrt(max(r.P[0, 0], 0.0)), math.sqrt(max(r.P[1, 1], 0.0))

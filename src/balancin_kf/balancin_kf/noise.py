@@ -1,46 +1,21 @@
 """IMU catalog profile -> filter noise parameters (the single source of truth).
 
-Reads a ``balancin_imu.catalog.SensorProfile`` by attribute name only
-(``profile.gyro.noise_density`` ...), so any object with the same attributes
-works.  Catalog fields are SI and either a scalar (all axes) or 3 per-axis
-values (x = pivot axis, y = along the bar, z = up).
+Reads a ``balancin_imu.catalog.SensorProfile`` by attribute name only, so any
+object with the same attributes works; fields are SI, a scalar or 3 per-axis
+values (x = pivot axis, y = along the bar, z = up).  Why each term: docs/kalman-filter.md
+("Catalog to Q and R").  Gyro on ``axis`` (default x), accelerometer on y and z::
 
-Mapping (gyro on ``axis``, default x = 0; accelerometer on y and z)::
+    sigma_v   = N_g                                               [rad/s/sqrt(Hz)]
+    sigma_u^2 = q*: the equivalent walk, E[NEES] = 2 (equivalent_walk.py), below the
+                short-term match q0 = K^2 + 2 sigma_b^2 / tau       (tau finite)
+    sigma_u^2 = K^2 + sigma_b^2                                   (tau = inf)  [rad^2/s^3]
+    sigma_a   = mean(N_a,y, N_a,z) / sqrt(dt)                     [m/s^2]
 
-    sigma_v   = N_g                                   [rad/s/sqrt(Hz)]
-    sigma_u^2 = q*, E[NEES] = 2 at q*; q* < q0 = K^2 + 2 sigma_b^2 / tau  (tau finite)
-    sigma_u^2 = K^2 + sigma_b^2             (tau = inf)   [rad^2/s^3]
-    sigma_a   = mean(N_a,y, N_a,z) / sqrt(dt)         [m/s^2]
+Accelerometer bias (y, z), :class:`AccelBiasModel`, for consider.py and
+bias_kalman.py: b_a = b_s + b_gm, b_s constant (prior B^2), b_gm Gauss-Markov::
 
-Why the Gauss-Markov term: the catalog bias b' = -b/tau + w has a driving
-white noise w of PSD q = 2 sigma_b^2 / tau (that is what makes the stationary
-variance sigma_b^2).  Over times t << tau the -b/tau term is negligible and b
-grows like a random walk of that same PSD: Var[b(t) - b(0)] ~ q t
-(bias_walk_density, the short-term match q0).  The two-state filter models the
-bias as a pure random walk; over its bias memory the walk of PSD q0
-overstates the drift (a walk is unbounded, the GM process saturates at
-sigma_b), so its P is conservative.  sigma_u is therefore the *equivalent*
-walk (equivalent_walk.py): the density at which the filter's steady-state P
-equals its true error covariance on the catalog model, E[NEES] = 2; 0.81 q0
-on the 3DM-GX1 at 100 Hz.  With tau = inf the catalog defines
-bias_instability as a random-walk intensity (bias std grows as sigma_b
-sqrt(t)), so it adds sigma_b^2 directly and the walk is exact.  K (rate
-random walk) is already a random-walk density and adds in quadrature.
-
-sigma_a converts the accelerometer noise density to a per-sample std,
-assuming the sensor's noise bandwidth equals the sample rate's Nyquist band
-(white noise sampled at 1/dt).  The tilt std is then sigma_a/|f| (tilt.py).
-
-Accelerometer bias (y, z), :class:`AccelBiasModel`, for the consider state of
-the course filter (consider.py) and the bias states of bias_kalman.py::
-
-    b_a = b_s + b_gm          b_s constant, prior N(0, B^2)   (static_bias B)
-                              b_gm' = -b_gm/tau_a + w          (bias_instability, corr_time)
-
-    prior variance  = B^2 + sigma_ba^2        (tau_a finite; 0 for tau_a = inf)
-    walk density    = sqrt(K_a^2 + 2 sigma_ba^2 / tau_a)   (bias_walk_density)
-
-The error model's "random_sign" static bias is +-B exactly: variance B^2.
+    prior variance = B^2 + sigma_ba^2 (tau_a finite; 0 for tau_a = inf)
+    walk density   = sqrt(K_a^2 + 2 sigma_ba^2 / tau_a)   (bias_walk_density)
 """
 
 from __future__ import annotations

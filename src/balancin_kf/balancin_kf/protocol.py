@@ -31,13 +31,21 @@ results.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Optional, Protocol
 
 import numpy as np
 
+from balancin_common.validate import Range
+
 from .noise import FilterNoise
 from .tilt import TiltMeasurement, TiltSensor
+
+#: the process-noise forms (kalman.process_noise)
+Q_FORMS = ('exact', 'first_order')
+NON_NEGATIVE = Range(0.0, None)
+POSITIVE = Range(0.0, None, low_open=True)
 
 
 class TiltFilter(Protocol):
@@ -97,3 +105,70 @@ class FilterSetup:
     sensor: TiltSensor = field(default_factory=TiltSensor)
     q_form: str = 'exact'
     options: Mapping[str, Any] = field(default_factory=dict)
+
+
+def check_noise(sigma_v, sigma_u, q_form: str) -> tuple[float, float]:
+    """(sigma_v [rad/s/sqrt(Hz)], sigma_u [rad/s^2/sqrt(Hz)]) as floats, each finite
+    and >= 0, and q_form one of Q_FORMS; ValueError naming the argument otherwise."""
+    if q_form not in Q_FORMS:
+        raise ValueError(f'q_form must be one of {Q_FORMS}, got {q_form!r}')
+    sigma_v = NON_NEGATIVE.check('sigma_v', sigma_v, 'rad/s/sqrt(Hz)')
+    return sigma_v, NON_NEGATIVE.check('sigma_u', sigma_u, 'rad/s^2/sqrt(Hz)')
+
+
+def check_prior(theta0: float, bias0: float, P0) -> np.ndarray:
+    """P0 of (theta, gyro bias) as a symmetric 2x2 array after checking theta0 [rad],
+    bias0 [rad/s] (finite) and P0 (finite, symmetric, positive definite)."""
+    P0 = np.array(P0, dtype=float).reshape(2, 2)
+    if not (math.isfinite(theta0) and math.isfinite(bias0)):
+        raise ValueError(f'theta0 (meas.theta) and bias0 must be finite, got {theta0!r}, {bias0!r}')
+    if not np.all(np.isfinite(P0)):
+        raise ValueError('P0 must be finite')
+    if abs(P0[0, 1] - P0[1, 0]) > 1e-12 * max(1.0, abs(P0[0, 1])):
+        raise ValueError('P0 must be symmetric')
+    if not (P0[0, 0] > 0.0 and P0[0, 0] * P0[1, 1] - P0[0, 1] ** 2 > 0.0):
+        raise ValueError('P0 must be positive definite')
+    return 0.5 * (P0 + P0.T)
+
+
+class FilterBase:
+    """What every kind's class shares: the state views of a state array ``_x`` that
+    starts with (theta, gyro bias) and the checks of the streaming steps."""
+
+    estimates_bias = True
+    accel_bias = None
+
+    @property
+    def x(self) -> np.ndarray:
+        """State copy [theta rad, bias rad/s]."""
+        return self._x[:2].copy()
+
+    @property
+    def theta(self) -> float:
+        """Tilt estimate [rad]."""
+        return self._x.item(0)
+
+    @property
+    def bias(self) -> float:
+        """Gyro bias estimate [rad/s]."""
+        return self._x.item(1)
+
+    def rate_estimate(self, u: float) -> float:
+        """Bias-corrected rate omega_hat = u - b_hat [rad/s]."""
+        return float(u) - self.bias
+
+    def _ready(self) -> None:
+        """RuntimeError unless ``initialize`` / ``start`` came first."""
+        if not self.initialized:
+            raise RuntimeError(
+                f'{type(self).__name__}: initialize() / start() must be called first'
+            )
+
+    def _check_predict(self, u: float, dt: float) -> None:
+        """ValueError for dt <= 0 or a non-finite u [rad/s] or dt [s] (the estimator
+        refuses those earlier: here it is a programming error)."""
+        self._ready()
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
+        if not math.isfinite(u):
+            raise ValueError(f'u must be finite, got {u!r}')

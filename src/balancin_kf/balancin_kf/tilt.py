@@ -1,35 +1,17 @@
-"""Tilt measurement theta_M from the accelerometer (specific force).
+"""Tilt measurement theta_M from the accelerometer (specific force); docs/kalman-filter.md.
 
-Frame: x = pivot axis, y = along the bar, z = up when level.  At rest on a
-bar tilted by theta the accelerometer reads f = (0, g sin theta, g cos theta).
+Frame: x = pivot axis, y = along the bar, z = up when level; at rest on a bar
+tilted by theta, f = (0, g sin theta, g cos theta).  Two modes, each giving
+``TiltMeasurement(theta, R, flags)`` with equal, independent noise sigma_a on y, z::
 
-Two modes, both returning ``TiltMeasurement(theta, R, flags)``:
+    atan2 (default):  theta_M = atan2(f_y, f_z),  sigma_theta = sigma_a / |f|
+    asin:             theta_M = asin(f_y / g),    sigma_theta = sigma_a / (g cos theta_M)
 
-* ``tilt_atan2(f_y, f_z, sigma_a)`` (default)::
-
-      theta_M     = atan2(f_y, f_z)
-      sigma_theta = sigma_a / sqrt(f_y^2 + f_z^2)
-
-  First-order propagation with equal, independent noise sigma_a on f_y and
-  f_z: the gradient of atan2 is (f_z, -f_y)/|f|^2, of norm 1/|f|.
-
-* ``tilt_asin(f_y, sigma_a, g)``::
-
-      theta_M     = asin(f_y / g)
-      sigma_theta = sigma_a / (g cos theta_M)
-
-  |f_y| > g (noise or acceleration) is clipped to +-g, flagged CLIPPED and R is
-  set to its maximum, the value at the cosine floor.  cos theta is never used
-  below ``cos_floor`` (default 0.05, i.e. |theta| > 87.1 deg) so R stays finite.
-  asin ignores f_z: it cannot tell theta from pi - theta, use it only for
-  small tilts.
-
-Hot-path contract: these functions never raise on bad data.  Non-finite
-inputs give ``flags & NONFINITE`` with theta = R = NaN, so a caller that
-forgets to check the flags fails loudly (``TiltKalmanFilter.update`` refuses
-NaN).  A specific-force norm below ``min_norm`` (free fall, atan2 undefined)
-gives LOW_NORM with a finite theta and the R of the floor norm; the estimator
-skips such updates.
+asin clips |f_y| > g to +-g (CLIPPED, R at the cosine floor, cos theta >= 0.05)
+and cannot tell theta from pi - theta: small tilts only.  Never raises on bad
+data: a non-finite input gives NONFINITE with theta = R = NaN; a norm below
+``min_norm`` (free fall) gives LOW_NORM with a finite theta and the R of the
+floor norm, and the estimator skips that update.
 """
 
 from __future__ import annotations
@@ -60,15 +42,15 @@ class TiltMeasurement(NamedTuple):
     flags: TiltFlag
 
 
-#: tilt_atan2's default min_norm [m/s^2]
+#: the default LOW_NORM floor of |f| [m/s^2]
 MIN_NORM = 0.1 * STANDARD_GRAVITY
-#: TiltFlag of each flags value (an IntFlag built per call costs ~1 us)
+#: TiltFlag of each flags value, built once (not an IntFlag per call)
 FLAGS = tuple(TiltFlag(i) for i in range(8))
 
 
 @jit
 def measure_kernel(asin, f_y, f_z, sigma_a, g, min_norm, cos_floor):
-    """(theta, R, flags) of ``tilt_asin`` (asin) or ``tilt_atan2``: the one
+    """(theta, R, flags) of ``measure_tilt`` in asin or atan2 mode: the one
     implementation, compiled (the batch path calls it per sample)."""
     if asin:
         if not math.isfinite(f_y):
@@ -92,36 +74,25 @@ def measure_kernel(asin, f_y, f_z, sigma_a, g, min_norm, cos_floor):
     return math.atan2(f_y, f_z), sigma * sigma, flags
 
 
-def tilt_atan2(
-    f_y: float, f_z: float, sigma_a: float, min_norm: float = 0.1 * STANDARD_GRAVITY
+def measure_tilt(
+    mode: str,
+    f_y: float,
+    f_z: float,
+    sigma_a: float,
+    g: float = STANDARD_GRAVITY,
+    min_norm: float = MIN_NORM,
+    cos_floor: float = 0.05,
 ) -> TiltMeasurement:
-    """Tilt from atan2(f_y, f_z).
+    """Tilt of (f_y, f_z) [m/s^2] in ``mode`` ("atan2" or "asin"; module docstring).
 
-    Args:
-        f_y, f_z: specific force along the bar and up [m/s^2].
-        sigma_a: per-sample accelerometer noise std, each axis [m/s^2].
-        min_norm: norm below which LOW_NORM is flagged and used for R [m/s^2].
+    sigma_a: per-sample accelerometer noise std on each axis [m/s^2]; g [m/s^2]
+    (asin); min_norm: the LOW_NORM floor of |f| [m/s^2] (atan2); cos_floor: the
+    lower bound on cos(theta) in sigma_theta (asin).
     """
-    th, r, flags = measure_kernel(
-        False, float(f_y), float(f_z), float(sigma_a), STANDARD_GRAVITY, float(min_norm), 0.05
-    )
-    return TiltMeasurement(th, r, FLAGS[flags])
-
-
-def tilt_asin(
-    f_y: float, sigma_a: float, g: float = STANDARD_GRAVITY, cos_floor: float = 0.05
-) -> TiltMeasurement:
-    """Tilt from asin(f_y / g), clipped and with a finite R.
-
-    Args:
-        f_y: specific force along the bar [m/s^2].
-        sigma_a: per-sample accelerometer noise std [m/s^2].
-        g: gravity magnitude [m/s^2].
-        cos_floor: lower bound on cos(theta) used in sigma_theta [-].
-    """
-    th, r, flags = measure_kernel(
-        True, float(f_y), 0.0, float(sigma_a), float(g), 0.0, float(cos_floor)
-    )
+    if mode not in ('atan2', 'asin'):
+        raise ValueError(f"measurement mode must be 'atan2' or 'asin', got {mode!r}")
+    th, r, flags = measure_kernel(mode == 'asin', float(f_y), float(f_z), float(sigma_a), float(g),
+                                  float(min_norm), float(cos_floor))  # fmt: skip
     return TiltMeasurement(th, r, FLAGS[flags])
 
 
@@ -132,21 +103,19 @@ def tilt_with_variances(
     var_y: float,
     var_z: float,
     g: float = STANDARD_GRAVITY,
-    min_norm: float = 0.1 * STANDARD_GRAVITY,
+    min_norm: float = MIN_NORM,
 ) -> TiltMeasurement:
     """Tilt with unequal noise variances var_y, var_z [m^2/s^4] on f_y, f_z.
 
     atan2: R = (f_z^2 var_y + f_y^2 var_z) / |f|^4 (gradient (f_z, -f_y)/|f|^2);
-    asin:  R = var_y / (g cos theta)^2.  Flags as the equal-noise functions
-    (used after the lever-arm removal, leverarm.py).
+    asin:  R = var_y / (g cos theta)^2.  Flags as ``measure_tilt`` (used after the
+    lever-arm removal, leverarm.py).
     """
     if mode == 'asin':
-        return tilt_asin(f_y, math.sqrt(var_y), g)
-    if mode != 'atan2':
-        raise ValueError(f"measurement mode must be 'atan2' or 'asin', got {mode!r}")
-    meas = tilt_atan2(f_y, f_z, 1.0, min_norm)
+        return measure_tilt(mode, f_y, 0.0, math.sqrt(var_y), g)
+    meas = measure_tilt(mode, f_y, f_z, 1.0, min_norm=min_norm)
     if meas.flags & (TiltFlag.NONFINITE | TiltFlag.LOW_NORM):
-        return tilt_atan2(f_y, f_z, math.sqrt(max(var_y, var_z)), min_norm)
+        return measure_tilt(mode, f_y, f_z, math.sqrt(max(var_y, var_z)), min_norm=min_norm)
     n2 = f_y * f_y + f_z * f_z
     return TiltMeasurement(
         meas.theta, (f_z * f_z * var_y + f_y * f_y * var_z) / (n2 * n2), meas.flags
@@ -170,28 +139,6 @@ def force_sensitivity(asin, f_y, f_z, g):
         return 1.0 / (g * math.sqrt(max(1.0 - s * s, 0.05**2))), 0.0
     n2 = max(f_y * f_y + f_z * f_z, (0.1 * STANDARD_GRAVITY) ** 2)
     return f_z / n2, -f_y / n2
-
-
-def midpoint_to_stamp(theta_mid: float, rate: float, dt: float) -> float:
-    """Tilt at the stamp t_k from the interval-mean tilt (mean convention).
-
-    The mean specific force over (t_{k-1}, t_k] gives the tilt at the
-    interval midpoint; with the mean rate ``rate`` [rad/s] over the
-    interval of ``dt`` [s]: theta(t_k) = theta_mid + rate dt / 2
-    (+ O(alpha dt^2 / 12), not modelled).
-    """
-    return theta_mid + 0.5 * rate * dt
-
-
-def measure_tilt(
-    mode: str, f_y: float, f_z: float, sigma_a: float, g: float = STANDARD_GRAVITY
-) -> TiltMeasurement:
-    """Dispatch on ``mode`` ("atan2" or "asin"); see the module docstring."""
-    if mode == 'atan2':
-        return tilt_atan2(f_y, f_z, sigma_a)
-    if mode == 'asin':
-        return tilt_asin(f_y, sigma_a, g)
-    raise ValueError(f"measurement mode must be 'atan2' or 'asin', got {mode!r}")
 
 
 @dataclass(frozen=True)
@@ -226,7 +173,9 @@ class TiltSensor:
         return tilt_with_variances(self.measurement, f_y, f_z, var_y, var_z, self.g)
 
     def at_stamp(self, theta: float, rate: float, dt: float) -> float:
-        """The measured tilt [rad] moved to the sample's stamp (midpoint_to_stamp)."""
+        """The measured tilt [rad] moved to the sample's stamp: the interval-mean force
+        gives the tilt at the midpoint, so theta + rate dt / 2 with the mean rate
+        [rad/s] over dt [s] (+ O(alpha dt^2 / 12), not modelled)."""
         return theta + 0.5 * rate * dt if self.midpoint else theta
 
     def sensitivity(self, theta: float) -> tuple:

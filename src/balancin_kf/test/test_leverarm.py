@@ -7,7 +7,7 @@ import pytest
 
 from balancin_kf.leverarm import remove_lever_arm
 from balancin_kf.noise import AccelBiasModel, accel_bias_model, filter_noise
-from balancin_kf.tilt import midpoint_to_stamp, sensitivity, tilt_with_variances
+from balancin_kf.tilt import TiltSensor, sensitivity, tilt_with_variances
 from balancin_sim.kinematics import imu_reading
 
 G = 9.80665
@@ -57,7 +57,7 @@ def test_sensitivity_is_the_bias_derivative_of_the_tilt():
 
 
 def test_midpoint_shift():
-    assert midpoint_to_stamp(0.1, 2.0, 0.01) == pytest.approx(0.11)
+    assert TiltSensor().at_stamp(0.1, 2.0, 0.01) == pytest.approx(0.11)
 
 
 def test_accel_bias_model_from_the_catalog_fields():

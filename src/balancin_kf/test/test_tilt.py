@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from balancin_kf.tilt import STANDARD_GRAVITY as G
-from balancin_kf.tilt import TiltFlag, measure_tilt, tilt_asin, tilt_atan2
+from balancin_kf.tilt import TiltFlag, measure_tilt
 
 ANGLES = [-1.2, -0.5, -0.1, 0.0, 0.05, 0.4, 1.0, 1.5]
 
 
 @pytest.mark.parametrize('th', ANGLES)
 def test_atan2_exact_noiseless(th):
-    m = tilt_atan2(G * math.sin(th), G * math.cos(th), 0.05)
+    m = measure_tilt('atan2', G * math.sin(th), G * math.cos(th), 0.05)
     assert m.theta == pytest.approx(th, abs=1e-15)
     assert m.R == pytest.approx((0.05 / G) ** 2, rel=1e-12)
     assert m.flags == TiltFlag.OK
@@ -21,7 +21,7 @@ def test_atan2_exact_noiseless(th):
 
 @pytest.mark.parametrize('th', ANGLES)
 def test_asin_exact_noiseless(th):
-    m = tilt_asin(G * math.sin(th), 0.05, G)
+    m = measure_tilt('asin', G * math.sin(th), 0.0, 0.05, G)
     assert m.theta == pytest.approx(th, abs=1e-14)
     c = max(math.cos(th), 0.05)
     assert m.R == pytest.approx((0.05 / (G * c)) ** 2, rel=1e-9)
@@ -31,42 +31,44 @@ def test_asin_exact_noiseless(th):
 def test_atan2_full_circle():
     # atan2 distinguishes theta from pi - theta; asin cannot.
     th = 2.5
-    assert tilt_atan2(G * math.sin(th), G * math.cos(th), 0.05).theta == pytest.approx(th)
-    assert tilt_asin(G * math.sin(th), 0.05).theta == pytest.approx(math.pi - th)
+    assert measure_tilt('atan2', G * math.sin(th), G * math.cos(th), 0.05).theta == pytest.approx(
+        th
+    )
+    assert measure_tilt('asin', G * math.sin(th), 0.0, 0.05).theta == pytest.approx(math.pi - th)
 
 
 @pytest.mark.parametrize('fy', [G * 1.0000001, 1.3 * G, -2.0 * G, 1e300])
 def test_asin_clip_no_nan_r_inflated(fy):
-    m = tilt_asin(fy, 0.05, G)
+    m = measure_tilt('asin', fy, 0.0, 0.05, G)
     assert m.flags & TiltFlag.CLIPPED
     assert m.theta == pytest.approx(math.copysign(math.pi / 2, fy))
     assert math.isfinite(m.R) and m.R > 0
     # Inflated: larger than the R of any unclipped tilt below the cosine floor angle.
-    assert m.R >= tilt_asin(G * math.sin(1.5), 0.05, G).R
+    assert m.R >= measure_tilt('asin', G * math.sin(1.5), 0.0, 0.05, G).R
     assert m.R == pytest.approx((0.05 / (G * 0.05)) ** 2)
 
 
 def test_asin_exactly_g_is_not_clipped_and_finite():
-    m = tilt_asin(G, 0.05, G)
+    m = measure_tilt('asin', G, 0.0, 0.05, G)
     assert m.flags == TiltFlag.OK and math.isfinite(m.R)
 
 
 @pytest.mark.parametrize('args', [(math.nan, 1.0), (1.0, math.inf), (-math.inf, math.nan)])
 def test_nonfinite_is_flagged_not_raised(args):
     for m in (
-        tilt_atan2(args[0], args[1], 0.05),
-        tilt_asin(args[0], 0.05),
+        measure_tilt('atan2', args[0], args[1], 0.05),
+        measure_tilt('asin', args[0], 0.0, 0.05),
         measure_tilt('asin', args[1], args[0], 0.05),
     ):
         if math.isfinite(m.theta):  # asin only looks at f_y
             continue
         assert m.flags & TiltFlag.NONFINITE
         assert math.isnan(m.R)
-    assert tilt_atan2(*args, 0.05).flags & TiltFlag.NONFINITE
+    assert measure_tilt('atan2', *args, 0.05).flags & TiltFlag.NONFINITE
 
 
 def test_free_fall_low_norm_finite():
-    m = tilt_atan2(0.0, 0.0, 0.05)
+    m = measure_tilt('atan2', 0.0, 0.0, 0.05)
     assert m.flags & TiltFlag.LOW_NORM
     assert math.isfinite(m.theta) and math.isfinite(m.R)
 
