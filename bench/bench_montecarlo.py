@@ -18,8 +18,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import emit  # noqa: E402
 
-from balancin_bringup import montecarlo as MC  # noqa: E402
-from balancin_bringup.pipeline import Scenario  # noqa: E402
+from balancin_analysis import montecarlo as MC  # noqa: E402
+from balancin_analysis.pipeline import Scenario  # noqa: E402
 
 BATCH_FILTERS = ('kalman', 'complementary')
 

@@ -1,7 +1,7 @@
 """The offline pipeline on 1 h at 1 kHz (3.6 M samples), stage by stage, and the
 simulator's batch against its streaming loop (prints figures, asserts nothing).
 
-Stages (balancin_bringup.pipeline): closed-loop simulator (balancin_sim.batch),
+Stages (balancin_analysis.pipeline): closed-loop simulator (balancin_sim.batch),
 IMU error model batch (6 axes), every filter of pipeline.FILTERS on its
 compiled kernel (balancin_kf.batch, every validation kept): the course filter
 as a consider filter (kind consider) and plain (kind kalman), the bias-aware EKF, the
@@ -24,7 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import emit  # noqa: E402
 
-from balancin_bringup import pipeline as P  # noqa: E402
+from balancin_analysis import pipeline as P  # noqa: E402
 from balancin_common.jit import HAVE_JIT  # noqa: E402
 from balancin_sim.batch import run_batch  # noqa: E402
 

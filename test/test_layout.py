@@ -52,8 +52,9 @@ def _imports(path):
     return out
 
 
-def test_the_five_packages_exist():
+def test_the_six_packages_exist():
     assert PACKAGES == [
+        'balancin_analysis',
         'balancin_bringup',
         'balancin_common',
         'balancin_imu',

@@ -11,6 +11,8 @@
   <exec_depend>balancin_sim</exec_depend>
   <exec_depend>balancin_imu</exec_depend>
   <exec_depend>balancin_kf</exec_depend>
+  <!-- the report's consistency bands -->
+  <exec_depend>balancin_analysis</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

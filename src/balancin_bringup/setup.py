@@ -36,8 +36,6 @@ setup(
             'balancin_report = balancin_bringup.report:main',
             'balancin_demo = balancin_bringup.demo:main',
             'balancin_allan = balancin_bringup.allan_tool:main',
-            'balancin_montecarlo = balancin_bringup.montecarlo:main',
-            'balancin_qrmap = balancin_bringup.qrmap:main',
             'balancin_foxglove = balancin_bringup.foxglove_bridge:main',
         ],
         # the balancin_score fixture: score your own estimator node in a test

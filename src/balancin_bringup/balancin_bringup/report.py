@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from balancin_analysis.consistency import nees_band
 from balancin_bringup import bagio
-from balancin_bringup.consistency import nees_band
 from balancin_bringup.replay import replay
 from balancin_common import graph
 from balancin_common.constants import STANDARD_GRAVITY

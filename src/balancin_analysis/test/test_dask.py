@@ -15,8 +15,8 @@ import psutil
 import pytest
 from distributed import Client
 
-from balancin_bringup import cluster, montecarlo, qrmap
-from balancin_bringup.pipeline import Scenario
+from balancin_analysis import cluster, montecarlo, qrmap
+from balancin_analysis.pipeline import Scenario
 
 SEEDS = (0, 1, 2)
 SCEN = Scenario(duration=12.0, cut=2.0, filters=('kalman', 'complementary')).to_dict()

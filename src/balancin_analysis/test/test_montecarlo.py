@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from balancin_bringup import montecarlo as MC
-from balancin_bringup.consistency import integrated_autocorr_time
-from balancin_bringup.pipeline import MATCHED, Scenario
+from balancin_analysis import montecarlo as MC
+from balancin_analysis.consistency import integrated_autocorr_time
+from balancin_analysis.pipeline import MATCHED, Scenario
 from balancin_kf.kinds import KINDS
 
 SCEN = Scenario(duration=15.0, rate=100.0, cut=2.0).to_dict()

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from balancin_bringup import chunk_process
+from balancin_analysis import chunk_process
 from balancin_common.jit import jit
 from balancin_imu.catalog import as_axes, load_profile
 from balancin_imu.error_model import ImuErrorModel
@@ -370,7 +370,7 @@ def run(sc: Scenario, overlap: bool = False, threads: int = 1) -> dict:
 
 
 def main(argv=None) -> int:
-    """``python -m balancin_bringup.pipeline [--duration S] [--rate HZ] ...``: one
+    """``python -m balancin_analysis.pipeline [--duration S] [--rate HZ] ...``: one
     run, its metrics and the time of each stage."""
     import argparse
     import json

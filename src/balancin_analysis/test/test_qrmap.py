@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from balancin_bringup import qrmap
-from balancin_bringup.pipeline import Scenario
+from balancin_analysis import qrmap
+from balancin_analysis.pipeline import Scenario
 
 
 def test_grid_layout_and_derived_point():

@@ -8,8 +8,8 @@ import os
 import numpy as np
 import pytest
 
-from balancin_bringup import chunk_process
-from balancin_bringup import pipeline as P
+from balancin_analysis import chunk_process
+from balancin_analysis import pipeline as P
 from balancin_imu.catalog import as_axes, load_profile
 from balancin_imu.error_model import ImuErrorModel
 from balancin_kf.estimator import Result
