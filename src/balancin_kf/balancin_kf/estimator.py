@@ -52,7 +52,17 @@ REASONS = (
     'numerical',
 )
 
-DEFAULT_BIAS_SIGMA0 = math.radians(1.0)  # rad/s, prior bias std if P0 is None
+DEFAULT_BIAS_SIGMA0 = math.radians(1.0)  # rad/s, prior bias std of a sensor without one
+
+
+def bias_prior_std(noise: FilterNoise) -> float:
+    """Prior gyro-bias std [rad/s]: the sensor's turn-on spread sqrt(B^2 + sigma_b^2)
+    (noise.gyro_bias_var), or DEFAULT_BIAS_SIGMA0 when the profile gives none.  A
+    prior wider than the true spread keeps a slow loop (Mahony's bias pole) overstating
+    P for tens of seconds."""
+    var = noise.gyro_bias_var
+    return math.sqrt(var) if var is not None and var > 0.0 else DEFAULT_BIAS_SIGMA0
+
 
 #: the saturation rule of every caller (node, offline pipeline, report replay): a
 #: reading at or above this fraction of the sensor's full scale counts as saturated
@@ -120,7 +130,7 @@ class TiltEstimator:
         max_gap: largest accepted stamp step [s] before the gap policy.
         gap_policy: "predict" or "reset".
         P0: initial 2x2 covariance of (theta, gyro bias); None -> diag(R of the
-            first tilt, (1 deg/s)^2).
+            first tilt, bias_prior_std(noise)^2).
         bias0: initial (complementary: fixed) gyro bias [rad/s].
         g: gravity [m/s^2] for the tilt measurement.
         q_form: Kalman process noise form ("exact" | "first_order").
@@ -140,6 +150,7 @@ class TiltEstimator:
         if not (max_gap > 0.0):
             raise ValueError(f'max_gap must be > 0, got {max_gap!r}')
         self.kind, self.noise = kind, noise
+        self._bias_var0 = bias_prior_std(noise) ** 2
         self.sensor = TiltSensor(measurement, noise.sigma_a, float(g), imu_output == 'mean')
         self.max_gap, self.gap_policy = float(max_gap), gap_policy
         self.P0 = None if P0 is None else np.array(P0, dtype=float).reshape(2, 2)
@@ -261,7 +272,7 @@ class TiltEstimator:
         if meas.flags & TiltFlag.CLIPPED:
             self.counters['clipped'] += 1
         # no midpoint shift: dt unknown, rate dt/2 << sqrt(R)
-        P0 = self.P0 if self.P0 is not None else np.diag([meas.R, DEFAULT_BIAS_SIGMA0**2])
+        P0 = self.P0 if self.P0 is not None else np.diag([meas.R, self._bias_var0])
         self.filter.start(meas, self.bias0, P0)
         self._prev_rate = rate0
         self._line.last = stamp_s

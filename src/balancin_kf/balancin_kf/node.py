@@ -45,7 +45,13 @@ from balancin_common.serialized import STAMP, CdrReader, CdrTemplate, TemplateCa
 from balancin_common.stampgap import StampGaps
 from balancin_common.stamps import NS_PER_S, to_ns
 from balancin_imu.catalog import as_axes, load_profile, profile_names
-from balancin_kf.estimator import REASONS, SATURATION_FRACTION, Rejection, TiltEstimator
+from balancin_kf.estimator import (
+    REASONS,
+    SATURATION_FRACTION,
+    Rejection,
+    TiltEstimator,
+    bias_prior_std,
+)
 from balancin_kf.kinds import KINDS
 from balancin_kf.noise import FilterNoise, filter_noise
 
@@ -97,7 +103,8 @@ SPECS = [
     Spec('gap_policy', 'predict', 'after a gap > max_gap: predict across it or re-initialise', choices=('predict', 'reset')),
     Spec('bias0', 0.0, 'initial gyro bias (complementary: the fixed bias removed)', 'rad/s', -10.0, 10.0),
     Spec('P0_theta', UNSET, 'initial tilt STD (-1 = std of the first accelerometer tilt)', 'rad', low_open=True, **_OVERRIDE),
-    Spec('P0_bias', UNSET, 'initial gyro-bias STD (-1 = 1 deg/s)', 'rad/s', low_open=True, **_OVERRIDE),
+    Spec('P0_bias', UNSET, 'initial gyro-bias STD (-1 = the profile turn-on spread, else 1 deg/s)', 'rad/s',
+         low_open=True, **_OVERRIDE),
     Spec('gravity', STANDARD_GRAVITY, 'gravity magnitude (asin, complementary level std)', 'm/s^2', high=100.0, **_POSITIVE),
     Spec('stale_after', 0.5, 'wall seconds without input after which /diagnostics reports stale input at once '
          '(checked every 0.1 s; cleared when input returns)', 's', high=60.0, **_POSITIVE),
@@ -137,7 +144,7 @@ def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
     P0 = None
     if v['P0_theta'] != UNSET or v['P0_bias'] != UNSET:
         s_th = noise.sigma_theta_level(v['gravity']) if v['P0_theta'] == UNSET else v['P0_theta']
-        s_b = math.radians(1.0) if v['P0_bias'] == UNSET else v['P0_bias']
+        s_b = bias_prior_std(noise) if v['P0_bias'] == UNSET else v['P0_bias']
         P0 = [[s_th * s_th, 0.0], [0.0, s_b * s_b]]
     est = TiltEstimator(
         kind=v['filter_type'],
