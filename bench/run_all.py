@@ -35,7 +35,14 @@ SCRIPTS = [
     'realtime_factor.py',  # ROS graph runs: a few minutes
     'bench_foxglove.py',  # ROS graph runs with the live view: about 3 min
 ]
-SRC = ['balancin_sim', 'balancin_imu', 'balancin_kf', 'balancin_bringup', 'balancin_common']
+SRC = [
+    'balancin_sim',
+    'balancin_imu',
+    'balancin_kf',
+    'balancin_analysis',
+    'balancin_bringup',
+    'balancin_common',
+]
 
 sys.path.insert(0, str(HERE))
 from _report import machine  # noqa: E402
