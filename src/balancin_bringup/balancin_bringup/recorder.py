@@ -1,53 +1,24 @@
 """balancin_record: record balancin topics into a rosbag2 (MCAP) bag.
 
 ``python -m balancin_bringup.recorder --output DIR [--topics T ...] [--all-balancin]
-[--all] [--storage mcap|sqlite3] [--ros-args ...]``
+[--all] [--storage mcap|sqlite3] [--ros-args ...]``; docs/tools.md
+("balancin_record") describes the selection, QoS, taking and loss counts.
 
-Subscribes with ``raw=True`` (CDR bytes, never deserialised) and writes them
-through :mod:`balancin_bringup.bagio`.  Without ``--topics`` (or with
-``--all-balancin``) every topic whose name contains ``balancin`` or ``/imu/``,
-plus ``/clock`` and ``/diagnostics``, is recorded; the graph is re-scanned
-every ``--scan-period`` s so topics that appear later (other namespaces) are
-picked up.  The known topics of the balancin graph in the recorder's own
-namespace are subscribed at start-up, before their publishers exist, so
-nothing published after the "recording" line is missed.
+Raw subscriptions (CDR bytes, never deserialised) belong to hidden nodes that no
+executor spins, spread over ``--participants`` DDS participants, each with its
+own receive socket and thread (/diagnostics, which carries the final counts,
+alone on the first).  Every ``--take-period`` s each reader's queue is taken in
+one batch, with each sample's writer sequence number and reception time, into
+:class:`balancin_bringup.bagio.BagWriter`.  The known graph topics (also under
+``--chains``, and ``--estimators``) are subscribed at start-up, before their
+publishers exist; other topics are found by a graph scan every ``--scan-period`` s.
 
-Taking: the subscriptions belong to hidden nodes that no executor spins;
-every ``--take-period`` (10 ms) the recorder takes each reader's queue in one
-batch (``take_message`` with its message info) and hands it to
-``BagWriter.write_batch``.  That costs about half of what one executor
-callback per message did, and it gives each sample's writer sequence number.
-
-Reader participants: the readers belong to ``--participants`` (5) hidden
-nodes, each in its own rclpy context, i.e. its own DDS participant with its own
-UDP receive socket, socket buffer and receive thread.  At 1 kHz about 19 000
-datagrams/s arrive; one socket's buffer holds a few tenths of a second of them,
-and when the receive thread waited that long for a CPU the kernel dropped the
-rest (docs/dds-delivery.md, "Reader participants").  /diagnostics has the
-first one to itself (with two or more): it carries the final counts, and
-beside the 1 kHz topics its datagrams were dropped with theirs, so that the
-last reports of an overloaded run missed the bag.  The other topics are dealt
-round-robin over the rest.
-
-QoS: keep_last ``--depth`` (5000, the graph readers' INPUT_QOS), best effort
-by default in real time (``--reliability reliable`` for reliable readers;
-/diagnostics, which carries the final counts, and ``--lockstep`` runs are
-always reliable).  Reliable readers no longer stall, but on an overloaded
-machine their repairs add datagrams to sockets that already overflow: in the
-1 kHz reproducer the bag kept 27-39 % of the messages with reliable readers
-against 63-75 % with best effort (docs/dds-delivery.md, "Reader participants").
-The offered QoS of the publishers is what the bag records.
-
-Losses: per topic with a single writer, gaps in the writer's sequence numbers
-count every sample lost before the take, whatever the cause (DDS SAMPLE_LOST,
-a best-effort drop, a reader history overflow; balancin_common.seqgap).  The
-recorder publishes ``recorded.<topic>`` and ``lost.<topic>`` on /diagnostics
-every second, and writes its final report into the bag itself (it stops last,
-so no other reader would record it).
-
-Bag time = the message's header stamp (simulation time; see bagio).  The wall
-receive time of every message (its DDS reception timestamp, ns since the
-epoch, not the later take) goes to ``recv_times.csv`` in the bag.
+Losses: on a single-writer topic, gaps in the sequence numbers count every sample
+lost before the take (balancin_common.seqgap).  ``recorded.<topic>`` and
+``lost.<topic>`` go on /diagnostics every second, and the final report into the
+bag itself (the recorder stops last, so no other reader would record it).  Bag
+time is the header stamp (simulation time); the DDS reception times (wall, ns
+since the epoch) go to ``recv_times.csv`` in the bag.
 
 Stopping: SIGINT or SIGTERM closes the bag (metadata.yaml, MCAP summary) and
 prints the per-topic counts.  The last take (/diagnostics first) ends
@@ -77,12 +48,7 @@ from balancin_bringup import bagio
 from balancin_common import graph
 from balancin_common.lockstep import LockstepAcker
 from balancin_common.readiness import ReadyReporter
-from balancin_common.runtime import (
-    INPUT_QOS,
-    GraphNode,
-    spin_process,
-    start_node,
-)
+from balancin_common.runtime import INPUT_QOS, GraphNode, spin_process, start_node
 from balancin_common.seqgap import SeqGaps
 from balancin_kf.kinds import KINDS
 
@@ -131,39 +97,20 @@ class _Stream:
 class RecorderNode(GraphNode):
     """Raw subscriptions, taken in batches -> BagWriter (see the module docstring)."""
 
-    def __init__(
-        self,
-        output,
-        topics=None,
-        all_balancin=False,
-        record_all=False,
-        storage='mcap',
-        flush_period=0.5,
-        scan_period=0.2,
-        log=print,
-        reliability=DEFAULT_RELIABILITY,
-        chains=(),
-        estimators=(),
-        ready_topics=None,
-        lockstep=False,
-        lockstep_ignore=(),
-        take_period=TAKE_PERIOD,
-        depth=DEPTH,
-        participants=PARTICIPANTS,
-        **kwargs,
-    ):
+    # the options of parse_args, by their dest names (main passes them as they are)
+    # fmt: off
+    def __init__(self, output, topics=None, all_balancin=False, record_all=False, storage='mcap',
+                 flush_period=0.5, scan_period=0.2, log=print, reliability=DEFAULT_RELIABILITY,
+                 chains=(), estimators=(), ready_topics=None, lockstep=False, lockstep_ignore=(),
+                 take_period=TAKE_PERIOD, depth=DEPTH, participants=PARTICIPANTS, **kwargs):
+        # fmt: on
         super().__init__(graph.RECORDER_NODE, **kwargs)
         self.reliable = reliability == 'reliable'
         self.depth = int(depth)
         self.log = log
-        self.writer = bagio.BagWriter(
-            output,
-            storage,
-            custom_data={
-                'recorded_by': graph.RECORDER_NODE,
-                'bag_time': 'header.stamp (simulation time); recv_times.csv: wall receive time',
-            },
-        )
+        bag_time = 'header.stamp (simulation time); recv_times.csv: wall receive time'
+        custom = {'recorded_by': graph.RECORDER_NODE, 'bag_time': bag_time}
+        self.writer = bagio.BagWriter(output, storage, custom_data=custom)
         # the subscriptions live on nodes no executor spins: the take timer empties
         # them in batches, with the message info (sequence numbers) of every sample
         self.take_contexts, self.take_nodes = _take_nodes(self, int(participants))
@@ -174,27 +121,9 @@ class RecorderNode(GraphNode):
             self.explicit = [self.resolve_topic_name(t) for t in (topics or [])]
             self.discover = not self.explicit or all_balancin or record_all
             self.record_all = record_all
-            wanted = set(self.explicit)
-            if self.discover:
-                wanted |= {self.resolve_topic_name(t) for t in KNOWN_TOPICS}
-            known = {self.resolve_topic_name(t): ty for t, ty in KNOWN_TOPICS.items()}
-            # chain namespaces (launcher --chain): their topics are known too, so they are
-            # subscribed from the start instead of after discovery (which missed seconds)
-            for ns in chains:
-                for t, ty in KNOWN_TOPICS.items():
-                    if not t.startswith('/'):
-                        known[self.resolve_topic_name(f'/{ns.strip("/")}/{t}')] = ty
-            # outside estimators (launcher --estimator): sensor_msgs/Imu, from the start
-            for t in estimators:
-                known[self.resolve_topic_name(t)] = graph.IMU_RAW.type_name
-            wanted |= {self.resolve_topic_name(t) for t in estimators}
-            if self.discover:
-                wanted |= set(known)
-            for name in sorted(wanted):
-                if name in known:
-                    self._subscribe(name, known[name])
             self._closed = False
             self._final = False  # the final report is in the bag: /diagnostics is no longer taken
+            self._subscribe_known(chains, estimators)
             self.pub_diag = self.create_publisher(
                 DiagnosticArray, graph.DIAGNOSTICS.name, DIAGNOSTICS_QOS
             )
@@ -205,25 +134,46 @@ class RecorderNode(GraphNode):
                 DIAGNOSTICS_PERIOD, self.guarded(self.publish_diagnostics)
             )
             self.scan()
-            # lockstep: a sample is taken once every per-sample topic delivered it
-            self._taken = None
-            self.acker = None
-            # launched graphs: ready once every expected publisher has matched
-            self.ready = None
-            if ready_topics is not None:
-                for name in map(self.resolve_topic_name, ready_topics):
-                    if name not in self.streams:
-                        raise bagio.BagError(f'--ready-topics: {name} is not a known graph topic')
-                subs = [self.streams[self.resolve_topic_name(t)].sub for t in ready_topics]
-                self.ready = ReadyReporter(self, subs)
-                if lockstep:
-                    ignored = {self.resolve_topic_name(t) for t in lockstep_ignore}
-                    per_sample = {s.topic_name for s in subs if graph.per_sample(s.topic_name)}
-                    self._taken = dict.fromkeys(per_sample - ignored, 0)
-                    self.acker = LockstepAcker(self)
+            self._readiness(ready_topics, lockstep, lockstep_ignore)
         except BaseException:  # a refused option: no participant may outlive the node
             self._release_take_nodes()
             raise
+
+    def _subscribe_known(self, chains, estimators) -> None:
+        """Subscribe the known graph topics wanted, before their publishers exist."""
+        known = {self.resolve_topic_name(t): ty for t, ty in KNOWN_TOPICS.items()}
+        # chain namespaces (launcher --chain): their topics are known too, so they are
+        # subscribed from the start instead of after discovery (which missed seconds)
+        for ns in chains:
+            for t, ty in KNOWN_TOPICS.items():
+                if not t.startswith('/'):
+                    known[self.resolve_topic_name(f'/{ns.strip("/")}/{t}')] = ty
+        # outside estimators (launcher --estimator): sensor_msgs/Imu, from the start
+        for t in estimators:
+            known[self.resolve_topic_name(t)] = graph.IMU_RAW.type_name
+        wanted = {*self.explicit, *map(self.resolve_topic_name, estimators)}
+        if self.discover:
+            wanted |= set(known)
+        for name in sorted(wanted & known.keys()):
+            self._subscribe(name, known[name])
+
+    def _readiness(self, ready_topics, lockstep: bool, lockstep_ignore) -> None:
+        """Launched graphs: ready once every expected publisher has matched; lockstep:
+        a sample is taken once every per-sample topic delivered it."""
+        self._taken = self.acker = self.ready = None
+        if ready_topics is None:
+            return
+        names = [self.resolve_topic_name(t) for t in ready_topics]
+        for name in names:
+            if name not in self.streams:
+                raise bagio.BagError(f'--ready-topics: {name} is not a known graph topic')
+        subs = [self.streams[name].sub for name in names]
+        self.ready = ReadyReporter(self, subs)
+        if lockstep:
+            ignored = {self.resolve_topic_name(t) for t in lockstep_ignore}
+            per_sample = {s.topic_name for s in subs if graph.per_sample(s.topic_name)}
+            self._taken = dict.fromkeys(per_sample - ignored, 0)
+            self.acker = LockstepAcker(self)
 
     def _wants(self, name: str) -> bool:
         if name in self.explicit:
@@ -249,22 +199,16 @@ class RecorderNode(GraphNode):
         try:
             cls = bagio.message_class(msgtype)
         except (ImportError, AttributeError, ValueError):
-            self.warn_throttled(
-                'cls:' + name, f'cannot record {name}: type {msgtype} not installed'
-            )
+            self.warn_throttled('cls:' + name, f'cannot record {name}: type {msgtype} not installed')
             return
         pubs = self.get_publishers_info_by_topic(name)
-        reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
-        latched = bool(pubs) and all(
-            p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs
-        )
+        # /diagnostics always reliably: it is slow, and it carries the final counts
+        reliable = all(map(_reliable, pubs)) and (self.reliable or name == graph.DIAGNOSTICS.name)
+        latched = bool(pubs) and all(map(_latched, pubs))
         qos = QoSProfile(
             history=HistoryPolicy.KEEP_LAST,
             depth=self.depth,
-            reliability=ReliabilityPolicy.RELIABLE
-            # /diagnostics always reliably: it is slow, and it carries the final counts
-            if reliable and (self.reliable or name == graph.DIAGNOSTICS.name)
-            else ReliabilityPolicy.BEST_EFFORT,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
         )
         # never called: the take nodes are not spun, take_all() takes the samples
@@ -325,18 +269,10 @@ class RecorderNode(GraphNode):
     def _add_topic(self, name: str, msgtype: str) -> None:
         """Register ``name`` in the bag with the offered QoS of its publishers."""
         pubs = self.get_publishers_info_by_topic(name)
-        offered = [
-            bagio.offered_qos(
-                p.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
-                p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL,
-                OFFERED_DEPTH,
-            )
-            for p in pubs
-        ] or [bagio.offered_qos(True, False, OFFERED_DEPTH)]
-        rihs = next(
-            (str(p.topic_type_hash) for p in pubs if str(p.topic_type_hash).startswith('RIHS01_')),
-            None,
-        )
+        offered = [bagio.offered_qos(_reliable(p), _latched(p), OFFERED_DEPTH) for p in pubs]
+        offered = offered or [bagio.offered_qos(True, False, OFFERED_DEPTH)]
+        hashes = [str(p.topic_type_hash) for p in pubs]
+        rihs = next((h for h in hashes if h.startswith('RIHS01_')), None)
         self.writer.add_topic(name, msgtype, offered, rihs)
 
     def losses(self) -> dict[str, int]:
@@ -345,20 +281,20 @@ class RecorderNode(GraphNode):
 
     def diagnostics(self) -> DiagnosticArray:
         """recorded.<topic> (messages in the bag) and lost.<topic> (sequence gaps)."""
-        lost = self.losses()
-        counts = self.writer.counts
+        lost, counts = self.losses(), self.writer.counts
+        pairs = [(f'recorded.{t}', n) for t, n in counts.items()]
+        pairs += [(f'lost.{t}', n) for t, n in lost.items()]
+        pairs += [
+            ('max_batch', self.max_batch),
+            ('not_taken_at_stop', ','.join(sorted(self.not_taken))),
+        ]
         st = DiagnosticStatus(name=DIAG_NAME, hardware_id=str(self.writer.path))
-        st.values = [KeyValue(key=f'recorded.{t}', value=str(n)) for t, n in counts.items()]
-        st.values += [KeyValue(key=f'lost.{t}', value=str(n)) for t, n in lost.items()]
-        st.values.append(KeyValue(key='max_batch', value=str(self.max_batch)))
-        st.values.append(KeyValue(key='not_taken_at_stop', value=','.join(sorted(self.not_taken))))
+        st.values = [KeyValue(key=k, value=str(n)) for k, n in pairs]
         total = sum(lost.values())
         st.level = DiagnosticStatus.WARN if total else DiagnosticStatus.OK
-        st.message = (
-            f'{total} messages lost before the recorder took them'
-            if total
-            else f'{sum(counts.values())} messages recorded'
-        )
+        st.message = f'{total} messages lost before the recorder took them'
+        if not total:
+            st.message = f'{sum(counts.values())} messages recorded'
         if self.not_taken:
             st.level, st.message = DiagnosticStatus.ERROR, f'{st.message}; {self.not_taken_text}'
         arr = DiagnosticArray(status=[st])
@@ -399,12 +335,10 @@ class RecorderNode(GraphNode):
             pass
         self._closed = True
         self.writer.close()
-        counts = self.writer.counts
-        lost = self.losses()
-        total = sum(counts.values())
+        counts, lost = self.writer.counts, self.losses()
         lines = [
             f'[balancin_recorder] bag closed: {self.writer.path} '
-            f'({total} messages, {len(counts)} topics, '
+            f'({sum(counts.values())} messages, {len(counts)} topics, '
             f'{sum(lost.values())} lost before the take, at most {self.max_batch} '
             f'of {self.depth} queued on a topic)'
         ]
@@ -449,17 +383,20 @@ def _take_nodes(node, participants: int):
         ctx = rclpy.Context()
         ctx.init(initialize_logging=False, domain_id=node.context.get_domain_id())
         contexts.append(ctx)
-    nodes = [
-        rclpy.create_node(
-            f'{TAKE_NODE}{i}',
-            namespace=node.get_namespace(),
-            context=ctx,
-            enable_rosout=False,
-            start_parameter_services=False,
-        )
-        for i, ctx in enumerate([node.context, *contexts])
-    ]
+    kw = dict(namespace=node.get_namespace(), enable_rosout=False, start_parameter_services=False)
+    ctxs = enumerate([node.context, *contexts])
+    nodes = [rclpy.create_node(f'{TAKE_NODE}{i}', context=ctx, **kw) for i, ctx in ctxs]
     return contexts, nodes
+
+
+def _reliable(pub) -> bool:
+    """A publisher (TopicEndpointInfo) offers reliable delivery."""
+    return pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+
+
+def _latched(pub) -> bool:
+    """A publisher (TopicEndpointInfo) offers transient-local durability."""
+    return pub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
 
 
 def _never_called(_msg) -> None:
@@ -468,105 +405,38 @@ def _never_called(_msg) -> None:
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(prog='balancin_record', description=__doc__.split('\n\n')[0])
-    p.add_argument('--output', '-o', required=True, metavar='DIR', help='bag directory to create')
-    p.add_argument(
-        '--topics',
-        nargs='+',
-        metavar='T',
-        default=[],
-        help='record exactly these topics (relative names use --ros-args __ns)',
-    )
-    p.add_argument(
-        '--all-balancin',
-        action='store_true',
-        help='also discover every balancin / IMU topic (the default without --topics)',
-    )
-    p.add_argument(
-        '--all',
-        dest='record_all',
-        action='store_true',
-        help='record every topic except /rosout and /parameter_events',
-    )
-    p.add_argument(
-        '--chains',
-        nargs='+',
-        metavar='NS',
-        default=[],
-        help='chain namespaces whose graph topics are subscribed from the start',
-    )
-    p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
-    p.add_argument(
-        '--reliability',
-        choices=('best_effort', 'reliable'),
-        default=DEFAULT_RELIABILITY,
-        help=f'subscription reliability toward reliable publishers (default {DEFAULT_RELIABILITY}; '
-        'see docs/tools.md)',
-    )
-    p.add_argument(
-        '--depth',
-        type=int,
-        default=DEPTH,
-        metavar='N',
-        help=f'keep_last depth of every reader history (default {DEPTH})',
-    )
-    p.add_argument(
-        '--take-period',
-        type=float,
-        default=TAKE_PERIOD,
-        metavar='S',
-        help=f'wall seconds between two batches of takes (default {TAKE_PERIOD})',
-    )
-    p.add_argument(
-        '--flush-period',
-        type=float,
-        default=0.5,
-        metavar='S',
-        help='wall seconds between chunk flushes (data lost on SIGKILL, default 0.5)',
-    )
-    p.add_argument(
-        '--scan-period',
-        type=float,
-        default=0.2,
-        metavar='S',
-        help='wall seconds between graph scans for new topics (default 0.2)',
-    )
-    p.add_argument(
-        '--estimators',
-        nargs='*',
-        default=[],
-        metavar='TOPIC',
+    add = p.add_argument
+    # fmt: off
+    add('--output', '-o', required=True, metavar='DIR', help='bag directory to create')
+    add('--topics', nargs='+', metavar='T', default=[], help='record exactly these topics (relative names use --ros-args __ns)')
+    add('--all-balancin', action='store_true', help='also discover every balancin / IMU topic (the default without --topics)')
+    add('--all', dest='record_all', action='store_true', help='record every topic except /rosout and /parameter_events')
+    add('--chains', nargs='+', metavar='NS', default=[], help='chain namespaces whose graph topics are subscribed from the start')
+    add('--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    add('--reliability', choices=('best_effort', 'reliable'), default=DEFAULT_RELIABILITY,
+        help=f'subscription reliability toward reliable publishers (default {DEFAULT_RELIABILITY}; see docs/tools.md)')
+    add('--depth', type=int, default=DEPTH, metavar='N', help=f'keep_last depth of every reader history (default {DEPTH})')
+    add('--take-period', type=float, default=TAKE_PERIOD, metavar='S',
+        help=f'wall seconds between two batches of takes (default {TAKE_PERIOD})')
+    add('--flush-period', type=float, default=0.5, metavar='S',
+        help='wall seconds between chunk flushes (data lost on SIGKILL, default 0.5)')
+    add('--scan-period', type=float, default=0.2, metavar='S',
+        help='wall seconds between graph scans for new topics (default 0.2)')
+    add('--estimators', nargs='*', default=[], metavar='TOPIC',
         help='sensor_msgs/Imu outputs of outside estimators, subscribed from the start '
-        '(the launcher passes its --estimator topics)',
-    )
-    p.add_argument(
-        '--ready-topics',
-        nargs='*',
-        default=None,
-        metavar='TOPIC',
+        '(the launcher passes its --estimator topics)')
+    add('--ready-topics', nargs='*', default=None, metavar='TOPIC',
         help=f'report on {graph.READY.name} once each of these topics has a matched '
-        'publisher (the launcher passes every topic of the graph it starts)',
-    )
-    p.add_argument(
-        '--lockstep',
-        action='store_true',
+        'publisher (the launcher passes every topic of the graph it starts)')
+    add('--lockstep', action='store_true',
         help=f'report the samples taken on {graph.LOCKSTEP.name} (with --ready-topics: a '
-        'sample is taken once every per-sample topic, not /clock nor /diagnostics, delivered it)',
-    )
-    p.add_argument(
-        '--lockstep-ignore',
-        nargs='*',
-        default=[],
-        metavar='TOPIC',
-        help='per-sample ready topics that no node publishes in this graph (lockstep skips them)',
-    )
-    p.add_argument(
-        '--participants',
-        type=int,
-        default=PARTICIPANTS,
-        metavar='N',
+        'sample is taken once every per-sample topic, not /clock nor /diagnostics, delivered it)')
+    add('--lockstep-ignore', nargs='*', default=[], metavar='TOPIC',
+        help='per-sample ready topics that no node publishes in this graph (lockstep skips them)')
+    add('--participants', type=int, default=PARTICIPANTS, metavar='N',
         help=f'DDS participants the readers are spread over, each with its own receive '
-        f'socket and thread (default {PARTICIPANTS}, range 1-{MAX_PARTICIPANTS})',
-    )
+        f'socket and thread (default {PARTICIPANTS}, range 1-{MAX_PARTICIPANTS})')
+    # fmt: on
     a = p.parse_args(argv)
     if min(a.flush_period, a.scan_period, a.take_period) <= 0 or a.depth < 1:
         p.error('--flush-period, --scan-period, --take-period and --depth must be > 0')
@@ -580,25 +450,7 @@ def main(argv=None) -> NoReturn:
     full = list(sys.argv if argv is None else ['balancin_record'] + list(argv))
     a = parse_args(remove_ros_args(full)[1:])
     node = start_node(
-        lambda: RecorderNode(
-            a.output,
-            a.topics,
-            a.all_balancin,
-            a.record_all,
-            a.storage,
-            a.flush_period,
-            a.scan_period,
-            log=lambda s: print(s, flush=True),
-            reliability=a.reliability,
-            chains=a.chains,
-            estimators=a.estimators,
-            ready_topics=a.ready_topics,
-            lockstep=a.lockstep,
-            lockstep_ignore=a.lockstep_ignore,
-            take_period=a.take_period,
-            depth=a.depth,
-            participants=a.participants,
-        ),
+        lambda: RecorderNode(**vars(a), log=lambda s: print(s, flush=True)),
         full,
         refused=(bagio.BagError,),
         label='[balancin_recorder] error',

@@ -37,16 +37,13 @@ ACK_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100
 )
 ACK_EVERY = 10  # samples
-
-#: the consumer's parameter (the launcher sets it with --lockstep)
-ACK_SPEC = Spec(
-    'lockstep',
-    False,
-    f'report the samples taken on {graph.LOCKSTEP.name}, so that a lockstep simulator '
-    'never runs more than its window ahead of this node',
-    read_only=True,
-)
 ACK_PERIOD = 0.02  # s, steady clock
+
+# fmt: off
+#: the consumer's parameter (the launcher sets it with --lockstep)
+ACK_SPEC = Spec('lockstep', False, f'report the samples taken on {graph.LOCKSTEP.name}, so that a lockstep simulator '
+                'never runs more than its window ahead of this node', read_only=True)
+# fmt: on
 
 
 class LockstepAcker:
@@ -55,11 +52,9 @@ class LockstepAcker:
     def __init__(self, node):
         self._name = node.get_fully_qualified_name()
         self._pub = node.create_publisher(KeyValue, graph.LOCKSTEP.name, ACK_QOS)
-        self._taken = 0
-        self._sent = 0
-        node.create_timer(
-            ACK_PERIOD, node.guarded(self._flush), clock=Clock(clock_type=ClockType.STEADY_TIME)
-        )
+        self._taken = self._sent = 0
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        node.create_timer(ACK_PERIOD, node.guarded(self._flush), clock=steady)
 
     def taken(self, count: int) -> None:
         """Record that ``count`` samples have been taken (acks every ACK_EVERY)."""
@@ -77,9 +72,7 @@ class LockstepGate:
     """The simulator's side: how far it may publish."""
 
     def __init__(self, node, consumers: Sequence[str], window: int, timeout: float, on_ack=None):
-        self.node = node
-        self.window = window
-        self.timeout = timeout
+        self.node, self.window, self.timeout = node, window, timeout
         self.taken = {name: 0 for name in consumers}
         self.heard = {name: time.monotonic() for name in consumers}
         self.dropped: list[str] = []

@@ -1,20 +1,19 @@
 """How a balancin process ends: a DDS teardown with a deadline, then an immediate exit.
 
-Two costs of ending a Python ROS 2 process were measured on a 2-core machine with two
-CPU hogs (docs/dds-delivery.md, "Stopping within 5 s"):
+Two costs of ending a Python ROS 2 process (docs/dds-delivery.md, "Stopping within 5 s"):
 
-- **Interpreter finalisation.** Once every node and the rcl context were gone, the
-  process still took 1.0-1.7 s (wall) to end, in ``Py_FinalizeEx``: module teardown
-  and a last full garbage collection over numpy, scipy and rclpy. Nothing in it is
-  needed. Files are closed, the rcl logging was flushed by the context's shutdown, and
-  stdout and stderr are flushed here. :func:`exit_now` skips it.
+- **Interpreter finalisation.** Once every node and the rcl context are gone, the
+  process still spends a second or more in ``Py_FinalizeEx``: module teardown and a
+  last full garbage collection over numpy, scipy and rclpy. Nothing in it is needed:
+  files are closed, the rcl logging was flushed by the context's shutdown, and stdout
+  and stderr are flushed here. :func:`exit_now` skips it.
 - **DDS teardown.** Destroying a node or the context can deadlock inside Fast DDS 2.14
-  when another participant leaves at that moment (eProsima/Fast-DDS#6502, open). A CI
-  run saw the simulator stay alive for 5 s after SIGINT. Those rclpy calls hold the
-  GIL, so neither a Python signal handler nor a Python thread can end the process
-  then. :func:`arm_deadline` uses two mechanisms that need no GIL: faulthandler's
-  watchdog thread (written in C), which prints every thread's Python stack, and a
-  kernel timer (``setitimer``, SIGALRM at its default action), which ends the process.
+  when another participant leaves at that moment (eProsima/Fast-DDS#6502, open). Those
+  rclpy calls hold the GIL, so neither a Python signal handler nor a Python thread can
+  end the process then. :func:`arm_deadline` uses two mechanisms that need no GIL:
+  faulthandler's watchdog thread (written in C), which prints every thread's Python
+  stack, and a kernel timer (``setitimer``, SIGALRM at its default action), which ends
+  the process.
 
 A process ended by its deadline after a clean stop has exit status ``-SIGALRM``
 (:data:`ENDED_BY_DEADLINE`; 142 in a shell). The launcher reads that as "stopped
@@ -34,8 +33,7 @@ import signal
 import sys
 from typing import NoReturn
 
-#: wall s from the start of a process's DDS teardown to its exit, at most (measured
-#: under load: 0.01-0.25 s for a node, the recorder's several participants included)
+#: wall s from the start of a process's DDS teardown to its exit, at most
 TEARDOWN_LIMIT = 2.0
 #: wall s from the start of a process's stop to the end of its final reports and
 #: ``close_outputs``, at most (the nodes' own waits end STOP_MARGIN before it)

@@ -40,15 +40,11 @@ from threadpoolctl import threadpool_limits
 from balancin_common import dds, graph, process_exit
 from balancin_common.params import ParameterError
 
+_RELIABLE = dict(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 # Reliable (a best-effort publisher does not connect to reliable subscribers
 # such as imu_tools'), keep-last with one second of 1 kHz data so a subscriber
 # that stalls briefly loses nothing.
-SENSOR_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
-    durability=DurabilityPolicy.VOLATILE,
-)
+SENSOR_QOS = QoSProfile(**_RELIABLE, depth=1000, durability=DurabilityPolicy.VOLATILE)
 # The graph's own readers (IMU node, filters): five seconds of 1 kHz input, so a
 # reader process starved of CPU for a few seconds catches up instead of dropping
 # the oldest samples (a reader's history is the only buffer that survives
@@ -59,18 +55,11 @@ SENSOR_QOS = QoSProfile(
 # load can deadlock the reader for good (ros2/rmw_fastrtps#890, fixed upstream
 # in 2026; docs/dds-delivery.md#a-deadlock-on-sample_lost).  Stamp gaps count
 # every lost sample instead (stampgap.py).
-INPUT_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=5000,
-    durability=DurabilityPolicy.VOLATILE,
-)
+INPUT_QOS = QoSProfile(**_RELIABLE, depth=5000, durability=DurabilityPolicy.VOLATILE)
 # /clock: a node's time source needs only the latest value, but a recorder needs
 # every sample, so the writer keeps as much history as the data topics (with 10,
 # a reliable reader one burst behind lost /clock samples for good).
-CLOCK_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1000
-)
+CLOCK_QOS = QoSProfile(**_RELIABLE, depth=1000)
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_PARAMETER = 0, 1, 2
 EXIT_INTERRUPTED = 130  # stopped by SIGINT before it ran (the shell's 128 + 2)
 SPIN_SLICE = 0.1  # s, wall: one bounded spin between checks of the stop flag
@@ -106,10 +95,8 @@ class GraphNode(Node):
             try:
                 return fn(*args, **kwargs)
             except Exception:  # noqa: BLE001 - a callback must never kill the executor
-                self.get_logger().error(
-                    'callback %s failed:\n%s'
-                    % (getattr(fn, '__name__', fn), traceback.format_exc())
-                )
+                name = getattr(fn, '__name__', fn)
+                self.get_logger().error(f'callback {name} failed:\n{traceback.format_exc()}')
                 self.finish(EXIT_FAILURE)
                 return None
             finally:
@@ -333,12 +320,9 @@ def init(args=None) -> None:
 def limit_blas_threads() -> None:
     """One BLAS thread in this process, whatever the environment says.
 
-    A node's linear algebra is on 2x2 to 4x4 matrices, one sample at a time.
-    NumPy's OpenBLAS starts a worker per core, and the workers busy-wait
-    after each call: in the bias-aware filter node under load they took a
-    quarter of the node's CPU, and the filter's own thread got less.  One
-    thread cut the CPU per sample of ``bias_kalman`` by a quarter to a half
-    (docs/dds-and-executors.md, Executors).
+    A node's linear algebra is on 2x2 to 4x4 matrices, one sample at a time, and
+    NumPy's OpenBLAS starts a worker per core that busy-waits after each call,
+    taking CPU from the node's own thread (docs/dds-and-executors.md, Executors).
     """
     threadpool_limits(limits=1, user_api='blas')
 
@@ -385,7 +369,5 @@ def spin_process(nodes, drain: float = 0.0) -> NoReturn:
     """The end of a process's ``main``: :func:`spin_until_done` on :func:`make_executor`,
     with the teardown bounded by ``process_exit.TEARDOWN_LIMIT``, then end the process
     with the exit code (``process_exit.exit_now``)."""
-    code = spin_until_done(
-        make_executor(), nodes, drain, teardown_limit=process_exit.TEARDOWN_LIMIT
-    )
-    process_exit.exit_now(code)
+    limit = process_exit.TEARDOWN_LIMIT
+    process_exit.exit_now(spin_until_done(make_executor(), nodes, drain, teardown_limit=limit))

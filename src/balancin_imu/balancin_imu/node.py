@@ -1,39 +1,30 @@
 """ROS 2 node of the IMU error model: parameters, one subscription, publishers.
 
-Subscribes (relative names, so ``--ros-args -r __ns:=/x`` namespaces them):
+Subscribes ``balancin/ground_truth/imu`` (sensor_msgs/Imu, the simulator's perfect
+IMU; only the stamp, ``angular_velocity`` and ``linear_acceleration`` are read).
+Publishes under relative names (docs/interfaces.md), one message per accepted truth
+sample, stamped truth stamp + ``latency``:
 
-* ``balancin/ground_truth/imu`` (sensor_msgs/Imu): the simulator's perfect IMU.
-  Only ``angular_velocity``, ``linear_acceleration`` and ``header.stamp`` are
-  read (the true orientation is not used).
-
-Publishes, one message per accepted truth sample, stamped truth stamp + ``latency``:
-
-* ``imu/data_raw`` (sensor_msgs/Imu, REP-145): frame ``frame_id``, orientation
-  all zero with ``orientation_covariance[0] = -1`` (no orientation estimate),
-  rate and specific force from :class:`~balancin_imu.error_model.ImuErrorModel`
-  with DIAGONAL covariances = ``white_sigma()**2`` per axis (the per-sample
-  white-noise variance; bias, instability, random walk and quantisation are
-  not in it);
+* ``imu/data_raw`` (sensor_msgs/Imu, REP-145): frame ``frame_id``, orientation all
+  zero with ``orientation_covariance[0] = -1``, rate and specific force from
+  :class:`~balancin_imu.error_model.ImuErrorModel`, diagonal covariances
+  ``white_sigma()**2`` (the per-sample white noise only);
 * ``imu/gyro_bias_true`` / ``imu/accel_bias_true`` (geometry_msgs/Vector3Stamped):
-  the model's true additive bias of that sample (static + instability + RRW);
-* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz wall timer), status
-  ``balancin_imu: error model``: published / rejected-by-reason / saturation counts.
+  the model's true additive bias of that sample, sent while someone listens;
+* ``/diagnostics`` at 1 Hz (wall), status ``balancin_imu: error model``: published,
+  rejected by reason, saturation counts.
 
-Bad input (a non-finite rate or specific force, a stamp equal to or older
-than the last accepted one) is counted, warned about (throttled) and dropped:
-the error model does not advance on it, so the output stream stays the one
-the same seed gives on the good samples alone.
+Bad input (non-finite numbers, a duplicate stamp, an unconfirmed stamp jump) is
+counted, warned about (throttled) and dropped: the model does not advance on it, so
+the output is the one the same seed gives on the good samples alone.  The model's dt
+is the nominal ``1 / rate``; accepted stamp steps more than 1 % away from it count
+as ``stamp_interval_mismatch``, truth samples missing from the stamps as
+``input_missing`` (stampgap.py).
 
-The model's dt is the nominal ``1 / rate``; stamps are not used for dt.  When
-consecutive accepted stamps are more than 1 % away from ``1 / rate`` the node
-warns (throttled) and counts ``stamp_interval_mismatch``.  Truth samples
-missing from the input (stamp gaps at ``1 / rate``, whatever lost them) are
-counted as ``input_missing`` (balancin_common/stampgap.py).
-
-Every parameter is read-only (fixed at start-up: params file or ``-p``).
-Profile fields are overridden with ``<sensor>.<field>`` parameters in SI
-(``gyro.noise_density``, ``accel.bits``, ...): NaN (the default) = keep the
-profile's value; a number = all three axes; a list of 3 = x, y, z.
+Every parameter is read-only.  Profile fields are overridden with
+``<sensor>.<field>`` parameters in SI (``gyro.noise_density``, ``accel.bits``, ...):
+NaN (the default) = keep the profile's value; a number = all three axes; a list of
+3 = x, y, z.
 """
 
 from __future__ import annotations
@@ -79,45 +70,25 @@ ON_LINE_WINDOW = 0.25
 #: sample history overflowed); a stamp further ahead, or any stamp back, is held
 #: until the next sample confirms the jump (stampline.py)
 MAX_HOLE = 10.0
+#: what is read of a truth sample and written of an output: stamp, rate, specific force
+_SAMPLE_FIELDS = STAMP + fields_of('angular_velocity') + fields_of('linear_acceleration')
 
+_RO = dict(read_only=True)
+
+# fmt: off
 SPECS = [
-    Spec(
-        'profile',
-        '3dm_gx1',
-        'sensor catalog profile (balancin_imu/sensors.yaml)',
-        choices=tuple(catalog.profile_names()),
-        read_only=True,
-    ),
-    Spec(
-        'seed', 0, 'seed of every random draw of the error model', '', 0, 2**31 - 1, read_only=True
-    ),
-    Spec(
-        'rate',
-        100.0,
-        'sensor sample rate; the model uses dt = 1/rate',
-        'Hz',
-        0.0,
-        1e6,
-        low_open=True,
-        read_only=True,
-    ),
-    Spec(
-        'latency', 0.0, 'added to the truth stamp of every output', 's', 0.0, 10.0, read_only=True
-    ),
-    Spec('frame_id', graph.IMU_FRAME, 'header.frame_id of the outputs', read_only=True),
-    Spec(
-        'static_bias_mode',
-        'random_sign',
-        'how the turn-on bias is drawn',
-        choices=STATIC_BIAS_MODES,
-        read_only=True,
-    ),
+    Spec('profile', '3dm_gx1', 'sensor catalog profile (balancin_imu/sensors.yaml)',
+         choices=tuple(catalog.profile_names()), **_RO),
+    Spec('seed', 0, 'seed of every random draw of the error model', '', 0, 2**31 - 1, **_RO),
+    Spec('rate', 100.0, 'sensor sample rate; the model uses dt = 1/rate', 'Hz', 0.0, 1e6, low_open=True, **_RO),
+    Spec('latency', 0.0, 'added to the truth stamp of every output', 's', 0.0, 10.0, **_RO),
+    Spec('frame_id', graph.IMU_FRAME, 'header.frame_id of the outputs', **_RO),
+    Spec('static_bias_mode', 'random_sign', 'how the turn-on bias is drawn', choices=STATIC_BIAS_MODES, **_RO),
     *READY_SPECS,
     ACK_SPEC,
-] + [
-    Spec(f'enable.{t}', True, f'apply the {t.replace("_", " ")} error term', read_only=True)
-    for t in TERMS
+    *(Spec(f'enable.{t}', True, f'apply the {t.replace("_", " ")} error term', **_RO) for t in TERMS),
 ]
+# fmt: on
 
 # Override parameters: one per catalog field, declared outside the Spec table
 # because they take NaN (not set), a number or a list of 3.
@@ -154,15 +125,11 @@ def _override_value(key: str, value):
     """None (not set) or the override value (float or tuple of 3) for catalog."""
     if isinstance(value, float) and math.isnan(value):
         return None
-    if isinstance(value, bool) or isinstance(value, str):
-        raise ParameterError(
-            f"parameter '{key}' must be a number or a list of 3 numbers "
-            f'(NaN = profile value), got {value!r}'
-        )
-    if isinstance(value, (int, float)):
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
         return float(value)
-    vals = list(value)
-    if len(vals) != 3 or any(isinstance(v, (bool, str, bytes)) for v in vals):
+    vals = value if isinstance(value, (bool, str)) else list(value)  # a list: 3 numbers
+    bad = not isinstance(vals, list) or len(vals) != 3
+    if bad or any(isinstance(v, (bool, str, bytes)) for v in vals):
         raise ParameterError(
             f"parameter '{key}' must be a number or a list of 3 numbers "
             f'(NaN = profile value), got {vals!r}'
@@ -177,6 +144,11 @@ def _catalog_error(exc: ValueError) -> ParameterError:
         if msg.startswith(key + ' '):
             return ParameterError(f"parameter '{key}' {msg[len(key) + 1 :]}")
     return ParameterError(f'invalid IMU error parameters: {msg}')
+
+
+def _finite(*xs: float) -> bool:
+    """True when every number is finite (one sum first: the common case)."""
+    return math.isfinite(sum(xs)) or all(map(math.isfinite, xs))
 
 
 def build_model(values: dict, overrides: dict) -> ImuErrorModel:
@@ -204,7 +176,51 @@ class ImuNode(GraphNode):
 
     def _setup(self) -> None:
         self.params = ParameterTable(self, SPECS)
-        self.overrides = {}
+        self.overrides = self._declare_overrides()
+        v = self.params.values
+        self.model = build_model(v, self.overrides)
+        self._latency_ns = int(round(v['latency'] * 1e9))
+        self._period_ns = 1e9 / v['rate']
+        # the truth's time line [ns]
+        self.line = StampLine(int(ON_LINE_WINDOW * NS_PER_S), int(MAX_HOLE * NS_PER_S))
+        self.jumps = {e: 0 for e in JUMP_EVENTS}
+        self.published = self.received = self.stamp_mismatches = 0
+        self.rejected = {r: 0 for r in REJECT_REASONS}
+        # every truth sample missing from the stamps, whatever lost it; no MESSAGE_LOST
+        # event handler: rmw_fastrtps 8.4 deadlocks on it (runtime.INPUT_QOS)
+        self.gaps = StampGaps(v['rate'])
+        self._templates(v['frame_id'])
+        pub = lambda kind, topic: self.create_publisher(kind, topic.name, SENSOR_QOS)
+        self.pub_imu = pub(Imu, graph.IMU_RAW)
+        self.pub_gbias = pub(Vector3Stamped, graph.GYRO_BIAS_TRUE)
+        self.pub_abias = pub(Vector3Stamped, graph.ACCEL_BIAS_TRUE)
+        self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, 10)
+        outputs = (self.pub_imu, self.pub_gbias, self.pub_abias)
+        self.sent = {p.topic_name: 0 for p in outputs}  # per output topic (resolved name)
+        # taken as bytes, only the stamp, rate and specific force unpacked (serialized.py)
+        self._reader = CdrReader(Imu, _SAMPLE_FIELDS)
+        self.sub = self.create_subscription(
+            Imu, TRUTH_TOPIC, self.guarded(self.take), INPUT_QOS, raw=True
+        )
+        try:
+            outputs = wanted_outputs(self, outputs, v['wait_for_readers'])
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        self.ready = ReadyReporter(self, [self.sub], outputs) if v['report_ready'] else None
+        self.acker = LockstepAcker(self) if v['lockstep'] else None
+        # wall (steady) clock: diagnostics keep coming under use_sim_time too
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.diag_timer = self.create_timer(1.0, self.guarded(self.publish_diagnostics), clock=wall)
+        over = ', '.join(f'{k}={val}' for k, val in self.overrides.items()) or 'none'
+        self.get_logger().info(
+            f'IMU error model: profile {v["profile"]}, seed {v["seed"]}, rate {v["rate"]:g} Hz, '
+            f'latency {v["latency"]:g} s, overrides: {over}; terms off: '
+            f'{", ".join(t for t in TERMS if not v[f"enable.{t}"]) or "none"}'
+        )
+
+    def _declare_overrides(self) -> dict:
+        """Declare every ``<sensor>.<field>`` override; the ones set, by key."""
+        overrides = {}
         for key in OVERRIDES:
             try:
                 p = self.declare_parameter(key, math.nan, _override_descriptor(key))
@@ -214,27 +230,15 @@ class ImuNode(GraphNode):
                 ) from None
             val = _override_value(key, p.value)
             if val is not None:
-                self.overrides[key] = val
-        v = self.params.values
-        self.model = build_model(v, self.overrides)
-        self._latency_ns = int(round(v['latency'] * 1e9))
-        self._period_ns = 1e9 / v['rate']
-        # the truth's time line [ns]
-        self.line = StampLine(int(ON_LINE_WINDOW * NS_PER_S), int(MAX_HOLE * NS_PER_S))
-        self.jumps = {e: 0 for e in JUMP_EVENTS}
-        self.published = 0
-        self.received = 0
-        self.sent: dict[str, int] = {}  # per output topic (resolved name)
-        self.rejected = {r: 0 for r in REJECT_REASONS}
-        self.stamp_mismatches = 0
-        # every truth sample missing from the stamps, whatever lost it; no MESSAGE_LOST
-        # event handler: rmw_fastrtps 8.4 deadlocks on it (runtime.INPUT_QOS)
-        self.gaps = StampGaps(v['rate'])
+                overrides[key] = val
+        return overrides
 
-        # message templates: constant fields set once
+    def _templates(self, frame_id: str) -> None:
+        """The output messages with their constant fields, and their bytes with the stamp
+        and the numbers patched per sample (serialized.py)."""
         sg, sa = self.model.white_sigma()
         self._imu = Imu()
-        self._imu.header.frame_id = v['frame_id']
+        self._imu.header.frame_id = frame_id
         self._imu.orientation.w = 0.0
         self._imu.orientation_covariance[0] = -1.0
         for i in range(3):
@@ -242,53 +246,9 @@ class ImuNode(GraphNode):
             self._imu.linear_acceleration_covariance[4 * i] = float(sa[i]) ** 2
         self._gbias = Vector3Stamped()
         self._abias = Vector3Stamped()
-        self._gbias.header.frame_id = self._abias.header.frame_id = v['frame_id']
-        # their bytes, with the stamp and the numbers patched per sample (serialized.py)
-        self._imu_cdr = CdrTemplate(
-            self._imu, STAMP + fields_of('angular_velocity') + fields_of('linear_acceleration')
-        )
+        self._gbias.header.frame_id = self._abias.header.frame_id = frame_id
+        self._imu_cdr = CdrTemplate(self._imu, _SAMPLE_FIELDS)
         self._bias_cdr = CdrTemplate(self._gbias, STAMP + fields_of('vector'))
-
-        self.pub_imu = self.create_publisher(Imu, graph.IMU_RAW.name, SENSOR_QOS)
-        self.pub_gbias = self.create_publisher(
-            Vector3Stamped, graph.GYRO_BIAS_TRUE.name, SENSOR_QOS
-        )
-        self.pub_abias = self.create_publisher(
-            Vector3Stamped, graph.ACCEL_BIAS_TRUE.name, SENSOR_QOS
-        )
-        self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, 10)
-        self.sent = {p.topic_name: 0 for p in (self.pub_imu, self.pub_gbias, self.pub_abias)}
-        # taken as bytes, only the stamp, rate and specific force unpacked (serialized.py)
-        self._reader = CdrReader(
-            Imu, STAMP + fields_of('angular_velocity') + fields_of('linear_acceleration')
-        )
-        self.sub = self.create_subscription(
-            Imu,
-            TRUTH_TOPIC,
-            self.guarded(self.take),
-            INPUT_QOS,
-            raw=True,
-        )
-        try:
-            outputs = wanted_outputs(
-                self, (self.pub_imu, self.pub_gbias, self.pub_abias), v['wait_for_readers']
-            )
-        except ValueError as exc:
-            raise ParameterError(str(exc)) from None
-        self.ready = ReadyReporter(self, [self.sub], outputs) if v['report_ready'] else None
-        self.acker = LockstepAcker(self) if v['lockstep'] else None
-        # wall (steady) clock: diagnostics keep coming under use_sim_time too
-        self.diag_timer = self.create_timer(
-            1.0,
-            self.guarded(self.publish_diagnostics),
-            clock=Clock(clock_type=ClockType.STEADY_TIME),
-        )
-        over = ', '.join(f'{k}={val}' for k, val in self.overrides.items()) or 'none'
-        self.get_logger().info(
-            f'IMU error model: profile {v["profile"]}, seed {v["seed"]}, rate {v["rate"]:g} Hz, '
-            f'latency {v["latency"]:g} s, overrides: {over}; terms off: '
-            f'{", ".join(t for t in TERMS if not v[f"enable.{t}"]) or "none"}'
-        )
 
     # -- input ----------------------------------------------------------------
     def take(self, data: bytes) -> None:
@@ -313,9 +273,7 @@ class ImuNode(GraphNode):
             self._reject('malformed', str(exc))
             return
         t_ns = sec * NS_PER_S + nsec
-        if not math.isfinite(wx + wy + wz + fx + fy + fz) and not all(
-            math.isfinite(x) for x in (wx, wy, wz, fx, fy, fz)
-        ):
+        if not _finite(wx, wy, wz, fx, fy, fz):
             self.count_rejected(self.gaps, t_ns, ON_LINE_WINDOW * NS_PER_S, TRUTH_TOPIC)
             self._reject(
                 'nonfinite', f'stamp {t_ns * 1e-9:.9f} s has NaN/Inf rate or specific force'
@@ -326,14 +284,11 @@ class ImuNode(GraphNode):
         gm, fm = self.model.step((wx, wy, wz), (fx, fy, fz))
         g0, g1, g2 = gm.tolist()
         a0, a1, a2 = fm.tolist()
-        if not math.isfinite(g0 + g1 + g2 + a0 + a1 + a2) and not all(
-            math.isfinite(x) for x in (g0, g1, g2, a0, a1, a2)
-        ):
+        if not _finite(g0, g1, g2, a0, a1, a2):
             # only with saturation off and absurd inputs (x^2 overflow); never publish it
             self._reject('nonfinite_output', f'model output not finite at {t_ns * 1e-9:.9f} s')
             return
-        out = t_ns + self._latency_ns
-        sec, nsec = split_ns(out)
+        sec, nsec = split_ns(t_ns + self._latency_ns)
         self.pub_imu.publish(self._imu_cdr.pack(sec, nsec, g0, g1, g2, a0, a1, a2))
         # the truth-bias topics are sent only when someone listens; a subscriber
         # matched later gets them from then on
@@ -409,18 +364,14 @@ class ImuNode(GraphNode):
         dropped = sum(self.rejected.values())
         saturated = sum(n for k, n in c.items() if k.startswith('saturated.'))
         st = DiagnosticStatus(name=DIAG_NAME, hardware_id=self.params['profile'])
-        problems = []
-        if dropped:
-            problems.append(f'{dropped} input samples dropped')
-        if self.gaps.missing:
-            problems.append(f'{self.gaps.missing} input samples missing (stamp gaps)')
-        if saturated:
-            problems.append(f'{saturated} saturated axis-samples')
+        missing = self.gaps.missing
+        problems = [f'{dropped} input samples dropped'] if dropped else []
+        problems += [f'{missing} input samples missing (stamp gaps)'] if missing else []
+        problems += [f'{saturated} saturated axis-samples'] if saturated else []
         st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         st.message = '; '.join(problems) or f'{self.published} samples published'
+        c.update(profile=self.params['profile'], seed=self.params['seed'])
         st.values = [KeyValue(key=k, value=str(n)) for k, n in c.items()]
-        st.values.append(KeyValue(key='profile', value=self.params['profile']))
-        st.values.append(KeyValue(key='seed', value=str(self.params['seed'])))
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.send_diagnostics(arr)

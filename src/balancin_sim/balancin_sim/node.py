@@ -1,29 +1,25 @@
 """ROS 2 node of the seesaw simulator: parameters, timer and publishers only.
 
-Publishes (relative names, so ``--ros-args -r __ns:=/x`` namespaces them), all
-stamped with the simulation time:
+Publishes under relative names (``-r __ns:=/x`` namespaces them), stamped with the
+simulation time (docs/interfaces.md): ``balancin/ground_truth`` (JointState
+``seesaw_joint``: theta [rad], omega [rad/s], effort = rotor torque [N m]),
+``balancin/ground_truth/imu`` (Imu, frame ``imu_link``: a perfect IMU at
+``imu_offset`` along the bar, covariances zero), ``balancin/reference`` (JointState,
+position = setpoint) and ``/clock`` when ``publish_clock`` is true, at most
+``clock_rate`` times per simulated second (and with the last output).
 
-* ``balancin/ground_truth`` (sensor_msgs/JointState ``seesaw_joint``: theta [rad],
-  omega [rad/s], effort = rotor torque [N m]);
-* ``balancin/ground_truth/imu`` (sensor_msgs/Imu, frame ``imu_link``): a perfect
-  IMU at ``imu_offset`` along the bar: true orientation, body rate and specific
-  force (gravity and lever-arm terms), covariances zero (exact);
-* ``balancin/reference`` (sensor_msgs/JointState ``seesaw_joint``, position = setpoint);
-* ``/clock`` (rosgraph_msgs/Clock) when ``publish_clock`` is true, at most
-  ``clock_rate`` times per simulated second (and with the last output).
-
-Timing: a wall timer ticks every ``tick_period``; each tick advances the
-simulation until simulated time catches up with ``real_time_factor`` x the
-wall time elapsed, publishing every output sample on the way (bursts if the
-process was late).  Publishing never blocks: a subscriber that cannot keep up
-loses the oldest samples beyond the QoS depth (1000); the simulation itself
-never waits for subscribers.  When the CPU cannot reach ``real_time_factor``
-the simulation runs as fast as it can (simulated time then lags the requested
-factor; every sample is still published, in order).
+Timing: each tick of a wall timer advances the simulation until simulated time
+catches up with ``real_time_factor`` x the wall time elapsed, publishing every
+output sample on the way (bursts if the process was late).  Publishing never
+blocks: a subscriber that cannot keep up loses the oldest samples beyond the QoS
+depth; the simulation never waits for subscribers (but in ``lockstep``).  When the
+CPU cannot reach ``real_time_factor`` the simulation runs as fast as it can, every
+sample still published in order.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 import time
 from typing import NoReturn
@@ -38,12 +34,7 @@ from sensor_msgs.msg import Imu, JointState
 from balancin_common import graph
 from balancin_common.lockstep import LockstepGate
 from balancin_common.params import ParameterError, ParameterTable, Spec
-from balancin_common.readiness import (
-    ReadyWaiter,
-    format_readers,
-    parse_readers,
-    wanted_outputs,
-)
+from balancin_common.readiness import ReadyWaiter, format_readers, parse_readers, wanted_outputs
 from balancin_common.runtime import CLOCK_QOS, EXIT_OK, SENSOR_QOS, GraphNode, run_node
 from balancin_common.serialized import STAMP, CdrTemplate, fields_of
 from balancin_common.stamps import split_seconds
@@ -59,328 +50,107 @@ _PID = PidGains()  # the core's tuned defaults (docs/model.md)
 END_ACK_TIMEOUT = 2.0  # wall s the simulator waits at the end for its readers' acks, in all
 _PLANT = SeesawParams()
 
+_RO = dict(read_only=True)
+_POS_RO = dict(low=0.0, low_open=True, read_only=True)  # > 0, fixed once the node runs
+_ANGLE = (-math.pi, math.pi)  # rad
+
+# one line a parameter: Spec(name, default, description, unit, low, high, ...)
+# fmt: off
 SPECS = [
     # physics: fixed once the node runs
-    Spec(
-        'inertia',
-        _PLANT.inertia,
-        'moment of inertia J about the pivot',
-        'kg m^2',
-        0.0,
-        None,
-        low_open=True,
-        read_only=True,
-    ),
-    Spec(
-        'arm_length',
-        _PLANT.arm_length,
-        'pivot to rotor distance l',
-        'm',
-        0.0,
-        None,
-        low_open=True,
-        read_only=True,
-    ),
-    Spec(
-        'motor_time_constant',
-        _PLANT.motor_time_constant,
-        'first-order rotor thrust lag (0 = instant)',
-        's',
-        0.0,
-        None,
-        read_only=True,
-    ),
-    Spec(
-        'thrust_min', _PLANT.thrust_min, 'lowest thrust per rotor', 'N', 0.0, None, read_only=True
-    ),
-    Spec(
-        'thrust_max',
-        _PLANT.thrust_max,
-        'highest thrust per rotor (> thrust_min)',
-        'N',
-        0.0,
-        None,
-        low_open=True,
-        read_only=True,
-    ),
-    Spec(
-        'damping',
-        _PLANT.damping,
-        'viscous pivot friction b',
-        'N m s/rad',
-        0.0,
-        None,
-        read_only=True,
-    ),
-    Spec(
-        'pendulum_mgd',
-        0.0,
-        'm g d of the centre-of-mass offset (> 0 below the pivot)',
-        'N m',
-        read_only=True,
-    ),
-    Spec(
-        'disturbance_std',
-        0.0,
-        'white disturbance torque per physics step, std',
-        'N m',
-        0.0,
-        None,
-        read_only=True,
-    ),
-    Spec(
-        'physics_rate',
-        _PLANT.physics_rate,
-        'fixed integration rate',
-        'Hz',
-        0.0,
-        1e6,
-        low_open=True,
-        read_only=True,
-    ),
-    Spec('gravity', _PLANT.g, 'gravitational acceleration', 'm/s^2', 0.0, 100.0, read_only=True),
-    Spec('seed', 0, 'seed of every random draw of the simulator', '', 0, 2**31 - 1, read_only=True),
-    Spec('theta0', 0.0, 'initial angle', 'rad', -math.pi, math.pi, read_only=True),
+    Spec('inertia', _PLANT.inertia, 'moment of inertia J about the pivot', 'kg m^2', **_POS_RO),
+    Spec('arm_length', _PLANT.arm_length, 'pivot to rotor distance l', 'm', **_POS_RO),
+    Spec('motor_time_constant', _PLANT.motor_time_constant, 'first-order rotor thrust lag (0 = instant)', 's', 0.0, **_RO),
+    Spec('thrust_min', _PLANT.thrust_min, 'lowest thrust per rotor', 'N', 0.0, **_RO),
+    Spec('thrust_max', _PLANT.thrust_max, 'highest thrust per rotor (> thrust_min)', 'N', **_POS_RO),
+    Spec('damping', _PLANT.damping, 'viscous pivot friction b', 'N m s/rad', 0.0, **_RO),
+    Spec('pendulum_mgd', 0.0, 'm g d of the centre-of-mass offset (> 0 below the pivot)', 'N m', **_RO),
+    Spec('disturbance_std', 0.0, 'white disturbance torque per physics step, std', 'N m', 0.0, **_RO),
+    Spec('physics_rate', _PLANT.physics_rate, 'fixed integration rate', 'Hz', high=1e6, **_POS_RO),
+    Spec('gravity', _PLANT.g, 'gravitational acceleration', 'm/s^2', 0.0, 100.0, **_RO),
+    Spec('seed', 0, 'seed of every random draw of the simulator', '', 0, 2**31 - 1, **_RO),
+    Spec('theta0', 0.0, 'initial angle', 'rad', *_ANGLE, **_RO),
     # outputs
-    Spec(
-        'output_rate',
-        100.0,
-        'publication rate (must divide physics_rate)',
-        'Hz',
-        0.0,
-        1e6,
-        low_open=True,
-        read_only=True,
-    ),
-    Spec(
-        'imu_offset',
-        0.0,
-        'IMU mount distance from the pivot along +y (the bar)',
-        'm',
-        -10.0,
-        10.0,
-        read_only=True,
-    ),
-    Spec('frame_id', graph.IMU_FRAME, 'frame of the perfect IMU', read_only=True),
-    Spec('publish_clock', True, 'publish /clock with the simulation time', read_only=True),
-    Spec(
-        'clock_rate',
-        100.0,
-        'most /clock messages per simulated second: /clock goes with every k-th output, '
-        'k = ceil(output_rate / clock_rate), and with the last one (each /clock costs every '
-        'sim-time node a callback; docs/performance.md)',
-        'Hz',
-        0.0,
-        1e6,
-        low_open=True,
-        read_only=True,
-    ),
-    Spec(
-        'real_time_factor',
-        1.0,
-        'simulated seconds per wall second (0 = as fast as the CPU allows: no wall-clock pacing)',
-        '',
-        0.0,
-        1e6,
-    ),
-    Spec(
-        'duration',
-        0.0,
-        'simulated seconds to run, then exit 0 (0 = until stopped)',
-        's',
-        0.0,
-        None,
-        read_only=True,
-    ),
-    Spec(
-        'wait_for_subscribers',
-        0,
-        'start the clock only once the perfect-IMU (or JointState) '
-        'ground-truth topic has this many subscribers (the launcher sets it so no chain misses '
-        'the first samples)',
-        '',
-        0,
-        1000,
-        read_only=True,
-    ),
-    Spec(
-        'wait_for_readers',
-        '',
-        'matched readers each output needs before the clock starts, as "topic:count,..." '
-        '(relative names as published; the launcher sets it)',
-        read_only=True,
-    ),
-    Spec(
-        'wait_for_nodes',
-        '',
-        f'comma list of fully qualified node names that must report on {graph.READY.name} '
-        'before the clock starts (the launcher sets it to every other node of the graph)',
-        read_only=True,
-    ),
-    Spec(
-        'lockstep',
-        False,
-        'publish sample k only once every node in wait_for_nodes has taken sample '
-        'k - lockstep_window (no loss at any load; runs as fast as the slowest consumer)',
-        read_only=True,
-    ),
-    Spec(
-        'lockstep_window',
-        200,
-        'samples the simulator may run ahead of its slowest consumer (below every queue depth)',
-        '',
-        1,
-        999,
-        read_only=True,
-    ),
-    Spec(
-        'lockstep_timeout',
-        5.0,
-        'wall seconds a consumer short of the published count may stall before lockstep '
-        'goes on without it (named in a warning and in lockstep_dropped)',
-        's',
-        0.0,
-        None,
-        low_open=True,
-        read_only=True,
-    ),
-    Spec(
-        'start_timeout',
-        10.0,
-        'wall seconds to wait for those subscribers, readers and nodes before starting anyway',
-        's',
-        0.0,
-        None,
-        read_only=True,
-    ),
-    Spec(
-        'start_delay',
-        0.5,
-        'extra wall seconds after the subscribers appeared (rest of the graph '
-        'discovers itself meanwhile)',
-        's',
-        0.0,
-        60.0,
-        read_only=True,
-    ),
+    Spec('output_rate', 100.0, 'publication rate (must divide physics_rate)', 'Hz', high=1e6, **_POS_RO),
+    Spec('imu_offset', 0.0, 'IMU mount distance from the pivot along +y (the bar)', 'm', -10.0, 10.0, **_RO),
+    Spec('frame_id', graph.IMU_FRAME, 'frame of the perfect IMU', **_RO),
+    Spec('publish_clock', True, 'publish /clock with the simulation time', **_RO),
+    Spec('clock_rate', 100.0, 'most /clock messages per simulated second: /clock goes with every k-th output, '
+         'k = ceil(output_rate / clock_rate), and with the last one (each /clock costs every '
+         'sim-time node a callback; docs/performance.md)', 'Hz', high=1e6, **_POS_RO),
+    Spec('real_time_factor', 1.0, 'simulated seconds per wall second (0 = as fast as the CPU allows: no wall-clock pacing)',
+         '', 0.0, 1e6),
+    Spec('duration', 0.0, 'simulated seconds to run, then exit 0 (0 = until stopped)', 's', 0.0, **_RO),
+    Spec('wait_for_subscribers', 0, 'start the clock only once the perfect-IMU (or JointState) ground-truth topic has this '
+         'many subscribers (the launcher sets it so no chain misses the first samples)', '', 0, 1000, **_RO),
+    Spec('wait_for_readers', '', 'matched readers each output needs before the clock starts, as "topic:count,..." '
+         '(relative names as published; the launcher sets it)', **_RO),
+    Spec('wait_for_nodes', '', f'comma list of fully qualified node names that must report on {graph.READY.name} '
+         'before the clock starts (the launcher sets it to every other node of the graph)', **_RO),
+    Spec('lockstep', False, 'publish sample k only once every node in wait_for_nodes has taken sample '
+         'k - lockstep_window (no loss at any load; runs as fast as the slowest consumer)', **_RO),
+    Spec('lockstep_window', 200, 'samples the simulator may run ahead of its slowest consumer (below every queue depth)',
+         '', 1, 999, **_RO),
+    Spec('lockstep_timeout', 5.0, 'wall seconds a consumer short of the published count may stall before lockstep '
+         'goes on without it (named in a warning and in lockstep_dropped)', 's', **_POS_RO),
+    Spec('start_timeout', 10.0, 'wall seconds to wait for those subscribers, readers and nodes before starting anyway',
+         's', 0.0, **_RO),
+    Spec('start_delay', 0.5, 'extra wall seconds after the subscribers appeared (rest of the graph '
+         'discovers itself meanwhile)', 's', 0.0, 60.0, **_RO),
     # controller: live tunable
-    Spec('kp', _PID.kp, 'PID proportional gain', 'N m/rad', 0.0, None),
-    Spec('ki', _PID.ki, 'PID integral gain', 'N m/(rad s)', 0.0, None),
-    Spec('kd', _PID.kd, 'PID derivative gain (on the measurement)', 'N m s/rad', 0.0, None),
-    Spec(
-        'derivative_filter',
-        _PID.derivative_filter,
-        'derivative low-pass time constant',
-        's',
-        0.0,
-        None,
-    ),
-    Spec(
-        'anti_windup', _PID.anti_windup, 'integrator anti-windup scheme', choices=ANTI_WINDUP_MODES
-    ),
-    Spec('base_thrust', -1.0, 'thrust per rotor at zero command (-1 = mid range)', 'N', -1.0, None),
+    Spec('kp', _PID.kp, 'PID proportional gain', 'N m/rad', 0.0),
+    Spec('ki', _PID.ki, 'PID integral gain', 'N m/(rad s)', 0.0),
+    Spec('kd', _PID.kd, 'PID derivative gain (on the measurement)', 'N m s/rad', 0.0),
+    Spec('derivative_filter', _PID.derivative_filter, 'derivative low-pass time constant', 's', 0.0),
+    Spec('anti_windup', _PID.anti_windup, 'integrator anti-windup scheme', choices=ANTI_WINDUP_MODES),
+    Spec('base_thrust', -1.0, 'thrust per rotor at zero command (-1 = mid range)', 'N', -1.0),
     # reference profile: live
     Spec('reference.profile', 'square', 'setpoint profile', choices=tuple(refmod.PROFILES)),
-    Spec(
-        'reference.amplitude',
-        math.radians(10.0),
-        'square/sine/chirp amplitude',
-        'rad',
-        -math.pi,
-        math.pi,
-    ),
-    Spec('reference.offset', 0.0, 'square/sine/chirp offset', 'rad', -math.pi, math.pi),
-    Spec('reference.period', 8.0, 'square wave period', 's', 0.0, None, low_open=True),
-    Spec('reference.frequency', 0.2, 'sine frequency', 'Hz', 0.0, None),
-    Spec('reference.value', 0.0, 'hold setpoint', 'rad', -math.pi, math.pi),
-    Spec('reference.t0', 1.0, 'step time', 's', 0.0, None),
-    Spec('reference.before', 0.0, 'step: setpoint before t0', 'rad', -math.pi, math.pi),
-    Spec(
-        'reference.after', math.radians(10.0), 'step: setpoint after t0', 'rad', -math.pi, math.pi
-    ),
-    Spec('reference.f0', 0.1, 'chirp start frequency', 'Hz', 0.0, None),
-    Spec('reference.f1', 2.0, 'chirp end frequency', 'Hz', 0.0, None),
-    Spec('reference.sweep_duration', 20.0, 'chirp sweep duration', 's', 0.0, None, low_open=True),
+    Spec('reference.amplitude', math.radians(10.0), 'square/sine/chirp amplitude', 'rad', *_ANGLE),
+    Spec('reference.offset', 0.0, 'square/sine/chirp offset', 'rad', *_ANGLE),
+    Spec('reference.period', 8.0, 'square wave period', 's', 0.0, low_open=True),
+    Spec('reference.frequency', 0.2, 'sine frequency', 'Hz', 0.0),
+    Spec('reference.value', 0.0, 'hold setpoint', 'rad', *_ANGLE),
+    Spec('reference.t0', 1.0, 'step time', 's', 0.0),
+    Spec('reference.before', 0.0, 'step: setpoint before t0', 'rad', *_ANGLE),
+    Spec('reference.after', math.radians(10.0), 'step: setpoint after t0', 'rad', *_ANGLE),
+    Spec('reference.f0', 0.1, 'chirp start frequency', 'Hz', 0.0),
+    Spec('reference.f1', 2.0, 'chirp end frequency', 'Hz', 0.0),
+    Spec('reference.sweep_duration', 20.0, 'chirp sweep duration', 's', 0.0, low_open=True),
     Spec('reference.chirp_after', 'repeat', 'chirp after the sweep', choices=('repeat', 'hold')),
-    Spec(
-        'reference.times',
-        [0.0],
-        'sequence: switch times (increasing)',
-        's',
-        0.0,
-        None,
-        kind='float_list',
-    ),
-    Spec(
-        'reference.values',
-        [0.0],
-        'sequence: setpoints',
-        'rad',
-        -math.pi,
-        math.pi,
-        kind='float_list',
-    ),
+    Spec('reference.times', [0.0], 'sequence: switch times (increasing)', 's', 0.0, kind='float_list'),
+    Spec('reference.values', [0.0], 'sequence: setpoints', 'rad', *_ANGLE, kind='float_list'),
 ]
+# fmt: on
 
-# reference.<param> -> keyword of balancin_sim.reference.<profile>()
-_REF_ARGS = {
-    'hold': {'value': 'reference.value'},
-    'step': {'t0': 'reference.t0', 'before': 'reference.before', 'after': 'reference.after'},
-    'square': {
-        'amplitude': 'reference.amplitude',
-        'period': 'reference.period',
-        'offset': 'reference.offset',
-    },
-    'sine': {
-        'amplitude': 'reference.amplitude',
-        'frequency': 'reference.frequency',
-        'offset': 'reference.offset',
-    },
-    'chirp': {
-        'amplitude': 'reference.amplitude',
-        'f0': 'reference.f0',
-        'f1': 'reference.f1',
-        'duration': 'reference.sweep_duration',
-        'offset': 'reference.offset',
-        'after': 'reference.chirp_after',
-    },
-    'sequence': {'times': 'reference.times', 'values': 'reference.values'},
-}
+#: parameters passed by name to SeesawParams and PidGains
+_PLANT_KEYS = ('inertia', 'arm_length', 'motor_time_constant', 'thrust_min', 'thrust_max')
+_PLANT_KEYS += ('damping', 'pendulum_mgd', 'disturbance_std', 'physics_rate')
+_PID_KEYS = ('kp', 'ki', 'kd', 'derivative_filter', 'anti_windup', 'base_thrust')
+#: a profile argument is parameter reference.<argument>, but for these two
+_REF_RENAMED = {('chirp', 'duration'): 'sweep_duration', ('chirp', 'after'): 'chirp_after'}
 
 
 def seesaw_params(v: dict) -> SeesawParams:
     """Physical parameters from validated parameter values (raises ValueError)."""
-    return SeesawParams(
-        inertia=v['inertia'],
-        arm_length=v['arm_length'],
-        motor_time_constant=v['motor_time_constant'],
-        thrust_min=v['thrust_min'],
-        thrust_max=v['thrust_max'],
-        damping=v['damping'],
-        pendulum_mgd=v['pendulum_mgd'],
-        disturbance_std=v['disturbance_std'],
-        disturbance_seed=v['seed'],
-        physics_rate=v['physics_rate'],
-        g=v['gravity'],
-    )
+    plant = {k: v[k] for k in _PLANT_KEYS}
+    return SeesawParams(**plant, disturbance_seed=v['seed'], g=v['gravity'])
 
 
 def pid_gains(v: dict) -> PidGains:
     """Controller gains from validated parameter values (raises ValueError)."""
-    return PidGains(
-        kp=v['kp'],
-        ki=v['ki'],
-        kd=v['kd'],
-        derivative_filter=v['derivative_filter'],
-        anti_windup=v['anti_windup'],
-        base_thrust=None if v['base_thrust'] < 0 else v['base_thrust'],
-    )
+    gains = {k: v[k] for k in _PID_KEYS}
+    gains['base_thrust'] = None if gains['base_thrust'] < 0 else gains['base_thrust']  # -1: mid
+    return PidGains(**gains)
 
 
 def reference_profile(v: dict):
     """The reference profile object from validated parameter values."""
     name = v['reference.profile']
-    return refmod.make_reference(name, **{k: v[p] for k, p in _REF_ARGS[name].items()})
+    args = inspect.signature(refmod.PROFILES[name]).parameters
+    return refmod.make_reference(
+        name, **{a: v['reference.' + _REF_RENAMED.get((name, a), a)] for a in args}
+    )
 
 
 def cross_check(v: dict) -> str | None:
@@ -407,34 +177,40 @@ class SimulatorNode(GraphNode):
         super().__init__(graph.SIM_NODE, **kwargs)
         self.params = ParameterTable(self, SPECS, cross_check, self._on_change)
         v = self.params.values
-        self.sim = Simulation(
-            seesaw_params(v),
-            pid_gains(v),
-            reference_profile(v),
-            imu_offset=v['imu_offset'],
-            output_rate=v['output_rate'],
-            theta0=v['theta0'],
-        )
-        self.pub_truth = self.create_publisher(JointState, graph.GROUND_TRUTH.name, SENSOR_QOS)
-        self.pub_imu = self.create_publisher(Imu, graph.GROUND_TRUTH_IMU.name, SENSOR_QOS)
-        self.pub_ref = self.create_publisher(JointState, graph.REFERENCE.name, SENSOR_QOS)
-        self.pub_clock = (
-            self.create_publisher(Clock, graph.CLOCK.name, CLOCK_QOS)
-            if v['publish_clock']
-            else None
-        )
-        self._cdr = message_templates(v['frame_id'])
-        self._clock_every = max(1, math.ceil(v['output_rate'] / v['clock_rate'] - 1e-9))
-        self.clock_sent = 0
-        self.published = 0
-        self._n_end = math.inf if v['duration'] <= 0 else round(v['duration'] * v['output_rate'])
-        self._wall0 = None
-        self._sim0 = 0.0
-        self._created = time.monotonic()
+        outputs = {k: v[k] for k in ('imu_offset', 'output_rate', 'theta0')}
+        self.sim = Simulation(seesaw_params(v), pid_gains(v), reference_profile(v), **outputs)
+        pub = lambda kind, topic, qos=SENSOR_QOS: self.create_publisher(kind, topic.name, qos)
+        self.pub_truth = pub(JointState, graph.GROUND_TRUTH)
+        self.pub_imu = pub(Imu, graph.GROUND_TRUTH_IMU)
+        self.pub_ref = pub(JointState, graph.REFERENCE)
+        self.pub_clock = pub(Clock, graph.CLOCK, CLOCK_QOS) if v['publish_clock'] else None
         #: every writer of the sample stream (the three outputs and /clock when published)
         self._writers = [
             p for p in (self.pub_truth, self.pub_imu, self.pub_ref, self.pub_clock) if p
         ]
+        self._cdr = message_templates(v['frame_id'])
+        self._clock_every = max(1, math.ceil(v['output_rate'] / v['clock_rate'] - 1e-9))
+        self.clock_sent = self.published = 0
+        self._n_end = math.inf if v['duration'] <= 0 else round(v['duration'] * v['output_rate'])
+        self._wall0, self._sim0 = None, 0.0
+        self._created = time.monotonic()
+        self._start_conditions(v)
+        self._tick = self._tick_period(v)
+        self.timer = self.create_timer(self._tick, self.guarded(self._on_tick))
+        self.pub_diag = pub(DiagnosticArray, graph.DIAGNOSTICS, 10)
+        # wall (steady) clock: reports keep coming whatever the simulated time does
+        wall = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.diag_timer = self.create_timer(1.0, self.guarded(self.publish_diagnostics), clock=wall)
+        self.get_logger().info(
+            f'seesaw: J={v["inertia"]:g} kg m^2, output {v["output_rate"]:g} Hz, '
+            f'physics {v["physics_rate"]:g} Hz, real_time_factor {v["real_time_factor"]:g}, '
+            f'reference {v["reference.profile"]}, duration '
+            f'{"unbounded" if v["duration"] <= 0 else str(v["duration"]) + " s"}'
+        )
+
+    def _start_conditions(self, v: dict) -> None:
+        """What the clock waits for (subscribers, matched readers, ready nodes) and the
+        lockstep gate."""
         try:
             wanted = parse_readers(v['wait_for_readers'])
             if self.pub_clock is None:  # publish_clock false: nobody can wait for /clock
@@ -445,39 +221,18 @@ class SimulatorNode(GraphNode):
             raise ParameterError(str(exc)) from None
         nodes = [n.strip() for n in v['wait_for_nodes'].split(',') if n.strip()]
         self._waiter = ReadyWaiter(self, nodes)
-        self.gate = (
-            LockstepGate(
-                self,
-                nodes,
-                v['lockstep_window'],
-                v['lockstep_timeout'],
-                on_ack=self.guarded(self._on_ack),
-            )
-            if v['lockstep']
-            else None
-        )
+        self.gate = None
+        if v['lockstep']:
+            on_ack = self.guarded(self._on_ack)
+            window, timeout = v['lockstep_window'], v['lockstep_timeout']
+            self.gate = LockstepGate(self, nodes, window, timeout, on_ack=on_ack)
         gated = v['wait_for_subscribers'] > 0 or self._wanted or nodes
         self._start_at = None if gated else self._created
-        self._tick = self._tick_period(v)
-        self.timer = self.create_timer(self._tick, self.guarded(self._on_tick))
-        self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, 10)
-        # wall (steady) clock: reports keep coming whatever the simulated time does
-        self.diag_timer = self.create_timer(
-            1.0,
-            self.guarded(self.publish_diagnostics),
-            clock=RosClock(clock_type=ClockType.STEADY_TIME),
-        )
-        self.get_logger().info(
-            f'seesaw: J={v["inertia"]:g} kg m^2, output {v["output_rate"]:g} Hz, '
-            f'physics {v["physics_rate"]:g} Hz, real_time_factor {v["real_time_factor"]:g}, '
-            f'reference {v["reference.profile"]}, duration '
-            f'{"unbounded" if v["duration"] <= 0 else str(v["duration"]) + " s"}'
-        )
 
     # -- parameters ---------------------------------------------------------
     def _on_change(self, names: set) -> None:
         v = self.params.values
-        if names & {'kp', 'ki', 'kd', 'derivative_filter', 'anti_windup', 'base_thrust'}:
+        if names & set(_PID_KEYS):
             self.sim.set_gains(pid_gains(v))
         if any(n.startswith('reference.') for n in names):
             self.sim.set_reference(reference_profile(v))
@@ -489,10 +244,8 @@ class SimulatorNode(GraphNode):
     @staticmethod
     def _tick_period(v: dict) -> float:
         """Wall period of the timer [s]: one output sample, at least 2 ms."""
-        rtf = v['real_time_factor']
-        if rtf == 0.0:  # as fast as possible
-            return MIN_TICK
-        return max(1.0 / (v['output_rate'] * rtf), MIN_TICK)
+        rtf = v['real_time_factor']  # 0: as fast as possible
+        return MIN_TICK if rtf == 0.0 else max(1.0 / (v['output_rate'] * rtf), MIN_TICK)
 
     def _due(self) -> float:
         """Number of output samples that should have been published by now."""
@@ -517,19 +270,14 @@ class SimulatorNode(GraphNode):
 
     def missing(self) -> list[str]:
         """What the start still waits for, in words (empty = start)."""
-        v = self.params.values
-        out = []
+        want, out = self.params['wait_for_subscribers'], []
         # matched DDS readers (not the graph cache, which runs ahead of matching)
         n = max(self.pub_imu.get_subscription_count(), self.pub_truth.get_subscription_count())
-        if n < v['wait_for_subscribers']:
-            out.append(
-                f'{v["wait_for_subscribers"]} subscribers on {self.pub_imu.topic_name} (have {n})'
-            )
-        out += [
-            f'{p.topic_name}: {p.get_subscription_count()} of {k} readers'
-            for p, k in self._wanted
-            if p.get_subscription_count() < k
-        ]
+        if n < want:
+            out.append(f'{want} subscribers on {self.pub_imu.topic_name} (have {n})')
+        for p, k in self._wanted:
+            if (have := p.get_subscription_count()) < k:
+                out.append(f'{p.topic_name}: {have} of {k} readers')
         out += [f'{name} to report ready' for name in self._waiter.missing()]
         return out
 
@@ -575,13 +323,10 @@ class SimulatorNode(GraphNode):
         END_ACK_TIMEOUT wall seconds in all (one deadline shared by the writers).
 
         The last samples may still be in flight or under repair: a writer that exits
-        now takes them with it (seen: the last 1-7 samples lost)."""
+        now takes them with it."""
         end = time.monotonic() + END_ACK_TIMEOUT
-        late = [
-            p.topic_name
-            for p in self._writers
-            if not p.wait_for_all_acked(Duration(seconds=max(0.0, end - time.monotonic())))
-        ]
+        left = lambda: Duration(seconds=max(0.0, end - time.monotonic()))
+        late = [p.topic_name for p in self._writers if not p.wait_for_all_acked(left())]
         if late:
             self.get_logger().warning(
                 f'{", ".join(late)}: not every reliable reader acknowledged the last '
@@ -592,27 +337,19 @@ class SimulatorNode(GraphNode):
     def publish_diagnostics(self) -> None:
         """Samples published so far (each one message on every output topic), the pacing."""
         v = self.params.values
+        n, rtf = self.published, v['real_time_factor']
+        started = self._wall0 is not None
         st = DiagnosticStatus(name=f'{self.get_name()}: simulator', hardware_id='seesaw')
         st.level = DiagnosticStatus.OK
-        if self._wall0 is None:
-            st.message = 'waiting for subscribers'
-        else:
-            st.message = f'{self.published} samples published'
-        sim_t = self.published / v['output_rate']
-        pairs = [
-            ('published', self.published),
-            ('sim_time_s', f'{sim_t:.6f}'),
-            ('output_rate_hz', v['output_rate']),
-            ('real_time_factor', v['real_time_factor']),
-        ]
-        rtf = v['real_time_factor']
-        if self._wall0 is not None and rtf > 0.0:
+        st.message = f'{n} samples published' if started else 'waiting for subscribers'
+        pairs = [('published', n), ('sim_time_s', f'{n / v["output_rate"]:.6f}')]
+        pairs += [('output_rate_hz', v['output_rate']), ('real_time_factor', rtf)]
+        if started and rtf > 0.0:
             # CLOCK_MONOTONIC [s] at which simulation time 0 falls under the current
             # pacing: sample t is due at this + t / rtf (latency probes compare with it)
             pairs.append(('wall_origin_monotonic_s', f'{self._wall0 - self._sim0 / rtf:.9f}'))
         pairs += [
-            (f'published.{p.topic_name}', self.published)
-            for p in (self.pub_truth, self.pub_imu, self.pub_ref)
+            (f'published.{p.topic_name}', n) for p in (self.pub_truth, self.pub_imu, self.pub_ref)
         ]
         if self.pub_clock is not None:
             pairs.append((f'published.{self.pub_clock.topic_name}', self.clock_sent))
@@ -644,17 +381,11 @@ def message_templates(frame_id: str) -> tuple:
     truth = JointState(name=[JOINT], position=[0.0], velocity=[0.0], effort=[0.0])
     imu = Imu()
     imu.header.frame_id = frame_id
-    ref = JointState(name=[JOINT], position=[0.0])
+    imu_fields = fields_of('orientation', ('x', 'y', 'z', 'w')) + fields_of('angular_velocity')
     return (
         CdrTemplate(truth, STAMP + ('position', 'velocity', 'effort')),
-        CdrTemplate(
-            imu,
-            STAMP
-            + fields_of('orientation', ('x', 'y', 'z', 'w'))
-            + fields_of('angular_velocity')
-            + fields_of('linear_acceleration'),
-        ),
-        CdrTemplate(ref, STAMP + ('position',)),
+        CdrTemplate(imu, STAMP + imu_fields + fields_of('linear_acceleration')),
+        CdrTemplate(JointState(name=[JOINT], position=[0.0]), STAMP + ('position',)),
         CdrTemplate(Clock(), ('clock.sec', 'clock.nanosec')),
     )
 
