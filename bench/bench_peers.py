@@ -44,7 +44,6 @@ from balancin_kf.estimator import TiltEstimator  # noqa: E402
 from balancin_kf.kalman import TiltKalmanFilter, input_matrix, process_noise, transition  # noqa: E402
 from balancin_kf.kinds import KINDS  # noqa: E402
 from balancin_kf.noise import filter_noise  # noqa: E402
-from balancin_sim.batch import run_batch  # noqa: E402
 from balancin_sim.simulation import Simulation  # noqa: E402
 
 G = 9.80665
@@ -54,7 +53,7 @@ CUT = 10.0
 
 def dataset(duration=120.0, rate=100.0, seed=0):
     p = load_profile('3dm_gx1', {'accel.static_bias': 0.0})
-    s = run_batch(Simulation(output_rate=rate), duration)
+    s = Simulation(output_rate=rate).run(duration)
     w, f = ImuErrorModel(p, 1.0 / rate, seed=seed).generate(s['imu_gyro'], s['imu_specific_force'])
     return s['t'], s['theta'], w, f, filter_noise(p, 1.0 / rate)
 

@@ -1,7 +1,7 @@
 """The offline pipeline on 1 h at 1 kHz (3.6 M samples), stage by stage, and the
 simulator's batch against its streaming loop (prints figures, asserts nothing).
 
-Stages (balancin_analysis.pipeline): closed-loop simulator (balancin_sim.batch),
+Stages (balancin_analysis.pipeline): closed-loop simulator (Simulation.run),
 IMU error model batch (6 axes), every filter of pipeline.FILTERS on its
 compiled kernel (balancin_kf.batch, every validation kept): the course filter
 as a consider filter (kind consider) and plain (kind kalman), the bias-aware EKF, the
@@ -26,7 +26,6 @@ from _report import emit  # noqa: E402
 
 from balancin_analysis import pipeline as P  # noqa: E402
 from balancin_common.jit import HAVE_JIT  # noqa: E402
-from balancin_sim.batch import run_batch  # noqa: E402
 
 #: every filter (pipeline.FILTERS), and the two of the earlier table
 FILTERS = P.FILTERS
@@ -71,11 +70,11 @@ def main(argv=None):
     stream = (time.perf_counter() - t0) / m
     sim = Simulation(output_rate=a.rate)
     t0 = time.perf_counter()
-    run_batch(sim, a.duration)
+    sim.run(a.duration)
     bat = (time.perf_counter() - t0) / n
     fig.update(sim_stream_us=stream * 1e6, sim_batch_us=bat * 1e6, sim_ratio=stream / bat)
     print(
-        f'simulator: advance_to_next_output {stream * 1e6:.1f} us/output (on {m} outputs), run_batch '
+        f'simulator: advance_to_next_output {stream * 1e6:.1f} us/output (on {m} outputs), Simulation.run '
         f'{bat * 1e6:.3f} us/output (all fields) -> {stream / bat:.0f}x'
     )
     modes = ('serial', 'overlap', 'threads', 'process', 'process_threads')

@@ -61,7 +61,7 @@ def render(res: dict) -> str:
             )
         row('Pipeline warm-up (JIT compile or cache load)', f'{p["warmup_s"]:.2f} s')
         row(
-            'Simulator: `Simulation.run` vs `run_batch`',
+            'Simulator: one output per call vs `Simulation.run`',
             f'{p["sim_stream_us"]:.1f} vs {p["sim_batch_us"]:.3f} µs/output: {p["sim_ratio"]:.0f}×',
         )
     pe = b.get('bench_peers', {})

@@ -1,7 +1,7 @@
 """Offline pipeline, no ROS: simulator -> IMU error model -> every filter, batched.
 
 ``run(Scenario)`` processes the data in chunks of ``chunk`` samples, so memory stays
-flat for hours at 1 kHz: the closed loop (``balancin_sim.batch.run_batch``), the
+flat for hours at 1 kHz: the closed loop (``Simulation.run``), the
 measured gyro / specific force and true biases (``ImuErrorModel.generate_with_bias``),
 each filter of ``Scenario.filters`` (registry names, balancin_kf.kinds) through its
 compiled kernel (``balancin_kf.batch.estimator_batch``, equal to TiltEstimator.process,
@@ -40,7 +40,6 @@ from balancin_kf.estimator import SATURATION_FRACTION, TiltEstimator
 from balancin_kf.farrenkopf import steady_sigma
 from balancin_kf.kinds import KINDS
 from balancin_kf.noise import FilterNoise, filter_noise
-from balancin_sim.batch import run_batch
 from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import Simulation
 
@@ -347,7 +346,7 @@ def run(sc: Scenario, overlap: bool = False, threads: int = 1) -> dict:
     def produce(i):
         """Chunk i of simulator + IMU (only ever called in chunk order)."""
         c0 = time.perf_counter()
-        s = run_batch(sim, sizes[i] / sc.rate, include_initial=(i == 0), fields=fields)
+        s = sim.run(sizes[i] / sc.rate, include_initial=(i == 0), fields=fields)
         c1 = time.perf_counter()
         w, f, bg, ba = imu.generate_with_bias(s['imu_gyro'], s['imu_specific_force'])
         return s, w, f, bg, ba, c1 - c0, time.perf_counter() - c1

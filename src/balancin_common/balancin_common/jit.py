@@ -1,6 +1,6 @@
 """``jit``: compile a numeric loop with numba when it is available (no rclpy).
 
-The batch kernels (balancin_kf.batch, balancin_sim.batch) are plain Python
+The batch kernels (balancin_kf.batch, balancin_sim.simulation) are plain Python
 loops over floats and arrays; numba compiles them (cached on disk, GIL
 released) to native code.  Without numba, or with ``BALANCIN_NO_JIT=1``, the
 same source runs as Python and gives the same results to rounding.

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from balancin_sim import reference
-from balancin_sim.batch import run_batch
 from balancin_sim.controller import PidGains
 from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import SAMPLE_FIELDS, Simulation
@@ -44,7 +43,7 @@ def test_one_run_chunks_and_outputs_give_the_same_bits(case):
     whole, chunked, outputs = (Simulation(**CASES[case]) for _ in range(3))
     ref = whole.run(3.0)
     assert set(ref) == set(SAMPLE_FIELDS) and ref['t'][-1] == 3.0
-    parts = [chunked.run(1.2)] + [run_batch(chunked, d, include_initial=False) for d in (0.8, 1.0)]
+    parts = [chunked.run(1.2)] + [chunked.run(d, include_initial=False) for d in (0.8, 1.0)]
     rows = [outputs.sample()] + [outputs.advance_to_next_output() for _ in range(len(ref['t']) - 1)]
     for name in SAMPLE_FIELDS:
         assert np.array_equal(np.concatenate([q[name] for q in parts]), ref[name]), name
