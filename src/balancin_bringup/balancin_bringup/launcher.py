@@ -108,135 +108,66 @@ DEFAULT_RATE = 100.0  # Hz: the simulator's output_rate default
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog='balancin_launch', description=__doc__.split('\n\n')[0])
-    p.add_argument(
-        '--duration',
-        type=float,
-        default=0.0,
-        help='simulated seconds to run, then stop cleanly (0 = until Ctrl-C)',
-    )
-    p.add_argument('--seed', type=int, default=0, help='seed of every random draw (default 0)')
-    p.add_argument('--params', metavar='FILE', help='ROS params YAML file passed to every node')
-    p.add_argument(
-        '--rate',
-        type=float,
-        default=None,
-        metavar='HZ',
-        help='output / IMU rate (simulator output_rate; default 100)',
-    )
-    p.add_argument(
-        '--real-time-factor',
-        type=float,
-        default=None,
-        metavar='X',
-        help='simulated seconds per wall second (1 = wall clock, 0 = as fast as the '
-        'CPU allows, no wall-clock pacing)',
-    )
-    p.add_argument(
-        '--lockstep',
-        action='store_true',
-        help='the simulator publishes a sample only when every consumer (IMU nodes, filters, '
-        'recorder) is at most lockstep_window samples behind: nothing is lost at any load; '
-        'the run goes as fast as the slowest consumer, --real-time-factor an upper bound',
-    )
-    p.add_argument(
-        '--respawn',
-        type=int,
-        default=0,
-        metavar='N',
-        help='restart a node that dies (not the simulator, which is the clock) up to N times '
-        'each (default 0: a dying node stops the graph)',
-    )
-    p.add_argument(
-        '--single-process',
-        action='store_true',
-        help='run every node in this process on one executor',
-    )
-    p.add_argument(
-        '--compose',
-        action='store_true',
-        help='run the simulator and the IMU nodes in one process (a component container); '
-        'every other node keeps its own (docs/dds-delivery.md, Composition)',
-    )
-    p.add_argument('--namespace', default='', metavar='NS', help='namespace of every node')
-    p.add_argument(
-        '--profile',
-        default='3dm_gx1',
-        metavar='NAME',
-        help='IMU sensor profile (catalog key) for the IMU node',
-    )
-    p.add_argument(
-        '--nodes',
-        default='auto',
-        metavar='LIST',
-        help='comma list among sim,imu,kf (default auto: every installed one)',
-    )
-    p.add_argument(
-        '--filters',
-        default=','.join(graph.DEFAULT_FILTERS),
-        metavar='LIST',
-        help=f'filters per chain, comma list of {", ".join(KINDS)}; the first is node '
+    add = p.add_argument
+    fox = foxglove_bridge.DEFAULT_PORT
+    kind_help = (
+        f'filters per chain, comma list of {", ".join(KINDS)}; the first is node '
         f'{graph.KF_NODE} on {graph.IMU_FILTERED.name}, each other one of kind K is node '
-        f'{graph.filter_node("K")} publishing under {graph.filter_prefix("K")} '
-        '(default: %(default)s)',
+        f'{graph.filter_node("K")} publishing under {graph.filter_prefix("K")} (default: %(default)s)'
     )
-    p.add_argument(
-        '--estimator',
-        action='append',
-        default=[],
-        metavar='TOPIC[=COMMAND]',
-        help='an outside estimator that publishes sensor_msgs/Imu on TOPIC (relative to each '
-        'chain), scored by balancin_report next to the filters; with =COMMAND the launcher '
-        'runs COMMAND once per chain (--ros-args -r __ns:=<chain> appended), without it you '
-        'start it yourself; the clock waits for it and --lockstep keeps it in step '
-        '(repeatable; docs/interfaces.md, External estimators)',
-    )
-    p.add_argument(
-        '--chain',
-        action='append',
-        default=[],
-        metavar='NS:PROFILE',
-        help='an IMU + filter chain in namespace NS with IMU profile PROFILE, fed by '
-        'the one simulator; repeat for several (default: one chain, no extra '
-        'namespace, --profile)',
-    )
-    p.add_argument(
-        '--record',
-        metavar='DIR',
-        help='record every balancin topic into the rosbag2 (MCAP) bag DIR',
-    )
-    p.add_argument(
-        '--record-reliability',
-        choices=('reliable', 'best_effort'),
-        default=None,
-        help="the recorder's readers toward reliable publishers in real time (default: the "
-        "recorder's, best_effort; --lockstep always records reliably)",
-    )
-    p.add_argument(
-        '--foxglove',
-        type=int,
-        nargs='?',
-        const=foxglove_bridge.DEFAULT_PORT,
-        metavar='PORT',
-        help='serve every topic of the graph live over the Foxglove WebSocket protocol on '
-        f'127.0.0.1:PORT (default {foxglove_bridge.DEFAULT_PORT}; node '
-        f'{foxglove_bridge.NODE_NAME}, docs/interfaces.md)',
-    )
-    p.add_argument(
-        '--drain',
-        type=float,
-        default=2.0,
-        metavar='S',
-        help='wall seconds the graph gets after the simulation ends to process what '
-        'is still queued (filters, recorder) before it is stopped (default 2)',
-    )
-    p.add_argument(
-        '--stop-timeout',
-        type=float,
-        default=5.0,
-        metavar='S',
-        help='seconds to wait after SIGINT before escalating (default 5)',
-    )
+    # fmt: off
+    add('--duration', type=float, default=0.0, help='simulated seconds to run, then stop cleanly (0 = until Ctrl-C)')
+    add('--seed', type=int, default=0, help='seed of every random draw (default 0)')
+    add('--params', metavar='FILE', help='ROS params YAML file passed to every node')
+    add('--rate', type=float, default=None, metavar='HZ', help='output / IMU rate (simulator output_rate; default 100)')
+    add('--real-time-factor', type=float, default=None, metavar='X',
+        help='simulated seconds per wall second (1 = wall clock, 0 = as fast as the CPU allows, no wall-clock pacing)')
+    add('--lockstep', action='store_true',
+        help='the simulator publishes a sample only when every consumer (IMU nodes, filters, recorder) is at most '
+        'lockstep_window samples behind: nothing is lost at any load; the run goes as fast as the slowest consumer, '
+        '--real-time-factor an upper bound')
+    add('--respawn', type=int, default=0, metavar='N',
+        help='restart a node that dies (not the simulator, which is the clock) up to N times each (default 0: a '
+        'dying node stops the graph)')
+    add('--single-process', action='store_true', help='run every node in this process on one executor')
+    add('--compose', action='store_true',
+        help='run the simulator and the IMU nodes in one process (a component container); every other node keeps '
+        'its own (docs/dds-delivery.md, Composition)')
+    add('--namespace', default='', metavar='NS', help='namespace of every node')
+    add('--profile', default='3dm_gx1', metavar='NAME', help='IMU sensor profile (catalog key) for the IMU node')
+    add('--nodes', default='auto', metavar='LIST', help='comma list among sim,imu,kf (default auto: every installed one)')
+    add('--filters', default=','.join(graph.DEFAULT_FILTERS), metavar='LIST', help=kind_help)
+    add('--estimator', action='append', default=[], metavar='TOPIC[=COMMAND]',
+        help='an outside estimator that publishes sensor_msgs/Imu on TOPIC (relative to each chain), scored by '
+        'balancin_report next to the filters; with =COMMAND the launcher runs COMMAND once per chain (--ros-args -r '
+        '__ns:=<chain> appended), without it you start it yourself; the clock waits for it and --lockstep keeps it '
+        'in step (repeatable; docs/interfaces.md, External estimators)')
+    add('--chain', action='append', default=[], metavar='NS:PROFILE',
+        help='an IMU + filter chain in namespace NS with IMU profile PROFILE, fed by the one simulator; repeat for '
+        'several (default: one chain, no extra namespace, --profile)')
+    add('--record', metavar='DIR', help='record every balancin topic into the rosbag2 (MCAP) bag DIR')
+    add('--record-reliability', choices=('reliable', 'best_effort'), default=None,
+        help="the recorder's readers toward reliable publishers in real time (default: the recorder's, "
+        'best_effort; --lockstep always records reliably)')
+    add('--foxglove', type=int, nargs='?', const=fox, metavar='PORT',
+        help=f'serve every topic of the graph live over the Foxglove WebSocket protocol on 127.0.0.1:PORT (default '
+        f'{fox}; node {foxglove_bridge.NODE_NAME}, docs/interfaces.md)')
+    add('--drain', type=float, default=2.0, metavar='S',
+        help='wall seconds the graph gets after the simulation ends to process what is still queued (filters, '
+        'recorder) before it is stopped (default 2)')
+    add('--stop-timeout', type=float, default=5.0, metavar='S', help='seconds to wait after SIGINT before escalating (default 5)')
+    # fmt: on
     a = p.parse_args(argv)
+    _check_numbers(p, a)
+    _parse_lists(p, a)
+    _check_before_start(p, a)
+    if a.record and os.path.exists(a.record):
+        p.error(f'--record: {a.record} exists; choose a new directory (nothing is overwritten)')
+    return a
+
+
+def _check_numbers(p: argparse.ArgumentParser, a: argparse.Namespace) -> None:
+    """The ranges of the numeric options and the options that exclude each other."""
     if a.duration < 0:
         p.error('--duration must be >= 0 simulated seconds')
     if a.respawn < 0:
@@ -253,6 +184,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error('--real-time-factor must be >= 0 (0 = as fast as possible)')
     if a.params and not os.path.isfile(a.params):
         p.error(f'--params: no such file: {a.params}')
+
+
+def _parse_lists(p: argparse.ArgumentParser, a: argparse.Namespace) -> None:
+    """--filters, --estimator and --chain into a.filters, a.estimators and a.chains."""
     filters = [f.strip() for f in a.filters.split(',') if f.strip()]
     bad = [f for f in filters if f not in KINDS]
     if bad or not filters:
@@ -284,10 +219,6 @@ def parse_args(argv=None) -> argparse.Namespace:
     if len({ns for ns, _ in chains}) != len(chains):
         p.error('--chain namespaces must be distinct')
     a.chains = chains or [('', a.profile)]
-    _check_before_start(p, a)
-    if a.record and os.path.exists(a.record):
-        p.error(f'--record: {a.record} exists; choose a new directory (nothing is overwritten)')
-    return a
 
 
 def _check_before_start(p: argparse.ArgumentParser, a: argparse.Namespace) -> None:
@@ -337,8 +268,8 @@ def kind_outputs(kind: str) -> tuple:
 RECORDER = (graph.RECORDER_NODE, 'balancin_bringup.recorder', 'RecorderNode')
 
 
-def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
-    """The node list for these options, in start order (subscribers first)."""
+def _wanted(a: argparse.Namespace) -> list[str]:
+    """The node kinds of ``--nodes`` (auto: every installed one); SystemExit if unusable."""
     if a.nodes == 'auto':
         wanted = [k for k, (_, mod, _) in KNOWN.items() if _installed(mod)]
     else:
@@ -353,93 +284,86 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
             )
     if 'sim' not in wanted:
         raise SystemExit('balancin_launch: the graph needs the simulator (sim)')
-    root = _ns(a.namespace)
-    truth_imu = (root or '') + '/' + graph.GROUND_TRUTH_IMU.name
+    return wanted
+
+
+def _rate(a: argparse.Namespace, name: str = 'rate') -> dict:
+    """{name: --rate} when given, else nothing (the node's default)."""
+    return {} if a.rate is None else {name: float(a.rate)}
+
+
+def _chain_specs(a, wanted, chain_ns, profile, root, rec) -> tuple[list, list]:
+    """(NodeSpecs, absolute topics they publish) of one IMU + filters chain."""
+    ns = root + _ns(chain_ns)
+    specs, recorded = [], []
+    n_filters = len(a.filters) if 'kf' in wanted else 0
+    for f, name, prefix in graph.filter_places(a.filters) if n_filters else ():
+        outputs = kind_outputs(f)
+        remaps = {t: prefix + t for t in outputs} if prefix else {}
+        params = dict(profile=profile, filter_type=f, lockstep=a.lockstep, report_ready=True,
+                      wait_for_readers=format_readers((t, rec) for t in outputs), **_rate(a))  # fmt: skip
+        specs.append(NodeSpec(name, *KNOWN['kf'][1:], params, remaps, ns))
+        recorded += [_absolute(ns, prefix + t) for t in outputs]
+    specs += estimator_specs(a, ns)
+    recorded += [_absolute(ns, t) for t, _ in a.estimators]
+    if 'imu' in wanted:
+        truth_imu = (root or '') + '/' + graph.GROUND_TRUTH_IMU.name
+        remaps = {graph.GROUND_TRUTH_IMU.name: truth_imu} if chain_ns else {}
+        outputs = [(graph.IMU_RAW.name, n_filters + len(a.estimators) + rec),
+                   (graph.GYRO_BIAS_TRUE.name, rec), (graph.ACCEL_BIAS_TRUE.name, rec)]  # fmt: skip
+        params = dict(profile=profile, seed=a.seed, lockstep=a.lockstep, report_ready=True,
+                      wait_for_readers=format_readers(outputs), **_rate(a))  # fmt: skip
+        specs.append(NodeSpec(*KNOWN['imu'], params, remaps, ns))
+        recorded += [_absolute(ns, t) for t, _ in outputs]
+    return specs, recorded
+
+
+def _recorder_args(a: argparse.Namespace, root: str, recorded: list[str]) -> list[str]:
+    """The recorder's command line: its bag, chains, the topics it waits for, lockstep."""
+    extra = ['--output', a.record]
+    chain_ns = [(root + _ns(ns)).strip('/') for ns, _ in a.chains if ns]
+    if chain_ns:
+        extra += ['--chains', *chain_ns]
+    extra += ['--ready-topics', *recorded]
+    estimators = estimator_topics(a)
+    if estimators:
+        extra += ['--estimators', *estimators]
+    if a.lockstep:  # reliable readers: a best-effort transport drops under load
+        extra += ['--lockstep', '--reliability', 'reliable']
+        if estimators:  # their proxies keep them in step; they may skip a sample
+            extra += ['--lockstep-ignore', *estimators]
+    elif a.record_reliability:
+        extra += ['--reliability', a.record_reliability]
+    return extra
+
+
+def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
+    """The node list for these options, in start order (subscribers first)."""
+    wanted, root = _wanted(a), _ns(a.namespace)
     rec = 1 if a.record else 0  # the recorder reads every topic
     specs, recorded = [], []  # recorded: absolute names of every published topic
     for chain_ns, profile in a.chains:
-        ns = root + _ns(chain_ns)
-        n_filters = len(a.filters) if 'kf' in wanted else 0
-        if 'kf' in wanted:
-            _, mod, cls = KNOWN['kf']
-            for f, name, prefix in graph.filter_places(a.filters):
-                outputs = kind_outputs(f)
-                remaps = {t: prefix + t for t in outputs} if prefix else {}
-                params = {
-                    'profile': profile,
-                    'filter_type': f,
-                    'lockstep': a.lockstep,
-                    'report_ready': True,
-                    'wait_for_readers': format_readers((t, rec) for t in outputs),
-                }
-                if a.rate is not None:
-                    params['rate'] = float(a.rate)
-                specs.append(NodeSpec(name, mod, cls, params, remaps, ns))
-                recorded += [_absolute(ns, prefix + t) for t in outputs]
-        specs += estimator_specs(a, ns)
-        recorded += [_absolute(ns, t) for t, _ in a.estimators]
-        if 'imu' in wanted:
-            name, mod, cls = KNOWN['imu']
-            remaps = {graph.GROUND_TRUTH_IMU.name: truth_imu} if chain_ns else {}
-            outputs = [
-                (graph.IMU_RAW.name, n_filters + len(a.estimators) + rec),
-                (graph.GYRO_BIAS_TRUE.name, rec),
-                (graph.ACCEL_BIAS_TRUE.name, rec),
-            ]
-            params = {
-                'profile': profile,
-                'seed': a.seed,
-                'lockstep': a.lockstep,
-                'report_ready': True,
-                'wait_for_readers': format_readers(outputs),
-            }
-            if a.rate is not None:
-                params['rate'] = float(a.rate)
-            specs.append(NodeSpec(name, mod, cls, params, remaps, ns))
-            recorded += [_absolute(ns, t) for t, _ in outputs]
+        chain, topics = _chain_specs(a, wanted, chain_ns, profile, root, rec)
+        specs, recorded = specs + chain, recorded + topics
     n_imus = sum(1 for s in specs if s.cls == KNOWN['imu'][2])
-    sim_outputs = [
-        (graph.GROUND_TRUTH_IMU.name, n_imus + rec),
-        (graph.GROUND_TRUTH.name, rec),
-        (graph.REFERENCE.name, rec),
-        (graph.CLOCK.name, rec),
-    ]
+    sim_outputs = [(graph.GROUND_TRUTH_IMU.name, n_imus + rec), (graph.GROUND_TRUTH.name, rec),
+                   (graph.REFERENCE.name, rec), (graph.CLOCK.name, rec)]  # fmt: skip
     recorded += [_absolute(root, t) for t, _ in sim_outputs] + [graph.DIAGNOSTICS.name]
     if a.record:
-        name, mod, cls = RECORDER
-        extra = ['--output', a.record]
-        chain_ns = [(root + _ns(ns)).strip('/') for ns, _ in a.chains if ns]
-        if chain_ns:
-            extra += ['--chains', *chain_ns]
-        extra += ['--ready-topics', *recorded]
-        estimators = estimator_topics(a)
-        if estimators:
-            extra += ['--estimators', *estimators]
-        if a.lockstep:  # reliable readers: a best-effort transport drops under load
-            extra += ['--lockstep', '--reliability', 'reliable']
-            if estimators:  # their proxies keep them in step; they may skip a sample
-                extra += ['--lockstep-ignore', *estimators]
-        elif a.record_reliability:
-            extra += ['--reliability', a.record_reliability]
-        specs.append(NodeSpec(name, mod, cls, namespace=root, extra_args=extra))
+        specs.append(
+            NodeSpec(*RECORDER, namespace=root, extra_args=_recorder_args(a, root, recorded))
+        )
     if a.foxglove is not None:  # serves what a recorder records; the clock waits for it too
         params = {'port': a.foxglove, 'topics': ','.join(recorded), 'report_ready': True}
         mod, name = foxglove_bridge.__name__, foxglove_bridge.NODE_NAME
         specs.append(NodeSpec(name, mod, 'FoxgloveBridge', params, namespace=root))
-    name, mod, cls = KNOWN['sim']
     # the clock starts when every other node matched all its peers (readiness)
-    params = {
-        'seed': a.seed,
-        'duration': float(a.duration),
-        'wait_for_readers': format_readers(sim_outputs),
-        'wait_for_nodes': ','.join(s.label for s in specs if s.command is None),
-        'lockstep': a.lockstep,
-    }
-    if a.rate is not None:
-        params['output_rate'] = float(a.rate)
+    params = dict(seed=a.seed, duration=float(a.duration), wait_for_readers=format_readers(sim_outputs),
+                  wait_for_nodes=','.join(s.label for s in specs if s.command is None),
+                  lockstep=a.lockstep, **_rate(a, 'output_rate'))  # fmt: skip
     if a.real_time_factor is not None:
         params['real_time_factor'] = float(a.real_time_factor)
-    specs.append(NodeSpec(name, mod, cls, params, namespace=root))
+    specs.append(NodeSpec(*KNOWN['sim'], params, namespace=root))
     return specs
 
 
@@ -457,12 +381,8 @@ def estimator_specs(a: argparse.Namespace, ns: str) -> list[NodeSpec]:
     for topic, cmd in a.estimators:
         if cmd:
             specs.append(NodeSpec(f'estimator:{topic}', '', '', namespace=ns, command=cmd))
-        params = {
-            'topic': topic,
-            'rate': float(a.rate or DEFAULT_RATE),
-            'lockstep': a.lockstep,
-            'report_ready': True,
-        }
+        params = dict(topic=topic, rate=float(a.rate or DEFAULT_RATE), lockstep=a.lockstep,
+                      report_ready=True)  # fmt: skip
         name = estimator_proxy.node_name(topic)
         specs.append(NodeSpec(name, estimator_proxy.__name__, 'EstimatorProxy', params, {}, ns))
     return specs
@@ -767,16 +687,9 @@ def main(argv=None) -> NoReturn:
     )
     if a.single_process:
         run_single_process(specs, a.params, a.drain)
-    launcher = Launcher(
-        processes,
-        a.params,
-        a.stop_timeout,
-        drain=a.drain,
-        progress=ProgressLine(sys.stdout),
-        duration=a.duration,
-        rate=a.rate or DEFAULT_RATE,
-        respawn=a.respawn,
-    )
+    progress, rate = ProgressLine(sys.stdout), a.rate or DEFAULT_RATE
+    launcher = Launcher(processes, a.params, a.stop_timeout, drain=a.drain, progress=progress,
+                        duration=a.duration, rate=rate, respawn=a.respawn)  # fmt: skip
     signal.signal(signal.SIGINT, launcher.request_stop)
     signal.signal(signal.SIGTERM, launcher.request_stop)
     code = launcher.run()
@@ -811,21 +724,11 @@ def write_run_description(a: argparse.Namespace) -> None:
         delivery['recorder_lost'] = lost
     except bagio.BagError as exc:
         delivery = {'error': str(exc)}
+    run = dict(chains=chains, profile=a.profile, seed=a.seed, duration=a.duration,
+               filters=a.filters, estimators=estimator_topics(a), lockstep=a.lockstep,
+               delivery=delivery)  # fmt: skip
     with open(path, 'w') as f:
-        json.dump(
-            {
-                'chains': chains,
-                'profile': a.profile,
-                'seed': a.seed,
-                'duration': a.duration,
-                'filters': a.filters,
-                'estimators': estimator_topics(a),
-                'lockstep': a.lockstep,
-                'delivery': delivery,
-            },
-            f,
-            indent=2,
-        )
+        json.dump(run, f, indent=2)
 
 
 if __name__ == '__main__':
