@@ -42,6 +42,7 @@ def test_clean_shell_finds_ros_interfaces_and_our_packages():
     got = _run()
     assert got['imu_msg'] is True
     assert got['balancin'] == [
+        'balancin_analysis',
         'balancin_bringup',
         'balancin_common',
         'balancin_imu',
