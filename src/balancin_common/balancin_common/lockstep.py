@@ -96,7 +96,9 @@ class LockstepGate:
         for ``timeout`` are dropped."""
         now = time.monotonic()
         for name in list(self.taken):
-            if self.taken[name] < published and now - self.heard[name] > self.timeout:
+            if self.taken[name] >= published:  # caught up: its silence starts when it falls short
+                self.heard[name] = now
+            elif now - self.heard[name] > self.timeout:
                 self.node.get_logger().warning(
                     f'lockstep: {name} took {self.taken[name]} of {published} samples and has '
                     f'not moved for {self.timeout:g} s: going on without it'

@@ -1,11 +1,13 @@
 """Lockstep: the simulator never runs more than its window ahead of the slowest consumer."""
 
+import time
+
 from diagnostic_msgs.msg import DiagnosticArray, KeyValue
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 
 from balancin_common import graph
-from balancin_common.lockstep import ACK_QOS, LockstepAcker
+from balancin_common.lockstep import ACK_QOS, LockstepAcker, LockstepGate
 from balancin_common.readiness import ReadyReporter
 from balancin_common.runtime import INPUT_QOS, GraphNode
 from balancin_common.testing import Collector, spin_until
@@ -128,3 +130,43 @@ def test_a_consumer_short_of_the_last_sample_is_named_and_left_behind(ros, execu
         for n in nodes:
             executor.remove_node(n)
             n.destroy_node()
+
+
+def test_a_consumer_that_is_caught_up_is_never_dropped_for_its_silence(ros, executor):
+    """A consumer at the published count sends no acks while a slower one holds the gate;
+    its silence counts only from when it falls short, so the next sample drops only the
+    stalled one (issue 25 review: the caught-up one was dropped at once)."""
+    node = GraphNode('gate_host')
+    acks = node.create_publisher(KeyValue, graph.LOCKSTEP.name, ACK_QOS)
+    gate = LockstepGate(node, ['/fast', '/slow'], window=5, timeout=2.0)
+    executor.add_node(node)
+    try:
+        gate.start()
+        acks.publish(KeyValue(key='/fast', value='10'))
+        acks.publish(KeyValue(key='/slow', value='4'))
+        assert spin_until(executor, lambda: gate.taken == {'/fast': 10, '/slow': 4}, 10.0)
+        deadline = time.monotonic() + 1.6  # both silent; only /slow is short of 10
+        while time.monotonic() < deadline:
+            gate.slowest(10)
+            spin_until(executor, lambda: False, 0.05)
+        spin_until(executor, lambda: False, 0.6)  # both silent > 2 s since their acks
+        gate.slowest(11)  # sample 11 published: /fast one short for 0.6 s only
+        assert gate.dropped == ['/slow']
+        assert list(gate.taken) == ['/fast']
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+
+
+def test_lockstep_skip_leaves_a_viewer_out_of_the_gate(ros):
+    sim = SimulatorNode(
+        parameter_overrides=[
+            Parameter('lockstep', value=True),
+            Parameter('wait_for_nodes', value='/balancin_kf,/balancin_foxglove'),
+            Parameter('lockstep_skip', value='/balancin_foxglove'),
+        ]
+    )
+    try:
+        assert list(sim.gate.taken) == ['/balancin_kf']
+    finally:
+        sim.destroy_node()
