@@ -393,6 +393,18 @@ def _names(groups):
     return [[s.label for s in g] for g in groups]
 
 
+def test_the_foxglove_bridge_is_waited_for_but_holds_no_lockstep_and_serves_graph_topics():
+    specs = {s.name: s for s in build_graph(parse_args(['--foxglove', '--lockstep',
+                                                        '--estimator', 'ext/tilt']))}  # fmt: skip
+    bridge, sim = specs['balancin_foxglove'], specs[graph.SIM_NODE]
+    assert bridge.label in sim.params['wait_for_nodes'].split(',')
+    assert sim.params['lockstep_skip'] == bridge.label
+    topics = bridge.params['topics'].split(',')
+    assert '/ext/tilt' not in topics and '/imu/data_raw' in topics  # the bridge serves graph topics
+    plain = {s.name: s for s in build_graph(parse_args(['--lockstep']))}
+    assert plain[graph.SIM_NODE].params['lockstep_skip'] == ''
+
+
 def test_default_graph_puts_the_imu_node_beside_the_simulator(tmp_path):
     specs = build_graph(parse_args(['--record', str(tmp_path / 'bag')]))
     groups = compose(specs)

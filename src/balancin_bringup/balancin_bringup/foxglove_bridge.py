@@ -37,15 +37,11 @@ DEFAULT_TOPICS = tuple(graph.recorded_topics(graph.DEFAULT_FILTERS[1:]))
 READER_QOS = QoSProfile(
     reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1000
 )
+TOPICS_DOC = 'graph topics to serve, comma list (relative or absolute; empty: the default graph)'
 SPECS = [
     Spec('port', DEFAULT_PORT, 'TCP port of the WebSocket server (0 = any free one)', '', 0, 65535),
     Spec('host', '127.0.0.1', 'address the server binds; anything but loopback is public'),
-    Spec(
-        'topics',
-        '',
-        'comma list of the graph topics to serve (relative to the node namespace or absolute); '
-        'empty = every topic of the default graph',
-    ),
+    Spec('topics', '', TOPICS_DOC),
     *READY_SPECS,
 ]
 

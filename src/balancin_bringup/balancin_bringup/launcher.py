@@ -353,14 +353,16 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         specs.append(
             NodeSpec(*RECORDER, namespace=root, extra_args=_recorder_args(a, root, recorded))
         )
-    if a.foxglove is not None:  # serves what a recorder records; the clock waits for it too
-        params = {'port': a.foxglove, 'topics': ','.join(recorded), 'report_ready': True}
+    if a.foxglove is not None:  # the graph's topics; the clock waits for it, lockstep does not
+        graph_topics = [t for t in recorded if t not in estimator_topics(a)]
+        params = {'port': a.foxglove, 'topics': ','.join(graph_topics), 'report_ready': True}
         mod, name = foxglove_bridge.__name__, foxglove_bridge.NODE_NAME
         specs.append(NodeSpec(name, mod, 'FoxgloveBridge', params, namespace=root))
+    viewers = [specs[-1].label] if a.foxglove is not None else []
     # the clock starts when every other node matched all its peers (readiness)
     params = dict(seed=a.seed, duration=float(a.duration), wait_for_readers=format_readers(sim_outputs),
                   wait_for_nodes=','.join(s.label for s in specs if s.command is None),
-                  lockstep=a.lockstep, **_rate(a, 'output_rate'))  # fmt: skip
+                  lockstep=a.lockstep, lockstep_skip=','.join(viewers), **_rate(a, 'output_rate'))  # fmt: skip
     if a.real_time_factor is not None:
         params['real_time_factor'] = float(a.real_time_factor)
     specs.append(NodeSpec(*KNOWN['sim'], params, namespace=root))
@@ -627,8 +629,10 @@ class Launcher:
         for c in producers:
             c.signal(signal.SIGINT)
         self._wait(producers, self.stop_timeout / 2)
+        # a node's stop ends within process_exit.STOP_BOUND of its SIGINT (its own deadlines):
+        # the recorder, signalled last, gets that long before SIGTERM
         for sig, wait in (
-            (signal.SIGINT, self.stop_timeout / 2),
+            (signal.SIGINT, max(self.stop_timeout / 2, process_exit.STOP_BOUND + 0.3)),
             (signal.SIGTERM, 2.0),
             (signal.SIGKILL, 2.0),
         ):

@@ -89,6 +89,8 @@ SPECS = [
          'before the clock starts (the launcher sets it to every other node of the graph)', **_RO),
     Spec('lockstep', False, 'publish sample k only once every node in wait_for_nodes has taken sample '
          'k - lockstep_window (no loss at any load; runs as fast as the slowest consumer)', **_RO),
+    Spec('lockstep_skip', '', 'comma list of nodes in wait_for_nodes that lockstep does not wait for (viewers such as '
+         'the Foxglove bridge; the launcher sets it)', **_RO),
     Spec('lockstep_window', 200, 'samples the simulator may run ahead of its slowest consumer (below every queue depth)',
          '', 1, 999, **_RO),
     Spec('lockstep_timeout', 5.0, 'wall seconds a consumer short of the published count may stall before lockstep '
@@ -225,7 +227,9 @@ class SimulatorNode(GraphNode):
         if v['lockstep']:
             on_ack = self.guarded(self._on_ack)
             window, timeout = v['lockstep_window'], v['lockstep_timeout']
-            self.gate = LockstepGate(self, nodes, window, timeout, on_ack=on_ack)
+            skip = {n.strip() for n in v['lockstep_skip'].split(',')}
+            consumers = [n for n in nodes if n not in skip]
+            self.gate = LockstepGate(self, consumers, window, timeout, on_ack=on_ack)
         gated = v['wait_for_subscribers'] > 0 or self._wanted or nodes
         self._start_at = None if gated else self._created
 

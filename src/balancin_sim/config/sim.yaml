@@ -26,8 +26,9 @@
     wait_for_readers: ''  # "topic:count,..." matched readers each output needs before the clock starts
     wait_for_nodes: ''  # comma list of node names that must report on /balancin/ready first (the launcher sets it)
     lockstep: false  # publish only within lockstep_window samples of the slowest consumer
+    lockstep_skip: ''  # nodes of wait_for_nodes lockstep does not wait for (viewers)
     lockstep_window: 200  # samples ahead of the slowest consumer (< queue depth 1000)
-    lockstep_timeout: 5.0  # wall seconds a silent consumer is waited for [s]
+    lockstep_timeout: 5.0  # wall seconds a consumer short of the count may stall [s]
     start_timeout: 10.0  # wall seconds to wait for those subscribers before starting anyway [s]
     start_delay: 0.5  # extra wall seconds after the subscribers appeared (rest of the graph discovers itself meanwhile) [s]
     kp: 14.0  # PID proportional gain [N m/rad]
