@@ -41,6 +41,8 @@ STOP_LIMIT = 3.0
 STOP_MARGIN = 0.5
 #: wall s between faulthandler's stack dump and SIGALRM, so the dump is complete
 _DUMP_LEAD = 0.2
+#: wall s from a process's first SIGINT to its exit, at most, its own deadlines included
+STOP_BOUND = STOP_LIMIT + TEARDOWN_LIMIT + _DUMP_LEAD
 #: the exit status (``Popen.returncode``) of a clean stop whose teardown hit the limit
 ENDED_BY_DEADLINE = -signal.SIGALRM
 
@@ -52,7 +54,8 @@ def arm_deadline(seconds: float, code: int) -> None:
     (``code == 0``) the kernel then ends the process with SIGALRM (:data:`ENDED_BY_DEADLINE`);
     otherwise faulthandler exits with code 1, so a failure stays a failure. SIGINT is
     ignored from now on: the process is already stopping, and a second SIGINT would only
-    interrupt its teardown with a KeyboardInterrupt. SIGTERM keeps its default action.
+    interrupt its teardown with a KeyboardInterrupt (SIGTERM only sets the stop flag,
+    runtime.py).
 
     Only for a process's own ``main``: never in a process that must outlive the call.
     """

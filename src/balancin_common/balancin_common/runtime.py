@@ -192,7 +192,8 @@ def spin_until_done(executor, nodes, drain: float = 0.0, teardown_limit=None) ->
     # future completed inside a callback is not always noticed by an unbounded
     # wait (seen: 1 run in 2 hung).
     stop = _StopFlag()
-    stop.requested = _EARLY_STOP.requested  # signalled between start_node and now
+    # signalled between start_node and now; taken, so that a later spin starts afresh
+    stop.requested, _EARLY_STOP.requested = _EARLY_STOP.requested, False
     for n in nodes:
         n.spin_control = stop
         executor.add_node(n)
