@@ -206,6 +206,8 @@ def parse_args(argv=None):
     a = p.parse_args(argv)
     if a.seeds < 1 or not a.duration > a.cut:
         p.error('need --seeds >= 1 and --duration > --cut')
+    if a.workers is not None and a.workers < 1:
+        p.error('--workers must be >= 1 processes')
     if a.random_walk_bias and not a.matched:
         p.error('--random-walk-bias needs --matched')
     a.filters = tuple(f for f in a.filters.split(',') if f)

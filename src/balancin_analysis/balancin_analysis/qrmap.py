@@ -110,6 +110,8 @@ def main(argv=None) -> int:
         '--filter', default=FILTER, choices=tuple(KINDS), help='filter kind (default %(default)s)'
     )
     a = p.parse_args(argv)
+    if a.workers is not None and a.workers < 1:
+        p.error('--workers must be >= 1 processes')
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     res, common = {}, dict(duration=a.duration, rate=a.rate, profile=a.profile, seed=a.seed)

@@ -475,7 +475,7 @@ class BiasAwareTiltFilter(FilterBase):
         while k < n:
             self._matrices(float(dt[k]))
             done, code = rerun_span(
-                _span, (self._st,), self._grp, u[k:], fy[k:], fz[k:], dt[k:], self.g,
+                _span, (self._st, self._grp), u[k:], fy[k:], fz[k:], dt[k:], self.g,
                 self.midpoint, var, self._cache, out['theta'][k:], out['bias'][k:],
                 out['accel_bias'][k:], out['P_full'][k:], tuple(a[k:] for a in o_p),
                 out['nis'][k:],

@@ -20,7 +20,7 @@ balancin_kf:
     gap_policy: predict        # predict | reset
     bias0: 0.0                 # rad/s initial gyro bias
     P0_theta: -1.0             # rad   initial tilt std (-1: std of the first accel tilt)
-    P0_bias: -1.0              # rad/s initial bias std (-1: 1 deg/s)
+    P0_bias: -1.0              # rad/s initial bias std (-1: the profile turn-on spread, else 1 deg/s)
     gravity: 9.80665           # m/s^2
     stale_after: 0.5           # s (wall) without input before /diagnostics says stale
     report_ready: false        # launched graphs: report on /balancin/ready once matched
