@@ -167,6 +167,11 @@ class _Rosbag2Writer(Writer):
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _McapChannelHash}
 
 
+def msgdef(msgtype: str) -> str:
+    """The ROS 2 definition text of ``msgtype``: what MCAP schemas and Foxglove channels carry."""
+    return typestore().generate_msgdef(msgtype, ros_version=2)[0]
+
+
 class BagWriter:
     """A rosbag2 bag being written; messages are raw CDR bytes.
 
@@ -211,16 +216,12 @@ class BagWriter:
             return self.conns[topic]
         ts = typestore()
         if msgtype in ts.fielddefs:
-            msgdef, _ = ts.generate_msgdef(msgtype, ros_version=2)
-            rihs01 = rihs01 or ts.hash_rihs01(msgtype)
+            text, rihs01 = msgdef(msgtype), rihs01 or ts.hash_rihs01(msgtype)
         else:  # a type unknown to the Jazzy store: no definition, keep the graph's hash
-            msgdef, rihs01 = '', rihs01 or 'RIHS01_' + '0' * 64
+            text, rihs01 = '', rihs01 or 'RIHS01_' + '0' * 64
+        qos = list(qos or [offered_qos()])
         conn = self._w.add_connection(
-            topic,
-            msgtype,
-            msgdef=msgdef,
-            rihs01=rihs01,
-            offered_qos_profiles=list(qos or [offered_qos()]),
+            topic, msgtype, msgdef=text, rihs01=rihs01, offered_qos_profiles=qos
         )
         self.conns[topic] = conn
         self.counts[topic] = 0

@@ -57,8 +57,9 @@ def graph_topic(name: str) -> graph.Topic:
 
 def ros2msg_schema(type_name: str) -> foxglove.Schema:
     """The ``ros2msg`` schema of ``pkg/msg/Name``: the recorder's MCAP definition text."""
-    text, _ = bagio.typestore().generate_msgdef(type_name, ros_version=2)
-    return foxglove.Schema(name=type_name, encoding='ros2msg', data=text.encode())
+    return foxglove.Schema(
+        name=type_name, encoding='ros2msg', data=bagio.msgdef(type_name).encode()
+    )
 
 
 def listen(host: str, port: int, context: foxglove.Context):
