@@ -354,8 +354,9 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
             NodeSpec(*RECORDER, namespace=root, extra_args=_recorder_args(a, root, recorded))
         )
     if a.foxglove is not None:  # the graph's topics; the clock waits for it, lockstep does not
-        graph_topics = [t for t in recorded if t not in estimator_topics(a)]
-        params = {'port': a.foxglove, 'topics': ','.join(graph_topics), 'report_ready': True}
+        outside = set(estimator_topics(a))
+        topics = ','.join(t for t in recorded if t not in outside)
+        params = {'port': a.foxglove, 'topics': topics, 'report_ready': True}
         mod, name = foxglove_bridge.__name__, foxglove_bridge.NODE_NAME
         specs.append(NodeSpec(name, mod, 'FoxgloveBridge', params, namespace=root))
     viewers = [specs[-1].label] if a.foxglove is not None else []
