@@ -13,9 +13,10 @@ bias is b = s + m, s a random walk (prior B^2, PSD K^2), m Gauss-Markov
 Measurement at the interval midpoint (``midpoint=False``: theta_m = theta)::
 
     theta_m = theta - (u - b_g) dt / 2
-    h(x) = [g sin theta_m + b_ay,  g cos theta_m + b_az],  R = diag(var_y, var_z) [m^2/s^4]
-    H: d/dtheta = (g cos theta_m, -g sin theta_m), d/ds_g = d/dm_g = that * dt / 2,
-       d/db_ay = (1, 0), d/db_az = (0, 1)
+    h(x) = [a_y(g sin theta_m) + b_ay,  a_z(g cos theta_m) + b_az],  R = diag(var_y, var_z) [m^2/s^4]
+    a(f) = G f + c (G f)^2    the catalog's transfer curve: G = 1 + scale factor, c = k / range
+    H: d/dtheta = (a_y' g cos theta_m, -a_z' g sin theta_m), a' = G + 2 c G^2 f,
+       d/ds_g = d/dm_g = that * dt / 2, d/db_ay = (1, 0), d/db_az = (0, 1)
     nu = z - h(x-),  S = H P- H^T + R,  K = P- H^T S^-1,  NIS = nu^T S^-1 nu ~ chi2(2)
     x+ = x- + K nu,  P+ = (I - K H) P- (I - K H)^T + K R K^T        (Joseph form)
 """
@@ -121,21 +122,24 @@ def _grouped(a, b, ga):
 
 
 @jit
-def _update_step(st, grp, g, fy, fz, vy, vz):
-    """EKF update (module docstring) in place.  Returns (code, nu_y, nu_z, S00,
-    S01, S11, nis); code 0 = done, 1 = S not positive definite (nothing
-    changed), 2 = a diagonal of P+ not > 0 (x, P updated).
+def _update_step(st, grp, c, fy, fz, vy, vz):
+    """EKF update (module docstring) in place, c = (g, ..., G_y, c_y, G_z, c_z)
+    (``_step``).  Returns (code, nu_y, nu_z, S00, S01, S11, nis); code 0 = done,
+    1 = S not positive definite (nothing changed), 2 = a diagonal of P+ not > 0.
 
-    H = H4 T, H4 = [[g c, g c dt/2, 1, 0], [-g s, -g s dt/2, 0, 1]], with T the
-    group sums of grp: only its non-zero terms are formed."""
+    H = H4 T, H4 = [[a_y' g c, a_y' g c dt/2, 1, 0], [-a_z' g s, -a_z' g s dt/2, 0, 1]],
+    with T the group sums of grp: only its non-zero terms are formed."""
     x, P, M, K, W = st[ST_V, 0], st[ST_P], st[ST_M], st[ST_K], st[ST_W]
     half_rate, half_dt = st[ST_V, 2, 0], st[ST_V, 2, 1]
     n = x.shape[0]
     gi, g2, g3 = grp[1, 1], grp[2, 1], grp[3, 1]
+    g, ky, cy, kz, cz = c[0], c[4], c[5], c[6], c[7]
     th_m = x[0] - half_rate
-    sn, cs = math.sin(th_m), math.cos(th_m)
-    h0, h1 = g * sn + _grouped(x[2], x[g2], g2), g * cs + _grouped(x[3], x[g3], g3)
-    gc, gs = g * cs, g * sn
+    uy, uz = ky * (g * math.sin(th_m)), kz * (g * math.cos(th_m))  # G f
+    h0 = uy + cy * (uy * uy) + _grouped(x[2], x[g2], g2)
+    h1 = uz + cz * (uz * uz) + _grouped(x[3], x[g3], g3)
+    gc = g * math.cos(th_m) * (ky + 2.0 * cy * ky * uy)  # a_y' g cos theta_m
+    gs = g * math.sin(th_m) * (kz + 2.0 * cz * kz * uz)  # a_z' g sin theta_m
     gch, gsh = gc * half_dt, gs * half_dt
     for i in range(n):  # M = P H^T
         b = _grouped(P[i, 1], P[i, gi], gi)
@@ -198,7 +202,7 @@ def _published(st, grp, out):
 def _step(st, grp, c, u, dt, f_y, f_z, o_nu, o_S, o_P):
     """One sample as TiltEstimator runs it: _predict_step, the tilt flags of
     (f_y, f_z) (tilt.measure_kernel) and, unless LOW_NORM, _update_step with
-    var = sigma_a^2; c = (g, sigma_a, midpoint, asin).  Returns (flags, code, nis,
+    var = sigma_a^2; c = (g, sigma_a, midpoint, asin, G_y, c_y, G_z, c_z).  Returns (flags, code, nis,
     theta, b_g, b_ay, b_az); nu (2,), S (2x2), the published P (4x4) into o_nu,
     o_S, o_P."""
     g, sigma_a, asin = c[0], c[1], c[3] != 0.0
@@ -208,7 +212,7 @@ def _step(st, grp, c, u, dt, f_y, f_z, o_nu, o_S, o_P):
     o_nu[0] = o_nu[1] = o_S[0, 0] = o_S[0, 1] = o_S[1, 0] = o_S[1, 1] = 0.0
     if not flags & 4:  # TiltFlag.LOW_NORM: predict only
         var = sigma_a * sigma_a
-        code, n0, n1, s00, s01, s11, nis = _update_step(st, grp, g, f_y, f_z, var, var)
+        code, n0, n1, s00, s01, s11, nis = _update_step(st, grp, c, f_y, f_z, var, var)
         o_nu[0], o_nu[1] = n0, n1
         o_S[0, 0], o_S[0, 1], o_S[1, 0], o_S[1, 1] = s00, s01, s01, s11
     th, b, ay, az = _published(st, grp, o_P)
@@ -216,7 +220,7 @@ def _step(st, grp, c, u, dt, f_y, f_z, o_nu, o_S, o_P):
 
 
 @jit
-def _span(st, grp, u, fy, fz, dt, g, mid, var, cdt, o_th, o_b, o_ab, o_P, o_p, o_nis):
+def _span(st, grp, u, fy, fz, dt, c, mid, var, cdt, o_th, o_b, o_ab, o_P, o_p, o_nis):
     """``predict(u_k, dt_k); update(fy_k, fz_k, var, var)`` for every k with the
     cached (F, Q) of dt = cdt; the published state into o_th, o_b, o_ab (n, 2), P into
     o_P (n, 4, 4) and its (00, 01, 11) into o_p (3 arrays).
@@ -227,12 +231,27 @@ def _span(st, grp, u, fy, fz, dt, g, mid, var, cdt, o_th, o_b, o_ab, o_P, o_p, o
         if not abs(h - cdt) <= DT_REUSE * cdt:
             return k, 1
         _predict_step(st, u[k], h, grp[1, 1], mid)
-        code, _, _, _, _, _, nis = _update_step(st, grp, g, fy[k], fz[k], var, var)
+        code, _, _, _, _, _, nis = _update_step(st, grp, c, fy[k], fz[k], var, var)
         if code != 0:
             return k, 2
         o_th[k], o_b[k], o_ab[k, 0], o_ab[k, 1] = _published(st, grp, o_P[k])
         o_p[0][k], o_p[1][k], o_p[2][k], o_nis[k] = o_P[k, 0, 0], o_P[k, 0, 1], o_P[k, 1, 1], nis
     return u.shape[0], 0
+
+
+@jit
+def _bound_span(st, grp, c, theta_m, half_dt, var, out):
+    """P_thth after predict + update at each true midpoint tilt theta_m[k]: x pinned
+    to the truth, so H is the truth's and P follows the PCRB recursion
+    (``BiasAwareTiltFilter.bound``).  Returns the number of samples done."""
+    x, aux = st[ST_V, 0], st[ST_V, 2]
+    for k in range(theta_m.shape[0]):
+        _predict_step(st, 0.0, 0.0, grp[1, 1], False)
+        x[0], aux[0], aux[1] = theta_m[k], 0.0, half_dt
+        if _update_step(st, grp, c, 0.0, 0.0, var, var)[0] != 0:
+            return k
+        out[k] = st[ST_P, 0, 0]
+    return theta_m.shape[0]
 
 
 class BiasAwareTiltFilter(FilterBase):
@@ -280,7 +299,7 @@ class BiasAwareTiltFilter(FilterBase):
         one, P = np.ones(1), np.empty((1, 4, 4))
         _step(st, self._grp, self._c, 0.0, dt, 0.0, self.g, np.empty(2), np.empty((2, 2)), P[0])
         o = (one, one, np.empty((1, 2)), P, (one, one, one), one)
-        _span(st, self._grp, one, one, one, one, self.g, self.midpoint, 1.0, math.nan, *o)
+        _span(st, self._grp, one, one, one, one, self._c, self.midpoint, 1.0, math.nan, *o)
 
     def _layout(self, gyro_gm, gauss_markov):
         """GM states, the maps T (published <- internal) and the continuous A, Qc."""
@@ -315,9 +334,9 @@ class BiasAwareTiltFilter(FilterBase):
         self._st = np.zeros((N_SLOTS, n, n))
         self._x, self._P, self._aux = self._st[ST_V, 0], self._st[ST_P], self._st[ST_V, 2]
         sensor = self.sensor
-        self._c = np.array(
-            [sensor.g, sensor.sigma_a, sensor.midpoint, sensor.measurement == 'asin']
-        )
+        G, c = 1.0 + np.asarray(m.scale_factor), np.asarray(m.curvature)
+        self._c = np.array([sensor.g, sensor.sigma_a, sensor.midpoint,
+                            sensor.measurement == 'asin', G[0], c[0], G[1], c[1]])  # fmt: skip
         # the GM state of each published one (-1: none), b_g = x[1] + x[gi]
         self._grp = np.array([[r, -1] for r in range(4)], dtype=np.int64)
         for j, (i, _, _) in enumerate(gm):
@@ -422,7 +441,7 @@ class BiasAwareTiltFilter(FilterBase):
         if not (var_y > 0.0 and var_z > 0.0 and math.isfinite(var_y + var_z)):
             raise ValueError(f'var_y, var_z must be finite and > 0, got {var_y!r}, {var_z!r}')
         code, nu0, nu1, s00, s01, s11, nis = _update_step(
-            self._st, self._grp, self.g, float(f_y), float(f_z), float(var_y), float(var_z)
+            self._st, self._grp, self._c, float(f_y), float(f_z), float(var_y), float(var_z)
         )
         S = np.array([[s00, s01], [s01, s11]])
         if code != 1:
@@ -475,7 +494,7 @@ class BiasAwareTiltFilter(FilterBase):
         while k < n:
             self._matrices(float(dt[k]))
             done, code = rerun_span(
-                _span, (self._st, self._grp), u[k:], fy[k:], fz[k:], dt[k:], self.g,
+                _span, (self._st, self._grp), u[k:], fy[k:], fz[k:], dt[k:], self._c,
                 self.midpoint, var, self._cache, out['theta'][k:], out['bias'][k:],
                 out['accel_bias'][k:], out['P_full'][k:], tuple(a[k:] for a in o_p),
                 out['nis'][k:],
@@ -484,6 +503,21 @@ class BiasAwareTiltFilter(FilterBase):
             if code != 1:
                 break
         return k
+
+    def bound(self, theta_m, dt: float, var: float) -> np.ndarray:
+        """The posterior Cramer-Rao bound of the tilt [rad^2] after each of the steps
+        dt [s] to the true midpoint tilts ``theta_m`` [rad], from the present P: this
+        model's Riccati recursion with H at the truth, var [m^2/s^4] on f_y and f_z
+        (docs/estimation.md, "How close to the best").  The state is left as it was."""
+        theta_m = np.ascontiguousarray(theta_m, dtype=float)
+        saved, cache, out = self._st.copy(), self._cache, np.empty(theta_m.shape[0])
+        self._matrices(float(dt))
+        done = _bound_span(self._st, self._grp, self._c, theta_m,
+                           0.5 * dt if self.midpoint else 0.0, float(var), out)  # fmt: skip
+        self._st[:], self._cache = saved, cache
+        if done < len(out):
+            raise np.linalg.LinAlgError(f'bound: the recursion lost P at step {done}')
+        return out
 
     def is_spd(self) -> bool:
         """True if P is positive definite (Cholesky)."""

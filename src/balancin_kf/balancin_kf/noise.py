@@ -37,13 +37,17 @@ class AccelBiasModel:
 
     static: turn-on bias B, 1 sigma [m/s^2]; instability: Gauss-Markov sigma
     [m/s^2] (a random-walk intensity [m/s^2/sqrt(s)] when corr_time = inf);
-    corr_time: tau [s]; random_walk: K [m/s^3/sqrt(Hz)].
+    corr_time: tau [s]; random_walk: K [m/s^3/sqrt(Hz)]; scale_factor: s [1] and
+    curvature: k / range [s^2/m] of the transfer curve f + s f + k (G f)^2 / range the
+    error model applies (known from the catalog, not a bias: bias_kalman.py models it).
     """
 
     static: tuple = (0.0, 0.0)
     instability: tuple = (0.0, 0.0)
     corr_time: tuple = (math.inf, math.inf)
     random_walk: tuple = (0.0, 0.0)
+    scale_factor: tuple = (0.0, 0.0)
+    curvature: tuple = (0.0, 0.0)
 
     def prior_var(self, i: int) -> float:
         """Variance of the bias at turn-on, axis i (0 = y, 1 = z) [m^2/s^4]."""
@@ -100,7 +104,7 @@ class FilterNoise:
         return self.sigma_a / g
 
 
-_ABSENT = {'corr_time': math.inf}  # field missing on a duck-typed profile
+_ABSENT = {'corr_time': math.inf, 'range': math.inf}  # fields missing on a duck-typed profile
 
 
 def _axis_value(errors, name: str, axis: int) -> float:
@@ -178,9 +182,12 @@ def accel_bias_model(accel) -> AccelBiasModel:
     def yz(name):
         return tuple(_axis_value(accel, name, i) for i in (1, 2))
 
+    nl, rng = yz('nonlinearity'), yz('range')
     return AccelBiasModel(
         static=yz('static_bias'),
         instability=yz('bias_instability'),
         corr_time=yz('corr_time'),
         random_walk=yz('random_walk'),
+        scale_factor=yz('scale_factor'),
+        curvature=tuple(k / r if k and math.isfinite(r) else 0.0 for k, r in zip(nl, rng)),
     )

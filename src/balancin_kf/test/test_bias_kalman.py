@@ -1,13 +1,16 @@
 """Bias-aware EKF: equations against a brute-force EKF, observability on a seeded run."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 from scipy.linalg import expm
+from scipy.stats import chi2
 
 from balancin_imu.catalog import load_profile
 from balancin_imu.error_model import ImuErrorModel
+from balancin_kf.batch import estimator_batch
 from balancin_kf.bias_kalman import BiasAwareTiltFilter, initial_covariance
 from balancin_kf.estimator import TiltEstimator
 from balancin_kf.noise import AccelBiasModel, filter_noise
@@ -26,8 +29,9 @@ class BruteEKF:
     State [theta, b_g, b_ay, b_az] plus, with ``gm`` = [(sigma, tau) of the
     gyro, y, z parts], the Gauss-Markov parts m_g, m_ay, m_az: b = s + m."""
 
-    def __init__(self, x0, P0, qc, gm=()):
+    def __init__(self, x0, P0, qc, gm=(), curve=((1.0, 0.0), (1.0, 0.0))):
         n = 4 + len(gm)
+        self.curve = curve  # (G, c) of y and z: a(f) = G f + c (G f)^2
         self.n = n
         self.x, self.P = np.array(x0, float), np.array(P0, float)
         A = np.zeros((n, n))
@@ -56,7 +60,9 @@ class BruteEKF:
     def h(self, x):
         b = self.T @ x
         th_mid = b[0] - 0.5 * self.dt * (self.u - b[1])  # tilt at the interval midpoint
-        return np.array([G * math.sin(th_mid) + b[2], G * math.cos(th_mid) + b[3]])
+        (gy, cy), (gz, cz) = self.curve
+        fy, fz = gy * G * math.sin(th_mid), gz * G * math.cos(th_mid)
+        return np.array([fy + cy * fy**2 + b[2], fz + cz * fz**2 + b[3]])
 
     def update(self, z, Rdiag):
         eps = 1e-7
@@ -96,6 +102,22 @@ def test_random_walk_form_matches_brute_force_ekf():
     f = BiasAwareTiltFilter(SV, SU, MODEL, gauss_markov=False)
     f.initialize(0.1, 0.0, P0)
     ref = BruteEKF([0.1, 0.0, 0.0, 0.0], P0, [SV**2, SU**2, qa, qa])
+    drive(f, ref)
+    np.testing.assert_allclose(f.x, ref.x, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(f.P, ref.P, rtol=1e-5, atol=1e-14)
+
+
+def test_transfer_curve_matches_brute_force_ekf():
+    """Scale factor and nonlinearity (exaggerated a hundredfold) in h: the
+    analytic H of the curve a(f) = G f + c (G f)^2 agrees with central differences."""
+    model = dataclasses.replace(MODEL, scale_factor=(0.01, -0.02), curvature=(2e-3, -3e-3))
+    qa = model.walk_density(0) ** 2
+    hc = np.array([math.cos(0.1), -math.sin(0.1)]) / G
+    P0 = initial_covariance(4.6e-5, 1e-4, model, hc)
+    f = BiasAwareTiltFilter(SV, SU, model, gauss_markov=False)
+    f.initialize(0.1, 0.0, P0)
+    curve = ((1.01, 2e-3), (0.98, -3e-3))
+    ref = BruteEKF([0.1, 0.0, 0.0, 0.0], P0, [SV**2, SU**2, qa, qa], curve=curve)
     drive(f, ref)
     np.testing.assert_allclose(f.x, ref.x, rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(f.P, ref.P, rtol=1e-5, atol=1e-14)
@@ -225,3 +247,40 @@ def test_accel_bias_converges_after_tilt_changes(hold_then_steps):
     assert np.all(np.abs(err) <= 3 * sig), (err, sig)
     assert np.all(sig < 0.2 * prior), sig
     assert abs(r.theta - truth['theta'][-1]) <= 3 * math.sqrt(r.P[0, 0])
+
+
+@pytest.fixture(scope='module')
+def full_profile_runs():
+    """The hold-then-steps trajectory through the full 3DM-GX1 profile (accelerometer
+    nonlinearity 0.2 % FS, 16-bit quantisation, static and GM biases), seeds 0-7:
+    per seed the accelerometer-bias errors over their published sigmas, (K, 2), over
+    t >= 24 s (the first tilt change 4 s behind)."""
+    times = [0.0, 20.0] + [20.0 + 4.0 * k for k in range(1, 11)]
+    values = [0.2, -0.1] + [0.2 if k % 2 else -0.1 for k in range(1, 11)]
+    truth = Simulation(reference=sequence(times, values), theta0=0.2, output_rate=100.0).run(60.0)
+    prof = load_profile('3dm_gx1')
+    keep, out = truth['t'] >= 24.0, []
+    for seed in range(8):
+        model = ImuErrorModel(prof, 0.01, seed=seed)
+        w, f, _, ab = model.generate_with_bias(truth['imu_gyro'], truth['imu_specific_force'])
+        est = TiltEstimator(kind='bias_kalman', noise=filter_noise(prof, 0.01))
+        r = estimator_batch(est, truth['t'], w[:, 0], f[:, 1], f[:, 2])
+        sig = np.sqrt(np.einsum('kii->ki', r['P_full'][:, 2:, 2:]))
+        out.append(((r['accel_bias'] - ab[:, 1:]) / sig)[keep])
+    return out
+
+
+def test_accel_bias_errors_within_their_sigma_on_the_full_profile(full_profile_runs):
+    """On both axes the mean normalised square error is inside the chi2 99.9 % band
+    of N_eff = 8 seeds x 36 s / 26 s independent values (26 s: the correlation time
+    of the bias errors in the demo Monte Carlo), and at most one seed of eight has
+    fewer than 97 % of its samples within +-3 sigma (over 100 demo seeds 3 % do, as
+    does the filter linearised at the truth: P(> 1 of 8) = 2 %).  Without the
+    transfer curve in h, z is off by c g^2 = 3.9e-3 m/s^2, about three sigmas."""
+    z = np.concatenate(full_profile_runs)
+    n_eff = 8 * 36.0 / 26.0
+    lo, hi = chi2.ppf([0.0005, 0.9995], n_eff) / n_eff
+    msq = np.mean(z**2, axis=0)
+    assert np.all((msq >= lo) & (msq <= hi)), (msq, lo, hi)
+    inside = np.array([np.mean(np.abs(r) <= 3.0, axis=0) for r in full_profile_runs])
+    assert np.all(np.sum(inside < 0.97, axis=0) <= 1), inside
