@@ -31,7 +31,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from balancin_analysis import chunk_process
 from balancin_common.jit import jit
 from balancin_imu.catalog import as_axes, load_profile
 from balancin_imu.error_model import ImuErrorModel
@@ -228,26 +227,19 @@ def _sums_result(acc, nees_dof: int, nis_dof: int) -> dict:
 
 
 def overlap_mode(overlap) -> str:
-    """'serial', 'thread' or 'process' for run()'s ``overlap`` (False, True, 'thread',
-    'process'); 'process' falls back to 'thread' where no child can be forked."""
+    """'serial' or 'thread' for run()'s ``overlap`` (False, True, 'serial', 'thread')."""
     if overlap in (False, None, 'serial'):
         return 'serial'
     if overlap in (True, 'thread'):
         return 'thread'
-    if overlap == 'process':
-        return 'process' if chunk_process.available() else 'thread'
-    raise ValueError(f"overlap must be False, True, 'thread' or 'process' (got {overlap!r})")
+    raise ValueError(f"overlap must be False, True, 'serial' or 'thread' (got {overlap!r})")
 
 
-def _drive(produce, consume, account, n_chunks: int, mode: str, chunk: int) -> None:
+def _drive(produce, consume, account, n_chunks: int, mode: str) -> None:
     """Produce and consume every chunk in order.  'thread': chunk i+1 is simulated
-    and corrupted on a second thread while chunk i is filtered; 'process': in a
-    forked child (chunk_process), so the two share no GIL.  Each stage still runs
-    its chunks in order, so results are unchanged."""
-    if mode == 'process' and n_chunks > 1:
-        for item in chunk_process.produced(produce, n_chunks, chunk):
-            consume(*account(item))
-    elif mode == 'thread' and n_chunks > 1:
+    and corrupted on a second thread while chunk i is filtered.  Each stage still
+    runs its chunks in order, so results are unchanged."""
+    if mode == 'thread' and n_chunks > 1:
         with ThreadPoolExecutor(max_workers=1) as pool:
             fut = pool.submit(produce, 0)
             for i in range(n_chunks):
@@ -327,10 +319,9 @@ def run(sc: Scenario, overlap: bool = False, threads: int = 1) -> dict:
     """Run the pipeline; returns metrics per filter, timings per stage [s], counters,
     the Farrenkopf bound and (if trace_every) decimated traces.
 
-    ``overlap``: produce the next chunk on a second thread (True or 'thread') or in a
-    child process ('process'); ``threads`` > 1: run the filters of a chunk on that
-    many threads.  All give the same results bit for bit (each filter and each stage
-    keeps its chunk order).
+    ``overlap``: produce the next chunk on a second thread (True or 'thread');
+    ``threads`` > 1: run the filters of a chunk on that many threads.  All give the
+    same results bit for bit (each filter and each stage keeps its chunk order).
     """
     mode = overlap_mode(overlap)
     profile = load_profile(sc.profile, sc.overrides or None)
@@ -357,7 +348,7 @@ def run(sc: Scenario, overlap: bool = False, threads: int = 1) -> dict:
         return item[:5]
 
     try:
-        _drive(produce, filters.consume, account, len(sizes), mode, sc.chunk)
+        _drive(produce, filters.consume, account, len(sizes), mode)
     finally:
         if filters.pool is not None:
             filters.pool.shutdown()
@@ -381,10 +372,13 @@ def main(argv=None) -> int:
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--matched', action='store_true', help='profile overrides MATCHED')
     ap.add_argument(
-        '--overlap', nargs='?', const='thread', choices=('serial', 'thread', 'process'),
-        default='serial', help='produce the next chunk on a second thread (bare --overlap, '
-        'or --overlap thread) or in a child process (--overlap process)',
-    )  # fmt: skip
+        '--overlap',
+        nargs='?',
+        const='thread',
+        choices=('serial', 'thread'),
+        default='serial',
+        help='produce the next chunk on a second thread',
+    )
     a = ap.parse_args(argv)
     sc = Scenario(
         a.duration, a.rate, a.profile, overrides=MATCHED if a.matched else {}, seed=a.seed

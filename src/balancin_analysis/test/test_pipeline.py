@@ -2,13 +2,10 @@
 -> TiltEstimator.process, sample for sample, across chunk boundaries."""
 
 import math
-import multiprocessing
-import os
 
 import numpy as np
 import pytest
 
-from balancin_analysis import chunk_process
 from balancin_analysis import pipeline as P
 from balancin_imu.catalog import as_axes, load_profile
 from balancin_imu.error_model import ImuErrorModel
@@ -58,9 +55,7 @@ def streaming(sc):
     ],
     ids=['demo', 'matched_offset_disturbed'],
 )
-@pytest.mark.parametrize(
-    'overlap,threads', [(False, 1), (True, 1), (True, 2), ('process', 1), ('process', 2)]
-)
+@pytest.mark.parametrize('overlap,threads', [(False, 1), (True, 1), (True, 2)])
 def test_pipeline_equals_streaming_chain(sc, overlap, threads):
     res = P.run(sc, overlap=overlap, threads=threads)
     s, ref = streaming(sc)
@@ -77,42 +72,9 @@ def test_pipeline_equals_streaming_chain(sc, overlap, threads):
         assert res['filters'][kind]['in3sigma'] == pytest.approx(in3, abs=2.0 / keep.sum())
 
 
-def test_process_overlap_forks_a_producer_and_leaves_nothing_behind(monkeypatch):
-    """'process' really runs the producer in a child, and cleans up after itself."""
-    if not chunk_process.available():
-        pytest.skip('no fork on this platform: process overlap falls back to a thread')
-    pids = set()
-    real = chunk_process.produced
-
-    def spy(produce, n_chunks, chunk):
-        def produce_here(i):
-            pids.add(os.getpid())
-            return produce(i)
-
-        return real(produce_here, n_chunks, chunk)
-
-    monkeypatch.setattr(chunk_process, 'produced', spy)
-    before = set(os.listdir('/dev/shm'))
-    res = P.run(P.Scenario(duration=3.0, rate=100.0, chunk=70, cut=0.5), overlap='process')
-    assert res['filters']['kalman']['samples'] > 0
-    assert not multiprocessing.active_children()
-    assert set(os.listdir('/dev/shm')) <= before  # the shared block is unlinked
-    assert pids == set()  # produce_here ran in the child only, never here
-
-
-def test_process_overlap_reports_a_failing_producer():
-    def produce(i):
-        raise ValueError(f'chunk {i} cannot be produced')
-
-    gen = chunk_process.produced(produce, 3, 10)
-    with pytest.raises(RuntimeError, match='chunk 0 cannot be produced'):
-        next(gen)
-    assert not multiprocessing.active_children()
-
-
 def test_overlap_mode_refuses_an_unknown_value():
-    with pytest.raises(ValueError, match="overlap must be False, True, 'thread' or 'process'"):
-        P.overlap_mode('gpu')
+    with pytest.raises(ValueError, match="overlap must be False, True, 'serial' or 'thread'"):
+        P.overlap_mode('process')
 
 
 def test_nees_of_bias_kalman_equals_the_linear_solve():
