@@ -8,8 +8,9 @@ process pool (default) or a Dask cluster (``--dask local|ADDRESS``), then
 
 Reported per filter (after the convergence cut; M seeds, K samples each):
 
-* RMS tilt error per seed, its mean, std, min and max [deg], and the
-  Farrenkopf steady-state sigma it should approach on a matched model;
+* RMS tilt error per seed, its mean, std, min and max [deg], the Farrenkopf
+  steady-state sigma of the two-state model, and the ratio to the seed's tilt
+  PCRB (bound.py: the best RMS any filter can reach with the full error model);
 * time-averaged NEES (dof n: the kind's estimated states, balancin_kf.kinds)
   against the chi2 95 % band of a
   mean of N_eff independent values, chi2.ppf({0.025, 0.975}, n N_eff) / N_eff.
@@ -40,6 +41,7 @@ import numpy as np
 from balancin_kf.kinds import KINDS
 
 from . import pipeline
+from .bound import scenario_bound
 from .cluster import executor, map_tasks, write_json
 from .consistency import chi2_band, nees_band
 from .pipeline import FILTERS, MATCHED, Scenario, random_walk_biases
@@ -62,6 +64,7 @@ def run_seed(seed: int, scenario: dict) -> dict:
     tr = res.pop('traces')
     res['nees_trace'] = {k: tr[k + '_nees'] for k in res['filters']}
     res['t_trace'] = tr['t']
+    res['bound'] = scenario_bound(Scenario.from_dict(sc))
     res['wall'] = time.perf_counter() - t0
     return res
 
@@ -74,8 +77,10 @@ def summarise(results: list, scenario: dict) -> dict:
         'scenario': scenario,
         'seeds': [r['scenario']['seed'] for r in results],
         'farrenkopf_sigma_deg': results[0]['farrenkopf_sigma'] * DEG,
+        'bound_deg': [r['bound'] * DEG for r in results],
         'filters': {},
     }
+    bound = np.array(out['bound_deg'])
     cut = results[0]['scenario']['cut']
     t = results[0]['t_trace']
     after = t >= cut
@@ -103,6 +108,8 @@ def summarise(results: list, scenario: dict) -> dict:
             rms_min_deg=float(rms.min()),
             rms_max_deg=float(rms.max()),
             rms_over_farrenkopf=float(rms.mean() / out['farrenkopf_sigma_deg']),
+            rms_over_bound=(rms / bound).tolist(),
+            rms_over_bound_mean=float(np.mean(rms / bound)),
             nees_mean=nees,
             nees_dof=dof,
             nees_band=chi2_band(dof * n_eff, n_eff),
@@ -144,6 +151,7 @@ def plot(summary: dict, results: list, out_dir: Path) -> list:
         label = f'{k} (mean {f["rms_mean_deg"]:.3f} deg)'
         ax.plot(summary['seeds'], f['rms_deg'], 'o-', color=KINDS[k].color, label=label)
     ax.axhline(summary['farrenkopf_sigma_deg'], color='k', ls='--', label='Farrenkopf sigma')
+    ax.plot(summary['seeds'], summary['bound_deg'], 'k:', label='tilt PCRB (bound.py)')
     ax.set_xlabel('seed')
     ax.set_ylabel('RMS tilt error [deg]')
     ax.set_yscale('log')
@@ -247,6 +255,13 @@ def main(argv=None) -> int:
     write_json(out / 'montecarlo.json', summary)
     if not a.no_plots:
         plot(summary, results, out)
+    print_summary(summary, a)
+    print(f'wrote {out / "montecarlo.json"}')
+    return 0
+
+
+def print_summary(summary: dict, a) -> None:
+    """The figures of ``summary`` for the parsed options ``a``, a few lines per filter."""
     print(
         f'{a.seeds} seeds x {a.duration:g} s at {a.rate:g} Hz, {a.profile}'
         f'{" (matched)" if a.matched else ""}{" (random-walk biases)" if a.random_walk_bias else ""}'
@@ -254,14 +269,20 @@ def main(argv=None) -> int:
         f'{summary["wall_total_s"]:.1f} s wall on {summary["workers"] or "the"} workers'
         f'{f" of Dask {a.dask}" if a.dask else ""}'
     )
-    print(f'Farrenkopf sigma {summary["farrenkopf_sigma_deg"]:.4f} deg')
+    b = np.array(summary['bound_deg'])
+    print(
+        f'Farrenkopf sigma {summary["farrenkopf_sigma_deg"]:.4f} deg; tilt PCRB (RMS over the '
+        f'window) {b.mean():.4f} deg [{b.min():.4f}, {b.max():.4f}]'
+    )
     for k, f in summary['filters'].items():
         lo, hi = f['nis_band']
         elo, ehi = f['nees_band']
         print(
             f'{k:14s} RMS {f["rms_mean_deg"]:.4f} +- {f["rms_std_deg"]:.4f} deg '
             f'[{f["rms_min_deg"]:.4f}, {f["rms_max_deg"]:.4f}]  within 3 sigma '
-            f'{100 * f["in3sigma"]:.1f} %\n{"":14s} NEES {f["nees_mean"]:.3g} (dof {f["nees_dof"]}, '
+            f'{100 * f["in3sigma"]:.1f} %; RMS / PCRB {f["rms_over_bound_mean"]:.3f} '
+            f'[{min(f["rms_over_bound"]):.3f}, {max(f["rms_over_bound"]):.3f}]\n'
+            f'{"":14s} NEES {f["nees_mean"]:.3g} (dof {f["nees_dof"]}, '
             f'95 % band [{elo:.2f}, {ehi:.2f}] for N_eff {f["nees_n_eff"]:.0f}, tau_int '
             f'{f["nees_tau_int_s"]:.2f} s; ensemble in band '
             f'{100 * f["nees_ensemble_fraction_inside"]:.0f} %)  NIS {f["nis_mean"]:.3f} '
@@ -272,8 +293,6 @@ def main(argv=None) -> int:
         f'{o} on {n}/{a.seeds}' for o, n in summary['filters'][best]['better_than'].items()
     )
     print(f'lowest mean RMS: {best}; better per seed than {wins}')
-    print(f'wrote {out / "montecarlo.json"}')
-    return 0
 
 
 if __name__ == '__main__':
