@@ -89,7 +89,8 @@ $(BENCH_STAMP): bench/requirements.txt $(STAMP)
 	$(VPY) -m pip install --quiet --disable-pip-version-check -r bench/requirements.txt
 	touch $@
 
-# every benchmark, one after the other; figures printed and written to bench/results.json
+# every benchmark (bench/README.md), one after the other: figures to bench/results.json
+# (an output, not committed) and the tables of docs/performance.md printed
 bench: build $(BENCH_STAMP)
 	$(RUN) python bench/run_all.py
 

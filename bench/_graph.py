@@ -459,37 +459,6 @@ def _short(frame: str) -> str:
     return f'{head} ({where.rsplit(":", 1)[0]})' if where else head
 
 
-# a CPU hog (``python -c 'while True: pass'``) that also ends by itself after {limit}
-# wall s, should the script that started it be killed
-_HOG = (
-    'import time\nend = time.monotonic() + {limit}\nwhile True:\n'
-    '    if time.monotonic() > end: break\n'
-)
-
-
-def start_hogs(k: int, limit: float) -> list[subprocess.Popen]:
-    """``k`` CPU hogs, each in its own process group, each ending by itself after
-    ``limit`` wall s at the latest; stop them with :func:`stop_hogs`."""
-    return [
-        subprocess.Popen([sys.executable, '-c', _HOG.format(limit=limit)], start_new_session=True)
-        for _ in range(k)
-    ]
-
-
-def stop_hogs(hogs) -> None:
-    """Kill what :func:`start_hogs` started (SIGKILL to each group, 2 s to reap)."""
-    for h in hogs:
-        kill_group(h, signal.SIGKILL, 2)
-
-
-def udp_counter(name: str) -> int:
-    """A machine-wide UDP counter of /proc/net/snmp (``InDatagrams``, ``RcvbufErrors``,
-    ...); every program of the machine counts in it."""
-    with open('/proc/net/snmp') as f:
-        head, values = [line.split() for line in f if line.startswith('Udp:')][:2]
-    return int(values[head.index(name)])
-
-
 _LOCKS = []
 
 

@@ -7,13 +7,13 @@ compiled kernel (balancin_kf.batch, every validation kept): the course filter
 as a consider filter (kind consider) and plain (kind kalman), the bias-aware EKF, the
 complementary filter; then the metrics.  The JIT compile (or cache load) is
 done by a 1 s warm-up run and quoted separately.  Serial, overlapped (the next
-chunk produced on a second thread), overlapped with the filters on two
-threads, and the next chunk produced in a child process (alone and with two
-filter threads) give the same numbers (tested); all are timed, and the two
-kernel-only filters of the earlier table once more for comparison.
+chunk produced on a second thread) and overlapped with the filters on two
+threads give the same numbers (tested); each is timed, and its wall time over the
+serial one printed: what each overlap mode buys (it needs an idle second core).
+Then the two kernel-only filters once more, and the simulator's batch against its
+one-output-per-call loop.
 
-Run: PYTHONPATH=src/balancin_sim:src/balancin_imu:src/balancin_kf:src/balancin_bringup \
-     python bench/bench_pipeline.py [--duration 3600] [--rate 1000]
+Run: ./env.sh python bench/bench_pipeline.py [--duration 3600] [--rate 1000]
 """
 
 import argparse
@@ -44,8 +44,7 @@ def main(argv=None):
     n = int(round(a.duration * a.rate))
     fig = dict(samples=n, warmup_s=warm, jit=HAVE_JIT)
     runs = [('serial', FILTERS, False, 1), ('overlap', FILTERS, True, 1)]
-    runs += [('threads', FILTERS, True, 2), ('process', FILTERS, 'process', 1)]
-    runs += [('process_threads', FILTERS, 'process', 2), ('linear', LINEAR, False, 1)]
+    runs += [('threads', FILTERS, True, 2), ('linear', LINEAR, False, 1)]
     for key, filters, overlap, threads in runs:
         sc = P.Scenario(duration=a.duration, rate=a.rate, filters=filters)
         t0 = time.perf_counter()
@@ -77,17 +76,20 @@ def main(argv=None):
         f'simulator: advance_to_next_output {stream * 1e6:.1f} us/output (on {m} outputs), Simulation.run '
         f'{bat * 1e6:.3f} us/output (all fields) -> {stream / bat:.0f}x'
     )
-    modes = ('serial', 'overlap', 'threads', 'process', 'process_threads')
-    best = min(fig[k]['total'] for k in modes)
+    fig['overlap_ratio'] = fig['overlap']['total'] / fig['serial']['total']
+    fig['threads_ratio'] = fig['threads']['total'] / fig['serial']['total']
+    print(
+        f'overlap modes against serial: thread producer {fig["overlap_ratio"]:.2f}x, '
+        f'+ two filter threads {fig["threads_ratio"]:.2f}x of the serial wall time'
+    )
     emit(
         'pipeline',
         fig,
-        f'{n} samples sim->IMU->{len(FILTERS)} filters in {best:.2f} s '
-        f'(serial {fig["serial"]["total"]:.2f}, overlap {fig["overlap"]["total"]:.2f}, '
-        f'threads {fig["threads"]["total"]:.2f}, process {fig["process"]["total"]:.2f}, '
-        f'process+threads {fig["process_threads"]["total"]:.2f}; '
+        f'{n} samples sim->IMU->{len(FILTERS)} filters: serial {fig["serial"]["total"]:.2f} s, '
+        f'overlap {fig["overlap"]["total"]:.2f} s (x{fig["overlap_ratio"]:.2f}), '
+        f'threads {fig["threads"]["total"]:.2f} s (x{fig["threads_ratio"]:.2f}); '
         f'IMU {fig["serial"]["imu"]:.2f} s of it; '
-        f'2 linear filters {fig["linear"]["total"]:.2f} s); simulator batch {stream / bat:.0f}x',
+        f'2 linear filters {fig["linear"]["total"]:.2f} s; simulator batch {stream / bat:.0f}x',
     )
 
 

@@ -4,12 +4,14 @@ Publish side (this process, one best-effort reader in another process, so each
 write does its DDS send): build a sensor_msgs/Imu, ``publish(msg)`` of a built
 message, ``serialize_message``, ``publish(bytes)`` of those bytes, and
 ``CdrTemplate.pack`` + ``publish(bytes)`` as the graph's nodes do
-(balancin_common/serialized.py), µs per call.
+(balancin_common/serialized.py), µs per call; ``template_ratio`` = (build +
+publish(msg)) / (pack + publish(bytes)): what the CDR templates buy per message.
 
 Take side (a subscriber process on the EventsExecutor, spun as the nodes spin,
 fed at 2 kHz by a publisher of ready bytes): process CPU per message received
 as an Imu object, as raw bytes, and as a rosgraph_msgs/Clock object (what every
-``use_sim_time`` node pays per /clock).
+``use_sim_time`` node pays per /clock); ``raw_take_ratio`` = object / raw: what
+the raw takes buy.
 
     ./env.sh python bench/bench_publish_take.py [--n 20000]
 """
@@ -119,12 +121,16 @@ def main():
         us, got = sub.communicate(timeout=60)[0].split()
         fig[f'take_{mode}_us'] = float(us)
         print(f'take {mode:5s}: {float(us):7.1f} us of process CPU per message ({got} received)')
+    # what each mechanism buys: a node without CDR templates builds and publishes a message
+    fig['template_ratio'] = (fig['build_imu_us'] + fig['publish_msg_us']) / fig['pack_publish_us']
+    fig['raw_take_ratio'] = fig['take_obj_us'] / fig['take_raw_us']
     emit(
         'publish_take',
         fig,
-        f'publish(msg) {fig["publish_msg_us"]:.1f} vs pack+publish(bytes) '
-        f'{fig["pack_publish_us"]:.1f} us; take Imu {fig["take_obj_us"]:.0f} vs raw '
-        f'{fig["take_raw_us"]:.0f} us, Clock {fig["take_clock_us"]:.0f} us',
+        f'build+publish(msg) {fig["build_imu_us"] + fig["publish_msg_us"]:.1f} vs CDR template '
+        f'pack+publish(bytes) {fig["pack_publish_us"]:.1f} us (x{fig["template_ratio"]:.1f}); '
+        f'take Imu {fig["take_obj_us"]:.0f} vs raw {fig["take_raw_us"]:.0f} us '
+        f'(x{fig["raw_take_ratio"]:.1f}), Clock {fig["take_clock_us"]:.0f} us',
     )
 
 

@@ -1,27 +1,38 @@
-"""Offline figures of the tilt filters on the demo scenario (no ROS, asserts nothing).
+"""The figures of docs/estimation.md: the tilt filters on the demo scenario (no ROS,
+asserts nothing).
 
 simulator core (balancin_sim.simulation) -> error model batch
-(balancin_imu.error_model, one seed per run) -> TiltEstimator of every kind.
+(balancin_imu.error_model, one seed per run) -> TiltEstimator of every registered kind.
 Prints, per filter and over the seeds, after a convergence cut:
 RMS error, error std, mean published sigma, RMS/sigma, std/sigma and the
-fraction of samples within +-3 sigma.
+fraction of samples within +-3 sigma.  ``--observability`` prints instead the
+bias-aware EKF's accelerometer-bias sigma over time on one seed (every tilt change
+shrinks the sigma of the component it makes observable; between changes it stays).
 
-    PYTHONPATH=src/balancin_sim:src/balancin_imu:src/balancin_kf \\
-      .venv/bin/python bench/estimation_figures.py --seeds 0 1 2 3 4
+    ./env.sh python bench/estimation_figures.py [--seeds 0 1 2 3 4] [--data full]
+    ./env.sh python bench/estimation_figures.py --observability [--seeds 0]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 
 from balancin_imu.catalog import load_profile
 from balancin_imu.error_model import ImuErrorModel
 from balancin_kf.estimator import Result, TiltEstimator
+from balancin_kf.kinds import KINDS
 from balancin_kf.noise import filter_noise
 from balancin_sim.simulation import Simulation
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import emit  # noqa: E402
+
+MG = 9.80665e-3  # m/s^2 per mg
 
 NO_ACCEL_BIAS = {'accel.static_bias': 0.0, 'accel.bias_instability': 0.0}
 MATCHED = dict(
@@ -81,15 +92,15 @@ def main(argv=None):
     )
     ap.add_argument('--imu-output', choices=('mean', 'instantaneous'), default='mean')
     ap.add_argument('--imu-offset', type=float, default=0.0)
-    ap.add_argument(
-        '--kinds',
-        nargs='+',
-        default=['kalman', 'kalman_noconsider', 'bias_kalman', 'complementary'],
-    )
+    ap.add_argument('--kinds', nargs='+', default=list(KINDS))
+    ap.add_argument('--observability', action='store_true', help='bias sigma over time')
+    ap.add_argument('--every', type=float, default=2.0, help='--observability print period [s]')
     ap.add_argument(
         '--est-kw', default='', help='extra TiltEstimator kwargs, k=v,k=v (python literals)'
     )
     a = ap.parse_args(argv)
+    if a.observability:
+        return observability(a)
     over = {
         'full': None,
         'no_accel_bias': NO_ACCEL_BIAS,
@@ -113,13 +124,9 @@ def main(argv=None):
         for kind in a.kinds:
             kw = dict(extra)
             kw.setdefault('imu_output', a.imu_output)  # the filter assumes the data's convention
-            name = kind
-            if kind == 'kalman_noconsider':
-                name, kw['consider'] = 'kalman', False
-            if kind in ('kalman', 'bias_kalman') or kind == 'kalman_noconsider':
-                if a.imu_offset:
-                    kw.setdefault('imu_offset', a.imu_offset)
-            est = TiltEstimator(kind=name, noise=noise, **kw)
+            if a.imu_offset:
+                kw.setdefault('imu_offset', a.imu_offset)
+            est = TiltEstimator(kind=kind, noise=noise, **kw)
             out = run_filter(est, t, gyro, force)
             errs[kind].append((out[:, 0] - th)[keep])
             sig[kind].append(out[:, 1][keep])
@@ -138,6 +145,7 @@ def main(argv=None):
         f'{"filter":>18} {"RMS deg":>8} {"RMS/seed":>24} {"std deg":>8} {"sigma":>7} '
         f'{"RMS/sig":>7} {"std/sig":>7} {"in3sig":>7}'
     )
+    rows = {}
     for kind in errs:
         e = np.concatenate(errs[kind])
         s = np.concatenate(sig[kind])
@@ -147,6 +155,7 @@ def main(argv=None):
         std = math.sqrt(np.mean(np.concatenate([x - x.mean() for x in errs[kind]]) ** 2))
         srms = math.sqrt(np.mean(s * s))
         frac = np.mean(np.abs(e) <= 3 * s)
+        rows[kind] = dict(rms_deg=math.degrees(rms), sigma_deg=math.degrees(srms), in3sigma=frac)
         print(
             f'{kind:>18} {math.degrees(rms):8.4f} {" ".join(f"{p:.3f}" for p in per):>24} '
             f'{math.degrees(std):8.4f} {math.degrees(srms):7.4f} {rms / srms:7.3f} '
@@ -161,6 +170,38 @@ def main(argv=None):
                 f' {np.sqrt(np.mean(b[:, 1] ** 2)) * 1e3 / 9.80665:.3f} mg; mean sigma y,z = '
                 f'{np.mean(b[:, 2]) * 1e3 / 9.80665:.3f}, {np.mean(b[:, 3]) * 1e3 / 9.80665:.3f} mg; '
                 f'within 3 sigma {100 * np.mean(np.abs(z) <= 3):.1f}%'
+            )
+    best = min((k for k in rows if k != 'accel_only'), key=lambda k: rows[k]['rms_deg'])
+    emit(
+        'estimation_figures',
+        dict(data=a.data, seeds=a.seeds, rows=rows),
+        f'{a.data} data, seeds {a.seeds}: best RMS {best} {rows[best]["rms_deg"]:.3f} deg, '
+        + ', '.join(f'{k} {v["rms_deg"]:.3f}' for k, v in rows.items() if k != best),
+    )
+
+
+def observability(a):
+    """The bias-aware EKF's accelerometer-bias sigmas and errors every ``a.every`` s."""
+    prof = load_profile(a.profile)
+    truth = simulate(a.duration, 'mean')
+    gyro, force, _, ab = corrupt(truth, prof, a.seeds[0])
+    est = TiltEstimator(kind='bias_kalman', noise=filter_noise(prof, 0.01))
+    step = int(round(a.every * 100))
+    print(f'profile {a.profile} seed {a.seeds[0]}: u = (cos th, -sin th) at the current tilt')
+    print(
+        f'{"t s":>6} {"theta deg":>9} {"sig_by mg":>9} {"sig_bz mg":>9} {"sig_u mg":>8} '
+        f'{"err_by mg":>9} {"err_bz mg":>9} {"sig_th deg":>10} {"err_th deg":>10}'
+    )
+    for k, t in enumerate(truth['t']):
+        r = est.process(t, gyro[k, 0], force[k, 1], force[k, 2])
+        if k % step == step - 1 or k == 0:
+            u = np.array([math.cos(r.theta), -math.sin(r.theta)])
+            pb, e = r.P[2:, 2:], np.array(r.accel_bias) - ab[k, 1:]
+            print(
+                f'{t:6.1f} {math.degrees(truth["theta"][k]):9.2f} {math.sqrt(pb[0, 0]) / MG:9.3f} '
+                f'{math.sqrt(pb[1, 1]) / MG:9.3f} {math.sqrt(u @ pb @ u) / MG:8.3f} '
+                f'{e[0] / MG:9.3f} {e[1] / MG:9.3f} {math.degrees(math.sqrt(r.P[0, 0])):10.4f} '
+                f'{math.degrees(r.theta - truth["theta"][k]):10.4f}'
             )
 
 

@@ -1,7 +1,8 @@
-"""Real-time whole-graph sweep (issue 11 item 4): losses, latency and CPU per IMU rate.
+"""The whole graph in real time: losses, latency and CPU per IMU rate, and what
+``--compose`` buys.
 
     ./env.sh python bench/graph_sweep.py [--rates 100,500,1000,2000,4000] [--duration 60]
-        [--recorder on,off] [--profile balancin_kf@2000] [--lock /tmp/balancin-cpu.lock]
+        [--recorder on,off] [--compose-at 1000] [--profile balancin_kf@2000] [--lock FILE]
 
 For each rate R [Hz] and recorder setting, one ``balancin_launch --rate R
 --duration D --real-time-factor 1 [--record DIR]`` run, every node in its own
@@ -16,6 +17,11 @@ another process (bench/_graph.py, which says how each figure is measured):
 * latency from the truth stamp to the probe's receipt of /imu/data: receipt
   (CLOCK_MONOTONIC) - (the simulator's wall origin + stamp / rtf): p50, p99, max;
 * CPU per node: utime + stime of each process over the simulated interval, % of one core.
+
+``--compose-at R`` (default 1000, 0 = none) adds one run at R without the recorder
+with ``--compose`` (simulator and IMU node in one process) and prints its graph
+CPU and p99 latency against the same run without it.  This is also the delivery
+check: a run is ``zero_loss`` when every message sent was received.
 
 The simulator integrates at its default 1 kHz physics rate, or at the output
 rate above 1 kHz (an output rate must divide the physics rate).
@@ -61,14 +67,14 @@ def cpu_lock(path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def one(rate, duration, record, a, workdir, profile=None):
+def one(rate, duration, record, a, workdir, profile=None, compose=False):
     """One graph run at ``rate``; its figures (see _graph.summarise)."""
     with cpu_lock(a.lock):
         load0 = [round(x, 2) for x in os.getloadavg()]
         args = ['--rate', str(rate), '--drain', str(a.drain)]
         if a.filters:
             args += ['--filters', a.filters]
-        if a.compose:
+        if compose or a.compose:
             args += ['--compose']
         if rate > PHYSICS_RATE:  # the output rate must divide the physics rate
             workdir.mkdir(parents=True, exist_ok=True)
@@ -77,7 +83,7 @@ def one(rate, duration, record, a, workdir, profile=None):
             args += ['--params', str(yaml)]
         res = _graph.run_graph(args, duration, 1.0, workdir, record=record, profile=profile)
     s = _graph.summarise(res, rate, duration, 1.0)
-    s.update(recorder=record, load_start=load0)
+    s.update(recorder=record, load_start=load0, compose=compose or a.compose)
     nodes = {k: v for k, v in s.get('cpu_pct', {}).items() if k != 'launcher'}
     if nodes:  # every node and the probe: what one sample costs the machine
         s['cpu_total_pct'] = round(sum(nodes.values()), 1)
@@ -136,6 +142,14 @@ def main(argv=None):
     ap.add_argument('--profile', action='append', default=[], metavar='NODE@RATE[:S]')
     ap.add_argument('--filters', help="launcher --filters (default: the launcher's, three filters)")
     ap.add_argument('--compose', action='store_true', help='launcher --compose (containers)')
+    ap.add_argument(
+        '--compose-at',
+        type=float,
+        default=1000.0,
+        metavar='RATE',
+        help='one more run at RATE (recorder off) with --compose, against the same run without '
+        '(0: none): what composition buys',
+    )
     ap.add_argument('--native', action='store_true', help='py-spy --native (C/C++ frames too)')
     ap.add_argument('--lock', help='flock file taken around each graph run')
     ap.add_argument('--keep', help='directory for the runs (default: a temporary one)')
@@ -156,6 +170,19 @@ def main(argv=None):
             s = one(r, a.duration, rec, a, root / f'{r:g}_{"rec" if rec else "norec"}')
             runs.append(s)
             print(row(s), flush=True)
+    compose = {}
+    base = next((s for s in runs if s['rate_hz'] == a.compose_at and not s['recorder']), None)
+    if a.compose_at and not a.compose and base and base['rc'] == 0:
+        s = one(a.compose_at, a.duration, False, a, root / f'{a.compose_at:g}_compose', None, True)
+        print(row(s), flush=True)
+        if s['rc'] == 0:
+            compose = compose_figures(base, s)
+            print(
+                f'--compose at {a.compose_at:g} Hz, recorder off: graph CPU '
+                f'{compose["cpu_pct"][1]:.0f} vs {compose["cpu_pct"][0]:.0f} % '
+                f'(x{compose["cpu_ratio"]:.2f}), p99 {compose["p99_ms"][1]:.1f} vs '
+                f'{compose["p99_ms"][0]:.1f} ms (x{compose["p99_ratio"]:.2f})'
+            )
     profiles = []
     for p in a.profile:
         node, _, rest = p.partition('@')
@@ -167,9 +194,29 @@ def main(argv=None):
         print(row(s))
         print_profile(s)
     figures = dict(
-        machine_start=m0, duration_s=a.duration, filters=a.filters, runs=runs, profiles=profiles
+        machine_start=m0,
+        duration_s=a.duration,
+        filters=a.filters,
+        runs=runs,
+        profiles=profiles,
+        compose=compose,
     )
-    emit('graph_sweep', figures, summary_line(runs))
+    line = summary_line(runs)
+    if compose:
+        line += (
+            f'; --compose: graph CPU x{compose["cpu_ratio"]:.2f}, p99 x{compose["p99_ratio"]:.2f}'
+        )
+    emit('graph_sweep', figures, line)
+
+
+def compose_figures(base, comp):
+    """Graph CPU and p99 latency with ``--compose`` (comp) against without (base)."""
+    p99 = [x.get('latency_ms', {}).get('p99', float('nan')) for x in (base, comp)]
+    cpu = (base['cpu_total_pct'], comp['cpu_total_pct'])
+    return dict(
+        rate_hz=comp['rate_hz'], run=comp, cpu_pct=cpu, cpu_ratio=cpu[1] / cpu[0], p99_ms=p99,
+        p99_ratio=p99[1] / p99[0],
+    )  # fmt: skip
 
 
 def summary_line(runs):

@@ -3,7 +3,7 @@
 With rmw_fastrtps 8.4 (Jazzy) such a handler can deadlock its reader for good at
 the first SAMPLE_LOST under load: taking the event locks the rmw event mutex and
 then the DataReader's, while Fast DDS reports the lost sample under the
-DataReader's mutex and then locks the event mutex (docs/dds-delivery.md, "A
+DataReader's mutex and then locks the event mutex (docs/dds-and-executors.md, "A
 deadlock on SAMPLE_LOST").  The nodes count lost input from stamp gaps instead.
 """
 

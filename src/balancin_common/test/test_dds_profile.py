@@ -1,4 +1,4 @@
-"""The shipped Fast DDS profile: the settings docs/dds-delivery.md measured and chose."""
+"""The shipped Fast DDS profile: the settings docs/dds-and-executors.md explains (measured: docs/notes/delivery.md)."""
 
 import xml.etree.ElementTree as ET
 

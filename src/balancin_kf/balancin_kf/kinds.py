@@ -5,7 +5,7 @@ estimator its factory, the node its options and NIS degrees of freedom, the
 launcher its name and topics, the offline pipeline, Monte Carlo, Q/R map and
 report its NEES states and colour.  A new kind is one module that implements
 protocol.TiltFilter, one ``Kind`` line below and its test file
-(docs/kalman-filter.md, "Adding a filter kind").
+(CONTRIBUTING.md, "A new filter").
 
 Names follow one rule (balancin_common.graph): the main filter of a graph is
 node ``balancin_kf`` on the root topics; any other runs as node

@@ -1,6 +1,6 @@
 """Mahony's nonlinear complementary filter reduced to the seesaw tilt (kind "mahony").
 
-Model, gains and the covariance derivation: docs/mahony.md.  Frames as
+Model, gains and the covariance derivation: docs/kalman-filter.md, "Mahony filter".  Frames as
 protocol.py; gyro u = omega + b + eta_omega (sigma_v), b' = eta_u (sigma_u),
 z = theta + v (Var v = R, tilt.py).  One sample (predict, then correct)::
 
