@@ -25,7 +25,8 @@ Reported per filter (after the convergence cut; M seeds, K samples each):
 * time-averaged NIS (dof: the kind's nis_dof) against chi2.ppf(., d Kn) / Kn
   (the innovations of a consistent filter are white);
 * the fraction of samples within +-3 sigma of the published P_thth
-  (99.7 % if consistent and Gaussian).
+  (99.7 % if consistent and Gaussian), and per accelerometer-bias axis for a
+  kind that estimates them (each seed, and the worst).
 """
 
 from __future__ import annotations
@@ -125,6 +126,11 @@ def summarise(results: list, scenario: dict) -> dict:
             in3sigma_min=float(np.min([x['in3sigma'] for x in f])),
             rejected=int(sum(x['rejected'] for x in f)),
         )
+        if 'accel_bias_in3sigma' in f[0]:  # per seed [y, z]; and each axis' worst seed
+            ab = np.array([x['accel_bias_in3sigma'] for x in f])
+            out['filters'][k].update(
+                accel_bias_in3sigma=ab.tolist(), accel_bias_in3sigma_min=ab.min(0).tolist()
+            )
     rms = {k: np.array(f['rms_deg']) for k, f in out['filters'].items()}
     for k, f in out['filters'].items():
         f['better_than'] = {o: int(np.sum(rms[k] < rms[o])) for o in rms if o != k}
@@ -288,6 +294,11 @@ def print_summary(summary: dict, a) -> None:
             f'{100 * f["nees_ensemble_fraction_inside"]:.0f} %)  NIS {f["nis_mean"]:.3f} '
             f'(dof {f["nis_dof"]}, [{lo:.3f}, {hi:.3f}])'
         )
+        if 'accel_bias_in3sigma_min' in f:
+            y, z = (100 * v for v in f['accel_bias_in3sigma_min'])
+            print(
+                f'{"":14s} accelerometer bias within 3 sigma, worst seed: y {y:.1f} %, z {z:.1f} %'
+            )
     best = min(summary['filters'], key=lambda k: summary['filters'][k]['rms_mean_deg'])
     wins = ', '.join(
         f'{o} on {n}/{a.seeds}' for o, n in summary['filters'][best]['better_than'].items()

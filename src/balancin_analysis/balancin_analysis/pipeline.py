@@ -13,11 +13,12 @@ published covariance)::
     RMS      = sqrt(mean e_theta^2)                      [rad]
     NEES     = e^T P^-1 e over the kind's states (Kind.states)
     NIS      = nu^T S^-1 nu on updated samples (Kind.nis_dof)
-    in3sigma = fraction with |e_theta| <= 3 sqrt(P_thth)
+    in3sigma = fraction with |e_theta| <= 3 sqrt(P_thth)  (and per accelerometer-bias
+               axis for a kind that estimates them: accel_bias_in3sigma, y and z)
 
 The true biases are the error model's total additive gyro-x and accelerometer y, z
-biases; scale factor, nonlinearity and quantisation are errors no filter models,
-and the NEES shows them.
+biases; scale factor, nonlinearity and quantisation are not biases (the bias-aware
+filter has the transfer curve in its h, docs/estimation.md sec. 2).
 """
 
 from __future__ import annotations
@@ -260,6 +261,7 @@ class _Filters:
         self.sc = sc
         self.ests = {k: make_estimator(k, noise) for k in sc.filters}
         self.sums = {k: np.zeros(9) for k in sc.filters}
+        self.accel = {k: np.zeros(3) for k in sc.filters if KINDS[k].accel_bias}
         self.arange = as_axes(profile.accel.range) * SATURATION_FRACTION
         self.timing = dict(simulator=0.0, imu=0.0, **{k: 0.0 for k in sc.filters}, metrics=0.0)
         self.traces = {'t': [], 'theta': []}
@@ -298,6 +300,8 @@ class _Filters:
             self.sums[k], r['accepted'], r['updated'], prep[0], self.sc.cut, r['theta'],
             r['p00'], r['nis'], th, nees,
         )  # fmt: skip
+        if k in self.accel:
+            self._accel_sums(k, r, prep[0], ba[:, 1:3])
         if every := self.sc.trace_every:
             self.traces[k].append(r['theta'][::every] - th[::every])
             self.traces[k + '_sigma'].append(np.sqrt(r['p00'][::every]))
@@ -306,13 +310,25 @@ class _Filters:
             self.timing[k] += c1 - c0
             self.timing['metrics'] += time.perf_counter() - c1
 
+    def _accel_sums(self, k, r, t, truth):
+        """Count the samples after the cut and those whose accelerometer-bias error
+        (truth (N, 2), y and z) lies within +-3 sigma of the published P, per axis."""
+        keep = r['accepted'] & (t >= self.sc.cut)
+        e = (r['accel_bias'] - truth)[keep]
+        var = np.einsum('kii->ki', r['P_full'][keep][:, 2:, 2:])
+        self.accel[k] += [len(e), *np.sum(e * e <= 9.0 * var, axis=0)]
+
     def result(self) -> dict:
-        """Metrics and counters per filter."""
-        return {
+        """Metrics and counters per filter (and the accelerometer-bias in3sigma, y
+        and z, of a kind that estimates them)."""
+        out = {
             k: _sums_result(self.sums[k], KINDS[k].nees_dof, KINDS[k].nis_dof)
             | {'counters': dict(est.counters), 'kind': est.kind}
             for k, est in self.ests.items()
         }
+        for k, (n, y, z) in self.accel.items():
+            out[k]['accel_bias_in3sigma'] = [y / max(n, 1.0), z / max(n, 1.0)]
+        return out
 
 
 def run(sc: Scenario, overlap: bool = False, threads: int = 1) -> dict:

@@ -50,6 +50,8 @@ def test_processes_equal_in_process_and_summary_definitions():
             [chi2.ppf(0.025, dof * n_eff) / n_eff, chi2.ppf(0.975, dof * n_eff) / n_eff]
         )
         assert 0.0 <= f['in3sigma'] <= 1.0
+        assert f['rms_over_bound'] == pytest.approx(np.array(f['rms_deg']) / sa['bound_deg'])
+        assert ('accel_bias_in3sigma' in f) == KINDS[k].accel_bias
     assert {k: f['nees_dof'] for k, f in sa['filters'].items()} == {
         k: len(KINDS[k].states) for k in sa['filters']
     }
@@ -75,6 +77,24 @@ def test_matched_model_every_kalman_filter_inside_its_nees_band():
         lo, hi = f['nees_band']
         assert lo < f['nees_mean'] < hi, (name, f['nees_mean'], f['nees_band'])
         assert f['in3sigma'] >= 0.97, name
+
+
+@pytest.mark.slow
+def test_full_profile_bias_aware_filter_consistent_and_at_the_bound():
+    """The estimation-at-the-limit targets that are ensemble statements, seeds 0-19 of
+    the demo (full 3DM-GX1 profile, cut 20 s): the 4-state NEES inside its band and
+    the ensemble NEES in its band >= 90 % of the time; tilt within +-3 sigma >= 97 %;
+    the mean RMS within 10 % of the PCRB (the per-seed RMS spread is 17 %, so the
+    mean of 20 is known to 4 %)."""
+    sc = Scenario(cut=20.0, filters=('bias_kalman',)).to_dict()
+    s = MC.summarise(MC.run_many(range(20), sc, progress=False), sc)
+    f = s['filters']['bias_kalman']
+    lo, hi = f['nees_band']
+    assert lo < f['nees_mean'] < hi, (f['nees_mean'], f['nees_band'])
+    assert f['nees_ensemble_fraction_inside'] >= 0.9
+    assert f['in3sigma'] >= 0.97
+    assert 0.9 <= f['rms_over_bound_mean'] <= 1.1, f['rms_over_bound_mean']
+    assert len(f['accel_bias_in3sigma']) == 20
 
 
 @pytest.mark.parametrize('phi', [0.0, 0.5, 0.9])
