@@ -73,69 +73,62 @@ def run_seed(seed: int, scenario: dict) -> dict:
 def summarise(results: list, scenario: dict) -> dict:
     """Aggregate ``run_seed`` outputs (any order) into the report dict."""
     results = sorted(results, key=lambda r: r['scenario']['seed'])
-    M = len(results)
     out = {
         'scenario': scenario,
         'seeds': [r['scenario']['seed'] for r in results],
         'farrenkopf_sigma_deg': results[0]['farrenkopf_sigma'] * DEG,
         'bound_deg': [r['bound'] * DEG for r in results],
-        'filters': {},
     }
-    bound = np.array(out['bound_deg'])
-    cut = results[0]['scenario']['cut']
-    t = results[0]['t_trace']
-    after = t >= cut
-    for k in results[0]['filters']:
-        f = [r['filters'][k] for r in results]
-        dof = f[0]['nees_dof']
-        rms = np.array([x['rms'] for x in f]) * DEG
-        K = sum(x['samples'] for x in f)
-        Kn = sum(x['nis_samples'] for x in f)
-        nees = sum(x['nees'] * x['samples'] for x in f) / K
-        nis = sum(x['nis'] * x['nis_samples'] for x in f) / max(Kn, 1)
-        tr = np.array([r['nees_trace'][k] for r in results])[:, after]
-        ens = np.nanmean(tr, axis=0)
-        band_ens = chi2_band(dof * M, M)
-        inside = float(np.mean((ens >= band_ens[0]) & (ens <= band_ens[1])))
-        # N_eff does not depend on the decimation of the traces (while it is
-        # finer than tau_int); tau_int in samples of the run is then K / N_eff
-        n_eff = nees_band(tr, dof)['n_eff']
-        tau = K / n_eff
-        nis_dof = f[0].get('nis_dof', 1)
-        out['filters'][k] = dict(
-            rms_deg=rms.tolist(),
-            rms_mean_deg=float(rms.mean()),
-            rms_std_deg=float(rms.std(ddof=1)) if M > 1 else 0.0,
-            rms_min_deg=float(rms.min()),
-            rms_max_deg=float(rms.max()),
-            rms_over_farrenkopf=float(rms.mean() / out['farrenkopf_sigma_deg']),
-            rms_over_bound=(rms / bound).tolist(),
-            rms_over_bound_mean=float(np.mean(rms / bound)),
-            nees_mean=nees,
-            nees_dof=dof,
-            nees_band=chi2_band(dof * n_eff, n_eff),
-            nees_tau_int_s=tau / results[0]['scenario']['rate'],
-            nees_n_eff=n_eff,
-            nees_band_independent=chi2_band(dof * K, K),
-            nees_ensemble_band=band_ens,
-            nees_ensemble_fraction_inside=inside,
-            nis_mean=nis,
-            nis_dof=nis_dof,
-            nis_band=chi2_band(nis_dof * Kn, Kn),
-            in3sigma=float(np.mean([x['in3sigma'] for x in f])),
-            in3sigma_min=float(np.min([x['in3sigma'] for x in f])),
-            rejected=int(sum(x['rejected'] for x in f)),
-        )
-        if 'accel_bias_in3sigma' in f[0]:  # per seed [y, z]; and each axis' worst seed
-            ab = np.array([x['accel_bias_in3sigma'] for x in f])
-            out['filters'][k].update(
-                accel_bias_in3sigma=ab.tolist(), accel_bias_in3sigma_min=ab.min(0).tolist()
-            )
+    out['filters'] = {k: _filter_summary(k, results, out) for k in results[0]['filters']}
     rms = {k: np.array(f['rms_deg']) for k, f in out['filters'].items()}
     for k, f in out['filters'].items():
         f['better_than'] = {o: int(np.sum(rms[k] < rms[o])) for o in rms if o != k}
     out['wall_per_seed_s'] = float(np.mean([r['wall'] for r in results]))
     return out
+
+
+def _filter_summary(k: str, results: list, out: dict) -> dict:
+    """The module docstring's figures of filter ``k`` over the seeds of ``results``
+    (sorted); ``out``: the summary's seed-wide entries (the Farrenkopf sigma, bounds)."""
+    M, f = len(results), [r['filters'][k] for r in results]
+    dof, nis_dof = f[0]['nees_dof'], f[0].get('nis_dof', 1)
+    rms, bound = np.array([x['rms'] for x in f]) * DEG, np.array(out['bound_deg'])
+    K, Kn = sum(x['samples'] for x in f), sum(x['nis_samples'] for x in f)
+    tr = np.array([r['nees_trace'][k] for r in results])[
+        :, results[0]['t_trace'] >= out['scenario']['cut']
+    ]
+    ens, band_ens = np.nanmean(tr, axis=0), chi2_band(dof * M, M)
+    # N_eff does not depend on the decimation of the traces (while it is finer than
+    # tau_int); tau_int in samples of the run is then K / N_eff
+    n_eff = nees_band(tr, dof)['n_eff']
+    row = dict(
+        rms_deg=rms.tolist(),
+        rms_mean_deg=float(rms.mean()),
+        rms_std_deg=float(rms.std(ddof=1)) if M > 1 else 0.0,
+        rms_min_deg=float(rms.min()),
+        rms_max_deg=float(rms.max()),
+        rms_over_farrenkopf=float(rms.mean() / out['farrenkopf_sigma_deg']),
+        rms_over_bound=(rms / bound).tolist(),
+        rms_over_bound_mean=float(np.mean(rms / bound)),
+        nees_mean=sum(x['nees'] * x['samples'] for x in f) / K,
+        nees_dof=dof,
+        nees_band=chi2_band(dof * n_eff, n_eff),
+        nees_tau_int_s=K / n_eff / results[0]['scenario']['rate'],
+        nees_n_eff=n_eff,
+        nees_band_independent=chi2_band(dof * K, K),
+        nees_ensemble_band=band_ens,
+        nees_ensemble_fraction_inside=float(np.mean((ens >= band_ens[0]) & (ens <= band_ens[1]))),
+        nis_mean=sum(x['nis'] * x['nis_samples'] for x in f) / max(Kn, 1),
+        nis_dof=nis_dof,
+        nis_band=chi2_band(nis_dof * Kn, Kn),
+        in3sigma=float(np.mean([x['in3sigma'] for x in f])),
+        in3sigma_min=float(np.min([x['in3sigma'] for x in f])),
+        rejected=int(sum(x['rejected'] for x in f)),
+    )
+    if 'accel_bias_in3sigma' in f[0]:  # per seed [y, z], and each axis' worst seed
+        ab = np.array([x['accel_bias_in3sigma'] for x in f])
+        row.update(accel_bias_in3sigma=ab.tolist(), accel_bias_in3sigma_min=ab.min(0).tolist())
+    return row
 
 
 def run_many(seeds, scenario: dict, workers=None, progress=True, dask=None) -> list:

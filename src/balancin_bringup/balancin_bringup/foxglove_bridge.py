@@ -25,7 +25,7 @@ from balancin_common import graph
 from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter
 from balancin_common.runtime import GraphNode, run_node
-from balancin_common.seqgap import SeqGaps
+from balancin_common.stamps import SeqGaps
 
 NODE_NAME = 'balancin_foxglove'
 DEFAULT_PORT = 8765

@@ -49,7 +49,7 @@ from balancin_common import graph
 from balancin_common.lockstep import LockstepAcker
 from balancin_common.readiness import ReadyReporter
 from balancin_common.runtime import INPUT_QOS, GraphNode, spin_process, start_node
-from balancin_common.seqgap import SeqGaps
+from balancin_common.stamps import SeqGaps
 from balancin_kf.kinds import KINDS
 
 #: the graph contract: relative topic -> type (subscribed before publishers appear)

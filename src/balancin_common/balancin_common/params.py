@@ -11,6 +11,9 @@ Double parameters accept integers (``-p rate:=100``): they are declared with dyn
 typing (rclpy would refuse the integer at start-up) and every integer given for them
 becomes a double before rclpy stores it (a pre-set callback, and once after
 declaring), so ``ros2 param get`` keeps answering "Double value is: 20.0".
+
+A per-axis parameter (``kind='axes'``) takes NaN (not set), a number (every axis)
+or a list of 3 numbers (x, y, z); its value is NaN, a float or a tuple of 3.
 """
 
 from __future__ import annotations
@@ -54,7 +57,8 @@ class Spec:
     ``low``/``high`` bound numbers (and every element of a list); ``low_open`` /
     ``high_open`` make a bound strict (``> 0``).  ``sentinel`` is one more value
     accepted outside that range, meaning "not set, use the default" (e.g. -1).
-    ``choices`` restricts strings.  ``read_only`` parameters can only be set at
+    ``choices`` restricts strings; ``kind`` 'axes' is a per-axis number (module
+    docstring), its range checked by its user.  ``read_only`` parameters can only be set at
     start-up (params file or -p).  The descriptor states exactly what
     :meth:`check` accepts, so ``ros2 param describe`` tells the truth.
     """
@@ -90,6 +94,8 @@ class Spec:
         """The valid values in words, e.g. ``(0, inf)`` or ``-1 (default) or [0, inf)``."""
         if self.choices is not None:
             return 'one of ' + ', '.join(self.choices)
+        if self.value_kind == 'axes':
+            return 'a number or a list of 3 numbers (x, y, z; NaN = not set)'
         if self.low is None and self.high is None and self.value_kind in (bool, str):
             return {bool: 'true or false', str: 'any string'}[self.value_kind]
         text = 'any finite number' if self.low is None and self.high is None else self.range.text()
@@ -106,8 +112,8 @@ class Spec:
         )
         kind = self.value_kind
         bounded = self.low is not None and self.high is not None and self.sentinel is None
-        if kind is float:
-            desc.dynamic_typing = True  # accept 100 as well as 100.0
+        if kind in (float, 'axes'):
+            desc.dynamic_typing = True  # accept 100 as well as 100.0 (or a list)
             if bounded:
                 lo, hi = float(self.low), float(self.high)
                 desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi)]
@@ -144,6 +150,8 @@ class Spec:
                 value = [int(v) for v in value]
             elif kind == 'str_list':
                 value = [str(v) for v in value]
+            elif kind == 'axes':
+                value = _axes(value)
         except (TypeError, ValueError):
             raise ParameterError(
                 f"parameter '{self.name}' must be {self.range_text()}"
@@ -166,6 +174,16 @@ class Spec:
             return
         if not self.range.contains(float(value)):
             raise ValueError
+
+
+def _axes(value):
+    """A per-axis value: NaN, a float or a tuple of 3 floats (TypeError otherwise)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    text = (bool, str, bytes)
+    if isinstance(value, text) or len(value) != 3 or any(isinstance(v, text) for v in value):
+        raise TypeError
+    return tuple(float(v) for v in value)
 
 
 class ParameterTable:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 import signal
 import sys
 import time
@@ -29,7 +28,7 @@ from typing import NoReturn
 import rclpy
 from diagnostic_msgs.msg import KeyValue
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -54,7 +53,7 @@ SENSOR_QOS = QoSProfile(**_RELIABLE, depth=1000, durability=DurabilityPolicy.VOL
 # lock the same two mutexes in opposite orders, and the first SAMPLE_LOST under
 # load can deadlock the reader for good (ros2/rmw_fastrtps#890, fixed upstream
 # in 2026; docs/dds-delivery.md#a-deadlock-on-sample_lost).  Stamp gaps count
-# every lost sample instead (stampgap.py).
+# every lost sample instead (stamps.InputMonitor).
 INPUT_QOS = QoSProfile(**_RELIABLE, depth=5000, durability=DurabilityPolicy.VOLATILE)
 # /clock: a node's time source needs only the latest value, but a recorder needs
 # every sample, so the writer keeps as much history as the data topics (with 10,
@@ -138,23 +137,16 @@ class GraphNode(Node):
                 st.values.append(KeyValue(key=graph.FINAL_REPORT_KEY, value='true'))
         self.pub_diag.publish(arr)
 
-    def count_missing(self, gaps, t_ns: int, stream: str) -> None:
-        """Feed ``gaps`` (a stampgap.StampGaps) the stamp [ns] of a sample of ``stream``;
-        warn (throttled) when it shows samples missing before it."""
-        k = gaps.update(t_ns)
+    def warn_missing(self, monitor, before: int, stream: str) -> None:
+        """Warn (throttled) when ``monitor`` (stamps.InputMonitor) counts more samples of
+        ``stream`` missing than ``before``."""
+        k = monitor.missing - before
         if k:
             self.warn_throttled(
                 'missing',
-                f'{k} {stream} samples missing before t={t_ns * 1e-9:.6f} s '
-                f'(stamp gap at 1/rate); {gaps.missing} so far',
+                f'{k} {stream} samples missing before t={monitor.ref / monitor.unit:.6f} s '
+                f'(stamp gap at 1/rate); {monitor.missing} so far',
             )
-
-    def count_rejected(self, gaps, t_ns: int, window_ns: float, stream: str) -> None:
-        """A sample of ``stream`` received and rejected is not missing: fed to ``gaps``
-        when its stamp [ns] lies on the time line (within ``window_ns`` after the latest;
-        a stray stamp further off opens no hole, stampgap.py)."""
-        if gaps.on_line(t_ns, window_ns):
-            self.count_missing(gaps, t_ns, stream)
 
     def warn_throttled(self, key: str, message: str, period: float = 2.0) -> None:
         """Log ``message`` at most once per ``period`` wall seconds per ``key``."""
@@ -165,13 +157,7 @@ class GraphNode(Node):
 
 
 def make_executor():
-    """The executor every balancin process spins (``BALANCIN_EXECUTOR``, default ``events``).
-
-    ``events``: rclpy's EventsExecutor; ``single``: SingleThreadedExecutor (for
-    comparisons such as bench/repro_delivery.py; it loses more under load).
-    """
-    if os.environ.get('BALANCIN_EXECUTOR', 'events') == 'single':
-        return SingleThreadedExecutor()
+    """The executor every balancin process spins: rclpy's EventsExecutor."""
     return EventsExecutor()
 
 

@@ -19,7 +19,7 @@ counted, warned about (throttled) and dropped: the model does not advance on it,
 the output is the one the same seed gives on the good samples alone.  The model's dt
 is the nominal ``1 / rate``; accepted stamp steps more than 1 % away from it count
 as ``stamp_interval_mismatch``, truth samples missing from the stamps as
-``input_missing`` (stampgap.py).
+``input_missing`` (the InputMonitor of balancin_common/stamps.py).
 
 Every parameter is read-only.  Profile fields are overridden with
 ``<sensor>.<field>`` parameters in SI (``gyro.noise_density``, ``accel.bits``, ...):
@@ -29,14 +29,13 @@ NaN (the default) = keep the profile's value; a number = all three axes; a list 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NoReturn
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
 from sensor_msgs.msg import Imu
 
 from balancin_common import graph
@@ -45,53 +44,40 @@ from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
 from balancin_common.serialized import STAMP, CdrReader, CdrTemplate, fields_of
-from balancin_common.stampgap import StampGaps
-from balancin_common.stampline import BACK, DUPLICATE, GAP, HELD, STEP, StampLine
-from balancin_common.stamps import NS_PER_S, split_ns
+from balancin_common.stamps import (
+    BACK,
+    DUPLICATE,
+    GAP,
+    HELD,
+    NS_PER_S,
+    STEP,
+    InputMonitor,
+    split_ns,
+)
 from balancin_imu import catalog
 from balancin_imu.error_model import STATIC_BIAS_MODES, ErrorOptions, ImuErrorModel
 
 NODE_NAME = graph.IMU_NODE
 TRUTH_TOPIC = graph.GROUND_TRUTH_IMU.name
 DIAG_NAME = 'balancin_imu: error model'
-TERMS = tuple(
-    'white static_bias bias_instability rate_random_walk scale_factor nonlinearity '
-    'misalignment saturation quantisation'.split()
-)
-REJECT_REASONS = ('malformed', 'nonfinite', 'stamp_jump', 'duplicate_stamp', 'nonfinite_output')
-#: confirmed time-line jumps (stampline.py): backwards (the line restarts) or a forward gap
-JUMP_EVENTS = ('time_backwards', 'gap')
+#: the error terms, each switched by ``enable.<term>``: the switches of ErrorOptions
+TERMS = tuple(f.name for f in dataclasses.fields(ErrorOptions) if f.default is True)
+#: dropped samples by reason (HELD counts as 'stamp_jump', DUPLICATE as 'duplicate_stamp')
+REJECT_REASONS = ('malformed', 'nonfinite', HELD, DUPLICATE, 'nonfinite_output')
 AXES = ('x', 'y', 'z')
 #: the largest stamp step between consecutive truth samples [s]: a sample after a held
-#: jump confirms it when this close (stampline.py); a rejected sample counts as received,
-#: not missing, when stamped at most this far after the latest one (stampgap.py)
+#: jump confirms it when this close; a rejected sample counts as received, not missing,
+#: when stamped at most this far after the latest one (stamps.py)
 ON_LINE_WINDOW = 0.25
 #: the largest hole [s] taken as the stream's own (a reader stalled that long, a
 #: sample history overflowed); a stamp further ahead, or any stamp back, is held
-#: until the next sample confirms the jump (stampline.py)
+#: until the next sample confirms the jump (stamps.py)
 MAX_HOLE = 10.0
 #: what is read of a truth sample and written of an output: stamp, rate, specific force
 _SAMPLE_FIELDS = STAMP + fields_of('angular_velocity') + fields_of('linear_acceleration')
 
 _RO = dict(read_only=True)
-
-# fmt: off
-SPECS = [
-    Spec('profile', '3dm_gx1', 'sensor catalog profile (balancin_imu/sensors.yaml)',
-         choices=tuple(catalog.profile_names()), **_RO),
-    Spec('seed', 0, 'seed of every random draw of the error model', '', 0, 2**31 - 1, **_RO),
-    Spec('rate', 100.0, 'sensor sample rate; the model uses dt = 1/rate', 'Hz', 0.0, 1e6, low_open=True, **_RO),
-    Spec('latency', 0.0, 'added to the truth stamp of every output', 's', 0.0, 10.0, **_RO),
-    Spec('frame_id', graph.IMU_FRAME, 'header.frame_id of the outputs', **_RO),
-    Spec('static_bias_mode', 'random_sign', 'how the turn-on bias is drawn', choices=STATIC_BIAS_MODES, **_RO),
-    *READY_SPECS,
-    ACK_SPEC,
-    *(Spec(f'enable.{t}', True, f'apply the {t.replace("_", " ")} error term', **_RO) for t in TERMS),
-]
-# fmt: on
-
-# Override parameters: one per catalog field, declared outside the Spec table
-# because they take NaN (not set), a number or a list of 3.
+#: the profile overrides, one per catalog field: (meaning, gyro unit, accel unit, valid)
 _FIELD_TEXT = {
     'noise_density': ('white-noise density', 'rad/s/sqrt(Hz)', 'm/s^2/sqrt(Hz)', '>= 0'),
     'static_bias': ('turn-on bias magnitude', 'rad/s', 'm/s^2', '>= 0'),
@@ -107,34 +93,31 @@ _FIELD_TEXT = {
 OVERRIDES = tuple(f'{s}.{f}' for s in catalog.SENSORS for f in catalog.FIELDS)
 
 
-def _override_descriptor(key: str) -> ParameterDescriptor:
+def _override(key: str) -> Spec:
+    """The profile override ``<sensor>.<field>``: NaN = the profile's value, a number =
+    all three axes, a list of 3 = x, y, z (checked by catalog.load_profile)."""
     sensor, _, field = key.partition('.')
-    text, gyro_unit, accel_unit, rule = _FIELD_TEXT[field]
+    text, gyro_unit, accel_unit, valid = _FIELD_TEXT[field]
     unit = gyro_unit if sensor == 'gyro' else accel_unit
-    return ParameterDescriptor(
-        description=(
-            f'{sensor} {text} [{unit}] overriding the profile; NaN = profile value, '
-            f'a number = all axes, 3 numbers = x, y, z; valid: {rule}'
-        ),
-        read_only=True,
-        dynamic_typing=True,
-    )
+    desc = f'{sensor} {text} ({valid}) overriding the profile'
+    return Spec(key, math.nan, desc, unit, kind='axes', **_RO)
 
 
-def _override_value(key: str, value):
-    """None (not set) or the override value (float or tuple of 3) for catalog."""
-    if isinstance(value, float) and math.isnan(value):
-        return None
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
-    vals = value if isinstance(value, (bool, str)) else list(value)  # a list: 3 numbers
-    bad = not isinstance(vals, list) or len(vals) != 3
-    if bad or any(isinstance(v, (bool, str, bytes)) for v in vals):
-        raise ParameterError(
-            f"parameter '{key}' must be a number or a list of 3 numbers "
-            f'(NaN = profile value), got {vals!r}'
-        )
-    return tuple(float(v) for v in vals)
+# fmt: off
+SPECS = [
+    Spec('profile', '3dm_gx1', 'sensor catalog profile (balancin_imu/sensors.yaml)',
+         choices=tuple(catalog.profile_names()), **_RO),
+    Spec('seed', 0, 'seed of every random draw of the error model', '', 0, 2**31 - 1, **_RO),
+    Spec('rate', 100.0, 'sensor sample rate; the model uses dt = 1/rate', 'Hz', 0.0, 1e6, low_open=True, **_RO),
+    Spec('latency', 0.0, 'added to the truth stamp of every output', 's', 0.0, 10.0, **_RO),
+    Spec('frame_id', graph.IMU_FRAME, 'header.frame_id of the outputs', **_RO),
+    Spec('static_bias_mode', 'random_sign', 'how the turn-on bias is drawn', choices=STATIC_BIAS_MODES, **_RO),
+    *READY_SPECS,
+    ACK_SPEC,
+    *(Spec(f'enable.{t}', True, f'apply the {t.replace("_", " ")} error term', **_RO) for t in TERMS),
+    *(_override(key) for key in OVERRIDES),
+]
+# fmt: on
 
 
 def _catalog_error(exc: ValueError) -> ParameterError:
@@ -176,19 +159,19 @@ class ImuNode(GraphNode):
 
     def _setup(self) -> None:
         self.params = ParameterTable(self, SPECS)
-        self.overrides = self._declare_overrides()
         v = self.params.values
+        unset = lambda x: isinstance(x, float) and math.isnan(x)
+        self.overrides = {k: v[k] for k in OVERRIDES if not unset(v[k])}  # the ones set
         self.model = build_model(v, self.overrides)
         self._latency_ns = int(round(v['latency'] * 1e9))
-        self._period_ns = 1e9 / v['rate']
-        # the truth's time line [ns]
-        self.line = StampLine(int(ON_LINE_WINDOW * NS_PER_S), int(MAX_HOLE * NS_PER_S))
-        self.jumps = {e: 0 for e in JUMP_EVENTS}
-        self.published = self.received = self.stamp_mismatches = 0
-        self.rejected = {r: 0 for r in REJECT_REASONS}
-        # every truth sample missing from the stamps, whatever lost it; no MESSAGE_LOST
-        # event handler: rmw_fastrtps 8.4 deadlocks on it (runtime.INPUT_QOS)
-        self.gaps = StampGaps(v['rate'])
+        # the truth's time line [ns], every sample missing from its stamps (whatever lost
+        # it: no MESSAGE_LOST event handler, rmw_fastrtps 8.4 deadlocks on it, runtime.py)
+        # and the samples rejected by reason
+        window = (int(ON_LINE_WINDOW * NS_PER_S), int(MAX_HOLE * NS_PER_S))
+        self.monitor = InputMonitor(*window, v['rate'], NS_PER_S, REJECT_REASONS)
+        self.rejected = self.monitor.rejected
+        self.jumps = {BACK: 0, GAP: 0}  # confirmed jumps: 'time_backwards', 'gap'
+        self.published = self.stamp_mismatches = 0
         self._templates(v['frame_id'])
         pub = lambda kind, topic: self.create_publisher(kind, topic.name, SENSOR_QOS)
         self.pub_imu = pub(Imu, graph.IMU_RAW)
@@ -218,67 +201,51 @@ class ImuNode(GraphNode):
             f'{", ".join(t for t in TERMS if not v[f"enable.{t}"]) or "none"}'
         )
 
-    def _declare_overrides(self) -> dict:
-        """Declare every ``<sensor>.<field>`` override; the ones set, by key."""
-        overrides = {}
-        for key in OVERRIDES:
-            try:
-                p = self.declare_parameter(key, math.nan, _override_descriptor(key))
-            except ParameterException as exc:
-                raise ParameterError(
-                    f"parameter '{key}' must be a number or a list of 3 numbers: {exc}"
-                ) from None
-            val = _override_value(key, p.value)
-            if val is not None:
-                overrides[key] = val
-        return overrides
-
     def _templates(self, frame_id: str) -> None:
         """The output messages with their constant fields, and their bytes with the stamp
         and the numbers patched per sample (serialized.py)."""
+        imu, vec = Imu(), Vector3Stamped()
+        imu.header.frame_id = vec.header.frame_id = frame_id
+        imu.orientation.w, imu.orientation_covariance[0] = 0.0, -1.0  # no orientation
         sg, sa = self.model.white_sigma()
-        self._imu = Imu()
-        self._imu.header.frame_id = frame_id
-        self._imu.orientation.w = 0.0
-        self._imu.orientation_covariance[0] = -1.0
-        for i in range(3):
-            self._imu.angular_velocity_covariance[4 * i] = float(sg[i]) ** 2
-            self._imu.linear_acceleration_covariance[4 * i] = float(sa[i]) ** 2
-        self._gbias = Vector3Stamped()
-        self._abias = Vector3Stamped()
-        self._gbias.header.frame_id = self._abias.header.frame_id = frame_id
-        self._imu_cdr = CdrTemplate(self._imu, _SAMPLE_FIELDS)
-        self._bias_cdr = CdrTemplate(self._gbias, STAMP + fields_of('vector'))
+        imu.angular_velocity_covariance[::4] = [float(x) ** 2 for x in sg]
+        imu.linear_acceleration_covariance[::4] = [float(x) ** 2 for x in sa]
+        self._imu_cdr = CdrTemplate(imu, _SAMPLE_FIELDS)
+        self._bias_cdr = CdrTemplate(vec, STAMP + fields_of('vector'))
 
     # -- input ----------------------------------------------------------------
+    @property
+    def received(self) -> int:
+        """Truth samples received, taken or not."""
+        return self.monitor.received
+
     def take(self, data: bytes) -> None:
         """One serialised ground-truth sample, accepted or not; lockstep hears that it
         was taken."""
-        self.received += 1
+        missing = self.monitor.missing
+        self.monitor.receive()
         self._on_truth(data)
+        self.warn_missing(self.monitor, missing, TRUTH_TOPIC)
         if self.acker is not None:
             self.acker.taken(self.received)
 
-    def _reject(self, reason: str, detail: str) -> None:
-        self.rejected[reason] += 1
+    def _reject(self, reason: str, detail: str, t_ns=None) -> None:
+        """Count a dropped sample (stamped ``t_ns``: received, stamps.py) and warn."""
+        self.monitor.reject(reason, t_ns)
+        n = self.rejected[reason]
         self.warn_throttled(
-            reason,
-            f'dropped ground-truth IMU sample ({reason}): {detail}; {self.rejected[reason]} so far',
+            reason, f'dropped ground-truth IMU sample ({reason}): {detail}; {n} so far'
         )
 
     def _on_truth(self, data: bytes) -> None:
         try:
             sec, nsec, wx, wy, wz, fx, fy, fz = self._reader.read(data)[1]
         except RuntimeError as exc:  # rclpy's RMWError: not a sensor_msgs/Imu
-            self._reject('malformed', str(exc))
-            return
+            return self._reject('malformed', str(exc))
         t_ns = sec * NS_PER_S + nsec
         if not _finite(wx, wy, wz, fx, fy, fz):
-            self.count_rejected(self.gaps, t_ns, ON_LINE_WINDOW * NS_PER_S, TRUTH_TOPIC)
-            self._reject(
-                'nonfinite', f'stamp {t_ns * 1e-9:.9f} s has NaN/Inf rate or specific force'
-            )
-            return
+            text = f'stamp {t_ns * 1e-9:.9f} s has NaN/Inf rate or specific force'
+            return self._reject('nonfinite', text, t_ns)
         if not self._on_line(t_ns):
             return
         gm, fm = self.model.step((wx, wy, wz), (fx, fy, fz))
@@ -286,16 +253,15 @@ class ImuNode(GraphNode):
         a0, a1, a2 = fm.tolist()
         if not _finite(g0, g1, g2, a0, a1, a2):
             # only with saturation off and absurd inputs (x^2 overflow); never publish it
-            self._reject('nonfinite_output', f'model output not finite at {t_ns * 1e-9:.9f} s')
-            return
+            return self._reject(
+                'nonfinite_output', f'model output not finite at {t_ns * 1e-9:.9f} s'
+            )
         sec, nsec = split_ns(t_ns + self._latency_ns)
         self.pub_imu.publish(self._imu_cdr.pack(sec, nsec, g0, g1, g2, a0, a1, a2))
         # the truth-bias topics are sent only when someone listens; a subscriber
         # matched later gets them from then on
-        for pub, b in (
-            (self.pub_gbias, self.model.gyro_bias),
-            (self.pub_abias, self.model.accel_bias),
-        ):
+        biases = (self.pub_gbias, self.model.gyro_bias), (self.pub_abias, self.model.accel_bias)
+        for pub, b in biases:
             if pub.get_subscription_count():
                 pub.publish(self._bias_cdr.pack(sec, nsec, *b().tolist()))
                 self.sent[pub.topic_name] += 1
@@ -303,44 +269,31 @@ class ImuNode(GraphNode):
         self.sent[self.pub_imu.topic_name] += 1
 
     def _on_line(self, t_ns: int) -> bool:
-        """Apply the stamp-jump rule (stampline.py); True when the sample is taken.
+        """Apply the time-line rule (stamps.py); True when the sample is taken.
 
-        A duplicate is rejected; a jump (backwards, or more than MAX_HOLE ahead)
-        is held and rejected as ``stamp_jump`` until the next sample confirms it,
-        so one stray stamp leaves the time line alone.  The model
-        keeps dt = 1/rate whatever the stamps say."""
-        line = self.line
-        verdict = line.check(t_ns)
-        if verdict == DUPLICATE:
-            self._reject('duplicate_stamp', f'stamp {t_ns * 1e-9:.9f} s repeated')
+        A duplicate is rejected; a jump (backwards, or more than MAX_HOLE ahead) is held
+        and rejected as ``stamp_jump`` until the next sample confirms it, so one stray
+        stamp leaves the time line alone.  The model keeps dt = 1/rate whatever the
+        stamps say."""
+        m = self.monitor
+        verdict = m.check(t_ns)
+        dt, at = (t_ns - (m.last or 0)) * 1e-9, f'{t_ns * 1e-9:.9f} s'
+        if verdict in (DUPLICATE, HELD):  # rejected as 'duplicate_stamp', 'stamp_jump'
+            held = f'is {dt:+.6f} s from the last; held until the next sample confirms it'
+            self._reject(verdict, f'stamp {at} ' + (held if verdict == HELD else 'repeated'))
             return False
-        if verdict == HELD:
-            self._reject(
-                'stamp_jump',
-                f'stamp {t_ns * 1e-9:.9f} s is {(t_ns - line.last) * 1e-9:+.6f} s from the '
-                'last; held until the next sample confirms the jump',
-            )
-            return False
-        if verdict in (BACK, GAP):
-            event = 'time_backwards' if verdict == BACK else 'gap'
-            self.jumps[event] += 1
-            self.warn_throttled(
-                event,
-                f'ground-truth time line jumped {(t_ns - line.last) * 1e-9:+.6f} s '
-                f'(confirmed at {t_ns * 1e-9:.9f} s); following it',
-                0.0,
-            )
-            self.count_missing(self.gaps, line.released, TRUTH_TOPIC)  # received, not taken
-        elif verdict == STEP and abs((t_ns - line.last) - self._period_ns) > 0.01 * self._period_ns:
+        if verdict in (BACK, GAP):  # counted as 'time_backwards', 'gap'
+            self.jumps[verdict] += 1
+            text = f'ground-truth time line jumped {dt:+.6f} s (confirmed at {at}); following it'
+            self.warn_throttled(verdict, text, 0.0)
+        elif verdict == STEP and abs(t_ns - m.last - m.period) > 0.01 * m.period:
             self.stamp_mismatches += 1
             self.warn_throttled(
                 'stamp_interval',
-                f'stamp interval {(t_ns - line.last) * 1e-9:.6f} s differs from 1/rate = '
-                f'{self._period_ns * 1e-9:.6f} s by more than 1 %; the model keeps dt = 1/rate '
-                f'({self.stamp_mismatches} such intervals)',
+                f'stamp interval {dt:.6f} s differs from 1/rate = {m.period * 1e-9:.6f} s by more '
+                f'than 1 %; the model keeps dt = 1/rate ({self.stamp_mismatches} such intervals)',
             )
-        line.accept(t_ns)
-        self.count_missing(self.gaps, t_ns, TRUTH_TOPIC)  # truth samples missing before it
+        m.accept(t_ns)
         return True
 
     # -- diagnostics ----------------------------------------------------------
@@ -352,7 +305,7 @@ class ImuNode(GraphNode):
         c.update({f'rejected.{r}': n for r, n in self.rejected.items()})
         c['stamp_interval_mismatch'] = self.stamp_mismatches
         c.update(self.jumps)
-        c['input_missing'] = self.gaps.missing
+        c['input_missing'] = self.monitor.missing
         for sensor, counts in zip(catalog.SENSORS, self.model.saturation_counts()):
             for ax, n in zip(AXES, counts):
                 c[f'saturated.{sensor}.{ax}'] = int(n)
@@ -364,7 +317,7 @@ class ImuNode(GraphNode):
         dropped = sum(self.rejected.values())
         saturated = sum(n for k, n in c.items() if k.startswith('saturated.'))
         st = DiagnosticStatus(name=DIAG_NAME, hardware_id=self.params['profile'])
-        missing = self.gaps.missing
+        missing = self.monitor.missing
         problems = [f'{dropped} input samples dropped'] if dropped else []
         problems += [f'{missing} input samples missing (stamp gaps)'] if missing else []
         problems += [f'{saturated} saturated axis-samples'] if saturated else []

@@ -445,7 +445,7 @@ def test_overrides_reach_the_model_and_ints_are_accepted(ros):
 def test_every_parameter_is_read_only(ros):
     node = _imu_node()
     names = [n for n in node.list_parameters([], 0).names if n not in RCLPY_OWN]
-    assert len(names) == len(SPECS) + 20
+    assert len(names) == len(SPECS)  # the 20 <sensor>.<field> overrides among them
     assert all(node.describe_parameter(n).read_only for n in names)
     res = node.set_parameters([Parameter('latency', value=0.5)])
     assert not res[0].successful and node.params['latency'] == 0.0

@@ -14,6 +14,8 @@ The rules (docs/kalman-filter.md, "Estimator conventions"), for a sample at t_k:
    "time_backwards" and a reset (event "reset"); dt > max_gap -> "gap", then
    gap_policy "reset" or "predict" over the whole gap.  A sample back on the old
    line clears the pending jump; ``clock_reset()`` confirms a jump at once.
+   The time line is an InputMonitor (balancin_common/stamps.py): a caller's monitor
+   (the node's) also counts the input samples missing from the stamps.
 6. predict(u = gyro_x of this sample, dt): the gyro sample is the mean rate over
    (t_{k-1}, t_k]; omega = gyro_x(t_k) - b_hat
 7. "saturated" or "low_norm" skip the update; asin "clipped" is counted and used
@@ -32,7 +34,7 @@ from typing import NamedTuple, Optional, Union
 
 import numpy as np
 
-from balancin_common.stampline import BACK, DUPLICATE, HELD, STEP, StampLine
+from balancin_common.stamps import BACK, DUPLICATE, HELD, STEP, InputMonitor
 
 from .kinds import kind as registered
 from .leverarm import remove_lever_arm
@@ -122,6 +124,7 @@ class TiltEstimator:
         imu_output: str = 'mean',
         imu_offset: float = 0.0,
         options: Optional[dict] = None,
+        monitor: Optional[InputMonitor] = None,
     ):
         """Args:
         kind: a name of the filter registry (kinds.KINDS).
@@ -137,6 +140,8 @@ class TiltEstimator:
         imu_output: "mean" or "instantaneous" sample convention.
         imu_offset: IMU distance from the pivot along the bar [m].
         options: the kind's own options (kinds.Option names -> values).
+        monitor: the input's InputMonitor, its line set to max_gap and restarted, its
+            counts kept (a node's, across rebuilds); None: a new one.
         """
         if noise is None:
             raise ValueError('noise (FilterNoise) is required')
@@ -165,7 +170,9 @@ class TiltEstimator:
         self.counters = {reason: 0 for reason in REASONS}
         self.counters.update(accepted=0, updates=0, resets=0)
         # the input's time line and its jump rule (steps 3-5 of the module docstring)
-        self._line = StampLine(self.max_gap)
+        self.line = InputMonitor(self.max_gap) if monitor is None else monitor
+        self.line.set_window(self.max_gap)
+        self.line.reset()
 
     @property
     def measurement(self) -> str:
@@ -185,17 +192,17 @@ class TiltEstimator:
     @property
     def last_stamp(self) -> Optional[float]:
         """Stamp [s] of the last accepted sample (None before the first)."""
-        return self._line.last
+        return self.line.last
 
     @last_stamp.setter
     def last_stamp(self, stamp_s: Optional[float]) -> None:
-        self._line.last = stamp_s
+        self.line.last = stamp_s  # the batch path (batch.py): no missing-sample count
 
     # ----------------------------------------------------------------- public
     def reset(self) -> None:
         """Forget the state (counters are kept)."""
         self.filter.reset()
-        self._line.reset()
+        self.line.reset()
 
     def process(
         self, stamp_s: float, gyro_x: float, f_y: float, f_z: float, saturated: bool = False
@@ -211,8 +218,8 @@ class TiltEstimator:
         try:
             if not self.filter.initialized:
                 return self._initialise(stamp_s, gyro_x, f_y, f_z, saturated, 'init')
-            dt = stamp_s - self._line.last
-            verdict = self._line.check(stamp_s)
+            dt = stamp_s - self.line.last
+            verdict = self.line.check(stamp_s)
             if verdict == STEP:
                 return self._step(stamp_s, dt, gyro_x, f_y, f_z, saturated)
             return self._jump(verdict, stamp_s, dt, gyro_x, f_y, f_z, saturated)
@@ -225,17 +232,11 @@ class TiltEstimator:
     # ---------------------------------------------------------------- helpers
     def _jump(self, verdict, stamp_s, dt, gyro_x, f_y, f_z, saturated):
         """Steps 3-5 of the module docstring: any verdict of the time line but STEP."""
-        if verdict == DUPLICATE:
-            return self._reject(stamp_s, 'duplicate_stamp')
-        if verdict == HELD:
-            return self._reject(
-                stamp_s, 'stamp_jump', f'{dt:+.6g} s from the last sample; held until confirmed'
-            )
-        if verdict == BACK:  # two consecutive samples on the new time line: a real jump
-            self.counters['time_backwards'] += 1
-            return self._restart(stamp_s, gyro_x, f_y, f_z, saturated)
-        self.counters['gap'] += 1
-        if self.gap_policy == 'reset':
+        if verdict == DUPLICATE or verdict == HELD:  # counted as 'duplicate_stamp', 'stamp_jump'
+            held = f'{dt:+.6g} s from the last sample; held until confirmed'
+            return self._reject(stamp_s, verdict, held if verdict == HELD else '')
+        self.counters[verdict] += 1  # 'time_backwards' or 'gap': confirmed by a second sample
+        if verdict == BACK or self.gap_policy == 'reset':
             return self._restart(stamp_s, gyro_x, f_y, f_z, saturated)
         return self._step(stamp_s, dt, gyro_x, f_y, f_z, saturated)
 
@@ -275,7 +276,7 @@ class TiltEstimator:
         P0 = self.P0 if self.P0 is not None else np.diag([meas.R, self._bias_var0])
         self.filter.start(meas, self.bias0, P0)
         self._prev_rate = rate0
-        self._line.last = stamp_s
+        self.line.accept(stamp_s)
         self.counters['accepted'] += 1
         return self._result(stamp_s, gyro_x, 0.0, 0.0, 0.0, False, event, meas.flags)
 
@@ -284,7 +285,7 @@ class TiltEstimator:
             return self._fused_step(stamp_s, dt, gyro_x, f_y, f_z)
         f = self.filter
         f.predict(gyro_x, dt)
-        self._line.last = stamp_s
+        self.line.accept(stamp_s)
         self.counters['accepted'] += 1
         rate = f.rate_estimate(gyro_x)
         prev, self._prev_rate = self._prev_rate, rate
@@ -310,7 +311,7 @@ class TiltEstimator:
         """``_step`` with predict, tilt and correct in the filter's one call (the
         same steps, counted in the same order)."""
         flags, err, nu, S, nis, theta, bias, P, ab = self._fused(gyro_x, dt, f_y, f_z)
-        self._line.last = stamp_s
+        self.line.accept(stamp_s)
         counters = self.counters
         counters['accepted'] += 1
         updated, event = True, 'update'
@@ -351,4 +352,5 @@ class TiltEstimator:
 
     def _reject(self, stamp_s, reason, detail=''):
         self.counters[reason] += 1
+        self.line.refuse(stamp_s)  # received, not missing (stamps.py)
         return Rejection(stamp=stamp_s, reason=reason, detail=detail)

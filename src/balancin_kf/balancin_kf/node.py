@@ -14,14 +14,13 @@ rest passed through), ``balancin/estimate`` (JointState: theta_hat, omega_hat),
 ``imu/gyro_bias`` (x = b_hat), ``imu/accel_bias`` (y, z, only a kind with
 Kind.accel_bias) and ``/diagnostics`` at 1 Hz (wall).  Bad input is counted by
 reason and never gives a non-finite output; input samples missing from the
-stamps count as ``input_missing`` (stampgap.py).
+stamps count as ``input_missing``: the node's InputMonitor (balancin_common/stamps.py)
+is the estimator's time line; the figures come from diagnostics.py.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import time
 from typing import NoReturn
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -29,10 +28,6 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
-
-# at import, not inside the 1 Hz diagnostics callback: a first ``import
-# scipy.stats`` there takes seconds and would stall the subscription
-from scipy.stats import chi2
 from sensor_msgs.msg import Imu, JointState
 
 from balancin_common import graph
@@ -42,38 +37,30 @@ from balancin_common.params import ParameterError, ParameterTable, Spec
 from balancin_common.readiness import READY_SPECS, ReadyReporter, wanted_outputs
 from balancin_common.runtime import INPUT_QOS, SENSOR_QOS, GraphNode, run_node
 from balancin_common.serialized import STAMP, CdrReader, CdrTemplate, TemplateCache, fields_of
-from balancin_common.stampgap import StampGaps
-from balancin_common.stamps import NS_PER_S, to_ns
-from balancin_imu.catalog import as_axes, load_profile, profile_names
-from balancin_kf.estimator import (
-    REASONS,
-    SATURATION_FRACTION,
-    Rejection,
-    TiltEstimator,
-    bias_prior_std,
-)
+from balancin_common.stamps import InputMonitor, to_ns
+from balancin_imu.catalog import as_axes, profile_names
+from balancin_kf.config import UNSET, build_estimator, cross_check
+from balancin_kf.diagnostics import FilterReport
+from balancin_kf.estimator import SATURATION_FRACTION, Rejection
 from balancin_kf.kinds import KINDS
-from balancin_kf.noise import FilterNoise, filter_noise
 
 JOINT = graph.JOINT
-#: "use the profile / the estimator's default" for the optional overrides
-UNSET = -1.0
 #: orientation variance of the axes the filter does not estimate (pitch, yaw) [rad^2]
 UNOBSERVED_VARIANCE = 1.0e6
-#: probability mass outside the NIS acceptance band (two-sided)
-NIS_ALPHA = 1e-3
+#: input samples refused by the node itself, before the estimator
+NODE_REASONS = ('malformed', 'nonfinite')
 DIAG_PERIOD = 1.0  # s, steady clock
 STALE_CHECK = 0.1  # s, steady clock
 
+_RATE = fields_of('angular_velocity') + ('angular_velocity_covariance',)
+_ACCEL = fields_of('linear_acceleration') + ('linear_acceleration_covariance',)
 #: what the node reads of each imu/data_raw message, in this order: the raw bytes
 #: are taken and only these numbers unpacked (serialized.CdrReader), cheaper than
 #: rclpy building the Python message (docs/performance.md)
-INPUT_FIELDS = (
-    STAMP
-    + fields_of('angular_velocity')
-    + ('angular_velocity_covariance',)
-    + fields_of('linear_acceleration')
-    + ('linear_acceleration_covariance',)
+INPUT_FIELDS = STAMP + _RATE + _ACCEL
+#: every numeric field of sensor_msgs/Imu, in serialised order
+IMU_NUMBERS = (
+    STAMP + fields_of('orientation', 'xyzw') + ('orientation_covariance',) + _RATE + _ACCEL
 )
 
 _PROFILES = tuple(profile_names())
@@ -117,83 +104,10 @@ SPECS = [
 # fmt: on
 
 
-def kind_options(v: dict, kind: str) -> dict:
-    """The options of filter ``kind`` from the parameter values, by option name."""
-    return {o.name: v[f'{kind}.{o.name}'] for o in KINDS[kind].options}
-
-
-def build_estimator(v: dict) -> tuple[TiltEstimator, FilterNoise, object]:
-    """(estimator, noise, profile) from validated parameter values (raises ValueError)."""
-    profile = load_profile(v['profile'])
-    # an overridden sigma_a also sets the equivalent walk of the gyro bias (noise.py)
-    base = filter_noise(
-        profile, 1.0 / v['rate'], sigma_a=None if v['sigma_a'] == UNSET else v['sigma_a']
-    )
-    noise = dataclasses.replace(
-        base,
-        sigma_v=base.sigma_v if v['sigma_v'] == UNSET else v['sigma_v'],
-        sigma_u=base.sigma_u if v['sigma_u'] == UNSET else v['sigma_u'],
-    )
-    if v['sigma_u'] != UNSET:  # the user's walk replaces the catalog's Gauss-Markov model
-        noise = dataclasses.replace(noise, gyro_gm=(0.0, math.inf))
-    if not noise.sigma_a > 0.0:
-        raise ValueError(
-            f'sigma_a must be > 0 (profile {v["profile"]!r} gives {noise.sigma_a!r}): '
-            'a noiseless accelerometer makes R = 0'
-        )
-    P0 = None
-    if v['P0_theta'] != UNSET or v['P0_bias'] != UNSET:
-        s_th = noise.sigma_theta_level(v['gravity']) if v['P0_theta'] == UNSET else v['P0_theta']
-        s_b = bias_prior_std(noise) if v['P0_bias'] == UNSET else v['P0_bias']
-        P0 = [[s_th * s_th, 0.0], [0.0, s_b * s_b]]
-    est = TiltEstimator(
-        kind=v['filter_type'],
-        noise=noise,
-        measurement=v['measurement'],
-        max_gap=v['max_gap'],
-        gap_policy=v['gap_policy'],
-        P0=P0,
-        bias0=v['bias0'],
-        g=v['gravity'],
-        q_form=v['q_form'],
-        imu_output=v['imu_output'],
-        imu_offset=v['imu_offset'],
-        options=kind_options(v, v['filter_type']),
-    )
-    return est, noise, profile
-
-
-def cross_check(v: dict) -> str | None:
-    """Combinations the single ranges cannot express."""
-    try:
-        build_estimator(v)
-    except ValueError as exc:
-        return f'invalid filter configuration: {exc}'
-    return None
-
-
-def nis_band(n: int, alpha: float = NIS_ALPHA, dof: int = 1) -> tuple[float, float]:
-    """Two-sided (1 - alpha) band of the mean of n chi2(dof) NIS values (expected dof)."""
-    m = n * dof
-    return (float(chi2.ppf(alpha / 2.0, m)) / n, float(chi2.ppf(1.0 - alpha / 2.0, m)) / n)
-
-
 def quaternion_x(theta: float) -> tuple[float, float, float, float]:
     """(x, y, z, w) of a rotation by theta [rad] about x."""
     h = 0.5 * theta
     return math.sin(h), 0.0, 0.0, math.cos(h)
-
-
-#: every numeric field of sensor_msgs/Imu, in serialised order
-IMU_NUMBERS = (
-    STAMP
-    + fields_of('orientation', ('x', 'y', 'z', 'w'))
-    + ('orientation_covariance',)
-    + fields_of('angular_velocity')
-    + ('angular_velocity_covariance',)
-    + fields_of('linear_acceleration')
-    + ('linear_acceleration_covariance',)
-)
 
 
 def output_templates(frame_id: str) -> tuple:
@@ -210,15 +124,15 @@ class KalmanFilterNode(GraphNode):
     def __init__(self, name: str = graph.KF_NODE, **kwargs):
         super().__init__(name, **kwargs)
         self.params = ParameterTable(self, SPECS, cross_check, self._on_change)
+        v = self.params.values
+        # the input: time line (the estimator's), missing samples, rejects, staleness
+        self.monitor = InputMonitor(v['max_gap'], reasons=NODE_REASONS)
         self._build()
-        self.node_counts = {'nonfinite': 0, 'saturated_gyro': 0, 'malformed': 0}
-        self.received = 0
-        self.published = 0
-        self._win = self._window_start()
-        self.last_result = None
+        self.saturated_gyro = self.published = 0
+        self.report = FilterReport(self.est.spec.nis_dof, self.counts())
         self._advertise()
-        # every sample missing from the input's stamps is counted (self.gaps, input_missing);
-        # no MESSAGE_LOST event handler: rmw_fastrtps 8.4 deadlocks on it (runtime.INPUT_QOS)
+        # every sample missing from the input's stamps is counted (input_missing); no
+        # MESSAGE_LOST event handler: rmw_fastrtps 8.4 deadlocks on it (runtime.INPUT_QOS)
         self._reader = CdrReader(Imu, INPUT_FIELDS)
         self.sub = self.create_subscription(
             Imu, graph.IMU_RAW.name, self.guarded(self.take), INPUT_QOS, raw=True
@@ -226,22 +140,13 @@ class KalmanFilterNode(GraphNode):
         # /clock going backwards (a looping bag, a restarted simulator) confirms a time
         # jump at once; a stray input stamp alone does not (estimator.py)
         self._last_clock_ns = None
-        self.clock_sub = self.create_subscription(
-            ClockMsg,
-            graph.CLOCK.name,
-            self.guarded(self._on_clock),
-            QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT),
-        )
+        clock_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        on_clock = self.guarded(self._on_clock)
+        self.clock_sub = self.create_subscription(ClockMsg, graph.CLOCK.name, on_clock, clock_qos)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.diag_timer = self.create_timer(
-            DIAG_PERIOD, self.guarded(self.publish_diagnostics), clock=steady
-        )
-        self._last_input: float | None = None  # monotonic s of the last input sample
-        self.stale = False
-        self.stale_timer = self.create_timer(
-            STALE_CHECK, self.guarded(self._check_stale), clock=steady
-        )
-        v = self.params.values
+        timer = lambda period, fn: self.create_timer(period, self.guarded(fn), clock=steady)
+        self.diag_timer = timer(DIAG_PERIOD, self.publish_diagnostics)
+        self.stale_timer = timer(STALE_CHECK, self._check_stale)
         try:
             outputs = wanted_outputs(self, self.outputs, v['wait_for_readers'])
         except ValueError as exc:
@@ -256,30 +161,25 @@ class KalmanFilterNode(GraphNode):
 
     def _advertise(self) -> None:
         """The output publishers and their CDR templates."""
-        self.pub_imu = self.create_publisher(Imu, graph.IMU_FILTERED.name, SENSOR_QOS)
-        self.pub_est = self.create_publisher(JointState, graph.ESTIMATE.name, SENSOR_QOS)
-        self.pub_bias = self.create_publisher(Vector3Stamped, graph.GYRO_BIAS.name, SENSOR_QOS)
+        pub = lambda kind, topic: self.create_publisher(kind, topic.name, SENSOR_QOS)
+        self.pub_imu, self.pub_est = pub(Imu, graph.IMU_FILTERED), pub(JointState, graph.ESTIMATE)
+        self.pub_bias = pub(Vector3Stamped, graph.GYRO_BIAS)
         self.outputs = [self.pub_imu, self.pub_est, self.pub_bias]
         # imu/accel_bias is advertised only by a kind that estimates the biases
-        self.pub_abias = None
-        if KINDS[self.params['filter_type']].accel_bias:
-            self.pub_abias = self.create_publisher(
-                Vector3Stamped, graph.ACCEL_BIAS.name, SENSOR_QOS
-            )
-            self.outputs.append(self.pub_abias)
+        self.pub_abias = pub(Vector3Stamped, graph.ACCEL_BIAS) if self.est.spec.accel_bias else None
+        self.outputs += [self.pub_abias] if self.pub_abias is not None else []
         self._cdr = TemplateCache(output_templates)  # frame_id -> (Imu, Vector3Stamped)
         self._est_cdr = CdrTemplate(
             JointState(name=[JOINT], position=[0.0], velocity=[0.0]),
             STAMP + ('position', 'velocity'),
         )
-        self.pub_diag = self.create_publisher(
-            DiagnosticArray, graph.DIAGNOSTICS.name, QoSProfile(depth=10)
-        )
+        self.pub_diag = self.create_publisher(DiagnosticArray, graph.DIAGNOSTICS.name, 10)
 
     # -- configuration ------------------------------------------------------
     def _build(self) -> None:
         old = getattr(self, 'est', None)
-        self.est, self.noise, profile = build_estimator(self.params.values)
+        self.monitor.set_rate(self.params['rate'])  # input samples missing at 1/rate
+        self.est, self.noise, profile = build_estimator(self.params.values, self.monitor)
         if old is not None:  # counters survive a reconfiguration
             self.est.counters.update(old.counters)
         self.gyro_range = float(as_axes(profile.gyro.range)[0]) * SATURATION_FRACTION
@@ -288,13 +188,6 @@ class KalmanFilterNode(GraphNode):
         self.accel_range_z = float(arange[2]) * SATURATION_FRACTION
         # angular-rate variance of one sample when the input gives none [rad^2/s^2]
         self.model_rate_var = self.noise.sigma_v**2 * self.params['rate']
-        # input samples missing from the stream at 1/rate; the count survives a rebuild
-        if getattr(self, 'gaps', None) is None:
-            self.gaps = StampGaps(self.params['rate'])
-            self._held_ns = None  # stamp of a sample held as a possible jump [ns]
-        else:
-            self.gaps.set_rate(self.params['rate'])
-        self._on_line_ns = self.est.max_gap * NS_PER_S  # the estimator's time line [ns]
 
     def _on_change(self, names: set) -> None:
         # Every accepted change rebuilds the estimator: the filter restarts on
@@ -305,46 +198,37 @@ class KalmanFilterNode(GraphNode):
     # -- data path ----------------------------------------------------------
     def take(self, data: bytes) -> None:
         """One serialised input sample, accepted or not; lockstep hears that it was taken."""
+        missing = self.monitor.missing
         self._on_imu(data)
+        self.warn_missing(self.monitor, missing, graph.IMU_RAW.name)
         if self.acker is not None:
-            self.acker.taken(self.received)
+            self.acker.taken(self.monitor.received)
 
     def _on_clock(self, msg: ClockMsg) -> None:
         t_ns = to_ns(msg.clock)
         last, self._last_clock_ns = self._last_clock_ns, t_ns
         if last is not None and t_ns < last:
             self.est.clock_reset()
-            self.get_logger().info(
-                f'{graph.CLOCK.name} went back {(last - t_ns) * 1e-9:.3f} s: filter restarted'
-            )
-
-    def _input_age(self) -> float:
-        """Wall seconds since the last input sample (inf before the first)."""
-        return math.inf if self._last_input is None else time.monotonic() - self._last_input
+            back = (last - t_ns) * 1e-9
+            self.get_logger().info(f'{graph.CLOCK.name} went back {back:.3f} s: filter restarted')
 
     def _check_stale(self) -> None:
         """Report the moment input stops (after stale_after wall s) or comes back."""
-        stale = self._last_input is not None and self._input_age() > self.params['stale_after']
-        if stale != self.stale:
-            self.stale = stale
-            if stale:
-                self.warn_throttled(
-                    'stale',
-                    f'no {graph.IMU_RAW.name} for {self._input_age():.2f} s: input stale',
-                    0.0,
-                )
-            else:
-                self.get_logger().info(f'{graph.IMU_RAW.name} back: input no longer stale')
-            self.publish_diagnostics()
+        m, topic = self.monitor, graph.IMU_RAW.name
+        if not m.update_stale(self.params['stale_after']):
+            return
+        if m.stale:
+            self.warn_throttled('stale', f'no {topic} for {m.age():.2f} s: input stale', 0.0)
+        else:
+            self.get_logger().info(f'{topic} back: input no longer stale')
+        self.publish_diagnostics()
 
     def _on_imu(self, data: bytes) -> None:
-        self._last_input = time.monotonic()
-        self.received += 1
-        self._win['received'] += 1
+        self.monitor.receive()
         try:
             frame, v = self._reader.read(data)
         except RuntimeError as exc:  # rclpy's RMWError: not a sensor_msgs/Imu
-            self.node_counts['malformed'] += 1
+            self.monitor.reject('malformed')
             self.warn_throttled('malformed', f'malformed {graph.IMU_RAW.name} message: {exc}')
             return
         # INPUT_FIELDS: stamp, rate x y z, its covariance (9), accel x y z, its covariance (9)
@@ -352,71 +236,30 @@ class KalmanFilterNode(GraphNode):
         rate_cov, accel = v[5:14], v[14:26]  # accel: x, y, z and the covariance
         ax, fy, fz = accel[:3]
         t = sec + 1e-9 * nsec
-        t_ns = sec * NS_PER_S + nsec
         # Fields the filter does not use still reach the output: refuse them too
         # (rate y, z, the covariances and accel x; the estimator checks its own three).
         isf = math.isfinite
         if not (isf(wy) and isf(wz) and isf(ax) and all(map(isf, rate_cov + accel[3:]))):
-            self.node_counts['nonfinite'] += 1
-            self.warn_throttled(
-                'nonfinite', f'non-finite value in an IMU message at t={t:.6f} s: dropped'
-            )
-            self._count_rejected(t_ns)
-            return
+            self.monitor.reject('nonfinite', t)
+            return self._warn('nonfinite', 'non-finite value in an IMU message: dropped', t)
         if abs(gx) >= self.gyro_range:
             # clipped rate: the prediction uses it (lower bound of the truth); the
             # accelerometer updates pull the tilt back once it is in range again
-            self.node_counts['saturated_gyro'] += 1
-            self.warn_throttled(
-                'saturated_gyro', f'gyro x saturated ({gx:.4g} rad/s) at t={t:.6f} s'
-            )
+            self.saturated_gyro += 1
+            self._warn('saturated_gyro', f'gyro x saturated ({gx:.4g} rad/s)', t)
         sat = abs(fy) >= self.accel_range_y or abs(fz) >= self.accel_range_z
         r = self.est.process(t, gx, fy, fz, sat)
-        self._count_stamp(t_ns, r)
         if isinstance(r, Rejection):
-            self.warn_throttled(
-                r.reason,
-                f'IMU sample rejected ({r.reason}) at t={t:.6f} s'
-                + (f': {r.detail}' if r.detail else ''),
-            )
-            return
+            return self._warn(r.reason, f'IMU sample rejected ({r.reason}) {r.detail}', t)
         if r.event == 'reset':
-            self.warn_throttled(
-                'reset', f'filter reset at t={t:.6f} s (time jump backwards or gap)'
-            )
+            self._warn('reset', 'filter reset (time jump backwards or gap)', t)
         elif sat:
-            self.warn_throttled(
-                'saturated', f'accelerometer saturated at t={t:.6f} s: update skipped'
-            )
-        if r.updated:
-            self._win['nis_sum'] += r.nis
-            self._win['nis_n'] += 1
-        self.last_result = r
+            self._warn('saturated', 'accelerometer saturated: update skipped', t)
+        self.report.add(r)
         self._publish(frame, (sec, nsec), (wy, wz), rate_cov, accel, r)
 
-    def _count_stamp(self, t_ns: int, r) -> None:
-        """Feed the missing-sample count, in step with the estimator's outlier rule: a
-        stamp held as a possible jump (``stamp_jump``) is fed only once the next sample
-        confirms it, so an isolated stray stamp opens no hole; another rejected sample
-        only when its stamp lies on the time line (stampgap.py)."""
-        if isinstance(r, Rejection):
-            if r.reason == 'stamp_jump':
-                self._held_ns = t_ns
-            else:
-                self._count_rejected(t_ns)
-            return
-        held, self._held_ns = self._held_ns, None
-        if held is not None and 0 < t_ns - held <= self._on_line_ns:
-            self._count_missing(held)  # the jump was real: the held sample is on the stream
-        self._count_missing(t_ns)
-
-    def _count_rejected(self, t_ns: int) -> None:
-        """A sample received and rejected is not missing (GraphNode.count_rejected)."""
-        self.count_rejected(self.gaps, t_ns, self._on_line_ns, graph.IMU_RAW.name)
-
-    def _count_missing(self, t_ns: int) -> None:
-        """Input samples missing before this one (stamp gap at 1/rate, stampgap.py)."""
-        self.count_missing(self.gaps, t_ns, graph.IMU_RAW.name)
+    def _warn(self, key: str, text: str, t: float) -> None:
+        self.warn_throttled(key, f'{text} (t={t:.6f} s)')
 
     def _publish(self, frame: str, stamp, rate_yz, rate_cov, accel, r) -> None:
         """/imu/data, the estimate and the bias topics, as CDR bytes patched from
@@ -445,91 +288,35 @@ class KalmanFilterNode(GraphNode):
     # -- diagnostics --------------------------------------------------------
     def counts(self) -> dict:
         """Every counter by reason: the estimator's plus the node's own."""
-        c = dict(self.est.counters)
-        c['nonfinite'] += self.node_counts['nonfinite']
-        c['saturated_gyro'] = self.node_counts['saturated_gyro']
-        c['malformed'] = self.node_counts['malformed']
+        c, own = dict(self.est.counters), self.monitor.rejected
+        c['nonfinite'] += own['nonfinite']
+        c.update(malformed=own['malformed'], saturated_gyro=self.saturated_gyro)
         return c
-
-    def _window_start(self) -> dict:
-        return {
-            't0': time.monotonic(),
-            'received': 0,
-            'missing': self.gaps.missing,
-            'nis_sum': 0.0,
-            'nis_n': 0,
-            'counts': self.counts(),
-        }
-
-    def _problems(self, win: dict, counts: dict, nis: str | None) -> list:
-        """What went wrong in the window ``win``: the NIS outside its band (``nis``, the
-        text, or None), rejected or flagged inputs, missing input, stale input."""
-        problems = [nis] if nis else []
-        delta = {k: counts[k] - win['counts'].get(k, 0) for k in counts}
-        bad = {k: d for k, d in delta.items() if d and k not in ('accepted', 'updates')}
-        if bad:
-            problems.append(
-                'inputs rejected/flagged: ' + ', '.join(f'{k} {d}' for k, d in sorted(bad.items()))
-            )
-        missing = self.gaps.missing - win['missing']
-        if missing:
-            problems.append(f'{missing} input samples missing (stamp gaps at 1/rate)')
-        if self.stale:
-            problems.append(
-                f'stale input: no {graph.IMU_RAW.name} for {self._input_age():.2f} s (wall)'
-            )
-        return problems
 
     def diagnostic_status(self) -> DiagnosticStatus:
         """Status of the window since the previous report; starts a new window."""
-        win, now = self._win, time.monotonic()
-        self._win = self._window_start()
-        counts = self._win['counts']
-        elapsed = max(now - win['t0'], 1e-9)
-        v = self.params.values
-        n = win['nis_n']
-        mean_nis = win['nis_sum'] / n if n else float('nan')
-        dof = KINDS[v['filter_type']].nis_dof
-        lo, hi = nis_band(n, dof=dof) if n else (0.0, math.inf)
-        nis = None
-        if n and not (lo <= mean_nis <= hi):
-            nis = f'mean NIS {mean_nis:.3g} outside [{lo:.3g}, {hi:.3g}]'
-        problems = self._problems(win, counts, nis)
-        r = self.last_result
-        if r is not None:
-            s_th, s_b = math.sqrt(max(r.P[0, 0], 0.0)), math.sqrt(max(r.P[1, 1], 0.0))
-        else:
-            s_th = s_b = float('nan')
-        st = DiagnosticStatus()
-        st.name = f'{self.get_name()}: tilt filter'
-        st.hardware_id = v['profile']
+        m, v, topic = self.monitor, self.params.values, graph.IMU_RAW.name
+        rate, missing = m.close_window()
+        problems, figures = self.report.close(self.counts())
+        problems += [f'{missing} input samples missing (stamp gaps at 1/rate)'] if missing else []
+        problems += [f'stale input: no {topic} for {m.age():.2f} s (wall)'] if m.stale else []
+        st = DiagnosticStatus(name=f'{self.get_name()}: tilt filter', hardware_id=v['profile'])
         st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
-        if r is None and not problems:
-            st.message = f'waiting for {graph.IMU_RAW.name}'
-        else:
-            st.message = '; '.join(problems) if problems else 'ok'
+        waiting = self.report.last is None and not problems
+        st.message = f'waiting for {topic}' if waiting else '; '.join(problems) or 'ok'
         kv = [
             ('filter_type', v['filter_type']),
             ('profile', v['profile']),
-            ('input_rate_hz', f'{win["received"] / elapsed:.6g}'),
-            ('received', str(self.received)),
-            (f'received.{self.sub.topic_name}', str(self.received)),
-            ('input_age_s', f'{self._input_age():.3f}'),
-            ('stale', str(self.stale).lower()),
+            ('input_rate_hz', f'{rate:.6g}'),
+            ('received', str(m.received)),
+            (f'received.{self.sub.topic_name}', str(m.received)),
+            ('input_age_s', f'{m.age():.3f}'),
+            ('stale', str(m.stale).lower()),
             ('published', str(self.published)),
-            ('input_missing', str(self.gaps.missing)),
+            ('input_missing', str(m.missing)),
             *((f'published.{p.topic_name}', str(self.published)) for p in self.outputs),
-            ('mean_nis', 'nan' if not n else f'{mean_nis:.6g}'),
-            ('nis_expected', str(dof)),
-            ('nis_band', f'{lo:.6g} {hi:.6g}'),
-            ('nis_samples', str(n)),
-            ('sigma_theta_rad', f'{s_th:.6g}'),
-            ('sigma_b_rad_s', f'{s_b:.6g}'),
-            ('theta_rad', 'nan' if r is None else f'{r.theta:.6g}'),
-            ('bias_rad_s', 'nan' if r is None else f'{r.bias:.6g}'),
+            *figures,
         ]
-        for k in REASONS + ('saturated_gyro', 'malformed', 'resets', 'accepted', 'updates'):
-            kv.append((f'count.{k}', str(counts[k])))
         st.values = [KeyValue(key=k, value=val) for k, val in kv]
         return st
 

@@ -94,7 +94,7 @@ def test_filter_node_publishes_only_finite_messages(ros, executor, msgs):
             data = serialize_message(_imu(forced if forced is not None else t, gx, fy, fz, fr))
             node.take(data if n is None else data[:n])
         assert not node.done.done(), 'a callback failed'
-        assert node.received == len(msgs)
+        assert node.monitor.received == len(msgs)
         assert spin_until(executor, lambda: len(out) == node.published, 10.0)
         for m in out.msgs:
             vals = [
@@ -105,10 +105,10 @@ def test_filter_node_publishes_only_finite_messages(ros, executor, msgs):
                 m.angular_velocity_covariance[0],
             ]
             assert all(math.isfinite(v) for v in vals), vals
-        dropped = node.received - node.published
-        assert node.node_counts['malformed'] == sum(n is not None for *_, n in msgs)
-        counted = sum(node.est.counters[r] for r in REASONS) + node.node_counts['nonfinite']
-        counted += node.node_counts['malformed']
+        dropped = node.monitor.received - node.published
+        own = node.monitor.rejected  # the node's own rejects: malformed, nonfinite
+        assert own['malformed'] == sum(n is not None for *_, n in msgs)
+        counted = sum(node.est.counters[r] for r in REASONS) + sum(own.values())
         assert counted >= dropped
     finally:
         for n in (node, probe):

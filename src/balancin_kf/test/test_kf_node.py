@@ -24,11 +24,12 @@ from balancin_common.params import ParameterError
 from balancin_common.runtime import SENSOR_QOS
 from balancin_imu.catalog import load_profile
 from balancin_kf.bias_kalman import BiasAwareTiltFilter
+from balancin_kf.config import build_estimator
 from balancin_kf.consider import ConsiderTiltFilter
 from balancin_kf.estimator import Rejection
 from balancin_kf.kalman import TiltKalmanFilter
 from balancin_kf.kinds import KINDS
-from balancin_kf.node import SPECS, UNOBSERVED_VARIANCE, KalmanFilterNode, build_estimator
+from balancin_kf.node import SPECS, UNOBSERVED_VARIANCE, KalmanFilterNode
 
 pytestmark = pytest.mark.ros
 
@@ -185,7 +186,7 @@ def test_stale_input_reported_at_once_and_cleared_when_input_returns(executor, r
     try:
         samples = static_samples(200, seed=11)
         rig.send([make_imu(*s) for s in samples[:100]], 100)
-        assert not node.stale
+        assert not node.monitor.stale
         st = rig.diag_status('balancin_kf: tilt filter', lambda s: values(s)['stale'] == 'true')
         assert st.level == DiagnosticStatus.WARN and 'stale input' in st.message
         assert float(values(st)['input_age_s']) >= 0.3
