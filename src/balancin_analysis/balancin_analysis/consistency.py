@@ -19,12 +19,13 @@ white, so the NIS band uses the sample count itself.
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import chi2
+
+from balancin_kf.diagnostics import chi2_ppf
 
 
 def chi2_band(dof_total: float, count: float) -> list:
     """95 % band of a mean of ``count`` values whose sum is chi2(dof_total)."""
-    return [float(chi2.ppf(0.025, dof_total) / count), float(chi2.ppf(0.975, dof_total) / count)]
+    return [chi2_ppf(0.025, dof_total) / count, chi2_ppf(0.975, dof_total) / count]
 
 
 def integrated_autocorr_time(series: np.ndarray, c: float = 5.0) -> float:

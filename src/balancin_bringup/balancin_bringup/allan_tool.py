@@ -23,10 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from balancin_bringup import bagio
+from balancin_bringup import columns
 from balancin_common import graph
 from balancin_common.constants import STANDARD_GRAVITY
-from balancin_common.stamps import header_seconds
 from balancin_imu import allan
 from balancin_imu.catalog import load_profile
 from balancin_imu.error_model import ImuErrorModel
@@ -50,6 +49,8 @@ _REPORT = {
     },
 }
 #: the catalog's parameter of each fitted quantity
+#: the Imu fields of the gyro and the accelerometer record
+_VECTORS = ('angular_velocity', 'linear_acceleration')
 _PROFILE_KEYS = dict(zip(QUANTITIES, ('noise_density', 'bias_instability', 'random_walk')))
 _NAN_FIT = allan.AllanFit(
     math.nan, math.nan, math.nan, math.nan, (math.nan,) * 2, (math.nan,) * 2, False
@@ -103,17 +104,13 @@ def synth_record(profile, hours: float, rate: float, seed: int, tilt_deg=0.0, ch
     return dt, gyro, acc
 
 
-def _xyz(v) -> tuple:
-    return v.x, v.y, v.z
-
-
 def read_bag(path: str, topic: str):
     """sensor_msgs/Imu of a rosbag2, in stamp order: (dt [s], gyro (N, 3), accel (N, 3));
     a message without a header stamp takes its bag time."""
     if not Path(path).exists():
         raise UsageError(f'bag not found: {path}')
     try:
-        rd, data = bagio.read_typed(path, [topic])
+        rd, data = columns.read(path, topics=[topic])
     except Exception as exc:  # noqa: BLE001 - BagError, or rosbags on a corrupt message
         raise UsageError(f'cannot read bag {path}: {exc}') from None
     if topic not in rd.topics:
@@ -122,9 +119,9 @@ def read_bag(path: str, topic: str):
     msgs = data.get(topic, [])
     if len(msgs) < 100:
         raise UsageError(f'only {len(msgs)} messages on {topic}; need at least 100')
-    t = np.array([header_seconds(m) if header_seconds(m) > 0 else b * 1e-9 for b, m in msgs])
-    w = np.array([_xyz(m.angular_velocity) for _, m in msgs])
-    f = np.array([_xyz(m.linear_acceleration) for _, m in msgs])
+    stamp = msgs.seconds()
+    t = np.where(stamp > 0, stamp, msgs.t * 1e-9)
+    w, f = (np.column_stack([msgs[f'{v}.{a}'] for a in 'xyz']) for v in _VECTORS)
     order = np.argsort(t, kind='stable')
     dts = np.diff(t[order])
     dt = float(np.median(dts))

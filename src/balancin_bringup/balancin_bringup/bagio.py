@@ -13,6 +13,10 @@ own clock (``NODE_CLOCK_TYPES``) or more than ``STAMP_WINDOW`` from the latest
 accepted stamp gets that latest stamp (0 before the clock starts), so a replay at
 ``--rate 1`` runs at simulated real time and ``/clock`` agrees with every stamp.
 
+Reading: a closed MCAP bag's messages are located from its summary's chunk indexes and
+the chunks' message indexes (:meth:`BagReader.payloads`, numpy over whole channels: what
+columns.py reads); rosbags reads sqlite3 bags and MCAP files without indexes.
+
 Crash safety: :meth:`BagWriter.flush` closes the pending MCAP chunk (sqlite3:
 commits).  A SIGKILLed bag has no ``metadata.yaml`` and no MCAP summary;
 :func:`open_bag` then scans the file record by record and returns the messages of
@@ -22,15 +26,17 @@ lost.  :func:`repair` writes a closed copy that ``ros2 bag`` can open.
 
 from __future__ import annotations
 
-import csv
 import functools
 import importlib
 import shutil
 import struct
 from dataclasses import dataclass, field
 from io import BytesIO
+from operator import itemgetter
 from pathlib import Path
 
+import numpy as np
+from mcap.reader import make_reader
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -42,6 +48,7 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.storage_mcap import (
     Channel,
+    McapReader,
     McapWriter,
     decompress,
     write_channel,
@@ -59,6 +66,8 @@ NODE_CLOCK_TYPES = frozenset({'diagnostic_msgs/msg/DiagnosticArray'})
 
 #: MCAP message record: opcode, length, channel id, sequence, log time, publish time
 _MSG_HEAD = struct.Struct('<BQHIQQ')
+#: any MCAP record's opcode and length; a message record's body up to its log time
+_RECORD, _MSG_BODY = struct.Struct('<BQ'), struct.Struct('<HIQ')
 #: a leading builtin_interfaces/Time after the CDR encapsulation header
 _STAMP_LE, _STAMP_BE = struct.Struct('<iI'), struct.Struct('>iI')
 CHUNK_BYTES = 1 << 20
@@ -340,6 +349,31 @@ class BagWriter:
 
 # --------------------------------------------------------------------------- reading
 @dataclass
+class Payloads:
+    """One topic's CDR messages in bag-time order: bag times ``t`` [ns] (int64) and
+    message i = ``buf[start[i] : start[i] + size[i]]`` (``buf`` uint8, shared)."""
+
+    t: np.ndarray
+    buf: np.ndarray
+    start: np.ndarray
+    size: np.ndarray
+
+    @classmethod
+    def of(cls, datas: list, t=None) -> Payloads:
+        """The payloads of a list of messages (bag times ``t``, default 0)."""
+        size = np.fromiter(map(len, datas), np.int64, len(datas))
+        t = np.zeros(len(datas), np.int64) if t is None else np.asarray(t, np.int64)
+        buf = np.frombuffer(b''.join(datas), np.uint8)
+        return cls(t, buf, np.cumsum(size) - size, size)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def data(self, i: int) -> bytes:
+        return self.buf[self.start[i] : self.start[i] + self.size[i]].tobytes()
+
+
+@dataclass
 class Topic:
     """One topic of a bag."""
 
@@ -361,7 +395,9 @@ class BagReader:
         self.complete = True
         self.warning = ''
         self.topics: dict[str, Topic] = {}
-        self._messages = None  # recovered: list of (t, topic, data)
+        self._messages = None  # scanned MCAP: list of (t, topic, data)
+        self._mcap_files: list[Path] = []
+        self._index: dict | None = None  # closed MCAP: {topic: Payloads} (_mcap_index)
         self._reader = None
         self._open()
 
@@ -399,36 +435,54 @@ class BagReader:
         for c in self._reader.connections:
             qos = list(getattr(c.ext, 'offered_qos_profiles', []))
             self.topics.setdefault(c.topic, Topic(c.topic, c.msgtype, 0, qos)).count += c.msgcount
+        storages = getattr(self._reader.storage, 'storages', [self._reader.storage])
+        if all(isinstance(st, McapReader) for st in storages):
+            self._mcap_files = [Path(st.path) for st in storages]
 
     def _recover_mcap(self, file: Path):
         """Read an MCAP without a usable summary: every complete record (_McapScan)."""
-        data = file.read_bytes()
-        if not data.startswith(MCAP_MAGIC):
-            raise BagError(f'{file} is not an MCAP file (bad magic); the bag is corrupt')
-        scan = _McapScan(data)
-        channels, stop_reason = scan.channels, scan.stop_reason
-        lost = len(data) - scan.good
-        for topic, msgtype in channels.values():
+        scan, size = _scan(file)
+        self._messages = scan.sorted()
+        for topic, msgtype in scan.channels.values():
             self.topics.setdefault(topic, Topic(topic, msgtype, 0))
-        cmap = {cid: topic for cid, (topic, _) in channels.items()}
-        self._messages = []
-        for t, _, cid, payload in sorted(scan.msgs):
-            topic = cmap.get(cid)
-            if topic is None:
-                continue
+        for _, topic, _ in self._messages:
             self.topics[topic].count += 1
-            self._messages.append((t, topic, payload))
         last = self._messages[-1][0] * 1e-9 if self._messages else float('nan')
         self.warning = (
             f'bag {self.path} was not closed properly (killed recorder?): recovered '
             f'{len(self._messages)} messages up to bag time {last:.3f} s; '
-            f'{lost} trailing bytes (the unfinished chunk) are lost'
-            + (f' [{stop_reason}]' if stop_reason else '')
+            f'{size - scan.good} trailing bytes (the unfinished chunk) are lost'
+            + (f' [{scan.stop_reason}]' if scan.stop_reason else '')
         )
 
+    def _indexed(self) -> dict:
+        """{topic: Payloads} of a closed MCAP bag from its indexes ({} without them)."""
+        if self._index is None:
+            try:
+                self._index = (_mcap_index(self._mcap_files) if self._mcap_files else None) or {}
+            except Exception:  # noqa: BLE001 - a corrupt index: rosbags' reader says what is wrong
+                self._index = {}
+        return self._index
+
+    def payloads(self, topics=None) -> dict[str, Payloads]:
+        """{topic: Payloads} of the topics with messages (all, or those in ``topics``);
+        a closed MCAP bag's from its message indexes, no per-message Python."""
+        if self._indexed():
+            return {k: v for k, v in self._index.items() if topics is None or k in topics}
+        raw: dict = {}
+        for topic, _, t, data in self.messages(topics):
+            raw.setdefault(topic, ([], []))
+            raw[topic][0].append(t)
+            raw[topic][1].append(data)
+        return {topic: Payloads.of(datas, t) for topic, (t, datas) in raw.items()}
+
     def messages(self, topics=None):
-        """Yield (topic, msgtype, bag_time_ns, cdr_bytes) in bag-time order."""
+        """Yield (topic, msgtype, bag_time_ns, cdr_bytes) in bag-time order (ties in
+        file order, as rosbags yields them)."""
         want = None if topics is None else set(topics)
+        if self._indexed():
+            yield from _merged(self.payloads(want), self.topics)
+            return
         if self._messages is not None:
             for t, topic, data in self._messages:
                 if want is None or topic in want:
@@ -440,18 +494,16 @@ class BagReader:
         for c, t, data in self._reader.messages(connections=conns):
             yield c.topic, c.msgtype, t, bytes(data)
 
-    def recv_times(self) -> dict:
-        """{topic: {bag_time_ns: recv_wall_ns}} from recv_times.csv (empty if absent)."""
-        out: dict = {}
+    def recv_times(self, topics=None) -> dict:
+        """{topic: {bag_time_ns: recv_wall_ns}} from recv_times.csv (empty if absent), of
+        every topic or of those in ``topics``; a last line cut off by a kill is left out."""
         f = _bag_dir(self.path) / RECV_FILE
-        if not f.is_file():
-            return out
-        with open(f, newline='') as fh:
-            rd = csv.reader(fh)
-            next(rd, None)
-            for row in rd:
+        want = tuple(t + ',' for t in (self.topics if topics is None else topics))
+        out: dict = {}
+        for line in f.read_text().split('\n')[1:-1] if f.is_file() else ():
+            if line.startswith(want):
                 try:
-                    topic, t, recv = row  # a line cut off by a kill does not unpack
+                    topic, t, recv = line.split(',')
                     out.setdefault(topic, {})[int(t)] = int(recv)
                 except ValueError:
                     continue
@@ -471,9 +523,9 @@ class BagReader:
 
 class _McapScan:
     """The complete records of an MCAP file, scanned one by one (a killed recorder's
-    bag): ``channels`` {id: (topic, schema name)}, ``msgs`` [(log time, order, channel
-    id, payload)], ``good`` (where the last complete top-level record ends) and
-    ``stop_reason`` (why the scan stopped early, or '')."""
+    bag): ``channels`` {id: (topic, schema name)}, ``msgs`` [(log time, channel id,
+    payload)] in file order, ``good`` (where the last complete top-level record ends)
+    and ``stop_reason`` (why the scan stopped early, or '')."""
 
     def __init__(self, data: bytes):
         self.schemas, self.channels, self.msgs = {}, {}, []
@@ -483,22 +535,33 @@ class _McapScan:
         except (struct.error, IndexError, ValueError) as exc:
             self.stop_reason = f'corrupt record ({exc})'
 
+    def sorted(self) -> list:
+        """(log time, topic, payload) of the messages of known channels, in log-time
+        order (ties in file order)."""
+        topic = {cid: name for cid, (name, _) in self.channels.items()}
+        return [
+            (t, topic[c], data) for t, c, data in sorted(self.msgs, key=itemgetter(0)) if c in topic
+        ]
+
     def _parse(self, buf: bytes, start: int, stop: int, top: bool) -> None:
-        i = start
+        i, msgs, head, body = start, self.msgs, _RECORD.unpack_from, _MSG_BODY.unpack_from
         while i < stop:
             if i + 9 > stop:
                 self.stop_reason = 'truncated record header'
                 return
-            op = buf[i]
-            (ln,) = struct.unpack_from('<Q', buf, i + 1)
+            op, ln = head(buf, i)
             body0, body1 = i + 9, i + 9 + ln
             if body1 > stop:
                 self.stop_reason = f'truncated record (opcode 0x{op:02x})'
                 return
-            if op in (0x0F, 0x02) and top:  # data end, footer
+            if op == 0x05:  # message: channel id, sequence, log time, publish time, data
+                cid, _, log_time = body(buf, body0)
+                msgs.append((log_time, cid, buf[body0 + 22 : body1]))
+            elif op in (0x0F, 0x02) and top:  # data end, footer
                 self.good, self.stop_reason = body1, ''
                 return
-            self._record(buf, op, body0, body1, top)
+            else:
+                self._record(buf, op, body0, body1, top)
             i = body1
             if top:
                 self.good = i
@@ -514,15 +577,73 @@ class _McapScan:
             cid, sid = struct.unpack_from('<HH', buf, body0)
             topic, _ = _mstr(buf, body0 + 4)
             self.channels[cid] = (topic, self.schemas.get(sid, ''))
-        elif op == 0x05:  # message
-            cid, _seq, log_time, _pub = struct.unpack_from('<HIQQ', buf, body0)
-            self.msgs.append((log_time, len(self.msgs), cid, bytes(buf[body0 + 22 : body1])))
         elif op == 0x06 and top:  # chunk
             _s, _e, usize, crc = struct.unpack_from('<QQQI', buf, body0)
             comp, j = _mstr(buf, body0 + 28)
             (csize,) = struct.unpack_from('<Q', buf, j)
             raw = decompress(buf[j + 8 : j + 8 + csize], comp, usize, crc)
             self._parse(raw, 0, len(raw), False)
+
+
+def _mcap_index(files: list[Path]) -> dict[str, Payloads] | None:
+    """{topic: Payloads} of closed MCAP files, from the chunk indexes of their summaries
+    and the chunks' message indexes: numpy over every message of a channel at once.
+    None when a file has no summary or its indexes do not hold every message."""
+    regions, found, base = [], [], 0
+    for file in files:
+        data = file.read_bytes()
+        summary = make_reader(BytesIO(data)).get_summary()
+        if summary is None or summary.statistics is None:
+            return None
+        n = 0
+        for ci in summary.chunk_indexes:
+            j = ci.chunk_start_offset + 9
+            _s, _e, usize, crc = struct.unpack_from('<QQQI', data, j)
+            comp, j = _mstr(data, j + 28)
+            (csize,) = struct.unpack_from('<Q', data, j)
+            for cid, o in ci.message_index_offsets.items():
+                (ln,) = struct.unpack_from('<I', data, o + 11)
+                idx = np.frombuffer(data, '<u8', ln // 8, o + 15).reshape(-1, 2).astype(np.int64)
+                found.append((summary.channels[cid].topic, idx[:, 0], idx[:, 1] + base))
+                n += len(idx)
+            regions.append(decompress(data[j + 8 : j + 8 + csize], comp, usize, crc))
+            base += usize
+        if n != summary.statistics.message_count:
+            return None
+    buf = np.frombuffer(b''.join(regions), np.uint8)
+    out = {}
+    for topic in dict.fromkeys(topic for topic, _, _ in found):
+        t = np.concatenate([t for k, t, _ in found if k == topic])
+        at = np.concatenate([a for k, _, a in found if k == topic])
+        order = np.lexsort((at, t))
+        t, at = t[order], at[order]
+        if not (buf[at] == 0x05).all():
+            return None
+        size = buf[at[:, None] + np.arange(1, 9)].view('<u8')[:, 0].astype(np.int64) - 22
+        out[topic] = Payloads(t, buf, at + 31, size)
+    return out
+
+
+def _merged(pay: dict[str, Payloads], topics: dict):
+    """(topic, msgtype, t, data) of every message of ``pay`` (one shared buffer) in
+    (bag time, file position) order."""
+    if not pay:
+        return
+    names, parts = list(pay), list(pay.values())
+    which = np.concatenate([np.full(len(p), k) for k, p in enumerate(parts)])
+    t, at = (np.concatenate([getattr(p, f) for p in parts]) for f in ('t', 'start'))
+    end = at + np.concatenate([p.size for p in parts])
+    buf = parts[0].buf
+    for k, ti, a, b in zip(*(x[np.lexsort((at, t))].tolist() for x in (which, t, at, end))):
+        yield names[k], topics[names[k]].msgtype, ti, buf[a:b].tobytes()
+
+
+def _scan(file: Path) -> tuple[_McapScan, int]:
+    """(the scan of an MCAP file, its size in bytes); BagError if it is not MCAP."""
+    data = file.read_bytes()
+    if not data.startswith(MCAP_MAGIC):
+        raise BagError(f'{file} is not an MCAP file (bad magic); the bag is corrupt')
+    return _McapScan(data), len(data)
 
 
 def _bag_dir(path) -> Path:

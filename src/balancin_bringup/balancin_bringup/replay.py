@@ -23,9 +23,10 @@ from balancin_kf.noise import filter_noise
 def replay(kind: str, profile: str, t, gyro_x, f_y, f_z, **options) -> dict:
     """estimator_batch output of filter ``kind`` on the arrays (stamps [s],
     gyro x [rad/s], f_y, f_z [m/s^2]) with the profile's noise at the median
-    sample period; options go to TiltEstimator (node parameters)."""
+    sample period (``profile``: a catalog name or a loaded profile); options go to
+    TiltEstimator (node parameters)."""
     t = np.asarray(t, dtype=float)
-    prof = load_profile(profile)
+    prof = load_profile(profile) if isinstance(profile, str) else profile
     noise = filter_noise(prof, float(np.median(np.diff(t))))
     est = TiltEstimator(kind=kind, noise=noise, **options)
     rng = as_axes(prof.accel.range) * SATURATION_FRACTION

@@ -23,20 +23,20 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import shutil
 import sys
 import tempfile
-from operator import attrgetter
+import traceback
 from pathlib import Path
 
 import numpy as np
 
 from balancin_analysis.consistency import nees_band
-from balancin_bringup import bagio
+from balancin_bringup import bagio, columns, envelope
 from balancin_bringup.replay import replay
 from balancin_common import graph
 from balancin_common.constants import STANDARD_GRAVITY
-from balancin_common.stamps import header_seconds
 from balancin_imu.catalog import load_profile, profile_names
 from balancin_kf.farrenkopf import steady_sigma
 from balancin_kf.kinds import KINDS, TILT_BIAS
@@ -66,28 +66,19 @@ DEG = 180.0 / math.pi
 MG = 1e3 / STANDARD_GRAVITY  # m/s^2 -> mg
 NAN = float('nan')
 
-_RAW_FIELDS = tuple(
-    attrgetter(f) for f in ('angular_velocity.x', 'linear_acceleration.y', 'linear_acceleration.z')
-)
-_VECTOR_YZ = (attrgetter('vector.y'), attrgetter('vector.z'))
+_RAW_FIELDS = ('angular_velocity.x', 'linear_acceleration.y', 'linear_acceleration.z')
+_VECTOR_YZ = ('vector.y', 'vector.z')
+COV0 = 'orientation_covariance[0]'
+THETA = 'position[0]'  # of a sensor_msgs/JointState: the seesaw joint's angle [rad]
 
 
 class ReportError(Exception):
     """Input the report cannot use (message for the user)."""
 
 
-_t = header_seconds
-
-
-def _series(msgs, *fields):
-    """(stamps [s], one float array per field getter) of (recv, msg) pairs."""
-    t = np.array([_t(m) for _, m in msgs], dtype=float)
-    return (t, *(np.array([f(m) for _, m in msgs], dtype=float) for f in fields))
-
-
-def _theta_series(msgs):
-    """(stamps [s], theta [rad]) of JointState messages."""
-    return _series(msgs, lambda m: m.position[0])
+def _series(table, *fields):
+    """(header stamps [s], a float array per field path) of a topic's columns.Table."""
+    return (table.seconds(), *(np.array(table[f], float) for f in fields))
 
 
 def _rms(x):
@@ -260,9 +251,9 @@ def _topic_table(topics, data) -> dict:
     out = {}
     for topic, info in sorted(topics.items()):
         msgs = data.get(topic, [])
-        out[topic] = {'type': info.msgtype, 'messages': len(msgs)}
-        if msgs and bagio.stamp_kind(info.msgtype) == 'header' and topic != graph.DIAGNOSTICS.name:
-            lost, period = lost_messages([_t(m) for _, m in msgs])
+        out[topic] = {'type': info.msgtype, 'messages': len(msgs) or info.count}  # unknown type
+        if isinstance(msgs, columns.Table) and bagio.stamp_kind(info.msgtype) == 'header':
+            lost, period = lost_messages(msgs.seconds())
             out[topic].update(lost=lost, nominal_period_s=period)
     return out
 
@@ -336,10 +327,11 @@ def own_imu_topics(topics, prefixes, run: dict) -> set[str]:
     return {t for t in topics if t.endswith(ends) or t in filtered}
 
 
-def _has_orientation(m) -> bool:
-    """An orientation in an Imu message: covariance[0] != -1 (REP-145), q not all zero."""
-    q = m.orientation
-    return m.orientation_covariance[0] != -1.0 and any(v != 0.0 for v in (q.x, q.y, q.z, q.w))
+def _has_orientation(table) -> bool:
+    """An orientation in some message of an Imu topic: covariance[0] != -1 (REP-145) and
+    q not all zero."""
+    q = np.column_stack([table[f'orientation.{a}'] for a in 'xyzw'])
+    return bool(np.any((table[COV0] != -1.0) & np.any(q != 0.0, axis=1)))
 
 
 def estimator_topics(topics, data, prefixes, run: dict, named=()) -> list[tuple[str, bool]]:
@@ -354,7 +346,8 @@ def estimator_topics(topics, data, prefixes, run: dict, named=()) -> list[tuple[
         if info.msgtype == IMU_TYPE
         and t not in own
         and t not in named
-        and any(_has_orientation(m) for _, m in data.get(t, []))
+        and t in data
+        and _has_orientation(data[t])
     ]
     return [(t, True) for t in named] + [(t, False) for t in found]
 
@@ -376,8 +369,7 @@ def external_color(i: int) -> str:
 def _estimate_samples(msgs, tt):
     """(stamp [s], theta [rad], published variance of theta [rad^2], reason) per message;
     reason 0 = usable, else 1 + the index in REJECT_REASONS of its first failed check."""
-    quaternion = (attrgetter(f'orientation.{a}') for a in 'xyzw')
-    t, *q, var = _series(msgs, *quaternion, lambda m: m.orientation_covariance[0])
+    t, *q, var = _series(msgs, *(f'orientation.{a}' for a in 'xyzw'), COV0)
     q = np.column_stack(q)
     with np.errstate(invalid='ignore', over='ignore'):
         checks = (
@@ -496,7 +488,7 @@ def _chain(bag, p: str, rd, data, run: dict, recv: dict, settle: float):
     truth, raw IMU, convergence cut, profile, Farrenkopf bound, the accelerometer-only
     tilt and the gyro integration."""
     truth_topic = _truth_topic(bag, p, data, rd.topics)
-    tt, th = _theta_series(data[truth_topic])
+    tt, th = _series(data[truth_topic], THETA)
     raw = data.get(p + RAW, [])
     if len(raw) < 3:
         raise ReportError(f'{p}{RAW} has {len(raw)} messages; need at least 3')
@@ -507,8 +499,10 @@ def _chain(bag, p: str, rd, data, run: dict, recv: dict, settle: float):
     profile = chain_profile(p, run)
     ch = dict(filters=filters, profile=profile, truth_topic=truth_topic, dt_s=dt)
     ch.update(convergence_cut_s=cut, t_start_s=t0, t_end_s=t1)
+    prof = profile  # the loaded profile once it loads (the replay takes either)
     try:
-        noise = filter_noise(load_profile(profile), dt)
+        prof = load_profile(profile)
+        noise = filter_noise(prof, dt)
         bound = steady_sigma(noise, dt)
     except Exception as exc:  # noqa: BLE001 - unknown profile / degenerate noise
         bound, noise = NAN, None
@@ -521,11 +515,11 @@ def _chain(bag, p: str, rd, data, run: dict, recv: dict, settle: float):
     s = dict(filters=filters, t_raw=tr, theta_m=theta_m, gyro_int=gyro_int, tt=tt, th=th)
     s['t_cut'] = t0 + cut
     ctx = dict(chain=p, tt=tt, th=th, t_cut=t0 + cut, t0=t0, t1=t1, dt=dt, bound=bound)
-    ctx.update(noise=noise, profile=profile, raw=(tr, wx, fy, fz), theta_m=theta_m)
+    ctx.update(noise=noise, profile=prof, raw=(tr, wx, fy, fz), theta_m=theta_m)
     ctx.update(raw_n=len(raw), r_truth=recv.get(truth_topic, {}), topics=rd.topics)
     bias_true = data.get(p + graph.GYRO_BIAS_TRUE.name, [])
     if bias_true:
-        ctx['bias_true'] = _series(bias_true, attrgetter('vector.x'))
+        ctx['bias_true'] = _series(bias_true, 'vector.x')
         s['tbt'], s['bt'] = ctx['bias_true']
     return ch, s, ctx
 
@@ -537,19 +531,19 @@ def filter_row(kind: str, prefix: str, data, ctx: dict, recv: dict):
     topic = prefix + graph.ESTIMATE.name
     if not data.get(topic):
         return None
-    te, the = _theta_series(data[topic])
+    te, the = _series(data[topic], THETA)
     err = the - np.interp(te, ctx['tt'], ctx['th'])
     late = te >= ctx['t_cut']
     e = {'topic': topic, 'messages': len(te), **_error_figures(err, late, ctx['bound'])}
     s = {'t': te, 'theta': the, 'err': err}
     imu = data.get(prefix + graph.IMU_FILTERED.name, [])
     if imu:
-        ti, var = _series(imu, lambda m: m.orientation_covariance[0])
+        ti, var = _series(imu, COV0)
         s['sigma'] = np.interp(te, ti, np.sqrt(np.maximum(var, 0.0)))
         e.update(_sigma_checks(err, s['sigma'] ** 2, late))
     bias = data.get(prefix + graph.GYRO_BIAS.name, [])
     if bias:
-        s['tb'], s['b'] = _series(bias, attrgetter('vector.x'))
+        s['tb'], s['b'] = _series(bias, 'vector.x')
         if 'bias_true' in ctx:
             berr = s['b'] - np.interp(s['tb'], *ctx['bias_true'])
             e['bias_rms_error_rad_s'] = _rms(berr[s['tb'] >= ctx['t_cut']])
@@ -611,9 +605,10 @@ def _filter_rows(ch: dict, s: dict, ctx: dict, data, run: dict, recv: dict) -> N
 
 
 def _read(bag):
-    """(reader, {topic: [(recv, msg)]}) of a bag; ReportError if it cannot be read."""
+    """(reader, {topic: columns.Table, /diagnostics: [(bag time, message)]}) of a bag;
+    ReportError if it cannot be read."""
     try:
-        return bagio.read_typed(bag)
+        return columns.read(bag, typed=(graph.DIAGNOSTICS.name,))
     except bagio.BagError as exc:
         raise ReportError(str(exc)) from None
     except Exception as exc:  # noqa: BLE001 - rosbags deserialisation of a corrupt bag
@@ -645,9 +640,10 @@ def analyze(bag, run=None, settle: float = 10.0, chains=None, estimators=None):
     rd, data = _read(bag)
     all_prefixes = chain_prefixes(rd.topics)
     prefixes = _chosen_chains(bag, rd.topics, all_prefixes, chains)
-    recv = rd.recv_times()
     named = [*run.get('estimators', ()), *(estimators or ())]  # the launcher's, then --estimator
     found = estimator_topics(rd.topics, data, all_prefixes, run, named)
+    timed = {t for t in rd.topics if t.endswith((TRUTH, graph.ESTIMATE.name))}
+    recv = rd.recv_times(timed | {t for t, _ in found})  # the latency's topics
     metrics = dict(bag=str(bag), complete=rd.complete, warning=rd.warning, settle_s=settle)
     metrics.update(topics=_topic_table(rd.topics, data), chains={})
     metrics['delivery'] = delivery_check(rd, data)
@@ -669,6 +665,13 @@ def analyze(bag, run=None, settle: float = 10.0, chains=None, estimators=None):
 
 # --------------------------------------------------------------------------- plots
 T_LABEL = 'simulation time [s]'
+#: resolution of the PNGs [pixels per inch]
+DPI = 90
+#: zlib level 1: the same pixels as the default 6, encoded in a third of the time
+PNG_OPTIONS = {'compress_level': 1}
+#: envelope bins per pixel column: a line thinner than a pixel darkens the pixels its
+#: strokes cross, so four strokes per column cover it as the full line does
+LINE_BINS = 4
 
 
 def _figure(figsize, *grid, **kw):
@@ -677,6 +680,25 @@ def _figure(figsize, *grid, **kw):
 
     fig = Figure(figsize=figsize)
     return fig, fig.subplots(*grid, **kw)
+
+
+def _pixels(ax, per_pixel: int = 1) -> tuple[int, int]:
+    """(columns, rows) of the whole figure's PNG (at least the axes' own), times
+    ``per_pixel``."""
+    w, h = ax.figure.get_size_inches() * DPI * per_pixel
+    return int(w), int(h)
+
+
+def _line(ax, x, y, *fmt, **kw):
+    """``ax.plot`` of line (x, y) drawn from what a screen can show of it (envelope.line)."""
+    keep = envelope.line(x, y, _pixels(ax, LINE_BINS)[0])
+    return ax.plot(x[keep], y[keep], *fmt, **kw)
+
+
+def _band(ax, x, lo, hi, **kw):
+    """``ax.fill_between`` over the per-column extremes of both edges."""
+    keep = np.union1d(*(envelope.line(x, v, _pixels(ax, LINE_BINS)[0]) for v in (lo, hi)))
+    return ax.fill_between(x[keep], lo[keep], hi[keep], **kw)
 
 
 def _finish(ax) -> None:
@@ -700,18 +722,13 @@ def _estimates(s: dict, ch: dict):
 
 def _theta_figure(s: dict, ch: dict, p: str):
     fig, ax = _figure((10, 4.5))
-    ax.plot(s['tt'], s['th'] * DEG, 'k', lw=2, label='true')
-    ax.plot(
-        s['t_raw'],
-        s['theta_m'] * DEG,
-        '.',
-        ms=1.5,
-        color='0.6',
-        label='accelerometer atan2(f_y, f_z)',
-    )
-    ax.plot(s['t_raw'], s['gyro_int'] * DEG, color='tab:orange', lw=1, label='gyro integration')
+    _line(ax, s['tt'], s['th'] * DEG, 'k', lw=2, label='true')
+    dots = envelope.dots(s['t_raw'], s['theta_m'], *_pixels(ax))
+    label = 'accelerometer atan2(f_y, f_z)'
+    ax.plot(s['t_raw'][dots], s['theta_m'][dots] * DEG, '.', ms=1.5, color='0.6', label=label)
+    _line(ax, s['t_raw'], s['gyro_int'] * DEG, color='tab:orange', lw=1, label='gyro integration')
     for x, _, name, color, ls in _estimates(s, ch):
-        ax.plot(x['t'], x['theta'] * DEG, color=color, lw=1, ls=ls, label=name)
+        _line(ax, x['t'], x['theta'] * DEG, color=color, lw=1, ls=ls, label=name)
     ax.set(xlabel=T_LABEL, ylabel='tilt theta [deg]', title=f'tilt, chain {p}')
     _finish(ax)
     return fig
@@ -722,12 +739,12 @@ def _error_figure(s: dict, ch: dict, p: str):
     y limits from the 99th percentile of the errors after the cut."""
     fig, ax = _figure((10, 4))
     for x, _, name, color, ls in _estimates(s, ch):
-        ax.plot(x['t'], x['err'] * DEG, color=color, lw=0.8, ls=ls, label=f'{name} error')
+        _line(ax, x['t'], x['err'] * DEG, color=color, lw=0.8, ls=ls, label=f'{name} error')
     main = next(iter(_labels(s)), None)
     if main is not None and 'sigma' in s[main]:
         t, band = s[main]['t'], 3 * s[main]['sigma'] * DEG
         label = f'{main} +/-3 sigma (published P)'
-        ax.fill_between(t, -band, band, color=KINDS[main].color, alpha=0.15, label=label)
+        _band(ax, t, -band, band, color=KINDS[main].color, alpha=0.15, label=label)
     ax.axvline(s['t_cut'], color='k', ls='--', lw=0.8, label='convergence cut')
     sig = ch.get('farrenkopf_sigma_rad', NAN)
     if math.isfinite(sig):
@@ -746,10 +763,10 @@ def _error_figure(s: dict, ch: dict, p: str):
 def _bias_figure(s: dict, ch: dict, p: str):
     fig, ax = _figure((10, 4))
     if 'bt' in s:
-        ax.plot(s['tbt'], s['bt'] * DEG, 'k', lw=2, label='true gyro bias (x)')
+        _line(ax, s['tbt'], s['bt'] * DEG, 'k', lw=2, label='true gyro bias (x)')
     for k in _labels(s):
         if 'b' in s[k]:
-            ax.plot(s[k]['tb'], s[k]['b'] * DEG, color=KINDS[k].color, lw=1, label=f'{k} b_hat')
+            _line(ax, s[k]['tb'], s[k]['b'] * DEG, color=KINDS[k].color, lw=1, label=f'{k} b_hat')
     ax.set(xlabel=T_LABEL, ylabel='gyro bias [deg/s]', title=f'gyro bias, chain {p}')
     _finish(ax)
     return fig
@@ -766,19 +783,19 @@ def _accel_bias_figure(s: dict, ch: dict, p: str):
     color, rows = KINDS[ab['kind']].color, 3 if 'sigma' in ab else 2
     fig, axes = _figure((10, 2.6 * rows), rows, 1, sharex=True)
     for i, (ax, name) in enumerate(zip(axes, 'yz')):
-        ax.plot(ab['t'], ab['true'][:, i] * MG, 'k', lw=2, label=f'true b_a{name}')
-        ax.plot(ab['t'], ab['b'][:, i] * MG, color=color, lw=1, label='estimate')
+        _line(ax, ab['t'], ab['true'][:, i] * MG, 'k', lw=2, label=f'true b_a{name}')
+        _line(ax, ab['t'], ab['b'][:, i] * MG, color=color, lw=1, label='estimate')
         if 'sigma' in ab:
             lo, hi = (ab['b'][:, i] + k * 3 * ab['sigma'][:, i] for k in (-1, 1))
-            ax.fill_between(ab['t'], lo * MG, hi * MG, color=color, alpha=0.15, label='+/-3 sigma')
+            _band(ax, ab['t'], lo * MG, hi * MG, color=color, alpha=0.15, label='+/-3 sigma')
         ax.axvline(ab['t_cut'], color='k', ls='--', lw=0.8)
         ax.set(ylabel=f'b_a{name} [mg]')
         _finish(ax)
     axes[0].set_title(f'accelerometer bias ({ab["kind"]}), chain {p}')
     if 'sigma' in ab:
         for i, name in enumerate('yz'):
-            axes[2].semilogy(ab['t'], ab['sigma'][:, i] * MG, lw=1, label=f'sigma b_a{name}')
-        axes[2].set(ylabel='sigma [mg]')
+            _line(axes[2], ab['t'], ab['sigma'][:, i] * MG, lw=1, label=f'sigma b_a{name}')
+        axes[2].set(ylabel='sigma [mg]', yscale='log')
         axes[2].legend(loc='upper right', fontsize=8)
         axes[2].grid(alpha=0.3, which='both')
     axes[-1].set_xlabel(T_LABEL)
@@ -789,11 +806,11 @@ def _innovation_figure(s: dict, ch: dict, p: str):
     """The course filter's innovations and their NIS, a running mean against 1."""
     inn = s['innov']
     fig, (a1, a2) = _figure((10, 6), 2, 1, sharex=True)
-    a1.plot(inn['t'], inn['nu'] * DEG, lw=0.5)
+    _line(a1, inn['t'], inn['nu'] * DEG, lw=0.5)
     a1.set(ylabel='innovation theta_M - theta_pred [deg]', title=f'innovations, chain {p}')
     w = max(1, min(100, len(inn['nis']) // 10))
     roll = np.convolve(inn['nis'], np.ones(w) / w, mode='same')
-    a2.plot(inn['t'], roll, lw=1, label=f'NIS, {w}-sample mean (reconstructed)')
+    _line(a2, inn['t'], roll, lw=1, label=f'NIS, {w}-sample mean (reconstructed)')
     a2.axhline(1.0, color='k', ls='--', lw=0.8, label='expected 1')
     a2.set(xlabel=T_LABEL, ylabel='NIS [-]', ylim=(0, max(3, float(np.nanpercentile(roll, 99)))))
     a2.legend(fontsize=8)
@@ -809,7 +826,7 @@ def _chains_figure(series: dict, metrics: dict):
     for p in sorted(series):
         ch = metrics['chains'][p]
         for x, row, name, _, ls in _estimates(series[p], ch):
-            a1.plot(x['t'], x['err'] * DEG, lw=0.6, ls=ls, label=f'{p} {name}')
+            _line(a1, x['t'], x['err'] * DEG, lw=0.6, ls=ls, label=f'{p} {name}')
             names.append(f'{p}\n{name}')
             rms.append(row['rms_error_rad'] * DEG)
             bounds.append(ch.get('farrenkopf_sigma_rad', NAN) * DEG)
@@ -829,25 +846,45 @@ def _chains_figure(series: dict, metrics: dict):
     return fig
 
 
-def _plots(series: dict, metrics: dict, out: Path) -> list[str]:
-    """Write the first chain's figures and the all-chains one into ``out``; their names."""
+def plots(series: dict, metrics: dict, out: Path) -> list[str]:
+    """Write the first chain's figures and the all-chains one into ``out``; their names.
+    With two CPUs a forked child draws every other figure (Agg draws on one thread);
+    should it fail, this process draws them too."""
     p = sorted(series)[0]
     s, ch = series[p], metrics['chains'][p]
-    figures = [
-        ('theta.png', _theta_figure),
-        ('error.png', _error_figure),
-        ('bias.png', _bias_figure),
-    ]
+    figures = [('theta.png', _theta_figure), ('error.png', _error_figure)]
+    figures.append(('bias.png', _bias_figure))
     if _accel_bias_series(s):
         figures.append((ACCEL_BIAS_PNG, _accel_bias_figure))
     if 'innov' in s:
         figures.append(('innovation.png', _innovation_figure))
-    figures = [(name, draw(s, ch, p)) for name, draw in figures]
-    figures.append(('chains.png', _chains_figure(series, metrics)))
-    for name, fig in figures:
+    jobs = [(name, lambda draw=draw: draw(s, ch, p)) for name, draw in figures]
+    jobs.append(('chains.png', lambda: _chains_figure(series, metrics)))
+    sys.stdout.flush()
+    sys.stderr.flush()
+    child = os.fork() if hasattr(os, 'fork') and (os.cpu_count() or 1) > 1 else -1
+    if child == 0:  # the child: the odd figures, then out without Python's exit handlers
+        try:
+            _save(jobs[1::2], out)
+        except BaseException:
+            traceback.print_exc()
+            os._exit(1)
+        os._exit(0)
+    try:
+        _save(jobs if child < 0 else jobs[0::2], out)
+    finally:
+        failed = child > 0 and os.waitpid(child, 0)[1] != 0
+    if failed:
+        _save(jobs[1::2], out)
+    return [name for name, _ in jobs]
+
+
+def _save(jobs, out: Path) -> None:
+    """Draw and write each (file name, figure maker) of ``jobs``."""
+    for name, draw in jobs:
+        fig = draw()
         fig.tight_layout()
-        fig.savefig(out / name, dpi=90)
-    return [name for name, _ in figures]
+        fig.savefig(out / name, dpi=DPI, pil_kwargs=PNG_OPTIONS)
 
 
 # --------------------------------------------------------------------------- report.md
@@ -1091,7 +1128,7 @@ def write_report(bag, out, settle=10.0, chains=None, force=False, run=None, esti
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix='.report-', dir=out.parent))
     try:
-        metrics['plots'] = files = _plots(series, metrics, tmp)
+        metrics['plots'] = files = plots(series, metrics, tmp)
         (tmp / 'metrics.json').write_text(json.dumps(json_safe(metrics), indent=2) + '\n')
         (tmp / 'report.md').write_text(_markdown(metrics, files))
         out.mkdir(parents=True, exist_ok=True)

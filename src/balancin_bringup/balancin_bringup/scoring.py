@@ -28,10 +28,9 @@ import rclpy
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 
-from balancin_bringup import estimator_proxy, report
+from balancin_bringup import bagio, columns, estimator_proxy, report
 from balancin_common import graph
 from balancin_common.runtime import SENSOR_QOS, make_executor
-from balancin_common.stamps import header_seconds
 from balancin_imu.catalog import load_profile
 from balancin_imu.node import ImuNode
 from balancin_kf.farrenkopf import steady_sigma
@@ -60,8 +59,7 @@ def _params(**values) -> list[Parameter]:
 
 def _context(truth, n_raw: int, rate: float, profile: str, settle: float) -> dict:
     """The chain context report.score_estimator needs, from the listener's truth."""
-    tt = np.array([header_seconds(m) for _, m in truth])
-    th = np.array([m.position[0] for _, m in truth])
+    tt, th = truth.seconds(), np.array(truth['position[0]'], float)
     bound = steady_sigma(filter_noise(load_profile(profile), 1.0 / rate), 1.0 / rate)
     ctx = dict(tt=tt, th=th, t0=tt[0], t1=tt[-1], dt=1.0 / rate, t_cut=tt[0] + settle)
     return ctx | dict(bound=bound, raw_n=n_raw, r_truth={}, topics={})
@@ -106,12 +104,12 @@ def score_estimator(
     (module docstring).  ``settle`` [s]: the convergence cut; ``timeout`` [wall s]."""
     ours = _graph(topic, duration, profile, seed, rate)
     sim, _, proxy = ours
-    truth, est = [], []  # (0, msg) pairs: the report's layout
+    truth, est = [], []  # CDR bytes, read as the report reads a bag (columns.table)
     listen = rclpy.create_node('balancin_score_listener')
     listen.create_subscription(
-        JointState, graph.GROUND_TRUTH.name, lambda m: truth.append((0, m)), SENSOR_QOS
+        JointState, graph.GROUND_TRUTH.name, truth.append, SENSOR_QOS, raw=True
     )
-    listen.create_subscription(Imu, topic, lambda m: est.append((0, m)), SENSOR_QOS)
+    listen.create_subscription(Imu, topic, est.append, SENSOR_QOS, raw=True)
     ours.append(listen)
     ex = make_executor()
     for n in [*ours, node]:
@@ -132,7 +130,10 @@ def score_estimator(
         for n in ours:
             n.destroy_node()
         ex.shutdown()
-    row, _ = report.score_estimator(topic, est, _context(truth, n_end, rate, profile, settle), {})
+    types = (graph.GROUND_TRUTH.type_name, graph.IMU_RAW.type_name)
+    tables = [columns.table(t, bagio.Payloads.of(m)) for t, m in zip(types, (truth, est))]
+    ctx = _context(tables[0], n_end, rate, profile, settle)
+    row, _ = report.score_estimator(topic, tables[1], ctx, {})
     return Score(
         rms_deg=row.get('rms_error_rad', math.nan) * DEG,
         max_deg=row.get('max_abs_error_rad', math.nan) * DEG,

@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import math
 
-# at import, not inside the node's 1 Hz diagnostics callback: a first ``import
-# scipy.stats`` there takes seconds and would stall the subscription
-from scipy.stats import chi2
+# scipy.special, not scipy.stats (which takes ~0.9 s to import: start-up and report time)
+from scipy.special import gammaincinv
 
 from .estimator import REASONS
 
@@ -24,10 +23,15 @@ COUNTED = REASONS + ('saturated_gyro', 'malformed', 'resets', 'accepted', 'updat
 _GOOD = ('accepted', 'updates')
 
 
+def chi2_ppf(q: float, dof: float) -> float:
+    """The q quantile of chi2(dof): 2 P^-1(dof / 2, q), P the regularised lower gamma."""
+    return float(2.0 * gammaincinv(0.5 * dof, q))
+
+
 def nis_band(n: int, alpha: float = NIS_ALPHA, dof: int = 1) -> tuple[float, float]:
     """Two-sided (1 - alpha) band of the mean of n chi2(dof) NIS values (expected dof)."""
     m = n * dof
-    return (float(chi2.ppf(alpha / 2.0, m)) / n, float(chi2.ppf(1.0 - alpha / 2.0, m)) / n)
+    return chi2_ppf(alpha / 2.0, m) / n, chi2_ppf(1.0 - alpha / 2.0, m) / n
 
 
 class FilterReport:

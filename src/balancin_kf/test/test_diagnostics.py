@@ -4,8 +4,9 @@ import math
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
-from balancin_kf.diagnostics import COUNTED, NIS_ALPHA, FilterReport, nis_band
+from balancin_kf.diagnostics import COUNTED, NIS_ALPHA, FilterReport, chi2_ppf, nis_band
 from balancin_kf.estimator import Result
 
 
@@ -51,3 +52,10 @@ def test_a_window_reports_its_nis_state_and_counts_then_starts_afresh():
         rep.add(_result(30.0))
     problems, fig = rep.close(counts)  # nothing grew since the last window
     assert len(problems) == 1 and problems[0].startswith('mean NIS 30 outside [')
+
+
+@pytest.mark.parametrize('dof', [1, 2, 7.3, 400, 1e5])
+def test_chi2_quantiles_are_scipy_stats_ones(dof):
+    """chi2_ppf (scipy.special, fast to import) against scipy.stats.chi2.ppf."""
+    for q in (0.0005, 0.025, 0.5, 0.975, 0.9995):
+        assert chi2_ppf(q, dof) == pytest.approx(chi2.ppf(q, dof), rel=1e-12)
