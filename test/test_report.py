@@ -161,6 +161,15 @@ def test_every_file_and_metrics_match_a_direct_computation(report_run):
     sig = math.sqrt(steady_state(nz.sigma_v, nz.sigma_u, nz.sigma_theta_level(), 0.01).P_plus[0, 0])
     assert ch['farrenkopf_sigma_rad'] == pytest.approx(sig, rel=1e-6)
     assert k['rms_over_farrenkopf'] == pytest.approx(rms / sig, rel=2e-3)
+    # the tilt PCRB on the bag's true trajectory, directly: midpoint tilts of the truth
+    from balancin_analysis.bound import tilt_bound
+
+    tm = (np.arange(1, N) - 0.5) / RATE
+    raw0 = (G * math.sin(truth(0)[0]), G * math.cos(truth(0)[0]))
+    P = tilt_bound(load_profile('3dm_gx1'), nz, 0.01, 0.1 * np.sin(0.5 * tm), raw0)
+    pcrb = math.sqrt(np.mean(P[tm + 0.005 >= 10.0]))
+    assert ch['pcrb_rms_rad'] == pytest.approx(pcrb, rel=1e-3)
+    assert sig < ch['pcrb_rms_rad'] and k['rms_over_pcrb'] == pytest.approx(rms / pcrb, rel=2e-3)
     # accelerometer-only tilt: noise 0.05 m/s^2 per axis -> about 0.05/g rad
     assert ch['accel_only']['rms_error_rad'] == pytest.approx(0.05 / G, rel=0.1)
     md = (d / 'out' / 'report.md').read_text()

@@ -437,9 +437,9 @@ def test_external_estimator_is_found_and_scored_in_the_root_chain(with_ext, clea
     assert cells[:3] == ['`/`', '3dm_gx1', f'`{EXT}` (external)']
     assert float(cells[3]) == pytest.approx(want['rms_error_rad'] * DEG, rel=1e-3)
     assert float(cells[4]) == pytest.approx(want['max_abs_error_rad'] * DEG, rel=1e-3)
-    assert float(cells[7]) == pytest.approx(want['fraction_within_3sigma'], rel=1e-3)
-    assert float(cells[8].split()[0]) == pytest.approx(want['nees_mean'], rel=1e-2)
-    p50, p95 = (float(x) for x in cells[10].split('/'))
+    assert float(cells[9]) == pytest.approx(want['fraction_within_3sigma'], rel=1e-3)
+    assert float(cells[10].split()[0]) == pytest.approx(want['nees_mean'], rel=1e-2)
+    p50, p95 = (float(x) for x in cells[12].split('/'))
     lat = latency_want(range(N))
     assert p50 == pytest.approx(lat['p50'], rel=1e-2) and p95 == pytest.approx(lat['p95'], rel=1e-2)
     assert '## External estimators' in md

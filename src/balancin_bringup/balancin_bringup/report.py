@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from balancin_analysis.bound import tilt_bound
 from balancin_analysis.consistency import nees_band
 from balancin_bringup import bagio, columns, envelope
 from balancin_bringup.replay import replay
@@ -397,13 +398,15 @@ def _span(t, ctx: dict) -> dict:
     return out
 
 
-def _error_figures(err, late, bound: float) -> dict:
-    """RMS and max |error| [rad] after the cut, and RMS over the Farrenkopf sigma."""
-    rms = _rms(err[late])
+def _error_figures(err, late, ctx: dict) -> dict:
+    """RMS and max |error| [rad] after the cut, and RMS over the Farrenkopf sigma and
+    over the tilt PCRB (the chain's ``ctx``)."""
+    rms, bound, pcrb = _rms(err[late]), ctx['bound'], ctx['pcrb']
     return {
         'rms_error_rad': rms,
         'max_abs_error_rad': float(np.max(np.abs(err[late]))) if late.any() else NAN,
         'rms_over_farrenkopf': rms / bound if bound > 0 else NAN,
+        'rms_over_pcrb': rms / pcrb if pcrb > 0 else NAN,
     }
 
 
@@ -450,7 +453,7 @@ def score_estimator(topic: str, msgs, ctx: dict, r_est: dict) -> tuple[dict, dic
         return row, None
     err = np.full(len(t), NAN)
     err[ok] = _wrap(theta[ok] - np.interp(t[ok], ctx['tt'], ctx['th']))
-    row.update(_error_figures(err, late, ctx['bound']), **_sigma_checks(err, var, late))
+    row.update(_error_figures(err, late, ctx), **_sigma_checks(err, var, late))
     return row, {'t': t[ok], 'theta': theta[ok], 'err': err[ok]}
 
 
@@ -485,8 +488,9 @@ def _truth_topic(bag, p: str, data, topics) -> str:
 
 def _chain(bag, p: str, rd, data, run: dict, recv: dict, settle: float):
     """(metrics, plot series, scoring context) of chain ``p`` before its estimator rows:
-    truth, raw IMU, convergence cut, profile, Farrenkopf bound, the accelerometer-only
-    tilt and the gyro integration."""
+    truth, raw IMU, convergence cut, profile, Farrenkopf sigma and tilt PCRB
+    (analysis.bound, on the bag's true trajectory), the accelerometer-only tilt and the
+    gyro integration."""
     truth_topic = _truth_topic(bag, p, data, rd.topics)
     tt, th = _series(data[truth_topic], THETA)
     raw = data.get(p + RAW, [])
@@ -504,17 +508,20 @@ def _chain(bag, p: str, rd, data, run: dict, recv: dict, settle: float):
         prof = load_profile(profile)
         noise = filter_noise(prof, dt)
         bound = steady_sigma(noise, dt)
+        pcrb = tilt_bound(prof, noise, dt, np.interp(tr[1:] - 0.5 * dt, tt, th), (fy[0], fz[0]))
     except Exception as exc:  # noqa: BLE001 - unknown profile / degenerate noise
-        bound, noise = NAN, None
+        bound, noise, pcrb = NAN, None, np.full(len(tr) - 1, NAN)
         ch['farrenkopf_error'] = str(exc)
     ch['farrenkopf_sigma_rad'] = bound
+    ch['pcrb_rms_rad'] = math.sqrt(float(np.mean(pcrb[tr[1:] >= t0 + cut])))
     theta_m, theta_true = np.arctan2(fy, fz), np.interp(tr, tt, th)
     gyro_int = theta_true[0] + np.concatenate([[0.0], np.cumsum(wx[:-1] * np.diff(tr))])
     ch['accel_only'] = {'rms_error_rad': _rms((theta_m - theta_true)[tr >= t0 + cut])}
     ch['gyro_integration'] = {'final_error_rad': float(gyro_int[-1] - theta_true[-1])}
     s = dict(filters=filters, t_raw=tr, theta_m=theta_m, gyro_int=gyro_int, tt=tt, th=th)
-    s['t_cut'] = t0 + cut
+    s['t_cut'], s['pcrb'] = t0 + cut, (tr[1:], np.sqrt(pcrb))
     ctx = dict(chain=p, tt=tt, th=th, t_cut=t0 + cut, t0=t0, t1=t1, dt=dt, bound=bound)
+    ctx['pcrb'] = ch['pcrb_rms_rad']
     ctx.update(noise=noise, profile=prof, raw=(tr, wx, fy, fz), theta_m=theta_m)
     ctx.update(raw_n=len(raw), r_truth=recv.get(truth_topic, {}), topics=rd.topics)
     bias_true = data.get(p + graph.GYRO_BIAS_TRUE.name, [])
@@ -534,7 +541,7 @@ def filter_row(kind: str, prefix: str, data, ctx: dict, recv: dict):
     te, the = _series(data[topic], THETA)
     err = the - np.interp(te, ctx['tt'], ctx['th'])
     late = te >= ctx['t_cut']
-    e = {'topic': topic, 'messages': len(te), **_error_figures(err, late, ctx['bound'])}
+    e = {'topic': topic, 'messages': len(te), **_error_figures(err, late, ctx)}
     s = {'t': te, 'theta': the, 'err': err}
     imu = data.get(prefix + graph.IMU_FILTERED.name, [])
     if imu:
@@ -746,6 +753,10 @@ def _error_figure(s: dict, ch: dict, p: str):
         label = f'{main} +/-3 sigma (published P)'
         _band(ax, t, -band, band, color=KINDS[main].color, alpha=0.15, label=label)
     ax.axvline(s['t_cut'], color='k', ls='--', lw=0.8, label='convergence cut')
+    tb, sb = s['pcrb']
+    if np.isfinite(sb).any():
+        _line(ax, tb, 3 * sb * DEG, color='k', lw=0.8, ls='-.', label='+/-3 sigma PCRB (the best)')
+        _line(ax, tb, -3 * sb * DEG, color='k', lw=0.8, ls='-.')
     sig = ch.get('farrenkopf_sigma_rad', NAN)
     if math.isfinite(sig):
         ax.axhline(3 * sig * DEG, color='tab:red', ls=':', lw=0.8, label='+/-3 sigma Farrenkopf')
@@ -936,9 +947,10 @@ def _accel_bias_notes(who: str, ab: dict, profile: str) -> list[str]:
             terms = f'unknown for profile {profile!r}'
         return [
             f'{who}: accelerometer-bias error within +-3 sigma {100 * fr[0]:.1f} % (y), '
-            f'{100 * fr[1]:.1f} % (z).  The truth topic carries the additive bias only; the '
-            'bias states also absorb what acts like a bias but is not one: the nonlinearity '
-            f'(k f^2 on f_z ~ g) and scale factor, here {terms}.'
+            f'{100 * fr[1]:.1f} % (z).  The filter estimates the additive bias the truth topic '
+            f"carries, with the catalog's transfer curve in its h ({terms}): a low figure on one "
+            'run is a weakly observed b_y (few tilt changes), or data the profile does not '
+            "describe (an IMU node's overrides or enable flags the filter does not know)."
         ]
     if ab and fr is None:
         why = ab.get('replay_error') or ab.get('replay_max_theta_diff_rad')
@@ -981,7 +993,8 @@ def _estimation_row(p: str, ch: dict, name: str, e: dict, bias: str = '-') -> st
     return (
         f'| `{p}` | {ch["profile"]} | {name} | {_fmt(e.get("rms_error_rad"), DEG)} | '
         f'{_fmt(e.get("max_abs_error_rad"), DEG)} | {_fmt(ch["farrenkopf_sigma_rad"], DEG)} | '
-        f'{_fmt(e.get("rms_over_farrenkopf"))} | {_fmt(e.get("fraction_within_3sigma"))} | '
+        f'{_fmt(e.get("rms_over_farrenkopf"))} | {_fmt(ch.get("pcrb_rms_rad"), DEG)} | '
+        f'{_fmt(e.get("rms_over_pcrb"))} | {_fmt(e.get("fraction_within_3sigma"))} | '
         f'{nees} | {bias} | {_fmt(lat.get("p50"), 1, 3)}/{_fmt(lat.get("p95"), 1, 3)} |'
     )
 
@@ -991,9 +1004,9 @@ def _estimation_table(metrics: dict) -> list[str]:
         '## Estimation (after the convergence cut)',
         '',
         '| chain | profile | filter | RMS [deg] | max [deg] | Farrenkopf sigma [deg] | '
-        'RMS/sigma | within 3 sigma | tilt NEES [95 % band] | bias RMS [deg/s] | '
+        'RMS/sigma | PCRB [deg] | RMS/PCRB | within 3 sigma | tilt NEES [95 % band] | bias RMS [deg/s] | '
         'latency p50/p95 [ms] |',
-        '|---|---|---|---|---|---|---|---|---|---|---|',
+        '|---|---|---|---|---|---|---|---|---|---|---|---|---|',
     ]
     for p, ch in metrics['chains'].items():
         for kind in ch.get('filters', graph.DEFAULT_FILTERS):
@@ -1171,8 +1184,10 @@ def main(argv=None) -> int:
         rms = ', '.join(
             f'{k} {_fmt(ch[k]["rms_error_rad"], DEG)} deg' for k in ch['filters'] if k in ch
         )
-        sigma = _fmt(ch['farrenkopf_sigma_rad'], DEG)
-        print(f'chain {pfx} ({ch["profile"]}): RMS {rms}; Farrenkopf sigma {sigma} deg')
+        sigma, pcrb = _fmt(ch['farrenkopf_sigma_rad'], DEG), _fmt(ch.get('pcrb_rms_rad'), DEG)
+        print(
+            f'chain {pfx} ({ch["profile"]}): RMS {rms}; Farrenkopf sigma {sigma} deg; PCRB {pcrb} deg'
+        )
         for topic, e in ch.get('external', {}).items():
             got = e.get('error') or f'RMS {_fmt(e["rms_error_rad"], DEG)} deg'
             print(f'  external {topic}: {got}')
