@@ -123,6 +123,14 @@ def process_argv(pid: int) -> list[str] | None:
         return None
 
 
+def process_comm(pid: int) -> str | None:
+    """The name of a process (/proc/<pid>/comm: a forked node's own), or None if gone."""
+    try:
+        return Path(f'/proc/{pid}/comm').read_text().strip()
+    except OSError:
+        return None
+
+
 def node_label(argv: list[str]) -> str:
     """The ROS node name in a child's command line (``__node:=`` remap; a container's
     joined by ``+``), else its module."""
@@ -152,7 +160,7 @@ class CpuSampler(threading.Thread):
         self.halt = threading.Event()
         # a child seen between fork and exec still shows the launcher's command line:
         # it is labelled once it shows its own (seen: a filter counted as "python")
-        self._root_argv = process_argv(root)
+        self._root_argv, self._root_comm = process_argv(root), process_comm(root)
 
     def run(self):
         while not self.halt.is_set():
@@ -171,12 +179,15 @@ class CpuSampler(threading.Thread):
             self.halt.wait(SAMPLE_PERIOD)
 
     def _label(self, pid: int) -> None:
-        """Name a child once it shows its own command line (it has exec'd)."""
+        """Name a child once it shows its own command line (it has exec'd) or, forked
+        from the launcher (balancin_bringup.forked), its own /proc/<pid>/comm."""
         argv = process_argv(pid)
         if argv is None:
             self.labels[pid] = f'pid{pid}'
         elif argv != self._root_argv:
             self.labels[pid] = node_label(argv)
+        elif (comm := process_comm(pid)) and comm != self._root_comm:
+            self.labels[pid] = comm
 
     def stolen(self, t0: float, t1: float) -> dict:
         """CPU time the hypervisor ran something else while this VM wanted to run, over

@@ -54,9 +54,9 @@ def cpu_s(pid: int) -> float:
 
 
 def bridge_pid(launcher: int) -> int:
-    for pid in child_pids(launcher):
-        with open(f'/proc/{pid}/cmdline', 'rb') as f:
-            if b'foxglove_bridge' in f.read():
+    for pid in child_pids(launcher):  # forked from the launcher: its comm is the node name
+        with open(f'/proc/{pid}/comm', 'rb') as f:
+            if f.read().startswith(b'balancin_foxglo'):
                 return pid
     raise RuntimeError('no bridge process')
 

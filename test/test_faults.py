@@ -10,24 +10,21 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu
 
-from balancin_common.testing import Collector, spin_until
+from balancin_common import graph
+from balancin_common.testing import Collector, child_pids, spin_until
 
 pytestmark = pytest.mark.ros
 
 
-def _node_pid(launcher_pid, module):
-    for d in os.listdir('/proc'):
-        if not d.isdigit():
-            continue
+def _node_pid(launcher_pid, node):
+    """The launcher's child that runs ``node`` (its /proc comm, balancin_bringup.forked)."""
+    for pid in child_pids(launcher_pid):
         try:
-            with open(f'/proc/{d}/stat') as f:
-                ppid = int(f.read().rsplit(')', 1)[1].split()[1])
-            with open(f'/proc/{d}/cmdline', 'rb') as f:
-                cmd = f.read().split(b'\0')
-        except (OSError, IndexError, ValueError):
+            with open(f'/proc/{pid}/comm') as f:
+                if f.read().strip() == node[:15]:
+                    return pid
+        except OSError:
             continue
-        if ppid == launcher_pid and module.encode() in cmd:
-            return int(d)
     return None
 
 
@@ -66,7 +63,7 @@ def test_killed_imu_is_reported_stale_then_respawned_and_the_chain_recovers(ros,
     )
     try:
         assert spin_until(executor, lambda: len(data) >= 200, 40.0), 'no /imu/data'
-        imu_pid = _node_pid(proc.pid, 'balancin_imu.node')
+        imu_pid = _node_pid(proc.pid, graph.IMU_NODE)
         assert imu_pid is not None
         os.kill(imu_pid, signal.SIGKILL)
         t_kill = time.monotonic()
@@ -76,7 +73,7 @@ def test_killed_imu_is_reported_stale_then_respawned_and_the_chain_recovers(ros,
         assert t_stale - t_kill < 1.0, t_stale - t_kill
         # the launcher restarts it: a new process, data flows again, stale clears
         assert spin_until(
-            executor, lambda: _node_pid(proc.pid, 'balancin_imu.node') not in (None, imu_pid), 20.0
+            executor, lambda: _node_pid(proc.pid, graph.IMU_NODE) not in (None, imu_pid), 20.0
         ), 'no respawn'
         n = len(data)
         assert spin_until(executor, lambda: len(data) >= n + 100, 30.0), 'no data after respawn'

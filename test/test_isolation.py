@@ -18,6 +18,7 @@ import time
 import pytest
 from rosgraph_msgs.msg import Clock
 
+from balancin_bringup import foxglove_bridge
 from balancin_bringup.launcher import build_graph, parse_args
 from balancin_common.testing import Collector, child_pids, socket_inodes, spin_until
 
@@ -46,13 +47,14 @@ def _bound(inodes, tables=('udp', 'udp6', 'tcp', 'tcp6'), state=None):
     return out
 
 
-def _pid_running(pids, module: str) -> int:
-    """The one of ``pids`` that runs ``python -m module``."""
+def _pid_named(pids, node: str) -> int:
+    """The one of ``pids`` that runs ``node`` (its /proc comm: the launcher forks its nodes
+    and names each process after its node, balancin_bringup.forked)."""
     for pid in pids:
-        with open(f'/proc/{pid}/cmdline', 'rb') as f:
-            if module.encode() in f.read().split(b'\0'):
+        with open(f'/proc/{pid}/comm') as f:
+            if f.read().strip() == node[:15]:
                 return pid
-    raise AssertionError(f'no process runs {module}')
+    raise AssertionError(f'no process runs {node}')
 
 
 def test_every_graph_socket_is_on_loopback(ros, executor, tmp_path):
@@ -86,7 +88,7 @@ def test_every_graph_socket_is_on_loopback(ros, executor, tmp_path):
         outside = [(t, str(a)) for t, a in bound if not a.is_loopback]
         assert not outside, f'non-loopback binds: {outside}'
         # the live view's WebSocket server listens on 127.0.0.1 only (TCP, state LISTEN)
-        bridge = _pid_running(pids, 'balancin_bringup.foxglove_bridge')
+        bridge = _pid_named(pids, foxglove_bridge.NODE_NAME)
         listening = _bound(socket_inodes(bridge), ('tcp', 'tcp6'), state='0A')
         assert [str(a) for _, a in listening] == ['127.0.0.1'], listening
     finally:

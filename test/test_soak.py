@@ -36,14 +36,12 @@ def _rss_kb(pid):
 
 
 def _name(pid):
-    """The node a graph process runs (its __node remap), or its command."""
+    """The node a graph process runs: its /proc comm (balancin_bringup.forked)."""
     try:
-        with open(f'/proc/{pid}/cmdline', 'rb') as f:
-            argv = f.read().decode(errors='replace').split('\0')
+        with open(f'/proc/{pid}/comm') as f:
+            return f.read().strip()
     except OSError:
         return str(pid)
-    node = next((a.split(':=', 1)[1] for a in argv if a.startswith('__node:=')), None)
-    return node or ' '.join(argv[:3])
 
 
 def test_soak_at_1khz_loses_nothing_and_keeps_memory_flat(tmp_path):

@@ -166,7 +166,10 @@ def main(argv=None) -> int:
     t_rep = time.monotonic() - t1
     save_info(report_wall_s=round(t_rep, 2))
     latest = _link_latest(root, run)
-    print(f'[balancin_demo] graph {t_graph:.1f} s, report {t_rep:.1f} s (wall)')
+    print(
+        f'[balancin_demo] graph {t_graph:.1f} s ({a.duration / t_graph:.1f}x real time, launch '
+        f'to exit), report {t_rep:.1f} s (wall)'
+    )
     _summary(m)
     print(
         f'[balancin_demo] run directory: {run}\n  bag: {bag}\n  report: {run / "report.md"}\n'

@@ -1,6 +1,7 @@
 """balancin_launch: start the balancin graph (the ROS ``launch`` package is not available).
 
-Each node runs as its own process by default (``python -m <module> --ros-args ...``);
+Each node runs as its own process by default (``python -m <module> --ros-args ...``,
+forked from the launcher once it imported the node modules: balancin_bringup.forked);
 ``--compose`` runs the simulator and the IMU nodes in one component container
 (:func:`compose`), and ``--single-process`` runs every node in the launcher's own
 process.  The launcher
@@ -29,7 +30,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import NoReturn
 
-from balancin_bringup import bagio, estimator_proxy, foxglove_bridge, report
+from balancin_bringup import bagio, estimator_proxy, forked, foxglove_bridge, report
 from balancin_bringup.container import Member, command, run_nodes
 from balancin_bringup.progress import ClockWatcher, ProgressLine
 from balancin_common import dds, graph, process_exit
@@ -154,7 +155,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         f'{fox}; node {foxglove_bridge.NODE_NAME}, docs/interfaces.md)')
     add('--drain', type=float, default=2.0, metavar='S',
         help='wall seconds the graph gets after the simulation ends to process what is still queued (filters, '
-        'recorder) before it is stopped (default 2)')
+        'recorder) before it is stopped (default 2; none with --lockstep and no --estimator: the simulator ends '
+        'only once every consumer took the last sample)')
     add('--stop-timeout', type=float, default=5.0, metavar='S', help='seconds to wait after SIGINT before escalating (default 5)')
     # fmt: on
     a = p.parse_args(argv)
@@ -163,6 +165,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     _check_before_start(p, a)
     if a.record and os.path.exists(a.record):
         p.error(f'--record: {a.record} exists; choose a new directory (nothing is overwritten)')
+    if a.lockstep and not a.estimators:  # nothing is queued when the simulator ends
+        a.drain = 0.0
     return a
 
 
@@ -361,9 +365,12 @@ def build_graph(a: argparse.Namespace) -> list[NodeSpec]:
         specs.append(NodeSpec(name, mod, 'FoxgloveBridge', params, namespace=root))
     viewers = [specs[-1].label] if a.foxglove is not None else []
     # the clock starts when every other node matched all its peers (readiness)
+    ready = ','.join(s.label for s in specs if s.command is None)
     params = dict(seed=a.seed, duration=float(a.duration), wait_for_readers=format_readers(sim_outputs),
-                  wait_for_nodes=','.join(s.label for s in specs if s.command is None),
-                  lockstep=a.lockstep, lockstep_skip=','.join(viewers), **_rate(a, 'output_rate'))  # fmt: skip
+                  wait_for_nodes=ready, lockstep=a.lockstep, lockstep_skip=','.join(viewers),
+                  **_rate(a, 'output_rate'))  # fmt: skip
+    if ready:  # every node reports ready once matched both ways: no extra delay is needed
+        params['start_delay'] = 0.0
     if a.real_time_factor is not None:
         params['real_time_factor'] = float(a.real_time_factor)
     specs.append(NodeSpec(*KNOWN['sim'], params, namespace=root))
@@ -427,9 +434,10 @@ class Child:
     """One process of the graph (one node, or a container of several) with its output
     pumped through a name prefix.  ``spec`` is its simulator if it has one, else its
     first node; ``drain`` [wall s] is what a container gives its other nodes after
-    the simulator finished."""
+    the simulator finished; ``fork``: fork the launcher (balancin_bringup.forked) instead
+    of starting a new interpreter."""
 
-    def __init__(self, specs: list[NodeSpec], params_file, env, out: ProgressLine, drain=0.0):
+    def __init__(self, specs, params_file, env, out: ProgressLine, drain=0.0, fork=False):
         self.specs = specs
         sim = [s for s in specs if s.module == KNOWN['sim'][1]]
         self.spec = (sim or specs)[0]
@@ -443,7 +451,17 @@ class Child:
             members = [s.member() for s in specs]
             cmd = [sys.executable, '-u', '-m', 'balancin_bringup.container']
             cmd += command(members, params_file, drain)
-        self.proc = subprocess.Popen(
+        module = forked.module_command(cmd) if fork else None
+        if module is not None:
+            self.proc = forked.ForkedNode(*module, env, self.spec.name, _set_pdeathsig)
+        else:
+            self.proc = self._popen(cmd, env)
+        self.pump = threading.Thread(target=self._pump, daemon=True)
+        self.pump.start()
+
+    @staticmethod
+    def _popen(cmd, env) -> subprocess.Popen:
+        return subprocess.Popen(
             cmd,
             env=env,
             stdout=subprocess.PIPE,
@@ -452,8 +470,6 @@ class Child:
             start_new_session=True,
             preexec_fn=_set_pdeathsig,
         )
-        self.pump = threading.Thread(target=self._pump, daemon=True)
-        self.pump.start()
 
     def _pump(self):
         prefix = f'[{self.label}] '
@@ -514,6 +530,7 @@ class Launcher:
         self.duration, self.rate = duration, rate
         self.respawn, self.restarts = respawn, {}
         self.stop_requested = False
+        self.fork = True  # until the launcher has an rclpy context (the progress line's)
 
     def request_stop(self, signum=None, frame=None):
         """The SIGINT/SIGTERM handler.  A plain flag: a handler that set a
@@ -534,9 +551,12 @@ class Launcher:
     def run(self, wall_limit=None) -> int:
         env = dict(os.environ)
         dds.apply_defaults(env)
-        children = [Child(g, self.params_file, env, self.out, self.drain) for g in self.processes]
+        forked.preload(s.module for g in self.processes for s in g if s.command is None)
+        children = [Child(g, self.params_file, env, self.out, self.drain, self.fork)
+                    for g in self.processes]  # fmt: skip
         sim = next(c for c in children if c.spec.module == KNOWN['sim'][1])
         watcher = ClockWatcher(self.rate, sim.spec.namespace) if self.out.enabled else None
+        self.fork = self.fork and watcher is None
         code, t0, failed = 0, time.monotonic(), None
         try:
             while not self._stop_within(0.05):
@@ -618,7 +638,7 @@ class Launcher:
             f'({self.restarts[label]} of {self.respawn})'
         )
         child.pump.join(timeout=1.0)
-        return Child(child.specs, self.params_file, env, self.out, self.drain)
+        return Child(child.specs, self.params_file, env, self.out, self.drain, self.fork)
 
     def stop(self, children, code) -> int:
         """SIGINT, wait, SIGTERM, wait, SIGKILL; fold children's codes into ``code``.
@@ -719,7 +739,10 @@ def write_run_description(a: argparse.Namespace) -> None:
     root = _ns(a.namespace)
     chains = {(root + _ns(ns)) + '/': profile for ns, profile in a.chains}
     try:
-        rd, data = bagio.read_typed(a.record)
+        # only /diagnostics is decoded: the check counts the other topics' messages, which
+        # the bag's index holds (a range of that length stands for the list)
+        rd, data = bagio.read_typed(a.record, [graph.DIAGNOSTICS.name])
+        data = {name: range(t.count) for name, t in rd.topics.items()} | data
         delivery = report.delivery_check(rd, data)
         # where the recorder's shortfall went: lost before its take (sequence gaps)
         lost = recorder_losses(data)

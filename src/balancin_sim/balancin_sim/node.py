@@ -8,18 +8,17 @@ simulation time (docs/interfaces.md): ``balancin/ground_truth`` (JointState
 position = setpoint) and ``/clock`` when ``publish_clock`` is true, at most
 ``clock_rate`` times per simulated second (and with the last output).
 
-Timing: each tick of a wall timer advances the simulation until simulated time
-catches up with ``real_time_factor`` x the wall time elapsed, publishing every
-output sample on the way (bursts if the process was late).  Publishing never
-blocks: a subscriber that cannot keep up loses the oldest samples beyond the QoS
-depth; the simulation never waits for subscribers (but in ``lockstep``).  When the
-CPU cannot reach ``real_time_factor`` the simulation runs as fast as it can, every
-sample still published in order.
+Timing: a wall timer ticks once per output sample (every ``1 / (output_rate x
+real_time_factor)`` s, at least ``MIN_TICK``), so each sample leaves on its own stamp;
+a tick publishes every sample due by then (several only if the process was late).
+Publishing never blocks: a subscriber that cannot keep up loses the oldest samples
+beyond the QoS depth; the simulation never waits for subscribers (but in
+``lockstep``).  When the CPU cannot reach ``real_time_factor`` the simulation runs as
+fast as it can, every sample still published in order.
 """
 
 from __future__ import annotations
 
-import inspect
 import math
 import time
 from typing import NoReturn
@@ -39,12 +38,14 @@ from balancin_common.runtime import CLOCK_QOS, EXIT_OK, SENSOR_QOS, GraphNode, r
 from balancin_common.serialized import STAMP, CdrTemplate, fields_of
 from balancin_common.stamps import split_seconds
 from balancin_sim import reference as refmod
+from balancin_sim.config import PID_KEYS, cross_check, pid_gains, reference_profile, seesaw_params
 from balancin_sim.controller import ANTI_WINDUP_MODES, PidGains
 from balancin_sim.seesaw import SeesawParams
 from balancin_sim.simulation import Simulation
 
 JOINT = graph.JOINT
-MIN_TICK = 0.002  # s: shortest wall timer period
+MIN_TICK = 0.001  # s: shortest paced timer period (each sample alone up to 1 kHz wall)
+FREE_TICK = 0.002  # s: the timer period when unpaced (real_time_factor 0)
 MAX_BURST = 500  # samples per tick at most, so parameter and stop requests stay served
 _PID = PidGains()  # the core's tuned defaults (docs/model.md)
 END_ACK_TIMEOUT = 2.0  # wall s the simulator waits at the end for its readers' acks, in all
@@ -75,30 +76,20 @@ SPECS = [
     Spec('imu_offset', 0.0, 'IMU mount distance from the pivot along +y (the bar)', 'm', -10.0, 10.0, **_RO),
     Spec('frame_id', graph.IMU_FRAME, 'frame of the perfect IMU', **_RO),
     Spec('publish_clock', True, 'publish /clock with the simulation time', **_RO),
-    Spec('clock_rate', 100.0, 'most /clock messages per simulated second: /clock goes with every k-th output, '
-         'k = ceil(output_rate / clock_rate), and with the last one (each /clock costs every '
-         'sim-time node a callback; docs/performance.md)', 'Hz', high=1e6, **_POS_RO),
+    Spec('clock_rate', 100.0, 'most /clock messages per simulated second: with every k-th output, '
+         'k = ceil(output_rate / clock_rate), and with the last one', 'Hz', high=1e6, **_POS_RO),
     Spec('real_time_factor', 1.0, 'simulated seconds per wall second (0 = as fast as the CPU allows: no wall-clock pacing)',
          '', 0.0, 1e6),
     Spec('duration', 0.0, 'simulated seconds to run, then exit 0 (0 = until stopped)', 's', 0.0, **_RO),
-    Spec('wait_for_subscribers', 0, 'start the clock only once the perfect-IMU (or JointState) ground-truth topic has this '
-         'many subscribers (the launcher sets it so no chain misses the first samples)', '', 0, 1000, **_RO),
-    Spec('wait_for_readers', '', 'matched readers each output needs before the clock starts, as "topic:count,..." '
-         '(relative names as published; the launcher sets it)', **_RO),
-    Spec('wait_for_nodes', '', f'comma list of fully qualified node names that must report on {graph.READY.name} '
-         'before the clock starts (the launcher sets it to every other node of the graph)', **_RO),
-    Spec('lockstep', False, 'publish sample k only once every node in wait_for_nodes has taken sample '
-         'k - lockstep_window (no loss at any load; runs as fast as the slowest consumer)', **_RO),
-    Spec('lockstep_skip', '', 'comma list of nodes in wait_for_nodes that lockstep does not wait for (viewers such as '
-         'the Foxglove bridge; the launcher sets it)', **_RO),
-    Spec('lockstep_window', 200, 'samples the simulator may run ahead of its slowest consumer (below every queue depth)',
-         '', 1, 999, **_RO),
-    Spec('lockstep_timeout', 5.0, 'wall seconds a consumer short of the published count may stall before lockstep '
-         'goes on without it (named in a warning and in lockstep_dropped)', 's', **_POS_RO),
-    Spec('start_timeout', 10.0, 'wall seconds to wait for those subscribers, readers and nodes before starting anyway',
-         's', 0.0, **_RO),
-    Spec('start_delay', 0.5, 'extra wall seconds after the subscribers appeared (rest of the graph '
-         'discovers itself meanwhile)', 's', 0.0, 60.0, **_RO),
+    Spec('wait_for_subscribers', 0, 'start the clock once the ground-truth topics have this many readers', '', 0, 1000, **_RO),
+    Spec('wait_for_readers', '', 'matched readers each output needs before the clock starts, "topic:count,..."', **_RO),
+    Spec('wait_for_nodes', '', f'comma list of node names that must report on {graph.READY.name} before the clock starts', **_RO),
+    Spec('lockstep', False, 'publish sample k only once every node in wait_for_nodes took sample k - lockstep_window', **_RO),
+    Spec('lockstep_skip', '', 'comma list of nodes in wait_for_nodes that lockstep does not wait for (viewers)', **_RO),
+    Spec('lockstep_window', 200, 'samples the simulator may run ahead of its slowest consumer', '', 1, 999, **_RO),
+    Spec('lockstep_timeout', 5.0, 'wall seconds a consumer short of the count may stall, then lockstep drops it', 's', **_POS_RO),
+    Spec('start_timeout', 10.0, 'wall seconds to wait for those subscribers, readers and nodes', 's', 0.0, **_RO),
+    Spec('start_delay', 0.5, 'wall seconds more once they are there (the graph matches meanwhile)', 's', 0.0, 60.0, **_RO),
     # controller: live tunable
     Spec('kp', _PID.kp, 'PID proportional gain', 'N m/rad', 0.0),
     Spec('ki', _PID.ki, 'PID integral gain', 'N m/(rad s)', 0.0),
@@ -124,52 +115,6 @@ SPECS = [
     Spec('reference.values', [0.0], 'sequence: setpoints', 'rad', *_ANGLE, kind='float_list'),
 ]
 # fmt: on
-
-#: parameters passed by name to SeesawParams and PidGains
-_PLANT_KEYS = ('inertia', 'arm_length', 'motor_time_constant', 'thrust_min', 'thrust_max')
-_PLANT_KEYS += ('damping', 'pendulum_mgd', 'disturbance_std', 'physics_rate')
-_PID_KEYS = ('kp', 'ki', 'kd', 'derivative_filter', 'anti_windup', 'base_thrust')
-#: a profile argument is parameter reference.<argument>, but for these two
-_REF_RENAMED = {('chirp', 'duration'): 'sweep_duration', ('chirp', 'after'): 'chirp_after'}
-
-
-def seesaw_params(v: dict) -> SeesawParams:
-    """Physical parameters from validated parameter values (raises ValueError)."""
-    plant = {k: v[k] for k in _PLANT_KEYS}
-    return SeesawParams(**plant, disturbance_seed=v['seed'], g=v['gravity'])
-
-
-def pid_gains(v: dict) -> PidGains:
-    """Controller gains from validated parameter values (raises ValueError)."""
-    gains = {k: v[k] for k in _PID_KEYS}
-    gains['base_thrust'] = None if gains['base_thrust'] < 0 else gains['base_thrust']  # -1: mid
-    return PidGains(**gains)
-
-
-def reference_profile(v: dict):
-    """The reference profile object from validated parameter values."""
-    name = v['reference.profile']
-    args = inspect.signature(refmod.PROFILES[name]).parameters
-    return refmod.make_reference(
-        name, **{a: v['reference.' + _REF_RENAMED.get((name, a), a)] for a in args}
-    )
-
-
-def cross_check(v: dict) -> str | None:
-    """Combinations the single-parameter ranges cannot express."""
-    try:
-        seesaw_params(v)
-        pid_gains(v).validate()
-        reference_profile(v)
-    except ValueError as exc:
-        return str(exc)
-    ratio = v['physics_rate'] / v['output_rate']
-    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-        return (
-            f"parameter 'output_rate' must divide physics_rate={v['physics_rate']:g} Hz "
-            f'into a whole number of steps (<= physics_rate), got {v["output_rate"]:g}'
-        )
-    return None
 
 
 class SimulatorNode(GraphNode):
@@ -236,20 +181,22 @@ class SimulatorNode(GraphNode):
     # -- parameters ---------------------------------------------------------
     def _on_change(self, names: set) -> None:
         v = self.params.values
-        if names & set(_PID_KEYS):
+        if names & set(PID_KEYS):
             self.sim.set_gains(pid_gains(v))
         if any(n.startswith('reference.') for n in names):
             self.sim.set_reference(reference_profile(v))
         if 'real_time_factor' in names:
-            # re-anchor so the new factor applies from now on
+            # re-anchor so the new factor applies from now on, still a tick per sample
             self._wall0, self._sim0 = None, self.published / v['output_rate']
+            self._tick = self._tick_period(v)
+            self.timer.timer_period_ns = round(self._tick * 1e9)
 
     # -- timing -------------------------------------------------------------
     @staticmethod
     def _tick_period(v: dict) -> float:
-        """Wall period of the timer [s]: one output sample, at least 2 ms."""
+        """Wall period of the timer [s]: one output sample, at least MIN_TICK."""
         rtf = v['real_time_factor']  # 0: as fast as possible
-        return MIN_TICK if rtf == 0.0 else max(1.0 / (v['output_rate'] * rtf), MIN_TICK)
+        return FREE_TICK if rtf == 0.0 else max(1.0 / (v['output_rate'] * rtf), MIN_TICK)
 
     def _due(self) -> float:
         """Number of output samples that should have been published by now."""

@@ -12,7 +12,7 @@ from sensor_msgs.msg import Imu, JointState
 from balancin_common.params import ParameterError
 from balancin_common.runtime import CLOCK_QOS
 from balancin_common.testing import Collector, spin_until, stamp_s
-from balancin_sim.node import SimulatorNode
+from balancin_sim.node import FREE_TICK, MIN_TICK, SimulatorNode
 
 G = 9.80665
 
@@ -186,6 +186,22 @@ def test_bad_parameters_refused_at_startup(ros, name, value, needle):
     with pytest.raises(ParameterError) as exc:
         _sim(**{name: value})
     assert needle in str(exc.value)
+
+
+@pytest.mark.parametrize(
+    'rate,rtf,period',
+    [(1000.0, 1.0, 1e-3), (100.0, 1.0, 1e-2), (100.0, 4.0, 2.5e-3), (100.0, 100.0, MIN_TICK),
+     (100.0, 0.0, FREE_TICK)],
+)  # fmt: skip
+def test_the_timer_ticks_once_per_sample_down_to_min_tick(ros, rate, rtf, period):
+    """Each sample leaves on its own tick, 1 / (rate rtf) wall s apart, down to MIN_TICK
+    (unpaced: FREE_TICK); a new real_time_factor keeps one tick per sample."""
+    node = _sim(output_rate=rate, real_time_factor=rtf)
+    assert node.timer.timer_period_ns == round(period * 1e9)
+    if 0.0 < rtf < 10.0:
+        assert node.set_parameters([Parameter('real_time_factor', value=rtf / 2)])[0].successful
+        assert node.timer.timer_period_ns == round(2 * period * 1e9)
+    node.destroy_node()
 
 
 def test_real_time_factor_zero_runs_unpaced(ros, executor):
