@@ -116,7 +116,8 @@ def _summary(m: dict) -> None:
                 print(
                     f'[balancin_demo]   {label}: RMS {e["rms_error_rad"] * DEG:.3f} deg, '
                     f'{within:.1f} % within its +/-3 sigma '
-                    f'(Farrenkopf sigma {ch["farrenkopf_sigma_rad"] * DEG:.3f} deg)'
+                    f'(RMS/PCRB {e.get("rms_over_pcrb", math.nan):.2f}, PCRB '
+                    f'{ch.get("pcrb_rms_rad", math.nan) * DEG:.3f} deg: the best possible)'
                 )
     print(f'[balancin_demo] bag complete: {"yes" if m["complete"] else "no"}')
     if m['warning']:
