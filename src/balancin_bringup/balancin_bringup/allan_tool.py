@@ -1,17 +1,11 @@
 """``balancin_allan``: Allan-deviation analysis of a static IMU record.
 
-Either synthesise the record offline through the same error model the IMU node uses::
-
-    balancin_allan --profile 3dm_gx1 --hours 2 --rate 100 --seed 1 --out DIR
-
-or read sensor_msgs/Imu from a rosbag2 recorded from the node::
-
-    balancin_allan --bag PATH --topic /imu/data_raw [--profile 3dm_gx1] --out DIR
-
-It prints, per axis of gyro and accel, the fitted ARW / bias instability / RRW next
-to the same fit of the model's theoretical curve and the profile's parameters, and
-saves ``allan_<name>.png`` (log-log, theory dashed) and ``allan_<name>.npz`` (the
-curves) in DIR.  Exit code 2 on bad input (unknown profile, missing bag or topic).
+The record: synthesised offline through the IMU node's error model (``--profile``,
+``--hours``, ``--rate``, ``--seed``, ``--tilt``), or a sensor_msgs/Imu topic of a rosbag2
+(``--bag``, ``--topic``).  Printed per axis of gyro and accel: the fitted ARW / bias
+instability / RRW beside the same fit of the model's theoretical curve and the profile's
+parameters; ``allan_<name>.png`` (log-log, theory dashed) and ``allan_<name>.npz`` (the
+curves) go into ``--out``.  Exit code 2 on bad input (docs/tools.md).
 """
 
 from __future__ import annotations
@@ -48,13 +42,11 @@ _REPORT = {
         'rrw': ('m/s/h/sqrt(h)', 3600.0 * 60.0),
     },
 }
-#: the catalog's parameter of each fitted quantity
 #: the Imu fields of the gyro and the accelerometer record
 _VECTORS = ('angular_velocity', 'linear_acceleration')
+#: the catalog's parameter of each fitted quantity
 _PROFILE_KEYS = dict(zip(QUANTITIES, ('noise_density', 'bias_instability', 'random_walk')))
-_NAN_FIT = allan.AllanFit(
-    math.nan, math.nan, math.nan, math.nan, (math.nan,) * 2, (math.nan,) * 2, False
-)
+_NAN_FIT = allan.AllanFit(*[math.nan] * 4, (math.nan,) * 2, (math.nan,) * 2, False)
 
 
 class UsageError(Exception):
@@ -68,13 +60,8 @@ def _parser() -> argparse.ArgumentParser:
         '--profile',
         help='IMU profile (generation, and theory overlay); default 3dm_gx1 when generating',
     )
-    add(
-        '--catalog',
-        action='append',
-        default=[],
-        metavar='YAML',
-        help='extra sensor YAML file(s) to add profiles',
-    )
+    add('--catalog', action='append', default=[], metavar='YAML',
+        help='extra sensor YAML file(s) to add profiles')  # fmt: skip
     add('--hours', type=float, default=2.0, help='synthetic record length [h] (default 2)')
     add('--rate', type=float, default=100.0, help='synthetic sample rate [Hz] (default 100)')
     add('--seed', type=int, default=1, help='error-model seed (default 1)')
@@ -229,12 +216,8 @@ def _load(args):
     except (ValueError, OSError) as exc:
         raise UsageError(str(exc)) from None
     if args.bag is not None:
-        return (
-            profile,
-            read_bag(args.bag, args.topic),
-            Path(args.bag).name,
-            f'{args.bag} {args.topic}',
-        )
+        record = read_bag(args.bag, args.topic)
+        return profile, record, Path(args.bag).name, f'{args.bag} {args.topic}'
     record = synth_record(profile, args.hours, args.rate, args.seed, args.tilt)
     title = f'{name} synthetic, {args.hours:g} h at {args.rate:g} Hz, seed {args.seed}'
     return profile, record, name, title

@@ -1,27 +1,14 @@
 """rosbag2 writing and reading for the balancin tools (pure Python: rosbags, no rclpy).
 
-A bag (what ``ros2 bag`` Jazzy writes) is a directory with ``metadata.yaml``
-(version 9) and one ``<name>.mcap`` (ros2 profile: schemas carry the Jazzy ``.msg``
-definitions; channels carry rosbag2's ``offered_qos_profiles`` and
-``topic_type_hash`` RIHS01) or ``<name>.db3`` (sqlite3).  ``recv_times.csv`` beside
-it holds topic, bag time and wall receive time [ns since the epoch] per message,
-for the report's latency; ``ros2 bag`` ignores it.
-
-Bag time is the message's ``header.stamp`` (or leading ``builtin_interfaces/Time``,
-``/clock``): the simulation time.  A message without a stamp, stamped by its node's
-own clock (``NODE_CLOCK_TYPES``) or more than ``STAMP_WINDOW`` from the latest
-accepted stamp gets that latest stamp (0 before the clock starts), so a replay at
-``--rate 1`` runs at simulated real time and ``/clock`` agrees with every stamp.
-
-Reading: a closed MCAP bag's messages are located from its summary's chunk indexes and
-the chunks' message indexes (:meth:`BagReader.payloads`, numpy over whole channels: what
-columns.py reads); rosbags reads sqlite3 bags and MCAP files without indexes.
-
-Crash safety: :meth:`BagWriter.flush` closes the pending MCAP chunk (sqlite3:
-commits).  A SIGKILLed bag has no ``metadata.yaml`` and no MCAP summary;
-:func:`open_bag` then scans the file record by record and returns the messages of
-the complete chunks, with ``complete = False`` and a ``warning`` saying what was
-lost.  :func:`repair` writes a closed copy that ``ros2 bag`` can open.
+The bag format, its bag time and what survives a SIGKILL: docs/tools.md (``balancin_record``,
+bag format).  Bag time is the message's ``header.stamp`` (or leading
+``builtin_interfaces/Time``, ``/clock``); a message without one, stamped by its node's own
+clock (``NODE_CLOCK_TYPES``) or more than ``STAMP_WINDOW`` from the latest accepted stamp
+gets that latest stamp (0 before the clock starts).  A closed MCAP bag is read from its
+summary's chunk indexes and the chunks' message indexes (:meth:`BagReader.payloads`, numpy
+over whole channels); rosbags reads sqlite3 bags and MCAP files without indexes; a SIGKILLed
+bag (no ``metadata.yaml``, no MCAP summary) is scanned record by record, keeping the complete
+chunks (``complete = False``, ``warning``), and :func:`repair` writes a closed copy.
 """
 
 from __future__ import annotations
@@ -264,16 +251,13 @@ class BagWriter:
         if pos > CHUNK_BYTES:
             st.close_chunk()
 
-    def bag_time(self, topic: str, data: bytes) -> int:
-        """Bag time of a message: its stamp, or the latest stamp seen (module docstring)."""
-        return self._bag_times(topic, [data])[0]
-
     def write(
         self, topic: str, data: bytes, t_ns: int | None = None, recv_ns: int | None = None
     ) -> int:
-        """Append one serialized message; returns its bag time [ns]."""
+        """Append one serialized message; returns its bag time [ns] (``t_ns``, default: its
+        stamp or the latest stamp seen, module docstring)."""
         if t_ns is None:
-            t_ns = self.bag_time(topic, data)
+            t_ns = self._bag_times(topic, [data])[0]
         conn = self.conns[topic]
         if self._fast is not None:
             self._fast_append(conn.id, [int(t_ns)], [data])
@@ -299,23 +283,18 @@ class BagWriter:
             self._recv.write(''.join(f'{topic},{t},{r}\n' for t, r in zip(times, recv_ns)))
 
     def _bag_times(self, topic: str, datas: list) -> list[int]:
-        """:meth:`bag_time` of each message of ``datas`` (one topic), in order."""
+        """The bag time of each message of ``datas`` (one topic), in order."""
         last, seen = self.last_stamp, self._seen
         if not self._kind.get(topic):
             return [last] * len(datas)
         times = []
-        unpack_le, unpack_be = _STAMP_LE.unpack_from, _STAMP_BE.unpack_from
         for data in datas:
-            if len(data) >= 12:
-                sec, nsec = (unpack_le if data[1] == 1 else unpack_be)(data, 4)
-                t = sec * NS_PER_S + nsec
-                if t >= 0 and (not seen or abs(t - last) <= STAMP_WINDOW):
-                    seen = True
-                    if t > last:
-                        last = t
-                    times.append(t)
-                    continue
-            times.append(last)
+            t = cdr_stamp_ns(data)
+            if t is not None and t >= 0 and (not seen or abs(t - last) <= STAMP_WINDOW):
+                seen, last = True, max(last, t)
+                times.append(t)
+            else:
+                times.append(last)
         self.last_stamp, self._seen = last, seen
         return times
 
@@ -664,25 +643,20 @@ def open_bag(path) -> BagReader:
 
 def read_typed(path, topics=None) -> tuple[BagReader, dict]:
     """{topic: [(bag_time_ns, message), ...]} deserialized, and the reader."""
-    rd = open_bag(path)
     out: dict = {}
-    try:
+    with open_bag(path) as rd:
         for topic, msgtype, t, data in rd.messages(topics):
             out.setdefault(topic, []).append((t, deserialize(data, msgtype)))
-    finally:
-        rd.close()
     return rd, out
 
 
 def repair(src, dst) -> BagReader:
     """Copy a (possibly cut off) bag into a new, properly closed MCAP bag ``dst``."""
-    rd = open_bag(src)
-    with BagWriter(dst) as w:
+    with open_bag(src) as rd, BagWriter(dst) as w:
         for t in rd.topics.values():
             w.add_topic(t.name, t.msgtype, t.qos or None)
         for topic, _, t, data in rd.messages():
             w.write(topic, data, t_ns=t)
-    rd.close()
     if (_bag_dir(src) / RECV_FILE).is_file():
         shutil.copyfile(_bag_dir(src) / RECV_FILE, Path(dst) / RECV_FILE)
     return rd
@@ -701,12 +675,11 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     try:
         if a.command == 'info':
-            rd = open_bag(a.bag)
-            if rd.warning:
-                print('WARNING: ' + rd.warning)
-            for t in sorted(rd.topics.values(), key=lambda t: t.name):
-                print(f'{t.name:45s} {t.msgtype:35s} {t.count:8d}')
-            rd.close()
+            with open_bag(a.bag) as rd:
+                if rd.warning:
+                    print('WARNING: ' + rd.warning)
+                for t in sorted(rd.topics.values(), key=lambda t: t.name):
+                    print(f'{t.name:45s} {t.msgtype:35s} {t.count:8d}')
         else:
             if not a.dst:
                 p.error('repair needs DST')

@@ -127,9 +127,8 @@ class Table:
 
     def seconds(self, stamp: str = 'header.stamp') -> np.ndarray:
         """A stamp column in seconds, as stamps.to_seconds computes it (bit for bit)."""
-        return to_seconds(
-            SimpleNamespace(sec=self[stamp + '.sec'], nanosec=self[stamp + '.nanosec'])
-        )
+        sec, nanosec = self[stamp + '.sec'], self[stamp + '.nanosec']
+        return to_seconds(SimpleNamespace(sec=sec, nanosec=nanosec))
 
 
 def _one(msgtype: str, data) -> np.ndarray:
@@ -176,11 +175,8 @@ def table(msgtype: str, pay: bagio.Payloads) -> Table:
     if len(parts) <= 1:
         return Table(msgtype, pay.t, parts[0][1] if parts else np.empty(0, []))
     first = parts[0][1].dtype
-    names = [
-        n
-        for n in first.names
-        if all(r.dtype.fields.get(n, (None,))[0] == first[n] for _, r in parts)
-    ]
+    shared = lambda n: all(r.dtype.fields.get(n, (None,))[0] == first[n] for _, r in parts)
+    names = [n for n in first.names if shared(n)]
     rec = np.empty(len(pay), [(n, first[n]) for n in names])
     for at, r in parts:
         for n in names:
@@ -194,11 +190,8 @@ def read(path, typed=(), topics=None) -> tuple[bagio.BagReader, dict]:
     [(bag time [ns], rosbags message)] instead (bagio.read_typed's form); types not in
     the Jazzy store are left out.  Raises bagio.BagError, or rosbags' error on a
     message it cannot decode."""
-    rd = bagio.open_bag(path)
-    try:
+    with bagio.open_bag(path) as rd:
         pays = rd.payloads(topics)
-    finally:
-        rd.close()
     out = {}
     for topic, pay in pays.items():
         msgtype = rd.topics[topic].msgtype

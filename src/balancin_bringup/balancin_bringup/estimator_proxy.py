@@ -64,8 +64,7 @@ class EstimatorProxy(GraphNode):
             self.destroy_node()
             raise ParameterError("parameter 'topic' must name the estimator's output topic")
         self.rate = v['rate']
-        self.received = 0
-        self.taken = 0
+        self.received = self.taken = 0
         self.sub = self.create_subscription(
             Imu, v['topic'], self.guarded(self.on_output), SENSOR_QOS
         )

@@ -1,22 +1,10 @@
 """balancin_play: replay a rosbag2 bag (MCAP or sqlite3) onto the ROS graph.
 
-``python -m balancin_bringup.player BAG [--rate X] [--start-offset S] [--topics T ...]
-[--remap FROM:=TO ...] [--loop] [--clock] [--fast] [--wait-for-subscribers S]``
-
-Messages are published as the recorded CDR bytes (raw publishers of the
-recorded type, the recorded reliability/durability, keep_last 1000), in
-bag-time order.  Timing: a message of bag time t goes out when
-``rate * (wall - wall_start) >= t - t_start`` (t_start = first bag time +
-``--start-offset``).  The balancin bag time is the header stamp, so ``--rate 1``
-replays at simulated real time.  ``--fast`` ignores the timing and publishes
-as fast as the subscribers acknowledge (batches of 100, then
-``wait_for_all_acked``): every reliable subscriber gets every message.
-``--clock`` publishes ``/clock`` = bag time before each message (a recorded
-``/clock`` is then not replayed).  Any recorded sensor_msgs/Imu stream can
-feed the filter: ``--topics /imu/data_raw`` (``--remap`` to rename).
-
-Exit code 0 at the end of the bag (after every subscriber acknowledged, at
-most 5 s), 1 on a runtime failure, 2 on bad arguments or an unreadable bag.
+Options and exit codes: docs/tools.md (``balancin_play``).  The recorded CDR bytes go out
+through raw publishers of the recorded type, reliability and durability (keep_last 1000), in
+bag-time order: a message of bag time t once ``rate * (wall - wall_start) >= t - t_start``
+(t_start = first bag time + ``--start-offset``); ``--fast``: batches of ``BATCH``, each
+followed by ``wait_for_all_acked``, so every reliable subscriber gets every message.
 """
 
 from __future__ import annotations
@@ -53,20 +41,15 @@ def parse_remaps(items) -> dict:
 
 def load(bag, topics=None, start_offset=0.0, skip=()):
     """(reader, [(t_ns, topic, msgtype, data)]) of the selected topics, from the offset."""
-    rd = bagio.open_bag(bag)
-    if topics:
-        want = ['/' + t.strip('/') for t in topics]
+    with bagio.open_bag(bag) as rd:
+        want = ['/' + t.strip('/') for t in topics] if topics else list(rd.topics)
         unknown = [t for t in want if t not in rd.topics]
         if unknown:
-            rd.close()
             raise bagio.BagError(
                 f'topic(s) {unknown} not in the bag; it has: ' + ', '.join(sorted(rd.topics))
             )
-    else:
-        want = list(rd.topics)
-    want = [t for t in want if t not in skip]
-    msgs = [(t, topic, ty, d) for topic, ty, t, d in rd.messages(want)]
-    rd.close()
+        want = [t for t in want if t not in skip]
+        msgs = [(t, topic, ty, d) for topic, ty, t, d in rd.messages(want)]
     if msgs:
         t0 = msgs[0][0] + int(round(start_offset * 1e9))
         msgs = [m for m in msgs if m[0] >= t0]
@@ -122,18 +105,14 @@ class PlayerNode(GraphNode):
         self.pub_clock = (
             self.create_publisher(Clock, graph.CLOCK.name, CLOCK_QOS) if clock else None
         )
-        self.i = 0
-        self.published = 0
-        self.loops = 0
+        self.i = self.published = self.loops = 0
         self._wait_until = time.monotonic() + wait_for_subscribers
-        self._wall0 = None
-        self._last_clock = None
+        self._wall0 = self._last_clock = None
         self.timer = self.create_timer(0.002, self.guarded(self._tick))
 
     def _ready(self) -> bool:
-        if time.monotonic() >= self._wait_until:
-            return True
-        return all(p.get_subscription_count() > 0 for p in self.pubs.values())
+        subscribed = all(p.get_subscription_count() > 0 for p in self.pubs.values())
+        return subscribed or time.monotonic() >= self._wait_until
 
     def _publish(self, m) -> None:
         t, topic, _, data = m

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from balancin_imu.catalog import as_axes, load_profile
+from balancin_imu.catalog import load_profile
 from balancin_kf.batch import estimator_batch
 from balancin_kf.estimator import SATURATION_FRACTION, TiltEstimator
 from balancin_kf.noise import filter_noise
@@ -29,7 +29,7 @@ def replay(kind: str, profile: str, t, gyro_x, f_y, f_z, **options) -> dict:
     prof = load_profile(profile) if isinstance(profile, str) else profile
     noise = filter_noise(prof, float(np.median(np.diff(t))))
     est = TiltEstimator(kind=kind, noise=noise, **options)
-    rng = as_axes(prof.accel.range) * SATURATION_FRACTION
+    rng = prof.accel.axis('range') * SATURATION_FRACTION
     fy, fz = np.asarray(f_y, dtype=float), np.asarray(f_z, dtype=float)
     sat = (np.abs(fy) >= rng[1]) | (np.abs(fz) >= rng[2])
     return estimator_batch(est, t, np.asarray(gyro_x, dtype=float), fy, fz, sat)

@@ -84,11 +84,7 @@ class Spec:
     @property
     def value_kind(self):
         """float, int, bool, str or one of the list kinds."""
-        if self.kind is not None:
-            return self.kind
-        if isinstance(self.default, bool):
-            return bool
-        return type(self.default)
+        return type(self.default) if self.kind is None else self.kind
 
     def range_text(self) -> str:
         """The valid values in words, e.g. ``(0, inf)`` or ``-1 (default) or [0, inf)``."""
@@ -136,14 +132,10 @@ class Spec:
                 if isinstance(value, bool) or not isinstance(value, int):
                     raise TypeError
                 self._bounds(value)
-            elif kind is bool:
-                if not isinstance(value, bool):
+            elif kind in (bool, str):  # choices: strings only
+                bad_choice = self.choices is not None and value not in self.choices
+                if not isinstance(value, kind) or bad_choice:
                     raise TypeError
-            elif kind is str:
-                if not isinstance(value, str):
-                    raise TypeError
-                if self.choices is not None and value not in self.choices:
-                    raise ValueError
             elif kind == 'float_list':
                 value = [self._number(v) for v in value]
             elif kind == 'int_list':
@@ -202,8 +194,7 @@ class ParameterTable:
         on_change: Callable[[set], None] | None = None,
     ):
         self._specs = {s.name: s for s in specs}
-        self._cross_check = cross_check
-        self._on_change = on_change
+        self._cross_check, self._on_change = cross_check, on_change
         self.values: dict[str, Any] = {}
         node.add_pre_set_parameters_callback(self._as_double)
         for spec in specs:

@@ -101,10 +101,6 @@ def _matchable(writer, reader) -> bool:
     return reader.durability != latched or writer.durability == latched
 
 
-def _steady():
-    return Clock(clock_type=ClockType.STEADY_TIME)
-
-
 class ReadyReporter:
     """Publishes this node's name on /balancin/ready once its matches are complete."""
 
@@ -115,7 +111,8 @@ class ReadyReporter:
         self.ready = False
         self._t0 = time.monotonic()
         self._pub = node.create_publisher(String, graph.READY.name, READY_QOS)
-        self._timer = node.create_timer(CHECK_PERIOD, node.guarded(self._check), clock=_steady())
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timer = node.create_timer(CHECK_PERIOD, node.guarded(self._check), clock=steady)
 
     def needed(self, pub, wanted: int) -> int:
         """Matched subscriptions ``pub`` needs: ``wanted``, or every compatible reader of

@@ -1,18 +1,11 @@
 """What every balancin node shares: guarded callbacks, QoS, throttled warnings, main().
 
-rclpy's EventsExecutor carries 1 kHz without loss but, if a callback raises, it
-keeps spinning at 100 % CPU and ignores SIGTERM.  Every callback of a
-:class:`GraphNode` therefore runs through :meth:`GraphNode.guarded`, which logs
-the traceback and completes the node's ``done`` future with exit code 1; the
-executor then returns and the process exits non-zero.
-
-rclpy 7.1.6's EventsExecutor honours the timeout of a bounded spin only when
-its event queue is empty: with a backlog (a node behind its 1 kHz input), a
-``spin_until_future_complete(f, timeout_sec=0.1)`` runs until the backlog is
-gone, seconds later.  So :meth:`GraphNode.guarded` also wakes the spin (the
-future it waits on) once a stop was asked for, a node finished or the spin's
-timeout passed: a stop takes one callback, not the whole backlog
-(docs/dds-and-executors.md).
+Every callback of a :class:`GraphNode` runs through :meth:`GraphNode.guarded`, which
+closes off two failures of rclpy 7.1.6's EventsExecutor (docs/dds-and-executors.md,
+Executors): an exception is logged and ends the process with code 1 (the executor would
+spin at 100 % CPU, deaf to SIGTERM), and once a stop was asked for, a node finished or
+the spin's slice passed, it wakes the bounded spin, which would otherwise run until the
+executor's backlog is gone: a stop takes one callback.
 """
 
 from __future__ import annotations
@@ -39,25 +32,15 @@ from threadpoolctl import threadpool_limits
 from balancin_common import dds, graph, process_exit
 from balancin_common.params import ParameterError
 
+# The profiles and why (docs/dds-and-executors.md, QoS): reliable, as imu_tools'
+# subscribers need; one second of 1 kHz data per publisher, five per graph reader (a
+# reader's history is the only buffer that survives CPU starvation); /clock as deep as
+# the data, for the recorder.  Never subscribe with a MESSAGE_LOST handler: it can
+# deadlock the reader (docs/dds-and-executors.md#a-deadlock-on-sample_lost); stamp gaps
+# count every lost sample instead (stamps.InputMonitor).
 _RELIABLE = dict(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-# Reliable (a best-effort publisher does not connect to reliable subscribers
-# such as imu_tools'), keep-last with one second of 1 kHz data so a subscriber
-# that stalls briefly loses nothing.
 SENSOR_QOS = QoSProfile(**_RELIABLE, depth=1000, durability=DurabilityPolicy.VOLATILE)
-# The graph's own readers (IMU node, filters): five seconds of 1 kHz input, so a
-# reader process starved of CPU for a few seconds catches up instead of dropping
-# the oldest samples (a reader's history is the only buffer that survives
-# starvation: docs/dds-delivery.md).  Compatible with any writer depth.
-# Never subscribe with a MESSAGE_LOST event handler (message_lost=...): in
-# rmw_fastrtps 8.4 (Jazzy) taking that event and Fast DDS reporting a lost sample
-# lock the same two mutexes in opposite orders, and the first SAMPLE_LOST under
-# load can deadlock the reader for good (ros2/rmw_fastrtps#890, fixed upstream
-# in 2026; docs/dds-delivery.md#a-deadlock-on-sample_lost).  Stamp gaps count
-# every lost sample instead (stamps.InputMonitor).
 INPUT_QOS = QoSProfile(**_RELIABLE, depth=5000, durability=DurabilityPolicy.VOLATILE)
-# /clock: a node's time source needs only the latest value, but a recorder needs
-# every sample, so the writer keeps as much history as the data topics (with 10,
-# a reliable reader one burst behind lost /clock samples for good).
 CLOCK_QOS = QoSProfile(**_RELIABLE, depth=1000)
 EXIT_OK, EXIT_FAILURE, EXIT_BAD_PARAMETER = 0, 1, 2
 EXIT_INTERRUPTED = 130  # stopped by SIGINT before it ran (the shell's 128 + 2)
@@ -183,10 +166,8 @@ def spin_until_done(executor, nodes, drain: float = 0.0, teardown_limit=None) ->
     for n in nodes:
         n.spin_control = stop
         executor.add_node(n)
-    # SIGINT/SIGTERM only set a flag: rclpy's own handler would raise
-    # KeyboardInterrupt inside whatever callback is running (logged as FATAL), and
-    # completing a Future here could deadlock on the Future's lock, which the main
-    # thread (where the handler runs) may hold inside the executor's wait.
+    # SIGINT/SIGTERM only set a flag (_StopFlag): rclpy's own handler would raise
+    # KeyboardInterrupt inside whatever callback is running (logged as FATAL)
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
     code = EXIT_FAILURE  # unless the spin ends without an exception
     try:

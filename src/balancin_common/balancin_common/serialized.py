@@ -20,8 +20,8 @@ messages (docs/interfaces.md, "Interface decisions").
 
 from __future__ import annotations
 
+import functools
 import struct
-from collections import OrderedDict
 from typing import Sequence
 
 from rclpy.serialization import deserialize_message, serialize_message
@@ -57,11 +57,8 @@ def serialize(msg) -> bytes:
 
 def _resolve(msg, path: str):
     """(parent object, attribute or index) of a dotted path with optional [i]."""
-    obj = msg
-    parts = path.split('.')
-    for part in parts[:-1]:
-        obj = getattr(obj, part)
-    last = parts[-1]
+    *parents, last = path.split('.')
+    obj = functools.reduce(getattr, parents, msg)
     if last.endswith(']'):
         name, index = last[:-1].split('[')
         return getattr(obj, name), int(index)
@@ -144,8 +141,7 @@ def group_runs(slots) -> list:
     """Runs of adjacent slots: [(offset, Struct, first index, end index)]."""
     if [o for o, _ in slots] != sorted(o for o, _ in slots):
         raise ValueError('fields must be listed in their serialised order')
-    runs = []
-    start = 0
+    runs, start = [], 0
     for i in range(1, len(slots) + 1):
         if i < len(slots):
             off, code = slots[i]
@@ -192,21 +188,11 @@ class TemplateCache:
     rebuild each, never unbounded memory."""
 
     def __init__(self, make, size: int = 4):
-        self._make, self._size = make, size
-        self._cache: OrderedDict = OrderedDict()
-
-    def get(self, key):
-        """``make(key)``, made once while ``key`` stays among the ``size`` most recent."""
-        if key in self._cache:
-            self._cache.move_to_end(key)
-            return self._cache[key]
-        value = self._cache[key] = self._make(key)
-        if len(self._cache) > self._size:
-            self._cache.popitem(last=False)
-        return value
+        #: ``make(key)``, made once while ``key`` stays among the ``size`` most recent
+        self.get = functools.lru_cache(maxsize=size)(make)
 
     def __len__(self) -> int:
-        return len(self._cache)
+        return self.get.cache_info().currsize
 
 
 def _string_length_offset(msg_type) -> int:

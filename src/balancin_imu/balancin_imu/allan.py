@@ -59,8 +59,7 @@ def overlapping_adev(
     """
     y = np.asarray(y, dtype=float)
     single = y.ndim == 1
-    if single:
-        y = y[:, None]
+    y = y[:, None] if single else y
     n = y.shape[0]
     if n < 3:
         raise ValueError('need at least 3 samples')
@@ -71,10 +70,7 @@ def overlapping_adev(
         m = m[m <= (n - 1) // 2]
     out = np.empty((m.size, y.shape[1]))
     for c in range(y.shape[1]):
-        x = np.empty(n + 1)
-        x[0] = 0.0
-        np.cumsum(y[:, c] - y[:, c].mean(), out=x[1:])
-        x *= dt
+        x = dt * np.concatenate([[0.0], np.cumsum(y[:, c] - y[:, c].mean())])
         buf = np.empty(n + 1)
         for i, mi in enumerate(m):
             size = n + 1 - 2 * mi
@@ -118,8 +114,7 @@ def _line(tau, adev, sel, slope, tau_read):
 
 def fit_allan(tau, adev, slope_tol: float = 0.1) -> AllanFit:
     """Fit ARW, bias instability and RRW to one ADEV curve (see module doc)."""
-    tau = np.asarray(tau, dtype=float)
-    adev = np.asarray(adev, dtype=float)
+    tau, adev = np.asarray(tau, dtype=float), np.asarray(adev, dtype=float)
     ok = np.isfinite(adev) & (adev > 0)
     tau, adev = tau[ok], adev[ok]
     if tau.size < 2:
@@ -130,28 +125,17 @@ def fit_allan(tau, adev, slope_tol: float = 0.1) -> AllanFit:
     # bump falls again for tau >> Tc and would push the global minimum to
     # the end of the record.
     rising = np.flatnonzero(slope >= 0.0)
-    if rising.size:
-        stop = min(tau.size, int(rising[0]) + 2)
-        imin = int(np.argmin(adev[:stop]))
-    else:
-        imin = int(np.argmin(adev))
+    stop = min(tau.size, int(rising[0]) + 2) if rising.size else tau.size
+    imin = int(np.argmin(adev[:stop]))
     idx = np.arange(tau.size)
     white = (idx <= imin) & (np.abs(slope + 0.5) < slope_tol)
     if not white.any() and imin > 0:  # fallback: the point closest to -1/2
-        cand = np.abs(slope[: imin + 1] + 0.5)
-        white = idx == int(np.argmin(cand))
+        white = idx == int(np.argmin(np.abs(slope[: imin + 1] + 0.5)))
     rrw = (idx >= imin) & (np.abs(slope - 0.5) < slope_tol)
     n, arw_t = _line(tau, adev, white, -0.5, 1.0)
     k, rrw_t = _line(tau, adev, rrw, 0.5, 3.0)
-    return AllanFit(
-        arw=n,
-        bias_instability=float(adev[imin] / 0.664),
-        tau_min=float(tau[imin]),
-        rrw=k,
-        arw_taus=arw_t,
-        rrw_taus=rrw_t,
-        min_at_end=imin == tau.size - 1,
-    )
+    bias, tau_min = float(adev[imin] / 0.664), float(tau[imin])
+    return AllanFit(n, bias, tau_min, k, arw_t, rrw_t, min_at_end=imin == tau.size - 1)
 
 
 # theory (Allan VARIANCES; add independent terms, then sqrt)
@@ -215,7 +199,7 @@ def model_adev(profile, sensor: str, tau, dt: float, options=None) -> np.ndarray
     out = np.zeros((tau.size, 3))
     nd, bi, tc = e.axis('noise_density'), e.axis('bias_instability'), e.axis('corr_time')
     k, rng = e.axis('random_walk'), e.axis('range')
-    bits = np.broadcast_to(np.asarray(e.bits), 3)
+    bits = e.axis('bits')
     for i in range(3):
         v = np.zeros(tau.size)
         if opt.white:

@@ -146,6 +146,11 @@ _RULES = {
         'must be 0 (off) or >= 2 (integer, <= 64)',
     ),
 }  # fmt: skip
+#: fields that need a finite range when not 0 -> the rule in words
+_NEED_RANGE = {
+    'bits': 'must be 0 (off) when range is inf (quantisation needs a finite range)',
+    'nonlinearity': 'must be 0 when range is inf (it is a fraction of full scale)',
+}
 
 
 def _check(cond, key, rule, value):
@@ -175,18 +180,9 @@ def validate(profile: SensorProfile) -> SensorProfile:
             ok, rule = _RULES[name]
             _check(np.all(ok(v)), key, rule, raw)
         unbounded = ~np.isfinite(errs.axis('range'))
-        _check(
-            not (unbounded & (errs.axis('bits') > 0)).any(),
-            f'{sensor}.bits',
-            'must be 0 (off) when range is inf (quantisation needs a finite range)',
-            errs.bits,
-        )
-        _check(
-            not (unbounded & (errs.axis('nonlinearity') > 0)).any(),
-            f'{sensor}.nonlinearity',
-            'must be 0 when range is inf (it is a fraction of full scale)',
-            errs.nonlinearity,
-        )
+        for name, rule in _NEED_RANGE.items():
+            bad = (unbounded & (errs.axis(name) > 0)).any()
+            _check(not bad, f'{sensor}.{name}', rule, getattr(errs, name))
     return profile
 
 
@@ -226,8 +222,7 @@ def default_catalog_path() -> Path:
 
 
 def _parse_axis(name: str, sensor: str, block, sources: dict) -> AxisErrors:
-    if block is None:
-        block = {}
+    block = {} if block is None else block
     if not isinstance(block, Mapping):
         raise ValueError(f'profile {name!r}: {sensor} must be a mapping of fields')
     kwargs = {}

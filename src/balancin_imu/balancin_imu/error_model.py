@@ -115,9 +115,7 @@ def _axis_table(p: SensorProfile, opt: ErrorOptions, E: np.ndarray):
     with np.errstate(divide='ignore', invalid='ignore'):
         ax[4] = np.where(nl != 0.0, nl / rng6, 0.0)
     ax[5] = rng6
-    bits = np.concatenate(
-        [np.broadcast_to(np.asarray(p.gyro.bits), 3), np.broadcast_to(np.asarray(p.accel.bits), 3)]
-    ).astype(int)
+    bits = _six(p, 'bits').astype(int)
     q = np.flatnonzero(bits > 0) if opt.quantisation else np.array([], dtype=int)
     ax[6, q] = 2.0 * rng6[q] / np.exp2(bits[q].astype(float))
     ax[7, q] = -np.exp2(bits[q] - 1.0)
@@ -140,12 +138,8 @@ def apply_rows(w, f, pos, m, bias, white, off, flags, axis, wo, fo, bias_g, bias
     factor, nonlinearity, white, saturation, quantisation (axes with lsb > 0), want
     bias; ``axis`` rows: E0, E1, E2 (columns of E in the axis' triad, base t), gain
     1 + s, k / R, R, lsb, lowest and highest code."""
-    mis, use_sf, use_nl, use_white, use_sat, use_q, want_bias = (
-        flags[0], flags[1], flags[2], flags[3], flags[4], flags[5], flags[6],
-    )  # fmt: skip
-    E0, E1, E2, gain, nl, rng, lsb, qlo, qhi = (
-        axis[0], axis[1], axis[2], axis[3], axis[4], axis[5], axis[6], axis[7], axis[8],
-    )  # fmt: skip
+    mis, use_sf, use_nl, use_white, use_sat, use_q, want_bias = flags
+    E0, E1, E2, gain, nl, rng, lsb, qlo, qhi = axis
     x = np.empty(6)
     for r in range(m):
         row = pos + r
@@ -224,11 +218,7 @@ class ImuErrorModel:
         # apply_rows' flags, without and with the bias output
         flags = [use_mis, flags[0], flags[1], self._use_white, flags[2], flags[3]]
         self._flags = (np.array(flags + [False]), np.array(flags + [True]))
-        self._rng_gm, self._rng_rw, self._rng_white = (
-            rng['gm_drive'],
-            rng['rrw_drive'],
-            rng['white'],
-        )
+        self._rng_gm, self._rng_rw, self._rng_white = (rng[k] for k in _STREAMS[3:])
         self._nblocks = 0  # blocks generated so far
         self._blk_bias = None  # (B, 6) total bias of the current block
         self._blk_white = None  # (B, 6) scaled white noise of the current block
@@ -318,8 +308,7 @@ class ImuErrorModel:
 
     @staticmethod
     def _check(w_true, f_true):
-        w = np.asarray(w_true, dtype=float)
-        f = np.asarray(f_true, dtype=float)
+        w, f = np.asarray(w_true, dtype=float), np.asarray(f_true, dtype=float)
         if w.ndim != 2 or w.shape[1] != 3 or f.shape != w.shape:
             raise ValueError(f'w_true and f_true must both be (N, 3); got {w.shape} and {f.shape}')
         return w, f
@@ -341,8 +330,7 @@ class ImuErrorModel:
 
     def step(self, w_true, f_true):
         """Streaming: one sample; ``w_true[3]``, ``f_true[3]`` -> ``(w, f)``."""
-        w = np.array(w_true, dtype=float).reshape(1, 3)
-        f = np.array(f_true, dtype=float).reshape(1, 3)
+        w, f = (np.array(v, dtype=float).reshape(1, 3) for v in (w_true, f_true))
         wo, fo, _ = self._run(w, f, False)
         return wo[0], fo[0]
 
