@@ -1,13 +1,12 @@
-"""The posterior Cramer-Rao bound (PCRB) of the tilt on a known trajectory.
-
-The best mean-square tilt error any filter can reach with the catalog's full error
-model (docs/estimation.md, "How close to the best"): the bias-aware filter's model
-is that model (random: white noise, quantisation as white noise of LSB^2 / 12, the
-Gauss-Markov and random-walk biases; unknown constants with a Gaussian prior of the
-catalog spread: the turn-on biases; known: scale factor and nonlinearity), so the
-PCRB is its Riccati recursion with H at the true tilt (BiasAwareTiltFilter.bound),
-started as the estimator starts, from the first sample's tilt.  Not in it:
-misalignment and saturation (zero and unreached on the demo scenario).
+"""The posterior Cramer-Rao bound (PCRB) of the tilt on a known trajectory: the best
+mean-square tilt error any filter can reach with the catalog's full error model
+(docs/estimation.md sec. 4).  The bias-aware filter's model is that model (random:
+white noise, quantisation as white noise of LSB^2 / 12, the Gauss-Markov and
+random-walk biases; unknown constants with a Gaussian prior of the catalog spread: the
+turn-on biases; known: scale factor and nonlinearity), so the PCRB is its Riccati
+recursion with H at the true tilt (BiasAwareTiltFilter.bound), started as the
+estimator starts.  Not in it: misalignment and saturation (zero and unreached on the
+demo scenario).
 """
 
 from __future__ import annotations

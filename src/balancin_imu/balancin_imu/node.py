@@ -163,8 +163,7 @@ class ImuNode(GraphNode):
         unset = lambda x: isinstance(x, float) and math.isnan(x)
         self.overrides = {k: v[k] for k in OVERRIDES if not unset(v[k])}  # the ones set
         self.model = build_model(v, self.overrides)
-        # a scratch model's one sample compiles (or loads) the error kernel now: at the first
-        # truth it stalled the stream for ~0.4 s; the real model's stream is untouched
+        # compile the error kernel now on a scratch model (at the first truth it stalled ~0.4 s)
         build_model(v, self.overrides).step((0.0, 0.0, 0.0), (0.0, 0.0, 9.8))
         self._latency_ns = int(round(v['latency'] * 1e9))
         # the truth's time line [ns], every sample missing from its stamps (whatever lost

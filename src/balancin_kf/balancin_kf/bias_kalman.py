@@ -518,11 +518,3 @@ class BiasAwareTiltFilter(FilterBase):
         if done < len(out):
             raise np.linalg.LinAlgError(f'bound: the recursion lost P at step {done}')
         return out
-
-    def is_spd(self) -> bool:
-        """True if P is positive definite (Cholesky)."""
-        try:
-            np.linalg.cholesky(self._P)
-        except np.linalg.LinAlgError:
-            return False
-        return True

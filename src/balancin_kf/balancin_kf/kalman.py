@@ -342,9 +342,6 @@ def tilt_span(x, P, c, w, u, zm, R, dt, o_theta, o_b, o_p00, o_p01, o_p11, o_nu,
     return u.shape[0]
 
 
-_CODES = {1: 'z must be finite and R must be finite and > 0', 2: 'P lost positive definiteness'}
-
-
 class TiltCore(FilterBase):
     """State, streaming steps and batch span of the tilt core (above): the base of
     TiltKalmanFilter, ConsiderTiltFilter and MahonyTiltFilter."""
@@ -397,8 +394,8 @@ class TiltCore(FilterBase):
 
     def _error(self, code: int) -> Exception:
         if code == 1:
-            return ValueError(_CODES[1])
-        return np.linalg.LinAlgError(f'{_CODES[2]}: {self.P!r}')
+            return ValueError('z must be finite and R must be finite and > 0')
+        return np.linalg.LinAlgError(f'P lost positive definiteness: {self.P!r}')
 
     def step(self, u: float, dt: float, f_y: float, f_z: float) -> tuple:
         """Protocol (optional): predict + measure + correct in one call (tilt_step)."""
