@@ -30,14 +30,10 @@ from .pipeline import Scenario, filter_noise_for
 
 
 def tilt_bound(profile, noise: FilterNoise, dt: float, theta_m, f0) -> np.ndarray:
-    """PCRB of the tilt [rad^2] at every sample of a trajectory after the first.
-
-    profile: the catalog SensorProfile the data were made with; noise: its
-    FilterNoise at the sample period dt [s]; theta_m [rad]: the true tilt at the
-    midpoint of each sample's interval (the mean-sample convention,
-    docs/estimation.md sec. 3), samples 1..N; f0 (f_y, f_z) [m/s^2]: the specific
-    force of sample 0, whose tilt starts the filter.
-    """
+    """PCRB of the tilt [rad^2] at samples 1..N of a trajectory: profile, the catalog
+    SensorProfile of the data; noise, its FilterNoise at the period dt [s]; theta_m [rad],
+    the true tilt at each sample interval's midpoint (docs/estimation.md sec. 3); f0
+    (f_y, f_z) [m/s^2], the specific force of sample 0, whose tilt starts the filter."""
     lsb_g, lsb_a = ImuErrorModel(profile, dt).lsb()
     q_g, q_a = lsb_g[0] ** 2 / 12.0, max(lsb_a[1], lsb_a[2]) ** 2 / 12.0
     noise = dataclasses.replace(

@@ -297,11 +297,13 @@ def limit_blas_threads() -> None:
 
 def start_node(factory, args=None, refused=(ParameterError,), label='[ERROR] invalid parameter'):
     """DDS defaults, init, build the node; a ``refused`` error exits with code 2.
-    A SIGINT or SIGTERM after the build stops the spin that follows (spin_until_done).
+    A SIGINT from the start (not a KeyboardInterrupt mid-build: in a numba compile's ctypes
+    callback it prints a traceback), or a SIGTERM after the build, stops the spin that follows.
 
     The message (for parameters: naming the parameter and its valid range) is
     printed after ``label`` on stderr.
     """
+    signal.signal(signal.SIGINT, lambda *_: _EARLY_STOP.set())  # no KeyboardInterrupt mid-build
     dds.apply_defaults()
     init(args)
     try:
