@@ -30,6 +30,9 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).parent))
+from _report import emit  # noqa: E402
+
 
 def _clock():
     return time.perf_counter(), time.process_time()
@@ -112,7 +115,8 @@ def main(argv=None) -> None:
     ap.add_argument('--old-read', action='store_true', help='also time bagio.read_typed')
     a = ap.parse_args(argv)
     print(f'bag {a.bag}; load average {os.getloadavg()[0]:.2f}')
-    for phase, (wall, cpu) in in_process(a.bag, a.old_read).items():
+    phases = in_process(a.bag, a.old_read)
+    for phase, (wall, cpu) in phases.items():
         print(f'  {phase:22s} wall {wall:6.3f} s   cpu {cpu:6.3f} s')
     trees = {'this tree': None} | ({'baseline': a.baseline} if a.baseline else {})
     runs: dict = {name: [] for name in trees}
@@ -128,6 +132,11 @@ def main(argv=None) -> None:
             f'baseline / this tree: wall {med["baseline"] / med["this tree"]:.2f}x, '
             f'cpu {cpu["baseline"] / cpu["this tree"]:.2f}x; load average {os.getloadavg()[0]:.2f}'
         )
+    wall = statistics.median(w for w, _ in runs['this tree'])
+    figures = {f'{k}_wall_s': w for k, (w, _) in phases.items()} | {'cli_wall_median_s': wall}
+    emit(
+        'bench_report', figures, f'report CLI {wall:.2f} s median (read {phases["read"][0]:.2f} s)'
+    )
 
 
 if __name__ == '__main__':
