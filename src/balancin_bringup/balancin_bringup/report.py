@@ -401,7 +401,7 @@ def _span(t, ctx: dict) -> dict:
 def _error_figures(err, late, ctx: dict) -> dict:
     """RMS and max |error| [rad] after the cut, and RMS over the Farrenkopf sigma and
     over the tilt PCRB (the chain's ``ctx``)."""
-    rms, bound, pcrb = _rms(err[late]), ctx['bound'], ctx.get('pcrb', NAN)
+    rms, bound, pcrb = _rms(err[late]), ctx['bound'], ctx['pcrb']
     return {
         'rms_error_rad': rms,
         'max_abs_error_rad': float(np.max(np.abs(err[late]))) if late.any() else NAN,

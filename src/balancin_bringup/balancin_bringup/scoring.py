@@ -62,7 +62,7 @@ def _context(truth, n_raw: int, rate: float, profile: str, settle: float) -> dic
     tt, th = truth.seconds(), np.array(truth['position[0]'], float)
     bound = steady_sigma(filter_noise(load_profile(profile), 1.0 / rate), 1.0 / rate)
     ctx = dict(tt=tt, th=th, t0=tt[0], t1=tt[-1], dt=1.0 / rate, t_cut=tt[0] + settle)
-    return ctx | dict(bound=bound, raw_n=n_raw, r_truth={}, topics={})
+    return ctx | dict(bound=bound, pcrb=math.nan, raw_n=n_raw, r_truth={}, topics={})  # no raw IMU
 
 
 def _graph(topic: str, duration: float, profile: str, seed: int, rate: float) -> list:

@@ -227,6 +227,10 @@ class ImuErrorModel:
         self._last_bias = None
         self._drive = np.empty((6, B))  # scratch for the GM / RRW driving noise
         self._no_white = np.zeros((1, 6))
+        # compile apply_rows now (or load it from cache) on scratch: not at a node's first sample
+        one = np.zeros((1, 3))
+        apply_rows(one, one, 0, 1, self._no_white, self._no_white, 0, self._flags[1],
+                   self._axis, *(np.zeros((1, 3)) for _ in range(4)), np.zeros(6, np.int64))  # fmt: skip
 
     def _bias_processes(self, p: SensorProfile, opt: ErrorOptions, z0: np.ndarray) -> None:
         """Constants of the Gauss-Markov (exact AR(1); random walk where tau = inf) and

@@ -163,8 +163,6 @@ class ImuNode(GraphNode):
         unset = lambda x: isinstance(x, float) and math.isnan(x)
         self.overrides = {k: v[k] for k in OVERRIDES if not unset(v[k])}  # the ones set
         self.model = build_model(v, self.overrides)
-        # compile the error kernel now on a scratch model (at the first truth it stalled ~0.4 s)
-        build_model(v, self.overrides).step((0.0, 0.0, 0.0), (0.0, 0.0, 9.8))
         self._latency_ns = int(round(v['latency'] * 1e9))
         # the truth's time line [ns], every sample missing from its stamps (whatever lost
         # it: no MESSAGE_LOST event handler, rmw_fastrtps 8.4 deadlocks on it, runtime.py)
