@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
-from scipy.signal import lfilter
 
 from balancin_common.jit import jit
 
@@ -127,6 +126,16 @@ def _axis_table(p: SensorProfile, opt: ErrorOptions, E: np.ndarray):
         q.size > 0,
     )
     return ax, flags
+
+
+@jit
+def _gauss_markov(x, a, y0):
+    """x[n] <- y[n] = a y[n-1] + x[n] in place, y[-1] = y0; returns y[-1] of the block."""
+    y = y0
+    for n in range(x.size):
+        y = x[n] + a * y
+        x[n] = y
+    return y
 
 
 @jit
@@ -227,7 +236,8 @@ class ImuErrorModel:
         self._last_bias = None
         self._drive = np.empty((6, B))  # scratch for the GM / RRW driving noise
         self._no_white = np.zeros((1, 6))
-        # compile apply_rows now (or load it from cache) on scratch: not at a node's first sample
+        # compile the kernels now (or load them from cache) on scratch: not at a node's first sample
+        _gauss_markov(np.zeros(1), 0.0, 0.0)
         one = np.zeros((1, 3))
         apply_rows(one, one, 0, 1, self._no_white, self._no_white, 0, self._flags[1],
                    self._axis, *(np.zeros((1, 3)) for _ in range(4)), np.zeros(6, np.int64))  # fmt: skip
@@ -264,12 +274,9 @@ class ImuErrorModel:
                 x = self._gm_c[j] * w[j]
                 if first:
                     x[0] = self._gm_b0[j]
-                    zi = 0.0
-                else:
-                    zi = a * self._gm_last[j]
-                y, _ = lfilter([1.0], [1.0, -a], x, zi=[zi])
-                self._gm_last[j] = y[-1]
-                bias[j] += y
+                y0 = 0.0 if first else float(self._gm_last[j])
+                self._gm_last[j] = _gauss_markov(x, a, y0)
+                bias[j] += x
         if self._rw_axes.size:
             w = self._rng_rw.standard_normal(out=self._drive)
             for j in self._rw_axes:
