@@ -7,7 +7,8 @@ RUN``, then the ``<out-root>/latest`` symlink; RUN = ``<out-root>/<UTC timestamp
 
 Lockstep (the default) runs as fast as the slowest consumer, so the bag is complete
 at any CPU load; ``--no-lockstep`` paces by ``--real-time-factor``, where an
-overloaded machine loses samples (counted, and named by the report).
+overloaded machine loses samples (counted, and named by the report).  Ctrl-C stops
+the graph early; the report then covers what was recorded.
 """
 
 from __future__ import annotations
@@ -18,14 +19,16 @@ import json
 import math
 import os
 import platform
+import signal
 import subprocess
 import sys
 import time
+import traceback
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from balancin_bringup import report
-from balancin_common import graph
+from balancin_bringup import forked, launcher, report
+from balancin_common import graph, process_exit
 from balancin_imu.catalog import profile_names
 
 DEG = 180.0 / math.pi
@@ -124,6 +127,33 @@ def _summary(m: dict) -> None:
         print(f'[balancin_demo] warning: {m["warning"]}')
 
 
+def _launch(argv: list[str]) -> int:
+    """Exit code of ``balancin_launch argv``, run in a fork of this process, which has
+    imported the launcher and the report (a new interpreter would import them again, ~1 s).
+    Meanwhile this process loads what the report needs (matplotlib, numba's target); a
+    Ctrl-C stops the graph through the launcher, and this process waits for it."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:
+        code = 1
+        try:
+            forked.name_process('balancin_launch')
+            launcher.main(argv)  # ends the process itself
+        except SystemExit as exc:  # argparse: the message is printed
+            code = exc.code if isinstance(exc.code, int) else 1
+        except BaseException:  # noqa: BLE001 - reported as the console script would
+            traceback.print_exc()
+        finally:
+            process_exit.exit_now(code)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        forked.preload(['matplotlib.figure'])
+        return os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def main(argv=None) -> int:
     """Console script ``balancin_demo``."""
     a = parse_args(argv)
@@ -145,14 +175,13 @@ def main(argv=None) -> int:
         (run / 'run.json').write_text(json.dumps(info, indent=2) + '\n')
 
     save_info()
-    cmd = [
-        sys.executable, '-u', '-m', 'balancin_bringup.launcher', '--duration', str(a.duration),
-        '--real-time-factor', str(a.real_time_factor), '--seed', str(a.seed),
-        '--profile', a.profile, '--record', str(bag),
+    argv = [
+        '--duration', str(a.duration), '--real-time-factor', str(a.real_time_factor),
+        '--seed', str(a.seed), '--profile', a.profile, '--record', str(bag),
     ] + (['--lockstep'] if a.lockstep else [])  # fmt: skip
-    print('[balancin_demo] ' + ' '.join(cmd[2:]), flush=True)
+    print('[balancin_demo] balancin_launch ' + ' '.join(argv), flush=True)
     t0 = time.monotonic()
-    rc = subprocess.call(cmd)
+    rc = _launch(argv)
     t_graph = time.monotonic() - t0
     save_info(graph_wall_s=round(t_graph, 2), launcher_exit_code=rc)
     if not bag.exists():

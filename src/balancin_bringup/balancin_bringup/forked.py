@@ -14,21 +14,45 @@ from __future__ import annotations
 
 import ctypes
 import importlib
+import inspect
 import io
 import os
 import signal
 import sys
 import traceback
 
-from balancin_common import process_exit
+from rcl_interfaces import srv as parameter_srv
+from rcl_interfaces.msg import ParameterEvent
+from rclpy.type_support import check_for_type_support
+from type_description_interfaces.srv import GetTypeDescription
+
+from balancin_common import graph, jit, process_exit
 
 PR_SET_NAME = 15  # prctl option: this thread's name, /proc/<pid>/comm (15 bytes)
 
 
+#: what every rclpy node creates: parameter events and services, type descriptions
+_NODE_TYPES = (ParameterEvent, GetTypeDescription, *(getattr(parameter_srv, n) for n in (
+    'DescribeParameters', 'GetParameters', 'GetParameterTypes', 'ListParameters',
+    'SetParameters', 'SetParametersAtomically')))  # fmt: skip
+
+
 def preload(modules) -> None:
-    """Import ``modules`` here, so that forked children find them loaded."""
+    """Import ``modules`` here, so that forked children find them loaded, and set up what
+    each child would otherwise set up at its first use: numba's CPU target, the type
+    support of the graph's messages and of a node's services, and inspect's table of
+    module files (rclpy's logger looks up its caller's module at each log call)."""
     for m in dict.fromkeys(modules):
         importlib.import_module(m)
+    jit.warm()
+    for t in (*(t.type for t in graph.TOPICS), *_NODE_TYPES):
+        check_for_type_support(t)
+    inspect.getmodule(inspect.currentframe())
+
+
+def name_process(name: str) -> None:
+    """``/proc/<pid>/comm`` of this process (what ``ps -o comm`` and ``top`` show)."""
+    ctypes.CDLL('libc.so.6').prctl(PR_SET_NAME, name.encode()[:15], 0, 0, 0)
 
 
 def module_command(cmd) -> tuple[str, list[str]] | None:
@@ -79,7 +103,7 @@ def _child(module, argv, env, name, out_fd, preexec) -> None:
         os.setsid()
         if preexec is not None:
             preexec()
-        ctypes.CDLL('libc.so.6').prctl(PR_SET_NAME, name.encode()[:15], 0, 0, 0)
+        name_process(name)
         os.dup2(out_fd, 1)
         os.dup2(out_fd, 2)
         os.dup2(os.open(os.devnull, os.O_RDONLY), 0)

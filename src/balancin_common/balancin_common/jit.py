@@ -24,3 +24,14 @@ except ImportError:  # pragma: no cover - depends on the environment
 def jit(fn):
     """``fn`` compiled by numba (cache, nogil) when HAVE_JIT, else ``fn`` itself."""
     return _njit(cache=True, nogil=True)(fn) if HAVE_JIT else fn
+
+
+@jit
+def _one(x):
+    return x + 1.0
+
+
+def warm() -> None:
+    """Set up numba's CPU target now (~0.3 s at a process's first compile or cache load),
+    e.g. before forking processes that will load kernels."""
+    _one(0.0)
