@@ -255,9 +255,13 @@ def _parse_axis(name: str, sensor: str, block, sources: dict) -> AxisErrors:
     return AxisErrors(**kwargs)
 
 
+#: libyaml's parser when PyYAML has it (10x faster: every node process parses the catalog)
+_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
 def _parse_file(path: Path) -> dict[str, SensorProfile]:
     with open(path, encoding='utf-8') as fh:
-        doc = yaml.safe_load(fh) or {}
+        doc = yaml.load(fh, Loader=_LOADER) or {}
     profiles = doc.get('profiles') if isinstance(doc, Mapping) else None
     if not isinstance(profiles, Mapping):
         raise ValueError(f"{path}: expected a top-level 'profiles' mapping")

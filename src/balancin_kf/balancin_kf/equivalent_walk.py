@@ -11,7 +11,8 @@ K(q), the true error e = [e_theta, e_b, m] obeys::
     P_true = A_c P_true A_c^T + B,  A_c = (I - K H) Phi,  B = (I - K H) Q_d (I - K H)^T + K sigma_n^2 K^T
     ENEES(q) = tr(P_f(q)^-1 P_true(q)[:2, :2])
 
-and the equivalent walk q* solves ENEES(q*) = 2 (Brent on (0, q0]).
+and the equivalent walk q* solves ENEES(q*) = 2 (bisection on (0, q0]: scipy.optimize
+would add 0.3 s of import to every filter process for this one root).
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ import math
 
 import numpy as np
 import scipy.linalg
-import scipy.optimize
 
 from .farrenkopf import steady_state
 
@@ -102,5 +102,8 @@ def equivalent_walk_density(
     lo = 1e-6
     if excess(lo) <= 0.0:  # never overconfident: the walk cannot be made honest
         return math.sqrt(q0)
-    ratio = scipy.optimize.brentq(excess, lo, 1.0, xtol=1e-10, rtol=1e-10)
-    return math.sqrt(ratio * q0)
+    hi = 1.0
+    while hi - lo > 1e-12 * hi:  # excess(lo) > 0 > excess(hi)
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess(mid) > 0.0 else (lo, mid)
+    return math.sqrt(0.5 * (lo + hi) * q0)
