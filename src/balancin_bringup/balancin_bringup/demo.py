@@ -27,8 +27,8 @@ import traceback
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from balancin_bringup import forked, launcher, report
-from balancin_common import graph, process_exit
+from balancin_bringup import bagio, forked, launcher, report
+from balancin_common import graph, jit, process_exit
 from balancin_imu.catalog import profile_names
 
 DEG = 180.0 / math.pi
@@ -130,8 +130,10 @@ def _summary(m: dict) -> None:
 def _launch(argv: list[str]) -> int:
     """Exit code of ``balancin_launch argv``, run in a fork of this process, which has
     imported the launcher and the report (a new interpreter would import them again, ~1 s).
-    Meanwhile this process loads what the report needs (matplotlib, numba's target); a
-    Ctrl-C stops the graph through the launcher, and this process waits for it."""
+    Numba's CPU target is set up before the fork, for both; then this process loads what
+    the report needs (matplotlib, the message definitions) while the graph runs.  A Ctrl-C
+    stops the graph through the launcher, and this process waits for it."""
+    jit.warm()
     sys.stdout.flush()
     sys.stderr.flush()
     pid = os.fork()
@@ -149,6 +151,7 @@ def _launch(argv: list[str]) -> int:
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         forked.preload(['matplotlib.figure'])
+        bagio.typestore()
         return os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
     finally:
         signal.signal(signal.SIGINT, previous)
