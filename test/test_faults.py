@@ -1,4 +1,5 @@
-"""Faults: a killed IMU node is reported stale by the filter, respawned, and the chain recovers."""
+"""Faults: a stalled IMU node is reported stale by the filter; killed, it is respawned and the
+chain recovers."""
 
 import os
 import signal
@@ -39,7 +40,7 @@ def _kf_status(collector):
     return out
 
 
-def test_killed_imu_is_reported_stale_then_respawned_and_the_chain_recovers(ros, executor):
+def test_stalled_imu_is_reported_stale_then_killed_respawned_and_the_chain_recovers(ros, executor):
     probe = ros.create_node('fault_probe')
     diag = Collector(probe, DiagnosticArray, '/diagnostics')
     data = Collector(probe, Imu, '/imu/data')
@@ -65,12 +66,15 @@ def test_killed_imu_is_reported_stale_then_respawned_and_the_chain_recovers(ros,
         assert spin_until(executor, lambda: len(data) >= 200, 40.0), 'no /imu/data'
         imu_pid = _node_pid(proc.pid, graph.IMU_NODE)
         assert imu_pid is not None
-        os.kill(imu_pid, signal.SIGKILL)
-        t_kill = time.monotonic()
+        # stopped first: a node forked from the launcher is back within ~0.2 s of a kill,
+        # sooner than stale_after, so a kill alone leaves only a counted gap
+        os.kill(imu_pid, signal.SIGSTOP)
+        t_stop = time.monotonic()
         # stale reported within 1 s of wall time (stale_after 0.5 s, checked at 10 Hz)
         assert spin_until(executor, lambda: any(s for _, s in _kf_status(diag)), 5.0)
         t_stale = next(t for t, s in _kf_status(diag) if s)
-        assert t_stale - t_kill < 1.0, t_stale - t_kill
+        assert t_stale - t_stop < 1.0, t_stale - t_stop
+        os.kill(imu_pid, signal.SIGKILL)
         # the launcher restarts it: a new process, data flows again, stale clears
         assert spin_until(
             executor, lambda: _node_pid(proc.pid, graph.IMU_NODE) not in (None, imu_pid), 20.0
