@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import importlib
 import json
 import math
 import os
@@ -150,7 +151,7 @@ def _launch(argv: list[str]) -> int:
             process_exit.exit_now(code)
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        forked.preload(['matplotlib.figure'])
+        importlib.import_module('matplotlib.figure')  # report.py imports it when it draws
         bagio.typestore()
         return os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
     finally:

@@ -21,7 +21,7 @@ import signal
 import sys
 import traceback
 
-from rcl_interfaces import srv as parameter_srv
+from rcl_interfaces import srv
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.type_support import check_for_type_support
 from type_description_interfaces.srv import GetTypeDescription
@@ -32,9 +32,9 @@ PR_SET_NAME = 15  # prctl option: this thread's name, /proc/<pid>/comm (15 bytes
 
 
 #: what every rclpy node creates: parameter events and services, type descriptions
-_NODE_TYPES = (ParameterEvent, GetTypeDescription, *(getattr(parameter_srv, n) for n in (
-    'DescribeParameters', 'GetParameters', 'GetParameterTypes', 'ListParameters',
-    'SetParameters', 'SetParametersAtomically')))  # fmt: skip
+_NODE_TYPES = (ParameterEvent, GetTypeDescription, srv.DescribeParameters, srv.GetParameters,
+               srv.GetParameterTypes, srv.ListParameters, srv.SetParameters,
+               srv.SetParametersAtomically)  # fmt: skip
 
 
 def preload(modules) -> None:
